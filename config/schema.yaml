@@ -1,0 +1,54 @@
+$schema: "http://json-schema.org/draft-07/schema#"
+description: bonepipe configuration
+type: object
+properties:
+  bone_sheet: {type: string, description: "TSV with columns name, type, path, units"}
+  include: {type: array, items: {type: string}, default: []}
+  torso_scale: {type: number, exclusiveMinimum: 0, default: 1.0}
+  seed: {type: integer, minimum: 0}
+  cortical_thickness_mm: {type: number, exclusiveMinimum: 0}
+  voxel_size_mm: {type: number, exclusiveMinimum: 0}
+  field:
+    type: object
+    properties:
+      samples_per_mm: {type: number, exclusiveMinimum: 0}
+      buffer_mm: {type: number, minimum: 0}
+      n_waves: {type: integer, minimum: 1}
+      restrict_to_bone: {type: boolean, default: true}
+    required: [samples_per_mm, buffer_mm, n_waves]
+  thin:
+    type: object
+    properties:
+      mode: {type: string, enum: [proportional, above_target]}
+      sdf_rays: {type: integer, minimum: 1}
+      sdf_cone_deg: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 180}
+      spacing_mm: {type: number, exclusiveMinimum: 0}
+    required: [mode, sdf_rays, sdf_cone_deg, spacing_mm]
+  validate:
+    type: object
+    properties:
+      sdf_rays: {type: integer, minimum: 0}
+    required: [sdf_rays]
+  bone_types:
+    type: object
+    properties:
+      default: {$ref: "#/definitions/bone_type"}
+      vertebra: {$ref: "#/definitions/bone_type"}
+      rib: {$ref: "#/definitions/bone_type"}
+      sternum: {$ref: "#/definitions/bone_type"}
+      clavicle: {$ref: "#/definitions/bone_type"}
+      scapula: {$ref: "#/definitions/bone_type"}
+    required: [default]
+    additionalProperties: false
+required: [bone_sheet, seed, cortical_thickness_mm, voxel_size_mm, field, thin, validate, bone_types]
+definitions:
+  bone_type:
+    type: object
+    properties:
+      volume_fraction: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+      wavelength_mm: {type: number, exclusiveMinimum: 0}
+      spectral_width: {type: number, minimum: 0}
+      cone_half_angle_deg: {type: ["number", "null"], exclusiveMinimum: 0, maximum: 90}
+      thickness_target_mm: {type: number, exclusiveMinimum: 0}
+      keep_fraction: {type: number, exclusiveMinimum: 0, maximum: 1}
+    additionalProperties: false

@@ -1,0 +1,20 @@
+# Conda environment of every rule (kept in step with pyproject.toml).
+channels:
+  - conda-forge
+  - nodefaults
+dependencies:
+  - python =3.11
+  - pip
+  - numpy >=1.26
+  - scipy >=1.11
+  - pandas >=2.0
+  - trimesh >=4.0
+  - pyvista >=0.45
+  - nibabel >=5.0
+  - scikit-image >=0.22
+  - pyyaml
+  - pip:
+      - manifold3d>=3.0
+      - pymeshlab>=2023.12
+      - finufft>=2.2
+      - edt>=2.3

@@ -1,0 +1,26 @@
+rule assemble:
+    """Eq. (3): cortical shell union trabecular network; marrow is the rest."""
+    input:
+        outer="results/{bone}/outer.ply",
+        inner="results/{bone}/inner.ply",
+        thinned="results/{bone}/work/thinned.ply",
+        info="results/{bone}/work/prepare.json",
+    output:
+        cortical="results/{bone}/cortical.ply",
+        trabecular="results/{bone}/trabecular.ply",
+        marrow="results/{bone}/marrow.ply",
+        bone="results/{bone}/bone.ply",
+        info="results/{bone}/work/assemble.json",
+    log:
+        "logs/{bone}/assemble.log",
+    benchmark:
+        "benchmarks/{bone}/assemble.tsv"
+    threads: 1
+    resources:
+        mem_mb=mem_mb("assemble"),
+    conda:
+        "../envs/bonepipe.yaml"
+    shell:
+        "{BONEPIPE} assemble --bone {wildcards.bone} --outer {input.outer} --inner {input.inner}"
+        " --thinned {input.thinned} --cortical {output.cortical} --trabecular {output.trabecular}"
+        " --marrow {output.marrow} --bone-out {output.bone} --info {output.info} --log {log}"

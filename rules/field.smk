@@ -1,0 +1,33 @@
+rule field:
+    """Eq. (1) on the 5 samples/mm grid over the inner surface's box (bone blocks only)."""
+    input:
+        inner="results/{bone}/inner.ply",
+        info="results/{bone}/work/prepare.json",
+    output:
+        field=temp("results/{bone}/work/field.npz"),
+        waves="results/{bone}/work/waves.npz",
+    log:
+        "logs/{bone}/field.log",
+    benchmark:
+        "benchmarks/{bone}/field.tsv"
+    params:
+        seed=config["seed"],
+        n_waves=config["field"]["n_waves"],
+        samples=config["field"]["samples_per_mm"],
+        buffer=config["field"]["buffer_mm"],
+        full_box="" if config["field"]["restrict_to_bone"] else "--full-box",
+        wavelength=bone_param("wavelength_mm"),
+        width=bone_param("spectral_width"),
+        cone=optional_flag("--cone-deg", "cone_half_angle_deg"),
+        fraction=bone_param("volume_fraction"),
+    threads: 2
+    resources:
+        mem_mb=mem_mb("field"),
+    conda:
+        "../envs/bonepipe.yaml"
+    shell:
+        "{BONEPIPE} field --bone {wildcards.bone} --inner {input.inner} --out {output.field}"
+        " --waves {output.waves} --seed {params.seed} --n-waves {params.n_waves}"
+        " --wavelength-mm {params.wavelength} --spectral-width {params.width} {params.cone}"
+        " --samples-per-mm {params.samples} --buffer-mm {params.buffer} {params.full_box}"
+        " --volume-fraction {params.fraction} --threads {threads} --log {log}"

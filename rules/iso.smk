@@ -1,0 +1,18 @@
+rule iso:
+    """Closed iso-surface G = xi (Eq. 2)."""
+    input:
+        field="results/{bone}/work/field.npz",
+        info="results/{bone}/work/prepare.json",
+    output:
+        temp("results/{bone}/work/iso.ply"),
+    log:
+        "logs/{bone}/iso.log",
+    benchmark:
+        "benchmarks/{bone}/iso.tsv"
+    threads: 1
+    resources:
+        mem_mb=mem_mb("iso"),
+    conda:
+        "../envs/bonepipe.yaml"
+    shell:
+        "{BONEPIPE} iso --bone {wildcards.bone} --field {input.field} --out {output} --log {log}"

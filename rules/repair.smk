@@ -1,0 +1,20 @@
+rule repair:
+    """PyMeshLab checks and repairs: 2-manifold, watertight, no self-intersections."""
+    input:
+        mesh="results/{bone}/work/clipped.ply",
+        info="results/{bone}/work/prepare.json",
+    output:
+        mesh="results/{bone}/work/repaired.ply",
+        info="results/{bone}/work/repair.json",
+    log:
+        "logs/{bone}/repair.log",
+    benchmark:
+        "benchmarks/{bone}/repair.tsv"
+    threads: 1
+    resources:
+        mem_mb=mem_mb("repair"),
+    conda:
+        "../envs/bonepipe.yaml"
+    shell:
+        "{BONEPIPE} repair --bone {wildcards.bone} --mesh {input.mesh} --out {output.mesh}"
+        " --info {output.info} --log {log}"

@@ -1,0 +1,31 @@
+rule thin:
+    """Shape-diameter-function thinning, realized as a level set; repaired again."""
+    input:
+        mesh="results/{bone}/work/repaired.ply",
+        anchor="results/{bone}/work/anchor.ply",
+        waves="results/{bone}/work/waves.npz",
+        info="results/{bone}/work/prepare.json",
+    output:
+        mesh="results/{bone}/work/thinned.ply",
+        info="results/{bone}/work/thin.json",
+    log:
+        "logs/{bone}/thin.log",
+    benchmark:
+        "benchmarks/{bone}/thin.tsv"
+    params:
+        target=bone_param("thickness_target_mm"),
+        mode=config["thin"]["mode"],
+        keep=optional_flag("--keep-fraction", "keep_fraction"),
+        rays=config["thin"]["sdf_rays"],
+        cone=config["thin"]["sdf_cone_deg"],
+        spacing=config["thin"]["spacing_mm"],
+    threads: 1
+    resources:
+        mem_mb=mem_mb("thin"),
+    conda:
+        "../envs/bonepipe.yaml"
+    shell:
+        "{BONEPIPE} thin --bone {wildcards.bone} --mesh {input.mesh} --anchor {input.anchor}"
+        " --waves {input.waves} --out {output.mesh} --info {output.info} --target-mm {params.target}"
+        " --mode {params.mode} {params.keep} --rays {params.rays} --cone-deg {params.cone}"
+        " --spacing-mm {params.spacing} --log {log}"

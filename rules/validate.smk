@@ -1,0 +1,64 @@
+rule validate:
+    """Morphometry of one bone from its meshes (and label volumes) -> metrics.json."""
+    input:
+        inner="results/{bone}/inner.ply",
+        trabecular="results/{bone}/trabecular.ply",
+        marrow="results/{bone}/marrow.ply",
+        voxel_info="results/{bone}/work/voxelize.json",
+        info="results/{bone}/work/prepare.json",
+    output:
+        "results/{bone}/metrics.json",
+    log:
+        "logs/{bone}/validate.log",
+    benchmark:
+        "benchmarks/{bone}/validate.tsv"
+    params:
+        bone_type=lambda wildcards: BONES.loc[wildcards.bone, "type"],
+        rays=config["validate"]["sdf_rays"],
+    threads: 1
+    resources:
+        mem_mb=mem_mb("validate"),
+    conda:
+        "../envs/bonepipe.yaml"
+    shell:
+        "{BONEPIPE} validate --bone {wildcards.bone} --bone-type {params.bone_type}"
+        " --inner {input.inner} --trabecular {input.trabecular} --marrow {input.marrow}"
+        " --voxel-info {input.voxel_info} --sdf-rays {params.rays} --out {output} --log {log}"
+
+
+rule aggregate:
+    """One row per bone: results/morphometry.csv."""
+    input:
+        expand("results/{bone}/metrics.json", bone=BONES.index),
+    output:
+        "results/morphometry.csv",
+    log:
+        "logs/aggregate.log",
+    benchmark:
+        "benchmarks/aggregate.tsv"
+    threads: 1
+    resources:
+        mem_mb=500,
+    conda:
+        "../envs/bonepipe.yaml"
+    shell:
+        "{BONEPIPE} aggregate --bone all --out {output} {input} --log {log}"
+
+
+rule benchmarks:
+    """Gather every rule's benchmark file: results/benchmarks.csv."""
+    input:
+        expand("results/{bone}/metrics.json", bone=BONES.index),
+    output:
+        "results/benchmarks.csv",
+    log:
+        "logs/benchmarks.log",
+    benchmark:
+        "benchmarks/benchmarks.tsv"
+    threads: 1
+    resources:
+        mem_mb=500,
+    conda:
+        "../envs/bonepipe.yaml"
+    shell:
+        "{BONEPIPE} benchmarks --bone all --out {output} --dir benchmarks --log {log}"

@@ -1,0 +1,25 @@
+rule voxelize:
+    """Labels 0 outside, 1 cortical, 2 trabecular, 3 marrow as NIfTI (mm affine)."""
+    input:
+        outer="results/{bone}/outer.ply",
+        inner="results/{bone}/inner.ply",
+        trabecular="results/{bone}/trabecular.ply",
+        info="results/{bone}/work/prepare.json",
+    output:
+        labels="results/{bone}/labels.nii.gz",
+        info="results/{bone}/work/voxelize.json",
+    log:
+        "logs/{bone}/voxelize.log",
+    benchmark:
+        "benchmarks/{bone}/voxelize.tsv"
+    params:
+        voxel=config["voxel_size_mm"],
+    threads: 1
+    resources:
+        mem_mb=mem_mb("voxelize"),
+    conda:
+        "../envs/bonepipe.yaml"
+    shell:
+        "{BONEPIPE} voxelize --bone {wildcards.bone} --outer {input.outer} --inner {input.inner}"
+        " --trabecular {input.trabecular} --out {output.labels} --info {output.info}"
+        " --voxel-size-mm {params.voxel} --log {log}"

@@ -1,0 +1,72 @@
+"""Stage 7, assemble: cortical shell, trabecular bone, total bone and marrow (Eq. 3).
+
+    cortical    = outer \\ inner
+    trabecular  = thinned trabecular solid  intersected with  inner
+    bone        = cortical  union  (thinned solid, which reaches into the cortex)
+    marrow      = inner \\ trabecular
+
+The thinned solid is clipped by the mid-cortical anchor surface, so it
+crosses the inner cortical surface transversally: the union is one manifold
+in which the trabeculae are fused to the cortex, with no coincident faces.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import trimesh
+
+from .meshutil import drop_slivers, from_manifold, surface_stats, to_manifold
+
+log = logging.getLogger("bonepipe")
+
+
+def assemble_bone(
+    outer: trimesh.Trimesh, inner: trimesh.Trimesh, anchored: trimesh.Trimesh, bone: str = "bone",
+    min_sliver_mm3: float = 1e-5,
+) -> tuple[dict[str, trimesh.Trimesh], dict]:
+    """Build the four compartments of one bone from its surfaces.
+
+    Parameters
+    ----------
+    outer, inner : trimesh.Trimesh
+        Outer and inner cortical surfaces (mm).
+    anchored : trimesh.Trimesh
+        Thinned trabecular solid clipped by the anchor surface (mm).
+    bone : str
+        Bone name for messages.
+    min_sliver_mm3 : float
+        Surface components enclosing less than this (mm^3, Boolean round-off
+        slivers) are removed from every output.
+
+    Returns
+    -------
+    meshes : dict
+        ``cortical``, ``trabecular``, ``bone``, ``marrow`` closed meshes.
+    info : dict
+        Exact volumes, areas and topology of each.
+    """
+    mo = to_manifold(outer, f"{bone}: outer surface")
+    mi = to_manifold(inner, f"{bone}: inner surface")
+    mt = to_manifold(anchored, f"{bone}: trabecular surface")
+    cortical = mo - mi
+    trabecular = mt ^ mi
+    if trabecular.is_empty():
+        raise ValueError(f"{bone}: no trabecular bone inside the inner cortical surface")
+    total = cortical + mt
+    marrow = mi - trabecular
+    meshes, dropped = {}, {}
+    for name, solid in (("cortical", cortical), ("trabecular", trabecular), ("bone", total), ("marrow", marrow)):
+        meshes[name], dropped[name] = drop_slivers(from_manifold(solid), min_sliver_mm3)
+        if dropped[name]:
+            log.info("assemble: dropped %d Boolean round-off sliver(s) from %s", dropped[name], name)
+    info = {name: surface_stats(m) for name, m in meshes.items()}
+    for name in meshes:
+        info[name]["slivers_dropped"] = dropped[name]
+    info["bone"]["note"] = "cortical shell union trabecular network; its cavities are the marrow"
+    log.info(
+        "assemble: cortical %.1f mm3, trabecular %.1f mm3, marrow %.1f mm3, bone in %d solid piece(s)",
+        info["cortical"]["volume_mm3"], info["trabecular"]["volume_mm3"], info["marrow"]["volume_mm3"],
+        info["bone"]["solid_pieces"],
+    )
+    return meshes, info

@@ -1,0 +1,279 @@
+"""Command-line entry points the Snakemake rules call (``bonepipe STAGE ...``).
+
+Each subcommand reads its inputs, calls one pure stage function and writes
+its outputs atomically. Problems with a bone's data end the command with a
+one-line error naming the bone (exit status 1), never a half-written output.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+import traceback
+
+import numpy as np
+
+from . import meshutil
+
+log = logging.getLogger("bonepipe")
+
+
+def _progress(label: str):
+    state = {"t": 0.0}
+
+    def report(done: int, total: int) -> None:
+        now = time.time()
+        if done == total or now - state["t"] > 10:
+            state["t"] = now
+            log.info("%s: %d/%d blocks (%.0f %%)", label, done, total, 100.0 * done / max(total, 1))
+
+    return report
+
+
+def cmd_torso(a) -> None:
+    from .anatomy import build_bone
+
+    mesh = build_bone(a.bone, scale=a.scale)
+    meshutil.save_mesh(mesh, a.out)
+    log.info("built-in %s: %d triangles, %.0f mm3", a.bone, len(mesh.faces), mesh.volume)
+
+
+def cmd_prepare(a) -> None:
+    from .prepare import inner_cortical_surface, prepare_bone
+
+    mesh = meshutil.load_mesh(a.mesh, a.units)
+    outer, inner, info = prepare_bone(mesh, a.thickness_mm, a.bone)
+    anchor = inner_cortical_surface(outer, a.thickness_mm / 2.0, a.bone)
+    info["anchor_depth_mm"] = a.thickness_mm / 2.0
+    meshutil.save_mesh(outer, a.outer)
+    meshutil.save_mesh(inner, a.inner)
+    meshutil.save_mesh(anchor, a.anchor)
+    meshutil.write_json(info, a.info)
+    log.info("prepare: outer %.0f mm3, inner %.0f mm3, shell/(area x t) = %.3f",
+             info["outer"]["volume_mm3"], info["inner"]["volume_mm3"], info["shell_volume_over_area_thickness"])
+
+
+def cmd_field(a) -> None:
+    from .field import bone_seed, generate_field, iso_level
+
+    inner = meshutil.load_mesh(a.inner)
+    seed = bone_seed(a.seed, a.bone)
+    f = generate_field(
+        inner, seed, n_waves=a.n_waves, wavelength_mm=a.wavelength_mm, spectral_width=a.spectral_width,
+        cone_half_angle_deg=a.cone_deg, samples_per_mm=a.samples_per_mm, buffer_mm=a.buffer_mm,
+        restrict_to_bone=not a.full_box, threads=a.threads, progress=_progress("field"),
+    )
+    xi = iso_level(a.volume_fraction)
+    _save_npz(a.out, G=f["G"], origin_mm=f["origin_mm"], spacing_mm=f["spacing_mm"], level=xi)
+    _save_npz(a.waves, q=f["q"], theta=f["theta"], level=xi, seed=seed, volume_fraction=a.volume_fraction)
+    inside = f["G"][f["G"] > -10]
+    log.info("field: grid %s, %.0f %% evaluated, mean %.4f var %.4f, xi = %.4f (D = %.3f)",
+             f["G"].shape, 100 * f["evaluated_fraction"], inside.mean(), inside.var(), xi, a.volume_fraction)
+
+
+def _save_npz(path, **arrays) -> None:
+    import os
+    from pathlib import Path
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".partial.npz")
+    np.savez(tmp, **arrays)
+    os.replace(tmp, path)
+
+
+def cmd_iso(a) -> None:
+    from .iso import extract_isosurface
+
+    with np.load(a.field) as f:
+        mesh = extract_isosurface(f["G"], f["origin_mm"], float(f["spacing_mm"]), float(f["level"]))
+    meshutil.save_mesh(mesh, a.out)
+    log.info("iso: %d triangles, %.1f mm3", len(mesh.faces), mesh.volume)
+
+
+def cmd_clip(a) -> None:
+    from .clip import clip_to_bone
+
+    solid = meshutil.load_mesh(a.iso)
+    anchor = meshutil.load_mesh(a.anchor)
+    mesh, flags, info = clip_to_bone(solid, anchor, a.bone)
+    meshutil.save_mesh_with_flags(mesh, flags, a.out)
+    meshutil.write_json(info, a.info)
+
+
+def cmd_repair(a) -> None:
+    from .repair import repair_mesh
+
+    mesh, flags = meshutil.load_mesh_with_flags(a.mesh)
+    out, flags, report = repair_mesh(mesh, flags, a.bone)
+    meshutil.save_mesh_with_flags(out, flags, a.out)
+    meshutil.write_json(report, a.info)
+    log.info("repair: genus %d, Euler characteristic %d", report["genus"], report["euler_characteristic"])
+
+
+def cmd_thin(a) -> None:
+    from .repair import repair_mesh
+    from .thin import thin_trabecular
+
+    mesh, flags = meshutil.load_mesh_with_flags(a.mesh)
+    anchor = meshutil.load_mesh(a.anchor)
+    with np.load(a.waves) as w:
+        q, theta, level = w["q"], w["theta"], float(w["level"])
+    out, info = thin_trabecular(
+        mesh, flags, anchor, q, theta, level, a.target_mm, a.mode, a.keep_fraction,
+        a.rays, a.cone_deg, a.spacing_mm, a.bone, progress=_progress("thin"),
+    )
+    out, _, report = repair_mesh(out, None, a.bone)
+    info["repair"] = report
+    meshutil.save_mesh(out, a.out)
+    meshutil.write_json(info, a.info)
+
+
+def cmd_assemble(a) -> None:
+    from .assemble import assemble_bone
+
+    outer, inner = meshutil.load_mesh(a.outer), meshutil.load_mesh(a.inner)
+    anchored = meshutil.load_mesh(a.thinned)
+    meshes, info = assemble_bone(outer, inner, anchored, a.bone)
+    for name, path in (("cortical", a.cortical), ("trabecular", a.trabecular), ("marrow", a.marrow),
+                       ("bone", a.bone_mesh)):
+        meshutil.save_mesh(meshes[name], path)
+    meshutil.write_json(info, a.info)
+
+
+def cmd_voxelize(a) -> None:
+    from .voxelize import label_volumes_mm3, save_labels_nifti, voxelize_labels
+
+    outer, inner = meshutil.load_mesh(a.outer), meshutil.load_mesh(a.inner)
+    trab = meshutil.load_mesh(a.trabecular)
+    labels, origin = voxelize_labels(outer, inner, trab, a.voxel_size_mm)
+    vols = label_volumes_mm3(labels, a.voxel_size_mm)
+    save_labels_nifti(labels, origin, a.voxel_size_mm, a.out)
+    meshutil.write_json({"voxel_size_mm": a.voxel_size_mm, "shape": list(labels.shape),
+                         "origin_mm_las": origin.tolist(), "label_volumes_mm3": vols}, a.info)
+    log.info("voxelize: %s voxels; volumes %s", labels.shape, {k: round(v, 1) for k, v in vols.items()})
+
+
+def cmd_validate(a) -> None:
+    from .validate import METRIC_UNITS, mesh_morphometry, sdf_length_stats
+
+    inner = meshutil.load_mesh(a.inner)
+    trab = meshutil.load_mesh(a.trabecular)
+    marrow = meshutil.load_mesh(a.marrow)
+    m = mesh_morphometry(inner, trab, marrow)
+    if a.sdf_rays > 0:
+        th = sdf_length_stats(trab, a.sdf_rays)
+        sp = sdf_length_stats(marrow, a.sdf_rays)
+        m.update({"Tb.Th": th["mean"], "Tb.Th.SD": th["sd"], "Tb.Sp": sp["mean"], "Tb.Sp.SD": sp["sd"]})
+        m["Tb.Th_hist"] = {"area_mm2": th["hist_area_mm2"], "edges_mm": th["hist_edges_mm"]}
+        m["Tb.Sp_hist"] = {"area_mm2": sp["hist_area_mm2"], "edges_mm": sp["hist_edges_mm"]}
+    vox = meshutil.read_json(a.voxel_info)
+    m["label_volumes_mm3"] = vox["label_volumes_mm3"]
+    m["bone"] = a.bone
+    m["bone_type"] = a.bone_type
+    m["units"] = {k: v for k, v in METRIC_UNITS.items() if k in m}
+    m["method"] = {
+        "TV/BV/BS": "exact mesh volumes and areas",
+        "Conn.D": "(1 - chi) / TV, chi = Euler characteristic of the trabecular solid (exact, mesh)",
+        "Conn.D_genus_per_BV": "reference paper Table 1: genus / BV",
+        "Tb.Th/Tb.Sp": f"area-weighted mean shape diameter function ({a.sdf_rays} rays, 120 deg) on the "
+                       "trabecular / marrow surface",
+    }
+    meshutil.write_json(m, a.out)
+    log.info("validate: BV/TV %.1f %%, BS/TV %.2f, BS/BV %.1f, Conn.D %.2f",
+             m["BV/TV"], m["BS/TV"], m["BS/BV"], m["Conn.D"])
+
+
+def cmd_aggregate(a) -> None:
+    import pandas as pd
+
+    rows = []
+    for path in a.metrics:
+        m = meshutil.read_json(path)
+        rows.append({k: v for k, v in m.items() if not isinstance(v, (dict, list))})
+    df = pd.DataFrame(rows)
+    cols = ["bone"] + [c for c in df.columns if c != "bone"]
+    df[cols].to_csv(a.out, index=False)
+    log.info("aggregate: %d bones -> %s", len(df), a.out)
+
+
+def cmd_benchmarks(a) -> None:
+    import pandas as pd
+    from pathlib import Path
+
+    rows = []
+    for p in sorted(Path(a.dir).glob("*/*.tsv")):
+        t = pd.read_csv(p, sep="\t")
+        rows.append({"bone": p.parent.name, "rule": p.stem, "s": float(t["s"].iloc[-1]),
+                     "max_rss_mb": float(t["max_rss"].iloc[-1]) if "max_rss" in t else float("nan")})
+    pd.DataFrame(rows, columns=["bone", "rule", "s", "max_rss_mb"]).to_csv(a.out, index=False)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="bonepipe", description=__doc__)
+    sub = p.add_subparsers(dest="stage", required=True)
+
+    def add(name, func, *specs):
+        s = sub.add_parser(name)
+        s.add_argument("--bone", default="bone", help="bone name (used in messages and seeds)")
+        s.add_argument("--log", default=None, help="log file")
+        for spec in specs:
+            args, kw = spec
+            s.add_argument(*args, **kw)
+        s.set_defaults(func=func)
+
+    def req(flag, **kw):
+        return ([flag], {"required": True, **kw})
+
+    def opt(flag, **kw):
+        return ([flag], kw)
+
+    add("torso", cmd_torso, req("--out"), opt("--scale", type=float, default=1.0))
+    add("prepare", cmd_prepare, req("--mesh"), opt("--units", default="mm"), req("--outer"), req("--inner"),
+        req("--anchor"), req("--info"), opt("--thickness-mm", type=float, default=0.25))
+    add("field", cmd_field, req("--inner"), req("--out"), req("--waves"), req("--seed", type=int),
+        opt("--n-waves", type=int, default=1000), opt("--wavelength-mm", type=float, default=0.75),
+        opt("--spectral-width", type=float, default=0.0), opt("--cone-deg", type=float, default=None),
+        opt("--samples-per-mm", type=float, default=5.0), opt("--buffer-mm", type=float, default=0.5),
+        opt("--volume-fraction", type=float, default=0.5), opt("--full-box", action="store_true"),
+        opt("--threads", type=int, default=1))
+    add("iso", cmd_iso, req("--field"), req("--out"))
+    add("clip", cmd_clip, req("--iso"), req("--anchor"), req("--out"), req("--info"))
+    add("repair", cmd_repair, req("--mesh"), req("--out"), req("--info"))
+    add("thin", cmd_thin, req("--mesh"), req("--anchor"), req("--waves"), req("--out"), req("--info"),
+        opt("--target-mm", type=float, default=0.15), opt("--mode", default="proportional"),
+        opt("--keep-fraction", type=float, default=None), opt("--rays", type=int, default=120),
+        opt("--cone-deg", type=float, default=120.0), opt("--spacing-mm", type=float, default=0.1))
+    add("assemble", cmd_assemble, req("--outer"), req("--inner"), req("--thinned"), req("--cortical"),
+        req("--trabecular"), req("--marrow"), req("--bone-out", dest="bone_mesh"), req("--info"))
+    add("voxelize", cmd_voxelize, req("--outer"), req("--inner"), req("--trabecular"), req("--out"),
+        req("--info"), opt("--voxel-size-mm", type=float, default=0.1))
+    add("validate", cmd_validate, req("--inner"), req("--trabecular"), req("--marrow"), req("--voxel-info"),
+        req("--out"), opt("--bone-type", default=""), opt("--sdf-rays", type=int, default=30))
+    add("aggregate", cmd_aggregate, req("--out"), (["metrics"], {"nargs": "+"}))
+    add("benchmarks", cmd_benchmarks, req("--out"), req("--dir"))
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    meshutil.configure_logging(args.log, args.bone)
+    t0 = time.time()
+    try:
+        args.func(args)
+    except (ValueError, OSError) as exc:
+        msg = str(exc)
+        if not msg.startswith(args.bone):
+            msg = f"{args.bone}: {msg}"
+        log.debug("%s", traceback.format_exc())
+        log.error("%s failed: %s", args.stage, msg)
+        print(f"bonepipe {args.stage}: {msg}", file=sys.stderr)
+        return 1
+    log.info("%s done in %.1f s", args.stage, time.time() - t0)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,288 @@
+"""Stage 2, field: the sum-of-cosines Gaussian random field of Eq. (1).
+
+    G(x) = sqrt(2 / N) * sum_n cos(q_n . x + theta_n)
+
+with unit directions of ``q_n`` uniform on the sphere (or, optionally, in a
+cone about the z axis), ``|q_n| = 2 pi / wavelength`` (optionally with a
+Gaussian relative spread), phases uniform on (0, 2 pi]. G has mean 0 and
+variance 1, so the solid ``G > xi`` with ``xi = -sqrt(2) erfinv(2 D - 1)``
+(Eq. 2) fills a fraction D of space.
+
+On a regular grid the sum is evaluated *exactly* (to the NUFFT tolerance,
+1e-7 relative by default) as a type-1 non-uniform FFT (finufft), block by
+block, and only in blocks that meet the bone; elsewhere the grid holds
+``OUTSIDE_VALUE``, far below any iso-level (that is: no solid).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+from scipy.special import erfinv
+
+log = logging.getLogger("bonepipe")
+
+OUTSIDE_VALUE = -20.0  # field value written where the field is not evaluated
+
+
+def bone_seed(global_seed: int, bone: str) -> int:
+    """A 63-bit seed from the workflow's global seed and the bone's name.
+
+    Independent of the order or the set of bones, so one bone's field never
+    changes when others are added.
+    """
+    digest = hashlib.sha256(f"{int(global_seed)}:{bone}".encode()).digest()
+    return int.from_bytes(digest[:8], "little") >> 1
+
+
+def iso_level(volume_fraction: float) -> float:
+    """Eq. (2): the level xi such that the solid G > xi fills ``volume_fraction``."""
+    if not 0.0 < volume_fraction < 1.0:
+        raise ValueError(f"volume fraction must be in (0, 1), got {volume_fraction}")
+    return float(-np.sqrt(2.0) * erfinv(2.0 * volume_fraction - 1.0))
+
+
+def wave_vectors(
+    n_waves: int,
+    wavelength_mm: float,
+    seed: int,
+    spectral_width: float = 0.0,
+    cone_half_angle_deg: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Draw the N wave vectors and phases of Eq. (1).
+
+    Parameters
+    ----------
+    n_waves : int
+        Number of cosine waves N.
+    wavelength_mm : float
+        Wavelength L; ``|q| = 2 pi / L`` (rad/mm).
+    seed : int
+        Seed of the random generator (see :func:`bone_seed`).
+    spectral_width : float
+        Relative standard deviation of ``|q|`` (0 = a single spectral shell).
+    cone_half_angle_deg : float or None
+        If given, directions are uniform on the two polar caps within this
+        angle of +z and -z (plate-like, anisotropic structure); None = isotropic.
+
+    Returns
+    -------
+    q : ndarray, shape (N, 3)
+        Wave vectors (rad/mm).
+    theta : ndarray, shape (N,)
+        Phases in (0, 2 pi].
+    """
+    if n_waves < 1:
+        raise ValueError(f"n_waves must be >= 1, got {n_waves}")
+    if not wavelength_mm > 0:
+        raise ValueError(f"wavelength must be positive, got {wavelength_mm}")
+    if spectral_width < 0:
+        raise ValueError(f"spectral width must be >= 0, got {spectral_width}")
+    rng = np.random.default_rng(seed)
+    if cone_half_angle_deg is None:
+        cos_min = -1.0
+    else:
+        if not 0 < cone_half_angle_deg <= 90:
+            raise ValueError(f"cone half angle must be in (0, 90] degrees, got {cone_half_angle_deg}")
+        cos_min = float(np.cos(np.radians(cone_half_angle_deg)))
+    # uniform on the sphere (or caps): z uniform in [cos_min, 1], azimuth uniform
+    z = rng.uniform(cos_min, 1.0, n_waves)
+    if cone_half_angle_deg is not None:
+        z *= rng.choice([-1.0, 1.0], n_waves)
+    phi = rng.uniform(0.0, 2.0 * np.pi, n_waves)
+    r = np.sqrt(np.clip(1.0 - z * z, 0.0, None))
+    directions = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+    k = 2.0 * np.pi / wavelength_mm
+    magnitude = k * (1.0 + spectral_width * rng.standard_normal(n_waves)) if spectral_width else np.full(n_waves, k)
+    magnitude = np.abs(magnitude)
+    theta = 2.0 * np.pi - rng.uniform(0.0, 2.0 * np.pi, n_waves)  # in (0, 2 pi]
+    return directions * magnitude[:, None], theta
+
+
+def field_direct(points_mm: np.ndarray, q: np.ndarray, theta: np.ndarray, chunk: int = 65536) -> np.ndarray:
+    """Evaluate Eq. (1) at arbitrary points by the direct sum (reference; O(N M)).
+
+    Parameters
+    ----------
+    points_mm : ndarray, shape (M, 3)
+    q, theta : wave vectors (rad/mm) and phases from :func:`wave_vectors`.
+    """
+    points_mm = np.asarray(points_mm, dtype=np.float64).reshape(-1, 3)
+    out = np.empty(len(points_mm))
+    for s in range(0, len(points_mm), chunk):
+        p = points_mm[s : s + chunk]
+        out[s : s + chunk] = np.cos(p @ q.T + theta).sum(axis=1)
+    return out * np.sqrt(2.0 / len(q))
+
+
+def field_grid_direct(origin_mm, shape, spacing_mm, q, theta) -> np.ndarray:
+    """Direct per-wave cosine loop over a whole grid (the slow baseline)."""
+    axes = [origin_mm[d] + spacing_mm * np.arange(shape[d]) for d in range(3)]
+    x, y, z = np.meshgrid(*axes, indexing="ij", sparse=True)
+    out = np.zeros(tuple(shape), dtype=np.float64)
+    for n in range(len(q)):
+        out += np.cos(q[n, 0] * x + q[n, 1] * y + q[n, 2] * z + theta[n])
+    return (out * np.sqrt(2.0 / len(q))).astype(np.float32)
+
+
+def _nufft_block(origin_mm, shape, spacing_mm, q, theta, eps, gradient=False):
+    """Eq. (1) on one block (and, if ``gradient``, its exact gradient, rad/mm)."""
+    import finufft
+
+    shape = tuple(int(s) for s in shape)
+    # finufft modes are centred: output index m holds offset (m - n//2) * h
+    centre = np.asarray(origin_mm, dtype=np.float64) + spacing_mm * (np.array(shape) // 2)
+    strengths = np.exp(1j * (theta + q @ centre))
+    if gradient:  # d/dx cos(q.x + t) = Re(i q exp(i(q.x + t)))
+        strengths = np.vstack([strengths, 1j * q.T * strengths[None, :]])
+    qh = q * spacing_mm
+    f = finufft.nufft3d1(
+        np.ascontiguousarray(qh[:, 0]),
+        np.ascontiguousarray(qh[:, 1]),
+        np.ascontiguousarray(qh[:, 2]),
+        np.ascontiguousarray(strengths, dtype=np.complex128),
+        shape,
+        eps=eps,
+        isign=1,
+        nthreads=1,  # one thread per block: results bit-identical run to run
+        modeord=0,
+    )
+    return (np.sqrt(2.0 / len(q)) * f.real).astype(np.float32)
+
+
+def field_and_gradient_block(origin_mm, shape, spacing_mm, q, theta, eps=1e-7):
+    """G and its gradient on one grid block: arrays (4, nx, ny, nz), G first."""
+    return _nufft_block(origin_mm, shape, spacing_mm, q, theta, eps, gradient=True)
+
+
+def field_grid(
+    origin_mm: np.ndarray,
+    shape: tuple[int, int, int],
+    spacing_mm: float,
+    q: np.ndarray,
+    theta: np.ndarray,
+    active: np.ndarray | None = None,
+    block: int = 96,
+    eps: float = 1e-7,
+    threads: int = 1,
+    progress=None,
+) -> np.ndarray:
+    """Evaluate Eq. (1) exactly on a regular grid by blocked type-1 NUFFTs.
+
+    Parameters
+    ----------
+    origin_mm : array (3,)
+        Position of grid point (0, 0, 0) in mm.
+    shape : (nx, ny, nz)
+        Grid size; array indexed [x, y, z].
+    spacing_mm : float
+        Grid spacing h (mm). Needs ``|q| h < pi`` (two samples per wavelength).
+    q, theta : from :func:`wave_vectors`.
+    active : bool ndarray of ``shape``, optional
+        Where the field is needed (bone interior plus margin). Blocks with no
+        active point are skipped and hold :data:`OUTSIDE_VALUE`.
+    block : int
+        Block edge in grid points (memory ~ 8 x 16 bytes x block^3).
+    eps : float
+        NUFFT relative tolerance.
+    threads : int
+        Blocks evaluated in parallel.
+    progress : callable(done, total), optional
+
+    Returns
+    -------
+    ndarray float32 of ``shape``
+    """
+    shape = tuple(int(s) for s in shape)
+    if np.max(np.linalg.norm(q, axis=1)) * spacing_mm >= np.pi:
+        raise ValueError(
+            f"grid spacing {spacing_mm} mm undersamples the field: need |q| h < pi "
+            f"(at least two samples per wavelength)"
+        )
+    if active is not None and active.shape != shape:
+        raise ValueError(f"active mask shape {active.shape} != grid shape {shape}")
+    origin_mm = np.asarray(origin_mm, dtype=np.float64)
+    out = np.full(shape, OUTSIDE_VALUE, dtype=np.float32)
+    tasks = []
+    for i in range(0, shape[0], block):
+        for j in range(0, shape[1], block):
+            for k in range(0, shape[2], block):
+                sl = (slice(i, min(i + block, shape[0])), slice(j, min(j + block, shape[1])), slice(k, min(k + block, shape[2])))
+                if active is not None and not active[sl].any():
+                    continue
+                tasks.append(sl)
+
+    def run(sl):
+        o = origin_mm + spacing_mm * np.array([s.start for s in sl])
+        out[sl] = _nufft_block(o, [s.stop - s.start for s in sl], spacing_mm, q, theta, eps)
+
+    with ThreadPoolExecutor(max_workers=max(1, threads)) as pool:
+        for n, _ in enumerate(pool.map(run, tasks), 1):
+            if progress is not None:
+                progress(n, len(tasks))
+    return out
+
+
+def grid_for_bounds(bbox_min_mm, bbox_max_mm, samples_per_mm: float = 5.0, buffer_mm: float = 0.5):
+    """Grid covering a bounding box plus a buffer on every side.
+
+    Returns
+    -------
+    origin_mm : ndarray (3,), shape : tuple, spacing_mm : float
+    """
+    if not samples_per_mm > 0:
+        raise ValueError(f"samples per mm must be positive, got {samples_per_mm}")
+    spacing = 1.0 / samples_per_mm
+    lo = np.asarray(bbox_min_mm, float) - buffer_mm
+    hi = np.asarray(bbox_max_mm, float) + buffer_mm
+    shape = tuple(int(np.ceil((hi[d] - lo[d]) / spacing)) + 1 for d in range(3))
+    return lo, shape, spacing
+
+
+def generate_field(
+    inner,
+    seed: int,
+    n_waves: int = 1000,
+    wavelength_mm: float = 0.75,
+    spectral_width: float = 0.0,
+    cone_half_angle_deg: float | None = None,
+    samples_per_mm: float = 5.0,
+    buffer_mm: float = 0.5,
+    restrict_to_bone: bool = True,
+    threads: int = 1,
+    progress=None,
+) -> dict:
+    """Field of Eq. (1) on the grid over the inner cortical surface's bounding box.
+
+    Parameters
+    ----------
+    inner : trimesh.Trimesh
+        Inner cortical surface (mm).
+    restrict_to_bone : bool
+        Evaluate only blocks that meet the inner surface's interior dilated by
+        ``buffer_mm`` (the result inside that region is identical).
+
+    Returns
+    -------
+    dict with ``G`` (float32 [x, y, z]), ``origin_mm``, ``spacing_mm``, ``q``,
+    ``theta``, ``evaluated_fraction``.
+    """
+    from scipy import ndimage
+
+    from .meshutil import mesh_to_mask
+
+    origin, shape, spacing = grid_for_bounds(inner.bounds[0], inner.bounds[1], samples_per_mm, buffer_mm)
+    q, theta = wave_vectors(n_waves, wavelength_mm, seed, spectral_width, cone_half_angle_deg)
+    active = None
+    if restrict_to_bone:
+        inside = mesh_to_mask(inner, origin, shape, spacing)
+        margin = max(1, int(np.ceil(buffer_mm / spacing)))
+        active = ndimage.binary_dilation(inside, iterations=margin)
+    G = field_grid(origin, shape, spacing, q, theta, active=active, threads=threads, progress=progress)
+    if active is not None:
+        G[~active] = OUTSIDE_VALUE  # the iso-surface then closes just outside the bone
+    evaluated = float(np.mean(G != OUTSIDE_VALUE))
+    return {"G": G, "origin_mm": origin, "spacing_mm": spacing, "q": q, "theta": theta, "evaluated_fraction": evaluated}

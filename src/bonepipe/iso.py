@@ -1,0 +1,61 @@
+"""Stage 3, iso: the closed surface G = xi of the field (Eq. 2).
+
+The grid is padded by one layer of :data:`bonepipe.field.OUTSIDE_VALUE`, so
+the surface is closed where the solid ``G > xi`` meets the edge of the
+evaluated region; those closing faces lie outside the bone and are removed by
+the clip stage. Extraction is VTK's flying-edges marching cubes.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import trimesh
+
+from .field import OUTSIDE_VALUE
+from .meshutil import to_manifold
+
+log = logging.getLogger("bonepipe")
+
+
+def extract_isosurface(G: np.ndarray, origin_mm, spacing_mm: float, level: float) -> trimesh.Trimesh:
+    """Closed, outward-oriented triangle surface of the solid ``G > level``.
+
+    Parameters
+    ----------
+    G : ndarray (nx, ny, nz)
+        Field samples, indexed [x, y, z]; point (i, j, k) at origin + h (i, j, k).
+    origin_mm : array (3,)
+    spacing_mm : float
+    level : float
+        Iso-level xi.
+
+    Returns
+    -------
+    trimesh.Trimesh
+        Closed 2-manifold (checked with manifold3d) with positive volume.
+    """
+    import pyvista as pv
+
+    if G.ndim != 3:
+        raise ValueError(f"field must be 3-D, got shape {G.shape}")
+    if not level > OUTSIDE_VALUE:
+        raise ValueError(f"iso-level {level} is below the outside value {OUTSIDE_VALUE}")
+    padded = np.pad(G, 1, constant_values=OUTSIDE_VALUE)
+    origin = np.asarray(origin_mm, float) - spacing_mm
+    img = pv.ImageData(dimensions=padded.shape, spacing=(spacing_mm,) * 3, origin=tuple(origin))
+    img.point_data["G"] = padded.ravel(order="F")
+    surf = img.contour([level], scalars="G", method="flying_edges", compute_normals=False, compute_scalars=False)
+    if surf.n_cells == 0:
+        raise ValueError(f"the field never crosses the level {level:.3f}: no solid")
+    faces = surf.faces.reshape(-1, 4)[:, 1:]
+    mesh = trimesh.Trimesh(np.asarray(surf.points, float), np.asarray(faces, np.int64), process=False)
+    mesh.merge_vertices()
+    # drop degenerate (zero-area) triangles that marching cubes makes at grid-point hits
+    mesh.update_faces(mesh.nondegenerate_faces(height=1e-12))
+    mesh.remove_unreferenced_vertices()
+    if mesh.volume < 0:
+        mesh.invert()
+    to_manifold(mesh, "iso-surface")  # raises if not a closed 2-manifold
+    return mesh

@@ -1,0 +1,313 @@
+"""Shared mesh helpers: reading, writing, conversions and exact measures.
+
+Every stage module goes through these helpers so that units, orientation and
+the conversion between trimesh, manifold3d and PyMeshLab are done one way.
+Lengths are millimetres unless a name says otherwise.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse
+import scipy.sparse.csgraph
+import trimesh
+from manifold3d import Manifold, Mesh
+
+log = logging.getLogger("bonepipe")
+
+MESH_SUFFIXES = (".stl", ".ply", ".obj")
+UNIT_SCALE_TO_MM = {"mm": 1.0, "m": 1000.0, "cm": 10.0}
+
+
+class BoneError(ValueError):
+    """A problem with one bone's input or intermediate data (message names the bone)."""
+
+
+def load_mesh(path: str | os.PathLike, units: str = "mm") -> trimesh.Trimesh:
+    """Read an STL, PLY or OBJ surface and return it in millimetres.
+
+    Coincident vertices are merged (OBJ files often duplicate vertices per
+    face for texture/normal indices), so the topology can be judged.
+
+    Parameters
+    ----------
+    path : path-like
+        Mesh file (.stl, .ply or .obj).
+    units : {"mm", "m", "cm"}
+        Units of the coordinates stored in the file.
+
+    Returns
+    -------
+    trimesh.Trimesh
+        Triangle mesh with vertices in mm.
+    """
+    path = Path(path)
+    if path.suffix.lower() not in MESH_SUFFIXES:
+        raise ValueError(f"{path}: unsupported mesh format {path.suffix!r} (use STL, PLY or OBJ)")
+    if units not in UNIT_SCALE_TO_MM:
+        raise ValueError(f"{path}: unknown units {units!r} (use one of {sorted(UNIT_SCALE_TO_MM)})")
+    if not path.is_file():
+        raise ValueError(f"{path}: file not found")
+    try:
+        loaded = trimesh.load(path, force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many types on corrupt files
+        raise ValueError(f"{path}: cannot be read as a mesh ({exc})") from exc
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+        raise ValueError(f"{path}: contains no triangles")
+    mesh = trimesh.Trimesh(
+        np.asarray(loaded.vertices, dtype=np.float64) * UNIT_SCALE_TO_MM[units],
+        np.asarray(loaded.faces, dtype=np.int64),
+        process=False,
+    )
+    mesh.merge_vertices(merge_tex=True, merge_norm=True)
+    mesh.remove_unreferenced_vertices()
+    return mesh
+
+
+def save_mesh(mesh: trimesh.Trimesh, path: str | os.PathLike) -> None:
+    """Write a mesh atomically (temporary file, then rename), binary PLY/STL."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".partial" + path.suffix)
+    mesh.export(tmp)
+    os.replace(tmp, path)
+
+
+def write_json(data: dict, path: str | os.PathLike) -> None:
+    """Write a JSON file atomically, with numpy scalars converted."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".partial")
+
+    def default(obj):
+        if isinstance(obj, np.generic):
+            return obj.item()
+        if isinstance(obj, np.ndarray):
+            return obj.tolist()
+        raise TypeError(f"not JSON serialisable: {type(obj)}")
+
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=False, default=default) + "\n")
+    os.replace(tmp, path)
+
+
+def read_json(path: str | os.PathLike) -> dict:
+    return json.loads(Path(path).read_text())
+
+
+def to_manifold(mesh: trimesh.Trimesh, what: str = "mesh") -> Manifold:
+    """Convert a closed, oriented triangle mesh to a manifold3d solid.
+
+    Raises
+    ------
+    ValueError
+        If manifold3d rejects the mesh (not 2-manifold or not closed).
+    """
+    m = Manifold(
+        Mesh(
+            vert_properties=np.ascontiguousarray(mesh.vertices, dtype=np.float32),
+            tri_verts=np.ascontiguousarray(mesh.faces, dtype=np.uint32),
+        )
+    )
+    status = m.status()
+    if status.name != "NoError":
+        raise ValueError(f"{what} is not a closed 2-manifold ({status.name})")
+    return m
+
+
+def from_manifold(m: Manifold) -> trimesh.Trimesh:
+    """Convert a manifold3d solid to a trimesh (vertices in the same units)."""
+    out = m.to_mesh()
+    return trimesh.Trimesh(
+        np.asarray(out.vert_properties[:, :3], dtype=np.float64),
+        np.asarray(out.tri_verts, dtype=np.int64),
+        process=False,
+    )
+
+
+def face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """Label of the vertex-connected component of every face (0-based)."""
+    faces = np.asarray(faces)
+    rows = np.repeat(np.arange(len(faces)), 3)
+    adj = scipy.sparse.coo_matrix(
+        (np.ones(rows.size, dtype=np.int8), (rows, faces.ravel())),
+        shape=(len(faces), n_vertices),
+    ).tocsr()
+    # faces are joined through shared vertices: components of the bipartite graph
+    graph = scipy.sparse.bmat([[None, adj], [adj.T, None]]).tocsr()
+    _, labels = scipy.sparse.csgraph.connected_components(graph, directed=False)
+    face_labels = labels[: len(faces)]
+    _, face_labels = np.unique(face_labels, return_inverse=True)
+    return face_labels
+
+
+def largest_component(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int, np.ndarray]:
+    """Keep the connected component of largest enclosed volume.
+
+    Returns
+    -------
+    mesh : trimesh.Trimesh
+        The largest component.
+    n_components : int
+        How many components the input had.
+    vertex_index : ndarray of int
+        For each kept vertex, its index in the input mesh.
+    """
+    faces = np.asarray(mesh.faces)
+    labels = face_components(faces, len(mesh.vertices))
+    n = int(labels.max()) + 1 if labels.size else 0
+    if n <= 1:
+        return mesh, n, np.arange(len(mesh.vertices))
+    # signed volume per component from the divergence theorem
+    tri = mesh.vertices[faces]
+    vol = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
+    comp_vol = np.bincount(labels, weights=vol, minlength=n)
+    kept_faces = faces[labels == int(np.argmax(comp_vol))]
+    vertex_index, new_faces = np.unique(kept_faces.ravel(), return_inverse=True)
+    sub = trimesh.Trimesh(mesh.vertices[vertex_index], new_faces.reshape(-1, 3), process=False)
+    return sub, n, vertex_index
+
+
+def euler_characteristic(mesh: trimesh.Trimesh) -> int:
+    """Euler characteristic V - E + F of a triangle surface."""
+    faces = np.asarray(mesh.faces)
+    edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    n_edges = len(np.unique(edges, axis=0))
+    n_vertices = len(np.unique(faces))
+    return int(n_vertices - n_edges + len(faces))
+
+
+def component_volumes(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
+    """Face component labels and the signed enclosed volume of each component (mm^3)."""
+    labels = face_components(mesh.faces, len(mesh.vertices))
+    tri = mesh.vertices[mesh.faces]
+    vol = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
+    return labels, np.bincount(labels, weights=vol)
+
+
+def drop_slivers(mesh: trimesh.Trimesh, min_volume_mm3: float = 1e-5) -> tuple[trimesh.Trimesh, int]:
+    """Remove surface components enclosing less than ``min_volume_mm3`` (Boolean round-off)."""
+    if len(mesh.faces) == 0:
+        return mesh, 0
+    labels, vols = component_volumes(mesh)
+    small = np.abs(vols) < min_volume_mm3
+    if not small.any():
+        return mesh, 0
+    out = trimesh.Trimesh(mesh.vertices, mesh.faces[~small[labels]], process=False)
+    out.remove_unreferenced_vertices()
+    return out, int(small.sum())
+
+
+def surface_stats(mesh: trimesh.Trimesh) -> dict:
+    """Exact measures of a closed surface: volume (mm^3), area (mm^2), topology.
+
+    ``solid_pieces`` counts the surface components enclosing positive volume,
+    ``cavities`` those enclosing negative volume (inner boundaries); ``genus``
+    sums the genus of every component; ``euler_characteristic`` is the
+    surface's V - E + F (the enclosed solid's is half of it).
+    """
+    chi = euler_characteristic(mesh)
+    labels, vols = component_volumes(mesh) if len(mesh.faces) else (np.zeros(0, int), np.zeros(0))
+    n_comp = len(vols)
+    return {
+        "volume_mm3": float(mesh.volume),
+        "area_mm2": float(mesh.area),
+        "n_vertices": int(len(mesh.vertices)),
+        "n_faces": int(len(mesh.faces)),
+        "n_components": n_comp,
+        "solid_pieces": int((vols > 0).sum()),
+        "cavities": int((vols < 0).sum()),
+        "euler_characteristic": chi,
+        # for closed orientable surfaces: chi = 2 * (components - sum of genus)
+        "genus": int(n_comp - chi // 2),
+    }
+
+
+def vertex_normals(mesh: trimesh.Trimesh) -> np.ndarray:
+    """Area-weighted outward unit vertex normals."""
+    tri = mesh.vertices[mesh.faces]
+    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # length = 2*area
+    vn = np.zeros_like(mesh.vertices)
+    for k in range(3):
+        np.add.at(vn, mesh.faces[:, k], fn)
+    norm = np.linalg.norm(vn, axis=1, keepdims=True)
+    norm[norm == 0] = 1.0
+    return vn / norm
+
+
+def configure_logging(log_path: str | os.PathLike | None, bone: str | None = None) -> logging.Logger:
+    """Log to a file (the rule's log) and stderr, each line naming the bone."""
+    prefix = f"[{bone}] " if bone else ""
+    fmt = logging.Formatter(f"%(asctime)s %(levelname)s {prefix}%(message)s", "%H:%M:%S")
+    root = logging.getLogger("bonepipe")
+    root.setLevel(logging.INFO)
+    root.handlers.clear()
+    handler = logging.StreamHandler()
+    handler.setFormatter(fmt)
+    root.addHandler(handler)
+    if log_path:
+        Path(log_path).parent.mkdir(parents=True, exist_ok=True)
+        fh = logging.FileHandler(log_path, mode="w")
+        fh.setFormatter(fmt)
+        root.addHandler(fh)
+    return root
+
+
+def mesh_to_mask(
+    mesh: trimesh.Trimesh,
+    origin_mm: np.ndarray,
+    shape: tuple[int, int, int],
+    spacing_mm: float,
+) -> np.ndarray:
+    """Boolean mask of the grid points (voxel centres) inside a closed surface.
+
+    Grid point ``(i, j, k)`` sits at ``origin_mm + spacing_mm * (i, j, k)``;
+    the array is indexed ``[i, j, k]`` (x, y, z). Uses VTK's scan-conversion
+    (``vtkPolyDataToImageStencil`` through PyVista), slice by slice.
+    """
+    import pyvista as pv
+
+    faces = np.hstack([np.full((len(mesh.faces), 1), 3), mesh.faces]).astype(np.int64)
+    poly = pv.PolyData(np.asarray(mesh.vertices, dtype=np.float64), faces.ravel())
+    ref = pv.ImageData(dimensions=tuple(int(s) for s in shape), spacing=(spacing_mm,) * 3, origin=tuple(origin_mm))
+    out = poly.voxelize_binary_mask(reference_volume=ref)
+    return np.asarray(out.point_data["mask"], dtype=bool).reshape(tuple(shape), order="F")
+
+
+def save_mesh_with_flags(mesh: trimesh.Trimesh, flags: np.ndarray, path: str | os.PathLike) -> None:
+    """Write a binary PLY whose per-vertex ``quality`` holds ``flags`` (0/1).
+
+    Used to carry which vertices lie on the clipping surface from stage to stage.
+    """
+    import pymeshlab
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(
+        pymeshlab.Mesh(
+            vertex_matrix=np.asarray(mesh.vertices, dtype=np.float64),
+            face_matrix=np.asarray(mesh.faces, dtype=np.int32),
+            v_scalar_array=np.asarray(flags, dtype=np.float64),
+        )
+    )
+    tmp = path.with_name(path.stem + ".partial" + path.suffix)
+    ms.save_current_mesh(str(tmp), binary=True, save_vertex_quality=True, save_vertex_normal=False,
+                         save_vertex_color=False, save_face_color=False)
+    os.replace(tmp, path)
+
+
+def load_mesh_with_flags(path: str | os.PathLike) -> tuple[trimesh.Trimesh, np.ndarray]:
+    """Read a PLY written by :func:`save_mesh_with_flags`: mesh and boolean flags."""
+    import pymeshlab
+
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(str(path))
+    m = ms.current_mesh()
+    mesh = trimesh.Trimesh(m.vertex_matrix(), m.face_matrix(), process=False)
+    flags = m.vertex_scalar_array() > 0.5 if m.has_vertex_scalar() else np.zeros(len(mesh.vertices), bool)
+    return mesh, flags

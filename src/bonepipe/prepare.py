@@ -1,0 +1,155 @@
+"""Stage 1, prepare: outer cortical surface in mm, oriented outward, and the
+inner cortical surface a fixed thickness inside it.
+
+The inner surface is the outer one with every vertex moved inward along its
+(area-weighted) normal by the cortical thickness, as in the reference paper.
+If that offset self-intersects (a crease sharper than the thickness), the
+normals are smoothed over their neighbours and the offset retried; each such
+automatic repair is logged.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pymeshlab
+import trimesh
+
+from .meshutil import BoneError, surface_stats, to_manifold, vertex_normals
+
+log = logging.getLogger("bonepipe")
+
+
+def count_self_intersections(mesh: trimesh.Trimesh) -> int:
+    """Number of faces that intersect another face of the mesh (PyMeshLab)."""
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int32)))
+    ms.compute_selection_by_self_intersections_per_face()
+    return int(ms.current_mesh().selected_face_number())
+
+
+def orient_outward(mesh: trimesh.Trimesh, bone: str = "bone") -> trimesh.Trimesh:
+    """Check that a surface is a closed 2-manifold and orient it outward.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Candidate outer surface (mm).
+    bone : str
+        Bone name, used in error messages.
+
+    Returns
+    -------
+    trimesh.Trimesh
+        A copy with consistent winding and positive enclosed volume.
+
+    Raises
+    ------
+    BoneError
+        If the surface has holes or non-manifold edges.
+    """
+    mesh = mesh.copy()
+    mesh.remove_unreferenced_vertices()
+    if not mesh.is_watertight:
+        raise BoneError(f"{bone}: outer surface is not closed (has holes or non-manifold edges)")
+    if not mesh.is_winding_consistent:
+        log.info("winding was inconsistent: re-oriented faces consistently")
+        trimesh.repair.fix_winding(mesh)
+    if mesh.volume < 0:
+        log.info("surface was oriented inward: faces inverted")
+        mesh.invert()
+    if not mesh.volume > 0:
+        raise BoneError(f"{bone}: outer surface encloses no volume")
+    return mesh
+
+
+def smooth_vertex_normals(mesh: trimesh.Trimesh, iterations: int) -> np.ndarray:
+    """Vertex normals averaged over the 1-ring ``iterations`` times (unit length)."""
+    normals = vertex_normals(mesh)
+    edges = mesh.edges_unique
+    for _ in range(iterations):
+        acc = normals.copy()
+        np.add.at(acc, edges[:, 0], normals[edges[:, 1]])
+        np.add.at(acc, edges[:, 1], normals[edges[:, 0]])
+        normals = acc / np.linalg.norm(acc, axis=1, keepdims=True)
+    return normals
+
+
+def inner_cortical_surface(
+    outer: trimesh.Trimesh,
+    thickness_mm: float = 0.25,
+    bone: str = "bone",
+    max_smoothing: int = 3,
+) -> trimesh.Trimesh:
+    """Offset an outward-oriented closed surface inward along its vertex normals.
+
+    Parameters
+    ----------
+    outer : trimesh.Trimesh
+        Outer cortical surface, closed and outward oriented (mm).
+    thickness_mm : float
+        Cortical thickness: inward displacement of every vertex (mm).
+    bone : str
+        Bone name for messages.
+    max_smoothing : int
+        How many rounds of normal smoothing to try if the plain offset
+        self-intersects.
+
+    Returns
+    -------
+    trimesh.Trimesh
+        Inner cortical surface (same connectivity as ``outer``), outward oriented,
+        without self-intersections.
+    """
+    if not thickness_mm > 0:
+        raise ValueError(f"{bone}: cortical thickness must be positive, got {thickness_mm}")
+    for rounds in range(max_smoothing + 1):
+        normals = smooth_vertex_normals(outer, 2 * rounds) if rounds else vertex_normals(outer)
+        inner = trimesh.Trimesh(outer.vertices - thickness_mm * normals, outer.faces.copy(), process=False)
+        n_bad = count_self_intersections(inner)
+        if n_bad == 0 and inner.volume > 0:
+            if rounds:
+                log.info("inner surface: normals smoothed %d times to remove self-intersections", 2 * rounds)
+            return inner
+        log.info("inner surface offset has %d self-intersecting faces; smoothing normals", n_bad)
+    raise BoneError(
+        f"{bone}: cannot offset the outer surface inward by {thickness_mm} mm without "
+        f"self-intersections (features thinner than twice the cortical thickness?)"
+    )
+
+
+def prepare_bone(
+    mesh: trimesh.Trimesh, thickness_mm: float = 0.25, bone: str = "bone"
+) -> tuple[trimesh.Trimesh, trimesh.Trimesh, dict]:
+    """Outer and inner cortical surfaces of one bone, with a summary.
+
+    Returns
+    -------
+    outer, inner : trimesh.Trimesh
+        Outward oriented closed surfaces (mm); ``inner`` lies ``thickness_mm`` inside.
+    info : dict
+        Bounding box of the inner surface (mm), volumes, areas and the shell
+        volume check (shell volume / (area x thickness)).
+    """
+    outer = orient_outward(mesh, bone)
+    try:
+        to_manifold(outer, f"{bone}: outer surface")
+    except ValueError as exc:
+        raise BoneError(str(exc)) from exc
+    inner = inner_cortical_surface(outer, thickness_mm, bone)
+    so, si = surface_stats(outer), surface_stats(inner)
+    shell = so["volume_mm3"] - si["volume_mm3"]
+    info = {
+        "bone": bone,
+        "cortical_thickness_mm": thickness_mm,
+        "outer": so,
+        "inner": si,
+        "inner_bbox_min_mm": inner.bounds[0].tolist(),
+        "inner_bbox_max_mm": inner.bounds[1].tolist(),
+        "outer_bbox_min_mm": outer.bounds[0].tolist(),
+        "outer_bbox_max_mm": outer.bounds[1].tolist(),
+        "shell_volume_mm3": shell,
+        "shell_volume_over_area_thickness": shell / (so["area_mm2"] * thickness_mm),
+    }
+    return outer, inner, info

@@ -1,0 +1,163 @@
+"""Stage 5, repair: make a surface a watertight 2-manifold without self-intersections.
+
+The procedure follows the reference paper, with PyMeshLab filters:
+
+1. split non-manifold vertices combinatorially (no displacement);
+2. remove the faces on non-manifold edges;
+3. select self-intersecting faces and the faces on border edges, remove them;
+4. close holes, alternating with step 1-2, the largest hole allowed growing
+   tenfold each round, until the surface is closed;
+5. keep the largest connected component.
+
+Vertex flags (PLY vertex quality) survive the repair for the vertices kept.
+The genus and Euler characteristic of the result are reported.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pymeshlab
+import trimesh
+
+from .meshutil import largest_component, surface_stats, to_manifold
+
+log = logging.getLogger("bonepipe")
+
+
+def _meshset(mesh: trimesh.Trimesh, flags: np.ndarray | None) -> pymeshlab.MeshSet:
+    ms = pymeshlab.MeshSet()
+    kw = {}
+    if flags is not None:
+        kw["v_scalar_array"] = np.asarray(flags, dtype=np.float64)
+    ms.add_mesh(pymeshlab.Mesh(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int32), **kw))
+    return ms
+
+
+def check_mesh(mesh: trimesh.Trimesh) -> dict:
+    """Defects of a surface: non-manifold elements, boundary edges, self-intersections."""
+    ms = _meshset(mesh, None)
+    topo = ms.get_topological_measures()
+    ms.compute_selection_by_self_intersections_per_face()
+    return {
+        "non_manifold_edges": int(topo["non_two_manifold_edges"]),
+        "non_manifold_vertices": int(topo["non_two_manifold_vertices"]),
+        "boundary_edges": int(topo["boundary_edges"]),
+        "self_intersecting_faces": int(ms.current_mesh().selected_face_number()),
+        "components": int(topo["connected_components_number"]),
+    }
+
+
+def is_clean(report: dict) -> bool:
+    return (
+        report["non_manifold_edges"] == 0
+        and report["non_manifold_vertices"] == 0
+        and report["boundary_edges"] == 0
+        and report["self_intersecting_faces"] == 0
+    )
+
+
+def _fix_topology(ms: pymeshlab.MeshSet) -> None:
+    ms.meshing_remove_duplicate_faces()
+    ms.meshing_remove_null_faces()
+    ms.meshing_repair_non_manifold_edges(method="Remove Faces")
+    ms.meshing_repair_non_manifold_vertices(vertdispratio=0)
+    ms.meshing_remove_unreferenced_vertices()
+
+
+def repair_mesh(
+    mesh: trimesh.Trimesh,
+    flags: np.ndarray | None = None,
+    bone: str = "bone",
+    max_rounds: int = 6,
+) -> tuple[trimesh.Trimesh, np.ndarray | None, dict]:
+    """Repair a surface into a watertight, self-intersection-free 2-manifold.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Surface to repair (mm).
+    flags : ndarray of bool, optional
+        Per-vertex flags carried through the repair.
+    bone : str
+        Bone name for messages.
+    max_rounds : int
+        Rounds of hole closing (hole size limit 30, 300, 3000, ... edges).
+
+    Returns
+    -------
+    mesh, flags, report
+        ``report`` holds the defects found before, what was removed, and the
+        genus and Euler characteristic of the result.
+
+    Raises
+    ------
+    ValueError
+        If the surface is still not a closed 2-manifold after ``max_rounds``.
+    """
+    before = check_mesh(mesh)
+    report = {"before": before, "repaired": False}
+    if is_clean(before) and before["components"] == 1:
+        to_manifold(mesh, f"{bone}: surface")
+        report.update(surface_stats(mesh))
+        return mesh, flags, report
+    report["repaired"] = True
+    ms = _meshset(mesh, flags)
+    n0 = ms.current_mesh().face_number()
+    _fix_topology(ms)
+    ms.compute_selection_by_self_intersections_per_face()
+    n_si = ms.current_mesh().selected_face_number()
+    if n_si:
+        ms.meshing_remove_selected_faces()
+        ms.meshing_remove_unreferenced_vertices()
+        _fix_topology(ms)
+    hole = 30
+    for _ in range(max_rounds):
+        # drop faces hanging on border edges, then patch
+        ms.compute_selection_from_mesh_border()
+        ms.meshing_remove_selected_faces()
+        ms.meshing_remove_unreferenced_vertices()
+        _fix_topology(ms)
+        try:
+            ms.meshing_close_holes(maxholesize=hole, selfintersection=False)
+        except pymeshlab.PyMeshLabException:
+            pass
+        _fix_topology(ms)
+        topo = ms.get_topological_measures()
+        ms.compute_selection_by_self_intersections_per_face()
+        n_si = ms.current_mesh().selected_face_number()
+        if n_si:
+            ms.meshing_remove_selected_faces()
+            ms.meshing_remove_unreferenced_vertices()
+            _fix_topology(ms)
+            continue
+        if topo["boundary_edges"] == 0 and topo["is_mesh_two_manifold"]:
+            break
+        hole *= 10
+    m = ms.current_mesh()
+    out = trimesh.Trimesh(m.vertex_matrix(), m.face_matrix(), process=False)
+    out_flags = (m.vertex_scalar_array() > 0.5) if flags is not None else None
+    out, n_comp, vidx = largest_component(out)
+    if out_flags is not None:
+        out_flags = out_flags[vidx]
+    if out.volume < 0:
+        out.invert()
+    after = check_mesh(out)
+    if not is_clean(after):
+        raise ValueError(f"{bone}: mesh repair failed to give a closed self-intersection-free 2-manifold ({after})")
+    to_manifold(out, f"{bone}: repaired surface")
+    report.update(
+        {
+            "faces_in": int(n0),
+            "faces_out": int(len(out.faces)),
+            "components_before_keep": int(n_comp),
+            "after": after,
+        }
+    )
+    report.update(surface_stats(out))
+    log.info(
+        "repair: %d -> %d faces, genus %d, Euler characteristic %d",
+        n0, len(out.faces), report["genus"], report["euler_characteristic"],
+    )
+    return out, out_flags, report
