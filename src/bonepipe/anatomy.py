@@ -73,7 +73,7 @@ rib arc lengths       ~140 (1) -> ~280 (7/8) -> ~120 (12)    Mohr 2007
 sternum               manubrium 50, body 100, xiphoid 30;    Selthofer et al.
                       width 52/28-34/18, thickness 13/11/6.5 2006, Coll Antropol
                                                              30:43
-sternum tilt          20 deg from vertical                   Gray's Anatomy
+sternum tilt          16 deg from vertical                   Gray's Anatomy
 clavicle              ~150 mm S-curve, 12-20 mm section      Gray's; Andermahr
                                                              2007 Clin Anat
 scapula               ~160 tall, ~105 wide, spine/acromion/  Gray's; von
@@ -597,8 +597,8 @@ def _build_vertebra(name):
 # ---------------------------------------------------------------------------
 # sternum (needed by the ribs)
 # ---------------------------------------------------------------------------
-_STERNUM_TILT = np.radians(20.0)      # from vertical, lower end anterior
-_STERNUM_BACK_Y = 63.0                # posterior surface at the jugular notch
+_STERNUM_TILT = np.radians(16.0)      # from vertical, lower end anterior
+_STERNUM_BACK_Y = 58.0                # posterior surface at the jugular notch
 # (arclength s from the top [mm], full width, full thickness)
 _STERNUM_W = [(0.0, 50.0), (6.0, 52.0), (14.0, 48.0), (46.0, 29.0),
               (52.0, 28.0), (100.0, 34.0), (142.0, 27.0), (152.0, 19.0),
@@ -645,21 +645,21 @@ def _build_sternum():
 # ---------------------------------------------------------------------------
 #        xL     yL   dzL   a_sh  beta  dzE(8-12)  end_psi(deg)
 _RIBTAB = {
-    1: (56.0, 12.0, 22.0, 7.5, 60.0, None, 180.0),
+    1: (64.0, 14.0, 22.0, 6.5, 60.0, None, 180.0),
     2: (80.0, 20.0, 34.0, 6.2, 30.0, None, 180.0),
-    3: (96.0, 26.0, 42.0, 6.5, 18.0, None, 180.0),
-    4: (108.0, 30.0, 46.0, 6.5, 10.0, None, 180.0),
-    5: (117.0, 34.0, 50.0, 6.8, 5.0, None, 180.0),
-    6: (123.0, 36.0, 52.0, 7.0, 0.0, None, 180.0),
-    7: (127.0, 37.0, 54.0, 7.0, 0.0, None, 180.0),
-    8: (129.0, 37.0, 56.0, 7.0, -3.0, 72.0, 180.0),
-    9: (128.0, 34.0, 58.0, 6.8, -6.0, 78.0, 180.0),
-    10: (124.0, 28.0, 60.0, 6.5, -8.0, 82.0, 180.0),
-    11: (114.0, 14.0, 58.0, 5.8, -10.0, 78.0, 130.0),
-    12: (98.0, -4.0, 50.0, 5.2, -10.0, 62.0, 70.0),
+    3: (94.0, 24.0, 41.0, 6.5, 18.0, None, 180.0),
+    4: (104.0, 27.0, 45.0, 6.5, 10.0, None, 180.0),
+    5: (111.0, 30.0, 48.0, 6.8, 5.0, None, 180.0),
+    6: (115.0, 31.0, 51.0, 7.0, 0.0, None, 180.0),
+    7: (117.0, 32.0, 53.0, 7.0, 0.0, None, 180.0),
+    8: (119.0, 32.0, 55.0, 7.0, -3.0, 72.0, 180.0),
+    9: (119.0, 30.0, 57.0, 6.8, -6.0, 78.0, 180.0),
+    10: (116.0, 25.0, 59.0, 6.5, -8.0, 82.0, 180.0),
+    11: (110.0, 12.0, 58.0, 5.8, -10.0, 78.0, 130.0),
+    12: (96.0, -4.0, 50.0, 5.2, -10.0, 62.0, 70.0),
 }
 # anterior ends of ribs 8-10 (x, y) at the costal margin
-_COSTAL_MARGIN = {8: (40.0, 112.0), 9: (60.0, 102.0), 10: (80.0, 88.0)}
+_COSTAL_MARGIN = {8: (40.0, 106.0), 9: (60.0, 96.0), 10: (78.0, 82.0)}
 _RIB_B = 3.3            # mid-shaft half thickness (6.6 mm)
 _RIB_GAP_END = 4.0      # rib end <-> sternum (costal cartilage / joint)
 
@@ -670,7 +670,7 @@ def _rib_keypoints(k):
     g = _vertebra_parts(vn)
     c, R = _spine_layout()[vn]
     W, D, H = g["W"], g["D"], g["H"]
-    phi = np.radians(20.0)
+    phi = np.radians(15.0)
     zh = H / 2 - 2.5
     P = np.array([W / 2 * np.cos(phi), -D / 2 * np.sin(phi), zh])
     n = _unit(np.array([np.cos(phi) / (W / 2), -np.sin(phi) / (D / 2), 0.0]))
@@ -681,12 +681,13 @@ def _rib_keypoints(k):
     for _ in range(40):
         if f(head[None])[0] >= r_head + 3.0:
             break
-        head = head + 0.5 * n
+        head = head + 0.5 * _unit(np.array([1.0, 0.25, 0.0]))
     ut = np.array([np.sin(np.radians(35)), np.cos(np.radians(35)), 0.0])
     tub = g["tp_tip"] + ut * (5.5 + 2.5 + 3.8)
     tt = np.array([np.cos(np.radians(35)), -np.sin(np.radians(35)), -0.05])
+    th = _unit(0.3 * n + 0.7 * _unit(tub - head))
     to = lambda p: np.asarray(p) @ R.T + c
-    return to(head), R @ n, to(tub), _unit(R @ tt), r_head
+    return to(head), R @ th, to(tub), _unit(R @ tt), r_head
 
 
 def _rib_curve(k):
@@ -695,7 +696,7 @@ def _rib_curve(k):
     head, th, tub, tt, _ = _rib_keypoints(k)
     zH = head[2]
     if k == 1:
-        A = tub + np.array([5.0, -2.0, -3.0])
+        A = tub + np.array([3.0, -1.0, -2.0])
     else:
         A = tub + np.array([18.0, -9.0, -4.0])
     xA, yA = A[0], A[1]

@@ -1,0 +1,244 @@
+"""Unit tests per stage on small inputs with known answers."""
+
+import numpy as np
+import pytest
+import trimesh
+from manifold3d import Manifold
+
+from bonepipe import assemble, clip, field, iso, meshutil, prepare, repair, thin, validate, voxelize
+
+
+def sphere(r, n=96):
+    return meshutil.from_manifold(Manifold.sphere(r, n))
+
+
+# ---------------------------------------------------------------- prepare
+def test_inner_surface_of_sphere_is_offset_by_thickness():
+    outer, inner, info = prepare.prepare_bone(sphere(5.0), 0.25, "ball")
+    r_inner = np.linalg.norm(inner.vertices, axis=1)
+    r_outer = np.linalg.norm(outer.vertices, axis=1)
+    assert np.allclose(r_outer - r_inner, 0.25, atol=1e-3)
+    assert info["shell_volume_over_area_thickness"] == pytest.approx(1 - 0.25 / 5.0, rel=0.01)
+    assert prepare.count_self_intersections(inner) == 0
+
+
+def test_prepare_orients_outward_and_converts_metres(tmp_path):
+    m = sphere(0.005)  # 5 mm in metres
+    m.invert()
+    path = tmp_path / "b.stl"
+    m.export(path)
+    loaded = meshutil.load_mesh(path, "m")
+    outer, inner, _ = prepare.prepare_bone(loaded, 0.25, "ball")
+    assert outer.volume == pytest.approx(4 / 3 * np.pi * 125, rel=0.01)
+    assert inner.volume < outer.volume
+
+
+def test_prepare_rejects_open_surface_naming_bone():
+    m = sphere(5.0)
+    holed = trimesh.Trimesh(m.vertices, m.faces[10:], process=False)
+    with pytest.raises(ValueError, match="rib_L3: outer surface is not closed"):
+        prepare.prepare_bone(holed, 0.25, "rib_L3")
+
+
+def test_load_mesh_errors(tmp_path):
+    with pytest.raises(ValueError, match="file not found"):
+        meshutil.load_mesh(tmp_path / "none.stl")
+    bad = tmp_path / "bad.xyz"
+    bad.write_text("x")
+    with pytest.raises(ValueError, match="unsupported"):
+        meshutil.load_mesh(bad)
+    with pytest.raises(ValueError, match="units"):
+        meshutil.load_mesh(bad.with_suffix(".stl"), "inch")
+
+
+def test_too_thin_bone_is_a_clear_error():
+    plate = meshutil.from_manifold(Manifold.cube([10, 10, 0.3], center=True))
+    with pytest.raises(ValueError, match="plate"):
+        prepare.prepare_bone(plate, 0.25, "plate")
+
+
+# ---------------------------------------------------------------- iso + clip
+@pytest.fixture(scope="module")
+def cube_field():
+    q, theta = field.wave_vectors(500, 0.75, seed=11)
+    G = field.field_grid(np.zeros(3), (60, 60, 60), 0.2, q, theta)
+    return G, q, theta
+
+
+@pytest.mark.parametrize("D", [0.3, 0.5])
+def test_iso_surface_closed_with_expected_volume(cube_field, D):
+    # at 0.2 mm (3.75 samples per 0.75 mm wavelength) marching cubes cuts the corners of the
+    # convex solid blobs of a D < 0.5 cut (measured: 0.255 for D = 0.3), so check on a 0.1 mm grid
+    _, q, theta = cube_field
+    G = field.field_grid(np.zeros(3), (100, 100, 100), 0.1, q, theta, threads=2)
+    mesh = iso.extract_isosurface(G, np.zeros(3), 0.1, field.iso_level(D))
+    assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0
+    box = (99 * 0.1) ** 3
+    assert mesh.volume / box == pytest.approx(D, abs=0.02)
+
+
+def test_iso_surface_area_density_matches_excursion_theory():
+    # S_V = 2.309 exp(-u^2/2) / L (grf-excursion-sets.md); fine grid for marching cubes accuracy
+    L = 2.0
+    q, theta = field.wave_vectors(2000, L, seed=5)
+    n, h = 100, 0.1
+    G = field.field_grid(np.zeros(3), (n, n, n), h, q, theta, threads=2)
+    for u in (-0.5, 0.0, 0.5):
+        mesh = iso.extract_isosurface(G, np.zeros(3), h, u)
+        side = (n - 1) * h
+        # remove the closing faces on the box boundary (they lie on the box faces)
+        c = mesh.triangles_center
+        interior = np.all((c > 1e-6) & (c < side - 1e-6), axis=1)
+        s_v = mesh.area_faces[interior].sum() / side**3
+        assert s_v == pytest.approx(2.309 * np.exp(-u * u / 2) / L, rel=0.03)
+
+
+def test_clip_to_sphere_keeps_largest_piece_and_flags_anchor(cube_field):
+    G, _, _ = cube_field
+    solid = iso.extract_isosurface(G, np.zeros(3), 0.2, field.iso_level(0.5))
+    ball = meshutil.from_manifold(Manifold.sphere(4.0, 64).translate([5.9, 5.9, 5.9]))
+    cut, flags, info = clip.clip_to_bone(solid, ball, "ball")
+    assert cut.is_watertight and cut.volume > 0
+    assert info["n_components"] >= 1
+    assert cut.volume == pytest.approx(info["volume_kept_mm3"])
+    assert 0.4 < cut.volume / ball.volume < 0.6
+    # flagged vertices lie on the sphere of radius 4
+    r = np.linalg.norm(cut.vertices[flags] - 5.9, axis=1)
+    assert flags.any() and np.allclose(r, 4.0, atol=0.02)
+    assert np.all(np.linalg.norm(cut.vertices - 5.9, axis=1) <= 4.0 + 1e-3)
+
+
+# ---------------------------------------------------------------- repair
+def test_repair_closes_holes_and_reports_topology():
+    rod = meshutil.from_manifold(Manifold.cylinder(2, 3, 3, 64).refine_to_length(0.3))
+    holed = trimesh.Trimesh(rod.vertices, np.delete(rod.faces, [5, 6, 40, 41, 900], axis=0), process=False)
+    assert not holed.is_watertight
+    fixed, _, report = repair.repair_mesh(holed, None, "rod")
+    assert report["repaired"]
+    assert fixed.is_watertight and fixed.volume > 0
+    assert repair.is_clean(repair.check_mesh(fixed))
+    assert report["genus"] == 0 and report["euler_characteristic"] == 2
+    assert fixed.volume == pytest.approx(rod.volume, rel=0.02)
+
+
+def test_repair_leaves_clean_mesh_alone():
+    m = sphere(3.0)
+    out, _, report = repair.repair_mesh(m, np.zeros(len(m.vertices), bool), "ball")
+    assert not report["repaired"] and out is m
+
+
+# ---------------------------------------------------------------- thin
+def test_thinning_rules():
+    T = np.array([0.1, 0.2, 0.5])
+    assert np.allclose(thin.thinning_displacement(T, 0.15, "above_target"), [0, 0.025, 0.175])
+    assert np.allclose(thin.thinning_displacement(T, 0.15, "proportional", 0.4), 0.3 * T)
+    with pytest.raises(ValueError):
+        thin.thinning_displacement(T, 0.15, "melt")
+
+
+def test_shape_diameter_of_rod_is_its_diameter():
+    rod = meshutil.from_manifold(Manifold.cylinder(20, 1.0, 1.0, 64).refine_to_length(0.3))
+    sdf = thin.shape_diameter(rod, 120, 120)
+    mid = np.abs(rod.vertices[:, 2] - 10) < 5
+    # rays tilted along the axis are longer than the diameter: the SDF reads a little high
+    assert 2.0 < np.median(sdf[mid]) < 2.4  # measured 2.23 (120 rays, 120 deg)
+
+
+@pytest.fixture(scope="module")
+def egg_pipeline(egg_bone):
+    outer, inner, anchor, _ = egg_bone
+    f = field.generate_field(inner, seed=field.bone_seed(1, "egg"), n_waves=500, spectral_width=0.15)
+    solid = iso.extract_isosurface(f["G"], f["origin_mm"], f["spacing_mm"], field.iso_level(0.5))
+    cut, flags, _ = clip.clip_to_bone(solid, anchor, "egg")
+    cut, flags, _ = repair.repair_mesh(cut, flags, "egg")
+    thinned, info = thin.thin_trabecular(cut, flags, anchor, f["q"], f["theta"], field.iso_level(0.5),
+                                         0.15, "proportional", 0.45, rays=60)
+    thinned, _, _ = repair.repair_mesh(thinned, None, "egg")
+    return outer, inner, anchor, cut, thinned, info
+
+
+def test_thinning_reduces_volume_and_stays_manifold(egg_pipeline):
+    _, _, anchor, cut, thinned, info = egg_pipeline
+    assert thinned.is_watertight and thinned.volume > 0
+    assert repair.is_clean(repair.check_mesh(thinned))
+    # struts keep ~45 % of their thickness: volume drops to roughly 0.2-0.5 of the raw cut
+    assert 0.15 < thinned.volume / cut.volume < 0.6
+    assert info["displacement_max_mm"] > 0
+    inside = meshutil.to_manifold(thinned) - meshutil.to_manifold(anchor)
+    assert inside.volume() < 1e-6
+
+
+# ---------------------------------------------------------------- assemble, voxelize, validate
+@pytest.fixture(scope="module")
+def egg_assembled(egg_pipeline):
+    outer, inner, _, _, thinned, _ = egg_pipeline
+    meshes, info = assemble.assemble_bone(outer, inner, thinned, "egg")
+    return outer, inner, meshes, info
+
+
+def test_assembly_volumes_add_up(egg_assembled):
+    outer, inner, m, info = egg_assembled
+    for name in ("cortical", "trabecular", "bone", "marrow"):
+        assert m[name].is_watertight, name
+    v = {k: m[k].volume for k in m}
+    assert v["cortical"] == pytest.approx(outer.volume - inner.volume, rel=1e-6)
+    assert v["trabecular"] + v["marrow"] == pytest.approx(inner.volume, rel=1e-6)
+    assert v["bone"] == pytest.approx(v["cortical"] + v["trabecular"], rel=1e-6)
+    assert info["bone"]["solid_pieces"] == 1  # trabeculae fused to the cortex
+    outside = meshutil.to_manifold(m["trabecular"]) - meshutil.to_manifold(inner)
+    assert outside.volume() < 1e-6
+
+
+def test_labels_agree_with_meshes_and_affine(egg_assembled, tmp_path):
+    import nibabel as nib
+
+    outer, inner, m, _ = egg_assembled
+    labels, origin = voxelize.voxelize_labels(outer, inner, m["trabecular"], 0.05)
+    vols = voxelize.label_volumes_mm3(labels, 0.05)
+    assert vols["cortical"] == pytest.approx(m["cortical"].volume, rel=0.03)
+    assert vols["trabecular"] == pytest.approx(m["trabecular"].volume, rel=0.03)
+    assert vols["marrow"] == pytest.approx(m["marrow"].volume, rel=0.03)
+    path = tmp_path / "labels.nii.gz"
+    voxelize.save_labels_nifti(labels, origin, 0.05, path)
+    img = nib.load(path)
+    assert np.array_equal(np.asarray(img.dataobj), labels)
+    ijk = np.array([3, 4, 5, 1])
+    las = origin + 0.05 * ijk[:3]
+    assert np.allclose(img.affine @ ijk, [-las[0], las[1], las[2], 1])
+    assert img.header.get_xyzt_units()[0] == "mm"
+
+
+def test_voxelized_sphere_volume():
+    ball = sphere(3.0, 128)
+    inner = sphere(2.75, 128)
+    trab = sphere(1.0, 64)
+    labels, _ = voxelize.voxelize_labels(ball, inner, trab, 0.05)
+    vols = voxelize.label_volumes_mm3(labels, 0.05)
+    assert vols["trabecular"] == pytest.approx(4 / 3 * np.pi, rel=0.02)
+    assert vols["cortical"] == pytest.approx(ball.volume - inner.volume, rel=0.02)
+
+
+def test_mesh_morphometry_analytic():
+    inner = meshutil.from_manifold(Manifold.cube([10, 10, 10], center=True))
+    torus_like = Manifold.cube([4, 4, 1], center=True) - Manifold.cube([2, 2, 2], center=True)  # a square ring
+    trab = meshutil.from_manifold(torus_like)
+    marrow = meshutil.from_manifold(meshutil.to_manifold(inner) - torus_like)
+    m = validate.mesh_morphometry(inner, trab, marrow)
+    assert m["TV"] == pytest.approx(1000)
+    assert m["BV"] == pytest.approx(12)
+    assert m["BV/TV"] == pytest.approx(1.2)
+    area = 2 * 12 + 4 * 4 * 1 + 4 * 2 * 1
+    assert m["BS"] == pytest.approx(area)
+    assert m["BS/BV"] == pytest.approx(area / 12)
+    assert m["genus"] == 1
+    assert m["Conn.D"] == pytest.approx(1 / 1000)
+    assert m["Conn.D_genus_per_BV"] == pytest.approx(1 / 12)
+
+
+def test_bs_excludes_the_fused_interface():
+    inner = meshutil.from_manifold(Manifold.cube([10, 10, 10], center=True))
+    slab = Manifold.cube([10, 10, 1], center=True)  # spans the TV wall to wall
+    trab = meshutil.from_manifold(slab)
+    marrow = meshutil.from_manifold(meshutil.to_manifold(inner) - slab)
+    m = validate.mesh_morphometry(inner, trab, marrow)
+    assert m["BS"] == pytest.approx(200.0)  # two faces of 10 x 10; the four cut sides are cortex
