@@ -15,12 +15,14 @@ rule assemble:
         "logs/{bone}/assemble.log",
     benchmark:
         "benchmarks/{bone}/assemble.tsv"
+    params:
+        cli=BONEPIPE,
     threads: 1
     resources:
         mem_mb=mem_mb("assemble"),
     conda:
         "../envs/bonepipe.yaml"
     shell:
-        "{BONEPIPE} assemble --bone {wildcards.bone} --outer {input.outer} --inner {input.inner}"
+        "{params.cli} assemble --bone {wildcards.bone} --outer {input.outer} --inner {input.inner}"
         " --thinned {input.thinned} --cortical {output.cortical} --trabecular {output.trabecular}"
         " --marrow {output.marrow} --bone-out {output.bone} --info {output.info} --log {log}"

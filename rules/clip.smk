@@ -11,11 +11,13 @@ rule clip:
         "logs/{bone}/clip.log",
     benchmark:
         "benchmarks/{bone}/clip.tsv"
+    params:
+        cli=BONEPIPE,
     threads: 1
     resources:
         mem_mb=mem_mb("clip"),
     conda:
         "../envs/bonepipe.yaml"
     shell:
-        "{BONEPIPE} clip --bone {wildcards.bone} --iso {input.iso} --anchor {input.anchor}"
+        "{params.cli} clip --bone {wildcards.bone} --iso {input.iso} --anchor {input.anchor}"
         " --out {output.mesh} --info {output.info} --log {log}"

@@ -11,6 +11,7 @@ rule field:
     benchmark:
         "benchmarks/{bone}/field.tsv"
     params:
+        cli=BONEPIPE,
         seed=config["seed"],
         n_waves=config["field"]["n_waves"],
         samples=config["field"]["samples_per_mm"],
@@ -26,7 +27,7 @@ rule field:
     conda:
         "../envs/bonepipe.yaml"
     shell:
-        "{BONEPIPE} field --bone {wildcards.bone} --inner {input.inner} --out {output.field}"
+        "{params.cli} field --bone {wildcards.bone} --inner {input.inner} --out {output.field}"
         " --waves {output.waves} --seed {params.seed} --n-waves {params.n_waves}"
         " --wavelength-mm {params.wavelength} --spectral-width {params.width} {params.cone}"
         " --samples-per-mm {params.samples} --buffer-mm {params.buffer} {params.full_box}"

@@ -9,10 +9,12 @@ rule iso:
         "logs/{bone}/iso.log",
     benchmark:
         "benchmarks/{bone}/iso.tsv"
+    params:
+        cli=BONEPIPE,
     threads: 1
     resources:
         mem_mb=mem_mb("iso"),
     conda:
         "../envs/bonepipe.yaml"
     shell:
-        "{BONEPIPE} iso --bone {wildcards.bone} --field {input.field} --out {output} --log {log}"
+        "{params.cli} iso --bone {wildcards.bone} --field {input.field} --out {output} --log {log}"

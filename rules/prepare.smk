@@ -12,6 +12,7 @@ rule prepare:
     benchmark:
         "benchmarks/{bone}/prepare.tsv"
     params:
+        cli=BONEPIPE,
         units=bone_units,
         thickness=config["cortical_thickness_mm"],
     threads: 1
@@ -20,6 +21,6 @@ rule prepare:
     conda:
         "../envs/bonepipe.yaml"
     shell:
-        "{BONEPIPE} prepare --bone {wildcards.bone} --mesh {input} --units {params.units}"
+        "{params.cli} prepare --bone {wildcards.bone} --mesh {input} --units {params.units}"
         " --thickness-mm {params.thickness} --outer {output.outer} --inner {output.inner}"
         " --anchor {output.anchor} --info {output.info} --log {log}"

@@ -13,6 +13,7 @@ rule thin:
     benchmark:
         "benchmarks/{bone}/thin.tsv"
     params:
+        cli=BONEPIPE,
         target=bone_param("thickness_target_mm"),
         mode=config["thin"]["mode"],
         keep=optional_flag("--keep-fraction", "keep_fraction"),
@@ -25,7 +26,7 @@ rule thin:
     conda:
         "../envs/bonepipe.yaml"
     shell:
-        "{BONEPIPE} thin --bone {wildcards.bone} --mesh {input.mesh} --anchor {input.anchor}"
+        "{params.cli} thin --bone {wildcards.bone} --mesh {input.mesh} --anchor {input.anchor}"
         " --waves {input.waves} --out {output.mesh} --info {output.info} --target-mm {params.target}"
         " --mode {params.mode} {params.keep} --rays {params.rays} --cone-deg {params.cone}"
         " --spacing-mm {params.spacing} --log {log}"

@@ -7,6 +7,7 @@ rule torso:
     benchmark:
         "benchmarks/{bone}/torso.tsv"
     params:
+        cli=BONEPIPE,
         scale=config["torso_scale"],
     threads: 1
     resources:
@@ -14,4 +15,4 @@ rule torso:
     conda:
         "../envs/bonepipe.yaml"
     shell:
-        "{BONEPIPE} torso --bone {wildcards.bone} --scale {params.scale} --out {output} --log {log}"
+        "{params.cli} torso --bone {wildcards.bone} --scale {params.scale} --out {output} --log {log}"

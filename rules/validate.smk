@@ -13,6 +13,7 @@ rule validate:
     benchmark:
         "benchmarks/{bone}/validate.tsv"
     params:
+        cli=BONEPIPE,
         bone_type=lambda wildcards: BONES.loc[wildcards.bone, "type"],
         rays=config["validate"]["sdf_rays"],
     threads: 1
@@ -21,7 +22,7 @@ rule validate:
     conda:
         "../envs/bonepipe.yaml"
     shell:
-        "{BONEPIPE} validate --bone {wildcards.bone} --bone-type {params.bone_type}"
+        "{params.cli} validate --bone {wildcards.bone} --bone-type {params.bone_type}"
         " --inner {input.inner} --trabecular {input.trabecular} --marrow {input.marrow}"
         " --voxel-info {input.voxel_info} --sdf-rays {params.rays} --out {output} --log {log}"
 
@@ -36,13 +37,15 @@ rule aggregate:
         "logs/aggregate.log",
     benchmark:
         "benchmarks/aggregate.tsv"
+    params:
+        cli=BONEPIPE,
     threads: 1
     resources:
         mem_mb=500,
     conda:
         "../envs/bonepipe.yaml"
     shell:
-        "{BONEPIPE} aggregate --bone all --out {output} {input} --log {log}"
+        "{params.cli} aggregate --bone all --out {output} {input} --log {log}"
 
 
 rule benchmarks:
@@ -55,10 +58,12 @@ rule benchmarks:
         "logs/benchmarks.log",
     benchmark:
         "benchmarks/benchmarks.tsv"
+    params:
+        cli=BONEPIPE,
     threads: 1
     resources:
         mem_mb=500,
     conda:
         "../envs/bonepipe.yaml"
     shell:
-        "{BONEPIPE} benchmarks --bone all --out {output} --dir benchmarks --log {log}"
+        "{params.cli} benchmarks --bone all --out {output} --dir benchmarks --log {log}"

@@ -13,6 +13,7 @@ rule voxelize:
     benchmark:
         "benchmarks/{bone}/voxelize.tsv"
     params:
+        cli=BONEPIPE,
         voxel=config["voxel_size_mm"],
     threads: 1
     resources:
@@ -20,6 +21,6 @@ rule voxelize:
     conda:
         "../envs/bonepipe.yaml"
     shell:
-        "{BONEPIPE} voxelize --bone {wildcards.bone} --outer {input.outer} --inner {input.inner}"
+        "{params.cli} voxelize --bone {wildcards.bone} --outer {input.outer} --inner {input.inner}"
         " --trabecular {input.trabecular} --out {output.labels} --info {output.info}"
         " --voxel-size-mm {params.voxel} --log {log}"

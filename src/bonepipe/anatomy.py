@@ -241,7 +241,7 @@ def _sd_ellipse2(px, py, a, b):
     k1 = np.sqrt((px / (a * a)) ** 2 + (py / (b * b)) ** 2)
     small = k1 < 1e-9
     d = k0 * (k0 - 1.0) / np.where(small, 1.0, k1)
-    return np.where(small, -min(a, b), d)
+    return np.where(small, -np.minimum(a, b), d)
 
 
 def _sd_ellipsoid(P, c, R, r):
@@ -302,13 +302,19 @@ def _sd_polygon2(px, py, poly):
     return s * np.sqrt(d)
 
 
-def _sd_slab(P, o, e1, e2, poly, r):
-    """Polygon (in plane o + u e1 + v e2) Minkowski-summed with a ball r."""
+def _sd_slab(P, o, e1, e2, poly, r, kappa=1.0 / 250.0):
+    """Polygon (in plane o + u e1 + v e2) Minkowski-summed with a ball r.
+
+    The plate is gently bent (mid-surface w = -kappa/2 * |p - centroid|^2)
+    so that it has no exactly flat faces.
+    """
     e1 = _unit(e1)
     e2 = _unit(e2 - (e2 @ e1) * e1)
     e3 = np.cross(e1, e2)
     q = P - o
     u, v, w = q @ e1, q @ e2, q @ e3
+    cu, cv = np.mean(np.asarray(poly, float), axis=0)
+    w = w + 0.5 * kappa * ((u - cu) ** 2 + (v - cv) ** 2)
     d2 = _sd_polygon2(u, v, poly)
     return np.sqrt(np.maximum(d2, 0.0) ** 2 + w * w) - r
 
@@ -363,13 +369,15 @@ def _p_cone(a, b, r1, r2, k):
             np.minimum(a, b) - r, np.maximum(a, b) + r, k)
 
 
-def _p_slab(o, e1, e2, poly, r, k):
+def _p_slab(o, e1, e2, poly, r, k, kappa=1.0 / 250.0):
     o = np.asarray(o, float)
     e1 = _unit(e1)
     e2u = _unit(np.asarray(e2, float) - (np.asarray(e2, float) @ e1) * e1)
     pts = np.array([o + u * e1 + v * e2u for u, v in poly])
-    return (lambda P: _sd_slab(P, o, e1, e2u, poly, r),
-            pts.min(0) - r, pts.max(0) + r, k)
+    cu, cv = np.mean(np.asarray(poly, float), axis=0)
+    sag = 0.5 * kappa * np.max([(u - cu) ** 2 + (v - cv) ** 2 for u, v in poly])
+    return (lambda P: _sd_slab(P, o, e1, e2u, poly, r, kappa),
+            pts.min(0) - r - sag, pts.max(0) + r + sag, k)
 
 
 # ---------------------------------------------------------------------------
@@ -413,7 +421,46 @@ def _mesh_field(fn, lo, hi, h):
                                         allow_degenerate=True)
     verts = verts.astype(np.float64) + lo
     mesh = trimesh.Trimesh(verts, faces, process=True, validate=False)
-    return _finish(mesh)
+    mesh = _finish(mesh)
+    return _relax(mesh, fn, h)
+
+
+def _relax(mesh, fn, h, iterations=8, lam=0.5):
+    """Tangential Laplacian relaxation with re-projection onto the zero set.
+
+    Removes the small / sliver triangles of marching cubes (better vertex
+    normals, robust inward offsets) without changing the connectivity.
+    """
+    from scipy.sparse import coo_matrix
+
+    V = mesh.vertices.copy()
+    E = mesh.edges_unique
+    n = len(V)
+    A = coo_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])),
+                   shape=(n, n)).tocsr()
+    deg = np.asarray(A.sum(axis=1)).ravel()
+    e = 0.05 * h
+    off = np.array([[e, 0, 0], [0, e, 0], [0, 0, e]])
+
+    def grad(P):
+        g = np.stack([fn(P + o) - fn(P - o) for o in off], axis=1) / (2 * e)
+        return g
+
+    def project(P):
+        for _ in range(2):
+            g = grad(P)
+            f = fn(P)
+            P = P - (f / np.maximum(np.sum(g * g, axis=1), 1e-12))[:, None] * g
+        return P
+
+    for _ in range(iterations):
+        g = grad(V)
+        nrm = g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-12)
+        d = (A @ V) / deg[:, None] - V
+        d -= np.sum(d * nrm, axis=1, keepdims=True) * nrm
+        V = project(V + lam * d)
+    out = trimesh.Trimesh(V, mesh.faces, process=False, validate=False)
+    return _finish(out)
 
 
 def _finish(mesh):
@@ -423,6 +470,24 @@ def _finish(mesh):
     if mesh.volume < 0:
         mesh.invert()
     return mesh
+
+
+def _decimate(mesh, target):
+    """Topology-preserving quadric decimation (pymeshlab) to ~target faces."""
+    if len(mesh.faces) <= target:
+        return mesh
+    import pymeshlab
+
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(mesh.vertices, mesh.faces))
+    ms.meshing_decimation_quadric_edge_collapse(
+        targetfacenum=int(target), qualitythr=0.5, preserveboundary=True,
+        preservenormal=True, preservetopology=True, optimalplacement=True,
+        planarquadric=True, autoclean=True)
+    m = ms.current_mesh()
+    out = trimesh.Trimesh(m.vertex_matrix(), m.face_matrix(), process=True,
+                          validate=False)
+    return _finish(out)
 
 
 def _sweep(C, a, b, ref, c0, c1, n_around=36, n_cap=8):
@@ -533,16 +598,31 @@ def _vertebra_sdf(name):
     I3 = np.eye(3)
 
     def body(P):
-        return _sd_rounded_ecyl(P, np.zeros(3), I3, g["W"] / 2, g["D"] / 2,
-                                g["H"] / 2, 3.0)
+        # elliptic cylinder with a waist (concave sides, real bodies are
+        # hour-glass shaped) and slightly cupped endplates; no flat or
+        # ruled surface patches remain (avoids exactly coplanar triangles)
+        x, y, z = P[:, 0], P[:, 1], P[:, 2]
+        hz = g["H"] / 2
+        zz = np.clip(z / hz, -1.0, 1.0)
+        wf = 1.0 - 0.045 * (1.0 - zz * zz)
+        a, b = g["W"] / 2 * wf, g["D"] / 2 * wf
+        rr = 3.0
+        d2 = _sd_ellipse2(x, y, a, b)
+        rho2 = np.clip((x / (g["W"] / 2)) ** 2 + (y / (g["D"] / 2)) ** 2, 0.0, 1.0)
+        dz = np.abs(z) - (hz - 0.7 * (1.0 - rho2))
+        qx, qy = d2 + rr, dz + rr
+        return (np.sqrt(np.maximum(qx, 0) ** 2 + np.maximum(qy, 0) ** 2)
+                + np.minimum(np.maximum(qx, qy), 0.0) - rr)
 
     def ring(P):
         # neural arch: pedicles (front, height hp) + laminae (back, height hl)
         x, y, z = P[:, 0], P[:, 1], P[:, 2]
-        de = np.abs(_sd_ellipse2(x, y - yc, A, Bc)) - t / 2
         s = np.clip((yc - y) / Bc + 0.3, 0.0, 1.0)
         s = s * s * (3 - 2 * s)
         hr = hp / 2 + (hl / 2 - hp / 2) * s
+        zr = np.clip((z - zc) / hr, -1.0, 1.0)
+        # slightly barrel-shaped walls (no ruled surface patches)
+        de = np.abs(_sd_ellipse2(x, y - yc, A, Bc)) - t / 2 * (1.0 + 0.12 * (1.0 - zr * zr))
         rho = 0.95 * min(t / 2, hp / 2)
         qx = de + rho
         qy = np.abs(z - zc) - hr + rho
@@ -645,7 +725,7 @@ def _build_sternum():
 # ---------------------------------------------------------------------------
 #        xL     yL   dzL   a_sh  beta  dzE(8-12)  end_psi(deg)
 _RIBTAB = {
-    1: (64.0, 14.0, 22.0, 6.5, 60.0, None, 180.0),
+    1: (70.0, 10.0, 22.0, 6.5, 60.0, None, 180.0),
     2: (80.0, 20.0, 34.0, 6.2, 30.0, None, 180.0),
     3: (94.0, 24.0, 41.0, 6.5, 18.0, None, 180.0),
     4: (104.0, 27.0, 45.0, 6.5, 10.0, None, 180.0),
@@ -683,7 +763,7 @@ def _rib_keypoints(k):
             break
         head = head + 0.5 * _unit(np.array([1.0, 0.25, 0.0]))
     ut = np.array([np.sin(np.radians(35)), np.cos(np.radians(35)), 0.0])
-    tub = g["tp_tip"] + ut * (5.5 + 2.5 + 3.8)
+    tub = g["tp_tip"] + ut * (5.5 + 2.5 + 3.8 + (3.0 if k == 1 else 0.0))
     tt = np.array([np.cos(np.radians(35)), -np.sin(np.radians(35)), -0.05])
     th = _unit(0.3 * n + 0.7 * _unit(tub - head))
     to = lambda p: np.asarray(p) @ R.T + c
@@ -696,7 +776,7 @@ def _rib_curve(k):
     head, th, tub, tt, _ = _rib_keypoints(k)
     zH = head[2]
     if k == 1:
-        A = tub + np.array([3.0, -1.0, -2.0])
+        A = tub
     else:
         A = tub + np.array([18.0, -9.0, -4.0])
     xA, yA = A[0], A[1]
@@ -748,9 +828,12 @@ def _rib_curve(k):
     dzdA = zf.derivative()(0.0)
     tA = _unit(np.array([1.0, 0.0, float(dzdA)]))
     # posterior part: Hermite spline head -> tubercle -> A
-    pts = np.array([head, tub, A])
+    if k in (1, 11, 12):
+        pts, tans = np.array([head, A]), np.array([th, tA])
+    else:
+        pts, tans = np.array([head, tub, A]), np.array([th, tt, tA])
     ch = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
-    hs = CubicHermiteSpline(ch, pts, np.array([th, tt, tA]))
+    hs = CubicHermiteSpline(ch, pts, tans)
     post = hs(np.linspace(0.0, ch[-1], 600))
     C = np.concatenate([post[:-1], shaft])
     return C
@@ -801,9 +884,9 @@ def _build_rib_left(k):
 # ---------------------------------------------------------------------------
 # scapula (left; right = mirror)
 # ---------------------------------------------------------------------------
-_SCAP_ROT = np.radians(32.0)     # scapular plane vs coronal plane
-_SCAP_ORIGIN_XY = (60.0, -69.0)  # medial border at the spine root (torso x, y)
-_H_SCAP = 0.9
+_SCAP_ROT = np.radians(30.0)     # scapular plane vs coronal plane
+_SCAP_ORIGIN_XY = (76.0, -70.0)  # medial border at the spine root (torso x, y)
+_H_SCAP = 1.65
 
 
 def _scapula_frame():
@@ -823,27 +906,32 @@ def _scapula_prims():
     spine_dir = _unit(np.array([80.0, 50.0, 0.0]))
     ls = float(np.hypot(80.0, 50.0))
     prims = [
-        _p_slab(np.zeros(3), ku, kv, blade, 2.2, 0.0),
+        _p_slab(np.zeros(3), ku, kv, blade, 2.2, 0.0, kappa=1.0 / 900.0),
         _p_cone((12.0, -96.0, 0.8), (80.0, 6.0, 1.5), 3.8, 5.5, 3.0),   # lateral border
         _p_cone((1.0, 50.0, 0.0), (9.0, -97.0, 0.0), 2.8, 3.0, 2.5),     # medial border
         _p_slab(np.array([0.0, 4.0, 0.0]), spine_dir, kw,                  # spine
                 [(0.0, -1.0), (ls + 4.0, -1.0), (ls + 4.0, 19.0), (0.45 * ls, 12.0),
                  (0.0, 5.0)], 3.5, 4.0),
         _p_slab(np.array([0.0, 58.0, 0.0]), ku, kw + 0.15 * kv,            # acromion
-                [(76.0, 22.0), (100.0, 17.0), (117.0, 3.0), (115.0, -13.0),
-                 (104.0, -16.0), (88.0, 0.0), (78.0, 10.0)], 4.0, 4.0),
+                [(76.0, 22.0), (100.0, 17.0), (120.0, 4.0), (124.0, -14.0),
+                 (116.0, -26.0), (100.0, -16.0), (80.0, 8.0)], 4.0, 4.0),
         _p_cone((80.0, 24.0, 0.0), (92.0, 27.0, -3.0), 8.0, 10.0, 4.0),  # neck
         _p_ellipsoid((97.0, 28.0, -4.0), np.eye(3), (10.0, 19.0, 13.0), 4.0),  # glenoid
-        _p_cone((72.0, 42.0, -2.0), (80.0, 56.0, -14.0), 6.0, 5.5, 4.0),  # coracoid
-        _p_cone((80.0, 56.0, -14.0), (94.0, 55.0, -30.0), 5.5, 4.8, 0.0),
+        _p_cone((72.0, 38.0, -2.0), (80.0, 46.0, -14.0), 6.0, 5.5, 4.0),  # coracoid
+        _p_cone((80.0, 46.0, -14.0), (92.0, 38.0, -30.0), 5.5, 4.8, 0.0),
     ]
     return prims
 
 
 def _acromion_facet():
-    """Torso point on the medial (clavicular) facet of the left acromion."""
+    """Torso point just in front of the anterior (clavicular) acromion edge."""
     o, R = _scapula_frame()
-    return o + R @ np.array([72.0, 58.0 + 0.15 * 16.0, 16.0])
+    return o + R @ np.array([110.0, 55.0, -29.0])
+
+
+def _scapula_sdf_torso(P):
+    o, R = _scapula_frame()
+    return _eval_union((np.atleast_2d(P) - o) @ R, _scapula_prims())
 
 
 def _build_scapula_left():
@@ -859,33 +947,66 @@ def _build_scapula_left():
 # ---------------------------------------------------------------------------
 # clavicle (left; right = mirror)
 # ---------------------------------------------------------------------------
+_CLAV_A = [(0.0, 10.0), (0.06, 10.0), (0.3, 6.5), (0.55, 6.0), (0.75, 5.0),
+           (0.95, 4.8), (1.0, 4.8)]       # vertical semi-axis vs s/L
+_CLAV_B = [(0.0, 9.0), (0.06, 9.0), (0.3, 6.5), (0.55, 6.2), (0.75, 8.5),
+           (0.95, 10.5), (1.0, 10.5)]     # horizontal semi-axis vs s/L
+_CLAV_C0, _CLAV_C1 = 7.0, 4.5
+
+
+def _clavicle_path(med, lat, ds=1.2):
+    """S-curve (medial 2/3 convex anteriorly, lateral 1/3 concave)."""
+    ch = lat - med
+    Lc = np.linalg.norm(ch)
+    ex = ch / Lc
+    ey = _unit(np.cross([0.0, 0.0, 1.0], ex))          # horizontal, anterior
+    if ey[1] < 0:
+        ey = -ey
+    xi = np.linspace(0.0, Lc, 3000)
+    j = 0.64 * Lc
+    a1 = 9.0
+    a2 = a1 * (Lc - j) / j
+    eta = np.where(xi <= j, a1 * np.sin(np.pi * xi / j),
+                   -a2 * np.sin(np.pi * (xi - j) / (Lc - j)))
+    # slight rise towards the acromion is already in the chord
+    P = med + np.outer(xi, ex) + np.outer(eta, ey)
+    seg = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    L = s[-1]
+    si = np.linspace(0.0, L, int(np.ceil(L / ds)) + 1)
+    C = np.column_stack([np.interp(si, s, P[:, i]) for i in range(3)])
+    return C, si, L
+
+
 def _clavicle_curve():
     zj = _z_jugular()
     top, _ = _sternum_axis()
     w0 = _pchip(_STERNUM_W)(4.0) / 2
-    med = np.array([w0 + 3.0 + 7.0, top[1] + 2.0, zj + 3.0])
-    fac = _acromion_facet()
-    o, R = _scapula_frame()
-    t_end = _unit(0.5 * R[:, 0] + 0.5 * np.array([1.0, 0.0, 0.0]) + np.array([0, 0, 0.1]))
-    lat = fac - t_end * (3.0 + 4.5)
-    p1 = med + np.array([34.0, 3.0, 4.0])
-    p2 = med + 0.72 * (lat - med) + np.array([0.0, 8.0, 4.0])
-    pts = np.array([med, p1, p2, lat])
-    tans = _unit(np.array([[1.0, 0.25, 0.1], [1.0, -0.3, 0.1], [1.0, -1.0, 0.15], t_end]))
-    ch = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
-    hs = CubicHermiteSpline(ch, pts, tans)
-    return _resample(hs, 0.0, ch[-1], 1.2)
+    med = np.array([w0 - 0.5 + _CLAV_C0, top[1] + 2.0, zj + 7.0])
+    lat = _acromion_facet()
+    # pull the lateral end medially until its cap clears the acromion by 3 mm
+    for _ in range(60):
+        C, s, L = _clavicle_path(med, lat)
+        t = _unit(C[-1] - C[-2])
+        N = _unit(np.array([0.0, 0.0, 1.0]) - t[2] * t)
+        B = np.cross(t, N)
+        th = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+        al = np.linspace(0, np.pi / 2, 5)
+        pts = [C[-1] + np.cos(q) * (4.8 * np.cos(th)[:, None] * N + 10.5 * np.sin(th)[:, None] * B)
+               + np.sin(q) * _CLAV_C1 * t for q in al]
+        if _scapula_sdf_torso(np.concatenate(pts)).min() >= 3.0:
+            break
+        lat = lat - 0.5 * t
+    return C, s, L
 
 
 def _build_clavicle_left():
     C, s, L = _clavicle_curve()
     u = s / L
-    a = _pchip([(0.0, 10.0), (0.06, 10.0), (0.3, 6.5), (0.55, 6.0), (0.75, 5.0),
-                (0.95, 4.8), (1.0, 4.8)])(u)
-    b = _pchip([(0.0, 9.0), (0.06, 9.0), (0.3, 6.5), (0.55, 6.2), (0.75, 8.5),
-                (0.95, 10.5), (1.0, 10.5)])(u)
+    a = _pchip(_CLAV_A)(u)
+    b = _pchip(_CLAV_B)(u)
     ref = np.tile([0.0, 0.0, 1.0], (len(C), 1))
-    return _sweep(C, a, b, ref, c0=7.0, c1=4.5, n_around=40, n_cap=8)
+    return _sweep(C, a, b, ref, c0=_CLAV_C0, c1=_CLAV_C1, n_around=40, n_cap=8)
 
 
 # ---------------------------------------------------------------------------

@@ -19,7 +19,9 @@ from .meshutil import to_manifold
 log = logging.getLogger("bonepipe")
 
 
-def extract_isosurface(G: np.ndarray, origin_mm, spacing_mm: float, level: float) -> trimesh.Trimesh:
+def extract_isosurface(
+    G: np.ndarray, origin_mm, spacing_mm: float, level: float, margin: float = 1e-4
+) -> trimesh.Trimesh:
     """Closed, outward-oriented triangle surface of the solid ``G > level``.
 
     Parameters
@@ -30,6 +32,10 @@ def extract_isosurface(G: np.ndarray, origin_mm, spacing_mm: float, level: float
     spacing_mm : float
     level : float
         Iso-level xi.
+    margin : float
+        Samples closer than this to the level are pushed to ``level +- margin``
+        (keeping their side), so no surface vertex falls on a grid point and
+        no degenerate triangle forms (moves the surface by < margin / |grad G|).
 
     Returns
     -------
@@ -43,6 +49,9 @@ def extract_isosurface(G: np.ndarray, origin_mm, spacing_mm: float, level: float
     if not level > OUTSIDE_VALUE:
         raise ValueError(f"iso-level {level} is below the outside value {OUTSIDE_VALUE}")
     padded = np.pad(G, 1, constant_values=OUTSIDE_VALUE)
+    near = np.abs(padded - level) < margin
+    if near.any():
+        padded[near] = np.where(padded[near] >= level, level + margin, level - margin)
     origin = np.asarray(origin_mm, float) - spacing_mm
     img = pv.ImageData(dimensions=padded.shape, spacing=(spacing_mm,) * 3, origin=tuple(origin))
     img.point_data["G"] = padded.ravel(order="F")

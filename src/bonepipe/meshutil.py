@@ -16,7 +16,7 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.csgraph
 import trimesh
-from manifold3d import Manifold, Mesh
+from manifold3d import Manifold, Mesh64
 
 log = logging.getLogger("bonepipe")
 
@@ -108,9 +108,9 @@ def to_manifold(mesh: trimesh.Trimesh, what: str = "mesh") -> Manifold:
         If manifold3d rejects the mesh (not 2-manifold or not closed).
     """
     m = Manifold(
-        Mesh(
-            vert_properties=np.ascontiguousarray(mesh.vertices, dtype=np.float32),
-            tri_verts=np.ascontiguousarray(mesh.faces, dtype=np.uint32),
+        Mesh64(
+            vert_properties=np.ascontiguousarray(mesh.vertices, dtype=np.float64),
+            tri_verts=np.ascontiguousarray(mesh.faces, dtype=np.uint64),
         )
     )
     status = m.status()
@@ -121,7 +121,7 @@ def to_manifold(mesh: trimesh.Trimesh, what: str = "mesh") -> Manifold:
 
 def from_manifold(m: Manifold) -> trimesh.Trimesh:
     """Convert a manifold3d solid to a trimesh (vertices in the same units)."""
-    out = m.to_mesh()
+    out = m.to_mesh64()
     return trimesh.Trimesh(
         np.asarray(out.vert_properties[:, :3], dtype=np.float64),
         np.asarray(out.tri_verts, dtype=np.int64),

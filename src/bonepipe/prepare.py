@@ -4,8 +4,9 @@ inner cortical surface a fixed thickness inside it.
 The inner surface is the outer one with every vertex moved inward along its
 (area-weighted) normal by the cortical thickness, as in the reference paper.
 If that offset self-intersects (a crease sharper than the thickness), the
-normals are smoothed over their neighbours and the offset retried; each such
-automatic repair is logged.
+normals are smoothed over their neighbours and the offset retried; if folds
+remain, the folded faces are cut out and the holes closed. Each such automatic
+repair is logged; a bone whose offset cannot be repaired is an error.
 """
 
 from __future__ import annotations
@@ -81,6 +82,7 @@ def inner_cortical_surface(
     thickness_mm: float = 0.25,
     bone: str = "bone",
     max_smoothing: int = 3,
+    max_repair_fraction: float = 0.05,
 ) -> trimesh.Trimesh:
     """Offset an outward-oriented closed surface inward along its vertex normals.
 
@@ -95,6 +97,10 @@ def inner_cortical_surface(
     max_smoothing : int
         How many rounds of normal smoothing to try if the plain offset
         self-intersects.
+    max_repair_fraction : float
+        If smoothing does not help and at most this fraction of the faces
+        self-intersect, the folds are removed and the holes closed
+        (:func:`bonepipe.repair.repair_mesh`); the repair is logged.
 
     Returns
     -------
@@ -104,6 +110,7 @@ def inner_cortical_surface(
     """
     if not thickness_mm > 0:
         raise ValueError(f"{bone}: cortical thickness must be positive, got {thickness_mm}")
+    best = None
     for rounds in range(max_smoothing + 1):
         normals = smooth_vertex_normals(outer, 2 * rounds) if rounds else vertex_normals(outer)
         inner = trimesh.Trimesh(outer.vertices - thickness_mm * normals, outer.faces.copy(), process=False)
@@ -113,6 +120,21 @@ def inner_cortical_surface(
                 log.info("inner surface: normals smoothed %d times to remove self-intersections", 2 * rounds)
             return inner
         log.info("inner surface offset has %d self-intersecting faces; smoothing normals", n_bad)
+        if best is None or n_bad < best[0]:
+            best = (n_bad, inner)
+    # last resort (documented automatic repair): cut out the overlapping folds, close the holes
+    from .repair import repair_mesh
+
+    n_bad, inner = best
+    if n_bad <= max_repair_fraction * len(inner.faces):
+        try:
+            repaired, _, report = repair_mesh(inner, None, bone)
+        except ValueError:
+            repaired = None
+        if repaired is not None and repaired.volume > 0 and repaired.volume < outer.volume:
+            log.info("inner surface: %d self-intersecting faces removed and holes closed (%d -> %d faces)",
+                     n_bad, len(inner.faces), len(repaired.faces))
+            return repaired
     raise BoneError(
         f"{bone}: cannot offset the outer surface inward by {thickness_mm} mm without "
         f"self-intersections (features thinner than twice the cortical thickness?)"

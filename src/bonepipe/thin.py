@@ -21,9 +21,10 @@ cannot perforate walls. The same move is therefore applied as a level set:
 the thinned solid is ``{x : phi(x) > d(x)}``, with phi the signed distance to
 the surface (first order: ``(G - xi) / |grad G|``, with G and its gradient
 evaluated exactly from Eq. (1)) and d the displacement of the nearest surface
-vertex. It is extracted on a finer grid (default 0.1 mm) than the field's,
-clipped by the anchor surface again and reduced to its largest component:
-closed, 2-manifold and free of self-intersections by construction.
+vertex. It is extracted on a finer grid (default 0.1 mm) than the field's, cut at
+the anchor surface inside the same implicit function (no Boolean) and reduced
+to its largest component: closed, 2-manifold and free of self-intersections
+by construction.
 """
 
 from __future__ import annotations
@@ -126,12 +127,19 @@ def thinned_implicit(
     Returns
     -------
     dict with ``H`` (float32 [x, y, z], solid where H > 0), ``origin_mm``, ``spacing_mm``.
+    ``H = min(phi - d, depth inside the anchor)``: the solid ends at the anchor.
     """
     d = np.asarray(displacement_mm, dtype=np.float64)
     if d.shape != (len(mesh.vertices),):
         raise ValueError("one displacement per vertex is needed")
+    import edt
+
     origin, shape, spacing = grid_for_bounds(anchor.bounds[0], anchor.bounds[1], 1.0 / spacing_mm, 2 * spacing_mm)
     inside = mesh_to_mask(anchor, origin, shape, spacing)
+    # signed distance to the anchor surface inside it (mm): the thinned solid is cut there
+    # by taking min(phi - d, anchor distance), so no Boolean (and no sliver) is needed
+    anchor_depth = edt.edt(inside, anisotropy=(spacing,) * 3, black_border=True, parallel=1).astype(np.float32)
+    anchor_depth -= 0.5 * spacing
     tree = cKDTree(mesh.vertices)
     d_max = float(d.max()) if d.size else 0.0
     H = np.full(shape, OUTSIDE_VALUE, dtype=np.float32)
@@ -156,6 +164,7 @@ def thinned_implicit(
                 pts = o + spacing * idx
                 _, nearest = tree.query(pts, workers=1)
                 h[band] = phi[band] - d[nearest]
+            h = np.minimum(h, anchor_depth[sl])
             h[~act] = OUTSIDE_VALUE
             H[sl] = h
         if progress is not None:
@@ -200,8 +209,8 @@ def thin_trabecular(
         Thinned trabecular surface (largest component, clipped by ``anchor``).
     info : dict
     """
-    from .clip import clip_to_bone
     from .iso import extract_isosurface
+    from .meshutil import largest_component
 
     T = shape_diameter(mesh, rays, cone_deg)
     d = thinning_displacement(T, target_mm, mode, keep_fraction)
@@ -212,7 +221,8 @@ def thin_trabecular(
     imp = thinned_implicit(mesh, d, anchor, q, theta, level, spacing_mm, progress=progress)
     surf = extract_isosurface(imp["H"], imp["origin_mm"], imp["spacing_mm"], 0.0)
     del imp
-    out, _, clip_info = clip_to_bone(surf, anchor, bone)
+    total_volume = float(surf.volume)
+    out, n_components, _ = largest_component(surf)
     valid = T[T > 0]
     info = {
         "mode": mode,
@@ -227,7 +237,7 @@ def thin_trabecular(
         "displacement_max_mm": float(d.max()),
         "volume_before_mm3": float(mesh.volume),
         "volume_after_mm3": float(out.volume),
-        "components_after": clip_info["n_components"],
-        "kept_volume_fraction": clip_info["kept_volume_fraction"],
+        "components_after": n_components,
+        "kept_volume_fraction": float(out.volume) / total_volume if total_volume > 0 else 0.0,
     }
     return out, info

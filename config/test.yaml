@@ -1,0 +1,4 @@
+# Small test build: three bones of three types from the built-in torso at 35 % size
+# (the whole workflow in a few minutes on two cores). Use with --configfile config/test.yaml.
+include: [T1, rib_L1, clavicle_L]
+torso_scale: 0.35
