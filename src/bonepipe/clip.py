@@ -48,7 +48,7 @@ def clip_to_bone(solid: trimesh.Trimesh, anchor: trimesh.Trimesh, bone: str = "b
     cut = a ^ b
     if cut.is_empty():
         raise ValueError(f"{bone}: the trabecular solid does not meet the bone interior")
-    out = cut.to_mesh64()
+    out = cut.to_mesh()
     verts = np.asarray(out.vert_properties[:, :3], dtype=np.float64)
     faces = np.asarray(out.tri_verts, dtype=np.int64)
     # which triangles came from the anchor mesh (manifold3d keeps runs per input)

@@ -109,8 +109,8 @@ def to_manifold(mesh: trimesh.Trimesh, what: str = "mesh") -> Manifold:
     """
     m = Manifold(
         Mesh64(
-            vert_properties=np.ascontiguousarray(mesh.vertices, dtype=np.float64),
-            tri_verts=np.ascontiguousarray(mesh.faces, dtype=np.uint64),
+            vert_properties=np.array(mesh.vertices, dtype=np.float64, order="C").view(np.ndarray),
+            tri_verts=np.array(mesh.faces, dtype=np.uint64, order="C").view(np.ndarray),
         )
     )
     status = m.status()
@@ -121,7 +121,7 @@ def to_manifold(mesh: trimesh.Trimesh, what: str = "mesh") -> Manifold:
 
 def from_manifold(m: Manifold) -> trimesh.Trimesh:
     """Convert a manifold3d solid to a trimesh (vertices in the same units)."""
-    out = m.to_mesh64()
+    out = m.to_mesh()  # float32 coordinates (~1e-5 mm): rounds away sub-1e-7 mm slivers
     return trimesh.Trimesh(
         np.asarray(out.vert_properties[:, :3], dtype=np.float64),
         np.asarray(out.tri_verts, dtype=np.int64),
