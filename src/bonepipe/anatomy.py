@@ -16,35 +16,40 @@ represented by gaps of >= 1 mm).
 
 Construction
 ------------
-* Vertebrae and scapulae: implicit (signed-distance) models -- rounded
-  elliptic cylinders, round cones, ellipsoids and rounded polygon slabs,
-  combined with a polynomial smooth minimum (fillets of radius ~2-3 mm) --
-  triangulated with marching cubes (Lewiner) on a regular grid.  Grid values
-  are pushed away from the iso level by a small margin so that no degenerate
-  triangles can form.  Marching cubes of a scalar field is always embedded
-  (no self-intersections) and closed when the field is positive on the grid
-  boundary.
-* Ribs, clavicles and the sternum: parametric sweeps of an ellipse with
-  smoothly varying semi-axes along a smooth (Hermite / elliptic-arc) centre
-  curve, closed by half-ellipsoid caps.  The centre-curve radius of
-  curvature is kept well above the cross-section size, so the sweep is
-  embedded.
+* Vertebrae and scapulae: implicit (signed-distance) models -- waisted
+  elliptic cylinders, barrel-walled neural-arch rings, round cones,
+  ellipsoids and gently bent rounded polygon slabs, combined with a
+  polynomial smooth minimum (concave fillets of radius ~2-4 mm) --
+  triangulated with marching cubes (Lewiner) on a narrow-band grid (grid
+  values are pushed away from the iso level, so no degenerate triangles),
+  followed by a tangential Laplacian relaxation that re-projects every
+  vertex onto the zero set (removes marching-cubes slivers; gives good
+  vertex normals).  Marching cubes of a scalar field is embedded and closed.
+  No part of any surface is exactly flat or ruled (exactly coplanar
+  neighbouring triangles trip the pymeshlab self-intersection test).
+* Ribs, clavicles and the sternum: parametric sweeps along smooth centre
+  curves (Hermite splines / elliptic arcs) of an oval cross-section (a thin
+  ellipse Minkowski-summed with a disc of radius 0.85 * the smaller
+  semi-axis) with smoothly varying semi-axes, closed by half-ellipsoidal
+  caps; consecutive rings are staggered by half a step.  Centre-curve
+  radii of curvature stay well above the section size (embedded sweep).
 * Right bones are exact mirror images (x -> -x, faces re-oriented) of the
   left ones.
-* Everything is deterministic (no random numbers).
+* Everything is deterministic (no random numbers); the whole torso builds
+  in ~10-15 s on one core; 6.5k-29k triangles per bone.
 
 Smoothness / wall-thickness budget (scale 1)
 --------------------------------------------
-The thinnest parts are the rib shafts (6.6 mm), the xiphoid (6.5 mm),
-pedicles/laminae (>= 6.5 mm), transverse/spinous processes (>= 7 mm),
-clavicle (>= 9 mm) and the scapular blade (4.4 mm, acromion/spine >= 8 mm).
-The smallest convex radius of curvature is ~1.5 mm at scale 1 (ellipse tips
-of the rib/sternum cross-sections; b**2/a), ~2.2 mm on the scapular blade
-edge.  Hence an inward offset of 0.25 mm stays valid at scale 1 for every
-bone, and at scale 0.25 (i.e. an offset of 1 mm at scale 1) for ribs,
-vertebrae, clavicles and sternum (wall >= 6.5 mm, radius >= 1.45 mm at
-scale 1); the scapular blade (4.4 mm) is then only guaranteed valid, not
-offset-safe below scale ~0.5.
+Thinnest walls: rib shafts 6.6 mm, xiphoid 6.5 mm, pedicles/laminae
+>= 6.5 mm, transverse/spinous processes >= 7.6 mm, clavicle >= 9.6 mm,
+scapular blade 5.0 mm (acromion / spine 8 / 7 mm).  Smallest convex radius
+of curvature: ~2.5 mm (scapular blade edge; rib / sternum / clavicle section
+and caps >= 2.7 mm; vertebral parts >= 3 mm).  Hence inward offsets along
+the vertex normals stay valid up to >= 1.25 mm at scale 1 for every bone
+(tested), and the pipeline's 0.25 mm offset stays valid down to scale 0.25
+(tested for all 46 bones; equivalent to a 1 mm offset at scale 1) and, by
+the 1.25 mm test, down to scale 0.2.  Below scale 0.2 the 0.25 mm offset is
+not guaranteed.
 
 ``scale`` multiplies every length about the torso origin (the unscaled
 meshes are built once and cached; scaling is exact).
@@ -57,28 +62,36 @@ item                  value used                             source
 thoracic bodies       width T1 25 -> T12 41, depth 15.5 ->   Panjabi et al. 1991,
                       32, height 14 -> 22.5                  Spine 16:888
 thoracic canal        width 15.5-20, depth 15-17             Panjabi 1991
-thoracic TP span      ~72 (T1) -> ~44 (T12)                  Panjabi 1991
+thoracic TP span      tips 72 (T1) -> 44 (T12)               Panjabi 1991
 lumbar bodies         width L1 42 -> L5 50, depth 33 -> 35,  Panjabi et al. 1992,
                       height 24 -> 27                        Spine 17:299
 lumbar canal          width 22-26, depth 16.5-18             Panjabi 1992
-lumbar TP span        64-80                                  Panjabi 1992
+lumbar TP span        tips 64-80                             Panjabi 1992
 discs                 4 (T1/2) -> 7 (T12/L1) -> 10 (L4/5)    Gray's Anatomy 41st ed.
-T1 top - L5 bottom    ~444 mm                                sum of the above
-kyphosis / lordosis   ~21 deg / ~21 deg (gentle)             (optional feature)
+T1 top - L5 bottom    ~452 mm (bodies+discs 444)             sum of the above
+kyphosis / lordosis   ~23 deg / ~23 deg (gentle)             (optional feature)
 rib cross-section     12-15 x 6.6 mm mid-shaft               Mohr et al. 2007 J
                                                              Biomech 40:1310
-rib half-widths       52 (rib 1) -> 128 (rib 8) mm           Holcombe et al. 2016
-                                                             (rib shape model)
-rib arc lengths       ~140 (1) -> ~280 (7/8) -> ~120 (12)    Mohr 2007
+rib half-widths       70 (rib 1) -> 119 (rib 9) mm (centre   Holcombe et al. 2016
+                      line, lateral-most point)              (rib shape model)
+rib arc lengths       ~155 (1) -> ~293 (7) -> ~95 (12),      Mohr 2007
+                      head to sternal / costal-margin end
 sternum               manubrium 50, body 100, xiphoid 30;    Selthofer et al.
                       width 52/28-34/18, thickness 13/11/6.5 2006, Coll Antropol
                                                              30:43
 sternum tilt          16 deg from vertical                   Gray's Anatomy
-clavicle              ~150 mm S-curve, 12-20 mm section      Gray's; Andermahr
+clavicle              ~145 mm S-curve, 10-21 mm section      Gray's; Andermahr
                                                              2007 Clin Anat
-scapula               ~160 tall, ~105 wide, spine/acromion/  Gray's; von
+scapula               ~157 tall blade, ~110 medial border to Gray's; von
+                      glenoid, spine/acromion/
                       coracoid, ribs 2-7/8                   Schroeder 2001
 ====================  =====================================  ==================
+
+Values are rounded, simplified means taken from (or consistent with) the
+cited studies / texts; they are not exact reproductions of any table.
+Where a robustness rule required it, thin structures were thickened
+(e.g. mid-thoracic pedicles 6.5 mm instead of ~4.5 mm, scapular blade
+5 mm, xiphoid 6.5 mm).
 """
 from __future__ import annotations
 
@@ -425,7 +438,7 @@ def _mesh_field(fn, lo, hi, h):
     return _relax(mesh, fn, h)
 
 
-def _relax(mesh, fn, h, iterations=8, lam=0.5):
+def _relax(mesh, fn, h, iterations=9, lam=0.5):
     """Tangential Laplacian relaxation with re-projection onto the zero set.
 
     Removes the small / sliver triangles of marching cubes (better vertex
@@ -442,23 +455,20 @@ def _relax(mesh, fn, h, iterations=8, lam=0.5):
     e = 0.05 * h
     off = np.array([[e, 0, 0], [0, e, 0], [0, 0, e]])
 
-    def grad(P):
-        g = np.stack([fn(P + o) - fn(P - o) for o in off], axis=1) / (2 * e)
-        return g
-
-    def project(P):
-        for _ in range(2):
-            g = grad(P)
-            f = fn(P)
-            P = P - (f / np.maximum(np.sum(g * g, axis=1), 1e-12))[:, None] * g
-        return P
-
-    for _ in range(iterations):
-        g = grad(V)
-        nrm = g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-12)
+    for it in range(iterations):
+        # one evaluation at 7 points per vertex: value + central gradient
+        P7 = np.concatenate([V] + [V + o for o in off] + [V - o for o in off])
+        F7 = fn(P7).reshape(7, n)
+        f = F7[0]
+        g = np.stack([F7[1 + i] - F7[4 + i] for i in range(3)], axis=1) / (2 * e)
+        gg = np.maximum(np.sum(g * g, axis=1), 1e-12)
+        V = V - (f / gg)[:, None] * g                     # project to f = 0
+        if it == iterations - 1:
+            break
+        nrm = g / np.sqrt(gg)[:, None]
         d = (A @ V) / deg[:, None] - V
         d -= np.sum(d * nrm, axis=1, keepdims=True) * nrm
-        V = project(V + lam * d)
+        V = V + lam * d
     out = trimesh.Trimesh(V, mesh.faces, process=False, validate=False)
     return _finish(out)
 
@@ -472,26 +482,45 @@ def _finish(mesh):
     return mesh
 
 
-def _decimate(mesh, target):
-    """Topology-preserving quadric decimation (pymeshlab) to ~target faces."""
-    if len(mesh.faces) <= target:
-        return mesh
-    import pymeshlab
+def _sections(a, b, n_around, phase=0.0, round_frac=0.85, n_dense=240):
+    """Closed cross-section curves, one per (a, b) pair.
 
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(mesh.vertices, mesh.faces))
-    ms.meshing_decimation_quadric_edge_collapse(
-        targetfacenum=int(target), qualitythr=0.5, preserveboundary=True,
-        preservenormal=True, preservetopology=True, optimalplacement=True,
-        planarquadric=True, autoclean=True)
-    m = ms.current_mesh()
-    out = trimesh.Trimesh(m.vertex_matrix(), m.face_matrix(), process=True,
-                          validate=False)
-    return _finish(out)
+    Each section is a thin core ellipse (a - r, b - r) Minkowski-summed with
+    a disc of radius r = round_frac * min(a, b): an oval of semi-axes a, b
+    whose smallest radius of curvature is r (an ellipse would have b**2/a).
+    Points are spaced uniformly in (arc length + r * turning angle), starting
+    at the +a tip, so all sections correspond point by point.
+    ``phase`` (scalar or (M,)) shifts the samples by that fraction of a
+    step (used to stagger consecutive rings).
+    Returns (M, n_around, 2) coordinates along (N, B).
+    """
+    a = np.atleast_1d(np.asarray(a, float))[:, None]
+    b = np.atleast_1d(np.asarray(b, float))[:, None]
+    r = round_frac * np.minimum(a, b)
+    A_, B_ = a - r, b - r
+    t = np.linspace(0.0, 2 * np.pi, n_dense + 1)[None, :]
+    cx, cy = A_ * np.cos(t), B_ * np.sin(t)
+    nx, ny = B_ * np.cos(t), A_ * np.sin(t)
+    nn = np.maximum(np.hypot(nx, ny), 1e-12)
+    nx, ny = nx / nn, ny / nn
+    px, py = cx + r * nx, cy + r * ny
+    ds = np.hypot(np.diff(px, axis=1), np.diff(py, axis=1))
+    dpsi = np.abs(np.angle(np.exp(1j * (np.diff(np.arctan2(ny, nx), axis=1)))))
+    w = ds + r * dpsi
+    cw = np.concatenate([np.zeros((len(a), 1)), np.cumsum(w, axis=1)], axis=1)
+    cw /= cw[:, -1:]
+    q = np.linspace(0.0, 1.0, n_around, endpoint=False)
+    ph = np.broadcast_to(np.asarray(phase, float), (len(a),))
+    out = np.empty((len(a), n_around, 2))
+    for i in range(len(a)):
+        qi = (q + ph[i] / n_around) % 1.0
+        out[i, :, 0] = np.interp(qi, cw[i], px[i])
+        out[i, :, 1] = np.interp(qi, cw[i], py[i])
+    return out
 
 
 def _sweep(C, a, b, ref, c0, c1, n_around=36, n_cap=8):
-    """Swept ellipse tube with half-ellipsoid caps.
+    """Swept oval tube (see _sections) with half-ellipsoidal end caps.
 
     C: (M,3) centre curve (roughly uniformly spaced); a, b: (M,) semi-axes
     along N and B; ref: (M,3) reference direction for N (projected normal
@@ -503,23 +532,32 @@ def _sweep(C, a, b, ref, c0, c1, n_around=36, n_cap=8):
     N = ref - np.sum(ref * T, axis=1, keepdims=True) * T
     N = _unit(N)
     B = np.cross(T, N)
-    th = np.linspace(0.0, 2 * np.pi, n_around, endpoint=False)
-    ct, st = np.cos(th), np.sin(th)
+    # consecutive rings are staggered by half a step so that no two
+    # neighbouring triangles are coplanar (scaled / translated copies of a
+    # ring would otherwise give planar quads)
+    M = len(C)
+    nr = 2 * (n_cap - 1) + M
+    phase = 0.5 * (np.arange(nr) % 2)
+    S = _sections(a, b, n_around, phase[n_cap - 1:n_cap - 1 + M])
+
+    def ring(sec, i, scale, ctr):
+        return ctr + scale * (sec[:, 0:1] * N[i] + sec[:, 1:2] * B[i])
 
     rings = []
-    # start cap (from pole towards C[0])
-    for k in range(n_cap - 1, 0, -1):
+    r = 0
+    for k in range(n_cap - 1, 0, -1):         # start cap (pole -> C[0])
         al = 0.5 * np.pi * k / n_cap
-        s = np.cos(al)
-        ctr = C[0] - T[0] * c0 * np.sin(al)
-        rings.append(ctr + s * (a[0] * ct[:, None] * N[0] + b[0] * st[:, None] * B[0]))
-    for i in range(len(C)):
-        rings.append(C[i] + a[i] * ct[:, None] * N[i] + b[i] * st[:, None] * B[i])
-    for k in range(1, n_cap):
+        sec = _sections([a[0]], [b[0]], n_around, phase[r])[0]
+        rings.append(ring(sec, 0, np.cos(al), C[0] - T[0] * c0 * np.sin(al)))
+        r += 1
+    for i in range(M):
+        rings.append(ring(S[i], i, 1.0, C[i]))
+        r += 1
+    for k in range(1, n_cap):                  # end cap
         al = 0.5 * np.pi * k / n_cap
-        s = np.cos(al)
-        ctr = C[-1] + T[-1] * c1 * np.sin(al)
-        rings.append(ctr + s * (a[-1] * ct[:, None] * N[-1] + b[-1] * st[:, None] * B[-1]))
+        sec = _sections([a[-1]], [b[-1]], n_around, phase[r])[0]
+        rings.append(ring(sec, -1, np.cos(al), C[-1] + T[-1] * c1 * np.sin(al)))
+        r += 1
     R = len(rings)
     V = np.concatenate(rings + [(C[0] - T[0] * c0)[None], (C[-1] + T[-1] * c1)[None]])
     p0, p1 = R * n_around, R * n_around + 1
@@ -531,8 +569,12 @@ def _sweep(C, a, b, ref, c0, c1, n_around=36, n_cap=8):
         a1 = r * n_around + jn
         b0 = (r + 1) * n_around + j
         b1 = (r + 1) * n_around + jn
-        faces.append(np.stack([a0, b0, a1], 1))
-        faces.append(np.stack([a1, b0, b1], 1))
+        if phase[r] == 0.0:      # upper ring shifted by +1/2 step
+            faces.append(np.stack([a0, b0, a1], 1))
+            faces.append(np.stack([a1, b0, b1], 1))
+        else:                    # lower ring shifted by +1/2 step
+            faces.append(np.stack([a0, b0, b1], 1))
+            faces.append(np.stack([a0, b1, a1], 1))
     faces.append(np.stack([np.full(n_around, p0), j, jn], 1))
     last = (R - 1) * n_around
     faces.append(np.stack([np.full(n_around, p1), last + jn, last + j], 1))
@@ -541,18 +583,6 @@ def _sweep(C, a, b, ref, c0, c1, n_around=36, n_cap=8):
     if mesh.volume < 0:
         mesh.invert()
     return mesh
-
-
-def _resample(curve_fn, t0, t1, ds, n_dense=4000):
-    t = np.linspace(t0, t1, n_dense)
-    P = curve_fn(t)
-    seg = np.linalg.norm(np.diff(P, axis=0), axis=1)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    L = s[-1]
-    m = max(int(np.ceil(L / ds)), 8) + 1
-    si = np.linspace(0.0, L, m)
-    ti = np.interp(si, s, t)
-    return curve_fn(ti), si, L
 
 
 def _mirror(mesh):
@@ -717,7 +747,7 @@ def _build_sternum():
     w = _pchip(_STERNUM_W)(s) / 2
     t = _pchip(_STERNUM_T)(s) / 2
     ref = np.tile([1.0, 0.0, 0.0], (len(s), 1))
-    return _sweep(C, w, t, ref, c0=7.0, c1=4.0, n_around=64, n_cap=10)
+    return _sweep(C, w, t, ref, c0=10.0, c1=5.0, n_around=64, n_cap=10)
 
 
 # ---------------------------------------------------------------------------
@@ -730,9 +760,9 @@ _RIBTAB = {
     3: (94.0, 24.0, 41.0, 6.5, 18.0, None, 180.0),
     4: (104.0, 27.0, 45.0, 6.5, 10.0, None, 180.0),
     5: (111.0, 30.0, 48.0, 6.8, 5.0, None, 180.0),
-    6: (115.0, 31.0, 51.0, 7.0, 0.0, None, 180.0),
-    7: (117.0, 32.0, 53.0, 7.0, 0.0, None, 180.0),
-    8: (119.0, 32.0, 55.0, 7.0, -3.0, 72.0, 180.0),
+    6: (114.0, 31.0, 51.0, 7.0, 0.0, None, 180.0),
+    7: (115.0, 31.0, 53.0, 7.0, 0.0, None, 180.0),
+    8: (118.0, 31.0, 55.0, 7.0, -3.0, 72.0, 180.0),
     9: (119.0, 30.0, 57.0, 6.8, -6.0, 78.0, 180.0),
     10: (116.0, 25.0, 59.0, 6.5, -8.0, 82.0, 180.0),
     11: (110.0, 12.0, 58.0, 5.8, -10.0, 78.0, 130.0),
@@ -784,7 +814,8 @@ def _rib_curve(k):
         s = _NOTCH_S[k - 1]
         sp = _sternum_point(s)
         w = _pchip(_STERNUM_W)(s) / 2
-        xE, yE, zE = w + _RIB_GAP_END + 3.6, sp[1], sp[2]
+        c_end = max(3.6, 0.6 * (_RIBTAB[k][3] + 0.5))   # see _rib_profile
+        xE, yE, zE = w + _RIB_GAP_END + c_end, sp[1], sp[2]
     elif k <= 10:
         xE, yE = _COSTAL_MARGIN[k]
         zE = zH - dzE
@@ -853,7 +884,7 @@ def _rib_profile(k, s, L, s_tub):
           (s_tub + 25.0, b_sh), (L - 30.0, b_sh), (L - 3.0, b_end), (L, b_end)]
     a = _pchip(ka)(s)
     b = _pchip(kb)(s)
-    return a, b, r_head, b_end
+    return a, b, r_head, max(b_end, 0.6 * a_end)
 
 
 def _rib_centerline(k, ds=1.25):
@@ -906,7 +937,7 @@ def _scapula_prims():
     spine_dir = _unit(np.array([80.0, 50.0, 0.0]))
     ls = float(np.hypot(80.0, 50.0))
     prims = [
-        _p_slab(np.zeros(3), ku, kv, blade, 2.2, 0.0, kappa=1.0 / 900.0),
+        _p_slab(np.zeros(3), ku, kv, blade, 2.5, 0.0, kappa=1.0 / 900.0),
         _p_cone((12.0, -96.0, 0.8), (80.0, 6.0, 1.5), 3.8, 5.5, 3.0),   # lateral border
         _p_cone((1.0, 50.0, 0.0), (9.0, -97.0, 0.0), 2.8, 3.0, 2.5),     # medial border
         _p_slab(np.array([0.0, 4.0, 0.0]), spine_dir, kw,                  # spine
@@ -951,7 +982,7 @@ _CLAV_A = [(0.0, 10.0), (0.06, 10.0), (0.3, 6.5), (0.55, 6.0), (0.75, 5.0),
            (0.95, 4.8), (1.0, 4.8)]       # vertical semi-axis vs s/L
 _CLAV_B = [(0.0, 9.0), (0.06, 9.0), (0.3, 6.5), (0.55, 6.2), (0.75, 8.5),
            (0.95, 10.5), (1.0, 10.5)]     # horizontal semi-axis vs s/L
-_CLAV_C0, _CLAV_C1 = 7.0, 4.5
+_CLAV_C0, _CLAV_C1 = 7.0, 6.0
 
 
 def _clavicle_path(med, lat, ds=1.2):
@@ -990,9 +1021,9 @@ def _clavicle_curve():
         t = _unit(C[-1] - C[-2])
         N = _unit(np.array([0.0, 0.0, 1.0]) - t[2] * t)
         B = np.cross(t, N)
-        th = np.linspace(0, 2 * np.pi, 24, endpoint=False)
-        al = np.linspace(0, np.pi / 2, 5)
-        pts = [C[-1] + np.cos(q) * (4.8 * np.cos(th)[:, None] * N + 10.5 * np.sin(th)[:, None] * B)
+        S = _sections([_CLAV_A[-1][1]], [_CLAV_B[-1][1]], 32)[0]
+        al = np.linspace(0, np.pi / 2, 6)
+        pts = [C[-1] + np.cos(q) * (S[:, 0:1] * N + S[:, 1:2] * B)
                + np.sin(q) * _CLAV_C1 * t for q in al]
         if _scapula_sdf_torso(np.concatenate(pts)).min() >= 3.0:
             break

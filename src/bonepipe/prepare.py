@@ -141,10 +141,28 @@ def inner_cortical_surface(
     )
 
 
+def isotropic_remesh(mesh: trimesh.Trimesh, edge_mm: float, iterations: int = 5) -> trimesh.Trimesh:
+    """Remesh a closed surface to near-equilateral triangles of edge ``edge_mm`` (PyMeshLab)."""
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int32)))
+    ms.meshing_isotropic_explicit_remeshing(targetlen=pymeshlab.PureValue(edge_mm), iterations=iterations)
+    m = ms.current_mesh()
+    out = trimesh.Trimesh(m.vertex_matrix(), m.face_matrix(), process=False)
+    if not out.is_watertight:
+        raise BoneError("isotropic remeshing opened the surface")
+    if out.volume < 0:
+        out.invert()
+    return out
+
+
 def prepare_bone(
     mesh: trimesh.Trimesh, thickness_mm: float = 0.25, bone: str = "bone"
 ) -> tuple[trimesh.Trimesh, trimesh.Trimesh, dict]:
     """Outer and inner cortical surfaces of one bone, with a summary.
+
+    If the offset of the surface as given folds (skinny triangles flip), the
+    outer surface is first remeshed isotropically (logged; volume changes by
+    well under 1 %) and the offset retried.
 
     Returns
     -------
@@ -159,7 +177,26 @@ def prepare_bone(
         to_manifold(outer, f"{bone}: outer surface")
     except ValueError as exc:
         raise BoneError(str(exc)) from exc
-    inner = inner_cortical_surface(outer, thickness_mm, bone)
+    try:
+        inner = inner_cortical_surface(outer, thickness_mm, bone, max_smoothing=1, max_repair_fraction=0.0)
+    except BoneError as first_error:
+        # skinny triangles flip when offset: remesh to even triangles (edges ~1.2 x thickness)
+        edge_mm = max(0.3, 1.2 * thickness_mm)
+        remeshed = isotropic_remesh(outer, edge_mm)
+        inner = None
+        for candidate in (remeshed, outer):
+            try:
+                inner = inner_cortical_surface(candidate, thickness_mm, bone)
+            except BoneError:
+                continue
+            if candidate is remeshed:
+                log.info("outer surface remeshed isotropically (edge %.2f mm, %d -> %d faces, volume change "
+                         "%.2f %%) so that the inward offset does not fold", edge_mm, len(outer.faces),
+                         len(remeshed.faces), 100 * (remeshed.volume / outer.volume - 1))
+                outer = remeshed
+            break
+        if inner is None:
+            raise first_error
     so, si = surface_stats(outer), surface_stats(inner)
     shell = so["volume_mm3"] - si["volume_mm3"]
     info = {

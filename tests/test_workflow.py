@@ -1,0 +1,139 @@
+"""End to end: config/test.yaml through snakemake, then reruns."""
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import nibabel as nib
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from bonepipe import meshutil
+
+ROOT = Path(__file__).resolve().parents[1]
+TEST_CONFIG = ROOT / "config" / "test.yaml"
+KEYS = ("BV/TV", "BS/TV", "BS/BV", "Conn.D", "TV", "BV", "BS", "genus", "euler_characteristic")
+
+pytestmark = pytest.mark.workflow
+
+
+def snakemake(workdir, *args):
+    env = dict(os.environ)
+    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
+    cmd = [sys.executable, "-m", "snakemake", "--snakefile", str(ROOT / "Snakefile"), "--directory", str(workdir),
+           "--configfile", str(TEST_CONFIG), "--cores", "2", "--resources", "mem_mb=20000", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=workdir)
+
+
+def planned_jobs(result):
+    """(rule, bone) pairs of a dry run's plan."""
+    jobs = re.findall(r"rule (\w+):\n(?:    .*\n)*?    wildcards: bone=(\w+)", result.stdout + result.stderr)
+    return set(jobs)
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    work = tmp_path_factory.mktemp("torso_test")
+    res = snakemake(work)
+    assert res.returncode == 0, res.stderr[-5000:]
+    bones = yaml.safe_load(TEST_CONFIG.read_text())["include"]
+    return work, bones
+
+
+def test_bones_are_three_types(built):
+    work, bones = built
+    sheet = pd.read_csv(ROOT / "config" / "torso.tsv", sep="\t", comment="#").set_index("name")
+    assert len(set(sheet.loc[bones, "type"])) >= 3
+
+
+def test_meshes_watertight_manifold_positive(built):
+    work, bones = built
+    for bone in bones:
+        for name in ("trabecular", "bone", "cortical", "marrow"):
+            mesh = meshutil.load_mesh(work / "results" / bone / f"{name}.ply")
+            assert mesh.is_watertight and mesh.is_winding_consistent, (bone, name)
+            meshutil.to_manifold(mesh, f"{bone} {name}")  # raises unless a closed 2-manifold
+            assert mesh.volume > 0, (bone, name)
+
+
+def test_trabeculae_inside_inner_surface_and_fused(built):
+    work, bones = built
+    for bone in bones:
+        d = work / "results" / bone
+        trab = meshutil.load_mesh(d / "trabecular.ply")
+        inner = meshutil.load_mesh(d / "inner.ply")
+        outside = meshutil.to_manifold(trab) - meshutil.to_manifold(inner)
+        assert outside.volume() < 1e-5 * trab.volume + 1e-4, bone
+        assembled = json.loads((d / "work" / "assemble.json").read_text())
+        assert assembled["bone"]["solid_pieces"] == 1, bone  # trabeculae touch the cortex
+
+
+def test_labels_agree_with_meshes(built):
+    work, bones = built
+    for bone in bones:
+        d = work / "results" / bone
+        img = nib.load(d / "labels.nii.gz")
+        labels = np.asarray(img.dataobj)
+        voxel = float(img.header.get_zooms()[0])
+        assert voxel == pytest.approx(0.1)
+        assert np.allclose(np.abs(np.diag(img.affine)[:3]), 0.1)
+        assert set(np.unique(labels)) <= {0, 1, 2, 3}
+        counts = np.bincount(labels.ravel(), minlength=4) * voxel**3
+        trab = meshutil.load_mesh(d / "trabecular.ply").volume
+        cort = meshutil.load_mesh(d / "cortical.ply").volume
+        bone_v = meshutil.load_mesh(d / "bone.ply").volume
+        marrow = meshutil.load_mesh(d / "marrow.ply").volume
+        assert counts[2] == pytest.approx(trab, rel=0.03), bone
+        assert counts[1] == pytest.approx(cort, rel=0.03), bone
+        assert counts[1] + counts[2] == pytest.approx(bone_v, rel=0.03), bone
+        assert counts[3] == pytest.approx(marrow, rel=0.03), bone
+
+
+def test_metrics_and_table(built):
+    work, bones = built
+    for bone in bones:
+        m = json.loads((work / "results" / bone / "metrics.json").read_text())
+        for key in KEYS:
+            assert isinstance(m[key], (int, float)), (bone, key)
+        assert 0 < m["BV/TV"] < 100
+        assert m["BS/TV"] == pytest.approx(m["BS"] / m["TV"])
+        assert m["units"]["BV/TV"] == "%"
+    table = pd.read_csv(work / "results" / "morphometry.csv")
+    assert list(table.columns[:1]) == ["bone"]
+    assert sorted(table["bone"]) == sorted(bones)
+    bench = pd.read_csv(work / "results" / "benchmarks.csv")
+    assert list(bench.columns) == ["bone", "rule", "s", "max_rss_mb"]
+    assert {"field", "thin", "validate"} <= set(bench["rule"])
+
+
+def test_second_run_does_nothing(built):
+    work, _ = built
+    res = snakemake(work, "--dry-run")
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "Nothing to be done" in res.stdout + res.stderr
+
+
+def test_deleting_one_bone_rebuilds_it_alone(built):
+    work, bones = built
+    victim, others = bones[0], bones[1:]
+    before = {b: (work / "results" / b / "metrics.json").stat().st_mtime_ns for b in others}
+    old = json.loads((work / "results" / victim / "metrics.json").read_text())
+    shutil.rmtree(work / "results" / victim)  # every output and intermediate of that bone
+    plan = snakemake(work, "--dry-run")
+    jobs = planned_jobs(plan)
+    assert jobs, plan.stdout[-3000:]
+    assert {bone for _, bone in jobs} == {victim}
+    res = snakemake(work)
+    assert res.returncode == 0, res.stderr[-3000:]
+    for b in others:
+        assert (work / "results" / b / "metrics.json").stat().st_mtime_ns == before[b]
+    new = json.loads((work / "results" / victim / "metrics.json").read_text())
+    # same seed, same bone: the rebuilt model is the same, bit for bit
+    assert new["BV"] == old["BV"] and new["BS"] == old["BS"]
+    assert new["genus"] == old["genus"]
