@@ -27,6 +27,9 @@ thin:
 
 validate:
   sdf_rays: 30           # rays for the mesh Tb.Th / Tb.Sp shape diameter
+  n_subvolumes: 2        # cubic sub-volumes per bone measured at a finer voxel size
+  subvolume_mm: 2.0      # cube edge (mm)
+  subvolume_voxel_mm: 0.02
 
 # per bone type; "default" fills keys a type does not set.
 # volume_fraction is D of Eq. (2) before thinning; keep_fraction is s of the

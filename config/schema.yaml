@@ -28,7 +28,10 @@ properties:
     type: object
     properties:
       sdf_rays: {type: integer, minimum: 0}
-    required: [sdf_rays]
+      n_subvolumes: {type: integer, minimum: 0}
+      subvolume_mm: {type: number, exclusiveMinimum: 0}
+      subvolume_voxel_mm: {type: number, exclusiveMinimum: 0}
+    required: [sdf_rays, n_subvolumes, subvolume_mm, subvolume_voxel_mm]
   bone_types:
     type: object
     properties:

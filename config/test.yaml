@@ -2,3 +2,8 @@
 # (the whole workflow in a few minutes on two cores). Use with --configfile config/test.yaml.
 include: [T1, rib_L1, clavicle_L]
 torso_scale: 0.35
+validate:
+  sdf_rays: 30
+  n_subvolumes: 2
+  subvolume_mm: 1.0        # the 35 % bones hold no 2 mm cube
+  subvolume_voxel_mm: 0.02

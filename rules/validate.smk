@@ -5,6 +5,7 @@ rule validate:
         trabecular="results/{bone}/trabecular.ply",
         marrow="results/{bone}/marrow.ply",
         voxel_info="results/{bone}/work/voxelize.json",
+        labels="results/{bone}/labels.nii.gz",
         info="results/{bone}/work/prepare.json",
     output:
         "results/{bone}/metrics.json",
@@ -16,6 +17,10 @@ rule validate:
         cli=BONEPIPE,
         bone_type=lambda wildcards: BONES.loc[wildcards.bone, "type"],
         rays=config["validate"]["sdf_rays"],
+        n_sub=config["validate"]["n_subvolumes"],
+        sub_mm=config["validate"]["subvolume_mm"],
+        sub_voxel=config["validate"]["subvolume_voxel_mm"],
+        seed=config["seed"],
     threads: 1
     resources:
         mem_mb=mem_mb("validate"),
@@ -24,7 +29,9 @@ rule validate:
     shell:
         "{params.cli} validate --bone {wildcards.bone} --bone-type {params.bone_type}"
         " --inner {input.inner} --trabecular {input.trabecular} --marrow {input.marrow}"
-        " --voxel-info {input.voxel_info} --sdf-rays {params.rays} --out {output} --log {log}"
+        " --voxel-info {input.voxel_info} --labels {input.labels} --sdf-rays {params.rays}"
+        " --n-subvolumes {params.n_sub} --subvolume-mm {params.sub_mm} --subvolume-voxel-mm {params.sub_voxel}"
+        " --seed {params.seed} --out {output} --log {log}"
 
 
 rule aggregate:

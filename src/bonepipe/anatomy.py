@@ -474,9 +474,9 @@ def _relax(mesh, fn, h, iterations=9, lam=0.5):
 
 
 def _finish(mesh):
-    if mesh.volume < 0:
-        mesh.invert()
-    mesh.fix_normals() if not mesh.is_winding_consistent else None
+    """Make the winding consistent and the orientation outward."""
+    if not mesh.is_winding_consistent:
+        mesh.fix_normals()
     if mesh.volume < 0:
         mesh.invert()
     return mesh

@@ -157,7 +157,10 @@ def cmd_voxelize(a) -> None:
 
 
 def cmd_validate(a) -> None:
-    from .validate import METRIC_UNITS, mesh_morphometry, sdf_length_stats
+    import nibabel as nib
+
+    from .validate import (METRIC_UNITS, label_morphometry, mesh_morphometry, sdf_length_stats,
+                           subvolume_centres, subvolume_morphometry)
 
     inner = meshutil.load_mesh(a.inner)
     trab = meshutil.load_mesh(a.trabecular)
@@ -166,20 +169,39 @@ def cmd_validate(a) -> None:
     if a.sdf_rays > 0:
         th = sdf_length_stats(trab, a.sdf_rays)
         sp = sdf_length_stats(marrow, a.sdf_rays)
-        m.update({"Tb.Th": th["mean"], "Tb.Th.SD": th["sd"], "Tb.Sp": sp["mean"], "Tb.Sp.SD": sp["sd"]})
-        m["Tb.Th_hist"] = {"area_mm2": th["hist_area_mm2"], "edges_mm": th["hist_edges_mm"]}
-        m["Tb.Sp_hist"] = {"area_mm2": sp["hist_area_mm2"], "edges_mm": sp["hist_edges_mm"]}
-    vox = meshutil.read_json(a.voxel_info)
-    m["label_volumes_mm3"] = vox["label_volumes_mm3"]
+        m.update({"Tb.Th.SDF": th["mean"], "Tb.Th.SDF.SD": th["sd"], "Tb.Sp.SDF": sp["mean"], "Tb.Sp.SDF.SD": sp["sd"]})
+        m["Tb.Th.SDF_hist"] = {"area_mm2": th["hist_area_mm2"], "edges_mm": th["hist_edges_mm"]}
+        m["Tb.Sp.SDF_hist"] = {"area_mm2": sp["hist_area_mm2"], "edges_mm": sp["hist_edges_mm"]}
+    img = nib.load(a.labels)
+    voxel_mm = float(img.header.get_zooms()[0])
+    labels = np.asarray(img.dataobj)
+    t = time.time()
+    m["voxel"] = {f"{voxel_mm:g}mm": label_morphometry(labels, voxel_mm)}
+    del labels
+    log.info("validate: voxel morphometry at %.3g mm in %.1f s", voxel_mm, time.time() - t)
+    if a.n_subvolumes > 0:
+        t = time.time()
+        centres = subvolume_centres(inner, a.subvolume_mm, a.n_subvolumes, seed=a.seed)
+        subs = subvolume_morphometry(trab, centres, a.subvolume_mm, a.subvolume_voxel_mm)
+        key = f"{a.subvolume_voxel_mm:g}mm_subvolumes"
+        m["voxel"][key] = subs
+        if subs:
+            numeric = [k for k, v in subs[0].items() if isinstance(v, (int, float))]
+            m["voxel"][f"{a.subvolume_voxel_mm:g}mm"] = {k: float(np.mean([s[k] for s in subs])) for k in numeric}
+        log.info("validate: %d sub-volume(s) of %.2f mm at %.3g mm in %.1f s", len(subs), a.subvolume_mm,
+                 a.subvolume_voxel_mm, time.time() - t)
+    m["label_volumes_mm3"] = meshutil.read_json(a.voxel_info)["label_volumes_mm3"]
     m["bone"] = a.bone
     m["bone_type"] = a.bone_type
     m["units"] = {k: v for k, v in METRIC_UNITS.items() if k in m}
     m["method"] = {
-        "TV/BV/BS": "exact mesh volumes and areas",
+        "TV/BV/BS": "exact mesh volumes and areas (BS = bone-marrow interface)",
         "Conn.D": "(1 - chi) / TV, chi = Euler characteristic of the trabecular solid (exact, mesh)",
         "Conn.D_genus_per_BV": "reference paper Table 1: genus / BV",
-        "Tb.Th/Tb.Sp": f"area-weighted mean shape diameter function ({a.sdf_rays} rays, 120 deg) on the "
-                       "trabecular / marrow surface",
+        "Tb.Th.SDF/Tb.Sp.SDF": f"area-weighted mean shape diameter function ({a.sdf_rays} rays, 120 deg) on the "
+                               "trabecular / marrow surface",
+        "voxel": "BoneJ-equivalent voxel morphometry (bonepipe.voxel_morphometry): whole bone at the label "
+                 "voxel size; cubic sub-volumes voxelized from the mesh at the finer voxel size",
     }
     meshutil.write_json(m, a.out)
     log.info("validate: BV/TV %.1f %%, BS/TV %.2f, BS/BV %.1f, Conn.D %.2f",
@@ -192,7 +214,11 @@ def cmd_aggregate(a) -> None:
     rows = []
     for path in a.metrics:
         m = meshutil.read_json(path)
-        rows.append({k: v for k, v in m.items() if not isinstance(v, (dict, list))})
+        row = {k: v for k, v in m.items() if not isinstance(v, (dict, list))}
+        for method, values in m.get("voxel", {}).items():
+            if isinstance(values, dict):
+                row.update({f"voxel{method}:{k}": v for k, v in values.items() if isinstance(v, (int, float))})
+        rows.append(row)
     df = pd.DataFrame(rows)
     cols = ["bone"] + [c for c in df.columns if c != "bone"]
     df[cols].to_csv(a.out, index=False)
@@ -251,7 +277,9 @@ def build_parser() -> argparse.ArgumentParser:
     add("voxelize", cmd_voxelize, req("--outer"), req("--inner"), req("--trabecular"), req("--out"),
         req("--info"), opt("--voxel-size-mm", type=float, default=0.1))
     add("validate", cmd_validate, req("--inner"), req("--trabecular"), req("--marrow"), req("--voxel-info"),
-        req("--out"), opt("--bone-type", default=""), opt("--sdf-rays", type=int, default=30))
+        req("--labels"), req("--out"), opt("--bone-type", default=""), opt("--sdf-rays", type=int, default=30),
+        opt("--n-subvolumes", type=int, default=2), opt("--subvolume-mm", type=float, default=2.0),
+        opt("--subvolume-voxel-mm", type=float, default=0.02), opt("--seed", type=int, default=0))
     add("aggregate", cmd_aggregate, req("--out"), (["metrics"], {"nargs": "+"}))
     add("benchmarks", cmd_benchmarks, req("--out"), req("--dir"))
     return p

@@ -31,8 +31,11 @@ class BoneError(ValueError):
 def load_mesh(path: str | os.PathLike, units: str = "mm") -> trimesh.Trimesh:
     """Read an STL, PLY or OBJ surface and return it in millimetres.
 
-    Coincident vertices are merged (OBJ files often duplicate vertices per
-    face for texture/normal indices), so the topology can be judged.
+    Coincident vertices are merged for STL (which stores none shared) and OBJ
+    (which often duplicates vertices per face for texture/normal indices), so
+    the topology can be judged. Indexed PLY files are kept as written: a
+    closed manifold may have two distinct vertices at one position (pieces
+    touching at a point), which merging would turn non-manifold.
 
     Parameters
     ----------
@@ -64,7 +67,8 @@ def load_mesh(path: str | os.PathLike, units: str = "mm") -> trimesh.Trimesh:
         np.asarray(loaded.faces, dtype=np.int64),
         process=False,
     )
-    mesh.merge_vertices(merge_tex=True, merge_norm=True)
+    if path.suffix.lower() != ".ply" or not mesh.is_watertight:
+        mesh.merge_vertices(merge_tex=True, merge_norm=True)
     mesh.remove_unreferenced_vertices()
     return mesh
 

@@ -34,10 +34,10 @@ METRIC_UNITS = {
     "Conn.D_genus_per_BV": "mm^-3",
     "genus": "1",
     "euler_characteristic": "1",
-    "Tb.Th": "mm",
-    "Tb.Th.SD": "mm",
-    "Tb.Sp": "mm",
-    "Tb.Sp.SD": "mm",
+    "Tb.Th.SDF": "mm",
+    "Tb.Th.SDF.SD": "mm",
+    "Tb.Sp.SDF": "mm",
+    "Tb.Sp.SDF.SD": "mm",
 }
 
 
@@ -99,3 +99,99 @@ def sdf_length_stats(mesh: trimesh.Trimesh, rays: int = 30, cone_deg: float = 12
     sd = float(np.sqrt((w * (sdf[ok] - mean) ** 2).sum()))
     hist, edges = np.histogram(sdf[ok], bins=40, range=(0.0, 2.0), weights=area[ok])
     return {"mean": mean, "sd": sd, "hist_area_mm2": hist.tolist(), "hist_edges_mm": edges.tolist()}
+
+
+def label_morphometry(labels: np.ndarray, voxel_size_mm: float) -> dict:
+    """BoneJ-equivalent voxel morphometry of a label volume (bone = 2, TV = 2 or 3)."""
+    from .voxel_morphometry import voxel_morphometry
+
+    bone = labels == 2
+    roi = bone | (labels == 3)
+    if not bone.any() or not roi.any():
+        raise ValueError("label volume has no trabecular compartment")
+    return voxel_morphometry(bone, roi, voxel_size_mm)
+
+
+def subvolume_centres(inner: trimesh.Trimesh, cube_mm: float, n_cubes: int, seed: int) -> np.ndarray:
+    """Centres (mm) of up to ``n_cubes`` cubes of edge ``cube_mm`` lying wholly inside ``inner``.
+
+    Candidates are the points of a coarse grid whose distance to the outside
+    exceeds half the cube's diagonal; they are drawn reproducibly from ``seed``
+    and kept at least one cube edge apart.
+    """
+    from scipy import ndimage
+
+    from .meshutil import mesh_to_mask
+
+    step = max(cube_mm / 4.0, 0.1)
+    lo = inner.bounds[0] - step
+    shape = tuple(int(np.ceil((inner.bounds[1][d] - lo[d]) / step)) + 2 for d in range(3))
+    inside = mesh_to_mask(inner, lo, shape, step)
+    depth = ndimage.distance_transform_edt(inside) * step
+    idx = np.argwhere(depth > 0.5 * np.sqrt(3) * cube_mm + step)
+    if len(idx) == 0:
+        return np.zeros((0, 3))
+    rng = np.random.default_rng(seed)
+    order = rng.permutation(len(idx))
+    centres: list[np.ndarray] = []
+    for i in order:
+        c = lo + step * idx[i]
+        if all(np.max(np.abs(c - o)) >= cube_mm for o in centres):
+            centres.append(c)
+            if len(centres) == n_cubes:
+                break
+    return np.array(centres)
+
+
+def subvolume_morphometry(
+    trabecular: trimesh.Trimesh,
+    centres_mm: np.ndarray,
+    cube_mm: float,
+    voxel_size_mm: float,
+) -> list[dict]:
+    """Voxel morphometry of the trabecular mesh in cubes voxelized at a fine voxel size.
+
+    Each cube is cut from the mesh exactly (manifold3d), voxelized at
+    ``voxel_size_mm`` and measured as BoneJ would measure a cubic micro-CT
+    sub-volume (TV = the cube). The exact mesh BV/TV and BS/TV of the same cube
+    are reported beside the voxel values.
+    """
+    from manifold3d import Manifold
+
+    from .meshutil import from_manifold, mesh_to_mask, to_manifold
+    from .voxel_morphometry import voxel_morphometry
+
+    solid = to_manifold(trabecular, "trabecular surface")
+    n = int(round(cube_mm / voxel_size_mm))
+    out = []
+    for c in np.asarray(centres_mm).reshape(-1, 3):
+        lo = c - 0.5 * n * voxel_size_mm
+        box = Manifold.cube([n * voxel_size_mm] * 3).translate(list(lo))
+        piece = solid ^ box
+        if piece.is_empty():
+            continue
+        piece_mesh = from_manifold(piece)
+        mask = mesh_to_mask(piece_mesh, lo + 0.5 * voxel_size_mm, (n, n, n), voxel_size_mm)
+        if not mask.any():
+            continue
+        m = voxel_morphometry(mask, np.ones_like(mask), voxel_size_mm)
+        tv = (n * voxel_size_mm) ** 3
+        # exact mesh BS inside the cube: the cut faces on the cube walls are not bone surface
+        wall_area = _area_on_box(piece_mesh, lo, n * voxel_size_mm)
+        m.update({"centre_mm": c.tolist(), "cube_mm": n * voxel_size_mm,
+                  "mesh_BV/TV_%": 100.0 * piece.volume() / tv,
+                  "mesh_BS/TV_mm-1": (piece_mesh.area - wall_area) / tv,
+                  # BoneJ pads the stack, so the bone cut by the cube walls counts as surface too
+                  "mesh_BS+walls/TV_mm-1": piece_mesh.area / tv})
+        out.append(m)
+    return out
+
+
+def _area_on_box(mesh: trimesh.Trimesh, lo: np.ndarray, edge: float, tol: float = 1e-4) -> float:
+    """Area of the faces lying in the walls of an axis-aligned box."""
+    tri = mesh.triangles
+    on = np.zeros(len(tri), dtype=bool)
+    for d in range(3):
+        for wall in (lo[d], lo[d] + edge):
+            on |= np.all(np.abs(tri[:, :, d] - wall) < tol, axis=1)
+    return float(mesh.area_faces[on].sum())
