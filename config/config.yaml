@@ -9,6 +9,8 @@ include: []
 torso_scale: 1.0
 # global seed: each bone's field seed derives from it and the bone's name
 seed: 20261214
+# empirical ranges per bone type (reference paper Tables 2-6)
+targets: config/targets.yaml
 
 cortical_thickness_mm: 0.25
 voxel_size_mm: 0.1

@@ -6,6 +6,7 @@ properties:
   include: {type: array, items: {type: string}, default: []}
   torso_scale: {type: number, exclusiveMinimum: 0, default: 1.0}
   seed: {type: integer, minimum: 0}
+  targets: {type: string, description: "YAML of empirical ranges per bone type"}
   cortical_thickness_mm: {type: number, exclusiveMinimum: 0}
   voxel_size_mm: {type: number, exclusiveMinimum: 0}
   field:
@@ -43,7 +44,7 @@ properties:
       scapula: {$ref: "#/definitions/bone_type"}
     required: [default]
     additionalProperties: false
-required: [bone_sheet, seed, cortical_thickness_mm, voxel_size_mm, field, thin, validate, bone_types]
+required: [bone_sheet, targets, seed, cortical_thickness_mm, voxel_size_mm, field, thin, validate, bone_types]
 definitions:
   bone_type:
     type: object

@@ -107,4 +107,5 @@ def bone_outputs(bone):
 
 def all_outputs():
     out = [o for b in BONES.index for o in bone_outputs(b)]
-    return out + ["results/morphometry.csv", "results/benchmarks.csv"]
+    return out + ["results/morphometry.csv", "results/validation.csv", "results/validation.md",
+                  "results/benchmarks.csv"]

@@ -55,6 +55,30 @@ rule aggregate:
         "{params.cli} aggregate --bone all --out {output} {input} --log {log}"
 
 
+rule validation:
+    """Per bone type: model means beside the empirical ranges (Tables 2-6)."""
+    input:
+        morphometry="results/morphometry.csv",
+        targets=workflow_path(config["targets"]),
+    output:
+        csv="results/validation.csv",
+        md="results/validation.md",
+    log:
+        "logs/validation.log",
+    benchmark:
+        "benchmarks/validation.tsv"
+    params:
+        cli=BONEPIPE,
+    threads: 1
+    resources:
+        mem_mb=500,
+    conda:
+        "../envs/bonepipe.yaml"
+    shell:
+        "{params.cli} validation --bone all --morphometry {input.morphometry} --targets {input.targets}"
+        " --csv {output.csv} --md {output.md} --log {log}"
+
+
 rule benchmarks:
     """Gather every rule's benchmark file: results/benchmarks.csv."""
     input:

@@ -225,6 +225,20 @@ def cmd_aggregate(a) -> None:
     log.info("aggregate: %d bones -> %s", len(df), a.out)
 
 
+def cmd_validation(a) -> None:
+    import pandas as pd
+    import yaml
+
+    from .literature import validation_markdown, validation_table
+
+    table = validation_table(pd.read_csv(a.morphometry), yaml.safe_load(open(a.targets)))
+    table.to_csv(a.csv, index=False)
+    from pathlib import Path
+
+    Path(a.md).write_text(validation_markdown(table) + "\n")
+    log.info("validation: %d of %d cells inside the empirical ranges", int(table["inside"].sum()), len(table))
+
+
 def cmd_benchmarks(a) -> None:
     import pandas as pd
     from pathlib import Path
@@ -281,6 +295,7 @@ def build_parser() -> argparse.ArgumentParser:
         opt("--n-subvolumes", type=int, default=2), opt("--subvolume-mm", type=float, default=2.0),
         opt("--subvolume-voxel-mm", type=float, default=0.02), opt("--seed", type=int, default=0))
     add("aggregate", cmd_aggregate, req("--out"), (["metrics"], {"nargs": "+"}))
+    add("validation", cmd_validation, req("--morphometry"), req("--targets"), req("--csv"), req("--md"))
     add("benchmarks", cmd_benchmarks, req("--out"), req("--dir"))
     return p
 

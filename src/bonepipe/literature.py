@@ -1,0 +1,98 @@
+"""Compare model morphometry with the empirical ranges of the reference paper (Tables 2-6).
+
+For each bone type, the mean of each metric over its bones is set beside the
+range in ``config/targets.yaml``; outside the range, the percent error is
+given as the paper's epsilon: the distance to the nearer bound relative to
+that bound.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+# metric -> (candidate columns of morphometry.csv, best first; method label)
+METRIC_SOURCES = {
+    "BV/TV": (["BV/TV"], "mesh, exact"),
+    "BS/TV": (["BS/TV"], "mesh, exact"),
+    "Conn.D": (["Conn.D"], "mesh, exact Euler characteristic per TV"),
+    "BS/BV": (["BS/BV"], "mesh, exact"),
+    "Tb.Th": (["voxel0.02mm:Tb.Th_mm", "voxel0.1mm:Tb.Th_mm"], "voxel sphere fitting (BoneJ)"),
+    "Tb.Sp": (["voxel0.02mm:Tb.Sp_mm", "voxel0.1mm:Tb.Sp_mm"], "voxel sphere fitting (BoneJ)"),
+}
+UNITS = {"BV/TV": "%", "BS/TV": "mm^-1", "Conn.D": "mm^-3", "BS/BV": "mm^-1", "Tb.Th": "mm", "Tb.Sp": "mm"}
+
+
+def epsilon_pct(value: float, low: float, high: float) -> float:
+    """Percent error of a value outside [low, high] (0 inside)."""
+    if value < low:
+        return 100.0 * (low - value) / low
+    if value > high:
+        return 100.0 * (value - high) / high
+    return 0.0
+
+
+def validation_table(morphometry: pd.DataFrame, targets: dict) -> pd.DataFrame:
+    """One row per bone type and metric (plus ``pooled`` over all bones).
+
+    Parameters
+    ----------
+    morphometry : DataFrame
+        ``results/morphometry.csv`` (columns ``bone``, ``bone_type``, metrics).
+    targets : dict
+        ``config/targets.yaml``: ``{bone_type: {metric: {"range": [lo, hi], "source": str}}}``.
+
+    Returns
+    -------
+    DataFrame with columns ``bone_type``, ``metric``, ``model_mean``,
+    ``range_low``, ``range_high``, ``inside``, ``epsilon_pct``, ``n_bones``,
+    ``units``, ``method``, ``source``.
+    """
+    if "bone_type" not in morphometry:
+        raise ValueError("morphometry table has no bone_type column")
+    groups = [(t, g) for t, g in morphometry.groupby("bone_type")]
+    if "pooled" in targets:
+        groups.append(("pooled", morphometry))
+    rows = []
+    for bone_type, g in groups:
+        if bone_type not in targets:
+            continue
+        for metric, (columns, method) in METRIC_SOURCES.items():
+            if metric not in targets[bone_type]:
+                continue
+            column = next((c for c in columns if c in g and g[c].notna().any()), None)
+            if column is None:
+                continue
+            low, high = (float(x) for x in targets[bone_type][metric]["range"])
+            mean = float(np.nanmean(g[column].astype(float)))
+            eps = epsilon_pct(mean, low, high)
+            rows.append({
+                "bone_type": bone_type, "metric": metric, "model_mean": mean, "range_low": low,
+                "range_high": high, "inside": bool(eps == 0.0), "epsilon_pct": eps,
+                "n_bones": int(g[column].notna().sum()), "units": UNITS[metric],
+                "method": method + ("" if column == columns[0] else f" ({column.split(':')[0]})"),
+                "source": targets[bone_type][metric].get("source", ""),
+            })
+    return pd.DataFrame(rows, columns=["bone_type", "metric", "model_mean", "range_low", "range_high", "inside",
+                                       "epsilon_pct", "n_bones", "units", "method", "source"])
+
+
+def validation_markdown(table: pd.DataFrame) -> str:
+    """Tables 2-6 style summary: per bone type, model mean vs range and epsilon."""
+    lines = ["# Validation against the empirical ranges (reference paper, Tables 2-6)", ""]
+    inside_total, cells_total = int(table["inside"].sum()), len(table)
+    lines.append(f"{inside_total} of {cells_total} cells inside the empirical ranges.")
+    lines.append("")
+    for bone_type, g in table.groupby("bone_type", sort=False):
+        lines.append(f"## {bone_type} ({int(g['n_bones'].max())} bones): {int(g['inside'].sum())}/{len(g)} inside")
+        lines.append("")
+        lines.append("| metric | model mean | empirical range | inside | epsilon % | method | source |")
+        lines.append("|---|---|---|---|---|---|---|")
+        for _, r in g.iterrows():
+            eps = "" if r["inside"] else f"{r['epsilon_pct']:.1f}"
+            lines.append(
+                f"| {r['metric']} ({r['units']}) | {r['model_mean']:.3g} | {r['range_low']:g}-{r['range_high']:g} | "
+                f"{'yes' if r['inside'] else 'no'} | {eps} | {r['method']} | {r['source']} |"
+            )
+        lines.append("")
+    return "\n".join(lines)
