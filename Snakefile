@@ -25,6 +25,10 @@ include: "rules/thin.smk"
 include: "rules/assemble.smk"
 include: "rules/voxelize.smk"
 include: "rules/validate.smk"
+include: "rules/report.smk"
+
+
+report: "report/workflow.rst"
 
 
 rule all:

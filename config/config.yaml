@@ -33,6 +33,9 @@ validate:
   subvolume_mm: 2.0      # cube edge (mm)
   subvolume_voxel_mm: 0.02
 
+report:
+  closeup_mm: 3.0        # edge of the thickness-coloured close-up cube
+
 # per bone type; "default" fills keys a type does not set.
 # volume_fraction is D of Eq. (2) before thinning; keep_fraction is s of the
 # proportional rule (calibration-study.md); thickness_target_mm is T* of the

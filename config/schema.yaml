@@ -33,6 +33,11 @@ properties:
       subvolume_mm: {type: number, exclusiveMinimum: 0}
       subvolume_voxel_mm: {type: number, exclusiveMinimum: 0}
     required: [sdf_rays, n_subvolumes, subvolume_mm, subvolume_voxel_mm]
+  report:
+    type: object
+    properties:
+      closeup_mm: {type: number, exclusiveMinimum: 0}
+    required: [closeup_mm]
   bone_types:
     type: object
     properties:
@@ -44,7 +49,7 @@ properties:
       scapula: {$ref: "#/definitions/bone_type"}
     required: [default]
     additionalProperties: false
-required: [bone_sheet, targets, seed, cortical_thickness_mm, voxel_size_mm, field, thin, validate, bone_types]
+required: [bone_sheet, targets, seed, cortical_thickness_mm, voxel_size_mm, field, thin, validate, report, bone_types]
 definitions:
   bone_type:
     type: object

@@ -7,3 +7,5 @@ validate:
   n_subvolumes: 2
   subvolume_mm: 1.0        # the 35 % bones hold no 2 mm cube
   subvolume_voxel_mm: 0.02
+report:
+  closeup_mm: 1.5

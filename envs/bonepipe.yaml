@@ -12,9 +12,11 @@ dependencies:
   - pyvista >=0.45
   - nibabel >=5.0
   - scikit-image >=0.22
+  - matplotlib-base >=3.7
   - pyyaml
   - pip:
       - manifold3d>=3.0
       - pymeshlab>=2023.12
       - finufft>=2.2
       - edt>=2.3
+      - connected-components-3d>=3.12

@@ -107,5 +107,7 @@ def bone_outputs(bone):
 
 def all_outputs():
     out = [o for b in BONES.index for o in bone_outputs(b)]
+    out += [f"results/{b}/{n}.png" for b in BONES.index for n in ("cutaway", "thickness")]
     return out + ["results/morphometry.csv", "results/validation.csv", "results/validation.md",
-                  "results/benchmarks.csv"]
+                  "results/benchmarks.csv", "results/torso.png", "results/thickness_histograms.png",
+                  "results/benchmarks.png"]

@@ -39,7 +39,7 @@ rule aggregate:
     input:
         expand("results/{bone}/metrics.json", bone=BONES.index),
     output:
-        "results/morphometry.csv",
+        report("results/morphometry.csv", caption="../report/morphometry.rst", category="Validation"),
     log:
         "logs/aggregate.log",
     benchmark:
@@ -61,7 +61,7 @@ rule validation:
         morphometry="results/morphometry.csv",
         targets=workflow_path(config["targets"]),
     output:
-        csv="results/validation.csv",
+        csv=report("results/validation.csv", caption="../report/validation.rst", category="Validation"),
         md="results/validation.md",
     log:
         "logs/validation.log",
@@ -84,7 +84,7 @@ rule benchmarks:
     input:
         expand("results/{bone}/metrics.json", bone=BONES.index),
     output:
-        "results/benchmarks.csv",
+        report("results/benchmarks.csv", caption="../report/benchmarks_table.rst", category="Benchmarks"),
     log:
         "logs/benchmarks.log",
     benchmark:

@@ -137,3 +137,29 @@ def test_deleting_one_bone_rebuilds_it_alone(built):
     # same seed, same bone: the rebuilt model is the same, bit for bit
     assert new["BV"] == old["BV"] and new["BS"] == old["BS"]
     assert new["genus"] == old["genus"]
+
+
+def test_report_has_tables_and_images(built):
+    work, bones = built
+    res = snakemake(work, "--report", str(work / "report.html"))
+    assert res.returncode == 0, res.stderr[-3000:]
+    html = (work / "report.html").read_text(errors="replace")
+    for name in ("validation.csv", "morphometry.csv", "benchmarks.csv", "torso.png", "thickness_histograms.png"):
+        assert name in html, name
+    for bone in bones:
+        assert f"{bone}" in html
+    assert html.count("cutaway.png") >= len(bones) and html.count("thickness.png") >= len(bones)
+    assert "data:image/png;base64" in html or "iVBORw0KGgo" in html  # the PNGs are embedded
+    table = pd.read_csv(work / "results" / "validation.csv")
+    assert list(table.columns[:7]) == ["bone_type", "metric", "model_mean", "range_low", "range_high", "inside",
+                                       "epsilon_pct"]
+    assert set(table["metric"]) == {"BV/TV", "BS/TV", "Conn.D", "BS/BV", "Tb.Th", "Tb.Sp"}
+
+
+def test_rendered_images_are_not_blank(built):
+    from PIL import Image
+
+    work, bones = built
+    for path in [work / "results" / "torso.png"] + [work / "results" / b / "cutaway.png" for b in bones]:
+        img = np.asarray(Image.open(path).convert("L"), dtype=float)
+        assert img.std() > 5, path  # something was drawn on the white background

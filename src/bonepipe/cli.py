@@ -239,6 +239,28 @@ def cmd_validation(a) -> None:
     log.info("validation: %d of %d cells inside the empirical ranges", int(table["inside"].sum()), len(table))
 
 
+def cmd_render(a) -> None:
+    from .render import render_cutaway, render_thickness_closeup
+
+    cortical, trab, marrow = (meshutil.load_mesh(x) for x in (a.cortical, a.trabecular, a.marrow))
+    render_cutaway(cortical, trab, marrow, a.cutaway)
+    render_thickness_closeup(trab, a.thickness, box_mm=a.closeup_mm)
+
+
+def cmd_figures(a) -> None:
+    import pandas as pd
+    import yaml
+    from pathlib import Path
+
+    from .render import plot_benchmarks, plot_length_histograms, render_torso
+
+    metrics = [meshutil.read_json(p) for p in a.metrics]
+    plot_length_histograms(metrics, yaml.safe_load(open(a.targets)), a.histograms)
+    meshes = {Path(p).parent.name: meshutil.load_mesh(p) for p in a.trabecular}
+    render_torso(meshes, a.torso)
+    plot_benchmarks(pd.read_csv(a.benchmarks), a.benchmark_plot)
+
+
 def cmd_benchmarks(a) -> None:
     import pandas as pd
     from pathlib import Path
@@ -295,6 +317,10 @@ def build_parser() -> argparse.ArgumentParser:
         opt("--n-subvolumes", type=int, default=2), opt("--subvolume-mm", type=float, default=2.0),
         opt("--subvolume-voxel-mm", type=float, default=0.02), opt("--seed", type=int, default=0))
     add("aggregate", cmd_aggregate, req("--out"), (["metrics"], {"nargs": "+"}))
+    add("render", cmd_render, req("--cortical"), req("--trabecular"), req("--marrow"), req("--cutaway"),
+        req("--thickness"), opt("--closeup-mm", type=float, default=3.0))
+    add("figures", cmd_figures, req("--targets"), req("--benchmarks"), req("--histograms"), req("--torso"),
+        req("--benchmark-plot"), req("--metrics", nargs="+"), req("--trabecular", nargs="+"))
     add("validation", cmd_validation, req("--morphometry"), req("--targets"), req("--csv"), req("--md"))
     add("benchmarks", cmd_benchmarks, req("--out"), req("--dir"))
     return p

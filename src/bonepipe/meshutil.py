@@ -178,9 +178,9 @@ def largest_component(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int, np.n
 
 def euler_characteristic(mesh: trimesh.Trimesh) -> int:
     """Euler characteristic V - E + F of a triangle surface."""
-    faces = np.asarray(mesh.faces)
+    faces = np.asarray(mesh.faces, dtype=np.int64)
     edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    n_edges = len(np.unique(edges, axis=0))
+    n_edges = len(np.unique(edges[:, 0] * (int(faces.max()) + 1) + edges[:, 1]))  # 1-D keys: fast
     n_vertices = len(np.unique(faces))
     return int(n_vertices - n_edges + len(faces))
 

@@ -77,6 +77,20 @@ def smooth_vertex_normals(mesh: trimesh.Trimesh, iterations: int) -> np.ndarray:
     return normals
 
 
+def _plausible_inner(outer: trimesh.Trimesh, inner: trimesh.Trimesh, thickness_mm: float) -> bool:
+    """The inner surface lies inside the outer one and leaves a shell of about the right volume."""
+    from .meshutil import to_manifold
+
+    if not 0 < inner.volume < outer.volume:
+        return False
+    try:
+        outside = (to_manifold(inner) - to_manifold(outer)).volume()
+    except ValueError:
+        return False
+    shell_ratio = (outer.volume - inner.volume) / (outer.area * thickness_mm)
+    return outside < 1e-3 * inner.volume and 0.5 < shell_ratio < 1.5
+
+
 def inner_cortical_surface(
     outer: trimesh.Trimesh,
     thickness_mm: float = 0.25,
@@ -115,7 +129,7 @@ def inner_cortical_surface(
         normals = smooth_vertex_normals(outer, 2 * rounds) if rounds else vertex_normals(outer)
         inner = trimesh.Trimesh(outer.vertices - thickness_mm * normals, outer.faces.copy(), process=False)
         n_bad = count_self_intersections(inner)
-        if n_bad == 0 and inner.volume > 0:
+        if n_bad == 0 and _plausible_inner(outer, inner, thickness_mm):
             if rounds:
                 log.info("inner surface: normals smoothed %d times to remove self-intersections", 2 * rounds)
             return inner
@@ -131,7 +145,7 @@ def inner_cortical_surface(
             repaired, _, report = repair_mesh(inner, None, bone)
         except ValueError:
             repaired = None
-        if repaired is not None and repaired.volume > 0 and repaired.volume < outer.volume:
+        if repaired is not None and _plausible_inner(outer, repaired, thickness_mm):
             log.info("inner surface: %d self-intersecting faces removed and holes closed (%d -> %d faces)",
                      n_bad, len(inner.faces), len(repaired.faces))
             return repaired

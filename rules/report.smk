@@ -1,0 +1,56 @@
+rule render:
+    """Per bone: cortical cut-away (like Fig. 4) and a thickness-coloured close-up (like Fig. 2)."""
+    input:
+        cortical="results/{bone}/cortical.ply",
+        trabecular="results/{bone}/trabecular.ply",
+        marrow="results/{bone}/marrow.ply",
+    output:
+        cutaway=report("results/{bone}/cutaway.png", caption="../report/cutaway.rst", category="Bones",
+                       subcategory="{bone}", labels={"bone": "{bone}", "figure": "cut-away"}),
+        thickness=report("results/{bone}/thickness.png", caption="../report/thickness.rst", category="Bones",
+                         subcategory="{bone}", labels={"bone": "{bone}", "figure": "thickness close-up"}),
+    log:
+        "logs/{bone}/render.log",
+    benchmark:
+        "benchmarks/{bone}/render.tsv"
+    params:
+        cli=BONEPIPE,
+        closeup=config["report"]["closeup_mm"],
+    threads: 1
+    resources:
+        mem_mb=mem_mb("validate"),
+    conda:
+        "../envs/bonepipe.yaml"
+    shell:
+        "{params.cli} render --bone {wildcards.bone} --cortical {input.cortical} --trabecular {input.trabecular}"
+        " --marrow {input.marrow} --cutaway {output.cutaway} --thickness {output.thickness}"
+        " --closeup-mm {params.closeup} --log {log}"
+
+
+rule figures:
+    """Whole torso (like Fig. 5), Tb.Th / Tb.Sp histograms, benchmark plot."""
+    input:
+        metrics=expand("results/{bone}/metrics.json", bone=BONES.index),
+        trabecular=expand("results/{bone}/trabecular.ply", bone=BONES.index),
+        benchmarks="results/benchmarks.csv",
+        targets=workflow_path(config["targets"]),
+    output:
+        torso=report("results/torso.png", caption="../report/torso.rst", category="Torso"),
+        histograms=report("results/thickness_histograms.png", caption="../report/histograms.rst",
+                          category="Validation"),
+        benchmark_plot=report("results/benchmarks.png", caption="../report/benchmarks.rst", category="Benchmarks"),
+    log:
+        "logs/figures.log",
+    benchmark:
+        "benchmarks/figures.tsv"
+    params:
+        cli=BONEPIPE,
+    threads: 1
+    resources:
+        mem_mb=4000,
+    conda:
+        "../envs/bonepipe.yaml"
+    shell:
+        "{params.cli} figures --bone all --targets {input.targets} --benchmarks {input.benchmarks}"
+        " --histograms {output.histograms} --torso {output.torso} --benchmark-plot {output.benchmark_plot}"
+        " --metrics {input.metrics} --trabecular {input.trabecular} --log {log}"

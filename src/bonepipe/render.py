@@ -1,0 +1,155 @@
+"""Figures for the report, rendered offscreen with PyVista (no display needed).
+
+- :func:`render_cutaway`: cortical shell cut away, trabecular bone and marrow (like Fig. 4);
+- :func:`render_thickness_closeup`: a close-up of the trabeculae coloured by local
+  thickness (shape diameter function; like Fig. 2B/D);
+- :func:`render_torso`: every bone's trabecular model in the torso frame (like Fig. 5);
+- :func:`plot_length_histograms`: Tb.Th and Tb.Sp distributions against the empirical ranges.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+
+BONE_COLOUR = "#e8dcc0"
+MARROW_COLOUR = "#b03a2e"
+CORTEX_COLOUR = "#f5f0e6"
+
+
+def _poly(mesh: trimesh.Trimesh):
+    import pyvista as pv
+
+    faces = np.hstack([np.full((len(mesh.faces), 1), 3), mesh.faces]).astype(np.int64).ravel()
+    return pv.PolyData(np.asarray(mesh.vertices, dtype=np.float64), faces)
+
+
+def _plotter(size=(900, 700)):
+    import pyvista as pv
+
+    pv.OFF_SCREEN = True
+    plotter = pv.Plotter(off_screen=True, window_size=list(size))
+    plotter.set_background("white")
+    return plotter
+
+
+def render_cutaway(cortical, trabecular, marrow, path, size=(900, 700)) -> None:
+    """Cortical shell with its front half removed, trabeculae, marrow half-transparent.
+
+    Parameters
+    ----------
+    cortical, trabecular, marrow : trimesh.Trimesh
+        The bone's compartments (mm).
+    path : str or Path
+        PNG to write.
+    """
+    p = _plotter(size)
+    centre = cortical.bounds.mean(axis=0)
+    normal = (0.0, 1.0, 0.0)  # cut away the anterior half (+y)
+    shell = _poly(cortical).clip(normal=normal, origin=centre, invert=True)
+    trab = _poly(trabecular).clip(normal=normal, origin=centre, invert=True)
+    marrow_half = _poly(marrow).clip(normal=normal, origin=centre, invert=True)
+    p.add_mesh(shell, color=CORTEX_COLOUR, opacity=0.35, smooth_shading=True)
+    p.add_mesh(trab, color=BONE_COLOUR, smooth_shading=True)
+    p.add_mesh(marrow_half, color=MARROW_COLOUR, opacity=0.25)
+    p.view_vector((0.35, 1.0, 0.45), viewup=(0, 0, 1))
+    p.reset_camera()
+    p.camera.zoom(1.4)
+    p.add_text("cortical (cut away), trabecular, marrow", font_size=10, color="black")
+    p.screenshot(str(path))
+    p.close()
+
+
+def render_thickness_closeup(trabecular, path, box_mm: float = 3.0, rays: int = 30, size=(900, 700)) -> dict:
+    """Close-up cube of the trabeculae coloured by shape-diameter thickness (mm).
+
+    The cube is centred where the bone is deepest inside its bounding box
+    (the trabecular vertex nearest the box centre). Returns the SDF statistics.
+    """
+    from manifold3d import Manifold
+
+    from .meshutil import from_manifold, to_manifold
+    from .thin import shape_diameter
+
+    centre = trabecular.vertices[np.argmin(np.linalg.norm(trabecular.vertices - trabecular.bounds.mean(0), axis=1))]
+    box = Manifold.cube([box_mm] * 3, center=True).translate(list(centre))
+    piece = from_manifold(to_manifold(trabecular, "trabecular surface") ^ box)
+    sdf = shape_diameter(piece, rays, 120.0)
+    poly = _poly(piece)
+    poly.point_data["thickness_mm"] = sdf
+    p = _plotter(size)
+    hi = float(np.percentile(sdf[sdf > 0], 98)) if (sdf > 0).any() else 1.0
+    p.add_mesh(poly, scalars="thickness_mm", cmap="viridis", clim=[0.0, hi], smooth_shading=True,
+               scalar_bar_args={"title": "local thickness (SDF), mm", "color": "black"})
+    p.view_isometric()
+    p.add_text(f"{box_mm:g} mm close-up", font_size=10, color="black")
+    p.screenshot(str(path))
+    p.close()
+    return {"sdf_median_mm": float(np.median(sdf[sdf > 0])) if (sdf > 0).any() else 0.0}
+
+
+def render_torso(meshes: dict[str, trimesh.Trimesh], path, max_faces_per_bone: int = 200_000,
+                 size=(900, 1100)) -> None:
+    """All trabecular models in the torso frame, seen from the front (LAS+: -y)."""
+    p = _plotter(size)
+    for mesh in meshes.values():
+        poly = _poly(mesh)
+        if poly.n_cells > max_faces_per_bone:
+            poly = poly.decimate(1.0 - max_faces_per_bone / poly.n_cells)
+        p.add_mesh(poly, color=BONE_COLOUR, smooth_shading=True)
+    p.view_vector((0.0, 1.0, 0.0), viewup=(0, 0, 1))  # camera in front of the patient (anterior = +y)
+    p.add_text(f"trabecular bone, {len(meshes)} bones", font_size=10, color="black")
+    p.screenshot(str(path))
+    p.close()
+
+
+def plot_length_histograms(metrics: list[dict], targets: dict, path) -> None:
+    """Area-weighted Tb.Th and Tb.Sp (SDF) histograms per bone type with the empirical ranges shaded."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    types = sorted({m["bone_type"] for m in metrics})
+    fig, axes = plt.subplots(len(types), 2, figsize=(10, 2.6 * len(types)), squeeze=False)
+    for row, bone_type in enumerate(types):
+        for col, (key, metric) in enumerate((("Tb.Th.SDF_hist", "Tb.Th"), ("Tb.Sp.SDF_hist", "Tb.Sp"))):
+            ax = axes[row, col]
+            total = None
+            edges = None
+            for m in metrics:
+                if m["bone_type"] != bone_type or key not in m:
+                    continue
+                h = np.asarray(m[key]["area_mm2"], float)
+                edges = np.asarray(m[key]["edges_mm"], float)
+                total = h if total is None else total + h
+            if total is not None and total.sum() > 0:
+                ax.stairs(total / total.sum(), edges, fill=True, color="#8c6d46", alpha=0.8, label="model (SDF)")
+            lo, hi = targets.get(bone_type, {}).get(metric, {}).get("range", (None, None))
+            if lo is not None:
+                ax.axvspan(lo, hi, color="#3a7bd5", alpha=0.2, label="empirical mean range")
+            ax.set_xlabel(f"{metric} (mm)")
+            ax.set_ylabel("surface fraction")
+            ax.set_title(f"{bone_type}: {metric}")
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_benchmarks(bench, path) -> None:
+    """Time and peak memory per rule (sums and maxima over bones)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    g = bench.groupby("rule").agg(s=("s", "sum"), max_rss_mb=("max_rss_mb", "max")).sort_values("s")
+    fig, axes = plt.subplots(1, 2, figsize=(10, 0.35 * len(g) + 1.5))
+    axes[0].barh(g.index, g["s"], color="#8c6d46")
+    axes[0].set_xlabel("total wall time over bones (s)")
+    axes[1].barh(g.index, g["max_rss_mb"], color="#3a7bd5")
+    axes[1].set_xlabel("largest peak memory of one job (MB)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
