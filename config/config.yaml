@@ -43,25 +43,16 @@ report:
 bone_types:
   default:
     volume_fraction: 0.5
-    wavelength_mm: 0.75
+    wavelength_mm: 0.65
     spectral_width: 0.15
     cone_half_angle_deg: null
     thickness_target_mm: 0.15
-    keep_fraction: 0.45
-  vertebra:
-    wavelength_mm: 0.73
-  rib:
-    volume_fraction: 0.6
-    wavelength_mm: 0.77
-    keep_fraction: 0.47
-  clavicle:
-    volume_fraction: 0.6
-    wavelength_mm: 0.77
-    keep_fraction: 0.47
+    keep_fraction: 0.40
+  vertebra: {}
+  rib: {}
+  clavicle: {}
   sternum:
-    wavelength_mm: 0.655
+    wavelength_mm: 0.62
     cone_half_angle_deg: 45
-    keep_fraction: 0.47
     thickness_target_mm: 0.12
-  scapula:
-    wavelength_mm: 0.75
+  scapula: {}

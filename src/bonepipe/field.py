@@ -63,7 +63,8 @@ def wave_vectors(
     seed : int
         Seed of the random generator (see :func:`bone_seed`).
     spectral_width : float
-        Relative standard deviation of ``|q|`` (0 = a single spectral shell).
+        Relative standard deviation of ``|q|`` (0 = a single spectral shell);
+        the Gaussian spread is truncated at 3 standard deviations.
     cone_half_angle_deg : float or None
         If given, directions are uniform on the two polar caps within this
         angle of +z and -z (plate-like, anisotropic structure); None = isotropic.
@@ -96,7 +97,9 @@ def wave_vectors(
     r = np.sqrt(np.clip(1.0 - z * z, 0.0, None))
     directions = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
     k = 2.0 * np.pi / wavelength_mm
-    magnitude = k * (1.0 + spectral_width * rng.standard_normal(n_waves)) if spectral_width else np.full(n_waves, k)
+    # Gaussian spread of |q| truncated at 3 SD, so the finest wave is known in advance (grid check)
+    spread = np.clip(rng.standard_normal(n_waves), -3.0, 3.0)
+    magnitude = k * (1.0 + spectral_width * spread) if spectral_width else np.full(n_waves, k)
     magnitude = np.abs(magnitude)
     theta = 2.0 * np.pi - rng.uniform(0.0, 2.0 * np.pi, n_waves)  # in (0, 2 pi]
     return directions * magnitude[:, None], theta

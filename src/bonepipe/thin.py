@@ -18,12 +18,13 @@ How the move is realized: moving vertices of a dense marching-cubes mesh
 along their normals folds the mesh wherever opposite fronts meet (measured:
 over half the faces of a 0.2 mm mesh self-intersect after a 0.18 mm move) and
 cannot perforate walls. The same move is therefore applied as a level set:
-the thinned solid is ``{x : phi(x) > d(x)}``, with phi the distance to the
-surface and d the displacement of the nearest surface vertex. phi is the
-smaller of the first-order distance ``(G - xi) / |grad G|`` (G and its
-gradient evaluated exactly from Eq. (1); exact at the surface, too large
-towards a strut's core) and the distance to the nearest vertex's tangent
-plane (right in the core). It is extracted on a finer grid (default 0.1 mm) than the field's, cut at
+the thinned solid is ``{x : phi(x) > d(x)}``, with phi the signed distance to
+the surface (first order: ``(G - xi) / |grad G|``, with G and its gradient
+evaluated exactly from Eq. (1)) and d the displacement of the nearest surface
+vertex. Towards a strut's core the first-order distance exceeds the true one, so
+the move realized there is smaller than d (struts keep a core; the network
+stays connected): the rule's parameters are calibrated for this realization.
+It is extracted on a finer grid (default 0.1 mm) than the field's, cut at
 the anchor surface inside the same implicit function (no Boolean) and reduced
 to its largest component: closed, 2-manifold and free of self-intersections
 by construction.
@@ -142,11 +143,7 @@ def thinned_implicit(
     # by taking min(phi - d, anchor distance), so no Boolean (and no sliver) is needed
     anchor_depth = edt.edt(inside, anisotropy=(spacing,) * 3, black_border=True, parallel=1).astype(np.float32)
     anchor_depth -= 0.5 * spacing
-    from .meshutil import vertex_normals
-
-    vertices = np.asarray(mesh.vertices, dtype=np.float64)
-    normals = vertex_normals(mesh)
-    tree = cKDTree(vertices)
+    tree = cKDTree(mesh.vertices)
     d_max = float(d.max()) if d.size else 0.0
     H = np.full(shape, OUTSIDE_VALUE, dtype=np.float32)
     blocks = [
@@ -162,20 +159,14 @@ def thinned_implicit(
             o = origin + spacing * np.array([i, j, k])
             fg = field_and_gradient_block(o, act.shape, spacing, q, theta)
             grad = np.sqrt((fg[1:] ** 2).sum(axis=0))
-            # first-order distance: exact at the surface, too large towards a strut's core
             phi = (fg[0] - level) / np.maximum(grad, 1e-6)
             h = phi.copy()
-            solid = act & (phi > 0)
-            if solid.any():
-                idx = np.argwhere(solid)
+            band = act & (phi > 0) & (phi < d_max + spacing)
+            if band.any():
+                idx = np.argwhere(band)
                 pts = o + spacing * idx
-                dist, nearest = tree.query(pts, distance_upper_bound=d_max + 2 * spacing, workers=1)
-                near = np.isfinite(dist)
-                # distance to the nearest vertex's tangent plane: right in the core as well
-                plane = np.einsum("ij,ij->i", vertices[nearest[near]] - pts[near], normals[nearest[near]])
-                vals = phi[solid]
-                vals[near] = np.minimum(vals[near], np.maximum(plane, 0.0)) - d[nearest[near]]
-                h[solid] = vals
+                _, nearest = tree.query(pts, workers=1)
+                h[band] = phi[band] - d[nearest]
             h = np.minimum(h, anchor_depth[sl])
             h[~act] = OUTSIDE_VALUE
             H[sl] = h
