@@ -242,3 +242,25 @@ def test_bs_excludes_the_fused_interface():
     marrow = meshutil.from_manifold(meshutil.to_manifold(inner) - slab)
     m = validate.mesh_morphometry(inner, trab, marrow)
     assert m["BS"] == pytest.approx(200.0)  # two faces of 10 x 10; the four cut sides are cortex
+
+
+def test_mesh_and_voxel_metrics_agree_at_fine_voxels(egg_assembled):
+    # where both are exact: BV/TV within 2 %, BS/TV within 10 % (BoneJ's marching cubes on voxels
+    # reads a little high; both count the bone cut by the cube walls, as BoneJ's padded stack does)
+    _, inner, m, _ = egg_assembled
+    centres = validate.subvolume_centres(inner, 1.0, 2, seed=4)
+    assert len(centres) >= 1
+    subs = validate.subvolume_morphometry(m["trabecular"], centres, 1.0, 0.02)
+    for s in subs:
+        assert s["BV/TV_%"] == pytest.approx(s["mesh_BV/TV_%"], rel=0.02)
+        assert s["BS/TV_mm-1"] == pytest.approx(s["mesh_BS+walls/TV_mm-1"], rel=0.10)
+        assert s["voxel_size_mm"] == 0.02
+
+
+def test_label_morphometry_matches_mesh_volume_fraction(egg_assembled):
+    outer, inner, m, _ = egg_assembled
+    labels, _ = voxelize.voxelize_labels(outer, inner, m["trabecular"], 0.05)
+    vox = validate.label_morphometry(labels, 0.05)
+    mesh = validate.mesh_morphometry(inner, m["trabecular"], m["marrow"])
+    assert vox["BV/TV_%"] == pytest.approx(mesh["BV/TV"], rel=0.03)
+    assert vox["Tb.Th_mm"] > 0 and vox["Tb.Sp_mm"] > vox["Tb.Th_mm"]
