@@ -66,6 +66,17 @@ def _fix_topology(ms: pymeshlab.MeshSet) -> None:
     ms.meshing_remove_unreferenced_vertices()
 
 
+def _remove_self_intersecting_faces(ms: pymeshlab.MeshSet) -> int:
+    """Delete the faces that intersect others (then fix the topology); return how many."""
+    ms.compute_selection_by_self_intersections_per_face()
+    n = int(ms.current_mesh().selected_face_number())
+    if n:
+        ms.meshing_remove_selected_faces()
+        ms.meshing_remove_unreferenced_vertices()
+        _fix_topology(ms)
+    return n
+
+
 def repair_mesh(
     mesh: trimesh.Trimesh,
     flags: np.ndarray | None = None,
@@ -106,12 +117,7 @@ def repair_mesh(
     ms = _meshset(mesh, flags)
     n0 = ms.current_mesh().face_number()
     _fix_topology(ms)
-    ms.compute_selection_by_self_intersections_per_face()
-    n_si = ms.current_mesh().selected_face_number()
-    if n_si:
-        ms.meshing_remove_selected_faces()
-        ms.meshing_remove_unreferenced_vertices()
-        _fix_topology(ms)
+    _remove_self_intersecting_faces(ms)
     hole = 30
     for _ in range(max_rounds):
         # drop faces hanging on border edges, then patch
@@ -125,12 +131,7 @@ def repair_mesh(
             pass
         _fix_topology(ms)
         topo = ms.get_topological_measures()
-        ms.compute_selection_by_self_intersections_per_face()
-        n_si = ms.current_mesh().selected_face_number()
-        if n_si:
-            ms.meshing_remove_selected_faces()
-            ms.meshing_remove_unreferenced_vertices()
-            _fix_topology(ms)
+        if _remove_self_intersecting_faces(ms):
             continue
         if topo["boundary_edges"] == 0 and topo["is_mesh_two_manifold"]:
             break
