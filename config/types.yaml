@@ -1,0 +1,11 @@
+# One bone of each type from the built-in torso at 35 % size, default resolution
+# (5 samples/mm field, 0.1 mm thinning grid and labels): ./run.sh --configfile config/types.yaml
+include: [T6, rib_L6, sternum, clavicle_L, scapula_L]
+torso_scale: 0.35
+validate:
+  sdf_rays: 30
+  n_subvolumes: 2
+  subvolume_mm: 1.0
+  subvolume_voxel_mm: 0.02
+report:
+  closeup_mm: 1.5
