@@ -91,10 +91,15 @@ rule benchmarks:
         "benchmarks/benchmarks.tsv"
     params:
         cli=BONEPIPE,
+        field_spacing=1.0 / config["field"]["samples_per_mm"],
+        thin_spacing=config["thin"]["spacing_mm"],
+        voxel=config["voxel_size_mm"],
     threads: 1
     resources:
         mem_mb=500,
     conda:
         "../envs/bonepipe.yaml"
     shell:
-        "{params.cli} benchmarks --bone all --out {output} --dir benchmarks --log {log}"
+        "{params.cli} benchmarks --bone all --out {output} --dir benchmarks --results results"
+        " --field-spacing-mm {params.field_spacing} --thin-spacing-mm {params.thin_spacing}"
+        " --voxel-size-mm {params.voxel} --log {log}"

@@ -108,7 +108,7 @@ def test_metrics_and_table(built):
     assert list(table.columns[:1]) == ["bone"]
     assert sorted(table["bone"]) == sorted(bones)
     bench = pd.read_csv(work / "results" / "benchmarks.csv")
-    assert list(bench.columns) == ["bone", "rule", "s", "max_rss_mb"]
+    assert list(bench.columns[:4]) == ["bone", "rule", "s", "max_rss_mb"]
     assert {"field", "thin", "validate"} <= set(bench["rule"])
 
 

@@ -265,12 +265,21 @@ def cmd_benchmarks(a) -> None:
     import pandas as pd
     from pathlib import Path
 
+    from .resources import estimate_mem_mb
+
     rows = []
     for p in sorted(Path(a.dir).glob("*/*.tsv")):
         t = pd.read_csv(p, sep="\t")
-        rows.append({"bone": p.parent.name, "rule": p.stem, "s": float(t["s"].iloc[-1]),
-                     "max_rss_mb": float(t["max_rss"].iloc[-1]) if "max_rss" in t else float("nan")})
-    pd.DataFrame(rows, columns=["bone", "rule", "s", "max_rss_mb"]).to_csv(a.out, index=False)
+        bone, rule = p.parent.name, p.stem
+        info_path = Path(a.results) / bone / "work" / "prepare.json"
+        estimate = float("nan")
+        if info_path.exists() and rule not in ("torso", "render"):
+            estimate = estimate_mem_mb(rule, meshutil.read_json(info_path), a.field_spacing_mm, a.thin_spacing_mm,
+                                       a.voxel_size_mm)
+        rows.append({"bone": bone, "rule": rule, "s": float(t["s"].iloc[-1]),
+                     "max_rss_mb": float(t["max_rss"].iloc[-1]) if "max_rss" in t else float("nan"),
+                     "mem_mb_estimate": estimate})
+    pd.DataFrame(rows, columns=["bone", "rule", "s", "max_rss_mb", "mem_mb_estimate"]).to_csv(a.out, index=False)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -322,7 +331,9 @@ def build_parser() -> argparse.ArgumentParser:
     add("figures", cmd_figures, req("--targets"), req("--benchmarks"), req("--histograms"), req("--torso"),
         req("--benchmark-plot"), req("--metrics", nargs="+"), req("--trabecular", nargs="+"))
     add("validation", cmd_validation, req("--morphometry"), req("--targets"), req("--csv"), req("--md"))
-    add("benchmarks", cmd_benchmarks, req("--out"), req("--dir"))
+    add("benchmarks", cmd_benchmarks, req("--out"), req("--dir"), opt("--results", default="results"),
+        opt("--field-spacing-mm", type=float, default=0.2), opt("--thin-spacing-mm", type=float, default=0.1),
+        opt("--voxel-size-mm", type=float, default=0.1))
     return p
 
 
