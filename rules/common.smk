@@ -10,6 +10,9 @@ BONE_TYPES = ("vertebra", "rib", "sternum", "clavicle", "scapula")
 SRC = os.path.join(workflow.basedir, "src")
 # the package is run from the source tree, so the same rules work in a venv and in the conda env
 BONEPIPE = f"PYTHONPATH={SRC}${{PYTHONPATH:+:$PYTHONPATH}} python -m bonepipe.cli"
+if SRC not in sys.path:
+    sys.path.insert(0, SRC)
+from bonepipe.resources import estimate_mem_mb  # numpy only: cheap to import here
 
 
 def workflow_path(path):
@@ -87,9 +90,6 @@ def mem_mb(stage):
         info_path = f"results/{wildcards.bone}/work/prepare.json"
         if stage == "prepare" or not os.path.exists(info_path):
             return 2000 * attempt
-        sys.path.insert(0, SRC)
-        from bonepipe.resources import estimate_mem_mb
-
         with open(info_path) as fh:
             info = json.load(fh)
         return estimate_mem_mb(
