@@ -264,3 +264,23 @@ def test_label_morphometry_matches_mesh_volume_fraction(egg_assembled):
     mesh = validate.mesh_morphometry(inner, m["trabecular"], m["marrow"])
     assert vox["BV/TV_%"] == pytest.approx(mesh["BV/TV"], rel=0.03)
     assert vox["Tb.Th_mm"] > 0 and vox["Tb.Sp_mm"] > vox["Tb.Th_mm"]
+
+
+def test_repair_keeps_closed_manifold_when_only_round_off_remains(monkeypatch):
+    m = sphere(3.0)
+    calls = {"n": 0}
+    real_check = repair.check_mesh
+
+    def fake_check(mesh):
+        calls["n"] += 1
+        r = real_check(mesh)
+        if calls["n"] == 1:  # the input: closed, manifold, 2 faces flagged
+            r["self_intersecting_faces"] = 2
+        else:  # the attempted repair leaves a hole
+            r["boundary_edges"] = 3
+        return r
+
+    monkeypatch.setattr(repair, "check_mesh", fake_check)
+    out, _, report = repair.repair_mesh(m, None, "ball")
+    assert out is m and report["residual_self_intersecting_faces"] == 2
+    assert out.is_watertight

@@ -9,6 +9,10 @@ The procedure follows the reference paper, with PyMeshLab filters:
    tenfold each round, until the surface is closed;
 5. keep the largest connected component.
 
+If that fails on a surface that was already a closed 2-manifold with only a
+handful of near-degenerate faces flagged as intersecting (Boolean round-off),
+the input is kept, with a logged warning.
+
 Vertex flags (PLY vertex quality) survive the repair for the vertices kept.
 The genus and Euler characteristic of the result are reported.
 """
@@ -77,11 +81,22 @@ def _remove_self_intersecting_faces(ms: pymeshlab.MeshSet) -> int:
     return n
 
 
+def _only_round_off(report: dict, n_faces: int, max_fraction: float) -> bool:
+    """Closed and manifold, with self-intersection flags on a tiny fraction of the faces."""
+    return (
+        report["non_manifold_edges"] == 0
+        and report["non_manifold_vertices"] == 0
+        and report["boundary_edges"] == 0
+        and report["self_intersecting_faces"] <= max_fraction * n_faces
+    )
+
+
 def repair_mesh(
     mesh: trimesh.Trimesh,
     flags: np.ndarray | None = None,
     bone: str = "bone",
     max_rounds: int = 6,
+    max_round_off_fraction: float = 1e-3,
 ) -> tuple[trimesh.Trimesh, np.ndarray | None, dict]:
     """Repair a surface into a watertight, self-intersection-free 2-manifold.
 
@@ -95,6 +110,12 @@ def repair_mesh(
         Bone name for messages.
     max_rounds : int
         Rounds of hole closing (hole size limit 30, 300, 3000, ... edges).
+    max_round_off_fraction : float
+        If the repair cannot close every patch, but the input was already a
+        closed 2-manifold whose only defect is at most this fraction of faces
+        flagged as self-intersecting (near-degenerate slivers from Boolean
+        round-off), the input is kept and the fact logged and reported
+        (``residual_self_intersecting_faces``).
 
     Returns
     -------
@@ -146,6 +167,17 @@ def repair_mesh(
         out.invert()
     after = check_mesh(out)
     if not is_clean(after):
+        if _only_round_off(before, len(mesh.faces), max_round_off_fraction):
+            # documented fallback: a closed 2-manifold whose only defect is a few near-degenerate
+            # faces flagged as intersecting (Boolean round-off) is kept as it was
+            log.warning("repair: could not close every patch (%s); keeping the input, a closed 2-manifold with "
+                        "%d near-degenerate faces flagged as self-intersecting", after,
+                        before["self_intersecting_faces"])
+            to_manifold(mesh, f"{bone}: surface")
+            report.update({"repaired": False, "residual_self_intersecting_faces": before["self_intersecting_faces"],
+                           "repair_attempt": after})
+            report.update(surface_stats(mesh))
+            return mesh, flags, report
         raise ValueError(f"{bone}: mesh repair failed to give a closed self-intersection-free 2-manifold ({after})")
     to_manifold(out, f"{bone}: repaired surface")
     report.update(
