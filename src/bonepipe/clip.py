@@ -16,7 +16,7 @@ import logging
 import numpy as np
 import trimesh
 
-from .meshutil import from_manifold, largest_component, to_manifold
+from .meshutil import largest_component, to_manifold
 
 log = logging.getLogger("bonepipe")
 
