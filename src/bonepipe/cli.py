@@ -56,7 +56,7 @@ def cmd_prepare(a) -> None:
 
 
 def cmd_field(a) -> None:
-    from .field import bone_seed, generate_field, iso_level
+    from .field import OUTSIDE_VALUE, bone_seed, generate_field, iso_level
 
     inner = meshutil.load_mesh(a.inner)
     seed = bone_seed(a.seed, a.bone)
@@ -68,7 +68,7 @@ def cmd_field(a) -> None:
     xi = iso_level(a.volume_fraction)
     _save_npz(a.out, G=f["G"], origin_mm=f["origin_mm"], spacing_mm=f["spacing_mm"], level=xi)
     _save_npz(a.waves, q=f["q"], theta=f["theta"], level=xi, seed=seed, volume_fraction=a.volume_fraction)
-    inside = f["G"][f["G"] > -10]
+    inside = f["G"][f["G"] != OUTSIDE_VALUE]
     log.info("field: grid %s, %.0f %% evaluated, mean %.4f var %.4f, xi = %.4f (D = %.3f)",
              f["G"].shape, 100 * f["evaluated_fraction"], inside.mean(), inside.var(), xi, a.volume_fraction)
 

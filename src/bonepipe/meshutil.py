@@ -161,16 +161,13 @@ def largest_component(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int, np.n
     vertex_index : ndarray of int
         For each kept vertex, its index in the input mesh.
     """
-    faces = np.asarray(mesh.faces)
-    labels = face_components(faces, len(mesh.vertices))
-    n = int(labels.max()) + 1 if labels.size else 0
+    if len(mesh.faces) == 0:
+        return mesh, 0, np.arange(len(mesh.vertices))
+    labels, comp_vol = component_volumes(mesh)
+    n = len(comp_vol)
     if n <= 1:
         return mesh, n, np.arange(len(mesh.vertices))
-    # signed volume per component from the divergence theorem
-    tri = mesh.vertices[faces]
-    vol = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
-    comp_vol = np.bincount(labels, weights=vol, minlength=n)
-    kept_faces = faces[labels == int(np.argmax(comp_vol))]
+    kept_faces = np.asarray(mesh.faces)[labels == int(np.argmax(comp_vol))]
     vertex_index, new_faces = np.unique(kept_faces.ravel(), return_inverse=True)
     sub = trimesh.Trimesh(mesh.vertices[vertex_index], new_faces.reshape(-1, 3), process=False)
     return sub, n, vertex_index
