@@ -1,5 +1,6 @@
 rule thin:
-    """Shape-diameter-function thinning, realized as a level set; repaired again."""
+    """Shape-diameter-function thinning, realized as a level set; the result is checked again
+    (closed and oriented; marching cubes makes no self-intersections)."""
     input:
         mesh="results/{bone}/work/repaired.ply",
         anchor="results/{bone}/work/anchor.ply",

@@ -153,7 +153,6 @@ def egg_pipeline(egg_bone):
     cut, flags, _ = repair.repair_mesh(cut, flags, "egg")
     thinned, info = thin.thin_trabecular(cut, flags, anchor, f["q"], f["theta"], field.iso_level(0.5),
                                          0.15, "proportional", 0.45, rays=60)
-    thinned, _, _ = repair.repair_mesh(thinned, None, "egg")
     return outer, inner, anchor, cut, thinned, info
 
 

@@ -46,23 +46,37 @@ def assemble_bone(
     info : dict
         Exact volumes, areas and topology of each.
     """
-    mo = to_manifold(outer, f"{bone}: outer surface")
+    meshes, info = {}, {}
+
+    def finish(name, solid):
+        mesh, dropped = drop_slivers(from_manifold(solid), min_sliver_mm3)
+        if dropped:
+            log.info("assemble: dropped %d Boolean round-off sliver(s) from %s", dropped, name)
+        meshes[name] = mesh
+        info[name] = surface_stats(mesh)
+        info[name]["slivers_dropped"] = dropped
+        return mesh
+
+    # one Boolean at a time, each solid released once its mesh is out: the peak memory is
+    # about three trabecular-sized solids, not six
     mi = to_manifold(inner, f"{bone}: inner surface")
     mt = to_manifold(anchored, f"{bone}: trabecular surface")
-    cortical = mo - mi
     trabecular = mt ^ mi
     if trabecular.is_empty():
         raise ValueError(f"{bone}: no trabecular bone inside the inner cortical surface")
+    finish("trabecular", trabecular)
+    cortical = to_manifold(outer, f"{bone}: outer surface") - mi
+    finish("cortical", cortical)
     total = cortical + mt
+    del mt
+    finish("bone", total)
+    del total
     marrow = mi - trabecular
-    meshes, dropped = {}, {}
-    for name, solid in (("cortical", cortical), ("trabecular", trabecular), ("bone", total), ("marrow", marrow)):
-        meshes[name], dropped[name] = drop_slivers(from_manifold(solid), min_sliver_mm3)
-        if dropped[name]:
-            log.info("assemble: dropped %d Boolean round-off sliver(s) from %s", dropped[name], name)
-    info = {name: surface_stats(m) for name, m in meshes.items()}
-    for name in meshes:
-        info[name]["slivers_dropped"] = dropped[name]
+    del trabecular
+    finish("marrow", marrow)
+    del marrow
+    meshes = {name: meshes[name] for name in ("cortical", "trabecular", "bone", "marrow")}
+    info = {name: info[name] for name in meshes}
     info["bone"]["note"] = "cortical shell union trabecular network; its cavities are the marrow"
     log.info(
         "assemble: cortical %.1f mm3, trabecular %.1f mm3, marrow %.1f mm3, bone in %d solid piece(s)",

@@ -114,7 +114,6 @@ def cmd_repair(a) -> None:
 
 
 def cmd_thin(a) -> None:
-    from .repair import repair_mesh
     from .thin import thin_trabecular
 
     mesh, flags = meshutil.load_mesh_with_flags(a.mesh)
@@ -125,8 +124,12 @@ def cmd_thin(a) -> None:
         mesh, flags, anchor, q, theta, level, a.target_mm, a.mode, a.keep_fraction,
         a.rays, a.cone_deg, a.spacing_mm, a.bone, progress=_progress("thin"),
     )
-    out, _, report = repair_mesh(out, None, a.bone)
-    info["repair"] = report
+    # marching cubes of a padded grid is closed, oriented and free of self-intersections by
+    # construction (every triangle lies in its own grid cell), so no second repair is run
+    if not meshutil.is_closed_oriented(out):
+        raise ValueError(f"{a.bone}: thinned surface is not a closed, oriented 2-manifold")
+    info.update(meshutil.surface_stats(out))
+    log.info("thin: %d faces, genus %d, %.1f mm3", info["n_faces"], info["genus"], info["volume_mm3"])
     meshutil.save_mesh(out, a.out)
     meshutil.write_json(info, a.info)
 

@@ -14,7 +14,7 @@ import numpy as np
 import trimesh
 
 from .field import OUTSIDE_VALUE
-from .meshutil import to_manifold
+from .meshutil import face_volumes_areas, is_closed_oriented
 
 log = logging.getLogger("bonepipe")
 
@@ -40,7 +40,8 @@ def extract_isosurface(
     Returns
     -------
     trimesh.Trimesh
-        Closed 2-manifold (checked with manifold3d) with positive volume.
+        Closed, oriented 2-manifold (every edge checked) with positive volume;
+        marching cubes on a padded grid makes no self-intersections.
     """
     import pyvista as pv
 
@@ -60,11 +61,17 @@ def extract_isosurface(
         raise ValueError(f"the field never crosses the level {level:.3f}: no solid")
     faces = surf.faces.reshape(-1, 4)[:, 1:]
     mesh = trimesh.Trimesh(np.asarray(surf.points, float), np.asarray(faces, np.int64), process=False)
-    mesh.merge_vertices()
-    # drop degenerate (zero-area) triangles that marching cubes makes at grid-point hits
-    mesh.update_faces(mesh.nondegenerate_faces(height=1e-12))
-    mesh.remove_unreferenced_vertices()
-    if mesh.volume < 0:
+    del surf
+    vol, area = face_volumes_areas(mesh)
+    if not is_closed_oriented(mesh) or (area <= 1e-12).any():
+        # flying edges shares the point of every cut edge, so the surface is normally closed
+        # as it comes; otherwise weld coincident points and drop the degenerate triangles
+        mesh.merge_vertices()
+        mesh.update_faces(mesh.nondegenerate_faces(height=1e-12))
+        mesh.remove_unreferenced_vertices()
+        vol, area = face_volumes_areas(mesh)
+    if vol.sum() < 0:
         mesh.invert()
-    to_manifold(mesh, "iso-surface")  # raises if not a closed 2-manifold
+    if not is_closed_oriented(mesh):
+        raise ValueError("iso-surface is not a closed, oriented 2-manifold")
     return mesh

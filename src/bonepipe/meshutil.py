@@ -135,18 +135,60 @@ def from_manifold(m: Manifold) -> trimesh.Trimesh:
 
 def face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     """Label of the vertex-connected component of every face (0-based)."""
-    faces = np.asarray(faces)
-    rows = np.repeat(np.arange(len(faces)), 3)
-    adj = scipy.sparse.coo_matrix(
-        (np.ones(rows.size, dtype=np.int8), (rows, faces.ravel())),
-        shape=(len(faces), n_vertices),
-    ).tocsr()
-    # faces are joined through shared vertices: components of the bipartite graph
-    graph = scipy.sparse.bmat([[None, adj], [adj.T, None]]).tocsr()
-    _, labels = scipy.sparse.csgraph.connected_components(graph, directed=False)
-    face_labels = labels[: len(faces)]
-    _, face_labels = np.unique(face_labels, return_inverse=True)
-    return face_labels
+    faces = np.asarray(faces, dtype=np.int64)
+    if len(faces) == 0:
+        return np.zeros(0, dtype=np.int64)
+    # two edges per face join its three vertices; faces inherit their first vertex's label
+    rows = np.concatenate([faces[:, 0], faces[:, 1]])
+    cols = np.concatenate([faces[:, 1], faces[:, 2]])
+    graph = scipy.sparse.csr_matrix(
+        (np.ones(rows.size, dtype=np.int8), (rows, cols)), shape=(n_vertices, n_vertices)
+    )
+    _, vertex_labels = scipy.sparse.csgraph.connected_components(graph, directed=False)
+    _, face_labels = np.unique(vertex_labels[faces[:, 0]], return_inverse=True)
+    return face_labels.astype(np.int64)
+
+
+def face_volumes_areas(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
+    """Signed volume of the tetrahedron (origin, face) and area of every face."""
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    # about the centroid of the bounding box: less round-off than about the origin
+    centre = 0.5 * (v.min(axis=0) + v.max(axis=0)) if len(v) else np.zeros(3)
+    a, b, c = (v[f[:, k]] - centre for k in range(3))
+    cross = np.cross(b - a, c - a)
+    area = 0.5 * np.sqrt(np.einsum("ij,ij->i", cross, cross))
+    vol = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
+    return vol, area
+
+
+def _n_edges(faces: np.ndarray, n_vertices: int) -> tuple[int, bool]:
+    """Number of distinct edges, and whether every edge has exactly two faces."""
+    faces = np.asarray(faces, dtype=np.int64)
+    e = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    keys = np.sort(np.minimum(e[:, 0], e[:, 1]) * n_vertices + np.maximum(e[:, 0], e[:, 1]))
+    if len(keys) == 0:
+        return 0, True
+    starts = np.flatnonzero(np.concatenate([[True], keys[1:] != keys[:-1]]))
+    counts = np.diff(np.append(starts, len(keys)))
+    return int(len(starts)), bool(np.all(counts == 2))
+
+
+def is_closed_oriented(mesh: trimesh.Trimesh) -> bool:
+    """True if every edge has exactly two faces, traversed in opposite directions.
+
+    This is the condition manifold3d checks (a closed, consistently oriented,
+    edge-manifold surface), computed with two sorts instead of a conversion.
+    """
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    if len(faces) == 0:
+        return False
+    n_v = len(mesh.vertices)
+    _, closed = _n_edges(faces, n_v)
+    if not closed:
+        return False
+    directed = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2) @ np.array([n_v, 1], dtype=np.int64))
+    return bool(np.all(directed[1:] != directed[:-1]))
 
 
 def largest_component(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int, np.ndarray]:
@@ -167,26 +209,32 @@ def largest_component(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int, np.n
     n = len(comp_vol)
     if n <= 1:
         return mesh, n, np.arange(len(mesh.vertices))
-    kept_faces = np.asarray(mesh.faces)[labels == int(np.argmax(comp_vol))]
-    vertex_index, new_faces = np.unique(kept_faces.ravel(), return_inverse=True)
-    sub = trimesh.Trimesh(mesh.vertices[vertex_index], new_faces.reshape(-1, 3), process=False)
+    sub, vertex_index = _keep_faces(mesh, labels == int(np.argmax(comp_vol)))
     return sub, n, vertex_index
 
 
+def _keep_faces(mesh: trimesh.Trimesh, keep: np.ndarray) -> tuple[trimesh.Trimesh, np.ndarray]:
+    """Sub-mesh of the faces ``keep``; also the kept vertices' indices in ``mesh``."""
+    kept_faces = np.asarray(mesh.faces)[keep]
+    vertex_index, new_faces = np.unique(kept_faces.ravel(), return_inverse=True)
+    sub = trimesh.Trimesh(np.asarray(mesh.vertices)[vertex_index], new_faces.reshape(-1, 3), process=False)
+    return sub, vertex_index
+
+
 def euler_characteristic(mesh: trimesh.Trimesh) -> int:
-    """Euler characteristic V - E + F of a triangle surface."""
+    """Euler characteristic V - E + F of a triangle surface (referenced vertices only)."""
     faces = np.asarray(mesh.faces, dtype=np.int64)
-    edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    n_edges = len(np.unique(edges[:, 0] * (int(faces.max()) + 1) + edges[:, 1]))  # 1-D keys: fast
-    n_vertices = len(np.unique(faces))
+    if len(faces) == 0:
+        return 0
+    n_edges, _ = _n_edges(faces, len(mesh.vertices))
+    n_vertices = int(np.count_nonzero(np.bincount(faces.ravel(), minlength=len(mesh.vertices))))
     return int(n_vertices - n_edges + len(faces))
 
 
 def component_volumes(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
     """Face component labels and the signed enclosed volume of each component (mm^3)."""
     labels = face_components(mesh.faces, len(mesh.vertices))
-    tri = mesh.vertices[mesh.faces]
-    vol = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
+    vol, _ = face_volumes_areas(mesh)
     return labels, np.bincount(labels, weights=vol)
 
 
@@ -198,8 +246,7 @@ def drop_slivers(mesh: trimesh.Trimesh, min_volume_mm3: float = 1e-5) -> tuple[t
     small = np.abs(vols) < min_volume_mm3
     if not small.any():
         return mesh, 0
-    out = trimesh.Trimesh(mesh.vertices, mesh.faces[~small[labels]], process=False)
-    out.remove_unreferenced_vertices()
+    out, _ = _keep_faces(mesh, ~small[labels])
     return out, int(small.sum())
 
 
@@ -209,22 +256,34 @@ def surface_stats(mesh: trimesh.Trimesh) -> dict:
     ``solid_pieces`` counts the surface components enclosing positive volume,
     ``cavities`` those enclosing negative volume (inner boundaries); ``genus``
     sums the genus of every component; ``euler_characteristic`` is the
-    surface's V - E + F (the enclosed solid's is half of it).
+    surface's V - E + F (the enclosed solid's is half of it). ``closed`` says
+    whether every edge has exactly two faces (the genus assumes it).
     """
-    chi = euler_characteristic(mesh)
-    labels, vols = component_volumes(mesh) if len(mesh.faces) else (np.zeros(0, int), np.zeros(0))
-    n_comp = len(vols)
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    if len(faces) == 0:
+        return {"volume_mm3": 0.0, "area_mm2": 0.0, "n_vertices": int(len(mesh.vertices)), "n_faces": 0,
+                "n_components": 0, "solid_pieces": 0, "cavities": 0, "euler_characteristic": 0, "genus": 0,
+                "closed": True}
+    n_v = len(mesh.vertices)
+    vol, area = face_volumes_areas(mesh)
+    labels = face_components(faces, n_v)
+    comp_vol = np.bincount(labels, weights=vol)
+    n_edges, closed = _n_edges(faces, n_v)
+    used = int(np.count_nonzero(np.bincount(faces.ravel(), minlength=n_v)))
+    chi = used - n_edges + len(faces)
+    n_comp = len(comp_vol)
     return {
-        "volume_mm3": float(mesh.volume),
-        "area_mm2": float(mesh.area),
-        "n_vertices": int(len(mesh.vertices)),
-        "n_faces": int(len(mesh.faces)),
+        "volume_mm3": float(vol.sum()),
+        "area_mm2": float(area.sum()),
+        "n_vertices": used,
+        "n_faces": int(len(faces)),
         "n_components": n_comp,
-        "solid_pieces": int((vols > 0).sum()),
-        "cavities": int((vols < 0).sum()),
-        "euler_characteristic": chi,
+        "solid_pieces": int((comp_vol > 0).sum()),
+        "cavities": int((comp_vol < 0).sum()),
+        "euler_characteristic": int(chi),
         # for closed orientable surfaces: chi = 2 * (components - sum of genus)
         "genus": int(n_comp - chi // 2),
+        "closed": closed,
     }
 
 

@@ -213,7 +213,7 @@ def thin_trabecular(
     info : dict
     """
     from .iso import extract_isosurface
-    from .meshutil import largest_component
+    from .meshutil import face_volumes_areas, largest_component
 
     T = shape_diameter(mesh, rays, cone_deg)
     d = thinning_displacement(T, target_mm, mode, keep_fraction)
@@ -224,8 +224,10 @@ def thin_trabecular(
     imp = thinned_implicit(mesh, d, anchor, q, theta, level, spacing_mm, progress=progress)
     surf = extract_isosurface(imp["H"], imp["origin_mm"], imp["spacing_mm"], 0.0)
     del imp
-    total_volume = float(surf.volume)
+    total_volume = float(face_volumes_areas(surf)[0].sum())
     out, n_components, _ = largest_component(surf)
+    del surf
+    volume_after = float(face_volumes_areas(out)[0].sum())
     valid = T[T > 0]
     info = {
         "mode": mode,
@@ -238,9 +240,9 @@ def thin_trabecular(
         "sdf_median_mm": float(np.median(valid)) if valid.size else 0.0,
         "displacement_mean_mm": float(d.mean()),
         "displacement_max_mm": float(d.max()),
-        "volume_before_mm3": float(mesh.volume),
-        "volume_after_mm3": float(out.volume),
+        "volume_before_mm3": float(face_volumes_areas(mesh)[0].sum()),
+        "volume_after_mm3": volume_after,
         "components_after": n_components,
-        "kept_volume_fraction": float(out.volume) / total_volume if total_volume > 0 else 0.0,
+        "kept_volume_fraction": volume_after / total_volume if total_volume > 0 else 0.0,
     }
     return out, info
