@@ -32,6 +32,8 @@ validate:
   n_subvolumes: 2        # cubic sub-volumes per bone measured at a finer voxel size
   subvolume_mm: 2.0      # cube edge (mm)
   subvolume_voxel_mm: 0.02
+  sample_mm: 4.0         # cubes about the same centres where the SDF and the label-volume
+                         # metrics are measured (0 sub-volumes: the whole bone instead)
 
 report:
   closeup_mm: 3.0        # edge of the thickness-coloured close-up cube

@@ -32,7 +32,8 @@ properties:
       n_subvolumes: {type: integer, minimum: 0}
       subvolume_mm: {type: number, exclusiveMinimum: 0}
       subvolume_voxel_mm: {type: number, exclusiveMinimum: 0}
-    required: [sdf_rays, n_subvolumes, subvolume_mm, subvolume_voxel_mm]
+      sample_mm: {type: number, exclusiveMinimum: 0}
+    required: [sdf_rays, n_subvolumes, subvolume_mm, subvolume_voxel_mm, sample_mm]
   report:
     type: object
     properties:

@@ -7,5 +7,6 @@ validate:
   n_subvolumes: 2
   subvolume_mm: 1.0
   subvolume_voxel_mm: 0.02
+  sample_mm: 2.0
 report:
   closeup_mm: 1.5

@@ -20,6 +20,7 @@ rule validate:
         n_sub=config["validate"]["n_subvolumes"],
         sub_mm=config["validate"]["subvolume_mm"],
         sub_voxel=config["validate"]["subvolume_voxel_mm"],
+        sample=config["validate"]["sample_mm"],
         seed=config["seed"],
     threads: 1
     resources:
@@ -31,6 +32,7 @@ rule validate:
         " --inner {input.inner} --trabecular {input.trabecular} --marrow {input.marrow}"
         " --voxel-info {input.voxel_info} --labels {input.labels} --sdf-rays {params.rays}"
         " --n-subvolumes {params.n_sub} --subvolume-mm {params.sub_mm} --subvolume-voxel-mm {params.sub_voxel}"
+        " --sample-mm {params.sample}"
         " --seed {params.seed} --out {output} --log {log}"
 
 

@@ -162,38 +162,54 @@ def cmd_voxelize(a) -> None:
 def cmd_validate(a) -> None:
     import nibabel as nib
 
-    from .validate import (METRIC_UNITS, label_morphometry, mesh_morphometry, sdf_length_stats,
-                           subvolume_centres, subvolume_morphometry)
+    from .validate import (METRIC_UNITS, cube_boxes, label_cube_morphometry, label_morphometry, mean_of_cubes,
+                           mesh_morphometry, sdf_length_stats, subvolume_centres, subvolume_morphometry)
 
     inner = meshutil.load_mesh(a.inner)
     trab = meshutil.load_mesh(a.trabecular)
     marrow = meshutil.load_mesh(a.marrow)
+    voxel_info = meshutil.read_json(a.voxel_info)
     m = mesh_morphometry(inner, trab, marrow)
+    log.info("validate: exact mesh metrics done")
+    # sample cubes, drawn from the seed, wholly inside the inner surface: the SDF and the label
+    # metrics are measured there (cost independent of the bone's size); none -> whole bone
+    centres = (subvolume_centres(inner, a.subvolume_mm, a.n_subvolumes, seed=a.seed)
+               if a.n_subvolumes > 0 else np.zeros((0, 3)))
+    cubes = cube_boxes(centres, a.sample_mm) if len(centres) else None
+    where = f"{len(centres)} cube(s) of {a.sample_mm:g} mm" if cubes else "the whole bone"
     if a.sdf_rays > 0:
-        th = sdf_length_stats(trab, a.sdf_rays)
-        sp = sdf_length_stats(marrow, a.sdf_rays)
+        t = time.time()
+        th = sdf_length_stats(trab, a.sdf_rays, cubes=cubes)
+        sp = sdf_length_stats(marrow, a.sdf_rays, cubes=cubes)
         m.update({"Tb.Th.SDF": th["mean"], "Tb.Th.SDF.SD": th["sd"], "Tb.Sp.SDF": sp["mean"], "Tb.Sp.SDF.SD": sp["sd"]})
         m["Tb.Th.SDF_hist"] = {"area_mm2": th["hist_area_mm2"], "edges_mm": th["hist_edges_mm"]}
         m["Tb.Sp.SDF_hist"] = {"area_mm2": sp["hist_area_mm2"], "edges_mm": sp["hist_edges_mm"]}
+        log.info("validate: SDF on %s (%d + %d vertices) in %.1f s", where, th["n_vertices"], sp["n_vertices"],
+                 time.time() - t)
     img = nib.load(a.labels)
     voxel_mm = float(img.header.get_zooms()[0])
     labels = np.asarray(img.dataobj)
     t = time.time()
-    m["voxel"] = {f"{voxel_mm:g}mm": label_morphometry(labels, voxel_mm)}
+    key = f"{voxel_mm:g}mm"
+    if cubes:
+        vois = label_cube_morphometry(labels, voxel_info["origin_mm_las"], voxel_mm, centres, a.sample_mm)
+        m["voxel"] = {key: mean_of_cubes(vois), f"{key}_cubes": vois}
+    else:
+        m["voxel"] = {key: label_morphometry(labels, voxel_mm)}
     del labels
-    log.info("validate: voxel morphometry at %.3g mm in %.1f s", voxel_mm, time.time() - t)
-    if a.n_subvolumes > 0:
+    log.info("validate: voxel morphometry at %.3g mm on %s in %.1f s", voxel_mm, where, time.time() - t)
+    if len(centres):
         t = time.time()
-        centres = subvolume_centres(inner, a.subvolume_mm, a.n_subvolumes, seed=a.seed)
         subs = subvolume_morphometry(trab, centres, a.subvolume_mm, a.subvolume_voxel_mm)
-        key = f"{a.subvolume_voxel_mm:g}mm_subvolumes"
-        m["voxel"][key] = subs
+        m["voxel"][f"{a.subvolume_voxel_mm:g}mm_subvolumes"] = subs
         if subs:
-            numeric = [k for k, v in subs[0].items() if isinstance(v, (int, float))]
-            m["voxel"][f"{a.subvolume_voxel_mm:g}mm"] = {k: float(np.mean([s[k] for s in subs])) for k in numeric}
+            m["voxel"][f"{a.subvolume_voxel_mm:g}mm"] = mean_of_cubes(subs)
         log.info("validate: %d sub-volume(s) of %.2f mm at %.3g mm in %.1f s", len(subs), a.subvolume_mm,
                  a.subvolume_voxel_mm, time.time() - t)
-    m["label_volumes_mm3"] = meshutil.read_json(a.voxel_info)["label_volumes_mm3"]
+    vols = voxel_info["label_volumes_mm3"]
+    if vols["trabecular"] + vols["marrow"] > 0:
+        m["label_BV/TV_%"] = 100.0 * vols["trabecular"] / (vols["trabecular"] + vols["marrow"])
+    m["label_volumes_mm3"] = vols
     m["bone"] = a.bone
     m["bone_type"] = a.bone_type
     m["units"] = {k: v for k, v in METRIC_UNITS.items() if k in m}
@@ -202,9 +218,11 @@ def cmd_validate(a) -> None:
         "Conn.D": "(1 - chi) / TV, chi = Euler characteristic of the trabecular solid (exact, mesh)",
         "Conn.D_genus_per_BV": "reference paper Table 1: genus / BV",
         "Tb.Th.SDF/Tb.Sp.SDF": f"area-weighted mean shape diameter function ({a.sdf_rays} rays, 120 deg) on the "
-                               "trabecular / marrow surface",
-        "voxel": "BoneJ-equivalent voxel morphometry (bonepipe.voxel_morphometry): whole bone at the label "
-                 "voxel size; cubic sub-volumes voxelized from the mesh at the finer voxel size",
+                               f"trabecular / marrow surface, over {where}",
+        "voxel": f"BoneJ-equivalent voxel morphometry (bonepipe.voxel_morphometry): the label volume at its "
+                 f"voxel size over {where} (TV = labels 2 and 3 there); cubic sub-volumes of "
+                 f"{a.subvolume_mm:g} mm voxelized from the mesh at {a.subvolume_voxel_mm:g} mm",
+        "label_BV/TV_%": "whole bone, label voxel counts",
     }
     meshutil.write_json(m, a.out)
     log.info("validate: BV/TV %.1f %%, BS/TV %.2f, BS/BV %.1f, Conn.D %.2f",
@@ -327,7 +345,8 @@ def build_parser() -> argparse.ArgumentParser:
     add("validate", cmd_validate, req("--inner"), req("--trabecular"), req("--marrow"), req("--voxel-info"),
         req("--labels"), req("--out"), opt("--bone-type", default=""), opt("--sdf-rays", type=int, default=30),
         opt("--n-subvolumes", type=int, default=2), opt("--subvolume-mm", type=float, default=2.0),
-        opt("--subvolume-voxel-mm", type=float, default=0.02), opt("--seed", type=int, default=0))
+        opt("--subvolume-voxel-mm", type=float, default=0.02), opt("--sample-mm", type=float, default=4.0),
+        opt("--seed", type=int, default=0))
     add("aggregate", cmd_aggregate, req("--out"), (["metrics"], {"nargs": "+"}))
     add("render", cmd_render, req("--cortical"), req("--trabecular"), req("--marrow"), req("--cutaway"),
         req("--thickness"), opt("--closeup-mm", type=float, default=3.0))

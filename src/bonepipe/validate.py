@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from .meshutil import surface_stats
+from .meshutil import face_volumes_areas, surface_stats
 
 METRIC_UNITS = {
     "TV": "mm^3",
@@ -85,20 +85,74 @@ def mesh_morphometry(
     }
 
 
-def sdf_length_stats(mesh: trimesh.Trimesh, rays: int = 30, cone_deg: float = 120.0) -> dict:
-    """Area-weighted mean and SD of the shape diameter function over a surface (mm)."""
+def _vertex_areas(mesh: trimesh.Trimesh) -> np.ndarray:
+    """A third of the area of every face, given to each of its vertices (mm^2)."""
+    area = np.zeros(len(mesh.vertices))
+    face_area = face_volumes_areas(mesh)[1] / 3.0
+    for k in range(3):
+        np.add.at(area, mesh.faces[:, k], face_area)
+    return area
+
+
+def crop_mesh(mesh: trimesh.Trimesh, lo_mm, hi_mm) -> tuple[trimesh.Trimesh, np.ndarray]:
+    """The faces of ``mesh`` with a vertex inside the box [lo, hi] (an open sub-surface).
+
+    Returns the sub-mesh and, for each of its vertices, the index in ``mesh``.
+    """
+    v = np.asarray(mesh.vertices)
+    inside = np.all((v >= np.asarray(lo_mm)) & (v <= np.asarray(hi_mm)), axis=1)
+    keep = inside[mesh.faces].any(axis=1)
+    vertex_index, new_faces = np.unique(np.asarray(mesh.faces)[keep].ravel(), return_inverse=True)
+    return trimesh.Trimesh(v[vertex_index], new_faces.reshape(-1, 3), process=False), vertex_index
+
+
+def sdf_length_stats(
+    mesh: trimesh.Trimesh, rays: int = 30, cone_deg: float = 120.0,
+    cubes: list[tuple[np.ndarray, np.ndarray]] | None = None, margin_mm: float = 1.5,
+) -> dict:
+    """Area-weighted mean and SD of the shape diameter function over a surface (mm).
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Closed trabecular or marrow surface (mm).
+    rays, cone_deg : SDF parameters (PyMeshLab).
+    cubes : list of (lo, hi), optional
+        Sample boxes (mm). The SDF is then computed on the surface cropped to
+        each box plus ``margin_mm`` (rays reach the surface around the box) and
+        averaged over the vertices inside the boxes: the cost no longer grows
+        with the bone. ``None`` measures the whole surface.
+
+    Returns
+    -------
+    dict with ``mean``, ``sd``, ``n_vertices``, ``hist_area_mm2`` (40 bins on 0-2 mm)
+    and ``hist_edges_mm``.
+    """
     from .thin import shape_diameter
 
-    sdf = shape_diameter(mesh, rays, cone_deg)
-    area = np.zeros(len(mesh.vertices))
-    for k in range(3):
-        np.add.at(area, mesh.faces[:, k], mesh.area_faces / 3.0)
+    if cubes is None:
+        sdf, area = shape_diameter(mesh, rays, cone_deg), _vertex_areas(mesh)
+    else:
+        parts_sdf, parts_area = [], []
+        for lo, hi in cubes:
+            lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+            sub, _ = crop_mesh(mesh, lo - margin_mm, hi + margin_mm)
+            if len(sub.faces) == 0:
+                continue
+            core = np.all((sub.vertices >= lo) & (sub.vertices <= hi), axis=1)
+            parts_sdf.append(shape_diameter(sub, rays, cone_deg)[core])
+            parts_area.append(_vertex_areas(sub)[core])
+        sdf = np.concatenate(parts_sdf) if parts_sdf else np.zeros(0)
+        area = np.concatenate(parts_area) if parts_area else np.zeros(0)
     ok = sdf > 0
+    if not ok.any():
+        raise ValueError("the shape diameter function found no valid ray on the surface")
     w = area[ok] / area[ok].sum()
     mean = float((w * sdf[ok]).sum())
     sd = float(np.sqrt((w * (sdf[ok] - mean) ** 2).sum()))
     hist, edges = np.histogram(sdf[ok], bins=40, range=(0.0, 2.0), weights=area[ok])
-    return {"mean": mean, "sd": sd, "hist_area_mm2": hist.tolist(), "hist_edges_mm": edges.tolist()}
+    return {"mean": mean, "sd": sd, "n_vertices": int(ok.sum()), "hist_area_mm2": hist.tolist(),
+            "hist_edges_mm": edges.tolist()}
 
 
 def label_morphometry(labels: np.ndarray, voxel_size_mm: float) -> dict:
@@ -110,6 +164,58 @@ def label_morphometry(labels: np.ndarray, voxel_size_mm: float) -> dict:
     if not bone.any() or not roi.any():
         raise ValueError("label volume has no trabecular compartment")
     return voxel_morphometry(bone, roi, voxel_size_mm)
+
+
+def cube_boxes(centres_mm: np.ndarray, edge_mm: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(lo, hi) corners (mm) of axis-aligned cubes of edge ``edge_mm`` about each centre."""
+    return [(np.asarray(c, float) - 0.5 * edge_mm, np.asarray(c, float) + 0.5 * edge_mm)
+            for c in np.asarray(centres_mm, float).reshape(-1, 3)]
+
+
+def label_cube_morphometry(
+    labels: np.ndarray, origin_mm, voxel_size_mm: float, centres_mm: np.ndarray, edge_mm: float,
+) -> list[dict]:
+    """BoneJ-equivalent morphometry of the label volume in cubic volumes of interest.
+
+    Each cube (edge ``edge_mm``, about a centre in mm, cut to the volume) is
+    measured as BoneJ measures a VOI with a mask: bone = label 2, TV = labels 2
+    and 3 inside the cube. The cost depends on the cubes, not on the bone.
+
+    Parameters
+    ----------
+    labels : ndarray uint8 [x, y, z]
+        Label volume (see :mod:`bonepipe.voxelize`).
+    origin_mm : array (3,)
+        Position (mm) of the centre of voxel (0, 0, 0), in the meshes' frame.
+    voxel_size_mm : float
+    centres_mm : array (n, 3)
+    edge_mm : float
+    """
+    from .voxel_morphometry import voxel_morphometry
+
+    n = max(int(round(edge_mm / voxel_size_mm)), 2)
+    shape = np.array(labels.shape)
+    out = []
+    for c in np.asarray(centres_mm, float).reshape(-1, 3):
+        i0 = np.round((c - np.asarray(origin_mm, float)) / voxel_size_mm - 0.5 * n).astype(int)
+        i0 = np.clip(i0, 0, np.maximum(shape - n, 0))
+        sub = labels[i0[0]:i0[0] + n, i0[1]:i0[1] + n, i0[2]:i0[2] + n]
+        bone = sub == 2
+        roi = bone | (sub == 3)
+        if not bone.any() or not (roi & ~bone).any():
+            continue
+        m = voxel_morphometry(bone, roi, voxel_size_mm)
+        m.update({"centre_mm": c.tolist(), "cube_mm": n * voxel_size_mm})
+        out.append(m)
+    return out
+
+
+def mean_of_cubes(cubes: list[dict]) -> dict:
+    """Mean over cubes of every numeric metric, and the number of cubes."""
+    if not cubes:
+        return {}
+    numeric = [k for k, v in cubes[0].items() if isinstance(v, (int, float)) and not isinstance(v, bool)]
+    return {k: float(np.mean([c[k] for c in cubes])) for k in numeric} | {"n_cubes": len(cubes)}
 
 
 def subvolume_centres(inner: trimesh.Trimesh, cube_mm: float, n_cubes: int, seed: int) -> np.ndarray:
