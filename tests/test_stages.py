@@ -270,16 +270,36 @@ def test_repair_keeps_closed_manifold_when_only_round_off_remains(monkeypatch):
     calls = {"n": 0}
     real_check = repair.check_mesh
 
-    def fake_check(mesh):
+    def fake_check(mesh, return_faces=False):
         calls["n"] += 1
         r = real_check(mesh)
         if calls["n"] == 1:  # the input: closed, manifold, 2 faces flagged
             r["self_intersecting_faces"] = 2
         else:  # the attempted repair leaves a hole
             r["boundary_edges"] = 3
-        return r
+        return (r, np.array([0, 1])) if return_faces else r
 
     monkeypatch.setattr(repair, "check_mesh", fake_check)
+    monkeypatch.setattr(repair, "_local_repair", lambda *a, **k: None)  # the local patch fails too
     out, _, report = repair.repair_mesh(m, None, "ball")
     assert out is m and report["residual_self_intersecting_faces"] == 2
     assert out.is_watertight
+
+
+def test_repair_patches_a_local_defect_locally():
+    import trimesh
+
+    m = trimesh.creation.icosphere(subdivisions=4, radius=3.0)
+    v = m.vertices.copy()
+    # push one vertex through the ball and out of the far side: its fan pierces the surface there
+    v[0] *= -1.1
+    folded = trimesh.Trimesh(v, m.faces, process=False)
+    before = repair.check_mesh(folded)
+    assert before["self_intersecting_faces"] > 0 and before["boundary_edges"] == 0
+    flags = np.zeros(len(v), bool)
+    flags[-5:] = True
+    out, out_flags, report = repair.repair_mesh(folded, flags, "ball", max_round_off_fraction=0.05)
+    assert report["method"].startswith("local")
+    assert repair.is_clean(repair.check_mesh(out)) and out.is_watertight
+    assert report["genus"] == 0 and abs(out.volume - m.volume) < 0.02 * m.volume
+    assert out_flags.sum() == 5  # flags far from the fold survive

@@ -25,7 +25,7 @@ import numpy as np
 import pymeshlab
 import trimesh
 
-from .meshutil import largest_component, surface_stats, to_manifold
+from .meshutil import is_closed_oriented, largest_component, surface_stats, to_manifold
 
 log = logging.getLogger("bonepipe")
 
@@ -39,18 +39,23 @@ def _meshset(mesh: trimesh.Trimesh, flags: np.ndarray | None) -> pymeshlab.MeshS
     return ms
 
 
-def check_mesh(mesh: trimesh.Trimesh) -> dict:
-    """Defects of a surface: non-manifold elements, boundary edges, self-intersections."""
+def check_mesh(mesh: trimesh.Trimesh, return_faces: bool = False):
+    """Defects of a surface: non-manifold elements, boundary edges, self-intersections.
+
+    With ``return_faces`` also the indices of the self-intersecting faces.
+    """
     ms = _meshset(mesh, None)
     topo = ms.get_topological_measures()
     ms.compute_selection_by_self_intersections_per_face()
-    return {
+    selected = np.flatnonzero(np.asarray(ms.current_mesh().face_selection_array(), dtype=bool))
+    report = {
         "non_manifold_edges": int(topo["non_two_manifold_edges"]),
         "non_manifold_vertices": int(topo["non_two_manifold_vertices"]),
         "boundary_edges": int(topo["boundary_edges"]),
-        "self_intersecting_faces": int(ms.current_mesh().selected_face_number()),
+        "self_intersecting_faces": int(len(selected)),
         "components": int(topo["connected_components_number"]),
     }
+    return (report, selected) if return_faces else report
 
 
 def is_clean(report: dict) -> bool:
@@ -91,6 +96,77 @@ def _only_round_off(report: dict, n_faces: int, max_fraction: float) -> bool:
     )
 
 
+def self_intersecting_faces(mesh: trimesh.Trimesh, faces: np.ndarray | None = None) -> np.ndarray:
+    """Indices of the faces (among ``faces``, default all) that intersect another of them (PyMeshLab)."""
+    idx = np.arange(len(mesh.faces)) if faces is None else np.asarray(faces, dtype=np.int64)
+    if len(idx) == 0:
+        return idx
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int32)[idx]))
+    ms.compute_selection_by_self_intersections_per_face()
+    return idx[np.asarray(ms.current_mesh().face_selection_array(), dtype=bool)]
+
+
+def _faces_near(mesh: trimesh.Trimesh, points_mm: np.ndarray, radius_mm: float) -> np.ndarray:
+    """Indices of the faces with a vertex within ``radius_mm`` of any of the points."""
+    from scipy.spatial import cKDTree
+
+    dist, _ = cKDTree(points_mm).query(mesh.vertices, distance_upper_bound=radius_mm, workers=1)
+    near = np.isfinite(dist)
+    return np.flatnonzero(near[mesh.faces].any(axis=1))
+
+
+def _local_repair(
+    mesh: trimesh.Trimesh, flags: np.ndarray | None, bad: np.ndarray, max_rounds: int = 4,
+    radius_mm: float = 0.5,
+) -> tuple[trimesh.Trimesh, np.ndarray | None] | None:
+    """Repair a closed, oriented 2-manifold whose only defect is a few self-intersecting faces.
+
+    The flagged faces are removed and the holes patched (faces on a patch
+    that does not close are removed too, and patched again); only the surface
+    within ``radius_mm`` of the patches is checked again (the rest was checked clean and is untouched), so the cost
+    follows the defects, not the surface. Returns None when this does not
+    give a clean closed surface; the caller then runs the full procedure.
+    """
+    verts = np.asarray(mesh.vertices, np.float64)
+    faces = np.asarray(mesh.faces, np.int64)
+    kw = {} if flags is None else {"v_scalar_array": np.asarray(flags, np.float64)}
+    touched = verts[faces[bad].ravel()]
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(verts, np.delete(faces, bad, axis=0).astype(np.int32), **kw))
+    for _ in range(max_rounds):
+        _fix_topology(ms)
+        try:
+            ms.meshing_close_holes(maxholesize=1000, selfintersection=False)
+        except pymeshlab.PyMeshLabException:
+            return None
+        _fix_topology(ms)
+        if ms.get_topological_measures()["boundary_edges"]:
+            # a patch could not close: drop the faces on its border and patch again
+            ms.compute_selection_from_mesh_border()
+            m = ms.current_mesh()
+            m.compact()
+            sel = np.asarray(m.face_selection_array(), dtype=bool)
+            touched = np.vstack([touched, m.vertex_matrix()[m.face_matrix()[sel].ravel()]])
+            ms.meshing_remove_selected_faces()
+            ms.meshing_remove_unreferenced_vertices()
+            continue
+        m = ms.current_mesh()
+        m.compact()
+        out = trimesh.Trimesh(m.vertex_matrix(), m.face_matrix().astype(np.int64), process=False)
+        quality = m.vertex_scalar_array() if flags is not None else None
+        if not is_closed_oriented(out):
+            return None
+        again = self_intersecting_faces(out, _faces_near(out, touched, radius_mm))
+        if len(again) == 0:
+            return out, (quality > 0.5 if quality is not None else None)
+        touched = np.vstack([touched, out.vertices[out.faces[again].ravel()]])
+        ms = pymeshlab.MeshSet()
+        kw = {} if quality is None else {"v_scalar_array": quality}
+        ms.add_mesh(pymeshlab.Mesh(out.vertices, np.delete(out.faces, again, axis=0).astype(np.int32), **kw))
+    return None
+
+
 def repair_mesh(
     mesh: trimesh.Trimesh,
     flags: np.ndarray | None = None,
@@ -128,13 +204,29 @@ def repair_mesh(
     ValueError
         If the surface is still not a closed 2-manifold after ``max_rounds``.
     """
-    before = check_mesh(mesh)
+    before, bad = check_mesh(mesh, return_faces=True)
     report = {"before": before, "repaired": False}
     if is_clean(before) and before["components"] == 1:
         to_manifold(mesh, f"{bone}: surface")
         report.update(surface_stats(mesh))
         return mesh, flags, report
     report["repaired"] = True
+    if _only_round_off(before, len(mesh.faces), max_round_off_fraction) and is_closed_oriented(mesh):
+        fixed = _local_repair(mesh, flags, bad)
+        if fixed is not None:
+            out, out_flags = fixed
+            out, n_comp, vidx = largest_component(out)
+            if out_flags is not None:
+                out_flags = out_flags[vidx]
+            to_manifold(out, f"{bone}: repaired surface")
+            report.update({"method": "local: flagged faces removed and patched, the surface re-checked near the patches",
+                           "faces_in": int(len(mesh.faces)), "faces_out": int(len(out.faces)),
+                           "components_before_keep": int(n_comp)})
+            report.update(surface_stats(out))
+            log.info("repair: %d self-intersecting faces re-patched locally; %d -> %d faces, genus %d",
+                     before["self_intersecting_faces"], len(mesh.faces), len(out.faces), report["genus"])
+            return out, out_flags, report
+    report["method"] = "full procedure"
     ms = _meshset(mesh, flags)
     n0 = ms.current_mesh().face_number()
     _fix_topology(ms)
