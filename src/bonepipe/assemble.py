@@ -49,11 +49,11 @@ def assemble_bone(
     meshes, info = {}, {}
 
     def finish(name, solid):
-        mesh, dropped = drop_slivers(from_manifold(solid), min_sliver_mm3)
+        mesh, dropped, labels = drop_slivers(from_manifold(solid), min_sliver_mm3, return_labels=True)
         if dropped:
             log.info("assemble: dropped %d Boolean round-off sliver(s) from %s", dropped, name)
         meshes[name] = mesh
-        info[name] = surface_stats(mesh)
+        info[name] = surface_stats(mesh, labels)
         info[name]["slivers_dropped"] = dropped
         return mesh
 

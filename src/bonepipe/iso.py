@@ -20,7 +20,7 @@ log = logging.getLogger("bonepipe")
 
 
 def extract_isosurface(
-    G: np.ndarray, origin_mm, spacing_mm: float, level: float, margin: float = 1e-4
+    G: np.ndarray, origin_mm, spacing_mm: float, level: float, margin: float = 1e-4, pad: bool = True,
 ) -> trimesh.Trimesh:
     """Closed, outward-oriented triangle surface of the solid ``G > level``.
 
@@ -36,6 +36,11 @@ def extract_isosurface(
         Samples closer than this to the level are pushed to ``level +- margin``
         (keeping their side), so no surface vertex falls on a grid point and
         no degenerate triangle forms (moves the surface by < margin / |grad G|).
+    pad : bool
+        Pad ``G`` by one layer of OUTSIDE_VALUE (a copy). With False the caller
+        passes a grid whose outer layer is already below ``level``; it is then
+        modified in place by the ``margin`` push, and not copied if it is in
+        Fortran order.
 
     Returns
     -------
@@ -49,11 +54,16 @@ def extract_isosurface(
         raise ValueError(f"field must be 3-D, got shape {G.shape}")
     if not level > OUTSIDE_VALUE:
         raise ValueError(f"iso-level {level} is below the outside value {OUTSIDE_VALUE}")
-    padded = np.pad(G, 1, constant_values=OUTSIDE_VALUE)
-    near = np.abs(padded - level) < margin
-    if near.any():
-        padded[near] = np.where(padded[near] >= level, level + margin, level - margin)
-    origin = np.asarray(origin_mm, float) - spacing_mm
+    if pad:
+        padded = np.pad(G, 1, constant_values=OUTSIDE_VALUE)
+        origin = np.asarray(origin_mm, float) - spacing_mm
+    else:
+        padded, origin = G, np.asarray(origin_mm, float)
+    for sl in range(padded.shape[2]):  # slice by slice: no grid-sized temporaries
+        plane = padded[:, :, sl]
+        near = np.abs(plane - level) < margin
+        if near.any():
+            plane[near] = np.where(plane[near] >= level, level + margin, level - margin)
     img = pv.ImageData(dimensions=padded.shape, spacing=(spacing_mm,) * 3, origin=tuple(origin))
     img.point_data["G"] = padded.ravel(order="F")
     surf = img.contour([level], scalars="G", method="flying_edges", compute_normals=False, compute_scalars=False)

@@ -238,19 +238,29 @@ def component_volumes(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
     return labels, np.bincount(labels, weights=vol)
 
 
-def drop_slivers(mesh: trimesh.Trimesh, min_volume_mm3: float = 1e-5) -> tuple[trimesh.Trimesh, int]:
-    """Remove surface components enclosing less than ``min_volume_mm3`` (Boolean round-off)."""
+def drop_slivers(
+    mesh: trimesh.Trimesh, min_volume_mm3: float = 1e-5, return_labels: bool = False,
+):
+    """Remove surface components enclosing less than ``min_volume_mm3`` (Boolean round-off).
+
+    Returns the mesh and the number of components removed; with
+    ``return_labels`` also the face component labels of the result (for
+    :func:`surface_stats`).
+    """
     if len(mesh.faces) == 0:
-        return mesh, 0
+        return (mesh, 0, np.zeros(0, np.int64)) if return_labels else (mesh, 0)
     labels, vols = component_volumes(mesh)
     small = np.abs(vols) < min_volume_mm3
-    if not small.any():
-        return mesh, 0
-    out, _ = _keep_faces(mesh, ~small[labels])
-    return out, int(small.sum())
+    out, n = mesh, 0
+    if small.any():
+        keep = ~small[labels]
+        out, _ = _keep_faces(mesh, keep)
+        _, labels = np.unique(labels[keep], return_inverse=True)
+        n = int(small.sum())
+    return (out, n, labels) if return_labels else (out, n)
 
 
-def surface_stats(mesh: trimesh.Trimesh) -> dict:
+def surface_stats(mesh: trimesh.Trimesh, face_labels: np.ndarray | None = None) -> dict:
     """Exact measures of a closed surface: volume (mm^3), area (mm^2), topology.
 
     ``solid_pieces`` counts the surface components enclosing positive volume,
@@ -258,6 +268,7 @@ def surface_stats(mesh: trimesh.Trimesh) -> dict:
     sums the genus of every component; ``euler_characteristic`` is the
     surface's V - E + F (the enclosed solid's is half of it). ``closed`` says
     whether every edge has exactly two faces (the genus assumes it).
+    ``face_labels`` may pass the component labels of the faces if known.
     """
     faces = np.asarray(mesh.faces, dtype=np.int64)
     if len(faces) == 0:
@@ -266,7 +277,7 @@ def surface_stats(mesh: trimesh.Trimesh) -> dict:
                 "closed": True}
     n_v = len(mesh.vertices)
     vol, area = face_volumes_areas(mesh)
-    labels = face_components(faces, n_v)
+    labels = face_components(faces, n_v) if face_labels is None else np.asarray(face_labels)
     comp_vol = np.bincount(labels, weights=vol)
     n_edges, closed = _n_edges(faces, n_v)
     used = int(np.count_nonzero(np.bincount(faces.ravel(), minlength=n_v)))

@@ -129,7 +129,8 @@ def thinned_implicit(
 
     Returns
     -------
-    dict with ``H`` (float32 [x, y, z], solid where H > 0), ``origin_mm``, ``spacing_mm``.
+    dict with ``H`` (float32 [x, y, z], Fortran order, solid where H > 0, padded by one
+    layer of OUTSIDE_VALUE), ``origin_mm`` (of the padded grid), ``spacing_mm``, ``padded``.
     ``H = min(phi - d, depth inside the anchor)``: the solid ends at the anchor.
     """
     d = np.asarray(displacement_mm, dtype=np.float64)
@@ -145,7 +146,10 @@ def thinned_implicit(
     anchor_depth -= 0.5 * spacing
     tree = cKDTree(mesh.vertices)
     d_max = float(d.max()) if d.size else 0.0
-    H = np.full(shape, OUTSIDE_VALUE, dtype=np.float32)
+    # padded by one layer of OUTSIDE_VALUE and in Fortran order, as VTK reads it: the
+    # extraction then needs no copy of the grid
+    H_padded = np.full(tuple(n + 2 for n in shape), OUTSIDE_VALUE, dtype=np.float32, order="F")
+    H = H_padded[1:-1, 1:-1, 1:-1]
     blocks = [
         (i, j, k)
         for i in range(0, shape[0], block)
@@ -172,7 +176,8 @@ def thinned_implicit(
             H[sl] = h
         if progress is not None:
             progress(n, len(blocks))
-    return {"H": H, "origin_mm": origin, "spacing_mm": spacing}
+    del anchor_depth, inside
+    return {"H": H_padded, "origin_mm": np.asarray(origin, float) - spacing, "spacing_mm": spacing, "padded": True}
 
 
 def thin_trabecular(
@@ -222,7 +227,7 @@ def thin_trabecular(
     d[np.asarray(fixed, bool)] = 0.0
     log.info("thin: SDF median %.3f mm; mean inward move %.3f mm (max %.3f)", np.median(T), d.mean(), d.max())
     imp = thinned_implicit(mesh, d, anchor, q, theta, level, spacing_mm, progress=progress)
-    surf = extract_isosurface(imp["H"], imp["origin_mm"], imp["spacing_mm"], 0.0)
+    surf = extract_isosurface(imp["H"], imp["origin_mm"], imp["spacing_mm"], 0.0, pad=False)
     del imp
     total_volume = float(face_volumes_areas(surf)[0].sum())
     out, n_components, _ = largest_component(surf)
