@@ -28,6 +28,84 @@ class BoneError(ValueError):
     """A problem with one bone's input or intermediate data (message names the bone)."""
 
 
+_PLY_DTYPES = {
+    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
+    "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+}
+
+
+def read_ply_arrays(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, dict] | None:
+    """Read a binary little-endian triangle PLY straight into numpy arrays.
+
+    Handles the layout bonepipe and most tools write: a ``vertex`` element of
+    scalar properties, then a ``face`` element with one list property whose
+    lists all have three entries. Returns (vertices float64 (n, 3), faces int64
+    (m, 3), the other vertex properties by name), or None for any other layout
+    (the caller falls back to a general reader).
+    """
+    with open(path, "rb") as fh:
+        if fh.readline().strip() != b"ply":
+            return None
+        elements, fmt = [], None
+        while True:
+            line = fh.readline()
+            if not line:
+                return None
+            words = line.decode("ascii", "replace").split()
+            if not words or words[0] in ("comment", "obj_info"):
+                continue
+            if words[0] == "format":
+                fmt = words[1]
+            elif words[0] == "element":
+                elements.append((words[1], int(words[2]), []))
+            elif words[0] == "property" and elements:
+                elements[-1][2].append(words[1:])
+            elif words[0] == "end_header":
+                break
+        if fmt != "binary_little_endian" or [e[0] for e in elements] != ["vertex", "face"]:
+            return None
+        (_, n_vertices, vprops), (_, n_faces, fprops) = elements
+        if any(p[0] == "list" or p[0] not in _PLY_DTYPES for p in vprops):
+            return None
+        if len(fprops) != 1 or fprops[0][0] != "list" or fprops[0][1] not in _PLY_DTYPES \
+                or fprops[0][2] not in _PLY_DTYPES:
+            return None
+        vdtype = np.dtype([(p[1], "<" + _PLY_DTYPES[p[0]]) for p in vprops])
+        if not {"x", "y", "z"} <= set(vdtype.names):
+            return None
+        vdata = np.fromfile(fh, dtype=vdtype, count=n_vertices)
+        fdtype = np.dtype([("n", "<" + _PLY_DTYPES[fprops[0][1]]), ("i", "<" + _PLY_DTYPES[fprops[0][2]], 3)])
+        fdata = np.fromfile(fh, dtype=fdtype, count=n_faces)
+    if len(vdata) != n_vertices or len(fdata) != n_faces or not np.all(fdata["n"] == 3):
+        return None
+    vertices = np.column_stack([vdata["x"], vdata["y"], vdata["z"]]).astype(np.float64)
+    extra = {name: vdata[name].copy() for name in vdtype.names if name not in ("x", "y", "z")}
+    return vertices, fdata["i"].astype(np.int64), extra
+
+
+def write_ply_arrays(path: str | os.PathLike, vertices: np.ndarray, faces: np.ndarray,
+                     quality: np.ndarray | None = None) -> None:
+    """Write a binary little-endian PLY (double x, y, z [, double quality]; int32 triangles)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces)
+    fields = [("x", "<f8"), ("y", "<f8"), ("z", "<f8")] + ([("quality", "<f8")] if quality is not None else [])
+    vdata = np.empty(len(v), dtype=fields)
+    vdata["x"], vdata["y"], vdata["z"] = v[:, 0], v[:, 1], v[:, 2]
+    if quality is not None:
+        vdata["quality"] = np.asarray(quality, dtype=np.float64)
+    fdata = np.empty(len(f), dtype=[("n", "u1"), ("i", "<i4", 3)])
+    fdata["n"] = 3
+    fdata["i"] = f
+    header = ["ply", "format binary_little_endian 1.0", "comment bonepipe", f"element vertex {len(v)}"]
+    header += [f"property double {name}" for name, _ in fields]
+    header += [f"element face {len(f)}", "property list uchar int vertex_indices", "end_header"]
+    with open(path, "wb") as fh:
+        fh.write(("\n".join(header) + "\n").encode("ascii"))
+        vdata.tofile(fh)
+        fdata.tofile(fh)
+
+
 def load_mesh(path: str | os.PathLike, units: str = "mm") -> trimesh.Trimesh:
     """Read an STL, PLY or OBJ surface and return it in millimetres.
 
@@ -56,20 +134,34 @@ def load_mesh(path: str | os.PathLike, units: str = "mm") -> trimesh.Trimesh:
         raise ValueError(f"{path}: unknown units {units!r} (use one of {sorted(UNIT_SCALE_TO_MM)})")
     if not path.is_file():
         raise ValueError(f"{path}: file not found")
-    try:
-        loaded = trimesh.load(path, force="mesh", process=False)
-    except Exception as exc:  # trimesh raises many types on corrupt files
-        raise ValueError(f"{path}: cannot be read as a mesh ({exc})") from exc
-    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+    arrays = None
+    if path.suffix.lower() == ".ply":
+        try:
+            arrays = read_ply_arrays(path)
+        except (OSError, ValueError):
+            arrays = None
+    if arrays is None:
+        try:
+            loaded = trimesh.load(path, force="mesh", process=False)
+        except Exception as exc:  # trimesh raises many types on corrupt files
+            raise ValueError(f"{path}: cannot be read as a mesh ({exc})") from exc
+        if not isinstance(loaded, trimesh.Trimesh):
+            raise ValueError(f"{path}: contains no triangles")
+        arrays = (loaded.vertices, loaded.faces, {})
+    vertices, faces, _ = arrays
+    if len(faces) == 0:
         raise ValueError(f"{path}: contains no triangles")
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise ValueError(f"{path}: face indices out of range")
     mesh = trimesh.Trimesh(
-        np.asarray(loaded.vertices, dtype=np.float64) * UNIT_SCALE_TO_MM[units],
-        np.asarray(loaded.faces, dtype=np.int64),
+        np.asarray(vertices, dtype=np.float64) * UNIT_SCALE_TO_MM[units],
+        np.asarray(faces, dtype=np.int64),
         process=False,
     )
-    if path.suffix.lower() != ".ply" or not mesh.is_watertight:
+    if path.suffix.lower() != ".ply" or not _n_edges(mesh.faces, len(mesh.vertices))[1]:
         mesh.merge_vertices(merge_tex=True, merge_norm=True)
-    mesh.remove_unreferenced_vertices()
+    if np.count_nonzero(np.bincount(mesh.faces.ravel(), minlength=len(mesh.vertices))) < len(mesh.vertices):
+        mesh.remove_unreferenced_vertices()
     return mesh
 
 
@@ -78,7 +170,10 @@ def save_mesh(mesh: trimesh.Trimesh, path: str | os.PathLike) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.stem + ".partial" + path.suffix)
-    mesh.export(tmp)
+    if path.suffix.lower() == ".ply":
+        write_ply_arrays(tmp, mesh.vertices, mesh.faces)
+    else:
+        mesh.export(tmp)
     os.replace(tmp, path)
 
 
@@ -350,35 +445,23 @@ def mesh_to_mask(
 
 
 def save_mesh_with_flags(mesh: trimesh.Trimesh, flags: np.ndarray, path: str | os.PathLike) -> None:
-    """Write a binary PLY whose per-vertex ``quality`` holds ``flags`` (0/1).
+    """Write a binary PLY whose per-vertex ``quality`` holds ``flags`` (0/1), atomically.
 
     Used to carry which vertices lie on the clipping surface from stage to stage.
     """
-    import pymeshlab
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(
-        pymeshlab.Mesh(
-            vertex_matrix=np.asarray(mesh.vertices, dtype=np.float64),
-            face_matrix=np.asarray(mesh.faces, dtype=np.int32),
-            v_scalar_array=np.asarray(flags, dtype=np.float64),
-        )
-    )
     tmp = path.with_name(path.stem + ".partial" + path.suffix)
-    ms.save_current_mesh(str(tmp), binary=True, save_vertex_quality=True, save_vertex_normal=False,
-                         save_vertex_color=False, save_face_color=False)
+    write_ply_arrays(tmp, mesh.vertices, mesh.faces, np.asarray(flags, dtype=np.float64))
     os.replace(tmp, path)
 
 
 def load_mesh_with_flags(path: str | os.PathLike) -> tuple[trimesh.Trimesh, np.ndarray]:
     """Read a PLY written by :func:`save_mesh_with_flags`: mesh and boolean flags."""
-    import pymeshlab
-
-    ms = pymeshlab.MeshSet()
-    ms.load_new_mesh(str(path))
-    m = ms.current_mesh()
-    mesh = trimesh.Trimesh(m.vertex_matrix(), m.face_matrix(), process=False)
-    flags = m.vertex_scalar_array() > 0.5 if m.has_vertex_scalar() else np.zeros(len(mesh.vertices), bool)
+    arrays = read_ply_arrays(path)
+    if arrays is None:
+        raise ValueError(f"{path}: not a binary little-endian triangle PLY")
+    vertices, faces, extra = arrays
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    flags = extra["quality"] > 0.5 if "quality" in extra else np.zeros(len(vertices), bool)
     return mesh, flags
