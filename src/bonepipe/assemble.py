@@ -2,18 +2,23 @@
 
     cortical    = outer \\ inner
     trabecular  = thinned trabecular solid  intersected with  inner
-    bone        = cortical  union  (thinned solid, which reaches into the cortex)
     marrow      = inner \\ trabecular
+    bone        = cortical  union  thinned solid  =  outer \\ marrow
 
 The thinned solid is clipped by the mid-cortical anchor surface, so it
-crosses the inner cortical surface transversally: the union is one manifold
-in which the trabeculae are fused to the cortex, with no coincident faces.
+crosses the inner cortical surface transversally: the trabecular and marrow
+Booleans (manifold3d) meet no coincident faces, and the trabeculae are fused
+to the cortex. Because the marrow lies strictly inside the outer surface, the
+union of Eq. (3) equals ``outer \\ marrow``: its surface is the outer surface
+plus the marrow's surface reversed, which is how it is built (exact, no third
+Boolean, and bone and marrow share their interface vertices bit for bit).
 """
 
 from __future__ import annotations
 
 import logging
 
+import numpy as np
 import trimesh
 
 from .meshutil import drop_slivers, from_manifold, surface_stats, to_manifold
@@ -57,24 +62,30 @@ def assemble_bone(
         info[name]["slivers_dropped"] = dropped
         return mesh
 
-    # one Boolean at a time, each solid released once its mesh is out: the peak memory is
-    # about three trabecular-sized solids, not six
+    # two trabecular-sized Booleans, one at a time, each solid released once its mesh is out
     mi = to_manifold(inner, f"{bone}: inner surface")
     mt = to_manifold(anchored, f"{bone}: trabecular surface")
     trabecular = mt ^ mi
     if trabecular.is_empty():
         raise ValueError(f"{bone}: no trabecular bone inside the inner cortical surface")
     finish("trabecular", trabecular)
-    cortical = to_manifold(outer, f"{bone}: outer surface") - mi
-    finish("cortical", cortical)
-    total = cortical + mt
-    del mt
-    finish("bone", total)
-    del total
-    marrow = mi - trabecular
     del trabecular
-    finish("marrow", marrow)
+    marrow = mi - mt  # = inner minus trabecular
+    del mt
+    marrow_mesh = finish("marrow", marrow)
     del marrow
+    finish("cortical", to_manifold(outer, f"{bone}: outer surface") - mi)
+    # bone = cortical U thinned = outer \ marrow; the marrow lies strictly inside the outer
+    # surface (inside the inner one), so that difference is the outer surface plus the
+    # marrow's surface turned inside out: no Boolean, and it shares the marrow's vertices
+    total = trimesh.Trimesh(
+        np.vstack([outer.vertices, marrow_mesh.vertices]),
+        np.vstack([outer.faces, marrow_mesh.faces[:, ::-1] + len(outer.vertices)]),
+        process=False,
+    )
+    meshes["bone"] = total
+    info["bone"] = surface_stats(total)
+    info["bone"]["slivers_dropped"] = 0
     meshes = {name: meshes[name] for name in ("cortical", "trabecular", "bone", "marrow")}
     info = {name: info[name] for name in meshes}
     info["bone"]["note"] = "cortical shell union trabecular network; its cavities are the marrow"
