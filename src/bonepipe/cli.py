@@ -114,6 +114,7 @@ def cmd_repair(a) -> None:
 
 
 def cmd_thin(a) -> None:
+    from .repair import repair_mesh
     from .thin import thin_trabecular
 
     mesh, flags = meshutil.load_mesh_with_flags(a.mesh)
@@ -125,9 +126,13 @@ def cmd_thin(a) -> None:
         a.rays, a.cone_deg, a.spacing_mm, a.bone, progress=_progress("thin"),
     )
     # marching cubes of a padded grid is closed, oriented and free of self-intersections by
-    # construction (every triangle lies in its own grid cell), so no second repair is run
-    if not meshutil.is_closed_oriented(out):
-        raise ValueError(f"{a.bone}: thinned surface is not a closed, oriented 2-manifold")
+    # construction (every triangle lies in its own grid cell), so the repair is run again only
+    # if the check finds otherwise (documented fallback, logged)
+    if meshutil.is_closed_oriented(out):
+        info["repair"] = {"repaired": False, "note": "closed and oriented as extracted"}
+    else:
+        log.warning("thin: the extracted surface is not a closed, oriented 2-manifold; repairing it")
+        out, _, info["repair"] = repair_mesh(out, None, a.bone)
     info.update(meshutil.surface_stats(out))
     log.info("thin: %d faces, genus %d, %.1f mm3", info["n_faces"], info["genus"], info["volume_mm3"])
     meshutil.save_mesh(out, a.out)

@@ -21,6 +21,7 @@ log = logging.getLogger("bonepipe")
 
 def extract_isosurface(
     G: np.ndarray, origin_mm, spacing_mm: float, level: float, margin: float = 1e-4, pad: bool = True,
+    check: bool = True,
 ) -> trimesh.Trimesh:
     """Closed, outward-oriented triangle surface of the solid ``G > level``.
 
@@ -41,6 +42,9 @@ def extract_isosurface(
         passes a grid whose outer layer is already below ``level``; it is then
         modified in place by the ``margin`` push, and not copied if it is in
         Fortran order.
+    check : bool
+        Raise ValueError unless the result is a closed, oriented 2-manifold
+        (with False the caller checks, and repairs, itself).
 
     Returns
     -------
@@ -64,24 +68,27 @@ def extract_isosurface(
         near = np.abs(plane - level) < margin
         if near.any():
             plane[near] = np.where(plane[near] >= level, level + margin, level - margin)
-    img = pv.ImageData(dimensions=padded.shape, spacing=(spacing_mm,) * 3, origin=tuple(origin))
+    # VTK returns float32 points: extract about a zero origin (finer float32 spacing there)
+    # and add the origin in float64
+    img = pv.ImageData(dimensions=padded.shape, spacing=(spacing_mm,) * 3, origin=(0.0, 0.0, 0.0))
     img.point_data["G"] = padded.ravel(order="F")
     surf = img.contour([level], scalars="G", method="flying_edges", compute_normals=False, compute_scalars=False)
     if surf.n_cells == 0:
         raise ValueError(f"the field never crosses the level {level:.3f}: no solid")
     faces = surf.faces.reshape(-1, 4)[:, 1:]
-    mesh = trimesh.Trimesh(np.asarray(surf.points, float), np.asarray(faces, np.int64), process=False)
+    mesh = trimesh.Trimesh(np.asarray(surf.points, np.float64) + origin, np.asarray(faces, np.int64), process=False)
     del surf
-    vol, area = face_volumes_areas(mesh)
-    if not is_closed_oriented(mesh) or (area <= 1e-12).any():
+    if not is_closed_oriented(mesh):
         # flying edges shares the point of every cut edge, so the surface is normally closed
-        # as it comes; otherwise weld coincident points and drop the degenerate triangles
+        # as it comes (float32 round-off may leave a few zero-area triangles in it, which the
+        # manifold3d Booleans downstream remove); otherwise weld coincident points and drop
+        # the degenerate triangles
         mesh.merge_vertices()
         mesh.update_faces(mesh.nondegenerate_faces(height=1e-12))
         mesh.remove_unreferenced_vertices()
-        vol, area = face_volumes_areas(mesh)
+    vol, _ = face_volumes_areas(mesh)
     if vol.sum() < 0:
         mesh.invert()
-    if not is_closed_oriented(mesh):
+    if check and not is_closed_oriented(mesh):
         raise ValueError("iso-surface is not a closed, oriented 2-manifold")
     return mesh

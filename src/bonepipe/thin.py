@@ -39,7 +39,7 @@ import pymeshlab
 import trimesh
 from scipy.spatial import cKDTree
 
-from .field import OUTSIDE_VALUE, field_and_gradient_block, grid_for_bounds
+from .field import field_and_gradient_block, grid_for_bounds
 from .meshutil import mesh_to_mask
 
 log = logging.getLogger("bonepipe")
@@ -129,8 +129,9 @@ def thinned_implicit(
 
     Returns
     -------
-    dict with ``H`` (float32 [x, y, z], Fortran order, solid where H > 0, padded by one
-    layer of OUTSIDE_VALUE), ``origin_mm`` (of the padded grid), ``spacing_mm``, ``padded``.
+    dict with ``H`` (float32 [x, y, z], Fortran order, solid where H > 0, floored at -3
+    grid spacings and padded by one layer of that floor), ``origin_mm`` (of the padded
+    grid), ``spacing_mm``, ``padded``.
     ``H = min(phi - d, depth inside the anchor)``: the solid ends at the anchor.
     """
     d = np.asarray(displacement_mm, dtype=np.float64)
@@ -146,9 +147,13 @@ def thinned_implicit(
     anchor_depth -= 0.5 * spacing
     tree = cKDTree(mesh.vertices)
     d_max = float(d.max()) if d.size else 0.0
-    # padded by one layer of OUTSIDE_VALUE and in Fortran order, as VTK reads it: the
+    # padded by one layer of the floor and in Fortran order, as VTK reads it: the
     # extraction then needs no copy of the grid
-    H_padded = np.full(tuple(n + 2 for n in shape), OUTSIDE_VALUE, dtype=np.float32, order="F")
+    # values below -3 cells are floored there: the surface is unchanged (H is a distance with
+    # slope ~1), but no edge runs from ~0 to a far value, which would put a vertex within
+    # float32 round-off of a grid point (zero-area triangles)
+    floor = -3.0 * spacing
+    H_padded = np.full(tuple(n + 2 for n in shape), floor, dtype=np.float32, order="F")
     H = H_padded[1:-1, 1:-1, 1:-1]
     blocks = [
         (i, j, k)
@@ -172,8 +177,8 @@ def thinned_implicit(
                 _, nearest = tree.query(pts, workers=1)
                 h[band] = phi[band] - d[nearest]
             h = np.minimum(h, anchor_depth[sl])
-            h[~act] = OUTSIDE_VALUE
-            H[sl] = h
+            h[~act] = floor
+            H[sl] = np.maximum(h, floor)
         if progress is not None:
             progress(n, len(blocks))
     del anchor_depth, inside
@@ -227,7 +232,7 @@ def thin_trabecular(
     d[np.asarray(fixed, bool)] = 0.0
     log.info("thin: SDF median %.3f mm; mean inward move %.3f mm (max %.3f)", np.median(T), d.mean(), d.max())
     imp = thinned_implicit(mesh, d, anchor, q, theta, level, spacing_mm, progress=progress)
-    surf = extract_isosurface(imp["H"], imp["origin_mm"], imp["spacing_mm"], 0.0, pad=False)
+    surf = extract_isosurface(imp["H"], imp["origin_mm"], imp["spacing_mm"], 0.0, pad=False, check=False)
     del imp
     total_volume = float(face_volumes_areas(surf)[0].sum())
     out, n_components, _ = largest_component(surf)

@@ -1,0 +1,110 @@
+"""Fit and check the per-stage memory model (bonepipe.resources) against measured peaks.
+
+Reads the benchmark files (``benchmarks/{bone}/{rule}.tsv``, column max_rss in
+MB) and the bones' ``results/{bone}/work/prepare.json`` from one or more
+workflow directories. For every stage it prints measured peak, current
+estimate and their ratio per bone; with ``--fit`` it also solves, per stage, a
+linear programme for the coefficients (base MB, MB per million grid points,
+MB per mm^3 of TV) that keep every estimate at or above ``--headroom`` x the
+measured peak while minimizing the mean estimate / peak ratio, and prints them
+in the form of ``bonepipe.resources._MODEL``.
+
+    python bench/memory_model.py DIR [DIR ...] [--fit] [--headroom 1.1]
+
+The target (issue 4) is every estimate in [1, 1.5] x the measured peak.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+from bonepipe import resources  # noqa: E402
+
+
+def features(stage: str, info: dict, spacing: dict) -> tuple[float, float]:
+    """(million grid points of the stage's grid, TV in mm^3) for one bone."""
+    _, _, grid, _ = resources._MODEL[stage]
+    box = "outer" if grid == "voxel" else "inner"
+    points = resources.grid_points(info[f"{box}_bbox_min_mm"], info[f"{box}_bbox_max_mm"], spacing[grid])
+    return points / 1e6, float(info["inner"]["volume_mm3"])
+
+
+def collect(dirs: list[Path], spacing: dict) -> pd.DataFrame:
+    rows = []
+    for d in dirs:
+        for tsv in sorted(d.glob("benchmarks/*/*.tsv")):
+            bone, stage = tsv.parent.name, tsv.stem
+            prep = d / "results" / bone / "work" / "prepare.json"
+            if stage not in resources._MODEL or not prep.is_file():
+                continue
+            info = json.loads(prep.read_text())
+            bench = pd.read_csv(tsv, sep="\t")
+            mpoints, tv = features(stage, info, spacing)
+            est = resources.estimate_mem_mb(stage, info, spacing["field"], spacing["thin"], spacing["voxel"])
+            rows.append({"dir": d.name, "bone": bone, "stage": stage, "s": float(bench["s"].iloc[-1]),
+                         "max_rss_mb": float(bench["max_rss"].iloc[-1]), "estimate_mb": est,
+                         "mpoints": mpoints, "TV_mm3": tv})
+    return pd.DataFrame(rows)
+
+
+def fit_stage(g: pd.DataFrame, headroom: float, min_base: float) -> tuple[float, float, float]:
+    """(base MB, MB per million points, MB per mm^3) by linear programming."""
+    from scipy.optimize import linprog
+
+    m = g["max_rss_mb"].to_numpy()
+    A = np.column_stack([np.ones(len(g)), g["mpoints"], g["TV_mm3"]])
+    # minimize the mean of estimate / measured subject to estimate >= headroom * measured
+    c = (A / m[:, None]).mean(axis=0)
+    res = linprog(c, A_ub=-A, b_ub=-headroom * m, bounds=[(min_base, None), (0, None), (0, None)])
+    if not res.success:
+        raise RuntimeError(res.message)
+    return tuple(float(x) for x in res.x)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("dirs", nargs="+", type=Path, help="workflow directories (with benchmarks/ and results/)")
+    ap.add_argument("--fit", action="store_true", help="fit new coefficients")
+    ap.add_argument("--headroom", type=float, default=1.1)
+    ap.add_argument("--min-base", type=float, default=200.0)
+    ap.add_argument("--field-spacing-mm", type=float, default=0.2)
+    ap.add_argument("--thin-spacing-mm", type=float, default=0.1)
+    ap.add_argument("--voxel-size-mm", type=float, default=0.1)
+    args = ap.parse_args()
+    spacing = {"field": args.field_spacing_mm, "thin": args.thin_spacing_mm, "voxel": args.voxel_size_mm}
+    data = collect(args.dirs, spacing)
+    if data.empty:
+        sys.exit("no benchmark files with a prepare.json found")
+    data["ratio"] = data["estimate_mb"] / data["max_rss_mb"]
+    pd.set_option("display.width", 160)
+    print(data.sort_values(["stage", "TV_mm3"]).to_string(index=False, float_format=lambda x: f"{x:.2f}"))
+    print(f"\nestimate / measured: min {data['ratio'].min():.2f}, max {data['ratio'].max():.2f} "
+          f"(target 1.0-1.5); {int((data['ratio'] < 1).sum())} below 1, {int((data['ratio'] > 1.5).sum())} above 1.5")
+    if args.fit:
+        print("\n_MODEL = {")
+        worst = []
+        for stage, (_, _, grid, _) in resources._MODEL.items():
+            g = data[data["stage"] == stage]
+            if g.empty:
+                continue
+            base, per_mpoint, per_tv = fit_stage(g, args.headroom, args.min_base)
+            est = base + per_mpoint * g["mpoints"] + per_tv * g["TV_mm3"]
+            ratio = est / g["max_rss_mb"]
+            worst.append(ratio.max())
+            print(f'    "{stage}": ({base:.0f}, {per_mpoint:.1f}, "{grid}", {per_tv:.3f}),'
+                  f"  # ratio {ratio.min():.2f}-{ratio.max():.2f} on {len(g)} bones")
+        print("}")
+        print(f"fitted: largest estimate / measured = {max(worst):.2f}")
+
+
+if __name__ == "__main__":
+    main()
