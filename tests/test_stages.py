@@ -163,8 +163,12 @@ def test_thinning_reduces_volume_and_stays_manifold(egg_pipeline):
     # struts keep ~45 % of their thickness: volume drops to roughly 0.2-0.5 of the raw cut
     assert 0.15 < thinned.volume / cut.volume < 0.6
     assert info["displacement_max_mm"] > 0
-    inside = meshutil.to_manifold(thinned) - meshutil.to_manifold(anchor)
-    assert inside.volume() < 1e-6 * thinned.volume + 1e-4  # float32 round-off only
+    outside = meshutil.to_manifold(thinned) - meshutil.to_manifold(anchor)
+    # the cut follows the anchor voxelized on the 0.1 mm grid: nothing beyond it but slivers
+    # thinner than a tenth of a grid cell
+    assert outside.volume() < 1e-3 * thinned.volume
+    if not outside.is_empty():
+        assert outside.volume() / (0.5 * outside.surface_area()) < 0.01  # mean sliver thickness (mm)
 
 
 # ---------------------------------------------------------------- assemble, voxelize, validate
