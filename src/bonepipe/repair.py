@@ -117,7 +117,7 @@ def _faces_near(mesh: trimesh.Trimesh, points_mm: np.ndarray, radius_mm: float) 
 
 
 def _local_repair(
-    mesh: trimesh.Trimesh, flags: np.ndarray | None, bad: np.ndarray, max_rounds: int = 4,
+    mesh: trimesh.Trimesh, flags: np.ndarray | None, bad: np.ndarray, max_rounds: int = 12,
     radius_mm: float = 0.5,
 ) -> tuple[trimesh.Trimesh, np.ndarray | None] | None:
     """Repair a closed, oriented 2-manifold whose only defect is a few self-intersecting faces.
@@ -134,36 +134,38 @@ def _local_repair(
     touched = verts[faces[bad].ravel()]
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(verts, np.delete(faces, bad, axis=0).astype(np.int32), **kw))
+    _fix_topology(ms)  # removing faces can pinch vertices, which hole closing cannot handle
     for _ in range(max_rounds):
-        _fix_topology(ms)
         try:
             ms.meshing_close_holes(maxholesize=1000, selfintersection=False)
         except pymeshlab.PyMeshLabException:
             return None
         _fix_topology(ms)
-        if ms.get_topological_measures()["boundary_edges"]:
-            # a patch could not close: drop the faces on its border and patch again
-            ms.compute_selection_from_mesh_border()
-            m = ms.current_mesh()
-            m.compact()
-            sel = np.asarray(m.face_selection_array(), dtype=bool)
-            touched = np.vstack([touched, m.vertex_matrix()[m.face_matrix()[sel].ravel()]])
-            ms.meshing_remove_selected_faces()
-            ms.meshing_remove_unreferenced_vertices()
-            continue
         m = ms.current_mesh()
         m.compact()
         out = trimesh.Trimesh(m.vertex_matrix(), m.face_matrix().astype(np.int64), process=False)
         quality = m.vertex_scalar_array() if flags is not None else None
         if not is_closed_oriented(out):
-            return None
+            # a patch could not close: drop the faces on its border and patch again
+            ms.compute_selection_from_mesh_border()
+            sel = np.asarray(ms.current_mesh().face_selection_array(), dtype=bool)
+            touched = np.vstack([touched, out.vertices[out.faces[sel].ravel()]])
+            ms.meshing_remove_selected_faces()
+            _fix_topology(ms)
+            continue
         again = self_intersecting_faces(out, _faces_near(out, touched, radius_mm))
         if len(again) == 0:
             return out, (quality > 0.5 if quality is not None else None)
-        touched = np.vstack([touched, out.vertices[out.faces[again].ravel()]])
+        # a patch that intersects again is patched anew with a wider opening: the faces
+        # flagged plus every face sharing a vertex with them
+        ring = np.zeros(len(out.vertices), dtype=bool)
+        ring[out.faces[again].ravel()] = True
+        drop = ring[out.faces].any(axis=1)
+        touched = np.vstack([touched, out.vertices[out.faces[drop].ravel()]])
         ms = pymeshlab.MeshSet()
         kw = {} if quality is None else {"v_scalar_array": quality}
-        ms.add_mesh(pymeshlab.Mesh(out.vertices, np.delete(out.faces, again, axis=0).astype(np.int32), **kw))
+        ms.add_mesh(pymeshlab.Mesh(out.vertices, out.faces[~drop].astype(np.int32), **kw))
+        _fix_topology(ms)
     return None
 
 
