@@ -5,9 +5,10 @@ MB) and the bones' ``results/{bone}/work/prepare.json`` from one or more
 workflow directories. For every stage it prints measured peak, current
 estimate and their ratio per bone; with ``--fit`` it also solves, per stage, a
 linear programme for the coefficients (base MB, MB per million grid points,
-MB per mm^3 of TV) that keep every estimate at or above ``--headroom`` x the
-measured peak while minimizing the mean estimate / peak ratio, and prints them
-in the form of ``bonepipe.resources._MODEL``.
+MB per mm^3 of TV, MB per mm^2 of inner surface) that keep every estimate at
+or above ``--headroom`` x the measured peak while minimizing the largest
+estimate / peak ratio, and prints them in the form of
+``bonepipe.resources._MODEL``.
 
     python bench/memory_model.py DIR [DIR ...] [--fit] [--headroom 1.1]
 
@@ -30,12 +31,12 @@ sys.path.insert(0, str(ROOT / "src"))
 from bonepipe import resources  # noqa: E402
 
 
-def features(stage: str, info: dict, spacing: dict) -> tuple[float, float]:
-    """(million grid points of the stage's grid, TV in mm^3) for one bone."""
-    _, _, grid, _ = resources._MODEL[stage]
+def features(stage: str, info: dict, spacing: dict) -> tuple[float, float, float]:
+    """(million grid points of the stage's grid, TV in mm^3, inner area in mm^2) for one bone."""
+    grid = resources._MODEL[stage][2]
     box = "outer" if grid == "voxel" else "inner"
     points = resources.grid_points(info[f"{box}_bbox_min_mm"], info[f"{box}_bbox_max_mm"], spacing[grid])
-    return points / 1e6, float(info["inner"]["volume_mm3"])
+    return points / 1e6, float(info["inner"]["volume_mm3"]), float(info["inner"]["area_mm2"])
 
 
 def collect(dirs: list[Path], spacing: dict) -> pd.DataFrame:
@@ -48,26 +49,32 @@ def collect(dirs: list[Path], spacing: dict) -> pd.DataFrame:
                 continue
             info = json.loads(prep.read_text())
             bench = pd.read_csv(tsv, sep="\t")
-            mpoints, tv = features(stage, info, spacing)
+            mpoints, tv, area = features(stage, info, spacing)
             est = resources.estimate_mem_mb(stage, info, spacing["field"], spacing["thin"], spacing["voxel"])
             rows.append({"dir": d.name, "bone": bone, "stage": stage, "s": float(bench["s"].iloc[-1]),
                          "max_rss_mb": float(bench["max_rss"].iloc[-1]), "estimate_mb": est,
-                         "mpoints": mpoints, "TV_mm3": tv})
+                         "mpoints": mpoints, "TV_mm3": tv, "area_mm2": area})
     return pd.DataFrame(rows)
 
 
-def fit_stage(g: pd.DataFrame, headroom: float, min_base: float) -> tuple[float, float, float]:
-    """(base MB, MB per million points, MB per mm^3) by linear programming."""
+def fit_stage(g: pd.DataFrame, headroom: float, min_base: float) -> tuple[tuple[float, ...], float]:
+    """Coefficients (base MB, MB per million points, MB per mm^3 TV, MB per mm^2 inner area)
+    minimizing the largest estimate / measured ratio, every estimate >= headroom x measured
+    (a linear programme in the coefficients and that ratio)."""
     from scipy.optimize import linprog
 
     m = g["max_rss_mb"].to_numpy()
-    A = np.column_stack([np.ones(len(g)), g["mpoints"], g["TV_mm3"]])
-    # minimize the mean of estimate / measured subject to estimate >= headroom * measured
-    c = (A / m[:, None]).mean(axis=0)
-    res = linprog(c, A_ub=-A, b_ub=-headroom * m, bounds=[(min_base, None), (0, None), (0, None)])
+    A = np.column_stack([np.ones(len(g)), g["mpoints"], g["TV_mm3"], g["area_mm2"]])
+    n = A.shape[1]
+    # variables: coefficients, then t; constraints A c >= headroom m and A c <= t m
+    A_ub = np.vstack([np.hstack([-A, np.zeros((len(g), 1))]), np.hstack([A, -m[:, None]])])
+    b_ub = np.concatenate([-headroom * m, np.zeros(len(g))])
+    c = np.zeros(n + 1)
+    c[-1] = 1.0
+    res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=[(min_base, None)] + [(0, None)] * n)
     if not res.success:
         raise RuntimeError(res.message)
-    return tuple(float(x) for x in res.x)
+    return tuple(float(x) for x in res.x[:n]), float(res.x[-1])
 
 
 def main() -> None:
@@ -92,16 +99,14 @@ def main() -> None:
     if args.fit:
         print("\n_MODEL = {")
         worst = []
-        for stage, (_, _, grid, _) in resources._MODEL.items():
+        for stage, entry in resources._MODEL.items():
             g = data[data["stage"] == stage]
             if g.empty:
                 continue
-            base, per_mpoint, per_tv = fit_stage(g, args.headroom, args.min_base)
-            est = base + per_mpoint * g["mpoints"] + per_tv * g["TV_mm3"]
-            ratio = est / g["max_rss_mb"]
-            worst.append(ratio.max())
-            print(f'    "{stage}": ({base:.0f}, {per_mpoint:.1f}, "{grid}", {per_tv:.3f}),'
-                  f"  # ratio {ratio.min():.2f}-{ratio.max():.2f} on {len(g)} bones")
+            (base, per_mpoint, per_tv, per_area), ratio = fit_stage(g, args.headroom, args.min_base)
+            worst.append(ratio)
+            print(f'    "{stage}": ({base:.0f}, {per_mpoint:.2f}, "{entry[2]}", {per_tv:.4f}, {per_area:.4f}),'
+                  f"  # largest ratio {ratio:.2f} on {len(g)} bones")
         print("}")
         print(f"fitted: largest estimate / measured = {max(worst):.2f}")
 

@@ -15,15 +15,15 @@ import numpy as np
 
 # stage: (base MB, bytes per grid point, grid, MB per mm^3 of TV)
 _MODEL = {
-    "prepare": (600, 0.0, "field", 0.0),
-    "field": (500, 14.0, "field", 0.0),
-    "iso": (500, 40.0, "field", 0.1),
-    "clip": (500, 20.0, "field", 0.4),
-    "repair": (500, 0.0, "field", 0.4),
-    "thin": (600, 12.0, "thin", 0.6),
-    "assemble": (500, 0.0, "thin", 1.7),
-    "voxelize": (500, 4.0, "voxel", 0.2),
-    "validate": (500, 40.0, "voxel", 1.2),
+    "prepare": (600, 0.0, "field", 0.0, 0.0),
+    "field": (500, 14.0, "field", 0.0, 0.0),
+    "iso": (500, 40.0, "field", 0.1, 0.0),
+    "clip": (500, 20.0, "field", 0.4, 0.0),
+    "repair": (500, 0.0, "field", 0.4, 0.0),
+    "thin": (600, 12.0, "thin", 0.6, 0.0),
+    "assemble": (500, 0.0, "thin", 1.7, 0.0),
+    "voxelize": (500, 4.0, "voxel", 0.2, 0.0),
+    "validate": (500, 40.0, "voxel", 1.2, 0.0),
 }
 
 
@@ -50,7 +50,7 @@ def estimate_mem_mb(stage: str, info: dict, field_spacing_mm: float, thin_spacin
     """
     if stage not in _MODEL:
         raise ValueError(f"unknown stage {stage!r}")
-    base, per_point, grid, per_tv = _MODEL[stage]
+    base, per_point, grid, per_tv, per_area = _MODEL[stage]
     spacing = {"field": field_spacing_mm, "thin": thin_spacing_mm, "voxel": voxel_size_mm}[grid]
     if grid == "voxel":
         lo, hi = info["outer_bbox_min_mm"], info["outer_bbox_max_mm"]
@@ -58,5 +58,6 @@ def estimate_mem_mb(stage: str, info: dict, field_spacing_mm: float, thin_spacin
         lo, hi = info["inner_bbox_min_mm"], info["inner_bbox_max_mm"]
     points = grid_points(lo, hi, spacing)
     tv = float(info["inner"]["volume_mm3"])
-    mb = base + per_point * points / 1e6 + per_tv * tv
+    area = float(info["inner"]["area_mm2"])
+    mb = base + per_point * points / 1e6 + per_tv * tv + per_area * area
     return int(np.ceil(mb * attempt))
