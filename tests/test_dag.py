@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 STAGES = ("torso", "prepare", "field", "iso", "clip", "repair", "thin", "assemble", "voxelize", "validate", "render")
 
@@ -31,3 +33,20 @@ def test_lint_is_clean(tmp_path):
     assert res.returncode == 0
     assert "Congratulations, your workflow is in a good condition!" in res.stdout + res.stderr
     assert "Lints for" not in res.stdout + res.stderr
+
+
+def test_memory_estimates_grow_with_the_bone_and_the_attempt():
+    from bonepipe.resources import _MODEL, estimate_mem_mb
+
+    def info(scale):
+        return {"inner_bbox_min_mm": [0, 0, 0], "inner_bbox_max_mm": [20 * scale] * 3,
+                "outer_bbox_min_mm": [0, 0, 0], "outer_bbox_max_mm": [21 * scale] * 3,
+                "inner": {"volume_mm3": 4000.0 * scale**3, "area_mm2": 1200.0 * scale**2}}
+
+    for stage in _MODEL:
+        small, big = (estimate_mem_mb(stage, info(s), 0.2, 0.1, 0.1) for s in (0.5, 2.0))
+        assert _MODEL[stage][0] <= small <= big
+        assert estimate_mem_mb(stage, info(1.0), 0.2, 0.1, 0.1, attempt=2) >= \
+            2 * estimate_mem_mb(stage, info(1.0), 0.2, 0.1, 0.1) - 1
+    with pytest.raises(ValueError, match="unknown stage"):
+        estimate_mem_mb("nope", info(1.0), 0.2, 0.1, 0.1)

@@ -1,29 +1,36 @@
 """Memory estimates per stage from a bone's size (used by the rules' ``mem_mb``).
 
 Each estimate is a fixed base (the Python libraries), plus bytes per grid
-point of the stage's largest arrays (from the inner surface's bounding box
-recorded by ``prepare``), plus MB per mm^3 of trabecular volume TV for the
-stages whose cost is a mesh (the surface, and so the mesh, grows with TV).
-The coefficients were fitted to the peak memory measured on the test bones
-(``results/benchmarks.csv`` lists measured peaks beside these estimates) with
-about 20 % headroom; Snakemake multiplies them by the attempt number on retries.
+point of the stage's largest arrays (from the inner surface's or the outer
+surface's bounding box recorded by ``prepare``), plus MB per mm^3 of
+trabecular volume TV and per mm^2 of inner surface for the stages whose cost
+is a mesh (the field is evaluated in the bone plus a margin, so the mesh
+grows with TV and, through the margin, with the surface). The coefficients are
+fitted to measured peaks by ``bench/memory_model.py``
+(``results/benchmarks.csv`` lists measured peaks beside these estimates);
+Snakemake multiplies them by the attempt number on retries.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-# stage: (base MB, bytes per grid point, grid, MB per mm^3 of TV)
+# stage: (base MB, MB per million grid points, grid, MB per mm^3 of TV, MB per mm^2 of inner
+# surface). Fitted by bench/memory_model.py --fit (linear programme: every estimate >= 1.1 x the
+# measured peak, the largest ratio minimized) on one bone of each type at 35 % size and the
+# full-size rib_L12, T6 and clavicle_L (TV 680-21900 mm^3); largest estimate / measured there:
+# prepare 1.26, field 1.36, iso 1.49, clip 1.54, repair 1.70, thin 1.48, assemble 1.48,
+# voxelize 1.38, validate 1.41.
 _MODEL = {
-    "prepare": (600, 0.0, "field", 0.0, 0.0),
-    "field": (500, 14.0, "field", 0.0, 0.0),
-    "iso": (500, 40.0, "field", 0.1, 0.0),
-    "clip": (500, 20.0, "field", 0.4, 0.0),
-    "repair": (500, 0.0, "field", 0.4, 0.0),
-    "thin": (600, 12.0, "thin", 0.6, 0.0),
-    "assemble": (500, 0.0, "thin", 1.7, 0.0),
-    "voxelize": (500, 4.0, "voxel", 0.2, 0.0),
-    "validate": (500, 40.0, "voxel", 1.2, 0.0),
+    "prepare": (200, 0.95, "field", 0.0, 0.0),
+    "field": (221, 10.07, "field", 0.0, 0.0),
+    "iso": (200, 1.92, "field", 0.1221, 0.0783),
+    "clip": (200, 44.14, "field", 0.3556, 0.0),
+    "repair": (200, 0.0, "field", 0.0222, 0.3061),
+    "thin": (334, 15.14, "thin", 0.1423, 0.0),
+    "assemble": (382, 0.0, "thin", 0.5956, 0.0),
+    "voxelize": (303, 6.67, "voxel", 0.0994, 0.0),
+    "validate": (547, 0.0, "voxel", 0.2242, 0.0),
 }
 
 
