@@ -196,13 +196,16 @@ def cmd_validate(a) -> None:
     labels = np.asarray(img.dataobj)
     t = time.time()
     key = f"{voxel_mm:g}mm"
-    if cubes:
-        vois = label_cube_morphometry(labels, voxel_info["origin_mm_las"], voxel_mm, centres, a.sample_mm)
+    vois = (label_cube_morphometry(labels, voxel_info["origin_mm_las"], voxel_mm, centres, a.sample_mm)
+            if cubes else [])
+    label_where = where
+    if vois:
         m["voxel"] = {key: mean_of_cubes(vois), f"{key}_cubes": vois}
-    else:
+    else:  # no sample cube, or none holding both bone and marrow: the whole label volume
+        label_where = "the whole bone"
         m["voxel"] = {key: label_morphometry(labels, voxel_mm)}
     del labels
-    log.info("validate: voxel morphometry at %.3g mm on %s in %.1f s", voxel_mm, where, time.time() - t)
+    log.info("validate: voxel morphometry at %.3g mm on %s in %.1f s", voxel_mm, label_where, time.time() - t)
     if len(centres):
         t = time.time()
         subs = subvolume_morphometry(trab, centres, a.subvolume_mm, a.subvolume_voxel_mm)
@@ -225,7 +228,7 @@ def cmd_validate(a) -> None:
         "Tb.Th.SDF/Tb.Sp.SDF": f"area-weighted mean shape diameter function ({a.sdf_rays} rays, 120 deg) on the "
                                f"trabecular / marrow surface, over {where}",
         "voxel": f"BoneJ-equivalent voxel morphometry (bonepipe.voxel_morphometry): the label volume at its "
-                 f"voxel size over {where} (TV = labels 2 and 3 there); cubic sub-volumes of "
+                 f"voxel size over {label_where} (TV = labels 2 and 3 there); cubic sub-volumes of "
                  f"{a.subvolume_mm:g} mm voxelized from the mesh at {a.subvolume_voxel_mm:g} mm",
         "label_BV/TV_%": "whole bone, label voxel counts",
     }
