@@ -9,9 +9,13 @@ The procedure follows the reference paper, with PyMeshLab filters:
    tenfold each round, until the surface is closed;
 5. keep the largest connected component.
 
-If that fails on a surface that was already a closed 2-manifold with only a
-handful of near-degenerate faces flagged as intersecting (Boolean round-off),
-the input is kept, with a logged warning.
+A surface that is already a closed, oriented 2-manifold whose only defect is
+a few self-intersecting faces (at most 0.1 %: Boolean round-off) is first
+repaired locally: those faces are removed, the holes closed, and only the
+surface within 0.5 mm of the patches is checked again (a patch that still
+intersects is reopened one ring wider), so the cost follows the defects. If
+that fails, the procedure above runs; if that fails too on such a surface, the
+input is kept, with a logged warning.
 
 Vertex flags (PLY vertex quality) survive the repair for the vertices kept.
 The genus and Euler characteristic of the result are reported.
