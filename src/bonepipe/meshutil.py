@@ -304,26 +304,16 @@ def largest_component(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int, np.n
     n = len(comp_vol)
     if n <= 1:
         return mesh, n, np.arange(len(mesh.vertices))
-    sub, vertex_index = _keep_faces(mesh, labels == int(np.argmax(comp_vol)))
+    sub, vertex_index = keep_faces(mesh, labels == int(np.argmax(comp_vol)))
     return sub, n, vertex_index
 
 
-def _keep_faces(mesh: trimesh.Trimesh, keep: np.ndarray) -> tuple[trimesh.Trimesh, np.ndarray]:
-    """Sub-mesh of the faces ``keep``; also the kept vertices' indices in ``mesh``."""
+def keep_faces(mesh: trimesh.Trimesh, keep: np.ndarray) -> tuple[trimesh.Trimesh, np.ndarray]:
+    """Sub-mesh of the faces ``keep`` (bool mask); also the kept vertices' indices in ``mesh``."""
     kept_faces = np.asarray(mesh.faces)[keep]
     vertex_index, new_faces = np.unique(kept_faces.ravel(), return_inverse=True)
     sub = trimesh.Trimesh(np.asarray(mesh.vertices)[vertex_index], new_faces.reshape(-1, 3), process=False)
     return sub, vertex_index
-
-
-def euler_characteristic(mesh: trimesh.Trimesh) -> int:
-    """Euler characteristic V - E + F of a triangle surface (referenced vertices only)."""
-    faces = np.asarray(mesh.faces, dtype=np.int64)
-    if len(faces) == 0:
-        return 0
-    n_edges, _ = _n_edges(faces, len(mesh.vertices))
-    n_vertices = int(np.count_nonzero(np.bincount(faces.ravel(), minlength=len(mesh.vertices))))
-    return int(n_vertices - n_edges + len(faces))
 
 
 def component_volumes(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
@@ -349,7 +339,7 @@ def drop_slivers(
     out, n = mesh, 0
     if small.any():
         keep = ~small[labels]
-        out, _ = _keep_faces(mesh, keep)
+        out, _ = keep_faces(mesh, keep)
         _, labels = np.unique(labels[keep], return_inverse=True)
         n = int(small.sum())
     return (out, n, labels) if return_labels else (out, n)

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from .meshutil import face_volumes_areas, surface_stats
+from .meshutil import face_volumes_areas, keep_faces, surface_stats
 
 METRIC_UNITS = {
     "TV": "mm^3",
@@ -101,9 +101,7 @@ def crop_mesh(mesh: trimesh.Trimesh, lo_mm, hi_mm) -> tuple[trimesh.Trimesh, np.
     """
     v = np.asarray(mesh.vertices)
     inside = np.all((v >= np.asarray(lo_mm)) & (v <= np.asarray(hi_mm)), axis=1)
-    keep = inside[mesh.faces].any(axis=1)
-    vertex_index, new_faces = np.unique(np.asarray(mesh.faces)[keep].ravel(), return_inverse=True)
-    return trimesh.Trimesh(v[vertex_index], new_faces.reshape(-1, 3), process=False), vertex_index
+    return keep_faces(mesh, inside[mesh.faces].any(axis=1))
 
 
 def sdf_length_stats(
