@@ -128,12 +128,14 @@ def cmd_thin(a) -> None:
     # marching cubes of a padded grid is closed, oriented and free of self-intersections by
     # construction (every triangle lies in its own grid cell), so the repair is run again only
     # if the check finds otherwise (documented fallback, logged)
-    if meshutil.is_closed_oriented(out):
+    if info["closed_oriented"]:
         info["repair"] = {"repaired": False, "note": "closed and oriented as extracted"}
+        # one connected component (the largest was kept)
+        info.update(meshutil.surface_stats(out, np.zeros(len(out.faces), np.int64)))
     else:
         log.warning("thin: the extracted surface is not a closed, oriented 2-manifold; repairing it")
         out, _, info["repair"] = repair_mesh(out, None, a.bone)
-    info.update(meshutil.surface_stats(out))
+        info.update(meshutil.surface_stats(out))
     log.info("thin: %d faces, genus %d, %.1f mm3", info["n_faces"], info["genus"], info["volume_mm3"])
     meshutil.save_mesh(out, a.out)
     meshutil.write_json(info, a.info)

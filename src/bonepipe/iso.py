@@ -21,9 +21,22 @@ log = logging.getLogger("bonepipe")
 
 def extract_isosurface(
     G: np.ndarray, origin_mm, spacing_mm: float, level: float, margin: float = 1e-4, pad: bool = True,
-    check: bool = True,
 ) -> trimesh.Trimesh:
     """Closed, outward-oriented triangle surface of the solid ``G > level``.
+
+    As :func:`contour_surface`, but raises ValueError unless the surface is a
+    closed, oriented 2-manifold.
+    """
+    mesh, closed = contour_surface(G, origin_mm, spacing_mm, level, margin, pad)
+    if not closed:
+        raise ValueError("iso-surface is not a closed, oriented 2-manifold")
+    return mesh
+
+
+def contour_surface(
+    G: np.ndarray, origin_mm, spacing_mm: float, level: float, margin: float = 1e-4, pad: bool = True,
+) -> tuple[trimesh.Trimesh, bool]:
+    """Outward-oriented triangle surface of the solid ``G > level``, and whether it is closed.
 
     Parameters
     ----------
@@ -42,15 +55,14 @@ def extract_isosurface(
         passes a grid whose outer layer is already below ``level``; it is then
         modified in place by the ``margin`` push, and not copied if it is in
         Fortran order.
-    check : bool
-        Raise ValueError unless the result is a closed, oriented 2-manifold
-        (with False the caller checks, and repairs, itself).
 
     Returns
     -------
-    trimesh.Trimesh
-        Closed, oriented 2-manifold (every edge checked) with positive volume;
-        marching cubes on a padded grid makes no self-intersections.
+    mesh : trimesh.Trimesh
+        Surface with positive volume; marching cubes on a padded grid makes
+        no self-intersections.
+    closed : bool
+        Whether it is a closed, oriented 2-manifold (every edge checked).
     """
     import pyvista as pv
 
@@ -78,7 +90,8 @@ def extract_isosurface(
     faces = surf.faces.reshape(-1, 4)[:, 1:]
     mesh = trimesh.Trimesh(np.asarray(surf.points, np.float64) + origin, np.asarray(faces, np.int64), process=False)
     del surf
-    if not is_closed_oriented(mesh):
+    closed = is_closed_oriented(mesh)
+    if not closed:
         # flying edges shares the point of every cut edge, so the surface is normally closed
         # as it comes (float32 round-off may leave a few zero-area triangles in it, which the
         # manifold3d Booleans downstream remove); otherwise weld coincident points and drop
@@ -86,9 +99,7 @@ def extract_isosurface(
         mesh.merge_vertices()
         mesh.update_faces(mesh.nondegenerate_faces(height=1e-12))
         mesh.remove_unreferenced_vertices()
-    vol, _ = face_volumes_areas(mesh)
-    if vol.sum() < 0:
+        closed = is_closed_oriented(mesh)
+    if face_volumes_areas(mesh)[0].sum() < 0:
         mesh.invert()
-    if check and not is_closed_oriented(mesh):
-        raise ValueError("iso-surface is not a closed, oriented 2-manifold")
-    return mesh
+    return mesh, closed

@@ -131,7 +131,7 @@ def thinned_implicit(
     -------
     dict with ``H`` (float32 [x, y, z], Fortran order, solid where H > 0, floored at -3
     grid spacings and padded by one layer of that floor), ``origin_mm`` (of the padded
-    grid), ``spacing_mm``, ``padded``.
+    grid), ``spacing_mm``.
     ``H = min(phi - d, depth inside the anchor)``: the solid ends at the anchor.
     """
     d = np.asarray(displacement_mm, dtype=np.float64)
@@ -182,7 +182,7 @@ def thinned_implicit(
         if progress is not None:
             progress(n, len(blocks))
     del anchor_depth, inside
-    return {"H": H_padded, "origin_mm": np.asarray(origin, float) - spacing, "spacing_mm": spacing, "padded": True}
+    return {"H": H_padded, "origin_mm": np.asarray(origin, float) - spacing, "spacing_mm": spacing}
 
 
 def thin_trabecular(
@@ -222,8 +222,8 @@ def thin_trabecular(
         Thinned trabecular surface (largest component, clipped by ``anchor``).
     info : dict
     """
-    from .iso import extract_isosurface
-    from .meshutil import face_volumes_areas, largest_component
+    from .iso import contour_surface
+    from .meshutil import component_volumes, face_volumes_areas, keep_faces
 
     T = shape_diameter(mesh, rays, cone_deg)
     d = thinning_displacement(T, target_mm, mode, keep_fraction)
@@ -232,12 +232,13 @@ def thin_trabecular(
     d[np.asarray(fixed, bool)] = 0.0
     log.info("thin: SDF median %.3f mm; mean inward move %.3f mm (max %.3f)", np.median(T), d.mean(), d.max())
     imp = thinned_implicit(mesh, d, anchor, q, theta, level, spacing_mm, progress=progress)
-    surf = extract_isosurface(imp["H"], imp["origin_mm"], imp["spacing_mm"], 0.0, pad=False, check=False)
+    surf, closed = contour_surface(imp["H"], imp["origin_mm"], imp["spacing_mm"], 0.0, pad=False)
     del imp
-    total_volume = float(face_volumes_areas(surf)[0].sum())
-    out, n_components, _ = largest_component(surf)
-    del surf
-    volume_after = float(face_volumes_areas(out)[0].sum())
+    labels, comp_volume = component_volumes(surf)
+    total_volume, volume_after = float(comp_volume.sum()), float(comp_volume.max())
+    out, _ = keep_faces(surf, labels == int(np.argmax(comp_volume)))
+    n_components = len(comp_volume)
+    del surf, labels
     valid = T[T > 0]
     info = {
         "mode": mode,
@@ -254,5 +255,7 @@ def thin_trabecular(
         "volume_after_mm3": volume_after,
         "components_after": n_components,
         "kept_volume_fraction": volume_after / total_volume if total_volume > 0 else 0.0,
+        # a component of a closed, oriented surface is one too
+        "closed_oriented": closed,
     }
     return out, info
