@@ -12,6 +12,12 @@ to the cortex. Because the marrow lies strictly inside the outer surface, the
 union of Eq. (3) equals ``outer \\ marrow``: its surface is the outer surface
 plus the marrow's surface reversed, which is how it is built (exact, no third
 Boolean, and bone and marrow share their interface vertices bit for bit).
+
+The two trabecular Booleans are computed only in a band about the inner
+surface (:func:`bonepipe.boolean.banded_booleans`): the faces of the thinned
+surface deeper inside are kept as they are, so memory and time follow the
+band, not the whole trabecular surface. ``trabecular + marrow = inner`` is
+checked on the volumes.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ import logging
 import numpy as np
 import trimesh
 
+from .boolean import banded_booleans
 from .meshutil import drop_slivers, from_manifold, surface_stats, to_manifold
 
 log = logging.getLogger("bonepipe")
@@ -53,8 +60,8 @@ def assemble_bone(
     """
     meshes, info = {}, {}
 
-    def finish(name, solid):
-        mesh, dropped, labels = drop_slivers(from_manifold(solid), min_sliver_mm3, return_labels=True)
+    def finish(name, mesh):
+        mesh, dropped, labels = drop_slivers(mesh, min_sliver_mm3, return_labels=True)
         if dropped:
             log.info("assemble: dropped %d Boolean round-off sliver(s) from %s", dropped, name)
         meshes[name] = mesh
@@ -62,19 +69,19 @@ def assemble_bone(
         info[name]["slivers_dropped"] = dropped
         return mesh
 
-    # two trabecular-sized Booleans, one at a time, each solid released once its mesh is out
-    mi = to_manifold(inner, f"{bone}: inner surface")
-    mt = to_manifold(anchored, f"{bone}: trabecular surface")
-    trabecular = mt ^ mi
-    if trabecular.is_empty():
+    # trabecular = thinned ^ inner and marrow = inner - thinned, computed near the inner surface
+    results, band_info = banded_booleans(anchored, inner, ("intersection", "small_minus_big"), bone)
+    trabecular, marrow = results.pop("intersection")[0], results.pop("small_minus_big")[0]
+    if len(trabecular.faces) == 0:
         raise ValueError(f"{bone}: no trabecular bone inside the inner cortical surface")
     finish("trabecular", trabecular)
     del trabecular
-    marrow = mi - mt  # = inner minus trabecular
-    del mt
     marrow_mesh = finish("marrow", marrow)
     del marrow
-    finish("cortical", to_manifold(outer, f"{bone}: outer surface") - mi)
+    mi = to_manifold(inner, f"{bone}: inner surface")
+    cortical = to_manifold(outer, f"{bone}: outer surface") - mi
+    finish("cortical", from_manifold(cortical))
+    del cortical, mi
     # bone = cortical U thinned = outer \ marrow; the marrow lies strictly inside the outer
     # surface (inside the inner one), so that difference is the outer surface plus the
     # marrow's surface turned inside out: no Boolean, and it shares the marrow's vertices
@@ -89,9 +96,16 @@ def assemble_bone(
     meshes = {name: meshes[name] for name in ("cortical", "trabecular", "bone", "marrow")}
     info = {name: info[name] for name in meshes}
     info["bone"]["note"] = "cortical shell union trabecular network; its cavities are the marrow"
+    # the two Booleans partition the inner solid (a check on the band decomposition)
+    inner_volume = float(surface_stats(inner)["volume_mm3"])
+    closure = info["trabecular"]["volume_mm3"] + info["marrow"]["volume_mm3"] - inner_volume
+    info["boolean"] = dict(band_info, partition_error_mm3=closure)
+    if abs(closure) > 1e-6 * inner_volume + 1e-6:
+        raise ValueError(f"{bone}: trabecular + marrow differ from the inner volume by {closure:.3g} mm3")
     log.info(
         "assemble: cortical %.1f mm3, trabecular %.1f mm3, marrow %.1f mm3, bone in %d solid piece(s)",
         info["cortical"]["volume_mm3"], info["trabecular"]["volume_mm3"], info["marrow"]["volume_mm3"],
         info["bone"]["solid_pieces"],
     )
     return meshes, info
+

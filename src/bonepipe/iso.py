@@ -19,6 +19,37 @@ from .meshutil import face_volumes_areas, is_closed_oriented
 log = logging.getLogger("bonepipe")
 
 
+def contour_index(G: np.ndarray, level: float, margin: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
+    """Marching cubes (VTK flying edges) of ``G > level`` in grid-index coordinates.
+
+    Samples within ``margin`` of the level are first pushed to ``level +-
+    margin`` in place (see :func:`contour_surface`). The surface is open where
+    the solid meets the grid's edge. A point is ``(i + t, j, k)`` for a cut
+    edge along x (and so on), computed from the two samples of its edge only:
+    grids that share a plane of samples give that plane's points bit for bit,
+    which is how :mod:`bonepipe.thin` joins slabs.
+
+    Returns
+    -------
+    points : ndarray (n, 3) float64, in units of the grid spacing
+    faces : ndarray (m, 3) int64
+    """
+    import pyvista as pv
+
+    for sl in range(G.shape[2]):  # slice by slice: no grid-sized temporaries
+        plane = G[:, :, sl]
+        near = np.abs(plane - level) < margin
+        if near.any():
+            plane[near] = np.where(plane[near] >= level, level + margin, level - margin)
+    img = pv.ImageData(dimensions=G.shape, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0))
+    img.point_data["G"] = G.ravel(order="F")
+    surf = img.contour([level], scalars="G", method="flying_edges", compute_normals=False, compute_scalars=False)
+    if surf.n_cells == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
+    faces = np.asarray(surf.faces.reshape(-1, 4)[:, 1:], np.int64)
+    return np.asarray(surf.points, np.float64), faces
+
+
 def extract_isosurface(
     G: np.ndarray, origin_mm, spacing_mm: float, level: float, margin: float = 1e-4, pad: bool = True,
 ) -> trimesh.Trimesh:
@@ -64,8 +95,6 @@ def contour_surface(
     closed : bool
         Whether it is a closed, oriented 2-manifold (every edge checked).
     """
-    import pyvista as pv
-
     if G.ndim != 3:
         raise ValueError(f"field must be 3-D, got shape {G.shape}")
     if not level > OUTSIDE_VALUE:
@@ -75,21 +104,11 @@ def contour_surface(
         origin = np.asarray(origin_mm, float) - spacing_mm
     else:
         padded, origin = G, np.asarray(origin_mm, float)
-    for sl in range(padded.shape[2]):  # slice by slice: no grid-sized temporaries
-        plane = padded[:, :, sl]
-        near = np.abs(plane - level) < margin
-        if near.any():
-            plane[near] = np.where(plane[near] >= level, level + margin, level - margin)
-    # VTK returns float32 points: extract about a zero origin (finer float32 spacing there)
-    # and add the origin in float64
-    img = pv.ImageData(dimensions=padded.shape, spacing=(spacing_mm,) * 3, origin=(0.0, 0.0, 0.0))
-    img.point_data["G"] = padded.ravel(order="F")
-    surf = img.contour([level], scalars="G", method="flying_edges", compute_normals=False, compute_scalars=False)
-    if surf.n_cells == 0:
+    points, faces = contour_index(padded, level, margin)
+    if len(faces) == 0:
         raise ValueError(f"the field never crosses the level {level:.3f}: no solid")
-    faces = surf.faces.reshape(-1, 4)[:, 1:]
-    mesh = trimesh.Trimesh(np.asarray(surf.points, np.float64) + origin, np.asarray(faces, np.int64), process=False)
-    del surf
+    mesh = trimesh.Trimesh(points * spacing_mm + origin, faces, process=False)
+    del points, faces
     closed = is_closed_oriented(mesh)
     if not closed:
         # flying edges shares the point of every cut edge, so the surface is normally closed

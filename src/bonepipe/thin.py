@@ -102,7 +102,7 @@ def smooth_on_mesh(values: np.ndarray, mesh: trimesh.Trimesh, iterations: int = 
     return v
 
 
-def thinned_implicit(
+def thinned_surface(
     mesh: trimesh.Trimesh,
     displacement_mm: np.ndarray,
     anchor: trimesh.Trimesh,
@@ -111,9 +111,18 @@ def thinned_implicit(
     level: float,
     spacing_mm: float = 0.1,
     block: int = 80,
+    slab: int = 48,
+    halo_mm: float = 1.0,
     progress=None,
-) -> dict:
-    """Implicit function of the thinned solid, ``phi - d``, on a fine grid.
+) -> tuple[trimesh.Trimesh, bool]:
+    """Surface of the thinned solid ``H > 0``, ``H = min(phi - d, depth inside the anchor)``.
+
+    ``H`` is evaluated on a grid of ``spacing_mm`` over the anchor's bounding
+    box, one slab of ``slab`` planes (along z) at a time and, in a slab, only
+    in the ``block``-sized boxes that meet the anchor's interior; each slab is
+    contoured with the last plane of the one before it, so the pieces share
+    that plane's points bit for bit and are joined exactly. Memory follows a
+    slab and the surface, not the bounding box (a rib's box is mostly empty).
 
     Parameters
     ----------
@@ -126,63 +135,112 @@ def thinned_implicit(
     q, theta, level : field of Eq. (1) and its iso-level xi.
     spacing_mm : float
         Grid spacing of the thinned surface (mm).
+    block, slab : int
+        Box edge and slab thickness in grid points.
+    halo_mm : float
+        Planes beyond the slab seen by the depth transform (mm): the depth is
+        exact up to this, which exceeds any ``phi - d`` that reaches zero.
+    progress : callable(done, total), optional
+        Called after each slab.
 
     Returns
     -------
-    dict with ``H`` (float32 [x, y, z], Fortran order, solid where H > 0, floored at -3
-    grid spacings and padded by one layer of that floor), ``origin_mm`` (of the padded
-    grid), ``spacing_mm``.
-    ``H = min(phi - d, depth inside the anchor)``: the solid ends at the anchor.
+    mesh : trimesh.Trimesh
+        The surface, outward oriented (all components).
+    closed : bool
+        Whether it is a closed, oriented 2-manifold.
     """
+    import edt
+
+    from .iso import contour_index
+
     d = np.asarray(displacement_mm, dtype=np.float64)
     if d.shape != (len(mesh.vertices),):
         raise ValueError("one displacement per vertex is needed")
-    import edt
-
     origin, shape, spacing = grid_for_bounds(anchor.bounds[0], anchor.bounds[1], 1.0 / spacing_mm, 2 * spacing_mm)
-    inside = mesh_to_mask(anchor, origin, shape, spacing)
-    # signed distance to the anchor surface inside it (mm): the thinned solid is cut there
-    # by taking min(phi - d, anchor distance), so no Boolean (and no sliver) is needed
-    anchor_depth = edt.edt(inside, anisotropy=(spacing,) * 3, black_border=True, parallel=1).astype(np.float32)
-    anchor_depth -= 0.5 * spacing
+    nx, ny, nz = (int(n) for n in shape)
     tree = cKDTree(mesh.vertices)
     d_max = float(d.max()) if d.size else 0.0
-    # padded by one layer of the floor and in Fortran order, as VTK reads it: the
-    # extraction then needs no copy of the grid
-    # values below -3 cells are floored there: the surface is unchanged (H is a distance with
-    # slope ~1), but no edge runs from ~0 to a far value, which would put a vertex within
-    # float32 round-off of a grid point (zero-area triangles)
-    floor = -3.0 * spacing
-    H_padded = np.full(tuple(n + 2 for n in shape), floor, dtype=np.float32, order="F")
-    H = H_padded[1:-1, 1:-1, 1:-1]
-    blocks = [
-        (i, j, k)
-        for i in range(0, shape[0], block)
-        for j in range(0, shape[1], block)
-        for k in range(0, shape[2], block)
-    ]
-    for n, (i, j, k) in enumerate(blocks, 1):
-        sl = (slice(i, min(i + block, shape[0])), slice(j, min(j + block, shape[1])), slice(k, min(k + block, shape[2])))
-        act = inside[sl]
-        if act.any():
-            o = origin + spacing * np.array([i, j, k])
-            fg = field_and_gradient_block(o, act.shape, spacing, q, theta)
-            grad = np.sqrt((fg[1:] ** 2).sum(axis=0))
-            phi = (fg[0] - level) / np.maximum(grad, 1e-6)
-            h = phi.copy()
-            band = act & (phi > 0) & (phi < d_max + spacing)
-            if band.any():
-                idx = np.argwhere(band)
-                pts = o + spacing * idx
-                _, nearest = tree.query(pts, workers=1)
-                h[band] = phi[band] - d[nearest]
-            h = np.minimum(h, anchor_depth[sl])
-            h[~act] = floor
-            H[sl] = np.maximum(h, floor)
+    # values below -3 cells are floored: the surface is unchanged (H is a distance with slope
+    # ~1), but no edge runs from ~0 to a far value, which would put a vertex within float32
+    # round-off of a grid point (zero-area triangles). The grid's outer layer is outside the
+    # anchor (2 cells of margin), so it holds the floor and the surface stays inside the grid.
+    floor = np.float32(-3.0 * spacing)
+    halo = int(np.ceil(halo_mm / spacing))
+    points, faces, seam, n_points = [], [], [], 0
+    previous = None  # last plane of the slab before, as contoured
+    starts = list(range(0, nz, slab))
+    for n, z0 in enumerate(starts, 1):
+        z1 = min(z0 + slab, nz)
+        zlo, zhi = max(0, z0 - halo), min(nz, z1 + halo)
+        inside = mesh_to_mask(anchor, origin + spacing * np.array([0, 0, zlo]), (nx, ny, zhi - zlo), spacing)
+        H = np.full((nx, ny, z1 - z0 + (previous is not None)), floor, dtype=np.float32, order="F")
+        if previous is not None:
+            H[:, :, 0] = previous
+        core = H[:, :, (previous is not None):]
+        if inside[:, :, z0 - zlo: z1 - zlo].any():
+            # signed distance to the anchor surface inside it (mm); the slab's z ends are not
+            # outside, so the transform sees the halo planes and no false border
+            depth = edt.edt(inside, anisotropy=(spacing,) * 3, black_border=False, parallel=1)
+            depth = depth[:, :, z0 - zlo: z1 - zlo].astype(np.float32) - np.float32(0.5 * spacing)
+            act_slab = inside[:, :, z0 - zlo: z1 - zlo]
+            for i in range(0, nx, block):
+                for j in range(0, ny, block):
+                    sl = (slice(i, min(i + block, nx)), slice(j, min(j + block, ny)), slice(None))
+                    act = act_slab[sl]
+                    if not act.any():
+                        continue
+                    o = origin + spacing * np.array([i, j, z0])
+                    fg = field_and_gradient_block(o, act.shape, spacing, q, theta)
+                    grad = np.sqrt((fg[1:] ** 2).sum(axis=0))
+                    phi = (fg[0] - level) / np.maximum(grad, 1e-6)
+                    h = phi.copy()
+                    band = act & (phi > 0) & (phi < d_max + spacing)
+                    if band.any():
+                        idx = np.argwhere(band)
+                        _, nearest = tree.query(o + spacing * idx, workers=1)
+                        h[band] = phi[band] - d[nearest]
+                    h = np.minimum(h, depth[sl])
+                    h[~act] = floor
+                    core[sl] = np.maximum(h, floor)
+            del depth, act_slab
+        del inside
+        zc0 = z0 - (previous is not None)
+        if np.any(H > floor):
+            p, f = contour_index(H, 0.0)
+            if len(f):
+                p[:, 2] += zc0
+                faces.append(f + n_points)
+                points.append(p)
+                seam.append((p[:, 2] == zc0) | (p[:, 2] == z1 - 1))
+                n_points += len(p)
+        previous = H[:, :, -1].copy()
+        del H, core
         if progress is not None:
-            progress(n, len(blocks))
-    del anchor_depth, inside
-    return {"H": H_padded, "origin_mm": np.asarray(origin, float) - spacing, "spacing_mm": spacing}
+            progress(n, len(starts))
+    if not faces:
+        raise ValueError("the thinned solid is empty")
+    P = np.vstack(points)
+    F = np.vstack(faces)
+    del points, faces
+    # join the slabs: points on the shared planes came out bit for bit the same in both
+    seam_idx = np.flatnonzero(np.concatenate(seam))
+    if len(seam_idx):
+        _, first, inverse = np.unique(P[seam_idx], axis=0, return_index=True, return_inverse=True)
+        remap = np.arange(len(P))
+        remap[seam_idx] = seam_idx[first[inverse.ravel()]]
+        F = remap[F]
+        used = np.zeros(len(P), bool)
+        used[F.ravel()] = True
+        renumber = np.cumsum(used) - 1
+        P, F = P[used], renumber[F]
+    out = trimesh.Trimesh(origin + spacing * P, F, process=False)
+    del P, F
+    from .meshutil import face_volumes_areas, is_closed_oriented
+
+    if face_volumes_areas(out)[0].sum() < 0:
+        out.invert()
+    return out, is_closed_oriented(out)
 
 
 def thin_trabecular(
@@ -222,7 +280,6 @@ def thin_trabecular(
         Thinned trabecular surface (largest component, clipped by ``anchor``).
     info : dict
     """
-    from .iso import contour_surface
     from .meshutil import component_volumes, face_volumes_areas, keep_faces
 
     T = shape_diameter(mesh, rays, cone_deg)
@@ -231,9 +288,7 @@ def thin_trabecular(
     d = smooth_on_mesh(d, mesh, 2)
     d[np.asarray(fixed, bool)] = 0.0
     log.info("thin: SDF median %.3f mm; mean inward move %.3f mm (max %.3f)", np.median(T), d.mean(), d.max())
-    imp = thinned_implicit(mesh, d, anchor, q, theta, level, spacing_mm, progress=progress)
-    surf, closed = contour_surface(imp["H"], imp["origin_mm"], imp["spacing_mm"], 0.0, pad=False)
-    del imp
+    surf, closed = thinned_surface(mesh, d, anchor, q, theta, level, spacing_mm, progress=progress)
     labels, comp_volume = component_volumes(surf)
     total_volume, volume_after = float(comp_volume.sum()), float(comp_volume.max())
     out, _ = keep_faces(surf, labels == int(np.argmax(comp_volume)))

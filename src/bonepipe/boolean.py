@@ -1,0 +1,460 @@
+"""Booleans of a large surface with a small one, computed only near the small one.
+
+The trabecular surfaces have millions of faces; the bone surfaces they are
+cut by have thousands. A face of the large surface that lies farther from the
+small surface than its own size cannot meet it: the Boolean keeps or drops it
+whole. :func:`banded_booleans` therefore splits the large surface into
+
+* **far** faces, every vertex of which is farther than ``reach`` from the
+  small surface (``reach`` exceeds the longest edge, so no point of the face is
+  on the small surface), each connected piece wholly inside or wholly outside;
+* the **band**, every other face.
+
+The band is closed by fan caps over its boundary loops (the loops run through
+far vertices only, so the caps stay away from the small surface too), the
+Booleans are computed by manifold3d on that closed band (a small fraction of
+the faces and of the memory), and the far faces are joined back in place of
+the caps. The join is exact: the band's faces next to the caps are never cut,
+so their vertices come out of manifold3d bit for bit (coordinates are rounded
+to float32 first, manifold3d's output precision).
+
+Every result is checked, and a failed check widens the band at the loops
+concerned and tries again (at most four times, then the whole-surface Boolean
+is computed and the reason logged):
+
+* no cap meets the small surface (caps whose bounding ball may reach it are
+  tested exactly first), inside caps come out of the Boolean and outside caps
+  do not, and the join is closed and consistently oriented;
+* the band classifies the small surface as the whole surface would: winding
+  numbers add, and the whole surface is the capped band plus the closed
+  surface "far faces minus caps", which meets no point of the small surface;
+  so the band is right everywhere on the small surface if that closed surface
+  winds zero times about one point of each of its pieces (a ray count).
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import scipy.sparse
+import scipy.sparse.csgraph
+import trimesh
+from scipy.spatial import cKDTree
+
+from .meshutil import face_components, is_closed_oriented, to_manifold
+
+log = logging.getLogger("bonepipe")
+
+OPS = ("intersection", "small_minus_big")
+
+
+class BandError(RuntimeError):
+    """The band decomposition did not reproduce the whole Boolean (caller falls back)."""
+
+
+def _edge_keys(edges: np.ndarray, n: int) -> np.ndarray:
+    return edges[:, 0] * np.int64(n) + edges[:, 1]
+
+
+def _directed_edges(faces: np.ndarray) -> np.ndarray:
+    return faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+
+
+class SurfaceDistance:
+    """Lower bounds on the distance (mm) from points to a surface.
+
+    The surface is subdivided to edges of at most ``resolution_mm``; every
+    point of it is then within ``resolution_mm`` of a subdivision vertex, so
+    the distance to the nearest subdivision vertex minus ``resolution_mm``
+    never exceeds the true distance.
+    """
+
+    def __init__(self, surface: trimesh.Trimesh, resolution_mm: float = 0.15, workers: int = 1):
+        v, _ = trimesh.remesh.subdivide_to_size(surface.vertices, surface.faces, max_edge=resolution_mm,
+                                                max_iter=20)
+        self.tree = cKDTree(v)
+        self.resolution_mm = float(resolution_mm)
+        self.workers = workers
+
+    def farther_than(self, points: np.ndarray, reach_mm) -> np.ndarray:
+        """True where a point is certainly farther than ``reach_mm`` (scalar or per point)."""
+        reach = np.broadcast_to(np.asarray(reach_mm, float), (len(points),))
+        bound = float(reach.max()) + self.resolution_mm if len(points) else 0.0
+        dist, _ = self.tree.query(points, distance_upper_bound=bound, workers=self.workers)
+        return dist - self.resolution_mm > reach
+
+
+def split_band(faces: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Band faces and the loops that separate them from the far faces.
+
+    A far vertex where the far faces meet the band more than once (a pinch,
+    which a fan cap cannot close as a 2-manifold) is moved into the band.
+
+    Returns
+    -------
+    band : ndarray of bool
+        Per face.
+    loop_edges : ndarray (m, 2)
+        Boundary half-edges of the far faces, oriented as in them.
+    loop_label : ndarray (m,)
+        Loop of each boundary half-edge.
+    """
+    n_v = int(faces.max()) + 1 if len(faces) else 0
+    near = near.copy()
+    while True:
+        band = near[faces].any(axis=1)
+        touched = np.zeros(n_v, bool)
+        touched[faces[band].ravel()] = True
+        # a loop edge joins two far vertices of a band face, and is an edge of a far face
+        band_edges = _directed_edges(faces[band])
+        band_edges = band_edges[~near[band_edges].any(axis=1)]
+        far_faces = faces[~band]
+        far_faces = far_faces[touched[far_faces].sum(axis=1) >= 2]
+        far_edges = _directed_edges(far_faces)
+        far_edges = far_edges[touched[far_edges].all(axis=1)]
+        loop = far_edges[np.isin(_edge_keys(far_edges, n_v), _edge_keys(band_edges[:, ::-1], n_v))]
+        pinched = np.bincount(loop[:, 0], minlength=n_v) > 1
+        if not pinched.any():
+            break
+        near |= pinched
+    if len(loop) == 0:
+        return band, loop, np.zeros(0, np.int64)
+    graph = scipy.sparse.csr_matrix((np.ones(len(loop), np.int8), (loop[:, 0], loop[:, 1])), shape=(n_v, n_v))
+    _, vertex_label = scipy.sparse.csgraph.connected_components(graph, directed=False)
+    _, loop_label = np.unique(vertex_label[loop[:, 0]], return_inverse=True)
+    return band, loop, loop_label
+
+
+def cap_loops(vertices: np.ndarray, faces: np.ndarray, max_loop_edges: int) -> np.ndarray:
+    """Triangles closing every boundary loop of an open surface, over the loops' own vertices.
+
+    PyMeshLab's hole filling (ear cutting, avoiding self-intersections where it
+    can); no vertex is added. Returns the new faces, oriented to match the surface.
+    """
+    import pymeshlab
+
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(np.asarray(vertices, np.float64), np.asarray(faces, np.int32)))
+    ms.meshing_close_holes(maxholesize=int(max_loop_edges) + 1, selfintersection=True)
+    # what ear cutting left open for fear of self-intersection (rare, a few edges): closed anyway
+    ms.meshing_close_holes(maxholesize=int(max_loop_edges) + 1, selfintersection=False)
+    m = ms.current_mesh()
+    if m.vertex_number() != len(vertices):
+        raise BandError("hole filling changed the vertices")
+    out = np.asarray(m.face_matrix(), dtype=np.int64)
+    if len(out) < len(faces) or not np.array_equal(out[: len(faces)], faces):
+        raise BandError("hole filling changed the faces")
+    return out[len(faces):]
+
+
+def _positions_key(points: np.ndarray) -> np.ndarray:
+    """Exact identity of float32 positions (one void per row) for matching."""
+    p = np.ascontiguousarray(points, dtype=np.float32)
+    return p.view(np.dtype((np.void, 12))).ravel()
+
+
+def _lookup(keys: np.ndarray, table_keys: np.ndarray) -> np.ndarray:
+    """Index of each key in ``table_keys`` (unique), -1 where absent."""
+    order = np.argsort(table_keys)
+    sorted_keys = table_keys[order]
+    pos = np.clip(np.searchsorted(sorted_keys, keys), 0, max(len(sorted_keys) - 1, 0))
+    hit = sorted_keys[pos] == keys if len(sorted_keys) else np.zeros(len(keys), bool)
+    return np.where(hit, order[pos], -1)
+
+
+def _result_arrays(solid, small_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    out = solid.to_mesh()  # float32 coordinates, as the whole-surface path gives
+    verts = np.asarray(out.vert_properties[:, :3], dtype=np.float32)
+    faces = np.asarray(out.tri_verts, dtype=np.int64)
+    from_small = np.zeros(len(faces), dtype=bool)
+    run_index = np.asarray(out.run_index, dtype=np.int64)
+    for r, oid in enumerate(np.asarray(out.run_original_id, dtype=np.int64)):
+        if oid == small_id:
+            from_small[run_index[r] // 3: run_index[r + 1] // 3] = True
+    return verts, faces, from_small
+
+
+def whole_booleans(big: trimesh.Trimesh, small: trimesh.Trimesh, ops=OPS, what: str = "bone") -> dict:
+    """The same results as :func:`banded_booleans`, from the whole surfaces."""
+    a = to_manifold(big, f"{what}: large surface").as_original()
+    b = to_manifold(small, f"{what}: bounding surface").as_original()
+    small_id = b.original_id()
+    results = {}
+    for op in ops:
+        solid = a ^ b if op == "intersection" else b - a
+        v, f, from_small = _result_arrays(solid, small_id)
+        del solid
+        results[op] = (trimesh.Trimesh(v.astype(np.float64), f, process=False), from_small)
+    return results
+
+
+def banded_booleans(
+    big: trimesh.Trimesh,
+    small: trimesh.Trimesh,
+    ops=OPS,
+    what: str = "bone",
+    resolution_mm: float = 0.15,
+    workers: int = 1,
+    min_faces: int = 3_000_000,
+) -> tuple[dict, dict]:
+    """``big`` intersected with ``small`` and ``small`` minus ``big``, computed near ``small``.
+
+    Parameters
+    ----------
+    big, small : trimesh.Trimesh
+        Closed, consistently oriented surfaces (mm); ``big`` may have many
+        millions of faces.
+    ops : sequence of {"intersection", "small_minus_big"}
+        Results wanted.
+    what : str
+        Name for messages (the bone).
+    resolution_mm : float
+        Subdivision of ``small`` used to find the band (mm).
+    workers : int
+        Threads for the distance queries.
+    min_faces : int
+        Below this many faces of ``big`` the whole Booleans are computed
+        directly (they are then cheap, and the band costs its setup).
+
+    Returns
+    -------
+    results : dict
+        ``op -> (mesh, face_from_small)``: closed surfaces with float32-exact
+        coordinates, and per face whether it lies on ``small``.
+    info : dict
+        ``path`` (``band`` or ``whole`` and why), band face fraction.
+    """
+    for op in ops:
+        if op not in OPS:
+            raise ValueError(f"unknown Boolean {op!r} (use one of {OPS})")
+    if len(big.faces) < min_faces:
+        return whole_booleans(big, small, ops, what), {"path": "whole (small surface)"}
+    try:
+        return _banded(big, small, ops, what, resolution_mm, workers)
+    except BandError as exc:
+        log.info("%s: band Boolean not exact (%s): computing it on the whole surface", what, exc)
+        return whole_booleans(big, small, ops, what), {"path": "whole", "reason": str(exc)}
+
+
+class _CapsCut(BandError):
+    def __init__(self, message, vertices):
+        super().__init__(message)
+        self.vertices = vertices
+
+
+def _banded(big, small, ops, what, resolution_mm, workers, attempts=4):
+    faces = np.asarray(big.faces, dtype=np.int64)
+    # float32 coordinates throughout: what manifold3d returns for the band, bit for bit
+    verts = np.asarray(big.vertices, dtype=np.float32).astype(np.float64)
+    edges = verts[faces[:, [1, 2, 0]]] - verts[faces]
+    edge_len = np.sqrt((edges ** 2).sum(axis=2)).max(axis=1)
+    longest = float(edge_len.max()) if len(faces) else 0.0
+    # manifold3d flips the edge of a needle triangle with its neighbour; next to a cap that
+    # would mix cap and band, so needles (height < 1e-6 mm) and their neighbours stay in the band
+    height = np.linalg.norm(np.cross(edges[:, 0], edges[:, 1]), axis=1) / np.maximum(edge_len, 1e-300)
+    del edges
+    distance = SurfaceDistance(small, resolution_mm, workers)
+    near = ~distance.farther_than(verts, 1.25 * longest + 0.02)
+    near[faces[height < 1e-6].ravel()] = True
+    del edge_len, height
+    for attempt in range(1, attempts + 1):
+        try:
+            return _band_once(verts, faces, near, big, small, ops, what, distance)
+        except _CapsCut as exc:
+            if attempt == attempts:
+                raise
+            # widen the band beyond the loops whose caps failed (2, 6, 18 rings), and try again
+            grow = np.zeros(len(verts), bool)
+            grow[exc.vertices] = True
+            for _ in range(2 * 3 ** (attempt - 1)):
+                grow[faces[grow[faces].any(axis=1)].ravel()] = True
+            log.info("%s: %s; band widened by %d vertices", what, exc, int((grow & ~near).sum()))
+            near |= grow
+
+
+def winding_number(point: np.ndarray, vertices: np.ndarray, faces: np.ndarray,
+                   direction=(0.5773, 0.5774, 0.5775), chunk: int = 1_000_000) -> int:
+    """Signed crossings of a ray from ``point`` with triangles: a closed surface's winding number.
+
+    Triangles are counter-clockwise seen from outside (+1 for a point inside).
+    The count is additive over sets of triangles. A ray through an edge or a
+    vertex is ambiguous; callers use points away from the surface and a
+    direction off the grid axes.
+    """
+    d = np.asarray(direction, float)
+    d /= np.linalg.norm(d)
+    total = 0
+    for start in range(0, len(faces), chunk):
+        t = vertices[faces[start: start + chunk]]
+        e1, e2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+        pvec = np.cross(d, e2)
+        det = (e1 * pvec).sum(axis=1)
+        ok = np.abs(det) > 1e-300
+        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+        tvec = point - t[:, 0]
+        u = (tvec * pvec).sum(axis=1) * inv
+        qvec = np.cross(tvec, e1)
+        v = (qvec @ d) * inv
+        dist = (e2 * qvec).sum(axis=1) * inv
+        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (dist > 0)
+        # det < 0: the ray leaves through an outward-facing triangle
+        total -= int(np.sign(det[hit]).sum())
+    return total
+
+
+def _used_vertices(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """Sorted indices of the vertices the faces use (a mask, not a sort)."""
+    used = np.zeros(n_vertices, bool)
+    used[faces.ravel()] = True
+    return np.flatnonzero(used)
+
+
+def _boundary_mismatch(faces: np.ndarray, expected_edges: np.ndarray, n_vertices: int) -> np.ndarray:
+    """Vertices where the directed boundary of ``faces`` differs from ``expected_edges``."""
+    e = _directed_edges(faces)
+    keys = _edge_keys(e, n_vertices)
+    boundary = e[~np.isin(_edge_keys(e[:, ::-1], n_vertices), keys)]
+    got, want = _edge_keys(boundary, n_vertices), _edge_keys(expected_edges, n_vertices)
+    if len(got) == len(want) and np.array_equal(np.sort(got), np.sort(want)):
+        return np.zeros(0, np.int64)
+    diff = np.setxor1d(got, want)
+    return np.unique(np.concatenate([diff // n_vertices, diff % n_vertices]))
+
+
+def _caps_meeting(vertices, caps, cap_loop, small, distance) -> np.ndarray:
+    """Loops whose cap meets the small surface (checked before any Boolean).
+
+    A cap triangle lies in the ball about its centroid through its farthest
+    corner; the caps of loops with a triangle whose ball may reach the surface
+    are tested exactly against it (PyMeshLab's face intersection test on the
+    caps and the surface together; a flagged face of the surface marks the cap
+    nearest to it).
+    """
+    from .repair import self_intersecting_faces
+
+    corners = vertices[caps]
+    centre = corners.mean(axis=1)
+    radius = np.sqrt(((corners - centre[:, None]) ** 2).sum(axis=2)).max(axis=1)
+    unsure = np.unique(cap_loop[~distance.farther_than(centre, radius)])
+    if len(unsure) == 0:
+        return unsure
+    mine = np.isin(cap_loop, unsure)
+    cap_v, cap_f = np.unique(caps[mine], return_inverse=True)
+    n_small = len(small.vertices)
+    both = trimesh.Trimesh(np.vstack([small.vertices, vertices[cap_v]]),
+                           np.vstack([small.faces, cap_f.reshape(-1, 3) + n_small]), process=False)
+    flagged = self_intersecting_faces(both)
+    hit = flagged[flagged < len(small.faces)]
+    if len(hit) == 0:
+        return hit
+    _, nearest = cKDTree(centre[mine]).query(np.asarray(small.vertices)[small.faces[hit]].mean(axis=1))
+    return np.unique(cap_loop[mine][nearest])
+
+
+def _band_once(verts, faces, near, big, small, ops, what, distance):
+    band, loop, loop_label = split_band(faces, near)
+    fraction = float(band.mean()) if len(band) else 1.0
+    info = {"path": "band", "band_face_fraction": fraction, "loops": int(loop_label.max() + 1) if len(loop) else 0}
+    if band.all() or not band.any():
+        info["path"] = "whole (no far faces)" if band.all() else "whole (surfaces apart)"
+        return whole_booleans(big, small, ops, what), info
+    # which far pieces are inside the small surface: one vertex of each decides (it is far from it)
+    far_faces = faces[~band]
+    far_label = face_components(far_faces, len(verts))
+    n_far = int(far_label.max()) + 1
+    first = np.zeros(n_far, np.int64)
+    first[far_label[::-1]] = far_faces[::-1, 0]
+    far_inside = np.asarray(small.contains(verts[first]), dtype=bool)
+    vertex_piece = np.full(len(verts), -1, np.int64)
+    vertex_piece[far_faces.ravel()] = np.repeat(far_label, 3)
+    n_loops = int(loop_label.max()) + 1
+    loop_inside = np.zeros(n_loops, bool)
+    loop_inside[loop_label] = far_inside[vertex_piece[loop[:, 0]]]
+
+    # the closed band: band faces, each loop closed by a patch over its own vertices
+    used = _used_vertices(faces[band], len(verts))
+    local = np.full(len(verts), -1, np.int64)
+    local[used] = np.arange(len(used))
+    band_f = local[faces[band]]
+    caps = cap_loops(verts[used], band_f, int(np.bincount(loop_label).max()))
+    loop_of_vertex = np.full(len(verts), -1, np.int64)
+    loop_of_vertex[loop[:, 0]] = loop_label
+    cap_loop = loop_of_vertex[used[caps[:, 0]]]
+    if np.any(loop_of_vertex[used[caps]] != cap_loop[:, None]):
+        raise BandError("a cap joins two loops")
+    counts = np.bincount(cap_loop, minlength=n_loops)
+    met = _caps_meeting(verts[used], caps, cap_loop, small, distance)
+    if len(met):
+        raise _CapsCut(f"{len(met)} of {n_loops} caps meet the bounding surface",
+                       np.unique(loop[np.isin(loop_label, met)]))
+    closed_band = trimesh.Trimesh(verts[used], np.vstack([band_f, caps]), process=False)
+    if not is_closed_oriented(closed_band):
+        raise BandError("the capped band is not closed")
+    a = to_manifold(closed_band, f"{what}: band").as_original()
+    b = to_manifold(small, f"{what}: bounding surface").as_original()
+    small_id = b.original_id()
+    del closed_band
+    loop_vertex = np.unique(loop)
+    loop_keys = _positions_key(verts[loop_vertex])
+    # the far inside faces take the caps' place; their vertices come first in each result
+    joined = far_faces[far_inside[far_label]]
+    far_used = _used_vertices(joined, len(verts))
+    table = np.full(len(verts), -1, np.int64)
+    table[far_used] = np.arange(len(far_used))
+    joined = table[joined]
+    # the join is closed if the caps that came out have the inside loops for boundary
+    inside_loop_edges = loop[loop_inside[loop_label]]
+    results = {}
+    for op in ops:
+        solid = a ^ b if op == "intersection" else b - a
+        rv, rf, from_small = _result_arrays(solid, small_id)
+        del solid
+        # the caps of inside loops must come out (manifold3d may re-triangulate a sliver in one),
+        # those of outside loops not at all; a cap face has all three vertices on loops. A cap the
+        # small surface cut leaves faces that are not, and the join below is then not closed.
+        rv_index = _lookup(_positions_key(rv), loop_keys)  # result vertex -> loop vertex, or -1
+        on_loop = rv_index >= 0
+        cap_face = on_loop[rf].all(axis=1)
+        found = np.bincount(loop_of_vertex[loop_vertex[rv_index[rf[cap_face, 0]]]], minlength=n_loops)
+        bad = np.where(loop_inside, found == 0, found != 0)
+        if bad.any():
+            raise _CapsCut(f"{op}: {int(bad.sum())} of {n_loops} caps cut", np.unique(loop[bad[loop_label]]))
+        # the result is closed (manifold3d), the far faces' boundary is the loops: the join is
+        # closed if the removed cap faces have exactly the inside loops for boundary
+        removed = table[loop_vertex[rv_index[rf[cap_face]]]]
+        expected = table[inside_loop_edges] if op == "intersection" else table[inside_loop_edges[:, ::-1]]
+        open_loops = _boundary_mismatch(removed, expected, len(far_used))
+        if len(open_loops):
+            bad_loops = np.unique(loop_of_vertex[far_used[open_loops]])
+            raise _CapsCut(f"{op}: the join is open at {len(bad_loops)} loop(s)",
+                           np.unique(loop[np.isin(loop_label, bad_loops)]))
+        rf, from_small = rf[~cap_face], from_small[~cap_face]
+        rv_to_out = np.where(on_loop, -1, np.cumsum(~on_loop) - 1 + len(far_used))
+        if on_loop.any():
+            target = table[loop_vertex[rv_index[on_loop]]]
+            if np.any(target < 0):
+                raise BandError(f"{op}: a loop vertex has no far face")
+            rv_to_out[on_loop] = target
+        mesh = trimesh.Trimesh(
+            np.vstack([verts[far_used], rv[~on_loop].astype(np.float64)]),
+            np.vstack([joined if op == "intersection" else joined[:, ::-1], rv_to_out[rf]]),
+            process=False,
+        )
+        del rv, rf
+        results[op] = (mesh, np.concatenate([np.zeros(len(joined), bool), from_small]))
+    # certificate: the band's caps differ from the far faces they stand for by the closed surface
+    # far - caps; winding numbers add, so the band classifies the small surface's points as the
+    # whole surface does if that closed surface winds zero times about them. It does not meet the
+    # small surface (far faces by distance, caps by coming out whole), so one point per piece of
+    # the small surface decides.
+    small_faces = np.asarray(small.faces, dtype=np.int64)
+    small_pieces = face_components(small_faces, len(small.vertices))
+    for piece in np.unique(small_pieces):
+        tri = np.asarray(small.vertices)[small_faces[np.argmax(small_pieces == piece)]]
+        p = tri.mean(axis=0)
+        w = winding_number(p, verts, far_faces) + winding_number(p, verts, used[caps][:, ::-1])
+        if w != 0:
+            raise BandError(f"the capped far faces wind {w} time(s) about the small surface")
+    log.info("%s: Booleans on a band of %.1f %% of %d faces (%d loops capped)", what, 100 * fraction, len(faces), n_loops)
+    return results, info

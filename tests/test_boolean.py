@@ -1,0 +1,76 @@
+"""Band Booleans (bonepipe.boolean) against the whole-surface Booleans they replace."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from bonepipe import boolean, iso, meshutil
+
+
+def gyroid_solid(clip_radius=None, half=5.6, h=0.1):
+    """Closed marching-cubes surface of a gyroid-like network, cut by a ball or a box."""
+    x = np.arange(-6, 6 + h / 2, h)
+    X, Y, Z = np.meshgrid(x, x, x, indexing="ij")
+    G = np.sin(3 * X) * np.cos(3 * Y) + np.sin(3 * Y) * np.cos(3 * Z) + np.sin(3 * Z) * np.cos(3 * X)
+    if clip_radius is not None:
+        G = np.minimum(G, clip_radius - np.sqrt(X**2 + Y**2 + Z**2))
+    else:
+        G = np.minimum.reduce([G, half - np.abs(X), half - np.abs(Y), half - np.abs(Z)])
+    mesh, closed = iso.contour_surface(np.asfortranarray(G, dtype=np.float32), np.full(3, -6.0), h, 0.0)
+    assert closed
+    return mesh
+
+
+@pytest.fixture(scope="module")
+def ball():
+    return trimesh.creation.icosphere(4, radius=4.0)
+
+
+def test_band_booleans_equal_whole_booleans(ball):
+    # like the thinned trabecular solid: cut just outside the surface it is intersected with
+    big = gyroid_solid(clip_radius=4.15)
+    band, info = boolean.banded_booleans(big, ball, min_faces=0)
+    whole = boolean.whole_booleans(big, ball)
+    assert info["path"] == "band" and 0 < info["band_face_fraction"] < 0.7
+    for op in boolean.OPS:
+        mesh, on_small = band[op]
+        ref, ref_on_small = whole[op]
+        assert meshutil.is_closed_oriented(mesh)
+        assert len(mesh.faces) == len(ref.faces)
+        assert on_small.sum() == ref_on_small.sum()
+        assert mesh.volume == pytest.approx(ref.volume, rel=1e-6)
+        assert mesh.area == pytest.approx(ref.area, rel=1e-6)
+    # the two results partition the ball
+    total = band["intersection"][0].volume + band["small_minus_big"][0].volume
+    assert total == pytest.approx(ball.volume, rel=1e-6)
+
+
+def test_band_falls_back_to_whole_surface_when_a_cap_would_be_cut(ball, caplog):
+    # a network that runs out of the ball in every direction: its far outside piece has long
+    # loops whose caps cross the ball; the result must still be the exact Boolean
+    big = gyroid_solid()
+    with caplog.at_level("INFO", logger="bonepipe"):
+        band, info = boolean.banded_booleans(big, ball, ("intersection",), min_faces=0)
+    whole = boolean.whole_booleans(big, ball, ("intersection",))
+    assert info["path"] in ("band", "whole")
+    mesh = band["intersection"][0]
+    assert meshutil.is_closed_oriented(mesh)
+    assert mesh.volume == pytest.approx(whole["intersection"][0].volume, rel=1e-6)
+    if info["path"] == "whole":
+        assert "computing it on the whole surface" in caplog.text
+
+
+def test_surface_distance_is_a_lower_bound(ball):
+    d = boolean.SurfaceDistance(ball, resolution_mm=0.2)
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(-6, 6, (2000, 3))
+    true = np.abs(np.linalg.norm(pts, axis=1) - 4.0)
+    far = d.farther_than(pts, 0.5)
+    # never claims "far" for a point within reach (the icosphere is within 0.01 mm of r = 4)
+    assert not np.any(far & (true < 0.49))
+    assert np.all(far[true > 0.5 + 0.2 + 0.05])
+
+
+def test_unknown_boolean_is_a_clear_error(ball):
+    with pytest.raises(ValueError, match="unknown Boolean"):
+        boolean.banded_booleans(ball, ball, ("union",))
