@@ -158,7 +158,7 @@ def cmd_voxelize(a) -> None:
 
     outer, inner = meshutil.load_mesh(a.outer), meshutil.load_mesh(a.inner)
     trab = meshutil.load_mesh(a.trabecular)
-    labels, origin = voxelize_labels(outer, inner, trab, a.voxel_size_mm)
+    labels, origin = voxelize_labels(outer, inner, trab, a.voxel_size_mm, progress=_progress("voxelize"))
     vols = label_volumes_mm3(labels, a.voxel_size_mm)
     save_labels_nifti(labels, origin, a.voxel_size_mm, a.out)
     meshutil.write_json({"voxel_size_mm": a.voxel_size_mm, "shape": list(labels.shape),

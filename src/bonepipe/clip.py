@@ -16,7 +16,8 @@ import logging
 import numpy as np
 import trimesh
 
-from .meshutil import largest_component, to_manifold
+from .boolean import banded_booleans
+from .meshutil import face_volumes_areas, largest_component
 
 log = logging.getLogger("bonepipe")
 
@@ -42,34 +43,26 @@ def clip_to_bone(solid: trimesh.Trimesh, anchor: trimesh.Trimesh, bone: str = "b
     info : dict
         Component count and the volume fraction kept.
     """
-    a = to_manifold(solid, f"{bone}: iso-surface").as_original()
-    b = to_manifold(anchor, f"{bone}: anchor surface").as_original()
-    anchor_id = b.original_id()
-    cut = a ^ b
-    if cut.is_empty():
+    # computed in a band about the anchor surface (bonepipe.boolean); exact, whole-surface fallback
+    results, band_info = banded_booleans(solid, anchor, ("intersection",), bone)
+    cut, face_from_anchor = results["intersection"]
+    if len(cut.faces) == 0:
         raise ValueError(f"{bone}: the trabecular solid does not meet the bone interior")
-    out = cut.to_mesh()
-    verts = np.asarray(out.vert_properties[:, :3], dtype=np.float64)
-    faces = np.asarray(out.tri_verts, dtype=np.int64)
-    # which triangles came from the anchor mesh (manifold3d keeps runs per input)
-    run_index = np.asarray(out.run_index, dtype=np.int64)
-    run_ids = np.asarray(out.run_original_id, dtype=np.int64)
-    face_from_anchor = np.zeros(len(faces), dtype=bool)
-    for r, oid in enumerate(run_ids):
-        if oid == anchor_id:
-            face_from_anchor[run_index[r] // 3 : run_index[r + 1] // 3] = True
-    full = trimesh.Trimesh(verts, faces, process=False)
-    total_volume = float(full.volume)
+    verts, faces = np.asarray(cut.vertices), np.asarray(cut.faces)
+    full = cut
+    total_volume = float(face_volumes_areas(full)[0].sum())
     vflag = np.zeros(len(verts), dtype=bool)
     vflag[faces[face_from_anchor].ravel()] = True
     largest, n_comp, vertex_index = largest_component(full)
     flags = vflag[vertex_index]
+    kept_volume = float(face_volumes_areas(largest)[0].sum())
     info = {
         "n_components": n_comp,
         "volume_all_components_mm3": total_volume,
-        "volume_kept_mm3": float(largest.volume),
-        "kept_volume_fraction": float(largest.volume / total_volume) if total_volume > 0 else 0.0,
+        "volume_kept_mm3": kept_volume,
+        "kept_volume_fraction": kept_volume / total_volume if total_volume > 0 else 0.0,
         "anchor_faces": int(face_from_anchor.sum()),
+        "boolean": band_info,
     }
     log.info("clip: %d components, kept %.1f %% of the volume", n_comp, 100 * info["kept_volume_fraction"])
     return largest, flags, info

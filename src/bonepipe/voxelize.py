@@ -29,13 +29,38 @@ def label_grid(outer: trimesh.Trimesh, voxel_size_mm: float, pad_voxels: int = 1
     return lo, shape
 
 
+def _faces_by_z(mesh: trimesh.Trimesh):
+    """Sorted z ranges of a mesh's faces, for cutting it into slabs."""
+    z = np.asarray(mesh.vertices)[:, 2][np.asarray(mesh.faces)]
+    return z.min(axis=1), z.max(axis=1)
+
+
+def _slab_of(mesh: trimesh.Trimesh, zrange, z_lo: float, z_hi: float) -> trimesh.Trimesh | None:
+    """The faces of ``mesh`` that reach into ``[z_lo, z_hi]`` (all a z-slice there cuts)."""
+    zmin, zmax = zrange
+    keep = (zmax >= z_lo) & (zmin <= z_hi)
+    if not keep.any():
+        return None
+    faces = np.asarray(mesh.faces)[keep]
+    used, inverse = np.unique(faces, return_inverse=True)
+    return trimesh.Trimesh(np.asarray(mesh.vertices)[used], inverse.reshape(-1, 3), process=False)
+
+
 def voxelize_labels(
     outer: trimesh.Trimesh,
     inner: trimesh.Trimesh,
     trabecular: trimesh.Trimesh,
     voxel_size_mm: float = 0.1,
+    slab: int = 64,
+    progress=None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Label volume of one bone.
+
+    The volume is filled slab by slab (``slab`` voxel planes along z), each
+    from the faces that reach into the slab only: VTK's scan conversion cuts
+    each plane of voxel centres with the surface, so the result is the same
+    as from the whole surfaces, and memory is the label volume (1 byte per
+    voxel) plus one slab.
 
     Parameters
     ----------
@@ -43,6 +68,9 @@ def voxelize_labels(
         Closed surfaces (mm) in the torso frame.
     voxel_size_mm : float
         Isotropic voxel edge (mm).
+    slab : int
+        Voxel planes per slab.
+    progress : callable(done, total), optional
 
     Returns
     -------
@@ -57,11 +85,20 @@ def voxelize_labels(
     if n > 4_000_000_000:
         raise ValueError(f"label volume of {shape} voxels is too large; use a larger voxel size")
     labels = np.zeros(shape, dtype=np.uint8)
-    labels[mesh_to_mask(outer, origin, shape, voxel_size_mm)] = LABELS["cortical"]
-    inside = mesh_to_mask(inner, origin, shape, voxel_size_mm)
-    labels[inside] = LABELS["marrow"]
-    del inside
-    labels[mesh_to_mask(trabecular, origin, shape, voxel_size_mm)] = LABELS["trabecular"]
+    surfaces = [(outer, LABELS["cortical"]), (inner, LABELS["marrow"]), (trabecular, LABELS["trabecular"])]
+    ranges = [_faces_by_z(mesh) for mesh, _ in surfaces]
+    starts = list(range(0, shape[2], slab))
+    for n, k0 in enumerate(starts, 1):
+        k1 = min(k0 + slab, shape[2])
+        o = origin + voxel_size_mm * np.array([0, 0, k0])
+        z_lo, z_hi = o[2] - voxel_size_mm, o[2] + voxel_size_mm * (k1 - k0)
+        part = labels[:, :, k0:k1]
+        for (mesh, value), zrange in zip(surfaces, ranges):
+            piece = _slab_of(mesh, zrange, z_lo, z_hi)
+            if piece is not None:
+                part[mesh_to_mask(piece, o, part.shape, voxel_size_mm)] = value
+        if progress is not None:
+            progress(n, len(starts))
     return labels, origin
 
 
