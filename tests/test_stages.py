@@ -171,6 +171,22 @@ def test_thinning_reduces_volume_and_stays_manifold(egg_pipeline):
         assert outside.volume() / (0.5 * outside.surface_area()) < 0.01  # mean sliver thickness (mm)
 
 
+def test_thinned_surface_is_the_same_slab_by_slab(egg_bone):
+    # slabs of 5 planes against one slab: the joined surface is the same closed surface
+    _, inner, anchor, _ = egg_bone
+    f = field.generate_field(inner, seed=field.bone_seed(1, "egg"), n_waves=200)
+    solid = iso.extract_isosurface(f["G"], f["origin_mm"], f["spacing_mm"], field.iso_level(0.5))
+    d = np.full(len(solid.vertices), 0.02)
+    args = (solid, d, anchor, f["q"], f["theta"], field.iso_level(0.5), 0.1)
+    one, closed_one = thin.thinned_surface(*args, slab=10_000)
+    many, closed_many = thin.thinned_surface(*args, slab=5)
+    assert closed_one and closed_many
+    assert len(many.faces) == len(one.faces) and len(many.vertices) == len(one.vertices)
+    # the field blocks differ, so its values differ within the NUFFT tolerance (1e-7)
+    assert many.volume == pytest.approx(one.volume, rel=1e-6)
+    assert many.area == pytest.approx(one.area, rel=1e-6)
+
+
 # ---------------------------------------------------------------- assemble, voxelize, validate
 @pytest.fixture(scope="module")
 def egg_assembled(egg_pipeline):
@@ -190,6 +206,31 @@ def test_assembly_volumes_add_up(egg_assembled):
     assert info["bone"]["solid_pieces"] == 1  # trabeculae fused to the cortex
     outside = meshutil.to_manifold(m["trabecular"]) - meshutil.to_manifold(inner)
     assert outside.volume() < 1e-4  # float32 round-off only
+
+
+def test_assembly_in_a_band_equals_whole_booleans(egg_pipeline, monkeypatch):
+    # the egg's surfaces are small: force the band path and compare with the whole Booleans
+    from bonepipe import boolean
+
+    outer, inner, _, _, thinned, _ = egg_pipeline
+    whole, _ = assemble.assemble_bone(outer, inner, thinned, "egg")
+    original = boolean.banded_booleans
+    monkeypatch.setattr(assemble, "banded_booleans", lambda *a, **k: original(*a, **k, min_faces=0))
+    band, info = assemble.assemble_bone(outer, inner, thinned, "egg")
+    assert info["boolean"]["path"] == "band"
+    for name in ("trabecular", "marrow", "bone"):
+        assert meshutil.is_closed_oriented(band[name]), name
+        assert len(band[name].faces) == len(whole[name].faces), name
+        assert band[name].volume == pytest.approx(whole[name].volume, rel=1e-7), name
+        assert band[name].area == pytest.approx(whole[name].area, rel=1e-7), name
+    assert abs(info["boolean"]["partition_error_mm3"]) < 1e-6 * inner.volume
+
+
+def test_labels_are_the_same_slab_by_slab(egg_assembled):
+    outer, inner, m, _ = egg_assembled
+    one, o1 = voxelize.voxelize_labels(outer, inner, m["trabecular"], 0.05, slab=100_000)
+    many, o2 = voxelize.voxelize_labels(outer, inner, m["trabecular"], 0.05, slab=7)
+    assert np.array_equal(o1, o2) and np.array_equal(one, many)
 
 
 def test_labels_agree_with_meshes_and_affine(egg_assembled, tmp_path):
