@@ -10,8 +10,8 @@ whole. :func:`banded_booleans` therefore splits the large surface into
   on the small surface), each connected piece wholly inside or wholly outside;
 * the **band**, every other face.
 
-The band is closed by fan caps over its boundary loops (the loops run through
-far vertices only, so the caps stay away from the small surface too), the
+The band is closed by caps over its boundary loops (ear cutting over the loops'
+own vertices, which are far from the small surface), the
 Booleans are computed by manifold3d on that closed band (a small fraction of
 the faces and of the memory), and the far faces are joined back in place of
 the caps. The join is exact: the band's faces next to the caps are never cut,
@@ -250,8 +250,8 @@ def _banded(big, small, ops, what, resolution_mm, workers, attempts=4):
     edges = verts[faces[:, [1, 2, 0]]] - verts[faces]
     edge_len = np.sqrt((edges ** 2).sum(axis=2)).max(axis=1)
     longest = float(edge_len.max()) if len(faces) else 0.0
-    # manifold3d flips the edge of a needle triangle with its neighbour; next to a cap that
-    # would mix cap and band, so needles (height < 1e-6 mm) and their neighbours stay in the band
+    # needles (height < 1e-6 mm), which manifold3d may re-triangulate with a neighbour, stay in
+    # the band with their neighbours, away from the caps
     height = np.linalg.norm(np.cross(edges[:, 0], edges[:, 1]), axis=1) / np.maximum(edge_len, 1e-300)
     del edges
     distance = SurfaceDistance(small, resolution_mm, workers)
@@ -365,7 +365,8 @@ def _band_once(verts, faces, near, big, small, ops, what, distance):
     n_far = int(far_label.max()) + 1
     first = np.zeros(n_far, np.int64)
     first[far_label[::-1]] = far_faces[::-1, 0]
-    far_inside = np.asarray(small.contains(verts[first]), dtype=bool)
+    small_v, small_f = np.asarray(small.vertices, np.float64), np.asarray(small.faces, np.int64)
+    far_inside = np.array([winding_number(p, small_v, small_f) > 0 for p in verts[first]], dtype=bool)
     vertex_piece = np.full(len(verts), -1, np.int64)
     vertex_piece[far_faces.ravel()] = np.repeat(far_label, 3)
     n_loops = int(loop_label.max()) + 1
