@@ -33,9 +33,7 @@ from bonepipe import resources  # noqa: E402
 
 def features(stage: str, info: dict, spacing: dict) -> tuple[float, float, float]:
     """(million grid points of the stage's grid, TV in mm^3, inner area in mm^2) for one bone."""
-    grid = resources._MODEL[stage][2]
-    box = "outer" if grid == "voxel" else "inner"
-    points = resources.grid_points(info[f"{box}_bbox_min_mm"], info[f"{box}_bbox_max_mm"], spacing[grid])
+    points = resources.stage_grid_points(stage, info, spacing["field"], spacing["thin"], spacing["voxel"])
     return points / 1e6, float(info["inner"]["volume_mm3"]), float(info["inner"]["area_mm2"])
 
 

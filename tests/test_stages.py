@@ -315,7 +315,7 @@ def test_repair_keeps_closed_manifold_when_only_round_off_remains(monkeypatch):
     calls = {"n": 0}
     real_check = repair.check_mesh
 
-    def fake_check(mesh, return_faces=False):
+    def fake_check(mesh, return_faces=False, candidates=None):
         calls["n"] += 1
         r = real_check(mesh)
         if calls["n"] == 1:  # the input: closed, manifold, 2 faces flagged
@@ -343,8 +343,16 @@ def test_repair_patches_a_local_defect_locally():
     assert before["self_intersecting_faces"] > 0 and before["boundary_edges"] == 0
     flags = np.zeros(len(v), bool)
     flags[-5:] = True
-    out, out_flags, report = repair.repair_mesh(folded, flags, "ball", max_round_off_fraction=0.05)
+    # every face tested (the flags lie far from the fold)
+    out, out_flags, report = repair.repair_mesh(folded, flags, "ball", max_round_off_fraction=0.05,
+                                                cut_radius_mm=None)
     assert report["method"].startswith("local")
     assert repair.is_clean(repair.check_mesh(out)) and out.is_watertight
     assert report["genus"] == 0 and abs(out.volume - m.volume) < 0.02 * m.volume
     assert out_flags.sum() == 5  # flags far from the fold survive
+    # only the faces near flagged (cut) vertices tested: flags at the fold find it too
+    near_fold = np.linalg.norm(v - v[0], axis=1) < 1.0
+    out2, _, report2 = repair.repair_mesh(folded, near_fold, "ball", max_round_off_fraction=0.05)
+    assert "of the cut" in report2["before"]["self_intersection_test"]
+    assert report2["before"]["self_intersecting_faces"] > 0 and report2["method"].startswith("local")
+    assert repair.is_clean(repair.check_mesh(out2)) and out2.is_watertight

@@ -43,15 +43,21 @@ def _meshset(mesh: trimesh.Trimesh, flags: np.ndarray | None) -> pymeshlab.MeshS
     return ms
 
 
-def check_mesh(mesh: trimesh.Trimesh, return_faces: bool = False):
+def check_mesh(mesh: trimesh.Trimesh, return_faces: bool = False, candidates: np.ndarray | None = None):
     """Defects of a surface: non-manifold elements, boundary edges, self-intersections.
 
     With ``return_faces`` also the indices of the self-intersecting faces.
+    ``candidates`` (face indices) limits the self-intersection test to those
+    faces (the topology is checked everywhere).
     """
     ms = _meshset(mesh, None)
     topo = ms.get_topological_measures()
-    ms.compute_selection_by_self_intersections_per_face()
-    selected = np.flatnonzero(np.asarray(ms.current_mesh().face_selection_array(), dtype=bool))
+    if candidates is None:
+        ms.compute_selection_by_self_intersections_per_face()
+        selected = np.flatnonzero(np.asarray(ms.current_mesh().face_selection_array(), dtype=bool))
+    else:
+        del ms
+        selected = self_intersecting_faces(mesh, candidates)
     report = {
         "non_manifold_edges": int(topo["non_two_manifold_edges"]),
         "non_manifold_vertices": int(topo["non_two_manifold_vertices"]),
@@ -179,6 +185,7 @@ def repair_mesh(
     bone: str = "bone",
     max_rounds: int = 6,
     max_round_off_fraction: float = 1e-3,
+    cut_radius_mm: float | None = 0.5,
 ) -> tuple[trimesh.Trimesh, np.ndarray | None, dict]:
     """Repair a surface into a watertight, self-intersection-free 2-manifold.
 
@@ -198,6 +205,13 @@ def repair_mesh(
         flagged as self-intersecting (near-degenerate slivers from Boolean
         round-off), the input is kept and the fact logged and reported
         (``residual_self_intersecting_faces``).
+    cut_radius_mm : float or None
+        For a closed, oriented surface with flagged vertices (the clip stage's
+        cut along the anchor surface), only the faces within this distance of
+        a flagged vertex are tested for self-intersection: the rest are
+        marching-cubes triangles of a padded grid, which the Boolean kept as
+        they were and which do not intersect (each lies in its own grid cell).
+        None tests every face.
 
     Returns
     -------
@@ -210,7 +224,15 @@ def repair_mesh(
     ValueError
         If the surface is still not a closed 2-manifold after ``max_rounds``.
     """
-    before, bad = check_mesh(mesh, return_faces=True)
+    candidates = None
+    if cut_radius_mm is not None and flags is not None and np.any(flags) and is_closed_oriented(mesh):
+        candidates = _faces_near(mesh, np.asarray(mesh.vertices)[np.asarray(flags, bool)], cut_radius_mm)
+    before, bad = check_mesh(mesh, return_faces=True, candidates=candidates)
+    if candidates is not None:
+        before["self_intersection_test"] = (f"{len(candidates)} of {len(mesh.faces)} faces, "
+                                            f"those within {cut_radius_mm:g} mm of the cut")
+        log.info("repair: self-intersections tested near the cut: %d of %d faces, %d found", len(candidates),
+                 len(mesh.faces), len(bad))
     report = {"before": before, "repaired": False}
     if is_clean(before) and before["components"] == 1:
         to_manifold(mesh, f"{bone}: surface")

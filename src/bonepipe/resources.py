@@ -34,10 +34,33 @@ _MODEL = {
 }
 
 
+# planes of the thinning grid held at once: a slab and its halo (thin.thinned_surface defaults)
+THIN_SLAB_PLANES = 48 + 2 * 10
+
+
 def grid_points(bbox_min_mm, bbox_max_mm, spacing_mm: float, buffer_mm: float = 0.5) -> float:
     """Points of a grid of ``spacing_mm`` over a bounding box plus a buffer."""
     ext = np.asarray(bbox_max_mm, float) - np.asarray(bbox_min_mm, float) + 2 * buffer_mm
     return float(np.prod(np.maximum(ext, spacing_mm) / spacing_mm + 1))
+
+
+def stage_grid_points(stage: str, info: dict, field_spacing_mm: float, thin_spacing_mm: float,
+                      voxel_size_mm: float) -> float:
+    """Points of the largest grid a stage holds at once.
+
+    The field's grid over the inner surface's box; the labels' over the outer
+    surface's box; for thin, one slab of its grid (the box's cross-section
+    times the slab and its halo planes, see :func:`bonepipe.thin.thinned_surface`).
+    """
+    grid = _MODEL[stage][2]
+    spacing = {"field": field_spacing_mm, "thin": thin_spacing_mm, "voxel": voxel_size_mm}[grid]
+    box = "outer" if grid == "voxel" else "inner"
+    lo, hi = info[f"{box}_bbox_min_mm"], info[f"{box}_bbox_max_mm"]
+    points = grid_points(lo, hi, spacing)
+    if grid == "thin":
+        nz = (float(hi[2]) - float(lo[2]) + 1.0) / spacing + 1
+        points *= min(1.0, THIN_SLAB_PLANES / nz)
+    return points
 
 
 def estimate_mem_mb(stage: str, info: dict, field_spacing_mm: float, thin_spacing_mm: float,
@@ -58,12 +81,7 @@ def estimate_mem_mb(stage: str, info: dict, field_spacing_mm: float, thin_spacin
     if stage not in _MODEL:
         raise ValueError(f"unknown stage {stage!r}")
     base, per_point, grid, per_tv, per_area = _MODEL[stage]
-    spacing = {"field": field_spacing_mm, "thin": thin_spacing_mm, "voxel": voxel_size_mm}[grid]
-    if grid == "voxel":
-        lo, hi = info["outer_bbox_min_mm"], info["outer_bbox_max_mm"]
-    else:
-        lo, hi = info["inner_bbox_min_mm"], info["inner_bbox_max_mm"]
-    points = grid_points(lo, hi, spacing)
+    points = stage_grid_points(stage, info, field_spacing_mm, thin_spacing_mm, voxel_size_mm)
     tv = float(info["inner"]["volume_mm3"])
     area = float(info["inner"]["area_mm2"])
     mb = base + per_point * points / 1e6 + per_tv * tv + per_area * area
