@@ -35,7 +35,7 @@ log = logging.getLogger("bonepipe")
 
 def assemble_bone(
     outer: trimesh.Trimesh, inner: trimesh.Trimesh, anchored: trimesh.Trimesh, bone: str = "bone",
-    min_sliver_mm3: float = 1e-5,
+    min_sliver_mm3: float = 1e-5, sink=None,
 ) -> tuple[dict[str, trimesh.Trimesh], dict]:
     """Build the four compartments of one bone from its surfaces.
 
@@ -50,23 +50,32 @@ def assemble_bone(
     min_sliver_mm3 : float
         Surface components enclosing less than this (mm^3, Boolean round-off
         slivers) are removed from every output.
+    sink : callable(name, mesh), optional
+        Receives each mesh as soon as it is final, which is then not kept
+        (memory: the big meshes are not all held at once).
 
     Returns
     -------
     meshes : dict
-        ``cortical``, ``trabecular``, ``bone``, ``marrow`` closed meshes.
+        ``cortical``, ``trabecular``, ``bone``, ``marrow`` closed meshes
+        (empty with ``sink``).
     info : dict
         Exact volumes, areas and topology of each.
     """
     meshes, info = {}, {}
 
-    def finish(name, mesh):
-        mesh, dropped, labels = drop_slivers(mesh, min_sliver_mm3, return_labels=True)
-        if dropped:
-            log.info("assemble: dropped %d Boolean round-off sliver(s) from %s", dropped, name)
-        meshes[name] = mesh
+    def finish(name, mesh, clean=True):
+        dropped, labels = 0, None
+        if clean:
+            mesh, dropped, labels = drop_slivers(mesh, min_sliver_mm3, return_labels=True)
+            if dropped:
+                log.info("assemble: dropped %d Boolean round-off sliver(s) from %s", dropped, name)
         info[name] = surface_stats(mesh, labels)
         info[name]["slivers_dropped"] = dropped
+        if sink is None:
+            meshes[name] = mesh
+        else:
+            sink(name, mesh)
         return mesh
 
     # trabecular = thinned ^ inner and marrow = inner - thinned, computed near the inner surface
@@ -76,32 +85,32 @@ def assemble_bone(
         raise ValueError(f"{bone}: no trabecular bone inside the inner cortical surface")
     finish("trabecular", trabecular)
     del trabecular
-    marrow_mesh = finish("marrow", marrow)
-    del marrow
-    mi = to_manifold(inner, f"{bone}: inner surface")
-    cortical = to_manifold(outer, f"{bone}: outer surface") - mi
-    finish("cortical", from_manifold(cortical))
-    del cortical, mi
-    # bone = cortical U thinned = outer \ marrow; the marrow lies strictly inside the outer
-    # surface (inside the inner one), so that difference is the outer surface plus the
-    # marrow's surface turned inside out: no Boolean, and it shares the marrow's vertices
-    total = trimesh.Trimesh(
-        np.vstack([outer.vertices, marrow_mesh.vertices]),
-        np.vstack([outer.faces, marrow_mesh.faces[:, ::-1] + len(outer.vertices)]),
-        process=False,
-    )
-    meshes["bone"] = total
-    info["bone"] = surface_stats(total)
-    info["bone"]["slivers_dropped"] = 0
-    meshes = {name: meshes[name] for name in ("cortical", "trabecular", "bone", "marrow")}
-    info = {name: info[name] for name in meshes}
-    info["bone"]["note"] = "cortical shell union trabecular network; its cavities are the marrow"
+    marrow = finish("marrow", marrow)
     # the two Booleans partition the inner solid (a check on the band decomposition)
     inner_volume = float(surface_stats(inner)["volume_mm3"])
     closure = info["trabecular"]["volume_mm3"] + info["marrow"]["volume_mm3"] - inner_volume
     info["boolean"] = dict(band_info, partition_error_mm3=closure)
     if abs(closure) > 1e-6 * inner_volume + 1e-6:
         raise ValueError(f"{bone}: trabecular + marrow differ from the inner volume by {closure:.3g} mm3")
+    # bone = cortical U thinned = outer \ marrow; the marrow lies strictly inside the outer
+    # surface (inside the inner one), so that difference is the outer surface plus the
+    # marrow's surface turned inside out: no Boolean, and it shares the marrow's vertices
+    total = trimesh.Trimesh(
+        np.vstack([outer.vertices, marrow.vertices]),
+        np.vstack([outer.faces, marrow.faces[:, ::-1] + len(outer.vertices)]),
+        process=False,
+    )
+    del marrow
+    finish("bone", total, clean=False)
+    del total
+    mi = to_manifold(inner, f"{bone}: inner surface")
+    cortical = to_manifold(outer, f"{bone}: outer surface") - mi
+    finish("cortical", from_manifold(cortical))
+    del cortical, mi
+    order = ("cortical", "trabecular", "bone", "marrow")
+    meshes = {name: meshes[name] for name in order if name in meshes}
+    info = {name: info[name] for name in (*order, "boolean")}
+    info["bone"]["note"] = "cortical shell union trabecular network; its cavities are the marrow"
     log.info(
         "assemble: cortical %.1f mm3, trabecular %.1f mm3, marrow %.1f mm3, bone in %d solid piece(s)",
         info["cortical"]["volume_mm3"], info["trabecular"]["volume_mm3"], info["marrow"]["volume_mm3"],

@@ -146,10 +146,10 @@ def cmd_assemble(a) -> None:
 
     outer, inner = meshutil.load_mesh(a.outer), meshutil.load_mesh(a.inner)
     anchored = meshutil.load_mesh(a.thinned)
-    meshes, info = assemble_bone(outer, inner, anchored, a.bone)
-    for name, path in (("cortical", a.cortical), ("trabecular", a.trabecular), ("marrow", a.marrow),
-                       ("bone", a.bone_mesh)):
-        meshutil.save_mesh(meshes[name], path)
+    paths = {"cortical": a.cortical, "trabecular": a.trabecular, "marrow": a.marrow, "bone": a.bone_mesh}
+    # each mesh is written as soon as it is final (not all held at once); the info file last, so
+    # a crash leaves the job incomplete for snakemake
+    _, info = assemble_bone(outer, inner, anchored, a.bone, sink=lambda name, mesh: meshutil.save_mesh(mesh, paths[name]))
     meshutil.write_json(info, a.info)
 
 
