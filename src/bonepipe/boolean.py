@@ -136,9 +136,12 @@ def cap_loops(vertices: np.ndarray, faces: np.ndarray, max_loop_edges: int) -> n
 
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(np.asarray(vertices, np.float64), np.asarray(faces, np.int32)))
-    ms.meshing_close_holes(maxholesize=int(max_loop_edges) + 1, selfintersection=True)
-    # what ear cutting left open for fear of self-intersection (rare, a few edges): closed anyway
-    ms.meshing_close_holes(maxholesize=int(max_loop_edges) + 1, selfintersection=False)
+    try:
+        ms.meshing_close_holes(maxholesize=int(max_loop_edges) + 1, selfintersection=True)
+        # what ear cutting left open for fear of self-intersection (rare, a few edges): closed anyway
+        ms.meshing_close_holes(maxholesize=int(max_loop_edges) + 1, selfintersection=False)
+    except pymeshlab.PyMeshLabException as exc:
+        raise BandError(f"hole filling failed ({exc})") from exc
     m = ms.current_mesh()
     if m.vertex_number() != len(vertices):
         raise BandError("hole filling changed the vertices")

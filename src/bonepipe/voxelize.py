@@ -130,5 +130,8 @@ def save_labels_nifti(labels: np.ndarray, origin_mm: np.ndarray, voxel_size_mm: 
 
 def label_volumes_mm3(labels: np.ndarray, voxel_size_mm: float) -> dict:
     """Volume of each label (mm^3): voxel count x voxel volume."""
-    counts = np.bincount(labels.ravel(), minlength=4)
+    # slab by slab: a bincount of the whole volume would hold it as int64 (8 bytes per voxel)
+    counts = np.zeros(4, np.int64)
+    for k in range(0, labels.shape[-1], 16):
+        counts += np.bincount(labels[..., k: k + 16].ravel(), minlength=4)[:4]
     return {name: float(counts[v]) * voxel_size_mm**3 for name, v in LABELS.items() if v}
