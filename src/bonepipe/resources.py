@@ -17,20 +17,24 @@ import numpy as np
 
 # stage: (base MB, MB per million grid points, grid, MB per mm^3 of TV, MB per mm^2 of inner
 # surface). Fitted by bench/memory_model.py --fit (linear programme: every estimate >= 1.1 x the
-# measured peak, the largest ratio minimized) on one bone of each type at 35 % size and the
-# full-size rib_L12, T6 and clavicle_L (TV 680-21900 mm^3); largest estimate / measured there:
-# prepare 1.26, field 1.36, iso 1.49, clip 1.54, repair 1.70, thin 1.48, assemble 1.48,
-# voxelize 1.38, validate 1.41.
+# measured peak, the largest ratio minimized) on one bone of each type at 35 % size, the
+# full-size rib_L8 (every stage) and the full-size sternum and scapula_L (up to clip or iso),
+# TV 680-84000 mm^3, with the band Booleans and the slab-wise thinning and labels; largest
+# estimate / measured there: prepare 1.88, field 2.76, iso 1.73, clip 1.51, repair 1.28,
+# thin 2.15, assemble 1.30, voxelize 2.03, validate 1.23 (the large ratios are on the smallest
+# jobs, under 1 GB, where the fixed base dominates). Known low: the repair of the full-size
+# sternum, whose local patching failed and whose whole-surface procedure passed 11.9 GB
+# (estimate 6.9 GB); the default profile's retry doubles the estimate.
 _MODEL = {
-    "prepare": (200, 0.95, "field", 0.0, 0.0),
-    "field": (221, 10.07, "field", 0.0, 0.0),
-    "iso": (200, 1.92, "field", 0.1221, 0.0783),
-    "clip": (200, 44.14, "field", 0.3556, 0.0),
-    "repair": (200, 0.0, "field", 0.0222, 0.3061),
-    "thin": (334, 15.14, "thin", 0.1423, 0.0),
-    "assemble": (382, 0.0, "thin", 0.5956, 0.0),
-    "voxelize": (303, 6.67, "voxel", 0.0994, 0.0),
-    "validate": (547, 0.0, "voxel", 0.2242, 0.0),
+    "prepare": (200, 0.07, "field", 0.0000, 0.0043),
+    "field": (408, 5.68, "field", 0.0000, 0.0000),
+    "iso": (220, 3.13, "field", 0.0048, 0.2045),
+    "clip": (228, 0.00, "field", 0.0767, 0.1536),
+    "repair": (208, 4.08, "field", 0.0862, 0.1076),
+    "thin": (251, 6.75, "thin", 0.2104, 0.0382),
+    "assemble": (261, 0.00, "thin", 0.1573, 0.3422),
+    "voxelize": (491, 2.23, "voxel", 0.0000, 0.1647),
+    "validate": (477, 1.16, "voxel", 0.1480, 0.0000),
 }
 
 
