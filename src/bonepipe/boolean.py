@@ -89,7 +89,7 @@ def split_band(faces: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndar
     """Band faces and the loops that separate them from the far faces.
 
     A far vertex where the far faces meet the band more than once (a pinch,
-    which a fan cap cannot close as a 2-manifold) is moved into the band.
+    which a cap cannot close as a 2-manifold) is moved into the band.
 
     Returns
     -------
