@@ -24,10 +24,11 @@ evaluated exactly from Eq. (1)) and d the displacement of the nearest surface
 vertex. Towards a strut's core the first-order distance exceeds the true one, so
 the move realized there is smaller than d (struts keep a core; the network
 stays connected): the rule's parameters are calibrated for this realization.
-It is extracted on a finer grid (default 0.1 mm) than the field's, cut at
-the anchor surface inside the same implicit function (no Boolean) and reduced
-to its largest component: closed, 2-manifold and free of self-intersections
-by construction.
+It is extracted on a finer grid (default 0.1 mm) than the field's, slab by
+slab and only where the bone is (joined exactly, so memory follows the bone,
+not its bounding box), cut at the anchor surface inside the same implicit
+function (no Boolean) and reduced to its largest component: closed,
+2-manifold and free of self-intersections by construction.
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from .field import field_and_gradient_block, grid_for_bounds
-from .meshutil import mesh_to_mask
+from .meshutil import face_volumes_areas, is_closed_oriented, mesh_to_mask
 
 log = logging.getLogger("bonepipe")
 
@@ -236,8 +237,6 @@ def thinned_surface(
         P, F = P[used], renumber[F]
     out = trimesh.Trimesh(origin + spacing * P, F, process=False)
     del P, F
-    from .meshutil import face_volumes_areas, is_closed_oriented
-
     if face_volumes_areas(out)[0].sum() < 0:
         out.invert()
     return out, is_closed_oriented(out)
@@ -280,7 +279,7 @@ def thin_trabecular(
         Thinned trabecular surface (largest component, clipped by ``anchor``).
     info : dict
     """
-    from .meshutil import component_volumes, face_volumes_areas, keep_faces
+    from .meshutil import component_volumes, keep_faces
 
     T = shape_diameter(mesh, rays, cone_deg)
     d = thinning_displacement(T, target_mm, mode, keep_fraction)
