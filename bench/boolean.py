@@ -13,13 +13,14 @@ Last line: ``time_ratio=<whole/band> memory_ratio=<whole/band>``.
 from __future__ import annotations
 
 import argparse
-import multiprocessing as mp
 import resource
 import sys
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+
+from _process import in_fresh_process  # noqa: E402
 
 OPS = ("intersection", "small_minus_big")
 
@@ -45,13 +46,7 @@ def _run(thinned: str, inner: str, band: bool, queue) -> None:
 
 
 def measure(thinned, inner, band):
-    ctx = mp.get_context("spawn")
-    queue = ctx.Queue()
-    proc = ctx.Process(target=_run, args=(thinned, inner, band, queue))
-    proc.start()
-    out = queue.get()
-    proc.join()
-    return out
+    return in_fresh_process(_run, thinned, inner, band)
 
 
 def main() -> None:

@@ -11,7 +11,6 @@ Last line: ``speedup=<x> max_abs_diff=<d>``.
 from __future__ import annotations
 
 import argparse
-import multiprocessing as mp
 import resource
 import sys
 import tempfile
@@ -21,6 +20,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+
+from _process import in_fresh_process  # noqa: E402
 
 
 def _run(method: str, n: int, waves: int, out: str, queue) -> None:
@@ -40,14 +41,8 @@ def _run(method: str, n: int, waves: int, out: str, queue) -> None:
 
 
 def measure(method: str, n: int, waves: int, tmp: Path):
-    ctx = mp.get_context("spawn")
-    queue = ctx.Queue()
     out = str(tmp / f"{method}.npy")
-    proc = ctx.Process(target=_run, args=(method, n, waves, out, queue))
-    proc.start()
-    result = queue.get()
-    proc.join()
-    return result, np.load(out)
+    return in_fresh_process(_run, method, n, waves, out), np.load(out)
 
 
 def main() -> None:

@@ -12,13 +12,14 @@ Last line: ``time_ratio=<full/restricted> memory_ratio=<full/restricted>``.
 from __future__ import annotations
 
 import argparse
-import multiprocessing as mp
 import resource
 import sys
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+
+from _process import in_fresh_process  # noqa: E402
 
 
 def _run(bone: str, scale: float, restrict: bool, queue) -> None:
@@ -39,13 +40,7 @@ def _run(bone: str, scale: float, restrict: bool, queue) -> None:
 
 
 def measure(bone, scale, restrict):
-    ctx = mp.get_context("spawn")
-    queue = ctx.Queue()
-    proc = ctx.Process(target=_run, args=(bone, scale, restrict, queue))
-    proc.start()
-    out = queue.get()
-    proc.join()
-    return out
+    return in_fresh_process(_run, bone, scale, restrict)
 
 
 def main() -> None:
