@@ -17,7 +17,7 @@ import numpy as np
 import trimesh
 
 from .boolean import banded_booleans
-from .meshutil import face_volumes_areas, largest_component
+from .meshutil import component_volumes, keep_faces
 
 log = logging.getLogger("bonepipe")
 
@@ -48,14 +48,15 @@ def clip_to_bone(solid: trimesh.Trimesh, anchor: trimesh.Trimesh, bone: str = "b
     cut, face_from_anchor = results["intersection"]
     if len(cut.faces) == 0:
         raise ValueError(f"{bone}: the trabecular solid does not meet the bone interior")
-    verts, faces = np.asarray(cut.vertices), np.asarray(cut.faces)
-    full = cut
-    total_volume = float(face_volumes_areas(full)[0].sum())
-    vflag = np.zeros(len(verts), dtype=bool)
+    faces = np.asarray(cut.faces)
+    vflag = np.zeros(len(cut.vertices), dtype=bool)
     vflag[faces[face_from_anchor].ravel()] = True
-    largest, n_comp, vertex_index = largest_component(full)
+    # one labelling and one volume pass serve the count, both volumes and the largest piece
+    labels, comp_volume = component_volumes(cut)
+    n_comp = len(comp_volume)
+    total_volume, kept_volume = float(comp_volume.sum()), float(comp_volume.max())
+    largest, vertex_index = keep_faces(cut, labels == int(np.argmax(comp_volume)))
     flags = vflag[vertex_index]
-    kept_volume = float(face_volumes_areas(largest)[0].sum())
     info = {
         "n_components": n_comp,
         "volume_all_components_mm3": total_volume,
