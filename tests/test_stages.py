@@ -356,3 +356,37 @@ def test_repair_patches_a_local_defect_locally():
     assert "of the cut" in report2["before"]["self_intersection_test"]
     assert report2["before"]["self_intersecting_faces"] > 0 and report2["method"].startswith("local")
     assert repair.is_clean(repair.check_mesh(out2)) and out2.is_watertight
+
+
+def test_fill_loop_least_area_triangulation_of_a_regular_polygon():
+    n, r = 12, 2.0
+    t = 2 * np.pi * np.arange(n) / n
+    p = np.column_stack([r * np.cos(t), r * np.sin(t), np.zeros(n)])
+    tri = repair.fill_loop(p)
+    assert tri.shape == (n - 2, 3)
+    a, b, c = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
+    normal_z = np.cross(b - a, c - a)[:, 2]
+    assert np.all(normal_z > 0)  # the polygon's (counter-clockwise) order is kept
+    assert 0.5 * normal_z.sum() == pytest.approx(0.5 * n * r**2 * np.sin(2 * np.pi / n), rel=1e-12)
+    # a forbidden chord is never used; forbidding all of a vertex's chords still leaves a fan elsewhere
+    forbidden = np.zeros((n, n), bool)
+    forbidden[0, 2:n - 1] = forbidden[2:n - 1, 0] = True
+    tri2 = repair.fill_loop(p, forbidden)
+    edges = {tuple(sorted(e)) for t3 in tri2 for e in ((t3[0], t3[1]), (t3[1], t3[2]), (t3[0], t3[2]))}
+    assert not any((0, k) in edges for k in range(2, n - 1))
+    # a non-planar loop (a saddle) is still filled with n - 2 triangles
+    p[:, 2] = 0.5 * np.cos(2 * t)
+    assert repair.fill_loop(p).shape == (n - 2, 3)
+    with pytest.raises(ValueError):
+        repair.fill_loop(p[:2])
+
+
+def test_local_repair_refills_holes_without_new_vertices():
+    m = sphere(3.0)
+    bad = np.array([0, 10, 11, 500])
+    out, _ = repair._local_repair(m, None, bad)
+    assert meshutil.is_closed_oriented(out) and len(out.vertices) <= len(m.vertices)
+    assert repair.is_clean(repair.check_mesh(out))
+    assert out.volume == pytest.approx(m.volume, rel=0.01)
+    # every vertex of the result is a vertex of the input (holes are filled from their rims)
+    assert len(np.unique(np.vstack([m.vertices, out.vertices]), axis=0)) == len(m.vertices)

@@ -11,11 +11,13 @@ The procedure follows the reference paper, with PyMeshLab filters:
 
 A surface that is already a closed, oriented 2-manifold whose only defect is
 a few self-intersecting faces (at most 0.1 %: Boolean round-off) is first
-repaired locally: those faces are removed, the holes closed, and only the
-surface within 0.5 mm of the patches is checked again (a patch that still
-intersects is reopened one ring wider), so the cost follows the defects. If
-that fails, the procedure above runs; if that fails too on such a surface, the
-input is kept, with a logged warning.
+repaired locally, without PyMeshLab passes over the whole surface: those faces
+and their neighbours are removed, each hole is filled with its least-area
+triangulation from its own rim vertices (:func:`fill_loop`), and only the
+fills and the surface within 0.5 mm of them are tested again (a fill that
+still intersects is reopened one ring wider), so the cost follows the defects.
+If that fails, the procedure above runs; if that fails too on such a surface,
+the input is kept, with a logged warning.
 
 Vertex flags (PLY vertex quality) survive the repair for the vertices kept.
 The genus and Euler characteristic of the result are reported.
@@ -29,7 +31,7 @@ import numpy as np
 import pymeshlab
 import trimesh
 
-from .meshutil import is_closed_oriented, largest_component, surface_stats, to_manifold
+from .meshutil import is_closed_oriented, keep_faces, largest_component, surface_stats, to_manifold
 
 log = logging.getLogger("bonepipe")
 
@@ -126,56 +128,175 @@ def _faces_near(mesh: trimesh.Trimesh, points_mm: np.ndarray, radius_mm: float) 
     return np.flatnonzero(near[mesh.faces].any(axis=1))
 
 
+def fill_loop(points_mm: np.ndarray, forbidden: np.ndarray | None = None) -> np.ndarray | None:
+    """Triangulate a closed polygon of 3-D points, minimising the total area.
+
+    The dynamic programme of Barequet & Sharir (1995), as used by Liepa's hole
+    filling: every triangulation of the polygon that uses only its own
+    vertices is considered, and the one of least area (near-degenerate
+    triangles, of quality below 0.02, count as large) is returned. Triangles
+    ``(i, m, j)`` with ``i < m < j`` follow the polygon's order, so a hole
+    loop given in the direction of the removed faces' half-edges is filled
+    with the orientation of its surroundings.
+
+    Parameters
+    ----------
+    points_mm : ndarray (n, 3)
+        Polygon vertices in order, n >= 3.
+    forbidden : ndarray of bool (n, n), optional
+        Chords ``(i, j)`` that must not be used (edges the surface already has).
+
+    Returns
+    -------
+    ndarray of int (n - 2, 3) or None
+        Triangles as indices into ``points_mm``; None if every triangulation
+        uses a forbidden chord.
+    """
+    p = np.asarray(points_mm, dtype=np.float64)
+    n = len(p)
+    if n < 3:
+        raise ValueError(f"a polygon needs at least 3 vertices, got {n}")
+    cost = np.full((n, n), np.inf)
+    idx = np.arange(n - 1)
+    cost[idx, idx + 1] = 0.0
+    split = np.zeros((n, n), dtype=np.int64)
+    allowed = np.ones((n, n), dtype=bool) if forbidden is None else ~np.asarray(forbidden, dtype=bool)
+    allowed[0, n - 1] = True  # the polygon's own closing edge
+    scale = np.mean(np.linalg.norm(p - np.roll(p, 1, axis=0), axis=1)) ** 2
+    for length in range(2, n):
+        i = np.arange(n - length)
+        j = i + length
+        m = i[:, None] + np.arange(1, length)[None, :]
+        a, b, c = p[i][:, None, :], p[m], p[j][:, None, :]
+        cross = np.cross(b - a, c - a)
+        area = 0.5 * np.linalg.norm(cross, axis=2)
+        edges2 = (np.sum((b - a) ** 2, axis=2) + np.sum((c - b) ** 2, axis=2) + np.sum((a - c) ** 2, axis=2))
+        quality = 4.0 * np.sqrt(3.0) * area / np.maximum(edges2, 1e-300)
+        tri = area + np.where(quality < 0.02, 1e3 * scale, 0.0)
+        total = cost[i[:, None], m] + cost[m, j[:, None]] + tri
+        best = np.argmin(total, axis=1)
+        value = total[np.arange(len(i)), best]
+        value[~allowed[i, j]] = np.inf
+        cost[i, j] = value
+        split[i, j] = m[np.arange(len(i)), best]
+    if not np.isfinite(cost[0, n - 1]):
+        return None
+    out, stack = [], [(0, n - 1)]
+    while stack:
+        i, j = stack.pop()
+        if j - i < 2:
+            continue
+        m = split[i, j]
+        out.append((i, m, j))
+        stack += [(i, m), (m, j)]
+    return np.array(out, dtype=np.int64)
+
+
+def _hole_loops(faces: np.ndarray, removed: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+    """Boundary loops left by removing faces ``removed`` from a closed oriented surface.
+
+    Returns the loops (vertex indices in the direction of the removed faces'
+    half-edges, so a fill in that order matches the surroundings) and the
+    vertices where more than one loop passes (pinches).
+    """
+    he = faces[removed][:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    n_v = int(faces.max()) + 1
+    key = he[:, 0] * n_v + he[:, 1]
+    twin = he[:, 1] * n_v + he[:, 0]
+    border = he[~np.isin(twin, key)]
+    starts, counts = np.unique(border[:, 0], return_counts=True)
+    pinched = starts[counts > 1]
+    if len(pinched):
+        return [], pinched
+    nxt = dict(zip(border[:, 0].tolist(), border[:, 1].tolist()))
+    loops = []
+    while nxt:
+        v0, v = next(iter(nxt.items()))
+        loop = [v0]
+        del nxt[v0]
+        while v != v0:
+            loop.append(v)
+            v = nxt.pop(v)
+        loops.append(np.array(loop, dtype=np.int64))
+    return loops, pinched
+
+
 def _local_repair(
     mesh: trimesh.Trimesh, flags: np.ndarray | None, bad: np.ndarray, max_rounds: int = 12,
     radius_mm: float = 0.5,
 ) -> tuple[trimesh.Trimesh, np.ndarray | None] | None:
     """Repair a closed, oriented 2-manifold whose only defect is a few self-intersecting faces.
 
-    The flagged faces are removed and the holes patched (faces on a patch
-    that does not close are removed too, and patched again); only the surface
-    within ``radius_mm`` of the patches is checked again (the rest was checked clean and is untouched), so the cost
-    follows the defects, not the surface. Returns None when this does not
-    give a clean closed surface; the caller then runs the full procedure.
+    The flagged faces and the faces sharing a vertex with them are removed
+    (more where a vertex would be left with two holes through it), and each
+    hole is filled with its least-area triangulation (:func:`fill_loop`, no
+    new vertices). The fills and the surface within ``radius_mm`` of them are
+    tested for self-intersection; a fill that intersects is opened one ring
+    wider and filled again. Every step touches only the faces near the
+    defects, so the cost follows the defects, not the surface. Returns None
+    when this does not give a closed surface without intersections; the
+    caller then runs the full procedure.
     """
+    from scipy.spatial import cKDTree
+
     verts = np.asarray(mesh.vertices, np.float64)
     faces = np.asarray(mesh.faces, np.int64)
-    kw = {} if flags is None else {"v_scalar_array": np.asarray(flags, np.float64)}
-    touched = verts[faces[bad].ravel()]
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(verts, np.delete(faces, bad, axis=0).astype(np.int32), **kw))
-    _fix_topology(ms)  # removing faces can pinch vertices, which hole closing cannot handle
+    n_v = len(verts)
+    order = np.argsort(faces.ravel(), kind="stable")
+    first = np.searchsorted(faces.ravel()[order], np.arange(n_v + 1))
+
+    def faces_at(vertex_ids: np.ndarray) -> np.ndarray:
+        vertex_ids = np.unique(vertex_ids)
+        lo, hi = first[vertex_ids], first[vertex_ids + 1]
+        ids = np.concatenate([order[a:b] for a, b in zip(lo, hi)]) if len(vertex_ids) else order[:0]
+        return np.unique(ids // 3)
+
+    removed = np.zeros(len(faces), dtype=bool)
+    removed[faces_at(faces[bad].ravel())] = True
+    tree = None
     for _ in range(max_rounds):
-        try:
-            ms.meshing_close_holes(maxholesize=1000, selfintersection=False)
-        except pymeshlab.PyMeshLabException:
+        for _pinch in range(50):
+            loops, pinched = _hole_loops(faces, removed)
+            if len(pinched) == 0:
+                break
+            removed[faces_at(pinched)] = True
+        else:
             return None
-        _fix_topology(ms)
-        m = ms.current_mesh()
-        m.compact()
-        out = trimesh.Trimesh(m.vertex_matrix(), m.face_matrix().astype(np.int64), process=False)
-        quality = m.vertex_scalar_array() if flags is not None else None
-        if not is_closed_oriented(out):
-            # a patch could not close: drop the faces on its border and patch again
-            ms.compute_selection_from_mesh_border()
-            sel = np.asarray(ms.current_mesh().face_selection_array(), dtype=bool)
-            touched = np.vstack([touched, out.vertices[out.faces[sel].ravel()]])
-            ms.meshing_remove_selected_faces()
-            _fix_topology(ms)
-            continue
-        again = self_intersecting_faces(out, _faces_near(out, touched, radius_mm))
-        if len(again) == 0:
-            return out, (quality > 0.5 if quality is not None else None)
-        # a patch that intersects again is patched anew with a wider opening: the faces
-        # flagged plus every face sharing a vertex with them
-        ring = np.zeros(len(out.vertices), dtype=bool)
-        ring[out.faces[again].ravel()] = True
-        drop = ring[out.faces].any(axis=1)
-        touched = np.vstack([touched, out.vertices[out.faces[drop].ravel()]])
-        ms = pymeshlab.MeshSet()
-        kw = {} if quality is None else {"v_scalar_array": quality}
-        ms.add_mesh(pymeshlab.Mesh(out.vertices, out.faces[~drop].astype(np.int32), **kw))
-        _fix_topology(ms)
+        fills = []
+        for loop in loops:
+            if len(loop) > 400:
+                return None
+            near = faces_at(loop)
+            near = near[~removed[near]]
+            pos = np.full(n_v, -1, dtype=np.int64)
+            pos[loop] = np.arange(len(loop))
+            e = faces[near][:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+            pe = pos[e]
+            pe = pe[(pe >= 0).all(axis=1)]
+            forbidden = np.zeros((len(loop), len(loop)), dtype=bool)
+            forbidden[pe[:, 0], pe[:, 1]] = forbidden[pe[:, 1], pe[:, 0]] = True
+            tri = fill_loop(verts[loop], forbidden)
+            if tri is None:
+                return None
+            fills.append(loop[tri])
+        fill = np.concatenate(fills) if fills else np.zeros((0, 3), np.int64)
+        if tree is None:
+            tree = cKDTree(verts)
+        touched = np.unique(fill.ravel())
+        ball = tree.query_ball_point(verts[touched], radius_mm)
+        around = faces_at(np.unique(np.concatenate([np.asarray(b, dtype=np.int64) for b in ball])))
+        around = around[~removed[around]]
+        test, test_vertices = keep_faces(trimesh.Trimesh(verts, np.vstack([fill, faces[around]]), process=False),
+                             np.ones(len(fill) + len(around), dtype=bool))
+        hit = self_intersecting_faces(test)
+        if len(hit) == 0:
+            out = trimesh.Trimesh(verts, np.vstack([faces[~removed], fill]), process=False)
+            out, vidx = keep_faces(out, np.ones(len(out.faces), dtype=bool))
+            if not is_closed_oriented(out):
+                return None
+            return out, (np.asarray(flags, bool)[vidx] if flags is not None else None)
+        # open every hit one ring wider: the original faces around the hit faces' vertices
+        removed[faces_at(test_vertices[test.faces[hit].ravel()])] = True
     return None
 
 
