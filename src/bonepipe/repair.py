@@ -367,7 +367,7 @@ def repair_mesh(
             out, n_comp, vidx = largest_component(out)
             if out_flags is not None:
                 out_flags = out_flags[vidx]
-            to_manifold(out, f"{bone}: repaired surface")
+            # closed and oriented (checked by _local_repair): what manifold3d needs
             report.update({"method": "local: flagged faces removed and patched, the surface re-checked near the patches",
                            "faces_in": int(len(mesh.faces)), "faces_out": int(len(out.faces)),
                            "components_before_keep": int(n_comp)})

@@ -24,12 +24,14 @@ import numpy as np
 # thin 2.15, assemble 1.30, voxelize 2.03, validate 1.23 (the large ratios are on the smallest
 # jobs, under 1 GB, where the fixed base dominates). Known low: the repair of the full-size
 # sternum, whose local patching failed and whose whole-surface procedure passed 11.9 GB
-# (estimate 6.9 GB); the default profile's retry doubles the estimate.
+# (estimate 6.9 GB); the default profile's retry doubles the estimate. clip's TV and area terms
+# were then doubled by hand when clip went back to the whole Boolean below 24 M faces (full-size
+# T6: 3.27 GB measured against 2.66 GB estimated for the band path).
 _MODEL = {
     "prepare": (200, 0.07, "field", 0.0000, 0.0043),
     "field": (408, 5.68, "field", 0.0000, 0.0000),
     "iso": (220, 3.13, "field", 0.0048, 0.2045),
-    "clip": (228, 0.00, "field", 0.0767, 0.1536),
+    "clip": (228, 0.00, "field", 0.1534, 0.3072),
     "repair": (208, 4.08, "field", 0.0862, 0.1076),
     "thin": (251, 6.75, "thin", 0.2104, 0.0382),
     "assemble": (261, 0.00, "thin", 0.1573, 0.3422),
