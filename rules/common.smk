@@ -2,6 +2,7 @@ import sys
 # Bone sheet, paths and resource functions (wiring only; logic lives in src/bonepipe).
 import json
 import os
+from types import SimpleNamespace
 
 import pandas as pd
 
@@ -96,6 +97,15 @@ def mem_mb(stage):
             stage, info, 1.0 / config["field"]["samples_per_mm"], config["thin"]["spacing_mm"],
             config["voxel_size_mm"], attempt,
         )
+
+    return estimate
+
+
+def largest_mem_mb(stage):
+    """mem_mb for a job over every bone in turn: the largest bone's estimate for ``stage``."""
+
+    def estimate(wildcards, attempt):
+        return max([mem_mb(stage)(SimpleNamespace(bone=b), attempt) for b in BONES.index] + [2000 * attempt])
 
     return estimate
 

@@ -47,7 +47,7 @@ rule figures:
         cli=BONEPIPE,
     threads: 1
     resources:
-        mem_mb=4000,
+        mem_mb=largest_mem_mb("validate"),  # one bone's trabecular surface at a time
     conda:
         "../envs/bonepipe.yaml"
     shell:

@@ -390,3 +390,19 @@ def test_local_repair_refills_holes_without_new_vertices():
     assert out.volume == pytest.approx(m.volume, rel=0.01)
     # every vertex of the result is a vertex of the input (holes are filled from their rims)
     assert len(np.unique(np.vstack([m.vertices, out.vertices]), axis=0)) == len(m.vertices)
+
+
+def test_cluster_vertices_reduces_a_surface_for_display():
+    from bonepipe.render import cluster_vertices
+
+    m = sphere(3.0, n=192)
+    small = cluster_vertices(m, 0.5)
+    assert 0 < len(small.faces) < len(m.faces) / 4
+    f = np.asarray(small.faces)
+    assert np.all((f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2]))
+    assert len(np.unique(np.sort(f, axis=1), axis=0)) == len(f)
+    # merged vertices stay within a cell of the surface
+    r = np.linalg.norm(small.vertices - m.vertices.mean(axis=0), axis=1)
+    assert np.all(np.abs(r - 3.0) < 0.5 * np.sqrt(3))
+    with pytest.raises(ValueError):
+        cluster_vertices(m, 0.0)

@@ -287,8 +287,7 @@ def cmd_figures(a) -> None:
 
     metrics = [meshutil.read_json(p) for p in a.metrics]
     plot_length_histograms(metrics, yaml.safe_load(open(a.targets)), a.histograms)
-    meshes = {Path(p).parent.name: meshutil.load_mesh(p) for p in a.trabecular}
-    render_torso(meshes, a.torso)
+    render_torso({Path(p).parent.name: p for p in a.trabecular}, a.torso)
     plot_benchmarks(pd.read_csv(a.benchmarks), a.benchmark_plot)
 
 

@@ -88,17 +88,53 @@ def render_thickness_closeup(trabecular, path, box_mm: float = 3.0, rays: int = 
     return {"sdf_median_mm": float(np.median(sdf[sdf > 0])) if (sdf > 0).any() else 0.0}
 
 
-def render_torso(meshes: dict[str, trimesh.Trimesh], path, max_faces_per_bone: int = 200_000,
+def cluster_vertices(mesh: trimesh.Trimesh, cell_mm: float) -> trimesh.Trimesh:
+    """Coarse copy of a surface for display: vertices merged per cubic cell (vertex clustering).
+
+    Every vertex moves to the mean of the vertices in its ``cell_mm`` cell;
+    faces that collapse, and repeated faces, are dropped. Linear in the faces
+    and light on memory (a few copies of the face array), unlike quadric
+    decimation, so a 40 M-face trabecular surface is reduced within the
+    figure rule's memory. The result is for rendering only (not closed in general).
+    """
+    if not cell_mm > 0:
+        raise ValueError(f"cell size must be positive, got {cell_mm}")
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    cell = np.floor((v - v.min(axis=0)) / cell_mm).astype(np.int64)
+    dims = cell.max(axis=0) + 1
+    key = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
+    del cell
+    _, cluster = np.unique(key, return_inverse=True)
+    del key
+    n = int(cluster.max()) + 1
+    counts = np.bincount(cluster, minlength=n)
+    centre = np.column_stack([np.bincount(cluster, weights=v[:, k], minlength=n) for k in range(3)]) / counts[:, None]
+    f = cluster[np.asarray(mesh.faces)]
+    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
+    _, first = np.unique(np.sort(f, axis=1), axis=0, return_index=True)
+    return trimesh.Trimesh(centre, f[np.sort(first)], process=False)
+
+
+def render_torso(mesh_paths: dict[str, str], path, max_faces_per_bone: int = 200_000,
                  size=(900, 1100)) -> None:
-    """All trabecular models in the torso frame, seen from the front (LAS+: -y)."""
+    """All trabecular models in the torso frame, seen from the front (LAS+: -y).
+
+    Each bone is loaded in turn and reduced by :func:`cluster_vertices` to
+    about ``max_faces_per_bone`` faces (the cell from its area), so memory
+    follows the largest bone, not the torso.
+    """
+    from .meshutil import load_mesh
+
     p = _plotter(size)
-    for mesh in meshes.values():
-        poly = _poly(mesh)
-        if poly.n_cells > max_faces_per_bone:
-            poly = poly.decimate(1.0 - max_faces_per_bone / poly.n_cells)
-        p.add_mesh(poly, color=BONE_COLOUR, smooth_shading=True)
+    for bone_path in mesh_paths.values():
+        mesh = load_mesh(bone_path)
+        if len(mesh.faces) > max_faces_per_bone:
+            # about two faces per occupied cell of the surface
+            mesh = cluster_vertices(mesh, float(np.sqrt(2.0 * mesh.area / max_faces_per_bone)))
+        p.add_mesh(_poly(mesh), color=BONE_COLOUR, smooth_shading=True)
+        del mesh
     p.view_vector((0.0, 1.0, 0.0), viewup=(0, 0, 1))  # camera in front of the patient (anterior = +y)
-    p.add_text(f"trabecular bone, {len(meshes)} bones", font_size=10, color="black")
+    p.add_text(f"trabecular bone, {len(mesh_paths)} bones", font_size=10, color="black")
     p.screenshot(str(path))
     p.close()
 
