@@ -50,3 +50,15 @@ def test_memory_estimates_grow_with_the_bone_and_the_attempt():
             2 * estimate_mem_mb(stage, info(1.0), 0.2, 0.1, 0.1) - 1
     with pytest.raises(ValueError, match="unknown stage"):
         estimate_mem_mb("nope", info(1.0), 0.2, 0.1, 0.1)
+
+
+def test_clip_estimate_covers_the_whole_boolean_up_to_the_band_threshold():
+    from bonepipe import resources
+
+    whole_at_threshold = resources._MODEL["clip"][0] + resources._CLIP_WHOLE_MB_PER_MFACE * \
+        resources.CLIP_BAND_MIN_FACES / 1e6
+    tv_t6 = 18752.0  # full-size T6: 6.16 M iso faces, whole Boolean measured at 3271 MB
+    assert resources.clip_mem_mb(tv_t6, 0.0) >= 1.1 * 3271
+    # above the threshold the band path's estimate applies, never below the whole one at the threshold
+    assert resources.clip_mem_mb(1e6, 0.0) == pytest.approx(whole_at_threshold)
+    assert resources.clip_mem_mb(1e6, 2 * whole_at_threshold) == 2 * whole_at_threshold

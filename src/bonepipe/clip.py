@@ -18,6 +18,7 @@ import trimesh
 
 from .boolean import banded_booleans
 from .meshutil import component_volumes, keep_faces
+from .resources import CLIP_BAND_MIN_FACES
 
 log = logging.getLogger("bonepipe")
 
@@ -25,9 +26,8 @@ log = logging.getLogger("bonepipe")
 # The iso surface bounds the excursion set at D ~ 0.5: its sections by any surface near the anchor
 # sit at the 2-D percolation threshold, so the band's boundary loops are as large as the bone, their
 # caps meet the anchor and the band path falls back after its tries (measured on full-size T6:
-# 4 tries, 150 s, then the whole Boolean in 40 s). The whole intersection needs about 0.35 KB per
-# face (T6: 6.2 M faces, 2.1 GB peak), so below this many faces it is run directly.
-BAND_MIN_FACES = 24_000_000
+# 4 tries, 150 s, then the whole Boolean in 36 s at 3.3 GB). Below CLIP_BAND_MIN_FACES faces
+# (about 6.5 GB for the whole Boolean) it is therefore run directly.
 
 
 def clip_to_bone(solid: trimesh.Trimesh, anchor: trimesh.Trimesh, bone: str = "bone") -> tuple[trimesh.Trimesh, np.ndarray, dict]:
@@ -51,8 +51,8 @@ def clip_to_bone(solid: trimesh.Trimesh, anchor: trimesh.Trimesh, bone: str = "b
     info : dict
         Component count and the volume fraction kept.
     """
-    # whole-surface Boolean up to BAND_MIN_FACES, in a band about the anchor surface above
-    results, band_info = banded_booleans(solid, anchor, ("intersection",), bone, min_faces=BAND_MIN_FACES)
+    # whole-surface Boolean up to CLIP_BAND_MIN_FACES, in a band about the anchor surface above
+    results, band_info = banded_booleans(solid, anchor, ("intersection",), bone, min_faces=CLIP_BAND_MIN_FACES)
     cut, face_from_anchor = results["intersection"]
     if len(cut.faces) == 0:
         raise ValueError(f"{bone}: the trabecular solid does not meet the bone interior")

@@ -24,14 +24,13 @@ import numpy as np
 # thin 2.15, assemble 1.30, voxelize 2.03, validate 1.23 (the large ratios are on the smallest
 # jobs, under 1 GB, where the fixed base dominates). Known low: the repair of the full-size
 # sternum, whose local patching failed and whose whole-surface procedure passed 11.9 GB
-# (estimate 6.9 GB); the default profile's retry doubles the estimate. clip's TV and area terms
-# were then doubled by hand when clip went back to the whole Boolean below 24 M faces (full-size
-# T6: 3.27 GB measured against 2.66 GB estimated for the band path).
+# (estimate 6.9 GB); the default profile's retry doubles the estimate. clip has two regimes
+# since (see :func:`clip_mem_mb`).
 _MODEL = {
     "prepare": (200, 0.07, "field", 0.0000, 0.0043),
     "field": (408, 5.68, "field", 0.0000, 0.0000),
     "iso": (220, 3.13, "field", 0.0048, 0.2045),
-    "clip": (228, 0.00, "field", 0.1534, 0.3072),
+    "clip": (228, 0.00, "field", 0.0767, 0.1536),  # the band path; see clip_mem_mb
     "repair": (208, 4.08, "field", 0.0862, 0.1076),
     "thin": (251, 6.75, "thin", 0.2104, 0.0382),
     "assemble": (261, 0.00, "thin", 0.1573, 0.3422),
@@ -39,6 +38,14 @@ _MODEL = {
     "validate": (477, 1.16, "voxel", 0.1480, 0.0000),
 }
 
+
+# clip computes the whole-surface Boolean below this many faces of the iso surface and the band
+# path above (bonepipe.clip). The whole intersection needs about 0.5 MB per thousand faces
+# (full-size T6: 6.16 M faces, 3.27 GB peak), and the iso surface has about 330 faces per mm^3
+# of TV (T6 328, sternum 307: the field is evaluated in the bone plus a margin).
+CLIP_BAND_MIN_FACES = 12_000_000
+ISO_FACES_PER_MM3 = 340.0
+_CLIP_WHOLE_MB_PER_MFACE = 540.0
 
 # planes of the thinning grid held at once: a slab and its halo (thin.thinned_surface defaults)
 THIN_SLAB_PLANES = 48 + 2 * 10
@@ -91,4 +98,18 @@ def estimate_mem_mb(stage: str, info: dict, field_spacing_mm: float, thin_spacin
     tv = float(info["inner"]["volume_mm3"])
     area = float(info["inner"]["area_mm2"])
     mb = base + per_point * points / 1e6 + per_tv * tv + per_area * area
+    if stage == "clip":
+        mb = clip_mem_mb(tv, mb)
     return int(np.ceil(mb * attempt))
+
+
+def clip_mem_mb(tv_mm3: float, band_mb: float) -> float:
+    """clip's estimate: the larger of the band path's and the whole Boolean's.
+
+    The whole Boolean runs up to :data:`CLIP_BAND_MIN_FACES` faces; its peak is
+    taken from the iso surface's expected face count (``ISO_FACES_PER_MM3``
+    times TV), capped at that threshold, so a bone predicted just above it is
+    still covered if its surface comes out just below.
+    """
+    faces = min(ISO_FACES_PER_MM3 * tv_mm3, CLIP_BAND_MIN_FACES)
+    return max(band_mb, _MODEL["clip"][0] + _CLIP_WHOLE_MB_PER_MFACE * faces / 1e6)
