@@ -244,29 +244,54 @@ def face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     return face_labels.astype(np.int64)
 
 
-def face_volumes_areas(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
-    """Signed volume of the tetrahedron (origin, face) and area of every face."""
+def face_volumes_areas(mesh: trimesh.Trimesh, chunk: int = 1_000_000) -> tuple[np.ndarray, np.ndarray]:
+    """Signed volume of the tetrahedron (centre, face) and area of every face.
+
+    Computed ``chunk`` faces at a time, so the temporaries stay small beside
+    the two result arrays on surfaces of tens of millions of faces.
+    """
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces, dtype=np.int64)
     # about the centroid of the bounding box: less round-off than about the origin
     centre = 0.5 * (v.min(axis=0) + v.max(axis=0)) if len(v) else np.zeros(3)
-    a, b, c = (v[f[:, k]] - centre for k in range(3))
-    cross = np.cross(b - a, c - a)
-    area = 0.5 * np.sqrt(np.einsum("ij,ij->i", cross, cross))
-    vol = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
+    vol = np.empty(len(f))
+    area = np.empty(len(f))
+    for start in range(0, len(f), chunk):
+        block = f[start: start + chunk]
+        a, b, c = (v[block[:, k]] - centre for k in range(3))
+        cross = np.cross(b - a, c - a)
+        area[start: start + chunk] = 0.5 * np.sqrt(np.einsum("ij,ij->i", cross, cross))
+        vol[start: start + chunk] = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
     return vol, area
+
+
+def _edge_keys_sorted(faces: np.ndarray, n_vertices: int, directed: bool) -> np.ndarray:
+    """Sorted keys of the faces' three edges (``a * n + b``; unordered pairs unless ``directed``).
+
+    Built one edge slot at a time and sorted in place: one int64 per half-edge.
+    """
+    n_f = len(faces)
+    keys = np.empty(3 * n_f, dtype=np.int64)
+    for k in range(3):
+        a, b = faces[:, k], faces[:, (k + 1) % 3]
+        if directed:
+            keys[k * n_f: (k + 1) * n_f] = a * n_vertices + b
+        else:
+            keys[k * n_f: (k + 1) * n_f] = np.minimum(a, b) * n_vertices + np.maximum(a, b)
+    keys.sort()
+    return keys
 
 
 def _n_edges(faces: np.ndarray, n_vertices: int) -> tuple[int, bool]:
     """Number of distinct edges, and whether every edge has exactly two faces."""
     faces = np.asarray(faces, dtype=np.int64)
-    e = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
-    keys = np.sort(np.minimum(e[:, 0], e[:, 1]) * n_vertices + np.maximum(e[:, 0], e[:, 1]))
-    if len(keys) == 0:
+    if len(faces) == 0:
         return 0, True
-    starts = np.flatnonzero(np.concatenate([[True], keys[1:] != keys[:-1]]))
-    counts = np.diff(np.append(starts, len(keys)))
-    return int(len(starts)), bool(np.all(counts == 2))
+    keys = _edge_keys_sorted(faces, n_vertices, directed=False)
+    # every edge twice: the sorted keys pair up, and no pair repeats the next one
+    if np.array_equal(keys[0::2], keys[1::2]) and not np.any(keys[1:-1:2] == keys[2::2]):
+        return len(keys) // 2, True
+    return int(1 + np.count_nonzero(keys[1:] != keys[:-1])), False
 
 
 def is_closed_oriented(mesh: trimesh.Trimesh) -> bool:
@@ -282,8 +307,8 @@ def is_closed_oriented(mesh: trimesh.Trimesh) -> bool:
     _, closed = _n_edges(faces, n_v)
     if not closed:
         return False
-    directed = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2) @ np.array([n_v, 1], dtype=np.int64))
-    return bool(np.all(directed[1:] != directed[:-1]))
+    directed = _edge_keys_sorted(faces, n_v, directed=True)
+    return not bool(np.any(directed[1:] == directed[:-1]))
 
 
 def largest_component(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int, np.ndarray]:
