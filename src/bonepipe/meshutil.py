@@ -234,8 +234,9 @@ def face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     if len(faces) == 0:
         return np.zeros(0, dtype=np.int64)
     # two edges per face join its three vertices; faces inherit their first vertex's label
-    rows = np.concatenate([faces[:, 0], faces[:, 1]])
-    cols = np.concatenate([faces[:, 1], faces[:, 2]])
+    index = np.int32 if n_vertices < 2**31 else np.int64  # half the memory on large surfaces
+    rows = np.concatenate([faces[:, 0], faces[:, 1]]).astype(index)
+    cols = np.concatenate([faces[:, 1], faces[:, 2]]).astype(index)
     graph = scipy.sparse.csr_matrix(
         (np.ones(rows.size, dtype=np.int8), (rows, cols)), shape=(n_vertices, n_vertices)
     )
@@ -336,8 +337,13 @@ def largest_component(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int, np.n
 def keep_faces(mesh: trimesh.Trimesh, keep: np.ndarray) -> tuple[trimesh.Trimesh, np.ndarray]:
     """Sub-mesh of the faces ``keep`` (bool mask); also the kept vertices' indices in ``mesh``."""
     kept_faces = np.asarray(mesh.faces)[keep]
-    vertex_index, new_faces = np.unique(kept_faces.ravel(), return_inverse=True)
-    sub = trimesh.Trimesh(np.asarray(mesh.vertices)[vertex_index], new_faces.reshape(-1, 3), process=False)
+    # a mask and a running count instead of a sort: the same (ascending) vertex order
+    used = np.zeros(len(mesh.vertices), dtype=bool)
+    used[kept_faces.ravel()] = True
+    vertex_index = np.flatnonzero(used)
+    new_index = np.cumsum(used, dtype=np.int64) - 1
+    del used
+    sub = trimesh.Trimesh(np.asarray(mesh.vertices)[vertex_index], new_index[kept_faces], process=False)
     return sub, vertex_index
 
 
