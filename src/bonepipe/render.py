@@ -64,17 +64,25 @@ def render_thickness_closeup(trabecular, path, box_mm: float = 3.0, rays: int = 
     """Close-up cube of the trabeculae coloured by shape-diameter thickness (mm).
 
     The cube is centred where the bone is deepest inside its bounding box
-    (the trabecular vertex nearest the box centre). Returns the SDF statistics.
+    (the trabecular vertex nearest the box centre); it shows the faces inside
+    the cube, with the SDF computed on the faces within 1 mm around it (so
+    rays meet the walls beyond the cube's edges; no Boolean with the whole
+    surface). Returns the SDF statistics.
     """
-    from manifold3d import Manifold
-
-    from .meshutil import from_manifold, to_manifold
+    from .meshutil import keep_faces
     from .thin import shape_diameter
 
-    centre = trabecular.vertices[np.argmin(np.linalg.norm(trabecular.vertices - trabecular.bounds.mean(0), axis=1))]
-    box = Manifold.cube([box_mm] * 3, center=True).translate(list(centre))
-    piece = from_manifold(to_manifold(trabecular, "trabecular surface") ^ box)
-    sdf = shape_diameter(piece, rays, 120.0)
+    v = np.asarray(trabecular.vertices)
+    centre = v[np.argmin(np.linalg.norm(v - trabecular.bounds.mean(0), axis=1))]
+
+    def faces_within(mesh, half_mm):
+        inside = np.all(np.abs(np.asarray(mesh.vertices) - centre) <= half_mm, axis=1)
+        return inside[np.asarray(mesh.faces)].all(axis=1)
+
+    around, _ = keep_faces(trabecular, faces_within(trabecular, box_mm / 2 + 1.0))
+    sdf_around = shape_diameter(around, rays, 120.0)
+    piece, index = keep_faces(around, faces_within(around, box_mm / 2))
+    sdf = sdf_around[index]
     poly = _poly(piece)
     poly.point_data["thickness_mm"] = sdf
     p = _plotter(size)
