@@ -362,7 +362,7 @@ def test_fill_loop_least_area_triangulation_of_a_regular_polygon():
     n, r = 12, 2.0
     t = 2 * np.pi * np.arange(n) / n
     p = np.column_stack([r * np.cos(t), r * np.sin(t), np.zeros(n)])
-    tri = repair.fill_loop(p)
+    tri = meshutil.fill_loop(p)
     assert tri.shape == (n - 2, 3)
     a, b, c = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
     normal_z = np.cross(b - a, c - a)[:, 2]
@@ -371,14 +371,14 @@ def test_fill_loop_least_area_triangulation_of_a_regular_polygon():
     # a forbidden chord is never used; forbidding all of a vertex's chords still leaves a fan elsewhere
     forbidden = np.zeros((n, n), bool)
     forbidden[0, 2:n - 1] = forbidden[2:n - 1, 0] = True
-    tri2 = repair.fill_loop(p, forbidden)
+    tri2 = meshutil.fill_loop(p, forbidden)
     edges = {tuple(sorted(e)) for t3 in tri2 for e in ((t3[0], t3[1]), (t3[1], t3[2]), (t3[0], t3[2]))}
     assert not any((0, k) in edges for k in range(2, n - 1))
     # a non-planar loop (a saddle) is still filled with n - 2 triangles
     p[:, 2] = 0.5 * np.cos(2 * t)
-    assert repair.fill_loop(p).shape == (n - 2, 3)
+    assert meshutil.fill_loop(p).shape == (n - 2, 3)
     with pytest.raises(ValueError):
-        repair.fill_loop(p[:2])
+        meshutil.fill_loop(p[:2])
 
 
 def test_local_repair_refills_holes_without_new_vertices():
@@ -406,3 +406,17 @@ def test_cluster_vertices_reduces_a_surface_for_display():
     assert np.all(np.abs(r - 3.0) < 0.5 * np.sqrt(3))
     with pytest.raises(ValueError):
         cluster_vertices(m, 0.0)
+
+
+def test_fill_loop_splits_a_long_polygon_and_keeps_its_orientation():
+    n = 700
+    t = 2 * np.pi * np.arange(n) / n
+    p = np.column_stack([np.cos(t), 0.6 * np.sin(t), 0.05 * np.sin(3 * t)])
+    tri = meshutil.fill_loop(p)
+    assert tri.shape == (n - 2, 3)
+    # every polygon edge once and every chord twice (in opposite directions): a disc
+    he = np.vstack([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]])
+    keys = set(map(tuple, he))
+    assert len(keys) == len(he)
+    boundary = [e for e in keys if (e[1], e[0]) not in keys]
+    assert sorted(boundary) == sorted((i, (i + 1) % n) for i in range(n))

@@ -10,8 +10,8 @@ whole. :func:`banded_booleans` therefore splits the large surface into
   on the small surface), each connected piece wholly inside or wholly outside;
 * the **band**, every other face.
 
-The band is closed by caps over its boundary loops (ear cutting over the loops'
-own vertices, which are far from the small surface), the
+The band is closed by caps over its boundary loops (least-area triangulations
+over the loops' own vertices, which are far from the small surface), the
 Booleans are computed by manifold3d on that closed band (a small fraction of
 the faces and of the memory), and the far faces are joined back in place of
 the caps. The join is exact: the band's faces next to the caps are never cut,
@@ -42,7 +42,7 @@ import scipy.sparse.csgraph
 import trimesh
 from scipy.spatial import cKDTree
 
-from .meshutil import face_components, is_closed_oriented, to_manifold
+from .meshutil import face_components, fill_loop, is_closed_oriented, to_manifold
 
 log = logging.getLogger("bonepipe")
 
@@ -126,29 +126,48 @@ def split_band(faces: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndar
     return band, loop, loop_label
 
 
-def cap_loops(vertices: np.ndarray, faces: np.ndarray, max_loop_edges: int) -> np.ndarray:
-    """Triangles closing every boundary loop of an open surface, over the loops' own vertices.
+def cap_loops(vertices: np.ndarray, loop_edges: np.ndarray, loop_label: np.ndarray,
+              surface_faces: np.ndarray) -> np.ndarray:
+    """Triangles closing boundary loops over the loops' own vertices.
 
-    PyMeshLab's hole filling (ear cutting, avoiding self-intersections where it
-    can); no vertex is added. Returns the new faces, oriented to match the surface.
+    Each loop is followed along its half-edges (``loop_edges``, as in the
+    faces the caps stand for) and filled with its least-area triangulation
+    (:func:`bonepipe.meshutil.fill_loop`), avoiding chords that are already
+    edges of ``surface_faces``; no vertex is added. Returns the new faces,
+    oriented like the half-edges.
     """
-    import pymeshlab
-
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(np.asarray(vertices, np.float64), np.asarray(faces, np.int32)))
-    try:
-        ms.meshing_close_holes(maxholesize=int(max_loop_edges) + 1, selfintersection=True)
-        # what ear cutting left open for fear of self-intersection (rare, a few edges): closed anyway
-        ms.meshing_close_holes(maxholesize=int(max_loop_edges) + 1, selfintersection=False)
-    except pymeshlab.PyMeshLabException as exc:
-        raise BandError(f"hole filling failed ({exc})") from exc
-    m = ms.current_mesh()
-    if m.vertex_number() != len(vertices):
-        raise BandError("hole filling changed the vertices")
-    out = np.asarray(m.face_matrix(), dtype=np.int64)
-    if len(out) < len(faces) or not np.array_equal(out[: len(faces)], faces):
-        raise BandError("hole filling changed the faces")
-    return out[len(faces):]
+    loop_edges = np.asarray(loop_edges, dtype=np.int64)
+    n_v = len(vertices)
+    loop_of = np.full(n_v, -1, np.int64)
+    loop_of[loop_edges[:, 0]] = loop_label
+    nxt = np.full(n_v, -1, np.int64)
+    nxt[loop_edges[:, 0]] = loop_edges[:, 1]
+    # edges of the surface between two vertices of the same loop: chords a cap must not use
+    e = _directed_edges(np.asarray(surface_faces, dtype=np.int64))
+    e = e[(loop_of[e[:, 0]] >= 0) & (loop_of[e[:, 0]] == loop_of[e[:, 1]])]
+    e_label = loop_of[e[:, 0]]
+    order = np.argsort(e_label, kind="stable")
+    e, e_label = e[order], e_label[order]
+    bounds = np.searchsorted(e_label, np.arange(int(loop_label.max()) + 2))
+    first = np.zeros(int(loop_label.max()) + 1, np.int64)
+    first[loop_label[::-1]] = loop_edges[::-1, 0]
+    pos = np.full(n_v, -1, np.int64)
+    caps = []
+    for label, start in enumerate(first):
+        ring = [int(start)]
+        v = int(nxt[start])
+        while v != start:
+            ring.append(v)
+            v = int(nxt[v])
+        ring = np.array(ring, dtype=np.int64)
+        pos[ring] = np.arange(len(ring))
+        forbidden = pos[e[bounds[label]: bounds[label + 1]]]
+        pos[ring] = -1
+        tri = fill_loop(vertices[ring], forbidden)
+        if tri is None:
+            raise BandError(f"loop {label} ({len(ring)} edges) cannot be capped without repeating an edge")
+        caps.append(ring[tri])
+    return np.concatenate(caps) if caps else np.zeros((0, 3), np.int64)
 
 
 def _positions_key(points: np.ndarray) -> np.ndarray:
@@ -381,7 +400,7 @@ def _band_once(verts, faces, near, big, small, ops, what, distance):
     local = np.full(len(verts), -1, np.int64)
     local[used] = np.arange(len(used))
     band_f = local[faces[band]]
-    caps = cap_loops(verts[used], band_f, int(np.bincount(loop_label).max()))
+    caps = cap_loops(verts[used], local[loop], loop_label, band_f)
     loop_of_vertex = np.full(len(verts), -1, np.int64)
     loop_of_vertex[loop[:, 0]] = loop_label
     cap_loop = loop_of_vertex[used[caps[:, 0]]]

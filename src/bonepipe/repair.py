@@ -31,7 +31,7 @@ import numpy as np
 import pymeshlab
 import trimesh
 
-from .meshutil import is_closed_oriented, keep_faces, largest_component, surface_stats, to_manifold
+from .meshutil import fill_loop, is_closed_oriented, keep_faces, largest_component, surface_stats, to_manifold
 
 log = logging.getLogger("bonepipe")
 
@@ -128,70 +128,6 @@ def _faces_near(mesh: trimesh.Trimesh, points_mm: np.ndarray, radius_mm: float) 
     return np.flatnonzero(near[mesh.faces].any(axis=1))
 
 
-def fill_loop(points_mm: np.ndarray, forbidden: np.ndarray | None = None) -> np.ndarray | None:
-    """Triangulate a closed polygon of 3-D points, minimising the total area.
-
-    The dynamic programme of Barequet & Sharir (1995), as used by Liepa's hole
-    filling: every triangulation of the polygon that uses only its own
-    vertices is considered, and the one of least area (near-degenerate
-    triangles, of quality below 0.02, count as large) is returned. Triangles
-    ``(i, m, j)`` with ``i < m < j`` follow the polygon's order, so a hole
-    loop given in the direction of the removed faces' half-edges is filled
-    with the orientation of its surroundings.
-
-    Parameters
-    ----------
-    points_mm : ndarray (n, 3)
-        Polygon vertices in order, n >= 3.
-    forbidden : ndarray of bool (n, n), optional
-        Chords ``(i, j)`` that must not be used (edges the surface already has).
-
-    Returns
-    -------
-    ndarray of int (n - 2, 3) or None
-        Triangles as indices into ``points_mm``; None if every triangulation
-        uses a forbidden chord.
-    """
-    p = np.asarray(points_mm, dtype=np.float64)
-    n = len(p)
-    if n < 3:
-        raise ValueError(f"a polygon needs at least 3 vertices, got {n}")
-    cost = np.full((n, n), np.inf)
-    idx = np.arange(n - 1)
-    cost[idx, idx + 1] = 0.0
-    split = np.zeros((n, n), dtype=np.int64)
-    allowed = np.ones((n, n), dtype=bool) if forbidden is None else ~np.asarray(forbidden, dtype=bool)
-    allowed[0, n - 1] = True  # the polygon's own closing edge
-    scale = np.mean(np.linalg.norm(p - np.roll(p, 1, axis=0), axis=1)) ** 2
-    for length in range(2, n):
-        i = np.arange(n - length)
-        j = i + length
-        m = i[:, None] + np.arange(1, length)[None, :]
-        a, b, c = p[i][:, None, :], p[m], p[j][:, None, :]
-        cross = np.cross(b - a, c - a)
-        area = 0.5 * np.linalg.norm(cross, axis=2)
-        edges2 = (np.sum((b - a) ** 2, axis=2) + np.sum((c - b) ** 2, axis=2) + np.sum((a - c) ** 2, axis=2))
-        quality = 4.0 * np.sqrt(3.0) * area / np.maximum(edges2, 1e-300)
-        tri = area + np.where(quality < 0.02, 1e3 * scale, 0.0)
-        total = cost[i[:, None], m] + cost[m, j[:, None]] + tri
-        best = np.argmin(total, axis=1)
-        value = total[np.arange(len(i)), best]
-        value[~allowed[i, j]] = np.inf
-        cost[i, j] = value
-        split[i, j] = m[np.arange(len(i)), best]
-    if not np.isfinite(cost[0, n - 1]):
-        return None
-    out, stack = [], [(0, n - 1)]
-    while stack:
-        i, j = stack.pop()
-        if j - i < 2:
-            continue
-        m = split[i, j]
-        out.append((i, m, j))
-        stack += [(i, m), (m, j)]
-    return np.array(out, dtype=np.int64)
-
-
 def _hole_loops(faces: np.ndarray, removed: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
     """Boundary loops left by removing faces ``removed`` from a closed oriented surface.
 
@@ -272,10 +208,7 @@ def _local_repair(
             pos[loop] = np.arange(len(loop))
             e = faces[near][:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
             pe = pos[e]
-            pe = pe[(pe >= 0).all(axis=1)]
-            forbidden = np.zeros((len(loop), len(loop)), dtype=bool)
-            forbidden[pe[:, 0], pe[:, 1]] = forbidden[pe[:, 1], pe[:, 0]] = True
-            tri = fill_loop(verts[loop], forbidden)
+            tri = fill_loop(verts[loop], pe[(pe >= 0).all(axis=1)])
             if tri is None:
                 return None
             fills.append(loop[tri])
