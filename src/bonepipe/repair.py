@@ -189,6 +189,7 @@ def _local_repair(
 
     removed = np.zeros(len(faces), dtype=bool)
     removed[faces_at(faces[bad].ravel())] = True
+    pos = np.full(n_v, -1, dtype=np.int64)  # a loop vertex's place along its loop (reset after each)
     tree = None
     for _ in range(max_rounds):
         for _pinch in range(50):
@@ -204,10 +205,9 @@ def _local_repair(
                 return None
             near = faces_at(loop)
             near = near[~removed[near]]
-            pos = np.full(n_v, -1, dtype=np.int64)
             pos[loop] = np.arange(len(loop))
-            e = faces[near][:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
-            pe = pos[e]
+            pe = pos[faces[near][:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)]
+            pos[loop] = -1
             tri = fill_loop(verts[loop], pe[(pe >= 0).all(axis=1)])
             if tri is None:
                 return None
@@ -220,7 +220,7 @@ def _local_repair(
         around = faces_at(np.unique(np.concatenate([np.asarray(b, dtype=np.int64) for b in ball])))
         around = around[~removed[around]]
         test, test_vertices = keep_faces(trimesh.Trimesh(verts, np.vstack([fill, faces[around]]), process=False),
-                             np.ones(len(fill) + len(around), dtype=bool))
+                                         np.ones(len(fill) + len(around), dtype=bool))
         hit = self_intersecting_faces(test)
         if len(hit) == 0:
             out = trimesh.Trimesh(verts, np.vstack([faces[~removed], fill]), process=False)
