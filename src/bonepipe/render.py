@@ -47,8 +47,15 @@ def render_cutaway(cortical, trabecular, marrow, path, size=(900, 700)) -> None:
     centre = cortical.bounds.mean(axis=0)
     normal = (0.0, 1.0, 0.0)  # cut away the anterior half (+y)
     shell = _poly(cortical).clip(normal=normal, origin=centre, invert=True)
-    trab = _poly(trabecular).clip(normal=normal, origin=centre, invert=True)
-    marrow_half = _poly(marrow).clip(normal=normal, origin=centre, invert=True)
+    # the faces wholly behind the plane (a cut along face edges: ~0.1 mm, below a pixel), picked
+    # with numpy instead of clipping surfaces of tens of millions of faces in VTK
+    from .meshutil import keep_faces
+
+    def posterior(mesh):
+        behind = np.asarray(mesh.vertices)[:, 1] <= centre[1]
+        return _poly(keep_faces(mesh, behind[np.asarray(mesh.faces)].all(axis=1))[0])
+
+    trab, marrow_half = posterior(trabecular), posterior(marrow)
     p.add_mesh(shell, color=CORTEX_COLOUR, opacity=0.35, smooth_shading=True)
     p.add_mesh(trab, color=BONE_COLOUR, smooth_shading=True)
     p.add_mesh(marrow_half, color=MARROW_COLOUR, opacity=0.25)
