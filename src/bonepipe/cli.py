@@ -273,9 +273,10 @@ def cmd_validation(a) -> None:
 def cmd_render(a) -> None:
     from .render import render_cutaway, render_thickness_closeup
 
-    cortical, trab, marrow = (meshutil.load_mesh(x) for x in (a.cortical, a.trabecular, a.marrow))
-    render_cutaway(cortical, trab, marrow, a.cutaway)
-    render_thickness_closeup(trab, a.thickness, box_mm=a.closeup_mm)
+    # one whole trabecular or marrow surface in memory at a time
+    render_thickness_closeup(meshutil.load_mesh(a.trabecular), a.thickness, box_mm=a.closeup_mm)
+    render_cutaway(meshutil.load_mesh(a.cortical), lambda: meshutil.load_mesh(a.trabecular),
+                   lambda: meshutil.load_mesh(a.marrow), a.cutaway)
 
 
 def cmd_figures(a) -> None:

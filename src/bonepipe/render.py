@@ -33,13 +33,28 @@ def _plotter(size=(900, 700)):
     return plotter
 
 
+def posterior_part(mesh: trimesh.Trimesh, y_mm: float) -> trimesh.Trimesh:
+    """The faces wholly behind the plane y = ``y_mm`` (a cut along face edges, for display).
+
+    Picked with numpy: no clipping of surfaces of tens of millions of faces in
+    VTK; the jagged edge (one face, ~0.1 mm) is below a pixel.
+    """
+    from .meshutil import keep_faces
+
+    behind = np.asarray(mesh.vertices)[:, 1] <= y_mm
+    return keep_faces(mesh, behind[np.asarray(mesh.faces)].all(axis=1))[0]
+
+
 def render_cutaway(cortical, trabecular, marrow, path, size=(900, 700)) -> None:
     """Cortical shell with its front half removed, trabeculae, marrow half-transparent.
 
     Parameters
     ----------
-    cortical, trabecular, marrow : trimesh.Trimesh
-        The bone's compartments (mm).
+    cortical : trimesh.Trimesh
+        The cortical shell (mm); the cut is through the centre of its box.
+    trabecular, marrow : trimesh.Trimesh or callable
+        The other compartments (mm), or functions that load them: each is
+        then loaded and cut in turn, so only one whole surface is held at once.
     path : str or Path
         PNG to write.
     """
@@ -47,15 +62,8 @@ def render_cutaway(cortical, trabecular, marrow, path, size=(900, 700)) -> None:
     centre = cortical.bounds.mean(axis=0)
     normal = (0.0, 1.0, 0.0)  # cut away the anterior half (+y)
     shell = _poly(cortical).clip(normal=normal, origin=centre, invert=True)
-    # the faces wholly behind the plane (a cut along face edges: ~0.1 mm, below a pixel), picked
-    # with numpy instead of clipping surfaces of tens of millions of faces in VTK
-    from .meshutil import keep_faces
-
-    def posterior(mesh):
-        behind = np.asarray(mesh.vertices)[:, 1] <= centre[1]
-        return _poly(keep_faces(mesh, behind[np.asarray(mesh.faces)].all(axis=1))[0])
-
-    trab, marrow_half = posterior(trabecular), posterior(marrow)
+    trab = _poly(posterior_part(trabecular() if callable(trabecular) else trabecular, centre[1]))
+    marrow_half = _poly(posterior_part(marrow() if callable(marrow) else marrow, centre[1]))
     p.add_mesh(shell, color=CORTEX_COLOUR, opacity=0.35, smooth_shading=True)
     p.add_mesh(trab, color=BONE_COLOUR, smooth_shading=True)
     p.add_mesh(marrow_half, color=MARROW_COLOUR, opacity=0.25)
