@@ -269,17 +269,21 @@ def _banded(big, small, ops, what, resolution_mm, workers, attempts=4):
     faces = np.asarray(big.faces, dtype=np.int64)
     # float32 coordinates throughout: what manifold3d returns for the band, bit for bit
     verts = np.asarray(big.vertices, dtype=np.float32).astype(np.float64)
-    edges = verts[faces[:, [1, 2, 0]]] - verts[faces]
-    edge_len = np.sqrt((edges ** 2).sum(axis=2)).max(axis=1)
-    longest = float(edge_len.max()) if len(faces) else 0.0
-    # needles (height < 1e-6 mm), which manifold3d may re-triangulate with a neighbour, stay in
-    # the band with their neighbours, away from the caps
-    height = np.linalg.norm(np.cross(edges[:, 0], edges[:, 1]), axis=1) / np.maximum(edge_len, 1e-300)
-    del edges
+    # longest edge, and needles (height < 1e-6 mm), which manifold3d may re-triangulate with a
+    # neighbour and which stay in the band with their neighbours, away from the caps; in blocks of
+    # faces (the edge vectors of every face at once take 72 bytes per face, twice)
+    longest, needles = 0.0, []
+    for start in range(0, len(faces), 1_000_000):
+        block = faces[start: start + 1_000_000]
+        edges = verts[block[:, [1, 2, 0]]] - verts[block]
+        edge_len = np.sqrt((edges ** 2).sum(axis=2)).max(axis=1)
+        longest = max(longest, float(edge_len.max()))
+        height = np.linalg.norm(np.cross(edges[:, 0], edges[:, 1]), axis=1) / np.maximum(edge_len, 1e-300)
+        needles.append(block[height < 1e-6].ravel())
     distance = SurfaceDistance(small, resolution_mm, workers)
     near = ~distance.farther_than(verts, 1.25 * longest + 0.02)
-    near[faces[height < 1e-6].ravel()] = True
-    del edge_len, height
+    near[np.concatenate(needles) if needles else np.zeros(0, np.int64)] = True
+    del needles
     for attempt in range(1, attempts + 1):
         try:
             return _band_once(verts, faces, near, big, small, ops, what, distance)

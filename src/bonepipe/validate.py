@@ -255,26 +255,28 @@ def subvolume_morphometry(
 ) -> list[dict]:
     """Voxel morphometry of the trabecular mesh in cubes voxelized at a fine voxel size.
 
-    Each cube is cut from the mesh exactly (manifold3d), voxelized at
+    Each cube is cut from the mesh exactly (manifold3d, in a band about the
+    cube for large surfaces: :func:`bonepipe.boolean.banded_booleans`), voxelized at
     ``voxel_size_mm`` and measured as BoneJ would measure a cubic micro-CT
     sub-volume (TV = the cube). The exact mesh BV/TV and BS/TV of the same cube
     are reported beside the voxel values.
     """
     from manifold3d import Manifold
 
-    from .meshutil import from_manifold, mesh_to_mask, to_manifold
+    from .boolean import banded_booleans
+    from .meshutil import from_manifold, mesh_to_mask
     from .voxel_morphometry import voxel_morphometry
 
-    solid = to_manifold(trabecular, "trabecular surface")
     n = int(round(cube_mm / voxel_size_mm))
     out = []
     for c in np.asarray(centres_mm).reshape(-1, 3):
         lo = c - 0.5 * n * voxel_size_mm
-        box = Manifold.cube([n * voxel_size_mm] * 3).translate(list(lo))
-        piece = solid ^ box
-        if piece.is_empty():
+        box = from_manifold(Manifold.cube([n * voxel_size_mm] * 3).translate(list(lo)))
+        # exact; in a band about the cube for large surfaces (no whole-surface manifold)
+        results, _ = banded_booleans(trabecular, box, ("intersection",), "trabecular surface")
+        piece_mesh = results["intersection"][0]
+        if len(piece_mesh.faces) == 0:
             continue
-        piece_mesh = from_manifold(piece)
         mask = mesh_to_mask(piece_mesh, lo + 0.5 * voxel_size_mm, (n, n, n), voxel_size_mm)
         if not mask.any():
             continue
@@ -283,7 +285,7 @@ def subvolume_morphometry(
         # exact mesh BS inside the cube: the cut faces on the cube walls are not bone surface
         wall_area = _area_on_box(piece_mesh, lo, n * voxel_size_mm)
         m.update({"centre_mm": c.tolist(), "cube_mm": n * voxel_size_mm,
-                  "mesh_BV/TV_%": 100.0 * piece.volume() / tv,
+                  "mesh_BV/TV_%": 100.0 * piece_mesh.volume / tv,
                   "mesh_BS/TV_mm-1": (piece_mesh.area - wall_area) / tv,
                   # BoneJ pads the stack, so the bone cut by the cube walls counts as surface too
                   "mesh_BS+walls/TV_mm-1": piece_mesh.area / tv})
