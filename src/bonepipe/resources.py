@@ -22,10 +22,11 @@ import numpy as np
 # TV 680-84000 mm^3, with the band Booleans and the slab-wise thinning and labels; largest
 # estimate / measured there: prepare 1.88, field 2.76, iso 1.73, clip 1.51, repair 1.28,
 # thin 2.15, assemble 1.30, voxelize 2.03, validate 1.23 (the large ratios are on the smallest
-# jobs, under 1 GB, where the fixed base dominates). Known low: the repair of the full-size
-# sternum, whose local patching failed and whose whole-surface procedure passed 11.9 GB
-# (estimate 6.9 GB); the default profile's retry doubles the estimate. clip has two regimes
-# since (see :func:`clip_mem_mb`).
+# jobs, under 1 GB, where the fixed base dominates). Checked since, with the hole-filling
+# repair and the whole-surface clip (estimate / measured): full-size T6 clip 1.12, repair 1.44,
+# thin 1.10, assemble 1.11, validate 1.20; sternum clip 1.59, repair 1.36; scapula_L clip 1.27,
+# repair 1.46, thin 1.29, assemble 1.35, voxelize 1.47, validate 1.25. clip has two regimes
+# (see :func:`clip_mem_mb`).
 _MODEL = {
     "prepare": (200, 0.07, "field", 0.0000, 0.0043),
     "field": (408, 5.68, "field", 0.0000, 0.0000),
