@@ -21,7 +21,10 @@ rule field:
         width=bone_param("spectral_width"),
         cone=optional_flag("--cone-deg", "cone_half_angle_deg"),
         fraction=bone_param("volume_fraction"),
-    threads: 2
+    # one thread: the field takes seconds, and a 2-thread job on a 2-core machine waits until
+    # no other bone's job runs (measured: the sternum's 10 s field waited an hour); the NUFFT
+    # uses more where a cluster profile or --set-threads field=N gives them
+    threads: 1
     resources:
         mem_mb=mem_mb("field"),
     conda:
