@@ -18,7 +18,9 @@ rule render:
         closeup=config["report"]["closeup_mm"],
     threads: 1
     resources:
-        mem_mb=mem_mb("validate"),
+        # holds a whole trabecular surface and VTK copies of half of it, like assemble's
+        # (full-size sternum: 12.4 GB measured, validate's estimate 9.5 GB, assemble's 13.9 GB)
+        mem_mb=mem_mb("assemble"),
     conda:
         "../envs/bonepipe.yaml"
     shell:
