@@ -42,7 +42,7 @@ import scipy.sparse.csgraph
 import trimesh
 from scipy.spatial import cKDTree
 
-from .meshutil import face_components, fill_loop, is_closed_oriented, to_manifold
+from .meshutil import face_components, fill_loop, is_closed_oriented, loops_from_half_edges, to_manifold
 
 log = logging.getLogger("bonepipe")
 
@@ -140,8 +140,6 @@ def cap_loops(vertices: np.ndarray, loop_edges: np.ndarray, loop_label: np.ndarr
     n_v = len(vertices)
     loop_of = np.full(n_v, -1, np.int64)
     loop_of[loop_edges[:, 0]] = loop_label
-    nxt = np.full(n_v, -1, np.int64)
-    nxt[loop_edges[:, 0]] = loop_edges[:, 1]
     # edges of the surface between two vertices of the same loop: chords a cap must not use
     e = _directed_edges(np.asarray(surface_faces, dtype=np.int64))
     e = e[(loop_of[e[:, 0]] >= 0) & (loop_of[e[:, 0]] == loop_of[e[:, 1]])]
@@ -149,17 +147,10 @@ def cap_loops(vertices: np.ndarray, loop_edges: np.ndarray, loop_label: np.ndarr
     order = np.argsort(e_label, kind="stable")
     e, e_label = e[order], e_label[order]
     bounds = np.searchsorted(e_label, np.arange(int(loop_label.max()) + 2))
-    first = np.zeros(int(loop_label.max()) + 1, np.int64)
-    first[loop_label[::-1]] = loop_edges[::-1, 0]
     pos = np.full(n_v, -1, np.int64)
     caps = []
-    for label, start in enumerate(first):
-        ring = [int(start)]
-        v = int(nxt[start])
-        while v != start:
-            ring.append(v)
-            v = int(nxt[v])
-        ring = np.array(ring, dtype=np.int64)
+    for ring in loops_from_half_edges(loop_edges):
+        label = int(loop_of[ring[0]])
         pos[ring] = np.arange(len(ring))
         forbidden = pos[e[bounds[label]: bounds[label + 1]]]
         pos[ring] = -1

@@ -245,6 +245,23 @@ def face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     return face_labels.astype(np.int64)
 
 
+def loops_from_half_edges(edges: np.ndarray) -> list[np.ndarray]:
+    """Vertex cycles traced along half-edges ``(a, b)``, each vertex starting at most one.
+
+    Returns one array per cycle, its vertices in the half-edges' direction.
+    """
+    nxt = dict(zip(np.asarray(edges)[:, 0].tolist(), np.asarray(edges)[:, 1].tolist()))
+    loops = []
+    while nxt:
+        v0, v = nxt.popitem()
+        loop = [v0]
+        while v != v0:
+            loop.append(v)
+            v = nxt.pop(v)
+        loops.append(np.array(loop, dtype=np.int64))
+    return loops
+
+
 def fill_loop(points_mm: np.ndarray, forbidden: np.ndarray | None = None, max_exact: int = 64) -> np.ndarray | None:
     """Triangulate a closed polygon of 3-D points, minimising the total area.
 

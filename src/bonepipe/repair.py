@@ -31,7 +31,8 @@ import numpy as np
 import pymeshlab
 import trimesh
 
-from .meshutil import fill_loop, is_closed_oriented, keep_faces, largest_component, surface_stats, to_manifold
+from .meshutil import (fill_loop, is_closed_oriented, keep_faces, largest_component, loops_from_half_edges,
+                       surface_stats, to_manifold)
 
 log = logging.getLogger("bonepipe")
 
@@ -128,7 +129,7 @@ def _faces_near(mesh: trimesh.Trimesh, points_mm: np.ndarray, radius_mm: float) 
     return np.flatnonzero(near[mesh.faces].any(axis=1))
 
 
-def _hole_loops(faces: np.ndarray, removed: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+def _hole_loops(faces: np.ndarray, removed: np.ndarray, n_vertices: int) -> tuple[list[np.ndarray], np.ndarray]:
     """Boundary loops left by removing faces ``removed`` from a closed oriented surface.
 
     Returns the loops (vertex indices in the direction of the removed faces'
@@ -136,25 +137,14 @@ def _hole_loops(faces: np.ndarray, removed: np.ndarray) -> tuple[list[np.ndarray
     vertices where more than one loop passes (pinches).
     """
     he = faces[removed][:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
-    n_v = int(faces.max()) + 1
-    key = he[:, 0] * n_v + he[:, 1]
-    twin = he[:, 1] * n_v + he[:, 0]
+    key = he[:, 0] * n_vertices + he[:, 1]
+    twin = he[:, 1] * n_vertices + he[:, 0]
     border = he[~np.isin(twin, key)]
     starts, counts = np.unique(border[:, 0], return_counts=True)
     pinched = starts[counts > 1]
     if len(pinched):
         return [], pinched
-    nxt = dict(zip(border[:, 0].tolist(), border[:, 1].tolist()))
-    loops = []
-    while nxt:
-        v0, v = next(iter(nxt.items()))
-        loop = [v0]
-        del nxt[v0]
-        while v != v0:
-            loop.append(v)
-            v = nxt.pop(v)
-        loops.append(np.array(loop, dtype=np.int64))
-    return loops, pinched
+    return loops_from_half_edges(border), pinched
 
 
 def _local_repair(
@@ -193,7 +183,7 @@ def _local_repair(
     tree = None
     for _ in range(max_rounds):
         for _pinch in range(50):
-            loops, pinched = _hole_loops(faces, removed)
+            loops, pinched = _hole_loops(faces, removed, n_v)
             if len(pinched) == 0:
                 break
             removed[faces_at(pinched)] = True
