@@ -301,6 +301,39 @@ def test_mesh_and_voxel_metrics_agree_at_fine_voxels(egg_assembled):
         assert s["voxel_size_mm"] == 0.02
 
 
+@pytest.mark.parametrize("lo", [(-1.0, -2.5, 0.3), (-4.0, -4.0, -4.0), (1.5, 1.2, -0.7)])
+def test_box_measures_equal_the_boolean(lo):
+    # a cube partly outside (first, last) or wholly around (middle) a polyhedral sphere: the
+    # column integrals give the Boolean's volume, inner area and wall area exactly (to the
+    # float32 round-off of manifold3d's output)
+    ball = Manifold.sphere(2.0, 64)
+    mesh = meshutil.from_manifold(ball)
+    edge = 8.0 if lo[0] == -4.0 else 2.0
+    piece = meshutil.from_manifold(ball ^ Manifold.cube([edge] * 3).translate(lo))
+    got = validate.box_measures(mesh, lo, edge)
+    assert got["volume_mm3"] == pytest.approx(piece.volume, rel=1e-6)
+    assert got["surface_mm2"] + got["walls_mm2"] == pytest.approx(piece.area, rel=1e-6)
+    on_walls = 0.0
+    for d in range(3):
+        for w in (lo[d], lo[d] + edge):
+            on = np.all(np.abs(piece.triangles[:, :, d] - w) < 1e-6, axis=1)
+            on_walls += piece.area_faces[on].sum()
+    assert got["walls_mm2"] == pytest.approx(on_walls, rel=1e-6, abs=1e-9)
+
+
+def test_box_mask_is_exact_point_in_polyhedron():
+    # convex polyhedron: a voxel centre is inside iff it is behind every face plane
+    mesh = meshutil.from_manifold(Manifold.sphere(1.0, 24))
+    lo, n, h = np.array([-0.55, -1.2, -0.9]), 60, 0.025
+    mask = validate.box_mask(mesh, lo, n, h)
+    g = lo + h * (np.stack(np.meshgrid(*[np.arange(n)] * 3, indexing="ij"), -1) + 0.5)
+    normals = mesh.face_normals
+    offsets = (normals * mesh.triangles[:, 0]).sum(1)
+    inside = np.all(g.reshape(-1, 3) @ normals.T < offsets, axis=1).reshape(n, n, n)
+    assert mask.any() and (~mask).any()
+    assert np.array_equal(mask, inside)
+
+
 def test_label_morphometry_matches_mesh_volume_fraction(egg_assembled):
     outer, inner, m, _ = egg_assembled
     labels, _ = voxelize.voxelize_labels(outer, inner, m["trabecular"], 0.05)

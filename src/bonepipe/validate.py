@@ -255,49 +255,218 @@ def subvolume_morphometry(
 ) -> list[dict]:
     """Voxel morphometry of the trabecular mesh in cubes voxelized at a fine voxel size.
 
-    Each cube is cut from the mesh exactly (manifold3d, in a band about the
-    cube for large surfaces: :func:`bonepipe.boolean.banded_booleans`), voxelized at
-    ``voxel_size_mm`` and measured as BoneJ would measure a cubic micro-CT
-    sub-volume (TV = the cube). The exact mesh BV/TV and BS/TV of the same cube
-    are reported beside the voxel values.
+    Each cube is voxelized from the mesh at ``voxel_size_mm`` by exact ray
+    parity (:func:`box_mask`) and measured as BoneJ would measure a cubic
+    micro-CT sub-volume (TV = the cube). The exact mesh BV/TV and BS/TV of the
+    same cube (:func:`box_measures`) are reported beside the voxel values. Only
+    the faces over the cube's columns are touched: no Boolean, no copy of the
+    whole surface.
     """
-    from manifold3d import Manifold
-
-    from .boolean import banded_booleans
-    from .meshutil import from_manifold, mesh_to_mask
     from .voxel_morphometry import voxel_morphometry
 
     n = int(round(cube_mm / voxel_size_mm))
+    edge = n * voxel_size_mm
+    tv = edge ** 3
+    margin = longest_edge(trabecular)
     out = []
     for c in np.asarray(centres_mm).reshape(-1, 3):
-        lo = c - 0.5 * n * voxel_size_mm
-        box = from_manifold(Manifold.cube([n * voxel_size_mm] * 3).translate(list(lo)))
-        # exact; in a band about the cube for large surfaces (no whole-surface manifold)
-        results, _ = banded_booleans(trabecular, box, ("intersection",), "trabecular surface")
-        piece_mesh = results["intersection"][0]
-        if len(piece_mesh.faces) == 0:
-            continue
-        mask = mesh_to_mask(piece_mesh, lo + 0.5 * voxel_size_mm, (n, n, n), voxel_size_mm)
+        lo = c - 0.5 * edge
+        mask = box_mask(trabecular, lo, n, voxel_size_mm, margin)
         if not mask.any():
             continue
+        exact = box_measures(trabecular, lo, edge, margin)
         m = voxel_morphometry(mask, np.ones_like(mask), voxel_size_mm)
-        tv = (n * voxel_size_mm) ** 3
-        # exact mesh BS inside the cube: the cut faces on the cube walls are not bone surface
-        wall_area = _area_on_box(piece_mesh, lo, n * voxel_size_mm)
-        m.update({"centre_mm": c.tolist(), "cube_mm": n * voxel_size_mm,
-                  "mesh_BV/TV_%": 100.0 * piece_mesh.volume / tv,
-                  "mesh_BS/TV_mm-1": (piece_mesh.area - wall_area) / tv,
+        m.update({"centre_mm": c.tolist(), "cube_mm": edge,
+                  "mesh_BV/TV_%": 100.0 * exact["volume_mm3"] / tv,
+                  # exact mesh BS inside the cube: the cube walls are not bone surface
+                  "mesh_BS/TV_mm-1": exact["surface_mm2"] / tv,
                   # BoneJ pads the stack, so the bone cut by the cube walls counts as surface too
-                  "mesh_BS+walls/TV_mm-1": piece_mesh.area / tv})
+                  "mesh_BS+walls/TV_mm-1": (exact["surface_mm2"] + exact["walls_mm2"]) / tv})
         out.append(m)
     return out
 
 
-def _area_on_box(mesh: trimesh.Trimesh, lo: np.ndarray, edge: float, tol: float = 1e-4) -> float:
-    """Area of the faces lying in the walls of an axis-aligned box."""
-    tri = mesh.triangles
-    on = np.zeros(len(tri), dtype=bool)
-    for d in range(3):
-        for wall in (lo[d], lo[d] + edge):
-            on |= np.all(np.abs(tri[:, :, d] - wall) < tol, axis=1)
-    return float(mesh.area_faces[on].sum())
+def longest_edge(mesh: trimesh.Trimesh, chunk: int = 1_000_000) -> float:
+    """Length (mm) of the longest edge of a surface (in blocks of faces)."""
+    v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    longest = 0.0
+    for s in range(0, len(f), chunk):
+        t = v[f[s:s + chunk]]
+        for i, j in ((0, 1), (1, 2), (2, 0)):
+            longest = max(longest, float(np.sqrt(((t[:, i] - t[:, j]) ** 2).sum(axis=1).max())))
+    return longest
+
+
+def _column_faces(mesh: trimesh.Trimesh, lo: np.ndarray, hi: np.ndarray, axes=(0, 1, 2),
+                  margin_mm: float | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Triangles over the box's column along each of ``axes``.
+
+    The column along an axis is the box's cross-section extended without end
+    along it: a line along that axis through the cross-section crosses only
+    the faces whose bounding box meets the column. Such a face has a vertex
+    within ``margin_mm`` (at least the longest edge; measured if not given) of
+    the column, which preselects it cheaply. Each set is returned as compact
+    (vertices, faces) arrays.
+    """
+    v = np.asarray(mesh.vertices)
+    f = np.asarray(mesh.faces)
+    if margin_mm is None:
+        margin_mm = longest_edge(mesh)
+    near = (v > lo - margin_mm) & (v < hi + margin_mm)  # (n, 3) per axis
+    out = []
+    for axis in axes:
+        others = [d for d in range(3) if d != axis]
+        cand = np.flatnonzero(near[:, others].all(axis=1)[f].any(axis=1))
+        tri = v[f[cand]]
+        meets = (tri.max(axis=1) > lo) & (tri.min(axis=1) < hi)
+        faces = f[cand[meets[:, others].all(axis=1)]]
+        used, inverse = np.unique(faces, return_inverse=True)
+        out.append((v[used], inverse.reshape(-1, 3)))
+    return out
+
+
+def _clip(vertices: np.ndarray, faces: np.ndarray, normal, origin) -> tuple[np.ndarray, np.ndarray]:
+    """The part of a triangle set on the side of the plane that ``normal`` points to."""
+    if len(faces) == 0:
+        return vertices, faces
+    v, f = trimesh.intersections.slice_faces_plane(vertices, faces, np.asarray(normal, float),
+                                                  np.asarray(origin, float))[:2]
+    return v, f
+
+
+def _column_parts(column: tuple[np.ndarray, np.ndarray], lo: np.ndarray, hi: np.ndarray, axis: int):
+    """A column's triangles cut by its four side walls and by the box's two walls across it.
+
+    Returns three triangle sets (vertices, faces): below the lower wall,
+    between the walls (inside the box) and above the upper wall.
+    """
+    v, f = column
+    for d in range(3):  # the four side walls of the column
+        if d == axis or len(f) == 0:
+            continue
+        e = np.eye(3)[d]
+        v, f = _clip(v, f, e, lo)
+        v, f = _clip(v, f, -e, hi)
+    e = np.eye(3)[axis]
+    below = _clip(v, f, -e, lo)
+    above = _clip(v, f, e, hi)
+    mid = _clip(*_clip(v, f, e, lo), -e, hi)
+    return below, mid, above
+
+
+def _projected_areas(part, axis: int) -> np.ndarray:
+    """Signed area of each triangle's projection across ``axis`` (its area times n_axis)."""
+    v, f = part
+    if len(f) == 0:
+        return np.zeros(0)
+    t = v[f]
+    return 0.5 * np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])[:, axis]
+
+
+def box_measures(mesh: trimesh.Trimesh, lo_mm, edge_mm: float, margin_mm: float | None = None) -> dict:
+    """Exact volume, surface area and wall areas of a closed solid inside an axis-aligned cube.
+
+    No Boolean: only the faces over the cube's columns are used. Along each
+    axis a line through the cube meets the solid in intervals, whose length
+    inside the cube is the sum, over the surface crossings, of the clamped
+    coordinate times the sign of the normal; integrated over the cube's cross
+    section this is ``sum over faces of clamp(x_axis) * n_axis * area``, exact
+    for the faces cut by the cube's walls (linear on each piece). The area of
+    the solid on a wall is the count of entering minus exiting crossings below
+    it, integrated the same way.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Closed, outward-oriented surface (mm).
+    lo_mm : array (3,)
+        Lowest corner of the cube (mm).
+    edge_mm : float
+        Edge of the cube (mm).
+    margin_mm : float, optional
+        At least the longest edge of ``mesh`` (measured if not given).
+
+    Returns
+    -------
+    dict
+        ``volume_mm3`` (solid inside the cube), ``surface_mm2`` (its surface
+        inside the cube, without the walls), ``walls_mm2`` (area of the solid
+        on the six walls).
+    """
+    if not edge_mm > 0:
+        raise ValueError(f"cube edge must be positive, got {edge_mm}")
+    lo = np.asarray(lo_mm, dtype=np.float64)
+    hi = lo + edge_mm
+    volume, surface, walls = 0.0, 0.0, 0.0
+    for axis, column in enumerate(_column_faces(mesh, lo, hi, margin_mm=margin_mm)):
+        below, mid, above = _column_parts(column, lo, hi, axis)
+        p_below, p_mid, p_above = (_projected_areas(x, axis) for x in (below, mid, above))
+        # solid on the lower and upper walls: entering (n < 0) minus exiting crossings below them
+        walls += -p_below.sum() - (p_below.sum() + p_mid.sum())
+        if axis == 2:
+            centre = mid[0][mid[1]].mean(axis=1)[:, axis] if len(mid[1]) else np.zeros(0)
+            volume = float((p_mid * (centre - lo[axis])).sum() + p_above.sum() * edge_mm)
+            if len(mid[1]):
+                t = mid[0][mid[1]]
+                surface = float(0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1).sum())
+    return {"volume_mm3": volume, "surface_mm2": surface, "walls_mm2": float(walls)}
+
+
+def box_mask(mesh: trimesh.Trimesh, lo_mm, n: int, voxel_size_mm: float,
+             margin_mm: float | None = None) -> np.ndarray:
+    """Voxels of a cube whose centres lie inside a closed surface, by exact ray parity.
+
+    The cube has ``n`` voxels of ``voxel_size_mm`` along each axis from corner
+    ``lo_mm``. Rays along z through the voxel centres are crossed with the
+    faces over the cube's column (ties on shared edges broken by the top-left
+    rule, so a crossing is counted once); the winding number below each voxel
+    centre is the number of entering minus exiting crossings. ``margin_mm``:
+    at least the longest edge of ``mesh`` (measured if not given).
+
+    Returns
+    -------
+    ndarray of bool, shape (n, n, n), indexed [x, y, z].
+    """
+    lo = np.asarray(lo_mm, dtype=np.float64)
+    h = float(voxel_size_mm)
+    hi = lo + n * h
+    cv, cf = _column_faces(mesh, lo, hi, axes=(2,), margin_mm=margin_mm)[0]
+    tri = cv[cf]  # (m, 3, 3)
+    centre0 = lo + 0.5 * h
+    winding = np.zeros((n, n, n + 1), dtype=np.int32)
+    if len(tri):
+        p_area = _projected_areas((tri.reshape(-1, 3), np.arange(3 * len(tri)).reshape(-1, 3)), 2)
+        keep = p_area != 0
+        tri, p_area = tri[keep], p_area[keep]
+        # pixel ranges of each triangle's bounding box
+        i0 = np.clip(np.ceil((tri[:, :, 0].min(1) - centre0[0]) / h), 0, n).astype(np.int64)
+        i1 = np.clip(np.floor((tri[:, :, 0].max(1) - centre0[0]) / h), -1, n - 1).astype(np.int64)
+        j0 = np.clip(np.ceil((tri[:, :, 1].min(1) - centre0[1]) / h), 0, n).astype(np.int64)
+        j1 = np.clip(np.floor((tri[:, :, 1].max(1) - centre0[1]) / h), -1, n - 1).astype(np.int64)
+        ni, nj = np.maximum(i1 - i0 + 1, 0), np.maximum(j1 - j0 + 1, 0)
+        count = ni * nj
+        t = np.repeat(np.arange(len(tri)), count)
+        k = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+        pi = i0[t] + k // nj[t]
+        pj = j0[t] + k % nj[t]
+        px, py = centre0[0] + h * pi, centre0[1] + h * pj
+        # edge functions, all >= 0 inside whatever the triangle's projected orientation
+        sgn = np.sign(p_area)[t]
+        inside = np.ones(len(t), dtype=bool)
+        w = []
+        for a_i, b_i in ((0, 1), (1, 2), (2, 0)):
+            a, b = tri[t, a_i, :2], tri[t, b_i, :2]
+            dx, dy = (b[:, 0] - a[:, 0]) * sgn, (b[:, 1] - a[:, 1]) * sgn
+            e = (dx * (py - a[:, 1]) - dy * (px - a[:, 0]))
+            top_left = (dy < 0) | ((dy == 0) & (dx > 0))
+            inside &= (e > 0) | ((e == 0) & top_left)
+            w.append(np.abs(e))
+        t, pi, pj, px, py = t[inside], pi[inside], pj[inside], px[inside], py[inside]
+        w = [x[inside] for x in w]
+        total = w[0] + w[1] + w[2]
+        # barycentric weight of vertex c is the edge function opposite it
+        z = (w[1] * tri[t, 0, 2] + w[2] * tri[t, 1, 2] + w[0] * tri[t, 2, 2]) / total
+        kz = np.clip(np.ceil((z - centre0[2]) / h), 0, n).astype(np.int64)
+        # entering (projected normal along -z) adds one to every voxel above the crossing
+        np.add.at(winding, (pi, pj, kz), np.where(p_area[t] < 0, 1, -1).astype(np.int32))
+    return np.cumsum(winding, axis=2)[:, :, :n] > 0
