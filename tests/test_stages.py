@@ -5,7 +5,7 @@ import pytest
 import trimesh
 from manifold3d import Manifold
 
-from bonepipe import assemble, clip, field, iso, meshutil, prepare, repair, thin, validate, voxelize
+from bonepipe import assemble, boolean, clip, field, iso, meshutil, prepare, repair, thin, validate, voxelize
 
 
 def sphere(r, n=96):
@@ -204,6 +204,10 @@ def test_assembly_volumes_add_up(egg_assembled):
     assert v["trabecular"] + v["marrow"] == pytest.approx(inner.volume, rel=1e-6)
     assert v["bone"] == pytest.approx(v["cortical"] + v["trabecular"], rel=1e-6)
     assert info["bone"]["solid_pieces"] == 1  # trabeculae fused to the cortex
+    # the bone's measures, put together from its two parts, are those of the joined surface
+    whole = meshutil.surface_stats(m["bone"])
+    for key, value in whole.items():
+        assert info["bone"][key] == pytest.approx(value, rel=1e-9), key
     outside = meshutil.to_manifold(m["trabecular"]) - meshutil.to_manifold(inner)
     assert outside.volume() < 1e-4  # float32 round-off only
 
@@ -299,6 +303,15 @@ def test_mesh_and_voxel_metrics_agree_at_fine_voxels(egg_assembled):
         assert s["BV/TV_%"] == pytest.approx(s["mesh_BV/TV_%"], rel=0.02)
         assert s["BS/TV_mm-1"] == pytest.approx(s["mesh_BS+walls/TV_mm-1"], rel=0.10)
         assert s["voxel_size_mm"] == 0.02
+
+
+def test_winding_numbers_of_many_points_at_once():
+    ball = sphere(2.0, 48)
+    pts = np.array([[0.0, 0.0, 0.0], [0.3, -1.2, 0.5], [3.0, 0.0, 0.0], [0.0, 2.5, -2.5]])
+    v, f = np.asarray(ball.vertices), np.asarray(ball.faces)
+    assert boolean.winding_numbers(pts, v, f).tolist() == [1, 1, 0, 0]
+    assert boolean.winding_numbers(pts, v, f[:, ::-1], pairs_per_block=7).tolist() == [-1, -1, 0, 0]
+    assert boolean.winding_number(pts[1], v, f) == 1
 
 
 @pytest.mark.parametrize("lo", [(-1.0, -2.5, 0.3), (-4.0, -4.0, -4.0), (1.5, 1.2, -0.7)])

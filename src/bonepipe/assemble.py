@@ -33,6 +33,31 @@ from .meshutil import drop_slivers, from_manifold, surface_stats, to_manifold
 log = logging.getLogger("bonepipe")
 
 
+def outer_minus_inner_stats(outer: dict, inner: dict) -> dict:
+    """:func:`bonepipe.meshutil.surface_stats` of a closed surface joined with a second one
+    inside it, turned inside out, from the stats of the two.
+
+    The two surfaces share no vertex and do not meet, so vertices, faces, areas,
+    components and Euler characteristics add; the volume is the difference;
+    the inner surface's solid pieces become cavities and its cavities solid
+    pieces.
+    """
+    n_comp = outer["n_components"] + inner["n_components"]
+    chi = outer["euler_characteristic"] + inner["euler_characteristic"]
+    return {
+        "volume_mm3": outer["volume_mm3"] - inner["volume_mm3"],
+        "area_mm2": outer["area_mm2"] + inner["area_mm2"],
+        "n_vertices": outer["n_vertices"] + inner["n_vertices"],
+        "n_faces": outer["n_faces"] + inner["n_faces"],
+        "n_components": n_comp,
+        "solid_pieces": outer["solid_pieces"] + inner["cavities"],
+        "cavities": outer["cavities"] + inner["solid_pieces"],
+        "euler_characteristic": chi,
+        "genus": int(n_comp - chi // 2),
+        "closed": bool(outer["closed"] and inner["closed"]),
+    }
+
+
 def assemble_bone(
     outer: trimesh.Trimesh, inner: trimesh.Trimesh, anchored: trimesh.Trimesh, bone: str = "bone",
     min_sliver_mm3: float = 1e-5, sink=None,
@@ -64,12 +89,10 @@ def assemble_bone(
     """
     meshes, info = {}, {}
 
-    def finish(name, mesh, clean=True):
-        dropped, labels = 0, None
-        if clean:
-            mesh, dropped, labels = drop_slivers(mesh, min_sliver_mm3, return_labels=True)
-            if dropped:
-                log.info("assemble: dropped %d Boolean round-off sliver(s) from %s", dropped, name)
+    def finish(name, mesh):
+        mesh, dropped, labels = drop_slivers(mesh, min_sliver_mm3, return_labels=True)
+        if dropped:
+            log.info("assemble: dropped %d Boolean round-off sliver(s) from %s", dropped, name)
         info[name] = surface_stats(mesh, labels)
         info[name]["slivers_dropped"] = dropped
         if sink is None:
@@ -100,8 +123,14 @@ def assemble_bone(
         np.vstack([outer.faces, marrow.faces[:, ::-1] + len(outer.vertices)]),
         process=False,
     )
+    # its measures follow from those of its two disjoint parts (no pass over the joined surface)
+    info["bone"] = outer_minus_inner_stats(surface_stats(outer), info["marrow"])
+    info["bone"]["slivers_dropped"] = 0
     del marrow
-    finish("bone", total, clean=False)
+    if sink is None:
+        meshes["bone"] = total
+    else:
+        sink("bone", total)
     del total
     mi = to_manifold(inner, f"{bone}: inner surface")
     cortical = to_manifold(outer, f"{bone}: outer surface") - mi

@@ -290,18 +290,23 @@ def _banded(big, small, ops, what, resolution_mm, workers, attempts=4):
             near |= grow
 
 
-def winding_number(point: np.ndarray, vertices: np.ndarray, faces: np.ndarray,
-                   direction=(0.5773, 0.5774, 0.5775), chunk: int = 1_000_000) -> int:
-    """Signed crossings of a ray from ``point`` with triangles: a closed surface's winding number.
+def winding_numbers(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray,
+                    direction=(0.5773, 0.5774, 0.5775), pairs_per_block: int = 1_000_000) -> np.ndarray:
+    """Signed crossings of a ray from each point with triangles: a closed surface's winding numbers.
 
     Triangles are counter-clockwise seen from outside (+1 for a point inside).
     The count is additive over sets of triangles. A ray through an edge or a
     vertex is ambiguous; callers use points away from the surface and a
-    direction off the grid axes.
+    direction off the grid axes. Points and faces are crossed in blocks of
+    about ``pairs_per_block`` point-triangle pairs.
     """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     d = np.asarray(direction, float)
     d /= np.linalg.norm(d)
-    total = 0
+    total = np.zeros(len(pts), dtype=np.int64)
+    if len(pts) == 0 or len(faces) == 0:
+        return total
+    chunk = max(1, pairs_per_block // len(pts))
     for start in range(0, len(faces), chunk):
         t = vertices[faces[start: start + chunk]]
         e1, e2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
@@ -309,15 +314,21 @@ def winding_number(point: np.ndarray, vertices: np.ndarray, faces: np.ndarray,
         det = (e1 * pvec).sum(axis=1)
         ok = np.abs(det) > 1e-300
         inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-        tvec = point - t[:, 0]
-        u = (tvec * pvec).sum(axis=1) * inv
+        tvec = pts[:, None, :] - t[None, :, 0]  # (points, faces, 3)
+        u = (tvec * pvec).sum(axis=2) * inv
         qvec = np.cross(tvec, e1)
         v = (qvec @ d) * inv
-        dist = (e2 * qvec).sum(axis=1) * inv
+        dist = (qvec * e2).sum(axis=2) * inv
         hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (dist > 0)
         # det < 0: the ray leaves through an outward-facing triangle
-        total -= int(np.sign(det[hit]).sum())
+        total -= (np.sign(det) * hit).sum(axis=1).astype(np.int64)
     return total
+
+
+def winding_number(point: np.ndarray, vertices: np.ndarray, faces: np.ndarray,
+                   direction=(0.5773, 0.5774, 0.5775)) -> int:
+    """:func:`winding_numbers` of one point."""
+    return int(winding_numbers(np.asarray(point, float)[None], vertices, faces, direction)[0])
 
 
 def _used_vertices(faces: np.ndarray, n_vertices: int) -> np.ndarray:
@@ -383,7 +394,7 @@ def _band_once(verts, faces, near, big, small, ops, what, distance):
     first = np.zeros(n_far, np.int64)
     first[far_label[::-1]] = far_faces[::-1, 0]
     small_v, small_f = np.asarray(small.vertices, np.float64), np.asarray(small.faces, np.int64)
-    far_inside = np.array([winding_number(p, small_v, small_f) > 0 for p in verts[first]], dtype=bool)
+    far_inside = winding_numbers(verts[first], small_v, small_f) > 0
     vertex_piece = np.full(len(verts), -1, np.int64)
     vertex_piece[far_faces.ravel()] = np.repeat(far_label, 3)
     n_loops = int(loop_label.max()) + 1
