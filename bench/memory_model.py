@@ -1,8 +1,10 @@
 """Fit and check the per-stage memory model (bonepipe.resources) against measured peaks.
 
 Reads the benchmark files (``benchmarks/{bone}/{rule}.tsv``, column max_rss in
-MB) and the bones' ``results/{bone}/work/prepare.json`` from one or more
-workflow directories. For every stage it prints measured peak, current
+MB), the peak memory each job logs at its end (``logs/{bone}/{rule}.log``: the
+kernel's high-water mark; snakemake's sample can miss the peak of a job longer
+than 15 s, and the larger of the two is used) and the bones'
+``results/{bone}/work/prepare.json`` from one or more workflow directories. For every stage it prints measured peak, current
 estimate and their ratio per bone; with ``--fit`` it also solves, per stage, a
 linear programme for the coefficients (base MB, MB per million grid points,
 MB per mm^3 of TV, MB per mm^2 of inner surface) that keep every estimate at
@@ -29,6 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
 from bonepipe import resources  # noqa: E402
+from bonepipe.cli import logged_peak_mb  # noqa: E402
 
 
 def features(stage: str, info: dict, spacing: dict) -> tuple[float, float, float]:
@@ -49,8 +52,13 @@ def collect(dirs: list[Path], spacing: dict) -> pd.DataFrame:
             bench = pd.read_csv(tsv, sep="\t")
             mpoints, tv, area = features(stage, info, spacing)
             est = resources.estimate_mem_mb(stage, info, spacing["field"], spacing["thin"], spacing["voxel"])
+            # the job's own high-water mark from its log where there is one: snakemake samples
+            # memory every 30 s after a job's first 15 s and can miss the peak
+            sampled = float(bench["max_rss"].iloc[-1])
+            logged = logged_peak_mb(d / "logs" / bone / f"{stage}.log")
             rows.append({"dir": d.name, "bone": bone, "stage": stage, "s": float(bench["s"].iloc[-1]),
-                         "max_rss_mb": float(bench["max_rss"].iloc[-1]), "estimate_mb": est,
+                         "max_rss_mb": sampled if np.isnan(logged) else max(sampled, logged),
+                         "logged": not np.isnan(logged), "estimate_mb": est,
                          "mpoints": mpoints, "TV_mm3": tv, "area_mm2": area})
     return pd.DataFrame(rows)
 

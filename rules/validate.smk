@@ -82,7 +82,7 @@ rule validation:
 
 
 rule benchmarks:
-    """Gather every rule's benchmark file: results/benchmarks.csv."""
+    """Gather every rule's benchmark file and logged peak memory: results/benchmarks.csv."""
     input:
         expand("results/{bone}/metrics.json", bone=BONES.index),
     output:
@@ -102,6 +102,6 @@ rule benchmarks:
     conda:
         "../envs/bonepipe.yaml"
     shell:
-        "{params.cli} benchmarks --bone all --out {output} --dir benchmarks --results results"
+        "{params.cli} benchmarks --bone all --out {output} --dir benchmarks --results results --logs logs"
         " --field-spacing-mm {params.field_spacing} --thin-spacing-mm {params.thin_spacing}"
         " --voxel-size-mm {params.voxel} --log {log}"

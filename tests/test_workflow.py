@@ -110,6 +110,11 @@ def test_metrics_and_table(built):
     bench = pd.read_csv(work / "results" / "benchmarks.csv")
     assert list(bench.columns[:4]) == ["bone", "rule", "s", "max_rss_mb"]
     assert {"field", "thin", "validate"} <= set(bench["rule"])
+    # every stage's job logs its own peak (the kernel's high-water mark of the whole job), which
+    # no sample taken by snakemake can exceed by more than the shell around it
+    stages = bench[bench["rule"].isin(["field", "iso", "clip", "repair", "thin", "assemble", "voxelize", "validate"])]
+    assert (stages["peak_rss_mb"] > 50).all()
+    assert (stages["peak_rss_mb"] >= 0.8 * stages["max_rss_mb"]).all()
 
 
 def test_second_run_does_nothing(built):

@@ -309,8 +309,10 @@ def cmd_benchmarks(a) -> None:
                                        a.voxel_size_mm)
         rows.append({"bone": bone, "rule": rule, "s": float(t["s"].iloc[-1]),
                      "max_rss_mb": float(t["max_rss"].iloc[-1]) if "max_rss" in t else float("nan"),
+                     "peak_rss_mb": logged_peak_mb(Path(a.logs) / bone / f"{rule}.log"),
                      "mem_mb_estimate": estimate})
-    pd.DataFrame(rows, columns=["bone", "rule", "s", "max_rss_mb", "mem_mb_estimate"]).to_csv(a.out, index=False)
+    columns = ["bone", "rule", "s", "max_rss_mb", "peak_rss_mb", "mem_mb_estimate"]
+    pd.DataFrame(rows, columns=columns).to_csv(a.out, index=False)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -365,7 +367,7 @@ def build_parser() -> argparse.ArgumentParser:
     add("validation", cmd_validation, req("--morphometry"), req("--targets"), req("--csv"), req("--md"))
     add("benchmarks", cmd_benchmarks, req("--out"), req("--dir"), opt("--results", default="results"),
         opt("--field-spacing-mm", type=float, default=0.2), opt("--thin-spacing-mm", type=float, default=0.1),
-        opt("--voxel-size-mm", type=float, default=0.1))
+        opt("--voxel-size-mm", type=float, default=0.1), opt("--logs", default="logs"))
     return p
 
 
@@ -383,8 +385,35 @@ def main(argv=None) -> int:
         log.error("%s failed: %s", args.stage, msg)
         print(f"bonepipe {args.stage}: {msg}", file=sys.stderr)
         return 1
-    log.info("%s done in %.1f s", args.stage, time.time() - t0)
+    log.info("%s done in %.1f s, peak memory %.0f MB", args.stage, time.time() - t0, peak_memory_mb())
     return 0
+
+
+def peak_memory_mb() -> float:
+    """This process's peak resident memory (MB): the kernel's high-water mark, not a sample.
+
+    Snakemake's ``benchmark:`` samples memory every 0.5 s for the first 15 s
+    of a job and every 30 s after, so it can miss the peak of a long job; the
+    rules' logs carry this value and ``results/benchmarks.csv`` reads it back.
+    """
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # kB on Linux
+
+
+PEAK_PATTERN = r"done in [0-9.]+ s, peak memory ([0-9]+) MB"
+
+
+def logged_peak_mb(log_path) -> float:
+    """The peak memory (MB) a rule's log reports at its end, NaN if none."""
+    import re
+    from pathlib import Path
+
+    path = Path(log_path)
+    if not path.is_file():
+        return float("nan")
+    found = re.findall(PEAK_PATTERN, path.read_text(errors="replace"))
+    return float(found[-1]) if found else float("nan")
 
 
 if __name__ == "__main__":

@@ -203,7 +203,8 @@ def plot_benchmarks(bench, path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    g = bench.groupby("rule").agg(s=("s", "sum"), max_rss_mb=("max_rss_mb", "max")).sort_values("s")
+    bench = bench.assign(peak=bench[[c for c in ("max_rss_mb", "peak_rss_mb") if c in bench]].max(axis=1))
+    g = bench.groupby("rule").agg(s=("s", "sum"), max_rss_mb=("peak", "max")).sort_values("s")
     fig, axes = plt.subplots(1, 2, figsize=(10, 0.35 * len(g) + 1.5))
     axes[0].barh(g.index, g["s"], color="#8c6d46")
     axes[0].set_xlabel("total wall time over bones (s)")
