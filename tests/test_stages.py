@@ -77,6 +77,18 @@ def test_iso_surface_closed_with_expected_volume(cube_field, D):
     assert mesh.volume / box == pytest.approx(D, abs=0.02)
 
 
+def test_iso_surface_from_a_padded_fortran_grid_is_the_same(cube_field):
+    # the iso rule pads the grid once, in Fortran order, and contours it without a copy
+    G, _, _ = cube_field
+    level = field.iso_level(0.3)
+    a = iso.extract_isosurface(G.copy(), np.zeros(3), 0.2, level)
+    padded = iso.padded_grid(G)
+    assert padded.flags.f_contiguous and padded.shape == tuple(n + 2 for n in G.shape)
+    b = iso.extract_isosurface(padded, np.full(3, -0.2), 0.2, level, pad=False)
+    assert np.array_equal(a.faces, b.faces)
+    assert np.allclose(a.vertices, b.vertices, rtol=0, atol=1e-12)
+
+
 def test_iso_surface_area_density_matches_excursion_theory():
     # S_V = 2.309 exp(-u^2/2) / L (grf-excursion-sets.md); fine grid for marching cubes accuracy
     L = 2.0
@@ -303,6 +315,27 @@ def test_mesh_and_voxel_metrics_agree_at_fine_voxels(egg_assembled):
         assert s["BV/TV_%"] == pytest.approx(s["mesh_BV/TV_%"], rel=0.02)
         assert s["BS/TV_mm-1"] == pytest.approx(s["mesh_BS+walls/TV_mm-1"], rel=0.10)
         assert s["voxel_size_mm"] == 0.02
+
+
+def test_unique_edges_volume_area_match_trimesh():
+    m = sphere(1.5, 40)
+    e = meshutil.unique_edges(m.faces, len(m.vertices))
+    assert np.array_equal(e, np.unique(np.sort(m.edges_unique, axis=1), axis=0))
+    assert meshutil.mesh_volume(m) == pytest.approx(m.volume, rel=1e-12)
+    assert meshutil.mesh_area(m) == pytest.approx(m.area, rel=1e-12)
+
+
+def test_smoothing_on_mesh_is_the_one_ring_mean():
+    m = sphere(1.0, 24)
+    rng = np.random.default_rng(3)
+    x = rng.random(len(m.vertices))
+    got = thin.smooth_on_mesh(x, m, 1)
+    nbrs = [[] for _ in range(len(x))]
+    for a, b in m.edges_unique:
+        nbrs[a].append(b)
+        nbrs[b].append(a)
+    want = np.array([(x[i] + x[nb].sum()) / (len(nb) + 1) for i, nb in enumerate(nbrs)])
+    assert np.allclose(got, want, rtol=1e-12)
 
 
 def test_winding_numbers_of_many_points_at_once():

@@ -37,7 +37,7 @@ def cmd_torso(a) -> None:
 
     mesh = build_bone(a.bone, scale=a.scale)
     meshutil.save_mesh(mesh, a.out)
-    log.info("built-in %s: %d triangles, %.0f mm3", a.bone, len(mesh.faces), mesh.volume)
+    log.info("built-in %s: %d triangles, %.0f mm3", a.bone, len(mesh.faces), meshutil.mesh_volume(mesh))
 
 
 def cmd_prepare(a) -> None:
@@ -85,12 +85,18 @@ def _save_npz(path, **arrays) -> None:
 
 
 def cmd_iso(a) -> None:
-    from .iso import extract_isosurface
+    from .iso import extract_isosurface, padded_grid
 
     with np.load(a.field) as f:
-        mesh = extract_isosurface(f["G"], f["origin_mm"], float(f["spacing_mm"]), float(f["level"]))
+        G, spacing, level = f["G"], float(f["spacing_mm"]), float(f["level"])
+        origin = np.asarray(f["origin_mm"], float) - spacing
+    # the grid held once: padded in Fortran order (what VTK reads without a copy), the loaded one dropped
+    padded = padded_grid(G)
+    del G
+    mesh = extract_isosurface(padded, origin, spacing, level, pad=False)
+    del padded
     meshutil.save_mesh(mesh, a.out)
-    log.info("iso: %d triangles, %.1f mm3", len(mesh.faces), mesh.volume)
+    log.info("iso: %d triangles, %.1f mm3", len(mesh.faces), meshutil.mesh_volume(mesh))
 
 
 def cmd_clip(a) -> None:

@@ -50,6 +50,19 @@ def contour_index(G: np.ndarray, level: float, margin: float = 1e-4) -> tuple[np
     return np.asarray(surf.points, np.float64), faces
 
 
+def padded_grid(G: np.ndarray) -> np.ndarray:
+    """``G`` with one layer of :data:`bonepipe.field.OUTSIDE_VALUE` around it, in Fortran order.
+
+    One copy (VTK reads a Fortran-ordered grid without another), so a caller
+    that drops ``G`` afterwards holds the grid once; pass the result to
+    :func:`contour_surface` with ``pad=False`` and the origin moved one
+    spacing down.
+    """
+    out = np.full(tuple(n + 2 for n in G.shape), OUTSIDE_VALUE, dtype=G.dtype, order="F")
+    out[1:-1, 1:-1, 1:-1] = G
+    return out
+
+
 def extract_isosurface(
     G: np.ndarray, origin_mm, spacing_mm: float, level: float, margin: float = 1e-4, pad: bool = True,
 ) -> trimesh.Trimesh:

@@ -422,6 +422,35 @@ def _edge_keys_sorted(faces: np.ndarray, n_vertices: int, directed: bool) -> np.
     return keys
 
 
+def unique_edges(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """The distinct undirected edges ``(a, b)``, ``a < b``, of a triangle set (sorted).
+
+    One int64 key per half-edge, sorted in place: a fraction of the memory of
+    ``trimesh.Trimesh.edges_unique`` on surfaces of tens of millions of faces.
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    keys = _edge_keys_sorted(faces, n_vertices, directed=False)
+    if len(keys):
+        keep = np.ones(len(keys), dtype=bool)
+        keep[1:] = keys[1:] != keys[:-1]
+        keys = keys[keep]
+    return np.stack([keys // n_vertices, keys % n_vertices], axis=1)
+
+
+def mesh_volume(mesh: trimesh.Trimesh) -> float:
+    """Signed enclosed volume (mm^3) of a closed surface, in blocks of faces.
+
+    ``trimesh.Trimesh.volume`` computes the whole mass properties at once
+    (several float64 arrays per face: gigabytes on a bone's surface).
+    """
+    return float(face_volumes_areas(mesh)[0].sum())
+
+
+def mesh_area(mesh: trimesh.Trimesh) -> float:
+    """Surface area (mm^2), in blocks of faces."""
+    return float(face_volumes_areas(mesh)[1].sum())
+
+
 def _n_edges(faces: np.ndarray, n_vertices: int) -> tuple[int, bool]:
     """Number of distinct edges, and whether every edge has exactly two faces."""
     faces = np.asarray(faces, dtype=np.int64)

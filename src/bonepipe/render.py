@@ -146,14 +146,14 @@ def render_torso(mesh_paths: dict[str, str], path, max_faces_per_bone: int = 200
     about ``max_faces_per_bone`` faces (the cell from its area), so memory
     follows the largest bone, not the torso.
     """
-    from .meshutil import load_mesh
+    from .meshutil import load_mesh, mesh_area
 
     p = _plotter(size)
     for bone_path in mesh_paths.values():
         mesh = load_mesh(bone_path)
         if len(mesh.faces) > max_faces_per_bone:
             # about two faces per occupied cell of the surface
-            mesh = cluster_vertices(mesh, float(np.sqrt(2.0 * mesh.area / max_faces_per_bone)))
+            mesh = cluster_vertices(mesh, float(np.sqrt(2.0 * mesh_area(mesh) / max_faces_per_bone)))
         p.add_mesh(_poly(mesh), color=BONE_COLOUR, smooth_shading=True)
         del mesh
     p.view_vector((0.0, 1.0, 0.0), viewup=(0, 0, 1))  # camera in front of the patient (anterior = +y)

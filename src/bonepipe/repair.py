@@ -32,6 +32,7 @@ import pymeshlab
 import trimesh
 
 from .meshutil import (fill_loop, is_closed_oriented, keep_faces, largest_component, loops_from_half_edges,
+                       mesh_volume,
                        surface_stats, to_manifold)
 
 log = logging.getLogger("bonepipe")
@@ -327,7 +328,7 @@ def repair_mesh(
     out, n_comp, vidx = largest_component(out)
     if out_flags is not None:
         out_flags = out_flags[vidx]
-    if out.volume < 0:
+    if mesh_volume(out) < 0:
         out.invert()
     after = check_mesh(out)
     if not is_clean(after):

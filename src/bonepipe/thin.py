@@ -41,7 +41,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from .field import field_and_gradient_block, grid_for_bounds
-from .meshutil import face_volumes_areas, is_closed_oriented, mesh_to_mask
+from .meshutil import face_volumes_areas, is_closed_oriented, mesh_to_mask, unique_edges
 
 log = logging.getLogger("bonepipe")
 
@@ -92,13 +92,13 @@ def thinning_displacement(
 
 def smooth_on_mesh(values: np.ndarray, mesh: trimesh.Trimesh, iterations: int = 2) -> np.ndarray:
     """Average a per-vertex value over each vertex's 1-ring, ``iterations`` times."""
-    edges = mesh.edges_unique
-    deg = np.bincount(edges.ravel(), minlength=len(values)).astype(np.float64) + 1.0
+    n = len(values)
+    edges = unique_edges(mesh.faces, len(mesh.vertices))
+    deg = np.bincount(edges.ravel(), minlength=n).astype(np.float64) + 1.0
     v = np.asarray(values, dtype=np.float64).copy()
     for _ in range(iterations):
-        acc = v.copy()
-        np.add.at(acc, edges[:, 0], v[edges[:, 1]])
-        np.add.at(acc, edges[:, 1], v[edges[:, 0]])
+        acc = v + np.bincount(edges[:, 0], weights=v[edges[:, 1]], minlength=n)[:n]
+        acc += np.bincount(edges[:, 1], weights=v[edges[:, 0]], minlength=n)[:n]
         v = acc / deg
     return v
 
