@@ -47,9 +47,6 @@ from .meshutil import face_components, fill_loop, is_closed_oriented, loops_from
 log = logging.getLogger("bonepipe")
 
 OPS = ("intersection", "small_minus_big")
-# edges shorter than this (mm) are kept off the caps' rims: manifold3d collapses edges below its
-# tolerance (a few 1e-5 mm on a bone-sized box), which would open the join at that loop
-SHORT_EDGE_MM = 1e-4
 
 
 class BandError(RuntimeError):
@@ -263,20 +260,17 @@ def _banded(big, small, ops, what, resolution_mm, workers, attempts=4):
     faces = np.asarray(big.faces, dtype=np.int64)
     # float32 coordinates throughout: what manifold3d returns for the band, bit for bit
     verts = np.asarray(big.vertices, dtype=np.float32).astype(np.float64)
-    # longest edge, and needles (height < 1e-6 mm) and faces with an edge shorter than
-    # SHORT_EDGE_MM, which manifold3d may re-triangulate with a neighbour or collapse, and which
-    # stay in the band with their neighbours, away from the caps; in blocks of faces (the edge
-    # vectors of every face at once take 72 bytes per face, twice)
+    # longest edge, and needles (height < 1e-6 mm), which manifold3d may re-triangulate with a
+    # neighbour and which stay in the band with their neighbours, away from the caps; in blocks of
+    # faces (the edge vectors of every face at once take 72 bytes per face, twice)
     longest, needles = 0.0, []
     for start in range(0, len(faces), 1_000_000):
         block = faces[start: start + 1_000_000]
         edges = verts[block[:, [1, 2, 0]]] - verts[block]
-        lengths = np.sqrt((edges ** 2).sum(axis=2))
-        edge_len, shortest = lengths.max(axis=1), lengths.min(axis=1)
-        del lengths
+        edge_len = np.sqrt((edges ** 2).sum(axis=2)).max(axis=1)
         longest = max(longest, float(edge_len.max()))
         height = np.linalg.norm(np.cross(edges[:, 0], edges[:, 1]), axis=1) / np.maximum(edge_len, 1e-300)
-        needles.append(block[(height < 1e-6) | (shortest < SHORT_EDGE_MM)].ravel())
+        needles.append(block[height < 1e-6].ravel())
     distance = SurfaceDistance(small, resolution_mm, workers)
     near = ~distance.farther_than(verts, 1.25 * longest + 0.02)
     near[np.concatenate(needles) if needles else np.zeros(0, np.int64)] = True
