@@ -27,15 +27,22 @@ import numpy as np
 # thin 1.10, assemble 1.11, validate 1.20; sternum clip 1.59, repair 1.36; scapula_L clip 1.27,
 # repair 1.46, thin 1.29, assemble 1.35, voxelize 1.47, validate 1.25. clip has two regimes
 # (see :func:`clip_mem_mb`).
+# Those peaks were snakemake's benchmark samples, taken every 30 s after a job's first 15 s:
+# jobs now log their own high-water mark, which was up to 2.3 x the sample (clavicle_R clip).
+# Checked against the logged peaks of five full-size bones (rib_R12, rib_R1, T1, T6,
+# clavicle_R, TV 4.9-21.9 cm^3) and the sternum: iso and voxelize were low and are refitted
+# (iso, after its grid is held once and no trimesh mass properties are computed: T6 804 MB,
+# sternum 1756, scapula_L 3147, estimates 1.23-1.28 x; voxelize 1.10-1.94 x); the others are
+# 1.09-1.64 x the logged peaks and are kept.
 _MODEL = {
     "prepare": (200, 0.07, "field", 0.0000, 0.0043),
     "field": (408, 5.68, "field", 0.0000, 0.0000),
-    "iso": (220, 3.13, "field", 0.0048, 0.2045),
+    "iso": (400, 7.00, "field", 0.0220, 0.0000),
     "clip": (228, 0.00, "field", 0.0767, 0.1536),  # the band path; see clip_mem_mb
     "repair": (208, 4.08, "field", 0.0862, 0.1076),
     "thin": (251, 6.75, "thin", 0.2104, 0.0382),
     "assemble": (261, 0.00, "thin", 0.1573, 0.3422),
-    "voxelize": (491, 2.23, "voxel", 0.0000, 0.1647),
+    "voxelize": (450, 0.00, "voxel", 0.0719, 0.2097),
     "validate": (477, 1.16, "voxel", 0.1480, 0.0000),
 }
 
