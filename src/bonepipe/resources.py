@@ -32,15 +32,16 @@ import numpy as np
 # Checked against the logged peaks of five full-size bones (rib_R12, rib_R1, T1, T6,
 # clavicle_R, TV 4.9-21.9 cm^3) and the sternum: iso and voxelize were low and are refitted
 # (iso, after its grid is held once and no trimesh mass properties are computed: T6 804 MB,
-# sternum 1756, scapula_L 3147, estimates 1.23-1.28 x; voxelize 1.10-1.94 x); the others are
-# 1.09-1.64 x the logged peaks and are kept.
+# sternum 1756, scapula_L 3147, estimates 1.23-1.28 x; voxelize 1.10-1.94 x), and so is thin
+# (fitted to those six bones: 1.10-1.19 x there, and 1.48 x scapula_L's 9716 MB, which it did
+# not see); the others are 1.09-1.64 x the logged peaks and are kept.
 _MODEL = {
     "prepare": (200, 0.07, "field", 0.0000, 0.0043),
     "field": (408, 5.68, "field", 0.0000, 0.0000),
     "iso": (400, 7.00, "field", 0.0220, 0.0000),
     "clip": (228, 0.00, "field", 0.0767, 0.1536),  # the band path; see clip_mem_mb
     "repair": (208, 4.08, "field", 0.0862, 0.1076),
-    "thin": (251, 6.75, "thin", 0.2104, 0.0382),
+    "thin": (349, 9.73, "thin", 0.0703, 0.2469),
     "assemble": (261, 0.00, "thin", 0.1573, 0.3422),
     "voxelize": (450, 0.00, "voxel", 0.0719, 0.2097),
     "validate": (477, 1.16, "voxel", 0.1480, 0.0000),
