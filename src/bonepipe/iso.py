@@ -14,7 +14,7 @@ import numpy as np
 import trimesh
 
 from .field import OUTSIDE_VALUE
-from .meshutil import face_volumes_areas, is_closed_oriented
+from .meshutil import is_closed_oriented, mesh_volume
 
 log = logging.getLogger("bonepipe")
 
@@ -132,6 +132,6 @@ def contour_surface(
         mesh.update_faces(mesh.nondegenerate_faces(height=1e-12))
         mesh.remove_unreferenced_vertices()
         closed = is_closed_oriented(mesh)
-    if face_volumes_areas(mesh)[0].sum() < 0:
+    if mesh_volume(mesh) < 0:
         mesh.invert()
     return mesh, closed

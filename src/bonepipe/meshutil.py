@@ -437,6 +437,17 @@ def unique_edges(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     return np.stack([keys // n_vertices, keys % n_vertices], axis=1)
 
 
+def longest_edge(mesh: trimesh.Trimesh, chunk: int = 1_000_000) -> float:
+    """Length (mm) of the longest edge of a surface (in blocks of faces)."""
+    v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    longest = 0.0
+    for s in range(0, len(f), chunk):
+        t = v[f[s:s + chunk]]
+        for i, j in ((0, 1), (1, 2), (2, 0)):
+            longest = max(longest, float(np.sqrt(((t[:, i] - t[:, j]) ** 2).sum(axis=1).max())))
+    return longest
+
+
 def mesh_volume(mesh: trimesh.Trimesh) -> float:
     """Signed enclosed volume (mm^3) of a closed surface, in blocks of faces.
 

@@ -41,7 +41,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from .field import field_and_gradient_block, grid_for_bounds
-from .meshutil import face_volumes_areas, is_closed_oriented, mesh_to_mask, unique_edges
+from .meshutil import is_closed_oriented, mesh_to_mask, mesh_volume, unique_edges
 
 log = logging.getLogger("bonepipe")
 
@@ -237,7 +237,7 @@ def thinned_surface(
         P, F = P[used], renumber[F]
     out = trimesh.Trimesh(origin + spacing * P, F, process=False)
     del P, F
-    if face_volumes_areas(out)[0].sum() < 0:
+    if mesh_volume(out) < 0:
         out.invert()
     return out, is_closed_oriented(out)
 
@@ -305,7 +305,7 @@ def thin_trabecular(
         "sdf_median_mm": float(np.median(valid)) if valid.size else 0.0,
         "displacement_mean_mm": float(d.mean()),
         "displacement_max_mm": float(d.max()),
-        "volume_before_mm3": float(face_volumes_areas(mesh)[0].sum()),
+        "volume_before_mm3": mesh_volume(mesh),
         "volume_after_mm3": volume_after,
         "components_after": n_components,
         "kept_volume_fraction": volume_after / total_volume if total_volume > 0 else 0.0,

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from .meshutil import face_volumes_areas, keep_faces, surface_stats
+from .meshutil import face_volumes_areas, keep_faces, longest_edge, surface_stats
 
 METRIC_UNITS = {
     "TV": "mm^3",
@@ -271,10 +271,11 @@ def subvolume_morphometry(
     out = []
     for c in np.asarray(centres_mm).reshape(-1, 3):
         lo = c - 0.5 * edge
-        mask = box_mask(trabecular, lo, n, voxel_size_mm, margin)
+        columns = _column_faces(trabecular, lo, lo + edge, margin_mm=margin)
+        mask = _mask_from_column(columns[2], lo, n, voxel_size_mm)
         if not mask.any():
             continue
-        exact = box_measures(trabecular, lo, edge, margin)
+        exact = _measures_from_columns(columns, lo, edge)
         m = voxel_morphometry(mask, np.ones_like(mask), voxel_size_mm)
         m.update({"centre_mm": c.tolist(), "cube_mm": edge,
                   "mesh_BV/TV_%": 100.0 * exact["volume_mm3"] / tv,
@@ -284,17 +285,6 @@ def subvolume_morphometry(
                   "mesh_BS+walls/TV_mm-1": (exact["surface_mm2"] + exact["walls_mm2"]) / tv})
         out.append(m)
     return out
-
-
-def longest_edge(mesh: trimesh.Trimesh, chunk: int = 1_000_000) -> float:
-    """Length (mm) of the longest edge of a surface (in blocks of faces)."""
-    v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
-    longest = 0.0
-    for s in range(0, len(f), chunk):
-        t = v[f[s:s + chunk]]
-        for i, j in ((0, 1), (1, 2), (2, 0)):
-            longest = max(longest, float(np.sqrt(((t[:, i] - t[:, j]) ** 2).sum(axis=1).max())))
-    return longest
 
 
 def _column_faces(mesh: trimesh.Trimesh, lo: np.ndarray, hi: np.ndarray, axes=(0, 1, 2),
@@ -354,13 +344,17 @@ def _column_parts(column: tuple[np.ndarray, np.ndarray], lo: np.ndarray, hi: np.
     return below, mid, above
 
 
+def _doubled_normals(t: np.ndarray) -> np.ndarray:
+    """Normal of each triangle (m, 3, 3) with twice its area for length."""
+    return np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+
+
 def _projected_areas(part, axis: int) -> np.ndarray:
     """Signed area of each triangle's projection across ``axis`` (its area times n_axis)."""
     v, f = part
     if len(f) == 0:
         return np.zeros(0)
-    t = v[f]
-    return 0.5 * np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])[:, axis]
+    return 0.5 * _doubled_normals(v[f])[:, axis]
 
 
 def box_measures(mesh: trimesh.Trimesh, lo_mm, edge_mm: float, margin_mm: float | None = None) -> dict:
@@ -396,9 +390,14 @@ def box_measures(mesh: trimesh.Trimesh, lo_mm, edge_mm: float, margin_mm: float 
     if not edge_mm > 0:
         raise ValueError(f"cube edge must be positive, got {edge_mm}")
     lo = np.asarray(lo_mm, dtype=np.float64)
+    return _measures_from_columns(_column_faces(mesh, lo, lo + edge_mm, margin_mm=margin_mm), lo, edge_mm)
+
+
+def _measures_from_columns(columns, lo: np.ndarray, edge_mm: float) -> dict:
+    """:func:`box_measures` from the cube's three columns (:func:`_column_faces`)."""
     hi = lo + edge_mm
     volume, surface, walls = 0.0, 0.0, 0.0
-    for axis, column in enumerate(_column_faces(mesh, lo, hi, margin_mm=margin_mm)):
+    for axis, column in enumerate(columns):
         below, mid, above = _column_parts(column, lo, hi, axis)
         p_below, p_mid, p_above = (_projected_areas(x, axis) for x in (below, mid, above))
         # solid on the lower and upper walls: entering (n < 0) minus exiting crossings below them
@@ -407,8 +406,7 @@ def box_measures(mesh: trimesh.Trimesh, lo_mm, edge_mm: float, margin_mm: float 
             centre = mid[0][mid[1]].mean(axis=1)[:, axis] if len(mid[1]) else np.zeros(0)
             volume = float((p_mid * (centre - lo[axis])).sum() + p_above.sum() * edge_mm)
             if len(mid[1]):
-                t = mid[0][mid[1]]
-                surface = float(0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1).sum())
+                surface = float(0.5 * np.linalg.norm(_doubled_normals(mid[0][mid[1]]), axis=1).sum())
     return {"volume_mm3": volume, "surface_mm2": surface, "walls_mm2": float(walls)}
 
 
@@ -428,14 +426,19 @@ def box_mask(mesh: trimesh.Trimesh, lo_mm, n: int, voxel_size_mm: float,
     ndarray of bool, shape (n, n, n), indexed [x, y, z].
     """
     lo = np.asarray(lo_mm, dtype=np.float64)
+    column = _column_faces(mesh, lo, lo + n * voxel_size_mm, axes=(2,), margin_mm=margin_mm)[0]
+    return _mask_from_column(column, lo, n, voxel_size_mm)
+
+
+def _mask_from_column(column, lo: np.ndarray, n: int, voxel_size_mm: float) -> np.ndarray:
+    """:func:`box_mask` from the faces over the cube's z column (:func:`_column_faces`)."""
     h = float(voxel_size_mm)
-    hi = lo + n * h
-    cv, cf = _column_faces(mesh, lo, hi, axes=(2,), margin_mm=margin_mm)[0]
+    cv, cf = column
     tri = cv[cf]  # (m, 3, 3)
     centre0 = lo + 0.5 * h
     winding = np.zeros((n, n, n + 1), dtype=np.int32)
     if len(tri):
-        p_area = _projected_areas((tri.reshape(-1, 3), np.arange(3 * len(tri)).reshape(-1, 3)), 2)
+        p_area = 0.5 * _doubled_normals(tri)[:, 2]
         keep = p_area != 0
         tri, p_area = tri[keep], p_area[keep]
         # pixel ranges of each triangle's bounding box
@@ -461,7 +464,7 @@ def box_mask(mesh: trimesh.Trimesh, lo_mm, n: int, voxel_size_mm: float,
             top_left = (dy < 0) | ((dy == 0) & (dx > 0))
             inside &= (e > 0) | ((e == 0) & top_left)
             w.append(np.abs(e))
-        t, pi, pj, px, py = t[inside], pi[inside], pj[inside], px[inside], py[inside]
+        t, pi, pj = t[inside], pi[inside], pj[inside]
         w = [x[inside] for x in w]
         total = w[0] + w[1] + w[2]
         # barycentric weight of vertex c is the edge function opposite it
