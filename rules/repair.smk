@@ -4,7 +4,7 @@ rule repair:
         mesh="results/{bone}/work/clipped.ply",
         info="results/{bone}/work/prepare.json",
     output:
-        mesh="results/{bone}/work/repaired.ply",
+        mesh=temp("results/{bone}/work/repaired.ply"),
         info="results/{bone}/work/repair.json",
     log:
         "logs/{bone}/repair.log",

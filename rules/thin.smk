@@ -7,7 +7,7 @@ rule thin:
         waves="results/{bone}/work/waves.npz",
         info="results/{bone}/work/prepare.json",
     output:
-        mesh="results/{bone}/work/thinned.ply",
+        mesh=temp("results/{bone}/work/thinned.ply"),
         info="results/{bone}/work/thin.json",
     log:
         "logs/{bone}/thin.log",

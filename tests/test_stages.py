@@ -40,6 +40,20 @@ def test_prepare_rejects_open_surface_naming_bone():
         prepare.prepare_bone(holed, 0.25, "rib_L3")
 
 
+def test_ply_written_in_float32_only_when_lossless(tmp_path):
+    exact = sphere(5.0)
+    exact.vertices = exact.vertices.astype(np.float32).astype(np.float64)
+    fine = trimesh.Trimesh(exact.vertices + 1e-9, exact.faces, process=False)
+    for mesh, word in ((exact, b"property float x"), (fine, b"property double x")):
+        path = tmp_path / "m.ply"
+        meshutil.save_mesh(mesh, path)
+        assert word in path.read_bytes()[:400]
+        back = meshutil.load_mesh(path)
+        assert back.vertices.dtype == np.float64
+        assert np.array_equal(back.vertices, mesh.vertices) and np.array_equal(back.faces, mesh.faces)
+    assert (tmp_path / "m.ply").stat().st_size > len(exact.vertices) * 24
+
+
 def test_load_mesh_errors(tmp_path):
     with pytest.raises(ValueError, match="file not found"):
         meshutil.load_mesh(tmp_path / "none.stl")

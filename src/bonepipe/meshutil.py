@@ -86,10 +86,17 @@ def read_ply_arrays(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, di
 
 def write_ply_arrays(path: str | os.PathLike, vertices: np.ndarray, faces: np.ndarray,
                      quality: np.ndarray | None = None) -> None:
-    """Write a binary little-endian PLY (double x, y, z [, double quality]; int32 triangles)."""
+    """Write a binary little-endian PLY (x, y, z [, double quality]; int32 triangles).
+
+    Coordinates are written as ``float`` (4 bytes) when that is lossless, i.e.
+    every one is a float32 value (the Boolean outputs are: manifold3d computes
+    in float32), and as ``double`` otherwise; a reader gets the same numbers
+    back either way. Large trabecular surfaces take a quarter less disk.
+    """
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces)
-    fields = [("x", "<f8"), ("y", "<f8"), ("z", "<f8")] + ([("quality", "<f8")] if quality is not None else [])
+    coord = "<f4" if _float32_exact(v) else "<f8"
+    fields = [("x", coord), ("y", coord), ("z", coord)] + ([("quality", "<f8")] if quality is not None else [])
     vdata = np.empty(len(v), dtype=fields)
     vdata["x"], vdata["y"], vdata["z"] = v[:, 0], v[:, 1], v[:, 2]
     if quality is not None:
@@ -98,12 +105,21 @@ def write_ply_arrays(path: str | os.PathLike, vertices: np.ndarray, faces: np.nd
     fdata["n"] = 3
     fdata["i"] = f
     header = ["ply", "format binary_little_endian 1.0", "comment bonepipe", f"element vertex {len(v)}"]
-    header += [f"property double {name}" for name, _ in fields]
+    header += [f"property {'float' if dtype == '<f4' else 'double'} {name}" for name, dtype in fields]
     header += [f"element face {len(f)}", "property list uchar int vertex_indices", "end_header"]
     with open(path, "wb") as fh:
         fh.write(("\n".join(header) + "\n").encode("ascii"))
         vdata.tofile(fh)
         fdata.tofile(fh)
+
+
+def _float32_exact(values: np.ndarray, block: int = 4_000_000) -> bool:
+    """Whether every value is exactly representable in float32 (checked in blocks of rows)."""
+    for start in range(0, len(values), block):
+        part = values[start: start + block]
+        if not np.array_equal(part.astype(np.float32).astype(np.float64), part):
+            return False
+    return True
 
 
 def load_mesh(path: str | os.PathLike, units: str = "mm") -> trimesh.Trimesh:
