@@ -22,6 +22,7 @@ checked on the volumes.
 
 from __future__ import annotations
 
+import gc
 import logging
 
 import numpy as np
@@ -89,26 +90,33 @@ def assemble_bone(
     """
     meshes, info = {}, {}
 
-    def finish(name, mesh):
-        mesh, dropped, labels = drop_slivers(mesh, min_sliver_mm3, return_labels=True)
+    def finish(name, make, empty_error=None):
+        # ``make`` builds the mesh, so that this frame holds the only reference to it and the
+        # sliver-free copy replaces it (a Trimesh refers to itself through its visuals: it is
+        # freed by the cycle collector, hence the explicit collections)
+        mesh, dropped, labels = drop_slivers(make(), min_sliver_mm3, return_labels=True)
+        gc.collect()
+        if empty_error and len(mesh.faces) == 0:
+            raise ValueError(empty_error)
         if dropped:
             log.info("assemble: dropped %d Boolean round-off sliver(s) from %s", dropped, name)
         info[name] = surface_stats(mesh, labels)
         info[name]["slivers_dropped"] = dropped
+        del labels
         if sink is None:
             meshes[name] = mesh
         else:
             sink(name, mesh)
         return mesh
 
-    # trabecular = thinned ^ inner and marrow = inner - thinned, computed near the inner surface
+    # trabecular = thinned ^ inner and marrow = inner - thinned, computed near the inner surface;
+    # each result is built when popped, so one large surface is held at a time
     results, band_info = banded_booleans(anchored, inner, ("intersection", "small_minus_big"), bone)
-    trabecular, marrow = results.pop("intersection")[0], results.pop("small_minus_big")[0]
-    if len(trabecular.faces) == 0:
-        raise ValueError(f"{bone}: no trabecular bone inside the inner cortical surface")
-    finish("trabecular", trabecular)
-    del trabecular
-    marrow = finish("marrow", marrow)
+    finish("trabecular", lambda: results.pop("intersection")[0],
+           f"{bone}: no trabecular bone inside the inner cortical surface")
+    gc.collect()
+    marrow = finish("marrow", lambda: results.pop("small_minus_big")[0])
+    del results
     # the two Booleans partition the inner solid (a check on the band decomposition)
     inner_volume = float(surface_stats(inner)["volume_mm3"])
     closure = info["trabecular"]["volume_mm3"] + info["marrow"]["volume_mm3"] - inner_volume
@@ -123,18 +131,20 @@ def assemble_bone(
         np.vstack([outer.faces, marrow.faces[:, ::-1] + len(outer.vertices)]),
         process=False,
     )
+    del marrow
+    gc.collect()
     # its measures follow from those of its two disjoint parts (no pass over the joined surface)
     info["bone"] = outer_minus_inner_stats(surface_stats(outer), info["marrow"])
     info["bone"]["slivers_dropped"] = 0
-    del marrow
     if sink is None:
         meshes["bone"] = total
     else:
         sink("bone", total)
     del total
+    gc.collect()
     mi = to_manifold(inner, f"{bone}: inner surface")
     cortical = to_manifold(outer, f"{bone}: outer surface") - mi
-    finish("cortical", from_manifold(cortical))
+    finish("cortical", lambda: from_manifold(cortical))
     del cortical, mi
     order = ("cortical", "trabecular", "bone", "marrow")
     meshes = {name: meshes[name] for name in order if name in meshes}

@@ -6,8 +6,10 @@ small surface than its own size cannot meet it: the Boolean keeps or drops it
 whole. :func:`banded_booleans` therefore splits the large surface into
 
 * **far** faces, every vertex of which is farther than ``reach`` from the
-  small surface (``reach`` exceeds the longest edge, so no point of the face is
-  on the small surface), each connected piece wholly inside or wholly outside;
+  small surface (``reach`` is 0.6 longest edges plus 0.02 mm: every point of a
+  triangle lies within its longest edge / sqrt(3) of one of its corners, so no
+  point of the face is on the small surface), each connected piece wholly
+  inside or wholly outside;
 * the **band**, every other face.
 
 The band is closed by caps over its boundary loops (least-area triangulations
@@ -34,7 +36,9 @@ is computed and the reason logged):
 
 from __future__ import annotations
 
+import gc
 import logging
+from collections.abc import Mapping
 
 import numpy as np
 import scipy.sparse
@@ -42,11 +46,14 @@ import scipy.sparse.csgraph
 import trimesh
 from scipy.spatial import cKDTree
 
-from .meshutil import face_components, fill_loop, is_closed_oriented, loops_from_half_edges, to_manifold
+from .meshutil import is_float32_exact, face_components, fill_loop, is_closed_oriented, loops_from_half_edges, to_manifold
 
 log = logging.getLogger("bonepipe")
 
 OPS = ("intersection", "small_minus_big")
+# reach of the far faces, in longest edges of the surface (> 1/sqrt(3); 1.25 before: a band 16 %
+# wider on T6 (24.6 against 21.2 % of the faces), the same results)
+BAND_REACH_EDGES = 0.6
 
 
 class BandError(RuntimeError):
@@ -258,8 +265,11 @@ class _CapsCut(BandError):
 
 def _banded(big, small, ops, what, resolution_mm, workers, attempts=4):
     faces = np.asarray(big.faces, dtype=np.int64)
-    # float32 coordinates throughout: what manifold3d returns for the band, bit for bit
-    verts = np.asarray(big.vertices, dtype=np.float32).astype(np.float64)
+    # float32 coordinates throughout: what manifold3d returns for the band, bit for bit (the
+    # surface's own array when it is float32-exact already: no copy)
+    verts = np.asarray(big.vertices, dtype=np.float64)
+    if not is_float32_exact(verts):
+        verts = verts.astype(np.float32).astype(np.float64)
     # longest edge, and needles (height < 1e-6 mm), which manifold3d may re-triangulate with a
     # neighbour and which stay in the band with their neighbours, away from the caps; in blocks of
     # faces (the edge vectors of every face at once take 72 bytes per face, twice)
@@ -272,11 +282,12 @@ def _banded(big, small, ops, what, resolution_mm, workers, attempts=4):
         height = np.linalg.norm(np.cross(edges[:, 0], edges[:, 1]), axis=1) / np.maximum(edge_len, 1e-300)
         needles.append(block[height < 1e-6].ravel())
     distance = SurfaceDistance(small, resolution_mm, workers)
-    near = ~distance.farther_than(verts, 1.25 * longest + 0.02)
+    near = ~distance.farther_than(verts, BAND_REACH_EDGES * longest + 0.02)
     near[np.concatenate(needles) if needles else np.zeros(0, np.int64)] = True
     del needles
     for attempt in range(1, attempts + 1):
         try:
+            gc.collect()  # the meshes of a failed try
             return _band_once(verts, faces, near, big, small, ops, what, distance)
         except _CapsCut as exc:
             if attempt == attempts:
@@ -288,6 +299,37 @@ def _banded(big, small, ops, what, resolution_mm, workers, attempts=4):
                 grow[faces[grow[faces].any(axis=1)].ravel()] = True
             log.info("%s: %s; band widened by %d vertices", what, exc, int((grow & ~near).sum()))
             near |= grow
+
+
+class JoinedResults(Mapping):
+    """The band Booleans' results, ``op -> (mesh, face_from_small)``, each built when asked for.
+
+    A result is the far faces kept (shared by every op) joined to the op's
+    band faces; it is assembled on each access and not kept, so a caller that
+    takes the results one at a time (``pop``) holds one whole surface at a
+    time. Once every op has been popped the shared far faces are released.
+    """
+
+    def __init__(self, ops, build):
+        self._ops, self._build = list(ops), build
+
+    def __getitem__(self, op):
+        if op not in self._ops:
+            raise KeyError(op)
+        return self._build(op)
+
+    def __iter__(self):
+        return iter(list(self._ops))
+
+    def __len__(self):
+        return len(self._ops)
+
+    def pop(self, op):
+        value = self[op]
+        self._ops.remove(op)
+        if not self._ops:
+            self._build = None
+        return value
 
 
 def winding_numbers(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray,
@@ -387,54 +429,71 @@ def _band_once(verts, faces, near, big, small, ops, what, distance):
     if band.all() or not band.any():
         info["path"] = "whole (no far faces)" if band.all() else "whole (surfaces apart)"
         return whole_booleans(big, small, ops, what), info
+    n_v = len(verts)
+    n_loops = int(loop_label.max()) + 1
+    loop_of_vertex = np.full(n_v, -1, np.int64)
+    loop_of_vertex[loop[:, 0]] = loop_label
+
+    # the closed band: band faces, each loop closed by a patch over its own vertices
+    used = _used_vertices(faces[band], n_v)
+    local = np.full(n_v, -1, np.int64)
+    local[used] = np.arange(len(used))
+    band_f = local[faces[band]]
+    caps = cap_loops(verts[used], local[loop], loop_label, band_f)
+    del local
+    cap_loop = loop_of_vertex[used[caps[:, 0]]]
+    if np.any(loop_of_vertex[used[caps]] != cap_loop[:, None]):
+        raise BandError("a cap joins two loops")
+    met = _caps_meeting(verts[used], caps, cap_loop, small, distance)
+    if len(met):
+        raise _CapsCut(f"{len(met)} of {n_loops} caps meet the bounding surface",
+                       np.unique(loop[np.isin(loop_label, met)]))
+
     # which far pieces are inside the small surface: one vertex of each decides (it is far from it)
     far_faces = faces[~band]
-    far_label = face_components(far_faces, len(verts))
+    far_label = face_components(far_faces, n_v)
     n_far = int(far_label.max()) + 1
     first = np.zeros(n_far, np.int64)
     first[far_label[::-1]] = far_faces[::-1, 0]
     small_v, small_f = np.asarray(small.vertices, np.float64), np.asarray(small.faces, np.int64)
     far_inside = winding_numbers(verts[first], small_v, small_f) > 0
-    vertex_piece = np.full(len(verts), -1, np.int64)
+    vertex_piece = np.full(n_v, -1, np.int64)
     vertex_piece[far_faces.ravel()] = np.repeat(far_label, 3)
-    n_loops = int(loop_label.max()) + 1
     loop_inside = np.zeros(n_loops, bool)
     loop_inside[loop_label] = far_inside[vertex_piece[loop[:, 0]]]
+    del vertex_piece
+    # certificate: the band's caps differ from the far faces they stand for by the closed surface
+    # far - caps; winding numbers add, so the band classifies the small surface's points as the
+    # whole surface does if that closed surface winds zero times about them. It does not meet the
+    # small surface (far faces by distance, caps by coming out whole, checked below), so one point
+    # per piece of the small surface decides. Counted now, while the far faces are at hand.
+    small_pieces = face_components(small_f, len(small_v))
+    points = np.array([small_v[small_f[np.argmax(small_pieces == piece)]].mean(axis=0)
+                       for piece in np.unique(small_pieces)])
+    certificate = (winding_numbers(points, verts, far_faces)
+                   + winding_numbers(points, verts, used[caps][:, ::-1]))
+    # the far faces every result keeps (those inside), and their vertices' places in the results
+    kept = np.zeros(len(faces), bool)
+    kept[np.flatnonzero(~band)[far_inside[far_label]]] = True
+    del far_faces, far_label
+    far_used = _used_vertices(faces[kept], n_v)
+    table = np.full(n_v, -1, np.int64)
+    table[far_used] = np.arange(len(far_used))
 
-    # the closed band: band faces, each loop closed by a patch over its own vertices
-    used = _used_vertices(faces[band], len(verts))
-    local = np.full(len(verts), -1, np.int64)
-    local[used] = np.arange(len(used))
-    band_f = local[faces[band]]
-    caps = cap_loops(verts[used], local[loop], loop_label, band_f)
-    loop_of_vertex = np.full(len(verts), -1, np.int64)
-    loop_of_vertex[loop[:, 0]] = loop_label
-    cap_loop = loop_of_vertex[used[caps[:, 0]]]
-    if np.any(loop_of_vertex[used[caps]] != cap_loop[:, None]):
-        raise BandError("a cap joins two loops")
-    counts = np.bincount(cap_loop, minlength=n_loops)
-    met = _caps_meeting(verts[used], caps, cap_loop, small, distance)
-    if len(met):
-        raise _CapsCut(f"{len(met)} of {n_loops} caps meet the bounding surface",
-                       np.unique(loop[np.isin(loop_label, met)]))
     closed_band = trimesh.Trimesh(verts[used], np.vstack([band_f, caps]), process=False)
+    del band_f
     if not is_closed_oriented(closed_band):
         raise BandError("the capped band is not closed")
     a = to_manifold(closed_band, f"{what}: band").as_original()
     b = to_manifold(small, f"{what}: bounding surface").as_original()
     small_id = b.original_id()
     del closed_band
+    gc.collect()  # a Trimesh refers to itself (through its visuals): the cycle collector frees it
     loop_vertex = np.unique(loop)
     loop_keys = _positions_key(verts[loop_vertex])
-    # the far inside faces take the caps' place; their vertices come first in each result
-    joined = far_faces[far_inside[far_label]]
-    far_used = _used_vertices(joined, len(verts))
-    table = np.full(len(verts), -1, np.int64)
-    table[far_used] = np.arange(len(far_used))
-    joined = table[joined]
     # the join is closed if the caps that came out have the inside loops for boundary
     inside_loop_edges = loop[loop_inside[loop_label]]
-    results = {}
+    band_parts = {}
     for op in ops:
         solid = a ^ b if op == "intersection" else b - a
         rv, rf, from_small = _result_arrays(solid, small_id)
@@ -458,32 +517,37 @@ def _band_once(verts, faces, near, big, small, ops, what, distance):
             bad_loops = np.unique(loop_of_vertex[far_used[open_loops]])
             raise _CapsCut(f"{op}: the join is open at {len(bad_loops)} loop(s)",
                            np.unique(loop[np.isin(loop_label, bad_loops)]))
-        rf, from_small = rf[~cap_face], from_small[~cap_face]
+        # the op's own faces, numbered as in the joined result: far vertices first, then the
+        # band's other vertices; loop vertices are the far faces' own
         rv_to_out = np.where(on_loop, -1, np.cumsum(~on_loop) - 1 + len(far_used))
         if on_loop.any():
             target = table[loop_vertex[rv_index[on_loop]]]
             if np.any(target < 0):
                 raise BandError(f"{op}: a loop vertex has no far face")
             rv_to_out[on_loop] = target
-        mesh = trimesh.Trimesh(
-            np.vstack([verts[far_used], rv[~on_loop].astype(np.float64)]),
-            np.vstack([joined if op == "intersection" else joined[:, ::-1], rv_to_out[rf]]),
-            process=False,
-        )
-        del rv, rf
-        results[op] = (mesh, np.concatenate([np.zeros(len(joined), bool), from_small]))
-    # certificate: the band's caps differ from the far faces they stand for by the closed surface
-    # far - caps; winding numbers add, so the band classifies the small surface's points as the
-    # whole surface does if that closed surface winds zero times about them. It does not meet the
-    # small surface (far faces by distance, caps by coming out whole), so one point per piece of
-    # the small surface decides.
-    small_faces = np.asarray(small.faces, dtype=np.int64)
-    small_pieces = face_components(small_faces, len(small.vertices))
-    for piece in np.unique(small_pieces):
-        tri = np.asarray(small.vertices)[small_faces[np.argmax(small_pieces == piece)]]
-        p = tri.mean(axis=0)
-        w = winding_number(p, verts, far_faces) + winding_number(p, verts, used[caps][:, ::-1])
-        if w != 0:
-            raise BandError(f"the capped far faces wind {w} time(s) about the small surface")
+        band_parts[op] = (rv[~on_loop], rv_to_out[rf[~cap_face]], from_small[~cap_face])
+        del rv, rf, rv_index, on_loop, rv_to_out
+    del a, b
+    if np.any(certificate != 0):
+        raise BandError(f"the capped far faces wind {int(certificate[certificate != 0][0])} time(s) "
+                        "about the small surface")
     log.info("%s: Booleans on a band of %.1f %% of %d faces (%d loops capped)", what, 100 * fraction, len(faces), n_loops)
-    return results, info
+
+    def build(op):
+        band_v, band_faces, from_small = band_parts[op]
+        n_kept = int(np.count_nonzero(kept))
+        out_faces = np.empty((n_kept + len(band_faces), 3), np.int64)
+        # the far faces renumbered block by block (no second whole copy of them)
+        rows = np.flatnonzero(kept)
+        for start in range(0, n_kept, 2_000_000):
+            block = table[faces[rows[start: start + 2_000_000]]]
+            out_faces[start: start + len(block)] = block if op == "intersection" else block[:, ::-1]
+        del rows
+        out_faces[n_kept:] = band_faces
+        out_v = np.empty((len(far_used) + len(band_v), 3), np.float64)
+        out_v[:len(far_used)] = verts[far_used]
+        out_v[len(far_used):] = band_v
+        mesh = trimesh.Trimesh(out_v, out_faces, process=False)
+        return mesh, np.concatenate([np.zeros(n_kept, bool), from_small])
+
+    return JoinedResults(ops, build), info

@@ -131,6 +131,9 @@ def cmd_thin(a) -> None:
         mesh, flags, anchor, q, theta, level, a.target_mm, a.mode, a.keep_fraction,
         a.rays, a.cone_deg, a.spacing_mm, a.bone, progress=_progress("thin"),
     )
+    # float32 coordinates (assemble's Booleans compute in float32 anyway): a quarter less disk,
+    # and assemble uses the array as it is instead of rounding a copy
+    out.vertices = out.vertices.astype(np.float32).astype(np.float64)
     # marching cubes of a padded grid is closed, oriented and free of self-intersections by
     # construction (every triangle lies in its own grid cell), so the repair is run again only
     # if the check finds otherwise (documented fallback, logged)

@@ -95,7 +95,7 @@ def write_ply_arrays(path: str | os.PathLike, vertices: np.ndarray, faces: np.nd
     """
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces)
-    coord = "<f4" if _float32_exact(v) else "<f8"
+    coord = "<f4" if is_float32_exact(v) else "<f8"
     fields = [("x", coord), ("y", coord), ("z", coord)] + ([("quality", "<f8")] if quality is not None else [])
     vdata = np.empty(len(v), dtype=fields)
     vdata["x"], vdata["y"], vdata["z"] = v[:, 0], v[:, 1], v[:, 2]
@@ -113,7 +113,7 @@ def write_ply_arrays(path: str | os.PathLike, vertices: np.ndarray, faces: np.nd
         fdata.tofile(fh)
 
 
-def _float32_exact(values: np.ndarray, block: int = 4_000_000) -> bool:
+def is_float32_exact(values: np.ndarray, block: int = 4_000_000) -> bool:
     """Whether every value is exactly representable in float32 (checked in blocks of rows)."""
     for start in range(0, len(values), block):
         part = values[start: start + block]
@@ -244,21 +244,87 @@ def from_manifold(m: Manifold) -> trimesh.Trimesh:
     )
 
 
-def face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
-    """Label of the vertex-connected component of every face (0-based)."""
+def _vertex_components(faces: np.ndarray, n_vertices: int) -> tuple[int, np.ndarray]:
+    """scipy's vertex components of a face set: count and label per vertex (unused ones alone)."""
+    index = np.int32 if n_vertices < 2**31 else np.int64  # half the memory on large surfaces
+    # two edges per face join its three vertices
+    rows = np.empty(2 * len(faces), index)
+    cols = np.empty(2 * len(faces), index)
+    rows[:len(faces)], rows[len(faces):] = faces[:, 0], faces[:, 1]
+    cols[:len(faces)], cols[len(faces):] = faces[:, 1], faces[:, 2]
+    graph = scipy.sparse.csr_matrix(
+        (np.ones(rows.size, dtype=np.float64), (rows, cols)), shape=(n_vertices, n_vertices)
+    )
+    del rows, cols
+    return scipy.sparse.csgraph.connected_components(graph, directed=False)
+
+
+def face_components(faces: np.ndarray, n_vertices: int, block: int = 2_000_000) -> np.ndarray:
+    """Label of the vertex-connected component of every face (0-based).
+
+    Components are numbered in the order of their lowest vertex index. Large
+    face sets are labelled ``block`` faces at a time, over each block's own
+    vertices, and the blocks' components joined where they share a vertex:
+    the graph search then needs memory for one block, not for all faces
+    (scipy's takes about 80 bytes per face), and a surface whose faces come
+    in spatial order (marching cubes, Booleans) shares few vertices across blocks.
+    """
     faces = np.asarray(faces, dtype=np.int64)
     if len(faces) == 0:
         return np.zeros(0, dtype=np.int64)
-    # two edges per face join its three vertices; faces inherit their first vertex's label
-    index = np.int32 if n_vertices < 2**31 else np.int64  # half the memory on large surfaces
-    rows = np.concatenate([faces[:, 0], faces[:, 1]]).astype(index)
-    cols = np.concatenate([faces[:, 1], faces[:, 2]]).astype(index)
-    graph = scipy.sparse.csr_matrix(
-        (np.ones(rows.size, dtype=np.int8), (rows, cols)), shape=(n_vertices, n_vertices)
-    )
-    _, vertex_labels = scipy.sparse.csgraph.connected_components(graph, directed=False)
-    _, face_labels = np.unique(vertex_labels[faces[:, 0]], return_inverse=True)
-    return face_labels.astype(np.int64)
+    if len(faces) <= block:
+        _, vertex_labels = _vertex_components(faces, n_vertices)
+        vertex_labels = vertex_labels.astype(np.int64)
+        node_of_face = vertex_labels[faces[:, 0]]
+        n_nodes = int(vertex_labels.max()) + 1
+        vertex_node = vertex_labels
+    else:
+        # per block: components over its own vertices, as nodes numbered across blocks
+        vertex_node = np.full(n_vertices, -1, np.int64)  # the first node that reached each vertex
+        node_of_face = np.empty(len(faces), np.int64)
+        join_a, join_b = [], []
+        n_nodes = 0
+        in_block = np.zeros(n_vertices, bool)
+        local_index = np.empty(n_vertices, np.int64)
+        for start in range(0, len(faces), block):
+            part = faces[start: start + block]
+            in_block[part.ravel()] = True
+            used = np.flatnonzero(in_block)
+            in_block[used] = False
+            local_index[used] = np.arange(len(used))
+            local = local_index[part]
+            k, labels = _vertex_components(local, len(used))
+            nodes = labels.astype(np.int64) + n_nodes
+            node_of_face[start: start + len(part)] = nodes[local[:, 0]]
+            seen = vertex_node[used]
+            shared = seen >= 0
+            join_a.append(seen[shared])
+            join_b.append(nodes[shared])
+            vertex_node[used[~shared]] = nodes[~shared]
+            n_nodes += int(k)
+            del part, used, local, labels, nodes, seen, shared
+        del in_block, local_index
+        a, b = np.concatenate(join_a), np.concatenate(join_b)
+        joins = scipy.sparse.csr_matrix((np.ones(len(a)), (a, b)), shape=(n_nodes, n_nodes))
+        _, node_label = scipy.sparse.csgraph.connected_components(joins, directed=False)
+        node_label = node_label.astype(np.int64)
+        np.take(node_label, node_of_face, out=node_of_face, mode="clip")  # in place (indices in range)
+        vertex_node = np.where(vertex_node >= 0, node_label[np.maximum(vertex_node, 0)], -1)
+        n_nodes = int(node_label.max()) + 1
+    # number the components of the faces by their lowest vertex index (as one graph search would)
+    present = np.zeros(n_nodes, bool)
+    present[node_of_face] = True
+    lowest = np.full(n_nodes, -1, np.int64)
+    used_nodes = vertex_node[vertex_node >= 0]
+    first_vertex = np.flatnonzero(vertex_node >= 0)
+    # vertices in ascending order: the first hit of each node is its lowest vertex
+    order, first_index = np.unique(used_nodes, return_index=True)
+    lowest[order] = first_vertex[first_index]
+    ranked = np.flatnonzero(present)[np.argsort(lowest[present], kind="stable")]
+    rank = np.full(n_nodes, -1, np.int64)
+    rank[ranked] = np.arange(len(ranked))
+    np.take(rank, node_of_face, out=node_of_face, mode="clip")
+    return node_of_face
 
 
 def loops_from_half_edges(edges: np.ndarray) -> list[np.ndarray]:
@@ -531,14 +597,15 @@ def largest_component(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int, np.n
 
 def keep_faces(mesh: trimesh.Trimesh, keep: np.ndarray) -> tuple[trimesh.Trimesh, np.ndarray]:
     """Sub-mesh of the faces ``keep`` (bool mask); also the kept vertices' indices in ``mesh``."""
-    kept_faces = np.asarray(mesh.faces)[keep]
+    kept_faces = np.asarray(mesh.faces, dtype=np.int64)[keep]
     # a mask and a running count instead of a sort: the same (ascending) vertex order
     used = np.zeros(len(mesh.vertices), dtype=bool)
     used[kept_faces.ravel()] = True
     vertex_index = np.flatnonzero(used)
     new_index = np.cumsum(used, dtype=np.int64) - 1
     del used
-    sub = trimesh.Trimesh(np.asarray(mesh.vertices)[vertex_index], new_index[kept_faces], process=False)
+    np.take(new_index, kept_faces, out=kept_faces, mode="clip")  # renumbered in place
+    sub = trimesh.Trimesh(np.asarray(mesh.vertices)[vertex_index], kept_faces, process=False)
     return sub, vertex_index
 
 
@@ -566,7 +633,9 @@ def drop_slivers(
     if small.any():
         keep = ~small[labels]
         out, _ = keep_faces(mesh, keep)
-        _, labels = np.unique(labels[keep], return_inverse=True)
+        # the kept components renumbered in order (a running count, not a sort)
+        labels = labels[keep]
+        np.take(np.cumsum(~small) - 1, labels, out=labels, mode="clip")
         n = int(small.sum())
     return (out, n, labels) if return_labels else (out, n)
 
