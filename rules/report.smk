@@ -18,9 +18,8 @@ rule render:
         closeup=config["report"]["closeup_mm"],
     threads: 1
     resources:
-        # holds a whole trabecular surface and VTK copies of half of it, like assemble's
-        # (full-size sternum: 12.4 GB measured, validate's estimate 9.5 GB, assemble's 13.9 GB)
-        mem_mb=mem_mb("assemble"),
+        # a whole trabecular surface, then VTK copies of the back halves of it and of the marrow
+        mem_mb=mem_mb("render"),
     conda:
         "../envs/bonepipe.yaml"
     shell:

@@ -22,14 +22,13 @@ checked on the volumes.
 
 from __future__ import annotations
 
-import gc
 import logging
 
 import numpy as np
 import trimesh
 
 from .boolean import banded_booleans
-from .meshutil import drop_slivers, from_manifold, surface_stats, to_manifold
+from .meshutil import drop_slivers, free_dropped_meshes, from_manifold, surface_stats, to_manifold
 
 log = logging.getLogger("bonepipe")
 
@@ -92,10 +91,9 @@ def assemble_bone(
 
     def finish(name, make, empty_error=None):
         # ``make`` builds the mesh, so that this frame holds the only reference to it and the
-        # sliver-free copy replaces it (a Trimesh refers to itself through its visuals: it is
-        # freed by the cycle collector, hence the explicit collections)
+        # sliver-free copy replaces it (freed at once: see meshutil.free_dropped_meshes)
         mesh, dropped, labels = drop_slivers(make(), min_sliver_mm3, return_labels=True)
-        gc.collect()
+        free_dropped_meshes()
         if empty_error and len(mesh.faces) == 0:
             raise ValueError(empty_error)
         if dropped:
@@ -114,7 +112,7 @@ def assemble_bone(
     results, band_info = banded_booleans(anchored, inner, ("intersection", "small_minus_big"), bone)
     finish("trabecular", lambda: results.pop("intersection")[0],
            f"{bone}: no trabecular bone inside the inner cortical surface")
-    gc.collect()
+    free_dropped_meshes()
     marrow = finish("marrow", lambda: results.pop("small_minus_big")[0])
     del results
     # the two Booleans partition the inner solid (a check on the band decomposition)
@@ -132,7 +130,7 @@ def assemble_bone(
         process=False,
     )
     del marrow
-    gc.collect()
+    free_dropped_meshes()
     # its measures follow from those of its two disjoint parts (no pass over the joined surface)
     info["bone"] = outer_minus_inner_stats(surface_stats(outer), info["marrow"])
     info["bone"]["slivers_dropped"] = 0
@@ -141,7 +139,7 @@ def assemble_bone(
     else:
         sink("bone", total)
     del total
-    gc.collect()
+    free_dropped_meshes()
     mi = to_manifold(inner, f"{bone}: inner surface")
     cortical = to_manifold(outer, f"{bone}: outer surface") - mi
     finish("cortical", lambda: from_manifold(cortical))

@@ -36,7 +36,6 @@ is computed and the reason logged):
 
 from __future__ import annotations
 
-import gc
 import logging
 from collections.abc import Mapping
 
@@ -46,7 +45,8 @@ import scipy.sparse.csgraph
 import trimesh
 from scipy.spatial import cKDTree
 
-from .meshutil import is_float32_exact, face_components, fill_loop, is_closed_oriented, loops_from_half_edges, to_manifold
+from .meshutil import (face_components, fill_loop, free_dropped_meshes, is_closed_oriented, is_float32_exact,
+                       loops_from_half_edges, to_manifold)
 
 log = logging.getLogger("bonepipe")
 
@@ -287,7 +287,7 @@ def _banded(big, small, ops, what, resolution_mm, workers, attempts=4):
     del needles
     for attempt in range(1, attempts + 1):
         try:
-            gc.collect()  # the meshes of a failed try
+            free_dropped_meshes()  # the meshes of a failed try
             return _band_once(verts, faces, near, big, small, ops, what, distance)
         except _CapsCut as exc:
             if attempt == attempts:
@@ -488,7 +488,7 @@ def _band_once(verts, faces, near, big, small, ops, what, distance):
     b = to_manifold(small, f"{what}: bounding surface").as_original()
     small_id = b.original_id()
     del closed_band
-    gc.collect()  # a Trimesh refers to itself (through its visuals): the cycle collector frees it
+    free_dropped_meshes()
     loop_vertex = np.unique(loop)
     loop_keys = _positions_key(verts[loop_vertex])
     # the join is closed if the caps that came out have the inside loops for boundary

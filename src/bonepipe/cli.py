@@ -305,7 +305,7 @@ def cmd_benchmarks(a) -> None:
     import pandas as pd
     from pathlib import Path
 
-    from .resources import estimate_mem_mb
+    from .resources import _MODEL, estimate_mem_mb
 
     rows = []
     for p in sorted(Path(a.dir).glob("*/*.tsv")):
@@ -313,7 +313,7 @@ def cmd_benchmarks(a) -> None:
         bone, rule = p.parent.name, p.stem
         info_path = Path(a.results) / bone / "work" / "prepare.json"
         estimate = float("nan")
-        if info_path.exists() and rule not in ("torso", "render"):
+        if info_path.exists() and rule in _MODEL:
             estimate = estimate_mem_mb(rule, meshutil.read_json(info_path), a.field_spacing_mm, a.thin_spacing_mm,
                                        a.voxel_size_mm)
         rows.append({"bone": bone, "rule": rule, "s": float(t["s"].iloc[-1]),

@@ -7,6 +7,7 @@ Lengths are millimetres unless a name says otherwise.
 
 from __future__ import annotations
 
+import gc
 import json
 import logging
 import os
@@ -33,6 +34,22 @@ _PLY_DTYPES = {
     "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
     "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
 }
+
+
+LARGE_FACES = 1_000_000
+
+
+def free_dropped_meshes() -> None:
+    """Free the meshes nothing refers to any more.
+
+    A ``trimesh.Trimesh`` refers to itself (through its visuals), so dropping
+    the last reference frees nothing until Python's cycle collector runs,
+    which may be long after: a stage that replaces one surface of tens of
+    millions of faces by another held both. Called before large allocations
+    (reading, writing and sub-meshes of large surfaces) and after large
+    surfaces are dropped; it costs milliseconds.
+    """
+    gc.collect()
 
 
 def read_ply_arrays(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, dict] | None:
@@ -79,9 +96,26 @@ def read_ply_arrays(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, di
         fdata = np.fromfile(fh, dtype=fdtype, count=n_faces)
     if len(vdata) != n_vertices or len(fdata) != n_faces or not np.all(fdata["n"] == 3):
         return None
-    vertices = np.column_stack([vdata["x"], vdata["y"], vdata["z"]]).astype(np.float64)
+    vertices = np.empty((n_vertices, 3), np.float64)
+    for k, name in enumerate("xyz"):
+        vertices[:, k] = vdata[name]
     extra = {name: vdata[name].copy() for name in vdtype.names if name not in ("x", "y", "z")}
-    return vertices, fdata["i"].astype(np.int64), extra
+    del vdata
+    faces = fdata["i"].astype(np.int64)
+    del fdata
+    return vertices, faces, extra
+
+
+def _written_by_bonepipe(path: str | os.PathLike) -> bool:
+    """Whether a PLY's header carries the comment :func:`write_ply_arrays` writes."""
+    with open(path, "rb") as fh:
+        for _ in range(8):
+            line = fh.readline().strip()
+            if line == b"comment bonepipe":
+                return True
+            if line == b"end_header" or not line:
+                return False
+    return False
 
 
 def write_ply_arrays(path: str | os.PathLike, vertices: np.ndarray, faces: np.ndarray,
@@ -95,6 +129,8 @@ def write_ply_arrays(path: str | os.PathLike, vertices: np.ndarray, faces: np.nd
     """
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces)
+    if len(f) > LARGE_FACES:
+        free_dropped_meshes()
     coord = "<f4" if is_float32_exact(v) else "<f8"
     fields = [("x", coord), ("y", coord), ("z", coord)] + ([("quality", "<f8")] if quality is not None else [])
     vdata = np.empty(len(v), dtype=fields)
@@ -150,6 +186,8 @@ def load_mesh(path: str | os.PathLike, units: str = "mm") -> trimesh.Trimesh:
         raise ValueError(f"{path}: unknown units {units!r} (use one of {sorted(UNIT_SCALE_TO_MM)})")
     if not path.is_file():
         raise ValueError(f"{path}: file not found")
+    if path.stat().st_size > 24 * LARGE_FACES:
+        free_dropped_meshes()
     arrays = None
     if path.suffix.lower() == ".ply":
         try:
@@ -169,12 +207,15 @@ def load_mesh(path: str | os.PathLike, units: str = "mm") -> trimesh.Trimesh:
         raise ValueError(f"{path}: contains no triangles")
     if faces.min() < 0 or faces.max() >= len(vertices):
         raise ValueError(f"{path}: face indices out of range")
-    mesh = trimesh.Trimesh(
-        np.asarray(vertices, dtype=np.float64) * UNIT_SCALE_TO_MM[units],
-        np.asarray(faces, dtype=np.int64),
-        process=False,
-    )
-    if path.suffix.lower() != ".ply" or not _n_edges(mesh.faces, len(mesh.vertices))[1]:
+    vertices = np.asarray(vertices, dtype=np.float64)
+    if UNIT_SCALE_TO_MM[units] != 1.0:
+        vertices = vertices * UNIT_SCALE_TO_MM[units]
+    mesh = trimesh.Trimesh(vertices, np.asarray(faces, dtype=np.int64), process=False)
+    del vertices, faces, arrays
+    # a PLY that bonepipe wrote is closed and indexed as it must stay; another one is checked
+    # (some tools write every face with its own vertices)
+    if path.suffix.lower() != ".ply" or (not _written_by_bonepipe(path)
+                                         and not _n_edges(mesh.faces, len(mesh.vertices))[1]):
         mesh.merge_vertices(merge_tex=True, merge_norm=True)
     if np.count_nonzero(np.bincount(mesh.faces.ravel(), minlength=len(mesh.vertices))) < len(mesh.vertices):
         mesh.remove_unreferenced_vertices()
@@ -597,6 +638,8 @@ def largest_component(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int, np.n
 
 def keep_faces(mesh: trimesh.Trimesh, keep: np.ndarray) -> tuple[trimesh.Trimesh, np.ndarray]:
     """Sub-mesh of the faces ``keep`` (bool mask); also the kept vertices' indices in ``mesh``."""
+    if len(mesh.faces) > LARGE_FACES:
+        free_dropped_meshes()
     kept_faces = np.asarray(mesh.faces, dtype=np.int64)[keep]
     # a mask and a running count instead of a sort: the same (ascending) vertex order
     used = np.zeros(len(mesh.vertices), dtype=bool)

@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
+from .meshutil import free_dropped_meshes
+
 BONE_COLOUR = "#e8dcc0"
 MARROW_COLOUR = "#b03a2e"
 CORTEX_COLOUR = "#f5f0e6"
@@ -64,6 +66,7 @@ def render_cutaway(cortical, trabecular, marrow, path, size=(900, 700)) -> None:
     shell = _poly(cortical).clip(normal=normal, origin=centre, invert=True)
     trab = _poly(posterior_part(trabecular() if callable(trabecular) else trabecular, centre[1]))
     marrow_half = _poly(posterior_part(marrow() if callable(marrow) else marrow, centre[1]))
+    free_dropped_meshes()  # the whole surfaces and their halves, now in VTK
     p.add_mesh(shell, color=CORTEX_COLOUR, opacity=0.35, smooth_shading=True)
     p.add_mesh(trab, color=BONE_COLOUR, smooth_shading=True)
     p.add_mesh(marrow_half, color=MARROW_COLOUR, opacity=0.25)

@@ -35,14 +35,22 @@ import numpy as np
 # sternum 1756, scapula_L 3147, estimates 1.23-1.28 x; voxelize 1.10-1.94 x), and so is thin
 # (fitted to those six bones: 1.10-1.19 x there, and 1.48 x scapula_L's 9716 MB, which it did
 # not see); the others are 1.09-1.64 x the logged peaks and are kept.
+# Session 6, on the logged peaks of the default torso run so far (44 bones up to iso, 24 up to
+# clip, 20 up to repair, 7 up to thin, 4-5 up to assemble and render) and scapula_L's assemble,
+# render and validate run alone: field refitted (it was 0.97-1.40 x; now at most 1.17 x on 44
+# bones); assemble refitted after its band results were built one at a time (1.59-2.14 x, now at
+# most 1.20 x on rib_L12, rib_R12, rib_L11, rib_R1 and scapula_L: 11053 MB); render has its own
+# entry (it used assemble's: fitted to the four renders, at most 1.21 x; scapula_L 11055 MB).
+# The others are 1.05-1.83 x and are kept until the whole torso has run.
 _MODEL = {
     "prepare": (200, 0.07, "field", 0.0000, 0.0043),
-    "field": (408, 5.68, "field", 0.0000, 0.0000),
+    "field": (291, 7.80, "field", 0.0000, 0.0011),
     "iso": (400, 7.00, "field", 0.0220, 0.0000),
     "clip": (228, 0.00, "field", 0.0767, 0.1536),  # the band path; see clip_mem_mb
     "repair": (208, 4.08, "field", 0.0862, 0.1076),
     "thin": (349, 9.73, "thin", 0.0703, 0.2469),
-    "assemble": (261, 0.00, "thin", 0.1573, 0.3422),
+    "assemble": (535, 5.29, "thin", 0.1471, 0.0000),
+    "render": (1510, 15.70, "thin", 0.1131, 0.0000),
     "voxelize": (450, 0.00, "voxel", 0.0719, 0.2097),
     "validate": (477, 1.16, "voxel", 0.1480, 0.0000),
 }
