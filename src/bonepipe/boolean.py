@@ -491,6 +491,22 @@ def _band_once(verts, faces, near, big, small, ops, what, distance):
     free_dropped_meshes()
     loop_vertex = np.unique(loop)
     loop_keys = _positions_key(verts[loop_vertex])
+    # manifold3d may re-triangulate caps already when it builds the band (on the sternum's clip
+    # band it changed 277 of 3.84 M faces, caps among them, none degenerate): the join would
+    # then be open there after the Booleans. Checked as built, so that the band is widened at
+    # those loops before any Boolean is computed.
+    built = a.to_mesh()
+    on_loop = _lookup(_positions_key(np.asarray(built.vert_properties[:, :3], dtype=np.float32)), loop_keys)
+    built_faces = np.asarray(built.tri_verts, dtype=np.int64)
+    del built
+    cap_faces = built_faces[(on_loop[built_faces] >= 0).all(axis=1)]
+    del built_faces
+    changed = _boundary_mismatch(on_loop[cap_faces], np.searchsorted(loop_vertex, loop), len(loop_vertex))
+    del on_loop, cap_faces
+    if len(changed):
+        bad_loops = np.unique(loop_of_vertex[loop_vertex[changed]])
+        raise _CapsCut(f"{len(bad_loops)} cap(s) re-triangulated as the band was built",
+                       np.unique(loop[np.isin(loop_label, bad_loops)]))
     # the join is closed if the caps that came out have the inside loops for boundary
     inside_loop_edges = loop[loop_inside[loop_label]]
     band_parts = {}
