@@ -183,6 +183,13 @@ def _lookup(keys: np.ndarray, table_keys: np.ndarray) -> np.ndarray:
     return np.where(hit, order[pos], -1)
 
 
+def _loop_vertices_and_caps(vertices: np.ndarray, faces: np.ndarray, loop_keys: np.ndarray):
+    """Each vertex's index among the loop vertices (by float32 position, -1 if none), and which
+    faces are caps (all three vertices on loops: a band face always has one off the loops)."""
+    index = _lookup(_positions_key(vertices), loop_keys)
+    return index, (index[faces] >= 0).all(axis=1)
+
+
 def _result_arrays(solid, small_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     out = solid.to_mesh()  # float32 coordinates, as the whole-surface path gives
     verts = np.asarray(out.vert_properties[:, :3], dtype=np.float32)
@@ -495,14 +502,11 @@ def _band_once(verts, faces, near, big, small, ops, what, distance):
     # band it changed 277 of 3.84 M faces, caps among them, none degenerate): the join would
     # then be open there after the Booleans. Checked as built, so that the band is widened at
     # those loops before any Boolean is computed.
-    built = a.to_mesh()
-    on_loop = _lookup(_positions_key(np.asarray(built.vert_properties[:, :3], dtype=np.float32)), loop_keys)
-    built_faces = np.asarray(built.tri_verts, dtype=np.int64)
-    del built
-    cap_faces = built_faces[(on_loop[built_faces] >= 0).all(axis=1)]
-    del built_faces
-    changed = _boundary_mismatch(on_loop[cap_faces], np.searchsorted(loop_vertex, loop), len(loop_vertex))
-    del on_loop, cap_faces
+    built_v, built_f, _ = _result_arrays(a, small_id)
+    built_index, built_cap = _loop_vertices_and_caps(built_v, built_f, loop_keys)
+    changed = _boundary_mismatch(built_index[built_f[built_cap]], np.searchsorted(loop_vertex, loop),
+                                 len(loop_vertex))
+    del built_v, built_f, built_index, built_cap
     if len(changed):
         bad_loops = np.unique(loop_of_vertex[loop_vertex[changed]])
         raise _CapsCut(f"{len(bad_loops)} cap(s) re-triangulated as the band was built",
@@ -517,9 +521,8 @@ def _band_once(verts, faces, near, big, small, ops, what, distance):
         # the caps of inside loops must come out (manifold3d may re-triangulate a sliver in one),
         # those of outside loops not at all; a cap face has all three vertices on loops. A cap the
         # small surface cut leaves faces that are not, and the join below is then not closed.
-        rv_index = _lookup(_positions_key(rv), loop_keys)  # result vertex -> loop vertex, or -1
+        rv_index, cap_face = _loop_vertices_and_caps(rv, rf, loop_keys)
         on_loop = rv_index >= 0
-        cap_face = on_loop[rf].all(axis=1)
         found = np.bincount(loop_of_vertex[loop_vertex[rv_index[rf[cap_face, 0]]]], minlength=n_loops)
         bad = np.where(loop_inside, found == 0, found != 0)
         if bad.any():

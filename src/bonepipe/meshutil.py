@@ -186,7 +186,7 @@ def load_mesh(path: str | os.PathLike, units: str = "mm") -> trimesh.Trimesh:
         raise ValueError(f"{path}: unknown units {units!r} (use one of {sorted(UNIT_SCALE_TO_MM)})")
     if not path.is_file():
         raise ValueError(f"{path}: file not found")
-    if path.stat().st_size > 24 * LARGE_FACES:
+    if path.stat().st_size > 24 * LARGE_FACES:  # a PLY takes about 20 bytes per face
         free_dropped_meshes()
     arrays = None
     if path.suffix.lower() == ".ply":
