@@ -24,7 +24,7 @@ field:
 thin:
   mode: proportional     # proportional | above_target (the paper's rule)
   sdf_rays: 120
-  sdf_cone_deg: 120
+  sdf_cone_deg: 120      # passed to PyMeshLab, which ignores it (src/bonepipe/thin.py)
   spacing_mm: 0.1        # grid on which the thinned surface is extracted
 
 validate:

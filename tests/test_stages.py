@@ -170,6 +170,15 @@ def test_shape_diameter_of_rod_is_its_diameter():
     assert 2.0 < np.median(sdf[mid]) < 2.4  # measured 2.23 (120 rays, 120 deg)
 
 
+def test_shape_diameter_ignores_the_cone_as_documented():
+    # PyMeshLab 2025.07 ignores cone_amplitude (thin.py's docstring says so); if a
+    # new PyMeshLab honours it, this fails and the docstring and calibration need a look
+    rod = meshutil.from_manifold(Manifold.cylinder(6, 0.5, 0.5, 32).refine_to_length(0.3))
+    assert np.array_equal(thin.shape_diameter(rod, 30, 60), thin.shape_diameter(rod, 30, 150))
+    with pytest.raises(ValueError):
+        thin.shape_diameter(rod, 30, 180)
+
+
 @pytest.fixture(scope="module")
 def egg_pipeline(egg_bone):
     outer, inner, anchor, _ = egg_bone

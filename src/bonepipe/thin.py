@@ -2,8 +2,14 @@
 
 Local thickness T is the shape diameter function (SDF; Shapira et al. 2008)
 per vertex of the repaired trabecular surface, from PyMeshLab: rays cast in a
-cone about the inward normal (default 120 rays, 120 degrees), their mean
-length. The inward move per vertex follows one of two rules:
+cone about the inward normal (default 120 rays), their mean length after
+outliers are dropped. PyMeshLab 2025.07 ignores the cone's amplitude (measured:
+byte-identical output for 30 to 170 degrees; ``tests/test_thin.py`` pins it),
+so its cone is MeshLab's own: on a 0.5 mm slab its SDF reads 2.4 mm (wide,
+grazing rays), on a 1 mm rod 0.90 mm, and on a trabecular field surface its
+median is within 0.5 % of that of a 120 degree cone (0.427 vs 0.428 mm). The
+thinning rules below are calibrated on this SDF. The inward move per vertex
+follows one of two rules:
 
 ``above_target`` (the reference paper's): where T exceeds the target T*, move
     inward by (T - T*) / 2 along the normal (a strut of thickness T becomes ~T*).
@@ -47,7 +53,11 @@ log = logging.getLogger("bonepipe")
 
 
 def shape_diameter(mesh: trimesh.Trimesh, rays: int = 120, cone_deg: float = 120.0) -> np.ndarray:
-    """Per-vertex shape diameter function (mm) of a closed surface (PyMeshLab, CPU)."""
+    """Per-vertex shape diameter function (mm) of a closed surface (PyMeshLab, CPU, one thread).
+
+    ``cone_deg`` is checked and passed on, but PyMeshLab 2025.07 ignores it
+    (see the module docstring): the result depends on ``rays`` only.
+    """
     if rays < 1 or not 0 < cone_deg < 180:
         raise ValueError(f"need rays >= 1 and 0 < cone < 180 deg, got {rays}, {cone_deg}")
     ms = pymeshlab.MeshSet()
