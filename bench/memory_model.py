@@ -6,13 +6,13 @@ kernel's high-water mark; snakemake's sample can miss the peak of a job longer
 than 15 s, and the larger of the two is used) and the bones'
 ``results/{bone}/work/prepare.json`` from one or more workflow directories. For every stage it prints measured peak, current
 estimate and their ratio per bone; with ``--fit`` it also solves, per stage, a
-linear programme for the coefficients (base MB, MB per million grid points,
+linear programme for the coefficients (clip's: on its band-path bones only; base MB, MB per million grid points,
 MB per mm^3 of TV, MB per mm^2 of inner surface) that keep every estimate at
 or above ``--headroom`` x the measured peak while minimizing the largest
 estimate / peak ratio, and prints them in the form of
 ``bonepipe.resources._MODEL``.
 
-    python bench/memory_model.py DIR [DIR ...] [--fit] [--headroom 1.1]
+    python bench/memory_model.py DIR [DIR ...] [--fit] [--headroom 1.1] [--ratio-above-mb 1000]
 
 The target (issue 4) is every estimate in [1, 1.5] x the measured peak.
 """
@@ -55,29 +55,39 @@ def collect(dirs: list[Path], spacing: dict) -> pd.DataFrame:
             # the job's own high-water mark from its log where there is one: snakemake samples
             # memory every 30 s after a job's first 15 s and can miss the peak
             sampled = float(bench["max_rss"].iloc[-1])
-            logged = logged_peak_mb(d / "logs" / bone / f"{stage}.log")
+            log_path = d / "logs" / bone / f"{stage}.log"
+            logged = logged_peak_mb(log_path)
+            # clip has two regimes: its model's coefficients are the band path's
+            band = stage == "clip" and log_path.is_file() and "Booleans on a band" in log_path.read_text()
             rows.append({"dir": d.name, "bone": bone, "stage": stage, "s": float(bench["s"].iloc[-1]),
                          "max_rss_mb": sampled if np.isnan(logged) else max(sampled, logged),
-                         "logged": not np.isnan(logged), "estimate_mb": est,
+                         "logged": not np.isnan(logged), "band": band, "estimate_mb": est,
                          "mpoints": mpoints, "TV_mm3": tv, "area_mm2": area})
     return pd.DataFrame(rows)
 
 
-def fit_stage(g: pd.DataFrame, headroom: float, min_base: float) -> tuple[tuple[float, ...], float]:
+def fit_stage(g: pd.DataFrame, headroom: float, min_base: float,
+              ratio_above_mb: float = 0.0, use_points: bool = True) -> tuple[tuple[float, ...], float]:
     """Coefficients (base MB, MB per million points, MB per mm^3 TV, MB per mm^2 inner area)
     minimizing the largest estimate / measured ratio, every estimate >= headroom x measured
-    (a linear programme in the coefficients and that ratio)."""
+    (a linear programme in the coefficients and that ratio). Only jobs whose peak is at least
+    ``ratio_above_mb`` enter the ratio minimized (all of them where none is that large): on
+    small jobs the libraries' fixed cost varies and an over-estimate costs the packing little."""
     from scipy.optimize import linprog
 
     m = g["max_rss_mb"].to_numpy()
     A = np.column_stack([np.ones(len(g)), g["mpoints"], g["TV_mm3"], g["area_mm2"]])
     n = A.shape[1]
+    large = m >= ratio_above_mb
+    if not large.any():
+        large[:] = True
     # variables: coefficients, then t; constraints A c >= headroom m and A c <= t m
-    A_ub = np.vstack([np.hstack([-A, np.zeros((len(g), 1))]), np.hstack([A, -m[:, None]])])
-    b_ub = np.concatenate([-headroom * m, np.zeros(len(g))])
+    A_ub = np.vstack([np.hstack([-A, np.zeros((len(g), 1))]), np.hstack([A[large], -m[large, None]])])
+    b_ub = np.concatenate([-headroom * m, np.zeros(int(large.sum()))])
     c = np.zeros(n + 1)
     c[-1] = 1.0
-    res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=[(min_base, None)] + [(0, None)] * n)
+    bounds = [(min_base, None), (0, None if use_points else 0)] + [(0, None)] * (n - 1)
+    res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=bounds)
     if not res.success:
         raise RuntimeError(res.message)
     return tuple(float(x) for x in res.x[:n]), float(res.x[-1])
@@ -89,6 +99,8 @@ def main() -> None:
     ap.add_argument("--fit", action="store_true", help="fit new coefficients")
     ap.add_argument("--headroom", type=float, default=1.1)
     ap.add_argument("--min-base", type=float, default=200.0)
+    ap.add_argument("--ratio-above-mb", type=float, default=0.0,
+                    help="minimize the largest ratio over jobs with at least this peak (MB) only")
     ap.add_argument("--field-spacing-mm", type=float, default=0.2)
     ap.add_argument("--thin-spacing-mm", type=float, default=0.1)
     ap.add_argument("--voxel-size-mm", type=float, default=0.1)
@@ -107,9 +119,12 @@ def main() -> None:
         worst = []
         for stage, entry in resources._MODEL.items():
             g = data[data["stage"] == stage]
+            if stage == "clip":  # the whole Boolean's bones are covered by resources.clip_mem_mb;
+                g = g[g["band"]]  # the band follows the surfaces: TV and area, not the box
             if g.empty:
                 continue
-            (base, per_mpoint, per_tv, per_area), ratio = fit_stage(g, args.headroom, args.min_base)
+            (base, per_mpoint, per_tv, per_area), ratio = fit_stage(g, args.headroom, args.min_base,
+                                                                    args.ratio_above_mb, stage != "clip")
             worst.append(ratio)
             print(f'    "{stage}": ({base:.0f}, {per_mpoint:.2f}, "{entry[2]}", {per_tv:.4f}, {per_area:.4f}),'
                   f"  # largest ratio {ratio:.2f} on {len(g)} bones")

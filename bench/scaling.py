@@ -6,6 +6,11 @@ slope of wall time against TV (expected near 1: cost follows the bone's
 volume, not its bounding box).
 
     python bench/scaling.py [--scales 0.25 0.35 0.5] [--out bench/scaling.csv]
+
+or fits the finished workflow directories given instead (no run), e.g. one
+bone of each type at full size:
+
+    python bench/scaling.py --from DIR [DIR ...]
 """
 
 from __future__ import annotations
@@ -23,11 +28,8 @@ import pandas as pd
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run_scale(scale: float, work: Path) -> pd.DataFrame:
-    cmd = [sys.executable, "-m", "snakemake", "--snakefile", str(ROOT / "Snakefile"), "--directory", str(work),
-           "--configfile", str(ROOT / "config" / "test.yaml"), "--config", f"torso_scale={scale}",
-           "--cores", "2", "--resources", "mem_mb=20000", "--quiet"]
-    subprocess.run(cmd, check=True)
+def read_run(work: Path, scale) -> pd.DataFrame:
+    """A finished workflow directory's benchmarks.csv, with each bone's TV (mm^3)."""
     bench = pd.read_csv(work / "results" / "benchmarks.csv")
     tv = {p.parent.name: json.loads(p.read_text())["TV"] for p in (work / "results").glob("*/metrics.json")}
     bench["TV_mm3"] = bench["bone"].map(tv)
@@ -35,15 +37,27 @@ def run_scale(scale: float, work: Path) -> pd.DataFrame:
     return bench.dropna(subset=["TV_mm3"])
 
 
+def run_scale(scale: float, work: Path) -> pd.DataFrame:
+    cmd = [sys.executable, "-m", "snakemake", "--snakefile", str(ROOT / "Snakefile"), "--directory", str(work),
+           "--configfile", str(ROOT / "config" / "test.yaml"), "--config", f"torso_scale={scale}",
+           "--cores", "2", "--resources", "mem_mb=20000", "--quiet"]
+    subprocess.run(cmd, check=True)
+    return read_run(work, scale)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scales", type=float, nargs="+", default=[0.25, 0.35, 0.5])
+    ap.add_argument("--from", dest="dirs", nargs="+", type=Path, help="finished workflow directories to fit")
     ap.add_argument("--out", default=str(ROOT / "bench" / "scaling.csv"))
     args = ap.parse_args()
-    frames = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for s in args.scales:
-            frames.append(run_scale(s, Path(tmp) / f"scale_{s}"))
+    if args.dirs:
+        frames = [read_run(d, d.name) for d in args.dirs]
+    else:
+        frames = []
+        with tempfile.TemporaryDirectory() as tmp:
+            for s in args.scales:
+                frames.append(run_scale(s, Path(tmp) / f"scale_{s}"))
     data = pd.concat(frames, ignore_index=True)
     data.to_csv(args.out, index=False)
     print(f"{'rule':<11}{'slope':>7}   time (s) per TV (mm3), all bones and scales")

@@ -36,7 +36,7 @@ def test_lint_is_clean(tmp_path):
 
 
 def test_memory_estimates_grow_with_the_bone_and_the_attempt():
-    from bonepipe.resources import _MODEL, estimate_mem_mb
+    from bonepipe.resources import _CLIP_WHOLE_BASE_MB, _MODEL, estimate_mem_mb
 
     def info(scale):
         return {"inner_bbox_min_mm": [0, 0, 0], "inner_bbox_max_mm": [20 * scale] * 3,
@@ -45,7 +45,8 @@ def test_memory_estimates_grow_with_the_bone_and_the_attempt():
 
     for stage in _MODEL:
         small, big = (estimate_mem_mb(stage, info(s), 0.2, 0.1, 0.1) for s in (0.5, 2.0))
-        assert _MODEL[stage][0] <= small <= big
+        base = _CLIP_WHOLE_BASE_MB if stage == "clip" else _MODEL[stage][0]  # small: the whole Boolean
+        assert base <= small <= big
         assert estimate_mem_mb(stage, info(1.0), 0.2, 0.1, 0.1, attempt=2) >= \
             2 * estimate_mem_mb(stage, info(1.0), 0.2, 0.1, 0.1) - 1
     with pytest.raises(ValueError, match="unknown stage"):
@@ -55,10 +56,14 @@ def test_memory_estimates_grow_with_the_bone_and_the_attempt():
 def test_clip_estimate_covers_the_whole_boolean_up_to_the_band_threshold():
     from bonepipe import resources
 
-    whole_at_threshold = resources._MODEL["clip"][0] + resources._CLIP_WHOLE_MB_PER_MFACE * \
+    whole_at_threshold = resources._CLIP_WHOLE_BASE_MB + resources._CLIP_WHOLE_MB_PER_MFACE * \
         resources.CLIP_BAND_MIN_FACES / 1e6
     tv_t6 = 18752.0  # full-size T6: 6.16 M iso faces, whole Boolean measured at 3271 MB
     assert resources.clip_mem_mb(tv_t6, 0.0) >= 1.1 * 3271
-    # above the threshold the band path's estimate applies, never below the whole one at the threshold
-    assert resources.clip_mem_mb(1e6, 0.0) == pytest.approx(whole_at_threshold)
-    assert resources.clip_mem_mb(1e6, 2 * whole_at_threshold) == 2 * whole_at_threshold
+    assert resources.clip_mem_mb(tv_t6, 1e6) == resources.clip_mem_mb(tv_t6, 0.0)  # surely whole
+    # just above the threshold the band path's estimate applies, never below the whole one at
+    # the threshold (the surface may come out below it); well above it the band's alone
+    just_above = 1.1 * resources.CLIP_BAND_MIN_FACES / resources.ISO_FACES_PER_MM3
+    assert resources.clip_mem_mb(just_above, 0.0) == pytest.approx(whole_at_threshold)
+    assert resources.clip_mem_mb(just_above, 2 * whole_at_threshold) == 2 * whole_at_threshold
+    assert resources.clip_mem_mb(1e6, 100.0) == 100.0

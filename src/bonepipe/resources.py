@@ -16,53 +16,44 @@ from __future__ import annotations
 import numpy as np
 
 # stage: (base MB, MB per million grid points, grid, MB per mm^3 of TV, MB per mm^2 of inner
-# surface). Fitted by bench/memory_model.py --fit (linear programme: every estimate >= 1.1 x the
-# measured peak, the largest ratio minimized) on one bone of each type at 35 % size, the
-# full-size rib_L8 (every stage) and the full-size sternum and scapula_L (up to clip or iso),
-# TV 680-84000 mm^3, with the band Booleans and the slab-wise thinning and labels; largest
-# estimate / measured there: prepare 1.88, field 2.76, iso 1.73, clip 1.51, repair 1.28,
-# thin 2.15, assemble 1.30, voxelize 2.03, validate 1.23 (the large ratios are on the smallest
-# jobs, under 1 GB, where the fixed base dominates). Checked since, with the hole-filling
-# repair and the whole-surface clip (estimate / measured): full-size T6 clip 1.12, repair 1.44,
-# thin 1.10, assemble 1.11, validate 1.20; sternum clip 1.59, repair 1.36; scapula_L clip 1.27,
-# repair 1.46, thin 1.29, assemble 1.35, voxelize 1.47, validate 1.25. clip has two regimes
-# (see :func:`clip_mem_mb`).
-# Those peaks were snakemake's benchmark samples, taken every 30 s after a job's first 15 s:
-# jobs now log their own high-water mark, which was up to 2.3 x the sample (clavicle_R clip).
-# Checked against the logged peaks of five full-size bones (rib_R12, rib_R1, T1, T6,
-# clavicle_R, TV 4.9-21.9 cm^3) and the sternum: iso and voxelize were low and are refitted
-# (iso, after its grid is held once and no trimesh mass properties are computed: T6 804 MB,
-# sternum 1756, scapula_L 3147, estimates 1.23-1.28 x; voxelize 1.10-1.94 x), and so is thin
-# (fitted to those six bones: 1.10-1.19 x there, and 1.48 x scapula_L's 9716 MB, which it did
-# not see); the others are 1.09-1.64 x the logged peaks and are kept.
-# Session 6, on the logged peaks of the default torso run so far (44 bones up to iso, 24 up to
-# clip, 20 up to repair, 7 up to thin, 4-5 up to assemble and render) and scapula_L's assemble,
-# render and validate run alone: field refitted (it was 0.97-1.40 x; now at most 1.17 x on 44
-# bones); assemble refitted after its band results were built one at a time (1.59-2.14 x, now at
-# most 1.20 x on rib_L12, rib_R12, rib_L11, rib_R1 and scapula_L: 11053 MB); render has its own
-# entry (it used assemble's: fitted to the four renders, at most 1.21 x; scapula_L 11055 MB).
-# The others are 1.05-1.83 x and are kept until the whole torso has run.
+# surface). Fitted by bench/memory_model.py --fit (a linear programme: every estimate >= 1.1 x
+# the peak the job logged, the largest estimate / peak minimized) on one bone of each type at
+# full size (T6, rib_L6, clavicle_L, sternum, scapula_L; TV 18.8-83.7 cm^3, peaks up to 11.0 GB)
+# and at 35 % size (config/types.yaml), run in one session (2026-12-15). Largest estimate / peak
+# on those ten bones: prepare 1.25, field 1.18, iso 1.49, repair 1.16, thin 1.20, validate 1.30,
+# render 1.70 (T6; the others 1.10-1.43). iso, assemble and voxelize minimize it over the jobs
+# above 1 GB (--ratio-above-mb): iso 1.10, assemble 1.32 and voxelize 1.41 there, at the cost of
+# up to 2.1 x (assemble) and 5.3 x (voxelize: 2.0 GB for a 0.4 GB job) on the 35 % bones, where
+# the libraries' fixed cost dominates and an over-estimate costs the packing little. clip's
+# coefficients are its band path's (sternum and scapula_L: 1.10, from the surface alone); the
+# bones below the band threshold get the whole Boolean's estimate (see clip_mem_mb).
 _MODEL = {
-    "prepare": (200, 0.07, "field", 0.0000, 0.0043),
-    "field": (291, 7.80, "field", 0.0000, 0.0011),
-    "iso": (400, 7.00, "field", 0.0220, 0.0000),
-    "clip": (228, 0.00, "field", 0.0767, 0.1536),  # the band path; see clip_mem_mb
-    "repair": (208, 4.08, "field", 0.0862, 0.1076),
-    "thin": (349, 9.73, "thin", 0.0703, 0.2469),
-    "assemble": (535, 5.29, "thin", 0.1471, 0.0000),
-    "render": (1510, 15.70, "thin", 0.1131, 0.0000),
-    "voxelize": (450, 0.00, "voxel", 0.0719, 0.2097),
-    "validate": (477, 1.16, "voxel", 0.1480, 0.0000),
+    "prepare": (235, 0.00, "field", 0.0000, 0.0015),
+    "field": (294, 6.99, "field", 0.0000, 0.0042),
+    "iso": (410, 5.34, "field", 0.0172, 0.0123),
+    "clip": (902, 0.00, "field", 0.0000, 0.1889),  # the band path; see clip_mem_mb
+    "repair": (218, 0.97, "field", 0.0816, 0.0613),
+    "thin": (517, 0.00, "thin", 0.1049, 0.0722),
+    "assemble": (1050, 0.00, "thin", 0.0787, 0.1456),
+    "render": (583, 0.00, "thin", 0.1016, 0.1596),
+    "voxelize": (1979, 0.00, "voxel", 0.0579, 0.0271),
+    "validate": (431, 1.41, "voxel", 0.0799, 0.0292),
 }
 
 
 # clip computes the whole-surface Boolean below this many faces of the iso surface and the band
-# path above (bonepipe.clip). The whole intersection needs about 0.5 MB per thousand faces
-# (full-size T6: 6.16 M faces, 3.27 GB peak), and the iso surface has about 330 faces per mm^3
-# of TV (T6 328, sternum 307: the field is evaluated in the bone plus a margin).
+# path above (bonepipe.clip). The whole intersection needs 305 MB plus 0.67 MB per thousand
+# predicted faces (fitted like _MODEL on the eight whole-path bones of the 2026-12-15 runs:
+# 1.10-1.45 x their peaks; full-size T6: 6.16 M faces, 3.20 GB), and the iso surface has 300-330 faces per mm^3
+# of TV (T6 328, sternum 307: the field is evaluated in the bone plus a margin), so a bone
+# predicted at ISO_FACES_PER_MM3 x TV faces has at least 0.88 x that many.
 CLIP_BAND_MIN_FACES = 12_000_000
 ISO_FACES_PER_MM3 = 340.0
-_CLIP_WHOLE_MB_PER_MFACE = 540.0
+_CLIP_WHOLE_MB_PER_MFACE = 671.0
+_CLIP_WHOLE_BASE_MB = 305.0
+# predicted faces above this many times the threshold: the band path for certain (sternum:
+# 19.0 M predicted, 17.2 M measured), and the whole Boolean's floor no longer applies
+CLIP_SURELY_BAND = 1.25
 
 # planes of the thinning grid held at once: a slab and its halo (thin.thinned_surface defaults)
 THIN_SLAB_PLANES = 48 + 2 * 10
@@ -126,7 +117,14 @@ def clip_mem_mb(tv_mm3: float, band_mb: float) -> float:
     The whole Boolean runs up to :data:`CLIP_BAND_MIN_FACES` faces; its peak is
     taken from the iso surface's expected face count (``ISO_FACES_PER_MM3``
     times TV), capped at that threshold, so a bone predicted just above it is
-    still covered if its surface comes out just below.
+    still covered if its surface comes out just below. A bone predicted below
+    the threshold (so surely below it) takes the whole Boolean's estimate alone,
+    one predicted above :data:`CLIP_SURELY_BAND` times it the band path's alone.
     """
-    faces = min(ISO_FACES_PER_MM3 * tv_mm3, CLIP_BAND_MIN_FACES)
-    return max(band_mb, _MODEL["clip"][0] + _CLIP_WHOLE_MB_PER_MFACE * faces / 1e6)
+    predicted = ISO_FACES_PER_MM3 * tv_mm3
+    whole_mb = _CLIP_WHOLE_BASE_MB + _CLIP_WHOLE_MB_PER_MFACE * min(predicted, CLIP_BAND_MIN_FACES) / 1e6
+    if predicted <= CLIP_BAND_MIN_FACES:
+        return whole_mb
+    if predicted > CLIP_SURELY_BAND * CLIP_BAND_MIN_FACES:
+        return band_mb
+    return max(band_mb, whole_mb)
