@@ -1,7 +1,6 @@
 """Tests for bonepipe.anatomy (procedural adult male chest)."""
 from __future__ import annotations
 
-
 import numpy as np
 import pymeshlab
 import pytest

@@ -44,9 +44,9 @@ _MODEL = {
 # clip computes the whole-surface Boolean below this many faces of the iso surface and the band
 # path above (bonepipe.clip). The whole intersection needs 305 MB plus 0.67 MB per thousand
 # predicted faces (fitted like _MODEL on the eight whole-path bones of the 2026-12-15 runs:
-# 1.10-1.45 x their peaks; full-size T6: 6.16 M faces, 3.20 GB), and the iso surface has 300-330 faces per mm^3
-# of TV (T6 328, sternum 307: the field is evaluated in the bone plus a margin), so a bone
-# predicted at ISO_FACES_PER_MM3 x TV faces has at least 0.88 x that many.
+# 1.10-1.45 x their peaks; full-size T6: 6.16 M faces, 3.20 GB), and the iso surface has
+# 300-330 faces per mm^3 of TV (T6 328, sternum 307: the field is evaluated in the bone plus a
+# margin), so a bone predicted at ISO_FACES_PER_MM3 x TV faces has at least 0.88 x that many.
 CLIP_BAND_MIN_FACES = 12_000_000
 ISO_FACES_PER_MM3 = 340.0
 _CLIP_WHOLE_MB_PER_MFACE = 671.0

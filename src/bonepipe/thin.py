@@ -4,11 +4,12 @@ Local thickness T is the shape diameter function (SDF; Shapira et al. 2008)
 per vertex of the repaired trabecular surface, from PyMeshLab: rays cast in a
 cone about the inward normal (default 120 rays), their mean length after
 outliers are dropped. PyMeshLab 2025.07 ignores the cone's amplitude (measured:
-byte-identical output for 30 to 170 degrees; ``tests/test_thin.py`` pins it),
+byte-identical output for 30 to 170 degrees; ``tests/test_stages.py`` pins it),
 so its cone is MeshLab's own: on a 0.5 mm slab its SDF reads 2.4 mm (wide,
 grazing rays), on a 1 mm rod 0.90 mm, and on a trabecular field surface its
-median is within 0.5 % of that of a 120 degree cone (0.427 vs 0.428 mm). The
-thinning rules below are calibrated on this SDF. The inward move per vertex
+median is within 0.5 % of that of a 120 degree cone (0.427 vs 0.428 mm, against
+a Shapira-style estimator cast with Embree to check). The thinning rules below
+are calibrated on this SDF. The inward move per vertex
 follows one of two rules:
 
 ``above_target`` (the reference paper's): where T exceeds the target T*, move
