@@ -389,7 +389,7 @@ def test_winding_numbers_of_many_points_at_once():
     v, f = np.asarray(ball.vertices), np.asarray(ball.faces)
     assert boolean.winding_numbers(pts, v, f).tolist() == [1, 1, 0, 0]
     assert boolean.winding_numbers(pts, v, f[:, ::-1], pairs_per_block=7).tolist() == [-1, -1, 0, 0]
-    assert boolean.winding_number(pts[1], v, f) == 1
+    assert boolean.winding_numbers(pts[1], v, f).tolist() == [1]  # one point, as a 3-vector
 
 
 @pytest.mark.parametrize("lo", [(-1.0, -2.5, 0.3), (-4.0, -4.0, -4.0), (1.5, 1.2, -0.7)])

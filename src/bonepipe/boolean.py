@@ -374,12 +374,6 @@ def winding_numbers(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray,
     return total
 
 
-def winding_number(point: np.ndarray, vertices: np.ndarray, faces: np.ndarray,
-                   direction=(0.5773, 0.5774, 0.5775)) -> int:
-    """:func:`winding_numbers` of one point."""
-    return int(winding_numbers(np.asarray(point, float)[None], vertices, faces, direction)[0])
-
-
 def _used_vertices(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     """Sorted indices of the vertices the faces use (a mask, not a sort)."""
     used = np.zeros(n_vertices, bool)
