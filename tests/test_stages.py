@@ -179,6 +179,23 @@ def test_shape_diameter_ignores_the_cone_as_documented():
         thin.shape_diameter(rod, 30, 180)
 
 
+def test_shape_diameter_depends_on_position_as_documented():
+    # PyMeshLab 2025.07 weights each ray by 1 / (angle between the ray and the face's
+    # barycentre taken as a vector from the world origin), so the same rod reads differently
+    # where it sits (thin.py's docstring says so; measured 0.87-1.12 mm for a 1 mm rod). If a
+    # new PyMeshLab makes the SDF translation invariant, this fails and the thinning
+    # calibration needs a look
+    rod = meshutil.from_manifold(Manifold.cylinder(6, 0.5, 0.5, 32).refine_to_length(0.3))
+    mid = np.abs(rod.vertices[:, 2] - 3) < 1
+    medians = []
+    for shift in ((0, 0, 0), (0, 0, 100), (100, 0, 0)):
+        moved = rod.copy()
+        moved.apply_translation(shift)
+        medians.append(np.median(thin.shape_diameter(moved, 120)[mid]))
+    assert max(medians) / min(medians) > 1.1
+    assert all(0.7 < m < 1.3 for m in medians)
+
+
 @pytest.fixture(scope="module")
 def egg_pipeline(egg_bone):
     outer, inner, anchor, _ = egg_bone

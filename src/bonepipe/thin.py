@@ -1,15 +1,24 @@
 """Stage 6, thin: move over-thick parts of the trabecular surface inward.
 
 Local thickness T is the shape diameter function (SDF; Shapira et al. 2008)
-per vertex of the repaired trabecular surface, from PyMeshLab: rays cast in a
-cone about the inward normal (default 120 rays), their mean length after
-outliers are dropped. PyMeshLab 2025.07 ignores the cone's amplitude (measured:
-byte-identical output for 30 to 170 degrees; ``tests/test_stages.py`` pins it),
-so its cone is MeshLab's own: on a 0.5 mm slab its SDF reads 2.4 mm (wide,
-grazing rays), on a 1 mm rod 0.90 mm, and on a trabecular field surface its
-median is within 0.5 % of that of a 120 degree cone (0.427 vs 0.428 mm, against
-a Shapira-style estimator cast with Embree to check). The thinning rules below
-are calibrated on this SDF. The inward move per vertex
+per vertex of the repaired trabecular surface, from PyMeshLab: rays cast
+inward (default 120), their weighted mean length (how, below). PyMeshLab
+2025.07 ignores the cone's amplitude (measured: byte-identical output for 30 to
+170 degrees; ``tests/test_stages.py`` pins it), so its cone is MeshLab's own:
+on a 0.5 mm slab its SDF reads 2.4 mm (wide, grazing rays), on a 1 mm rod
+0.86-1.13 mm (by where it sits, see below), and on a trabecular field surface
+its median is within 0.5 % of that of a 120 degree cone (0.427 vs 0.428 mm,
+against a Shapira-style estimator cast with Embree to check). MeshLab's filter (vcglib's
+``EmbreeAdaptor::computeSDF``) casts, from the barycentre of every face, the
+directions of a Fibonacci sphere of ``rays`` points that point inward (about half
+of them), averages the hit lengths weighted by 1 / (angle between the ray and the
+barycentre taken as a vector from the world origin), with no outlier trimming,
+and gives each vertex the mean of its faces' values. That weight makes the SDF
+depend on where a surface sits: the same 1 mm rod reads 1.03 mm at the origin,
+1.12 mm 100 mm up z and 0.86 mm 100 mm along x (``tests/test_stages.py`` pins
+it), so bones are thinned a little differently at different places in the
+torso. The thinning rules below are calibrated on this SDF, with the built-in
+torso's bones where they are. The inward move per vertex
 follows one of two rules:
 
 ``above_target`` (the reference paper's): where T exceeds the target T*, move
