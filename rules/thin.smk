@@ -21,6 +21,9 @@ rule thin:
         rays=config["thin"]["sdf_rays"],
         cone=config["thin"]["sdf_cone_deg"],
         spacing=config["thin"]["spacing_mm"],
+    # one thread: the SDF (most of the stage) casts on one, so on a 2-core machine a 2-thread
+    # job would idle a core another bone's job could use; the extraction uses more where a
+    # cluster profile or --set-threads thin=N gives them
     threads: 1
     resources:
         mem_mb=mem_mb("thin"),
@@ -30,4 +33,4 @@ rule thin:
         "{params.cli} thin --bone {wildcards.bone} --mesh {input.mesh} --anchor {input.anchor}"
         " --waves {input.waves} --out {output.mesh} --info {output.info} --target-mm {params.target}"
         " --mode {params.mode} {params.keep} --rays {params.rays} --cone-deg {params.cone}"
-        " --spacing-mm {params.spacing} --log {log}"
+        " --spacing-mm {params.spacing} --threads {threads} --log {log}"

@@ -239,6 +239,19 @@ def test_thinned_surface_is_the_same_slab_by_slab(egg_bone):
     assert many.area == pytest.approx(one.area, rel=1e-6)
 
 
+def test_thinned_surface_is_the_same_on_more_threads(egg_bone):
+    # the boxes of a slab evaluated on three threads: the same surface, bit for bit
+    _, inner, anchor, _ = egg_bone
+    f = field.generate_field(inner, seed=field.bone_seed(1, "egg"), n_waves=200)
+    solid = iso.extract_isosurface(f["G"], f["origin_mm"], f["spacing_mm"], field.iso_level(0.5))
+    d = np.full(len(solid.vertices), 0.02)
+    args = (solid, d, anchor, f["q"], f["theta"], field.iso_level(0.5), 0.1)
+    one, _ = thin.thinned_surface(*args, block=24, slab=40)
+    three, _ = thin.thinned_surface(*args, block=24, slab=40, threads=3)
+    assert np.array_equal(one.faces, three.faces)
+    assert np.array_equal(one.vertices, three.vertices)
+
+
 # ---------------------------------------------------------------- assemble, voxelize, validate
 @pytest.fixture(scope="module")
 def egg_assembled(egg_pipeline):

@@ -129,7 +129,7 @@ def cmd_thin(a) -> None:
         q, theta, level = w["q"], w["theta"], float(w["level"])
     out, info = thin_trabecular(
         mesh, flags, anchor, q, theta, level, a.target_mm, a.mode, a.keep_fraction,
-        a.rays, a.cone_deg, a.spacing_mm, a.bone, progress=_progress("thin"),
+        a.rays, a.cone_deg, a.spacing_mm, a.bone, progress=_progress("thin"), threads=a.threads,
     )
     # float32 coordinates (assemble's Booleans compute in float32 anyway): a quarter less disk,
     # and assemble uses the array as it is instead of rounding a copy
@@ -358,7 +358,8 @@ def build_parser() -> argparse.ArgumentParser:
     add("thin", cmd_thin, req("--mesh"), req("--anchor"), req("--waves"), req("--out"), req("--info"),
         opt("--target-mm", type=float, default=0.15), opt("--mode", default="proportional"),
         opt("--keep-fraction", type=float, default=None), opt("--rays", type=int, default=120),
-        opt("--cone-deg", type=float, default=120.0), opt("--spacing-mm", type=float, default=0.1))
+        opt("--cone-deg", type=float, default=120.0), opt("--spacing-mm", type=float, default=0.1),
+        opt("--threads", type=int, default=1))
     add("assemble", cmd_assemble, req("--outer"), req("--inner"), req("--thinned"), req("--cortical"),
         req("--trabecular"), req("--marrow"), req("--bone-out", dest="bone_mesh"), req("--info"))
     add("voxelize", cmd_voxelize, req("--outer"), req("--inner"), req("--trabecular"), req("--out"),

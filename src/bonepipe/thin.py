@@ -50,6 +50,7 @@ function (no Boolean) and reduced to its largest component: closed,
 from __future__ import annotations
 
 import logging
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pymeshlab
@@ -135,6 +136,7 @@ def thinned_surface(
     slab: int = 48,
     halo_mm: float = 1.0,
     progress=None,
+    threads: int = 1,
 ) -> tuple[trimesh.Trimesh, bool]:
     """Surface of the thinned solid ``H > 0``, ``H = min(phi - d, depth inside the anchor)``.
 
@@ -163,6 +165,9 @@ def thinned_surface(
         exact up to this, which exceeds any ``phi - d`` that reaches zero.
     progress : callable(done, total), optional
         Called after each slab.
+    threads : int
+        Boxes of a slab evaluated at once (and threads of the depth
+        transform); the result is the same for any number, bit for bit.
 
     Returns
     -------
@@ -202,28 +207,36 @@ def thinned_surface(
         if inside[:, :, z0 - zlo: z1 - zlo].any():
             # signed distance to the anchor surface inside it (mm); the slab's z ends are not
             # outside, so the transform sees the halo planes and no false border
-            depth = edt.edt(inside, anisotropy=(spacing,) * 3, black_border=False, parallel=1)
+            depth = edt.edt(inside, anisotropy=(spacing,) * 3, black_border=False, parallel=threads)
             depth = depth[:, :, z0 - zlo: z1 - zlo].astype(np.float32) - np.float32(0.5 * spacing)
             act_slab = inside[:, :, z0 - zlo: z1 - zlo]
-            for i in range(0, nx, block):
-                for j in range(0, ny, block):
-                    sl = (slice(i, min(i + block, nx)), slice(j, min(j + block, ny)), slice(None))
-                    act = act_slab[sl]
-                    if not act.any():
-                        continue
-                    o = origin + spacing * np.array([i, j, z0])
-                    fg = field_and_gradient_block(o, act.shape, spacing, q, theta)
-                    grad = np.sqrt((fg[1:] ** 2).sum(axis=0))
-                    phi = (fg[0] - level) / np.maximum(grad, 1e-6)
-                    h = phi.copy()
-                    band = act & (phi > 0) & (phi < d_max + spacing)
-                    if band.any():
-                        idx = np.argwhere(band)
-                        _, nearest = tree.query(o + spacing * idx, workers=1)
-                        h[band] = phi[band] - d[nearest]
-                    h = np.minimum(h, depth[sl])
-                    h[~act] = floor
-                    core[sl] = np.maximum(h, floor)
+            boxes = [(slice(i, min(i + block, nx)), slice(j, min(j + block, ny)), slice(None))
+                     for i in range(0, nx, block) for j in range(0, ny, block)]
+            boxes = [sl for sl in boxes if act_slab[sl].any()]
+
+            def box_values(sl, z0=z0, depth=depth, act_slab=act_slab):
+                act = act_slab[sl]
+                o = origin + spacing * np.array([sl[0].start, sl[1].start, z0])
+                fg = field_and_gradient_block(o, act.shape, spacing, q, theta)
+                grad = np.sqrt((fg[1:] ** 2).sum(axis=0))
+                phi = (fg[0] - level) / np.maximum(grad, 1e-6)
+                h = phi.copy()
+                band = act & (phi > 0) & (phi < d_max + spacing)
+                if band.any():
+                    idx = np.argwhere(band)
+                    _, nearest = tree.query(o + spacing * idx, workers=1)
+                    h[band] = phi[band] - d[nearest]
+                h = np.minimum(h, depth[sl])
+                h[~act] = floor
+                return np.maximum(h, floor)
+
+            if threads > 1:  # the NUFFT, numpy and the tree search release the GIL
+                with ThreadPoolExecutor(max_workers=threads) as pool:
+                    for sl, values in zip(boxes, pool.map(box_values, boxes)):
+                        core[sl] = values
+            else:
+                for sl in boxes:
+                    core[sl] = box_values(sl)
             del depth, act_slab
         del inside
         zc0 = z0 - (previous is not None)
@@ -277,6 +290,7 @@ def thin_trabecular(
     spacing_mm: float = 0.1,
     bone: str = "bone",
     progress=None,
+    threads: int = 1,
 ) -> tuple[trimesh.Trimesh, dict]:
     """Thin the trabecular surface by the SDF rule; return the new closed surface.
 
@@ -292,6 +306,7 @@ def thin_trabecular(
     target_mm, mode, keep_fraction : thinning rule, see :func:`thinning_displacement`.
     rays, cone_deg : SDF parameters.
     spacing_mm : grid spacing on which the thinned surface is extracted.
+    threads : threads for the extraction (:func:`thinned_surface`; the SDF runs on one).
 
     Returns
     -------
@@ -307,7 +322,8 @@ def thin_trabecular(
     d = smooth_on_mesh(d, mesh, 2)
     d[np.asarray(fixed, bool)] = 0.0
     log.info("thin: SDF median %.3f mm; mean inward move %.3f mm (max %.3f)", np.median(T), d.mean(), d.max())
-    surf, closed = thinned_surface(mesh, d, anchor, q, theta, level, spacing_mm, progress=progress)
+    surf, closed = thinned_surface(mesh, d, anchor, q, theta, level, spacing_mm, progress=progress,
+                                   threads=threads)
     labels, comp_volume = component_volumes(surf)
     total_volume, volume_after = float(comp_volume.sum()), float(comp_volume.max())
     out, _ = keep_faces(surf, labels == int(np.argmax(comp_volume)))
