@@ -38,7 +38,19 @@ from bonepipe.cli import logged_peak_mb  # noqa: E402
 def features(stage: str, info: dict, spacing: dict) -> tuple[float, float, float]:
     """(million grid points of the stage's grid, TV in mm^3, inner area in mm^2) for one bone."""
     points = resources.stage_grid_points(stage, info, spacing["field"], spacing["thin"], spacing["voxel"])
-    return points / 1e6, float(info["inner"]["volume_mm3"]), float(info["inner"]["area_mm2"])
+    return points / 1e6, resources.stage_tv_mm3(stage, info), float(info["inner"]["area_mm2"])
+
+
+def with_posterior_fraction(info: dict, results: Path) -> dict:
+    """``info`` with ``posterior_volume_fraction``, computed from the bone's inner.ply where a
+    prepare.json written before it was recorded lacks it."""
+    if "posterior_volume_fraction" not in info and (results / "inner.ply").is_file():
+        from bonepipe.meshutil import load_mesh
+        from bonepipe.prepare import posterior_volume_fraction
+
+        y_mm = 0.5 * (info["outer_bbox_min_mm"][1] + info["outer_bbox_max_mm"][1])
+        info = dict(info, posterior_volume_fraction=posterior_volume_fraction(load_mesh(results / "inner.ply"), y_mm))
+    return info
 
 
 def collect(dirs: list[Path], spacing: dict) -> pd.DataFrame:
@@ -50,6 +62,8 @@ def collect(dirs: list[Path], spacing: dict) -> pd.DataFrame:
             if stage not in resources._MODEL or not prep.is_file():
                 continue
             info = json.loads(prep.read_text())
+            if stage == "render":
+                info = with_posterior_fraction(info, prep.parent.parent)
             bench = pd.read_csv(tsv, sep="\t")
             mpoints, tv, area = features(stage, info, spacing)
             est = resources.estimate_mem_mb(stage, info, spacing["field"], spacing["thin"], spacing["voxel"])

@@ -53,6 +53,22 @@ def test_memory_estimates_grow_with_the_bone_and_the_attempt():
         estimate_mem_mb("nope", info(1.0), 0.2, 0.1, 0.1)
 
 
+def test_render_estimate_follows_the_part_behind_the_cut():
+    from bonepipe.resources import _MODEL, estimate_mem_mb
+
+    info = {"inner_bbox_min_mm": [0, 0, 0], "inner_bbox_max_mm": [40] * 3,
+            "outer_bbox_min_mm": [0, 0, 0], "outer_bbox_max_mm": [41] * 3,
+            "inner": {"volume_mm3": 20000.0, "area_mm2": 6000.0}}
+    whole = estimate_mem_mb("render", info, 0.2, 0.1, 0.1)  # no fraction recorded: all of it
+    quarter = estimate_mem_mb("render", dict(info, posterior_volume_fraction=0.25), 0.2, 0.1, 0.1)
+    base, per_tv = _MODEL["render"][0], _MODEL["render"][3]
+    assert whole - quarter == pytest.approx(0.75 * per_tv * 20000.0, abs=1.0)
+    assert quarter >= base
+    # the other stages do not look at it
+    assert estimate_mem_mb("thin", dict(info, posterior_volume_fraction=0.25), 0.2, 0.1, 0.1) == \
+        estimate_mem_mb("thin", info, 0.2, 0.1, 0.1)
+
+
 def test_clip_estimate_covers_the_whole_boolean_up_to_the_band_threshold():
     from bonepipe import resources
 

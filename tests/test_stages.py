@@ -22,6 +22,16 @@ def test_inner_surface_of_sphere_is_offset_by_thickness():
     assert prepare.count_self_intersections(inner) == 0
 
 
+def test_posterior_volume_fraction_is_the_volume_behind_the_plane():
+    # render draws what lies at y <= the outer box's centre; prepare records that share of TV
+    _, _, info = prepare.prepare_bone(sphere(5.0), 0.25, "ball")
+    assert info["posterior_volume_fraction"] == pytest.approx(0.5, abs=1e-3)
+    box = meshutil.from_manifold(Manifold.cube([4.0, 10.0, 2.0]))  # y from 0 to 10
+    assert prepare.posterior_volume_fraction(box, 2.5) == pytest.approx(0.25)
+    assert prepare.posterior_volume_fraction(box, -1.0) == 0.0
+    assert prepare.posterior_volume_fraction(box, 11.0) == pytest.approx(1.0)
+
+
 def test_prepare_orients_outward_and_converts_metres(tmp_path):
     m = sphere(0.005)  # 5 mm in metres
     m.invert()

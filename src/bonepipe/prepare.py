@@ -224,5 +224,23 @@ def prepare_bone(
         "outer_bbox_max_mm": outer.bounds[1].tolist(),
         "shell_volume_mm3": shell,
         "shell_volume_over_area_thickness": shell / (so["area_mm2"] * thickness_mm),
+        # the part of the bone the report's cut-away draws (render's memory follows it)
+        "posterior_volume_fraction": posterior_volume_fraction(
+            inner, 0.5 * (float(outer.bounds[0][1]) + float(outer.bounds[1][1]))),
     }
     return outer, inner, info
+
+
+def posterior_volume_fraction(inner: trimesh.Trimesh, y_mm: float) -> float:
+    """Fraction of the volume inside ``inner`` that lies at y <= ``y_mm`` (mm).
+
+    :func:`bonepipe.render.render_cutaway` cuts the bone at the centre of its
+    outer box and draws the part behind (y below it, posterior in LAS+), so
+    this fraction of the trabecular and marrow surfaces is what it hands to
+    VTK; the render rule's memory estimate uses it.
+    """
+    solid = to_manifold(inner, "inner surface")
+    total = solid.volume()
+    if not total > 0:
+        raise ValueError("the inner surface encloses no volume")
+    return float(solid.trim_by_plane((0.0, -1.0, 0.0), -float(y_mm)).volume() / total)

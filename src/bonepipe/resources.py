@@ -16,28 +16,29 @@ from __future__ import annotations
 import numpy as np
 
 # stage: (base MB, MB per million grid points, grid, MB per mm^3 of TV, MB per mm^2 of inner
-# surface). Fitted by bench/memory_model.py --fit (a linear programme: every estimate >= 1.1 x
-# the peak the job logged, the largest estimate / peak minimized) on one bone of each type at
-# full size (T6, rib_L6, clavicle_L, sternum, scapula_L; TV 18.8-83.7 cm^3, peaks up to 11.0 GB)
-# and at 35 % size (config/types.yaml), run in one session (2026-12-15). Largest estimate / peak
-# on those ten bones: prepare 1.25, field 1.18, iso 1.49, repair 1.16, thin 1.20, validate 1.30,
-# render 1.70 (T6; the others 1.10-1.43). iso, assemble and voxelize minimize it over the jobs
-# above 1 GB (--ratio-above-mb): iso 1.10, assemble 1.32 and voxelize 1.41 there, at the cost of
-# up to 2.1 x (assemble) and 5.3 x (voxelize: 2.0 GB for a 0.4 GB job) on the 35 % bones, where
-# the libraries' fixed cost dominates and an over-estimate costs the packing little. clip's
-# coefficients are its band path's (sternum and scapula_L: 1.10, from the surface alone); the
-# bones below the band threshold get the whole Boolean's estimate (see clip_mem_mb).
+# surface). Fitted by bench/memory_model.py --fit --ratio-above-mb 1000 (a linear programme:
+# every estimate >= 1.1 x the peak the job logged, the largest estimate / peak over the jobs
+# above 1 GB minimized) on three runs of 2026-12-15: the default torso at full size (all 46
+# bones through iso, 8-21 through the later stages when fitted), one bone of each type at full
+# size (T6, rib_L6, clavicle_L, sternum, scapula_L; peaks up to 11.0 GB) and the same five at
+# 35 % (config/types.yaml). Estimate / peak on the full-size jobs: prepare 1.11-1.26, field
+# 1.10-1.25, iso 1.10-1.23, clip 1.10-1.45, repair 1.10-1.17, thin 1.10-1.27, assemble
+# 1.10-1.62, render 1.10-1.47, validate 1.10-1.25, voxelize 1.10-2.40 (its peak follows its
+# largest single surface and slab, which these features do not see; the 12th ribs' 0.74 GB
+# jobs are the 2.40s); none below 1.1 at either size. render's TV is the part behind its
+# cut-away plane (stage_tv_mm3). clip's coefficients are its band path's; the bones below the
+# band threshold get the whole Boolean's estimate (see clip_mem_mb).
 _MODEL = {
-    "prepare": (235, 0.00, "field", 0.0000, 0.0015),
-    "field": (294, 6.99, "field", 0.0000, 0.0042),
-    "iso": (410, 5.34, "field", 0.0172, 0.0123),
-    "clip": (902, 0.00, "field", 0.0000, 0.1889),  # the band path; see clip_mem_mb
-    "repair": (218, 0.97, "field", 0.0816, 0.0613),
-    "thin": (517, 0.00, "thin", 0.1049, 0.0722),
-    "assemble": (1050, 0.00, "thin", 0.0787, 0.1456),
-    "render": (583, 0.00, "thin", 0.1016, 0.1596),
-    "voxelize": (1979, 0.00, "voxel", 0.0579, 0.0271),
-    "validate": (431, 1.41, "voxel", 0.0799, 0.0292),
+    "prepare": (235, 0.00, "field", 0.0000, 0.0013),
+    "field": (332, 7.23, "field", 0.0000, 0.0000),
+    "iso": (396, 3.99, "field", 0.0175, 0.0231),
+    "clip": (894, 0.00, "field", 0.0050, 0.1753),  # the band path; see clip_mem_mb
+    "repair": (249, 0.00, "field", 0.0840, 0.0533),
+    "thin": (484, 0.00, "thin", 0.0983, 0.1011),
+    "assemble": (1131, 0.00, "thin", 0.1095, 0.0565),
+    "render": (1062, 0.00, "thin", 0.2681, 0.0000),  # TV behind the cut-away plane
+    "voxelize": (1278, 0.00, "voxel", 0.0981, 0.0000),
+    "validate": (490, 1.75, "voxel", 0.0753, 0.0000),
 }
 
 
@@ -84,6 +85,20 @@ def stage_grid_points(stage: str, info: dict, field_spacing_mm: float, thin_spac
     return points
 
 
+def stage_tv_mm3(stage: str, info: dict) -> float:
+    """The trabecular volume (mm^3) a stage's estimate scales with.
+
+    TV for every stage but render, which holds in VTK only the part of the
+    bone behind its cut-away plane: TV times the bone's
+    ``posterior_volume_fraction`` (from ``prepare``; 1 where a prepare.json
+    predates it).
+    """
+    tv = float(info["inner"]["volume_mm3"])
+    if stage == "render":
+        tv *= float(info.get("posterior_volume_fraction", 1.0))
+    return tv
+
+
 def estimate_mem_mb(stage: str, info: dict, field_spacing_mm: float, thin_spacing_mm: float,
                     voxel_size_mm: float, attempt: int = 1) -> int:
     """Estimated peak memory (MB) of a stage for one bone.
@@ -103,7 +118,7 @@ def estimate_mem_mb(stage: str, info: dict, field_spacing_mm: float, thin_spacin
         raise ValueError(f"unknown stage {stage!r}")
     base, per_point, grid, per_tv, per_area = _MODEL[stage]
     points = stage_grid_points(stage, info, field_spacing_mm, thin_spacing_mm, voxel_size_mm)
-    tv = float(info["inner"]["volume_mm3"])
+    tv = stage_tv_mm3(stage, info)
     area = float(info["inner"]["area_mm2"])
     mb = base + per_point * points / 1e6 + per_tv * tv + per_area * area
     if stage == "clip":
