@@ -35,21 +35,27 @@ from bonepipe import resources  # noqa: E402
 from bonepipe.cli import logged_peak_mb  # noqa: E402
 
 
-def features(stage: str, info: dict, spacing: dict) -> tuple[float, float, float]:
-    """(million grid points of the stage's grid, TV in mm^3, inner area in mm^2) for one bone."""
+def features(stage: str, info: dict, spacing: dict) -> tuple[float, float, float, float]:
+    """(million grid points of the stage's grid, TV in mm^3, inner area in mm^2, TV in mm^3 of
+    voxelize's fullest slab) for one bone."""
     points = resources.stage_grid_points(stage, info, spacing["field"], spacing["thin"], spacing["voxel"])
-    return points / 1e6, resources.stage_tv_mm3(stage, info), float(info["inner"]["area_mm2"])
+    tv = float(info["inner"]["volume_mm3"])
+    return (points / 1e6, resources.stage_tv_mm3(stage, info), float(info["inner"]["area_mm2"]),
+            tv * float(info.get("slab_area_fraction", 1.0)))
 
 
-def with_posterior_fraction(info: dict, results: Path) -> dict:
-    """``info`` with ``posterior_volume_fraction``, computed from the bone's inner.ply where a
-    prepare.json written before it was recorded lacks it."""
-    if "posterior_volume_fraction" not in info and (results / "inner.ply").is_file():
+def with_shape_fractions(info: dict, results: Path) -> dict:
+    """``info`` with ``posterior_volume_fraction`` and ``slab_area_fraction``, computed from the
+    bone's inner.ply where a prepare.json written before they were recorded lacks them."""
+    missing = {"posterior_volume_fraction", "slab_area_fraction"} - set(info)
+    if missing and (results / "inner.ply").is_file():
         from bonepipe.meshutil import load_mesh
-        from bonepipe.prepare import posterior_volume_fraction
+        from bonepipe.prepare import largest_slab_area_fraction, posterior_volume_fraction
 
+        inner = load_mesh(results / "inner.ply")
         y_mm = 0.5 * (info["outer_bbox_min_mm"][1] + info["outer_bbox_max_mm"][1])
-        info = dict(info, posterior_volume_fraction=posterior_volume_fraction(load_mesh(results / "inner.ply"), y_mm))
+        info = dict(info, posterior_volume_fraction=posterior_volume_fraction(inner, y_mm),
+                    slab_area_fraction=largest_slab_area_fraction(inner, resources.VOXELIZE_SLAB_MM))
     return info
 
 
@@ -62,10 +68,10 @@ def collect(dirs: list[Path], spacing: dict) -> pd.DataFrame:
             if stage not in resources._MODEL or not prep.is_file():
                 continue
             info = json.loads(prep.read_text())
-            if stage == "render":
-                info = with_posterior_fraction(info, prep.parent.parent)
+            if stage in ("render", "voxelize"):
+                info = with_shape_fractions(info, prep.parent.parent)
             bench = pd.read_csv(tsv, sep="\t")
-            mpoints, tv, area = features(stage, info, spacing)
+            mpoints, tv, area, slab_tv = features(stage, info, spacing)
             est = resources.estimate_mem_mb(stage, info, spacing["field"], spacing["thin"], spacing["voxel"])
             # the job's own high-water mark from its log where there is one: snakemake samples
             # memory every 30 s after a job's first 15 s and can miss the peak
@@ -77,13 +83,14 @@ def collect(dirs: list[Path], spacing: dict) -> pd.DataFrame:
             rows.append({"dir": d.name, "bone": bone, "stage": stage, "s": float(bench["s"].iloc[-1]),
                          "max_rss_mb": sampled if np.isnan(logged) else max(sampled, logged),
                          "logged": not np.isnan(logged), "band": band, "estimate_mb": est,
-                         "mpoints": mpoints, "TV_mm3": tv, "area_mm2": area})
+                         "mpoints": mpoints, "TV_mm3": tv, "area_mm2": area, "slab_TV_mm3": slab_tv})
     return pd.DataFrame(rows)
 
 
-def fit_stage(g: pd.DataFrame, headroom: float, min_base: float,
-              ratio_above_mb: float = 0.0, use_points: bool = True) -> tuple[tuple[float, ...], float]:
-    """Coefficients (base MB, MB per million points, MB per mm^3 TV, MB per mm^2 inner area)
+def fit_stage(g: pd.DataFrame, headroom: float, min_base: float, ratio_above_mb: float = 0.0,
+              use_points: bool = True, use_slab: bool = False) -> tuple[tuple[float, ...], float]:
+    """Coefficients (base MB, MB per million points, MB per mm^3 TV, MB per mm^2 inner area,
+    MB per mm^3 of TV in voxelize's fullest slab: ``use_slab`` only)
     minimizing the largest estimate / measured ratio, every estimate >= headroom x measured
     (a linear programme in the coefficients and that ratio). Only jobs whose peak is at least
     ``ratio_above_mb`` enter the ratio minimized (all of them where none is that large): on
@@ -91,7 +98,7 @@ def fit_stage(g: pd.DataFrame, headroom: float, min_base: float,
     from scipy.optimize import linprog
 
     m = g["max_rss_mb"].to_numpy()
-    A = np.column_stack([np.ones(len(g)), g["mpoints"], g["TV_mm3"], g["area_mm2"]])
+    A = np.column_stack([np.ones(len(g)), g["mpoints"], g["TV_mm3"], g["area_mm2"], g["slab_TV_mm3"]])
     n = A.shape[1]
     large = m >= ratio_above_mb
     if not large.any():
@@ -101,7 +108,8 @@ def fit_stage(g: pd.DataFrame, headroom: float, min_base: float,
     b_ub = np.concatenate([-headroom * m, np.zeros(int(large.sum()))])
     c = np.zeros(n + 1)
     c[-1] = 1.0
-    bounds = [(min_base, None), (0, None if use_points else 0)] + [(0, None)] * (n - 1)
+    bounds = [(min_base, None), (0, None if use_points else 0), (0, None), (0, None),
+              (0, None if use_slab else 0), (0, None)]
     res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=bounds)
     if not res.success:
         raise RuntimeError(res.message)
@@ -138,11 +146,11 @@ def main() -> None:
                 g = g[g["band"]]  # the band follows the surfaces: TV and area, not the box
             if g.empty:
                 continue
-            (base, per_mpoint, per_tv, per_area), ratio = fit_stage(g, args.headroom, args.min_base,
-                                                                    args.ratio_above_mb, stage != "clip")
+            (base, per_mpoint, per_tv, per_area, per_slab), ratio = fit_stage(
+                g, args.headroom, args.min_base, args.ratio_above_mb, stage != "clip", stage == "voxelize")
             worst.append(ratio)
-            print(f'    "{stage}": ({base:.0f}, {per_mpoint:.2f}, "{entry[2]}", {per_tv:.4f}, {per_area:.4f}),'
-                  f"  # largest ratio {ratio:.2f} on {len(g)} bones")
+            print(f'    "{stage}": ({base:.0f}, {per_mpoint:.2f}, "{entry[2]}", {per_tv:.4f}, {per_area:.4f}, '
+                  f"{per_slab:.4f}),  # largest ratio {ratio:.2f} on {len(g)} bones")
         print("}")
         print(f"fitted: largest estimate / measured = {max(worst):.2f}")
 

@@ -69,6 +69,20 @@ def test_render_estimate_follows_the_part_behind_the_cut():
         estimate_mem_mb("thin", info, 0.2, 0.1, 0.1)
 
 
+def test_voxelize_estimate_follows_its_fullest_slab():
+    from bonepipe.resources import _MODEL, estimate_mem_mb
+
+    info = {"inner_bbox_min_mm": [0, 0, 0], "inner_bbox_max_mm": [40] * 3,
+            "outer_bbox_min_mm": [0, 0, 0], "outer_bbox_max_mm": [41] * 3,
+            "inner": {"volume_mm3": 20000.0, "area_mm2": 6000.0}}
+    flat = estimate_mem_mb("voxelize", dict(info, slab_area_fraction=0.5), 0.2, 0.1, 0.1)
+    tall = estimate_mem_mb("voxelize", dict(info, slab_area_fraction=0.1), 0.2, 0.1, 0.1)
+    assert flat - tall == pytest.approx(0.4 * _MODEL["voxelize"][5] * 20000.0, abs=1.0)
+    assert estimate_mem_mb("voxelize", info, 0.2, 0.1, 0.1) >= flat  # unrecorded: all of it
+    assert estimate_mem_mb("render", dict(info, slab_area_fraction=0.1), 0.2, 0.1, 0.1) == \
+        estimate_mem_mb("render", info, 0.2, 0.1, 0.1)
+
+
 def test_clip_estimate_covers_the_whole_boolean_up_to_the_band_threshold():
     from bonepipe import resources
 

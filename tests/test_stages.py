@@ -32,6 +32,19 @@ def test_posterior_volume_fraction_is_the_volume_behind_the_plane():
     assert prepare.posterior_volume_fraction(box, 11.0) == pytest.approx(1.0)
 
 
+def test_largest_slab_area_fraction_of_a_box():
+    # a 4 x 4 x 10 mm box in 2.5 mm slabs: the bottom slab holds the bottom face (16 of 192 mm^2)
+    # and its share of the sides (40 mm^2 of the 160 mm^2 by face centroids, near enough)
+    box = meshutil.from_manifold(Manifold.cube([4.0, 4.0, 10.0]).refine_to_length(0.5))
+    share = prepare.largest_slab_area_fraction(box, 2.5)
+    assert share == pytest.approx((16 + 40) / 192, abs=0.02)
+    assert prepare.largest_slab_area_fraction(box, 100.0) == pytest.approx(1.0)
+    _, _, info = prepare.prepare_bone(sphere(5.0), 0.25, "ball")
+    assert 0 < info["slab_area_fraction"] <= 1
+    with pytest.raises(ValueError):
+        prepare.largest_slab_area_fraction(box, 0.0)
+
+
 def test_prepare_orients_outward_and_converts_metres(tmp_path):
     m = sphere(0.005)  # 5 mm in metres
     m.invert()

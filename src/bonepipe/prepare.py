@@ -17,7 +17,8 @@ import numpy as np
 import pymeshlab
 import trimesh
 
-from .meshutil import BoneError, surface_stats, to_manifold, vertex_normals
+from .meshutil import BoneError, face_volumes_areas, surface_stats, to_manifold, vertex_normals
+from .resources import VOXELIZE_SLAB_MM
 
 log = logging.getLogger("bonepipe")
 
@@ -227,8 +228,29 @@ def prepare_bone(
         # the part of the bone the report's cut-away draws (render's memory follows it)
         "posterior_volume_fraction": posterior_volume_fraction(
             inner, 0.5 * (float(outer.bounds[0][1]) + float(outer.bounds[1][1]))),
+        # the largest share of the bone in one of voxelize's slabs (its memory follows it)
+        "slab_area_fraction": largest_slab_area_fraction(inner, VOXELIZE_SLAB_MM),
     }
     return outer, inner, info
+
+
+def largest_slab_area_fraction(inner: trimesh.Trimesh, slab_mm: float) -> float:
+    """Largest fraction of the inner surface's area whose faces lie in one z slab.
+
+    Slabs of ``slab_mm`` from the bottom of the surface's box, faces placed by
+    their centroid. :func:`bonepipe.voxelize.voxelize_labels` scan-converts a
+    bone in slabs of planes, each from the faces that reach into it, so its
+    memory follows the fullest slab: a bone lying flat (a clavicle) puts much
+    of its surface into one, a tall one (the sternum) little.
+    """
+    if not slab_mm > 0:
+        raise ValueError(f"slab thickness must be positive, got {slab_mm}")
+    _, area = face_volumes_areas(inner)
+    if not area.sum() > 0:
+        raise ValueError("the inner surface has no area")
+    z = np.asarray(inner.vertices)[np.asarray(inner.faces), 2].mean(axis=1)
+    slab = np.floor((z - z.min()) / slab_mm).astype(np.int64)
+    return float(np.bincount(slab, weights=area).max() / area.sum())
 
 
 def posterior_volume_fraction(inner: trimesh.Trimesh, y_mm: float) -> float:

@@ -16,29 +16,30 @@ from __future__ import annotations
 import numpy as np
 
 # stage: (base MB, MB per million grid points, grid, MB per mm^3 of TV, MB per mm^2 of inner
-# surface). Fitted by bench/memory_model.py --fit --ratio-above-mb 1000 (a linear programme:
-# every estimate >= 1.1 x the peak the job logged, the largest estimate / peak over the jobs
-# above 1 GB minimized) on three runs of 2026-12-15: the default torso at full size (all 46
-# bones through iso, 8-21 through the later stages when fitted), one bone of each type at full
-# size (T6, rib_L6, clavicle_L, sternum, scapula_L; peaks up to 11.0 GB) and the same five at
-# 35 % (config/types.yaml). Estimate / peak on the full-size jobs: prepare 1.11-1.26, field
-# 1.10-1.25, iso 1.10-1.23, clip 1.10-1.45, repair 1.10-1.17, thin 1.10-1.27, assemble
-# 1.10-1.62, render 1.10-1.47, validate 1.10-1.25, voxelize 1.10-2.40 (its peak follows its
-# largest single surface and slab, which these features do not see; the 12th ribs' 0.74 GB
-# jobs are the 2.40s); none below 1.1 at either size. render's TV is the part behind its
-# cut-away plane (stage_tv_mm3). clip's coefficients are its band path's; the bones below the
-# band threshold get the whole Boolean's estimate (see clip_mem_mb).
+# surface, MB per mm^3 of TV in voxelize's fullest slab). Fitted by bench/memory_model.py --fit
+# --ratio-above-mb 1000 (a linear programme: every estimate >= 1.1 x the peak the job logged,
+# the largest estimate / peak over the jobs above 1 GB minimized; voxelize's over every job) on
+# three runs of 2026-12-15: the default torso at full size (all 46 bones through iso, 16-28
+# through the later stages when fitted), one bone of each type at full size (T6, rib_L6,
+# clavicle_L, sternum, scapula_L; peaks up to 11.0 GB) and the same five at 35 %
+# (config/types.yaml). Estimate / peak on the full-size jobs: prepare 1.11-1.26, field
+# 1.10-1.25, iso 1.10-1.23, clip 1.10-1.45, repair 1.10-1.17, thin 1.10-1.31, assemble
+# 1.10-1.62 (the 12th ribs' 1.1 GB jobs are the 1.6s), render 1.10-1.47, voxelize 1.10-1.31,
+# validate 1.10-1.28; none below 1.1 x at either size. render's TV is the part behind its
+# cut-away plane (stage_tv_mm3); voxelize's memory follows its fullest slab (a flat clavicle
+# puts 43 % of its surface into one, the sternum 5 %). clip's coefficients are its band
+# path's; the bones below the band threshold get the whole Boolean's estimate (clip_mem_mb).
 _MODEL = {
-    "prepare": (235, 0.00, "field", 0.0000, 0.0013),
-    "field": (332, 7.23, "field", 0.0000, 0.0000),
-    "iso": (396, 3.99, "field", 0.0175, 0.0231),
-    "clip": (894, 0.00, "field", 0.0050, 0.1753),  # the band path; see clip_mem_mb
-    "repair": (249, 0.00, "field", 0.0840, 0.0533),
-    "thin": (484, 0.00, "thin", 0.0983, 0.1011),
-    "assemble": (1131, 0.00, "thin", 0.1095, 0.0565),
-    "render": (1062, 0.00, "thin", 0.2681, 0.0000),  # TV behind the cut-away plane
-    "voxelize": (1278, 0.00, "voxel", 0.0981, 0.0000),
-    "validate": (490, 1.75, "voxel", 0.0753, 0.0000),
+    "prepare": (235, 0.00, "field", 0.0000, 0.0013, 0.0),
+    "field": (332, 7.23, "field", 0.0000, 0.0000, 0.0),
+    "iso": (396, 3.99, "field", 0.0175, 0.0231, 0.0),
+    "clip": (894, 0.00, "field", 0.0050, 0.1753, 0.0),  # the band path; see clip_mem_mb
+    "repair": (249, 0.00, "field", 0.0847, 0.0518, 0.0),
+    "thin": (484, 0.00, "thin", 0.0983, 0.1011, 0.0),
+    "assemble": (1131, 0.00, "thin", 0.1095, 0.0565, 0.0),
+    "render": (1062, 0.00, "thin", 0.2681, 0.0000, 0.0),  # TV behind the cut-away plane
+    "voxelize": (319, 0.71, "voxel", 0.0586, 0.0479, 0.1628),  # + TV of the fullest slab
+    "validate": (478, 1.77, "voxel", 0.0753, 0.0000, 0.0),
 }
 
 
@@ -55,6 +56,10 @@ _CLIP_WHOLE_BASE_MB = 305.0
 # predicted faces above this many times the threshold: the band path for certain (sternum:
 # 19.0 M predicted, 17.2 M measured), and the whole Boolean's floor no longer applies
 CLIP_SURELY_BAND = 1.25
+
+# voxelize's slab (bonepipe.voxelize.voxelize_labels: 64 planes) at the default 0.1 mm voxels;
+# prepare records the largest share of the inner surface in one slab this thick
+VOXELIZE_SLAB_MM = 6.4
 
 # planes of the thinning grid held at once: a slab and its halo (thin.thinned_surface defaults)
 THIN_SLAB_PLANES = 48 + 2 * 10
@@ -116,11 +121,13 @@ def estimate_mem_mb(stage: str, info: dict, field_spacing_mm: float, thin_spacin
     """
     if stage not in _MODEL:
         raise ValueError(f"unknown stage {stage!r}")
-    base, per_point, grid, per_tv, per_area = _MODEL[stage]
+    base, per_point, grid, per_tv, per_area, per_slab_tv = _MODEL[stage]
     points = stage_grid_points(stage, info, field_spacing_mm, thin_spacing_mm, voxel_size_mm)
     tv = stage_tv_mm3(stage, info)
     area = float(info["inner"]["area_mm2"])
-    mb = base + per_point * points / 1e6 + per_tv * tv + per_area * area
+    # voxelize scan-converts slab by slab: the TV of its fullest slab (1 where unrecorded)
+    slab_tv = float(info["inner"]["volume_mm3"]) * float(info.get("slab_area_fraction", 1.0))
+    mb = base + per_point * points / 1e6 + per_tv * tv + per_area * area + per_slab_tv * slab_tv
     if stage == "clip":
         mb = clip_mem_mb(tv, mb)
     return int(np.ceil(mb * attempt))
