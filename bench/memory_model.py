@@ -78,8 +78,9 @@ def collect(dirs: list[Path], spacing: dict) -> pd.DataFrame:
             sampled = float(bench["max_rss"].iloc[-1])
             log_path = d / "logs" / bone / f"{stage}.log"
             logged = logged_peak_mb(log_path)
-            # clip has two regimes: its model's coefficients are the band path's
-            band = stage == "clip" and log_path.is_file() and "Booleans on a band" in log_path.read_text()
+            # clip and assemble have two regimes: their model's coefficients are the band path's
+            band = (stage in ("clip", "assemble") and log_path.is_file()
+                    and "Booleans on a band" in log_path.read_text())
             rows.append({"dir": d.name, "bone": bone, "stage": stage, "s": float(bench["s"].iloc[-1]),
                          "max_rss_mb": sampled if np.isnan(logged) else max(sampled, logged),
                          "logged": not np.isnan(logged), "band": band, "estimate_mb": est,
@@ -142,8 +143,8 @@ def main() -> None:
         worst = []
         for stage, entry in resources._MODEL.items():
             g = data[data["stage"] == stage]
-            if stage == "clip":  # the whole Boolean's bones are covered by resources.clip_mem_mb;
-                g = g[g["band"]]  # the band follows the surfaces: TV and area, not the box
+            if stage in ("clip", "assemble"):  # the whole Booleans' bones are covered by
+                g = g[g["band"]]  # resources.clip_mem_mb / assemble_mem_mb; the band follows the surfaces
             if g.empty:
                 continue
             (base, per_mpoint, per_tv, per_area, per_slab), ratio = fit_stage(

@@ -53,6 +53,20 @@ def test_memory_estimates_grow_with_the_bone_and_the_attempt():
         estimate_mem_mb("nope", info(1.0), 0.2, 0.1, 0.1)
 
 
+def test_assemble_estimate_has_the_whole_and_the_band_regimes():
+    from bonepipe import resources
+
+    below = 0.5 * resources.ASSEMBLE_BAND_MIN_FACES / resources.THIN_FACES_PER_MM3
+    whole = resources._ASSEMBLE_WHOLE_BASE_MB + resources._ASSEMBLE_WHOLE_MB_PER_MFACE * \
+        0.5 * resources.ASSEMBLE_BAND_MIN_FACES / 1e6
+    assert resources.assemble_mem_mb(below, 1e6) == pytest.approx(whole)  # surely whole
+    far_above = 2 * resources.ASSEMBLE_BAND_MIN_FACES / resources.THIN_FACES_PER_MM3
+    assert resources.assemble_mem_mb(far_above, 123.0) == 123.0  # surely the band
+    near = 1.1 * resources.ASSEMBLE_BAND_MIN_FACES / resources.THIN_FACES_PER_MM3
+    assert resources.assemble_mem_mb(near, 0.0) >= resources._ASSEMBLE_WHOLE_BASE_MB + \
+        resources._ASSEMBLE_WHOLE_MB_PER_MFACE * resources.ASSEMBLE_BAND_MIN_FACES / 1e6 - 1e-9
+
+
 def test_render_estimate_follows_the_part_behind_the_cut():
     from bonepipe.resources import _MODEL, estimate_mem_mb
 

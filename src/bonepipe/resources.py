@@ -24,11 +24,12 @@ import numpy as np
 # clavicle_L, sternum, scapula_L; peaks up to 11.0 GB) and the same five at 35 %
 # (config/types.yaml). Estimate / peak on the full-size jobs: prepare 1.11-1.26, field
 # 1.10-1.25, iso 1.10-1.23, clip 1.10-1.45, repair 1.10-1.17, thin 1.10-1.31, assemble
-# 1.10-1.62 (the 12th ribs' 1.1 GB jobs are the 1.6s), render 1.10-1.47, voxelize 1.10-1.31,
-# validate 1.10-1.28; none below 1.1 x at either size. render's TV is the part behind its
-# cut-away plane (stage_tv_mm3); voxelize's memory follows its fullest slab (a flat clavicle
-# puts 43 % of its surface into one, the sternum 5 %). clip's coefficients are its band
-# path's; the bones below the band threshold get the whole Boolean's estimate (clip_mem_mb).
+# 1.10-1.22, render 1.10-1.47, voxelize 1.10-1.31, validate 1.10-1.28; at 35 % 1.10-1.46 but
+# render (up to 1.85 on its 0.6 GB jobs); none below 1.1 x at either size. render's TV is the
+# part behind its cut-away plane (stage_tv_mm3); voxelize's memory follows its fullest slab (a
+# flat clavicle puts 43 % of its surface into one, the sternum 5 %). clip's and assemble's
+# coefficients are their band paths'; the bones below the band thresholds get the whole
+# Booleans' estimates (clip_mem_mb, assemble_mem_mb).
 _MODEL = {
     "prepare": (235, 0.00, "field", 0.0000, 0.0013, 0.0),
     "field": (332, 7.23, "field", 0.0000, 0.0000, 0.0),
@@ -36,7 +37,7 @@ _MODEL = {
     "clip": (894, 0.00, "field", 0.0050, 0.1753, 0.0),  # the band path; see clip_mem_mb
     "repair": (249, 0.00, "field", 0.0847, 0.0518, 0.0),
     "thin": (484, 0.00, "thin", 0.0983, 0.1011, 0.0),
-    "assemble": (1131, 0.00, "thin", 0.1095, 0.0565, 0.0),
+    "assemble": (367, 0.00, "thin", 0.0578, 0.2709, 0.0),  # the band path; see assemble_mem_mb
     "render": (1062, 0.00, "thin", 0.2681, 0.0000, 0.0),  # TV behind the cut-away plane
     "voxelize": (319, 0.71, "voxel", 0.0586, 0.0479, 0.1628),  # + TV of the fullest slab
     "validate": (478, 1.77, "voxel", 0.0753, 0.0000, 0.0),
@@ -56,6 +57,14 @@ _CLIP_WHOLE_BASE_MB = 305.0
 # predicted faces above this many times the threshold: the band path for certain (sternum:
 # 19.0 M predicted, 17.2 M measured), and the whole Boolean's floor no longer applies
 CLIP_SURELY_BAND = 1.25
+
+# assemble's Booleans likewise (bonepipe.boolean.banded_booleans' min_faces): whole below 3 M
+# faces of the thinned surface, which has about 780 per mm^3 of TV (T6 774); the whole path
+# needs 300 MB + 0.70 MB per thousand faces (the four 35 % bones below it: 1.10-1.24 x)
+ASSEMBLE_BAND_MIN_FACES = 3_000_000
+THIN_FACES_PER_MM3 = 800.0
+_ASSEMBLE_WHOLE_BASE_MB = 300.0
+_ASSEMBLE_WHOLE_MB_PER_MFACE = 700.0
 
 # voxelize's slab (bonepipe.voxelize.voxelize_labels: 64 planes) at the default 0.1 mm voxels;
 # prepare records the largest share of the inner surface in one slab this thick
@@ -130,6 +139,8 @@ def estimate_mem_mb(stage: str, info: dict, field_spacing_mm: float, thin_spacin
     mb = base + per_point * points / 1e6 + per_tv * tv + per_area * area + per_slab_tv * slab_tv
     if stage == "clip":
         mb = clip_mem_mb(tv, mb)
+    elif stage == "assemble":
+        mb = assemble_mem_mb(tv, mb)
     return int(np.ceil(mb * attempt))
 
 
@@ -143,10 +154,23 @@ def clip_mem_mb(tv_mm3: float, band_mb: float) -> float:
     the threshold (so surely below it) takes the whole Boolean's estimate alone,
     one predicted above :data:`CLIP_SURELY_BAND` times it the band path's alone.
     """
-    predicted = ISO_FACES_PER_MM3 * tv_mm3
-    whole_mb = _CLIP_WHOLE_BASE_MB + _CLIP_WHOLE_MB_PER_MFACE * min(predicted, CLIP_BAND_MIN_FACES) / 1e6
-    if predicted <= CLIP_BAND_MIN_FACES:
+    return _two_regimes_mb(ISO_FACES_PER_MM3 * tv_mm3, CLIP_BAND_MIN_FACES, band_mb,
+                           _CLIP_WHOLE_BASE_MB, _CLIP_WHOLE_MB_PER_MFACE)
+
+
+def assemble_mem_mb(tv_mm3: float, band_mb: float) -> float:
+    """assemble's estimate, as :func:`clip_mem_mb`: its Booleans run on the whole thinned
+    surface below :data:`ASSEMBLE_BAND_MIN_FACES` faces (``THIN_FACES_PER_MM3`` per mm^3 of
+    TV expected) and in a band above."""
+    return _two_regimes_mb(THIN_FACES_PER_MM3 * tv_mm3, ASSEMBLE_BAND_MIN_FACES, band_mb,
+                           _ASSEMBLE_WHOLE_BASE_MB, _ASSEMBLE_WHOLE_MB_PER_MFACE)
+
+
+def _two_regimes_mb(predicted_faces: float, threshold: int, band_mb: float, whole_base_mb: float,
+                    whole_mb_per_mface: float) -> float:
+    whole_mb = whole_base_mb + whole_mb_per_mface * min(predicted_faces, threshold) / 1e6
+    if predicted_faces <= threshold:
         return whole_mb
-    if predicted > CLIP_SURELY_BAND * CLIP_BAND_MIN_FACES:
+    if predicted_faces > CLIP_SURELY_BAND * threshold:
         return band_mb
     return max(band_mb, whole_mb)
