@@ -5,7 +5,11 @@ point of the stage's largest arrays (from the inner surface's or the outer
 surface's bounding box recorded by ``prepare``), plus MB per mm^3 of
 trabecular volume TV and per mm^2 of inner surface for the stages whose cost
 is a mesh (the field is evaluated in the bone plus a margin, so the mesh
-grows with TV and, through the margin, with the surface). The coefficients are
+grows with TV and, through the margin, with the surface). Two stages see the
+bone's shape too: render scales with the part behind its cut-away plane and
+voxelize with its fullest slab (``posterior_volume_fraction`` and
+``slab_area_fraction`` in ``prepare.json``); clip and assemble switch from the
+whole Booleans to the band at a face count. The coefficients are
 fitted to measured peaks by ``bench/memory_model.py``
 (``results/benchmarks.csv`` lists measured peaks beside these estimates);
 Snakemake multiplies them by the attempt number on retries.
@@ -60,7 +64,7 @@ CLIP_SURELY_BAND = 1.25
 
 # assemble's Booleans likewise (bonepipe.boolean.banded_booleans' min_faces): whole below 3 M
 # faces of the thinned surface, which has about 780 per mm^3 of TV (T6 774); the whole path
-# needs 300 MB + 0.70 MB per thousand faces (the four 35 % bones below it: 1.10-1.24 x)
+# needs 300 MB + 0.70 MB per thousand faces (the four 35 % bones below it: 1.12-1.26 x)
 ASSEMBLE_BAND_MIN_FACES = 3_000_000
 THIN_FACES_PER_MM3 = 800.0
 _ASSEMBLE_WHOLE_BASE_MB = 300.0
