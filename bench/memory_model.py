@@ -7,8 +7,9 @@ than 15 s, and the larger of the two is used) and the bones'
 ``results/{bone}/work/prepare.json`` from one or more workflow directories. For every stage it prints measured peak, current
 estimate and their ratio per bone; with ``--fit`` it also solves, per stage, a
 linear programme for the coefficients (base MB, MB per million grid points,
-MB per mm^3 of TV, MB per mm^2 of inner surface; clip's on its band-path bones
-only, from TV and surface) that keep every estimate at
+MB per mm^3 of TV, MB per mm^2 of inner surface, and for voxelize MB per mm^3 of
+TV in its fullest slab; clip's and assemble's on their band-path bones only)
+that keep every estimate at
 or above ``--headroom`` x the measured peak while minimizing the largest
 estimate / peak ratio, and prints them in the form of
 ``bonepipe.resources._MODEL``.
