@@ -74,3 +74,24 @@ def test_surface_distance_is_a_lower_bound(ball):
 def test_unknown_boolean_is_a_clear_error(ball):
     with pytest.raises(ValueError, match="unknown Boolean"):
         boolean.banded_booleans(ball, ball, ("union",))
+
+
+def test_cap_loops_from_the_cache_are_the_fresh_caps(ball):
+    # the loops between a sphere's band (z > 1) and its far faces, capped fresh and from a
+    # cache; a second band (z > 0.5 too) shares no loop and fills every loop anew
+    v, f = np.asarray(ball.vertices), np.asarray(ball.faces)
+
+    def caps_of(near, cache):
+        band, loop, label = boolean.split_band(f, near)
+        return boolean.cap_loops(v, loop, label, f[band], cache=cache)
+
+    near = v[:, 2] > 1.0
+    fresh = caps_of(near, None)
+    cache = {}
+    assert np.array_equal(caps_of(near, cache), fresh)
+    n_cached = len(cache)
+    assert n_cached >= 1
+    assert np.array_equal(caps_of(near, cache), fresh) and len(cache) == n_cached  # all hits
+    wider = v[:, 2] > 0.5
+    assert np.array_equal(caps_of(wider, cache), caps_of(wider, None))
+    assert len(cache) > n_cached

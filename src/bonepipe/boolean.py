@@ -134,7 +134,7 @@ def split_band(faces: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndar
 
 
 def cap_loops(vertices: np.ndarray, loop_edges: np.ndarray, loop_label: np.ndarray,
-              surface_faces: np.ndarray) -> np.ndarray:
+              surface_faces: np.ndarray, cache: dict | None = None) -> np.ndarray:
     """Triangles closing boundary loops over the loops' own vertices.
 
     Each loop is followed along its half-edges (``loop_edges``, as in the
@@ -142,6 +142,11 @@ def cap_loops(vertices: np.ndarray, loop_edges: np.ndarray, loop_label: np.ndarr
     (:func:`bonepipe.meshutil.fill_loop`), avoiding chords that are already
     edges of ``surface_faces``; no vertex is added. Returns the new faces,
     oriented like the half-edges.
+
+    ``cache`` (a dict kept by the caller) remembers each loop's triangulation
+    by the loop's vertex positions, in order, and its forbidden chords: a band
+    built again after it was widened re-fills only the loops that changed (the
+    same input gives the same triangulation, so the result is unchanged).
     """
     loop_edges = np.asarray(loop_edges, dtype=np.int64)
     n_v = len(vertices)
@@ -161,7 +166,16 @@ def cap_loops(vertices: np.ndarray, loop_edges: np.ndarray, loop_label: np.ndarr
         pos[ring] = np.arange(len(ring))
         forbidden = pos[e[bounds[label]: bounds[label + 1]]]
         pos[ring] = -1
-        tri = fill_loop(vertices[ring], forbidden)
+        points = vertices[ring]
+        if cache is None:
+            tri = fill_loop(points, forbidden)
+        else:
+            # the chords as unordered pairs, once each: what fill_loop's result depends on
+            key = (np.ascontiguousarray(points).tobytes(),
+                   np.unique(np.sort(forbidden, axis=1), axis=0).tobytes() if len(forbidden) else b"")
+            if key not in cache:
+                cache[key] = fill_loop(points, forbidden)
+            tri = cache[key]
         if tri is None:
             raise BandError(f"loop {label} ({len(ring)} edges) cannot be capped without repeating an edge")
         caps.append(ring[tri])
@@ -292,10 +306,11 @@ def _banded(big, small, ops, what, resolution_mm, workers, attempts=4):
     near = ~distance.farther_than(verts, BAND_REACH_EDGES * longest + 0.02)
     near[np.concatenate(needles) if needles else np.zeros(0, np.int64)] = True
     del needles
+    fills = {}  # loop triangulations, kept across tries: a widened band re-fills the new loops only
     for attempt in range(1, attempts + 1):
         try:
             free_dropped_meshes()  # the meshes of a failed try
-            return _band_once(verts, faces, near, big, small, ops, what, distance)
+            return _band_once(verts, faces, near, big, small, ops, what, distance, fills)
         except _CapsCut as exc:
             if attempt == attempts:
                 raise
@@ -423,7 +438,7 @@ def _caps_meeting(vertices, caps, cap_loop, small, distance) -> np.ndarray:
     return np.unique(cap_loop[mine][nearest])
 
 
-def _band_once(verts, faces, near, big, small, ops, what, distance):
+def _band_once(verts, faces, near, big, small, ops, what, distance, fills=None):
     band, loop, loop_label = split_band(faces, near)
     fraction = float(band.mean()) if len(band) else 1.0
     info = {"path": "band", "band_face_fraction": fraction, "loops": int(loop_label.max() + 1) if len(loop) else 0}
@@ -440,7 +455,7 @@ def _band_once(verts, faces, near, big, small, ops, what, distance):
     local = np.full(n_v, -1, np.int64)
     local[used] = np.arange(len(used))
     band_f = local[faces[band]]
-    caps = cap_loops(verts[used], local[loop], loop_label, band_f)
+    caps = cap_loops(verts[used], local[loop], loop_label, band_f, cache=fills)
     del local
     cap_loop = loop_of_vertex[used[caps[:, 0]]]
     if np.any(loop_of_vertex[used[caps]] != cap_loop[:, None]):
