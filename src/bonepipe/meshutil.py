@@ -7,6 +7,7 @@ Lengths are millimetres unless a name says otherwise.
 
 from __future__ import annotations
 
+import functools
 import gc
 import json
 import logging
@@ -436,15 +437,18 @@ def _fill(p: np.ndarray, pairs: np.ndarray, max_exact: int) -> np.ndarray | None
     allowed = np.ones((n, n), dtype=bool)
     allowed[pairs[:, 0], pairs[:, 1]] = allowed[pairs[:, 1], pairs[:, 0]] = False
     allowed[0, n - 1] = True  # the polygon's own closing edge
-    # every triangle's cost at once: (i, m, j) -> area, near-degenerate ones penalised
-    a, b, c = p[:, None, None, :], p[None, :, None, :], p[None, None, :, :]
+    # the cost of every triangle (i, m, j), i < m < j, the only ones the programme reads:
+    # area, near-degenerate ones penalised
+    i3, m3, j3 = _ordered_triples(n)
+    a, b, c = p[i3], p[m3], p[j3]
     ab, ac, bc = b - a, c - a, c - b
-    area = 0.5 * np.linalg.norm(np.cross(ab, ac), axis=3)
-    edges2 = np.sum(ab ** 2, axis=3) + np.sum(ac ** 2, axis=3) + np.sum(bc ** 2, axis=3)
+    area = 0.5 * np.linalg.norm(np.cross(ab, ac), axis=1)
+    edges2 = np.sum(ab ** 2, axis=1) + np.sum(ac ** 2, axis=1) + np.sum(bc ** 2, axis=1)
     del a, b, c, ab, ac, bc
     quality = 4.0 * np.sqrt(3.0) * area / np.maximum(edges2, 1e-300)
     scale = np.mean(np.linalg.norm(p - np.roll(p, 1, axis=0), axis=1)) ** 2
-    tri_cost = area + np.where(quality < 0.02, 1e3 * scale, 0.0)
+    tri_cost = np.zeros((n, n, n))
+    tri_cost[i3, m3, j3] = area + np.where(quality < 0.02, 1e3 * scale, 0.0)
     cost = np.full((n, n), np.inf)
     idx = np.arange(n - 1)
     cost[idx, idx + 1] = 0.0
@@ -469,6 +473,17 @@ def _fill(p: np.ndarray, pairs: np.ndarray, max_exact: int) -> np.ndarray | None
         out.append((i, m, j))
         stack += [(i, m), (m, j)]
     return np.array(out, dtype=np.int64)
+
+
+@functools.lru_cache(maxsize=128)
+def _ordered_triples(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Index arrays of every (i, m, j) with 0 <= i < m < j < n."""
+    i, m, j = np.meshgrid(np.arange(n), np.arange(n), np.arange(n), indexing="ij")
+    keep = (i < m) & (m < j)
+    out = (i[keep], m[keep], j[keep])
+    for arr in out:
+        arr.flags.writeable = False
+    return out
 
 
 def _split_and_fill(p: np.ndarray, pairs: np.ndarray, max_exact: int) -> np.ndarray | None:
