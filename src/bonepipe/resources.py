@@ -29,7 +29,8 @@ import numpy as np
 # (config/types.yaml). Estimate / peak on the full-size jobs: prepare 1.11-1.26, field
 # 1.10-1.25, iso 1.10-1.23, clip 1.10-1.45, repair 1.10-1.17, thin 1.10-1.31, assemble
 # 1.10-1.22, render 1.10-1.47, voxelize 1.10-1.31, validate 1.10-1.28; at 35 % 1.10-1.46 but
-# render (up to 1.85 on its 0.6 GB jobs); none below 1.1 x at either size. render's TV is the
+# render (up to 1.85 on its 0.6 GB jobs); none below 1.1 x at either size (torso jobs finished
+# after the fit: 1.08 x at the lowest). render's TV is the
 # part behind its cut-away plane (stage_tv_mm3); voxelize's memory follows its fullest slab (a
 # flat clavicle puts 43 % of its surface into one, the sternum 5 %). clip's and assemble's
 # coefficients are their band paths'; the bones below the band thresholds get the whole
