@@ -246,13 +246,19 @@ def test_thinning_reduces_volume_and_stays_manifold(egg_pipeline):
         assert outside.volume() / (0.5 * outside.surface_area()) < 0.01  # mean sliver thickness (mm)
 
 
-def test_thinned_surface_is_the_same_slab_by_slab(egg_bone):
-    # slabs of 5 planes against one slab: the joined surface is the same closed surface
+@pytest.fixture(scope="module")
+def egg_thinning_args(egg_bone):
+    """thinned_surface's arguments for the egg: its field surface moved in by 0.02 mm, 0.1 mm grid."""
     _, inner, anchor, _ = egg_bone
     f = field.generate_field(inner, seed=field.bone_seed(1, "egg"), n_waves=200)
     solid = iso.extract_isosurface(f["G"], f["origin_mm"], f["spacing_mm"], field.iso_level(0.5))
     d = np.full(len(solid.vertices), 0.02)
-    args = (solid, d, anchor, f["q"], f["theta"], field.iso_level(0.5), 0.1)
+    return solid, d, anchor, f["q"], f["theta"], field.iso_level(0.5), 0.1
+
+
+def test_thinned_surface_is_the_same_slab_by_slab(egg_thinning_args):
+    # slabs of 5 planes against one slab: the joined surface is the same closed surface
+    args = egg_thinning_args
     one, closed_one = thin.thinned_surface(*args, slab=10_000)
     many, closed_many = thin.thinned_surface(*args, slab=5)
     assert closed_one and closed_many
@@ -262,13 +268,9 @@ def test_thinned_surface_is_the_same_slab_by_slab(egg_bone):
     assert many.area == pytest.approx(one.area, rel=1e-6)
 
 
-def test_thinned_surface_is_the_same_on_more_threads(egg_bone):
+def test_thinned_surface_is_the_same_on_more_threads(egg_thinning_args):
     # the boxes of a slab evaluated on three threads: the same surface, bit for bit
-    _, inner, anchor, _ = egg_bone
-    f = field.generate_field(inner, seed=field.bone_seed(1, "egg"), n_waves=200)
-    solid = iso.extract_isosurface(f["G"], f["origin_mm"], f["spacing_mm"], field.iso_level(0.5))
-    d = np.full(len(solid.vertices), 0.02)
-    args = (solid, d, anchor, f["q"], f["theta"], field.iso_level(0.5), 0.1)
+    args = egg_thinning_args
     one, _ = thin.thinned_surface(*args, block=24, slab=40)
     three, _ = thin.thinned_surface(*args, block=24, slab=40, threads=3)
     assert np.array_equal(one.faces, three.faces)
