@@ -40,9 +40,8 @@ def features(stage: str, info: dict, spacing: dict) -> tuple[float, float, float
     """(million grid points of the stage's grid, TV in mm^3, inner area in mm^2, TV in mm^3 of
     voxelize's fullest slab) for one bone."""
     points = resources.stage_grid_points(stage, info, spacing["field"], spacing["thin"], spacing["voxel"])
-    tv = float(info["inner"]["volume_mm3"])
     return (points / 1e6, resources.stage_tv_mm3(stage, info), float(info["inner"]["area_mm2"]),
-            tv * float(info.get("slab_area_fraction", 1.0)))
+            resources.fullest_slab_tv_mm3(info))
 
 
 def with_shape_fractions(info: dict, results: Path) -> dict:
@@ -51,12 +50,10 @@ def with_shape_fractions(info: dict, results: Path) -> dict:
     missing = {"posterior_volume_fraction", "slab_area_fraction"} - set(info)
     if missing and (results / "inner.ply").is_file():
         from bonepipe.meshutil import load_mesh
-        from bonepipe.prepare import largest_slab_area_fraction, posterior_volume_fraction
+        from bonepipe.prepare import shape_fractions
 
         inner = load_mesh(results / "inner.ply")
-        y_mm = 0.5 * (info["outer_bbox_min_mm"][1] + info["outer_bbox_max_mm"][1])
-        info = dict(info, posterior_volume_fraction=posterior_volume_fraction(inner, y_mm),
-                    slab_area_fraction=largest_slab_area_fraction(inner, resources.VOXELIZE_SLAB_MM))
+        info = dict(info, **shape_fractions(inner, info["outer_bbox_min_mm"], info["outer_bbox_max_mm"]))
     return info
 
 

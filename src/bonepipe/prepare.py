@@ -225,13 +225,22 @@ def prepare_bone(
         "outer_bbox_max_mm": outer.bounds[1].tolist(),
         "shell_volume_mm3": shell,
         "shell_volume_over_area_thickness": shell / (so["area_mm2"] * thickness_mm),
-        # the part of the bone the report's cut-away draws (render's memory follows it)
-        "posterior_volume_fraction": posterior_volume_fraction(
-            inner, 0.5 * (float(outer.bounds[0][1]) + float(outer.bounds[1][1]))),
-        # the largest share of the bone in one of voxelize's slabs (its memory follows it)
-        "slab_area_fraction": largest_slab_area_fraction(inner, VOXELIZE_SLAB_MM),
+        **shape_fractions(inner, outer.bounds[0], outer.bounds[1]),
     }
     return outer, inner, info
+
+
+def shape_fractions(inner: trimesh.Trimesh, outer_bbox_min_mm, outer_bbox_max_mm) -> dict:
+    """The two shape measures the memory estimates use (``prepare.json``'s keys).
+
+    ``posterior_volume_fraction``: the part of the bone the report's cut-away
+    draws, behind the centre of the outer box (render's memory follows it);
+    ``slab_area_fraction``: the largest share of the bone in one of
+    voxelize's slabs (its memory follows it).
+    """
+    y_mm = 0.5 * (float(outer_bbox_min_mm[1]) + float(outer_bbox_max_mm[1]))
+    return {"posterior_volume_fraction": posterior_volume_fraction(inner, y_mm),
+            "slab_area_fraction": largest_slab_area_fraction(inner, VOXELIZE_SLAB_MM)}
 
 
 def largest_slab_area_fraction(inner: trimesh.Trimesh, slab_mm: float) -> float:

@@ -118,6 +118,12 @@ def stage_tv_mm3(stage: str, info: dict) -> float:
     return tv
 
 
+def fullest_slab_tv_mm3(info: dict) -> float:
+    """TV (mm^3) times the bone's ``slab_area_fraction``: what voxelize, which scan-converts
+    slab by slab, holds at once (all of TV where a prepare.json predates the fraction)."""
+    return float(info["inner"]["volume_mm3"]) * float(info.get("slab_area_fraction", 1.0))
+
+
 def estimate_mem_mb(stage: str, info: dict, field_spacing_mm: float, thin_spacing_mm: float,
                     voxel_size_mm: float, attempt: int = 1) -> int:
     """Estimated peak memory (MB) of a stage for one bone.
@@ -139,9 +145,8 @@ def estimate_mem_mb(stage: str, info: dict, field_spacing_mm: float, thin_spacin
     points = stage_grid_points(stage, info, field_spacing_mm, thin_spacing_mm, voxel_size_mm)
     tv = stage_tv_mm3(stage, info)
     area = float(info["inner"]["area_mm2"])
-    # voxelize scan-converts slab by slab: the TV of its fullest slab (1 where unrecorded)
-    slab_tv = float(info["inner"]["volume_mm3"]) * float(info.get("slab_area_fraction", 1.0))
-    mb = base + per_point * points / 1e6 + per_tv * tv + per_area * area + per_slab_tv * slab_tv
+    mb = (base + per_point * points / 1e6 + per_tv * tv + per_area * area
+          + per_slab_tv * fullest_slab_tv_mm3(info))
     if stage == "clip":
         mb = clip_mem_mb(tv, mb)
     elif stage == "assemble":
