@@ -15,7 +15,7 @@ dependencies:
   - matplotlib-base >=3.7
   - pyyaml
   - pip:
-      - manifold3d>=3.0
+      - manifold3d>=3.0,<4
       - pymeshlab>=2023.12
       - finufft>=2.2
       - edt>=2.3
