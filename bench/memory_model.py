@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -57,6 +58,21 @@ def with_shape_fractions(info: dict, results: Path) -> dict:
     return info
 
 
+def boolean_input_faces(stage: str, work: Path, log_path: Path) -> int | None:
+    """Faces of the surface clip or assemble cut, as their ``mem_mb`` reads it from the PLY
+    header before the job: from ``clip.json`` / ``thin.json`` (the surfaces themselves are
+    temporary), or for older clip.json files the band path's log line; None if unknown."""
+    name = {"clip": "clip.json", "assemble": "thin.json"}.get(stage)
+    if name is None or not (work / name).is_file():
+        return None
+    info = json.loads((work / name).read_text())
+    faces = info.get("boolean", {}).get("input_faces") if stage == "clip" else info.get("n_faces")
+    if faces is None and stage == "clip" and log_path.is_file():
+        found = re.search(r"Booleans on a band of [0-9.]+ % of (\d+) faces", log_path.read_text())
+        faces = int(found.group(1)) if found else None
+    return faces
+
+
 def collect(dirs: list[Path], spacing: dict) -> pd.DataFrame:
     rows = []
     for d in dirs:
@@ -70,11 +86,12 @@ def collect(dirs: list[Path], spacing: dict) -> pd.DataFrame:
                 info = with_shape_fractions(info, prep.parent.parent)
             bench = pd.read_csv(tsv, sep="\t")
             mpoints, tv, area, slab_tv = features(stage, info, spacing)
-            est = resources.estimate_mem_mb(stage, info, spacing["field"], spacing["thin"], spacing["voxel"])
+            log_path = d / "logs" / bone / f"{stage}.log"
+            est = resources.estimate_mem_mb(stage, info, spacing["field"], spacing["thin"], spacing["voxel"],
+                                            input_faces=boolean_input_faces(stage, prep.parent, log_path))
             # the job's own high-water mark from its log where there is one: snakemake samples
             # memory every 30 s after a job's first 15 s and can miss the peak
             sampled = float(bench["max_rss"].iloc[-1])
-            log_path = d / "logs" / bone / f"{stage}.log"
             logged = logged_peak_mb(log_path)
             # clip and assemble have two regimes: their model's coefficients are the band path's
             band = (stage in ("clip", "assemble") and log_path.is_file()

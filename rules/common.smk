@@ -13,7 +13,7 @@ SRC = os.path.join(workflow.basedir, "src")
 BONEPIPE = f"PYTHONPATH={SRC}${{PYTHONPATH:+:$PYTHONPATH}} python -m bonepipe.cli"
 if SRC not in sys.path:
     sys.path.insert(0, SRC)
-from bonepipe.resources import estimate_mem_mb  # numpy only: cheap to import here
+from bonepipe.resources import estimate_mem_mb, ply_face_count  # numpy only: cheap to import here
 
 
 def workflow_path(path):
@@ -84,8 +84,13 @@ def optional_flag(flag, key):
     return value
 
 
+# the surface whose face count picks the Boolean path of clip and assemble (whole or band)
+BOOLEAN_SURFACE = {"clip": "results/{bone}/work/iso.ply", "assemble": "results/{bone}/work/thinned.ply"}
+
+
 def mem_mb(stage):
-    """mem_mb from the bone's size (prepare.json), grown on each retry."""
+    """mem_mb from the bone's size (prepare.json; for clip and assemble also the face count
+    of the surface they cut, once it exists), grown on each retry."""
 
     def estimate(wildcards, attempt):
         info_path = f"results/{wildcards.bone}/work/prepare.json"
@@ -93,9 +98,11 @@ def mem_mb(stage):
             return 2000 * attempt
         with open(info_path) as fh:
             info = json.load(fh)
+        surface = BOOLEAN_SURFACE.get(stage, "").format(bone=wildcards.bone)
+        faces = ply_face_count(surface) if surface and os.path.exists(surface) else None
         return estimate_mem_mb(
             stage, info, 1.0 / config["field"]["samples_per_mm"], config["thin"]["spacing_mm"],
-            config["voxel_size_mm"], attempt,
+            config["voxel_size_mm"], attempt, input_faces=faces,
         )
 
     return estimate

@@ -111,3 +111,42 @@ def test_clip_estimate_covers_the_whole_boolean_up_to_the_band_threshold():
     assert resources.clip_mem_mb(just_above, 0.0) == pytest.approx(whole_at_threshold)
     assert resources.clip_mem_mb(just_above, 2 * whole_at_threshold) == 2 * whole_at_threshold
     assert resources.clip_mem_mb(1e6, 100.0) == 100.0
+
+
+def test_known_face_count_picks_the_boolean_path_as_the_stage_does():
+    from bonepipe import resources
+
+    threshold = resources.CLIP_BAND_MIN_FACES
+    # full-size L1: TV 39,215 mm^3 predicts 13.3 M iso faces, within the band of doubt, so without
+    # the count its estimate is the whole Boolean's at the threshold (8.4 GB; it ran the band
+    # path on 12.36 M faces at 2.3 GB); with the count, the band's estimate alone
+    tv_l1, band_mb = 39214.6, 3000.0
+    whole_at_threshold = resources._CLIP_WHOLE_BASE_MB + resources._CLIP_WHOLE_MB_PER_MFACE * threshold / 1e6
+    assert resources.clip_mem_mb(tv_l1, band_mb) == pytest.approx(whole_at_threshold)
+    assert resources.clip_mem_mb(tv_l1, band_mb, input_faces=12_361_788) == band_mb
+    # banded_booleans runs the whole Boolean below min_faces, the band from it on
+    assert resources.clip_mem_mb(tv_l1, band_mb, input_faces=threshold) == band_mb
+    assert resources.clip_mem_mb(tv_l1, band_mb, input_faces=threshold - 1) == pytest.approx(whole_at_threshold)
+    # on the whole path the estimate never drops below what the real count implies
+    small_tv = 1000.0  # predicts 0.34 M faces
+    assert resources.clip_mem_mb(small_tv, 0.0, input_faces=2_000_000) == pytest.approx(
+        resources._CLIP_WHOLE_BASE_MB + resources._CLIP_WHOLE_MB_PER_MFACE * 2.0)
+    assert resources.clip_mem_mb(small_tv, 0.0, input_faces=1000) == resources.clip_mem_mb(small_tv, 0.0)
+    # assemble likewise, from the thinned surface's count
+    near = 1.1 * resources.ASSEMBLE_BAND_MIN_FACES / resources.THIN_FACES_PER_MM3
+    assert resources.assemble_mem_mb(near, 123.0, input_faces=resources.ASSEMBLE_BAND_MIN_FACES + 1) == 123.0
+
+
+def test_ply_face_count_reads_the_header(tmp_path):
+    import trimesh
+
+    from bonepipe.resources import ply_face_count
+
+    mesh = trimesh.creation.icosphere(subdivisions=2)
+    for encoding in ("binary", "ascii"):
+        path = tmp_path / f"{encoding}.ply"
+        path.write_bytes(trimesh.exchange.ply.export_ply(mesh, encoding=encoding))
+        assert ply_face_count(path) == len(mesh.faces) == 320
+    points = tmp_path / "points.ply"
+    points.write_bytes(trimesh.exchange.ply.export_ply(trimesh.PointCloud(mesh.vertices)))
+    assert ply_face_count(points) is None

@@ -264,18 +264,21 @@ def banded_booleans(
         ``op -> (mesh, face_from_small)``: closed surfaces with float32-exact
         coordinates, and per face whether it lies on ``small``.
     info : dict
-        ``path`` (``band`` or ``whole`` and why), band face fraction.
+        ``path`` (``band`` or ``whole`` and why), band face fraction, and
+        ``input_faces``, the faces of ``big`` (what the path was chosen by).
     """
     for op in ops:
         if op not in OPS:
             raise ValueError(f"unknown Boolean {op!r} (use one of {OPS})")
+    n_faces = {"input_faces": int(len(big.faces))}
     if len(big.faces) < min_faces:
-        return whole_booleans(big, small, ops, what), {"path": "whole (small surface)"}
+        return whole_booleans(big, small, ops, what), {"path": "whole (small surface)", **n_faces}
     try:
-        return _banded(big, small, ops, what, resolution_mm, workers)
+        results, info = _banded(big, small, ops, what, resolution_mm, workers)
+        return results, {**info, **n_faces}
     except BandError as exc:
         log.info("%s: band Boolean not exact (%s): computing it on the whole surface", what, exc)
-        return whole_booleans(big, small, ops, what), {"path": "whole", "reason": str(exc)}
+        return whole_booleans(big, small, ops, what), {"path": "whole", "reason": str(exc), **n_faces}
 
 
 class _CapsCut(BandError):

@@ -34,7 +34,11 @@ import numpy as np
 # part behind its cut-away plane (stage_tv_mm3); voxelize's memory follows its fullest slab (a
 # flat clavicle puts 43 % of its surface into one, the sternum 5 %). clip's and assemble's
 # coefficients are their band paths'; the bones below the band thresholds get the whole
-# Booleans' estimates (clip_mem_mb, assemble_mem_mb).
+# Booleans' estimates (clip_mem_mb, assemble_mem_mb). A second default torso run (2026-12-18,
+# its ten largest bones first: L1-L5, sternum, scapulae, clavicles) put validate at 1.02-1.06 x
+# on L2-L5: its MB per mm^3 of TV is raised so that the largest of them, L3, is at 1.1 x (+6 MB
+# on a 35 % bone); the same run showed L1 and L2 clip at 3.4-3.6 x, predicted near the band
+# threshold from TV, hence the real face count (input_faces).
 _MODEL = {
     "prepare": (235, 0.00, "field", 0.0000, 0.0013, 0.0),
     "field": (332, 7.23, "field", 0.0000, 0.0000, 0.0),
@@ -45,7 +49,7 @@ _MODEL = {
     "assemble": (367, 0.00, "thin", 0.0578, 0.2709, 0.0),  # the band path; see assemble_mem_mb
     "render": (1062, 0.00, "thin", 0.2681, 0.0000, 0.0),  # TV behind the cut-away plane
     "voxelize": (319, 0.71, "voxel", 0.0586, 0.0479, 0.1628),  # + TV of the fullest slab
-    "validate": (478, 1.77, "voxel", 0.0753, 0.0000, 0.0),
+    "validate": (478, 1.77, "voxel", 0.0832, 0.0000, 0.0),  # per TV raised from 0.0753, below
 }
 
 
@@ -124,8 +128,25 @@ def fullest_slab_tv_mm3(info: dict) -> float:
     return float(info["inner"]["volume_mm3"]) * float(info.get("slab_area_fraction", 1.0))
 
 
+def ply_face_count(path) -> int | None:
+    """Faces of a PLY file from its header alone (``element face N``); None if it has none.
+
+    Cheap (the header is a few hundred bytes), so a rule's ``mem_mb`` can read the
+    size of a surface its job is about to load.
+    """
+    with open(path, "rb") as fh:
+        for _ in range(64):
+            line = fh.readline()
+            if not line or line.strip() == b"end_header":
+                break
+            words = line.split()
+            if words[:2] == [b"element", b"face"] and len(words) == 3:
+                return int(words[2])
+    return None
+
+
 def estimate_mem_mb(stage: str, info: dict, field_spacing_mm: float, thin_spacing_mm: float,
-                    voxel_size_mm: float, attempt: int = 1) -> int:
+                    voxel_size_mm: float, attempt: int = 1, input_faces: int | None = None) -> int:
     """Estimated peak memory (MB) of a stage for one bone.
 
     Parameters
@@ -138,6 +159,11 @@ def estimate_mem_mb(stage: str, info: dict, field_spacing_mm: float, thin_spacin
         Grid spacings of the field, the thinning grid and the labels (mm).
     attempt : int
         Snakemake attempt number (retries get proportionally more).
+    input_faces : int, optional
+        For clip and assemble: faces of the surface the Booleans run on (the iso
+        surface, the thinned surface), when it exists. It decides between the
+        whole Booleans and the band, as the stage does; without it the path is
+        predicted from TV, and near the threshold the larger of the two is taken.
     """
     if stage not in _MODEL:
         raise ValueError(f"unknown stage {stage!r}")
@@ -148,13 +174,13 @@ def estimate_mem_mb(stage: str, info: dict, field_spacing_mm: float, thin_spacin
     mb = (base + per_point * points / 1e6 + per_tv * tv + per_area * area
           + per_slab_tv * fullest_slab_tv_mm3(info))
     if stage == "clip":
-        mb = clip_mem_mb(tv, mb)
+        mb = clip_mem_mb(tv, mb, input_faces)
     elif stage == "assemble":
-        mb = assemble_mem_mb(tv, mb)
+        mb = assemble_mem_mb(tv, mb, input_faces)
     return int(np.ceil(mb * attempt))
 
 
-def clip_mem_mb(tv_mm3: float, band_mb: float) -> float:
+def clip_mem_mb(tv_mm3: float, band_mb: float, input_faces: int | None = None) -> float:
     """clip's estimate: the larger of the band path's and the whole Boolean's.
 
     The whole Boolean runs up to :data:`CLIP_BAND_MIN_FACES` faces; its peak is
@@ -163,22 +189,29 @@ def clip_mem_mb(tv_mm3: float, band_mb: float) -> float:
     still covered if its surface comes out just below. A bone predicted below
     the threshold (so surely below it) takes the whole Boolean's estimate alone,
     one predicted above :data:`CLIP_SURELY_BAND` times it the band path's alone.
+    With the iso surface's ``input_faces`` known, the path is no longer predicted:
+    the whole Boolean's estimate below the threshold, the band's from it on.
     """
     return _two_regimes_mb(ISO_FACES_PER_MM3 * tv_mm3, CLIP_BAND_MIN_FACES, band_mb,
-                           _CLIP_WHOLE_BASE_MB, _CLIP_WHOLE_MB_PER_MFACE)
+                           _CLIP_WHOLE_BASE_MB, _CLIP_WHOLE_MB_PER_MFACE, input_faces)
 
 
-def assemble_mem_mb(tv_mm3: float, band_mb: float) -> float:
+def assemble_mem_mb(tv_mm3: float, band_mb: float, input_faces: int | None = None) -> float:
     """assemble's estimate, as :func:`clip_mem_mb`: its Booleans run on the whole thinned
     surface below :data:`ASSEMBLE_BAND_MIN_FACES` faces (``THIN_FACES_PER_MM3`` per mm^3 of
-    TV expected) and in a band above."""
+    TV expected) and in a band above; ``input_faces``, the thinned surface's, decides it."""
     return _two_regimes_mb(THIN_FACES_PER_MM3 * tv_mm3, ASSEMBLE_BAND_MIN_FACES, band_mb,
-                           _ASSEMBLE_WHOLE_BASE_MB, _ASSEMBLE_WHOLE_MB_PER_MFACE)
+                           _ASSEMBLE_WHOLE_BASE_MB, _ASSEMBLE_WHOLE_MB_PER_MFACE, input_faces)
 
 
 def _two_regimes_mb(predicted_faces: float, threshold: int, band_mb: float, whole_base_mb: float,
-                    whole_mb_per_mface: float) -> float:
-    whole_mb = whole_base_mb + whole_mb_per_mface * min(predicted_faces, threshold) / 1e6
+                    whole_mb_per_mface: float, input_faces: int | None = None) -> float:
+    # the whole path's coefficients were fitted on the predicted faces (an upper bound of the
+    # real count), so its estimate keeps them, or the real count where that is larger
+    faces = max(predicted_faces, input_faces or 0)
+    whole_mb = whole_base_mb + whole_mb_per_mface * min(faces, threshold) / 1e6
+    if input_faces is not None:  # bonepipe.boolean.banded_booleans: whole below min_faces
+        return whole_mb if input_faces < threshold else band_mb
     if predicted_faces <= threshold:
         return whole_mb
     if predicted_faces > CLIP_SURELY_BAND * threshold:
