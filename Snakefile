@@ -1,7 +1,8 @@
 # bonepipe: trabecular bone models for virtual imaging trials.
-# Stages per bone: torso (built-in bones) -> prepare -> field -> iso -> clip ->
-# repair -> thin -> assemble -> voxelize -> validate; then aggregate.
+# Stages per bone: torso (built-in bones) -> prepare -> shape -> field -> iso -> clip ->
+# repair -> thin -> assemble -> voxelize -> validate; then aggregate and report.
 import os
+import sys
 
 from snakemake.utils import min_version, validate
 
@@ -11,12 +12,20 @@ min_version("8.0")
 configfile: os.path.join(workflow.basedir, "config", "config.yaml")
 
 
+# the package is run from the source tree, so the same rules work in a venv and in the conda env
+SRC = os.path.join(workflow.basedir, "src")
+if SRC not in sys.path:
+    sys.path.insert(0, SRC)
+from bonepipe.config import with_defaults  # noqa: E402 (after the path is set)
+
+config.update(with_defaults(config))
 validate(config, schema="config/schema.yaml")
 
 
 include: "rules/common.smk"
 include: "rules/torso.smk"
 include: "rules/prepare.smk"
+include: "rules/shape.smk"
 include: "rules/field.smk"
 include: "rules/iso.smk"
 include: "rules/clip.smk"

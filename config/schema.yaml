@@ -1,64 +1,230 @@
 $schema: "https://json-schema.org/draft/2020-12/schema"
-description: bonepipe configuration
+description: >-
+  bonepipe configuration. Every default lives here (bonepipe.config applies them under a user's
+  config, deep-merged); lengths in mm.
 type: object
+additionalProperties: false
 properties:
-  bone_sheet: {type: string, description: "TSV with columns name, type, path, units"}
-  include: {type: array, items: {type: string}, default: []}
-  torso_scale: {type: number, exclusiveMinimum: 0, default: 1.0}
-  seed: {type: integer, minimum: 0}
-  targets: {type: string, description: "YAML of empirical ranges per bone type"}
-  cortical_thickness_mm: {type: number, exclusiveMinimum: 0}
-  voxel_size_mm: {type: number, exclusiveMinimum: 0}
+  bone_sheet:
+    type: string
+    description: >-
+      TSV of the bones to build, columns name, type, path, units (config/bone_sheet.schema.yaml);
+      path `builtin` takes the bone from the built-in torso.
+  include:
+    type: array
+    items: {type: string}
+    default: []
+    description: Names of the bones to build from the sheet (empty = all).
+  torso_scale:
+    type: number
+    exclusiveMinimum: 0
+    default: 1.0
+    description: Scale of the built-in torso about its origin (1 = adult male, 50th percentile).
+  seed:
+    type: integer
+    minimum: 0
+    default: 20261214
+    description: Global seed; each bone's field seed derives from it and the bone's name.
+  targets:
+    type: string
+    default: config/targets.yaml
+    description: YAML of the empirical morphometry ranges per bone type (reference paper, Tables 2-6).
+  cortical_thickness_mm:
+    type: number
+    exclusiveMinimum: 0
+    default: 0.25
+    description: Cortical shell thickness; the inner cortical surface is the outer one offset inward by it.
+  voxel_size_mm:
+    type: number
+    exclusiveMinimum: 0
+    default: 0.1
+    description: Voxel edge of the label volumes (labels.nii.gz).
   field:
     type: object
+    additionalProperties: false
+    default: {}
+    description: The Gaussian random field of Eq. (1).
     properties:
-      samples_per_mm: {type: number, exclusiveMinimum: 0}
-      buffer_mm: {type: number, minimum: 0}
-      n_waves: {type: integer, minimum: 1}
-      restrict_to_bone: {type: boolean, default: true}
-    required: [samples_per_mm, buffer_mm, n_waves]
+      samples_per_mm:
+        type: number
+        exclusiveMinimum: 0
+        default: 5
+        description: Grid density of the field (the reference paper's 5 samples/mm).
+      buffer_mm:
+        type: number
+        minimum: 0
+        default: 0.5
+        description: Margin of the field's grid around the inner surface's bounding box.
+      n_waves:
+        type: integer
+        minimum: 1
+        default: 1000
+        description: Number of cosine waves N in Eq. (1).
+      restrict_to_bone:
+        type: boolean
+        default: true
+        description: Evaluate the field only in blocks near the bone (the values there are identical).
+  clip:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: The Boolean intersection of the iso-surface with the bone.
+    properties:
+      band_min_faces:
+        type: integer
+        minimum: 0
+        default: 12000000
+        description: >-
+          From this many iso-surface faces on, the Boolean runs in a band about the bone surface
+          (less memory); below, on the whole surfaces (docs/design.md says why clip's is high).
   thin:
     type: object
+    additionalProperties: false
+    default: {}
+    description: Shape-diameter-function thinning.
     properties:
-      mode: {type: string, enum: [proportional, above_target]}
-      sdf_rays: {type: integer, minimum: 1}
-      sdf_cone_deg: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 180}
-      spacing_mm: {type: number, exclusiveMinimum: 0}
-    required: [mode, sdf_rays, sdf_cone_deg, spacing_mm]
+      mode:
+        type: string
+        enum: [proportional, above_target]
+        default: proportional
+        description: >-
+          `proportional`: every vertex moves inward by (1 - s) T / 2 (s = keep_fraction);
+          `above_target` (the reference paper's rule): by (T - T*) / 2 where T exceeds T*.
+      sdf_rays:
+        type: integer
+        minimum: 1
+        default: 120
+        description: Rays per vertex of the shape diameter function.
+      sdf_cone_deg:
+        type: number
+        exclusiveMinimum: 0
+        exclusiveMaximum: 180
+        default: 120
+        description: Cone of the shape diameter function (passed to PyMeshLab, which ignores it).
+      spacing_mm:
+        type: number
+        exclusiveMinimum: 0
+        default: 0.1
+        description: Grid on which the thinned surface is extracted.
+  assemble:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: The union with the cortical shell (Eq. 3) and the marrow.
+    properties:
+      band_min_faces:
+        type: integer
+        minimum: 0
+        default: 3000000
+        description: From this many thinned-surface faces on, the Booleans run in a band about the inner surface.
   validate:
     type: object
+    additionalProperties: false
+    default: {}
+    description: Morphometry of each bone.
     properties:
-      sdf_rays: {type: integer, minimum: 0}
-      n_subvolumes: {type: integer, minimum: 0}
-      subvolume_mm: {type: number, exclusiveMinimum: 0}
-      subvolume_voxel_mm: {type: number, exclusiveMinimum: 0}
-      sample_mm: {type: number, exclusiveMinimum: 0}
-    required: [sdf_rays, n_subvolumes, subvolume_mm, subvolume_voxel_mm, sample_mm]
+      sdf_rays:
+        type: integer
+        minimum: 0
+        default: 30
+        description: Rays of the shape diameter for Tb.Th.SDF and Tb.Sp.SDF (0 = not measured).
+      n_subvolumes:
+        type: integer
+        minimum: 0
+        default: 2
+        description: >-
+          Cubes per bone, drawn from the seed inside the inner surface, where the SDF and the voxel
+          metrics are measured (0 = the label metrics over the whole bone).
+      subvolume_mm:
+        type: number
+        exclusiveMinimum: 0
+        default: 2.0
+        description: Edge of the cubes voxelized from the mesh at subvolume_voxel_mm.
+      subvolume_voxel_mm:
+        type: number
+        exclusiveMinimum: 0
+        default: 0.02
+        description: Voxel size of those cubes.
+      sample_mm:
+        type: number
+        exclusiveMinimum: 0
+        default: 4.0
+        description: Edge of the cubes about the same centres where the SDF and the label-volume metrics are measured.
   report:
     type: object
+    additionalProperties: false
+    default: {}
+    description: Figures of the report.
     properties:
-      closeup_mm: {type: number, exclusiveMinimum: 0}
-    required: [closeup_mm]
+      closeup_mm:
+        type: number
+        exclusiveMinimum: 0
+        default: 3.0
+        description: Edge of the thickness-coloured close-up cube.
   bone_types:
     type: object
-    properties:
-      default: {$ref: "#/definitions/bone_type"}
-      vertebra: {$ref: "#/definitions/bone_type"}
-      rib: {$ref: "#/definitions/bone_type"}
-      sternum: {$ref: "#/definitions/bone_type"}
-      clavicle: {$ref: "#/definitions/bone_type"}
-      scapula: {$ref: "#/definitions/bone_type"}
-    required: [default]
     additionalProperties: false
-required: [bone_sheet, targets, seed, cortical_thickness_mm, voxel_size_mm, field, thin, validate, report, bone_types]
-definitions:
+    default: {}
+    description: >-
+      Structure per bone type; `default` fills the keys a type does not set. A type given in a
+      user's config is merged over its built-in settings.
+    properties:
+      default:
+        type: object
+        additionalProperties: false
+        default: {}
+        description: Settings of every type unless the type sets its own.
+        properties:
+          volume_fraction:
+            type: number
+            exclusiveMinimum: 0
+            exclusiveMaximum: 1
+            default: 0.5
+            description: Volume fraction D of Eq. (2), before thinning.
+          wavelength_mm:
+            type: number
+            exclusiveMinimum: 0
+            default: 0.65
+            description: Wavelength of the waves of Eq. (1).
+          spectral_width:
+            type: number
+            minimum: 0
+            default: 0.15
+            description: Relative standard deviation of the wave numbers (0 = one spectral shell).
+          cone_half_angle_deg:
+            type: ["number", "null"]
+            exclusiveMinimum: 0
+            maximum: 90
+            default: null
+            description: Wave directions within this angle of the z axis (plate-like structure); null = isotropic.
+          thickness_target_mm:
+            type: number
+            exclusiveMinimum: 0
+            default: 0.15
+            description: Target thickness T* of the above_target rule.
+          keep_fraction:
+            type: ["number", "null"]
+            exclusiveMinimum: 0
+            maximum: 1
+            default: 0.40
+            description: Fraction s of each strut's thickness the proportional rule keeps (null = T* / median T).
+      vertebra: {$ref: "#/$defs/bone_type", default: {}, description: Vertebrae (T1-T12, L1-L5).}
+      rib: {$ref: "#/$defs/bone_type", default: {}, description: Ribs.}
+      sternum:
+        $ref: "#/$defs/bone_type"
+        default: {wavelength_mm: 0.62, cone_half_angle_deg: 45, thickness_target_mm: 0.12}
+        description: The sternum.
+      clavicle: {$ref: "#/$defs/bone_type", default: {}, description: Clavicles.}
+      scapula: {$ref: "#/$defs/bone_type", default: {}, description: Scapulae.}
+required: [bone_sheet]
+$defs:
   bone_type:
     type: object
+    additionalProperties: false
     properties:
       volume_fraction: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
       wavelength_mm: {type: number, exclusiveMinimum: 0}
       spectral_width: {type: number, minimum: 0}
       cone_half_angle_deg: {type: ["number", "null"], exclusiveMinimum: 0, maximum: 90}
       thickness_target_mm: {type: number, exclusiveMinimum: 0}
-      keep_fraction: {type: number, exclusiveMinimum: 0, maximum: 1}
-    additionalProperties: false
+      keep_fraction: {type: ["number", "null"], exclusiveMinimum: 0, maximum: 1}

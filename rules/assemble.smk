@@ -4,7 +4,7 @@ rule assemble:
         outer="results/{bone}/outer.ply",
         inner="results/{bone}/inner.ply",
         thinned="results/{bone}/work/thinned.ply",
-        info="results/{bone}/work/prepare.json",
+        shape="results/{bone}/work/shape.json",
     output:
         cortical="results/{bone}/cortical.ply",
         trabecular="results/{bone}/trabecular.ply",
@@ -17,6 +17,7 @@ rule assemble:
         "benchmarks/{bone}/assemble.tsv"
     params:
         cli=BONEPIPE,
+        band_min_faces=config["assemble"]["band_min_faces"],
     threads: 1
     resources:
         mem_mb=mem_mb("assemble"),
@@ -25,4 +26,5 @@ rule assemble:
     shell:
         "{params.cli} assemble --bone {wildcards.bone} --outer {input.outer} --inner {input.inner}"
         " --thinned {input.thinned} --cortical {output.cortical} --trabecular {output.trabecular}"
-        " --marrow {output.marrow} --bone-out {output.bone} --info {output.info} --log {log}"
+        " --marrow {output.marrow} --bone-out {output.bone} --info {output.info}"
+        " --band-min-faces {params.band_min_faces} --log {log}"

@@ -3,7 +3,7 @@ rule clip:
     input:
         iso="results/{bone}/work/iso.ply",
         anchor="results/{bone}/work/anchor.ply",
-        info="results/{bone}/work/prepare.json",
+        shape="results/{bone}/work/shape.json",
     output:
         mesh=temp("results/{bone}/work/clipped.ply"),
         info="results/{bone}/work/clip.json",
@@ -13,6 +13,7 @@ rule clip:
         "benchmarks/{bone}/clip.tsv"
     params:
         cli=BONEPIPE,
+        band_min_faces=config["clip"]["band_min_faces"],
     threads: 1
     resources:
         mem_mb=mem_mb("clip"),
@@ -20,4 +21,4 @@ rule clip:
         "../envs/bonepipe.yaml"
     shell:
         "{params.cli} clip --bone {wildcards.bone} --iso {input.iso} --anchor {input.anchor}"
-        " --out {output.mesh} --info {output.info} --log {log}"
+        " --band-min-faces {params.band_min_faces} --out {output.mesh} --info {output.info} --log {log}"

@@ -1,4 +1,3 @@
-import sys
 # Bone sheet, paths and resource functions (wiring only; logic lives in src/bonepipe).
 import json
 import os
@@ -6,14 +5,11 @@ from types import SimpleNamespace
 
 import pandas as pd
 
+from bonepipe.config import bone_type_settings
+from bonepipe.io.ply import ply_face_count  # NumPy only: cheap to import here
+from bonepipe.resources.model import estimate_mem_mb
 
-BONE_TYPES = ("vertebra", "rib", "sternum", "clavicle", "scapula")
-SRC = os.path.join(workflow.basedir, "src")
-# the package is run from the source tree, so the same rules work in a venv and in the conda env
 BONEPIPE = f"PYTHONPATH={SRC}${{PYTHONPATH:+:$PYTHONPATH}} python -m bonepipe.cli"
-if SRC not in sys.path:
-    sys.path.insert(0, SRC)
-from bonepipe.resources import estimate_mem_mb, ply_face_count  # numpy only: cheap to import here
 
 
 def workflow_path(path):
@@ -26,18 +22,11 @@ def workflow_path(path):
 def load_bone_sheet():
     path = workflow_path(config["bone_sheet"])
     sheet = pd.read_csv(path, sep="\t", dtype=str, comment="#").fillna("")
-    missing = {"name", "type", "path", "units"} - set(sheet.columns)
-    if missing:
-        raise ValueError(f"bone sheet {path}: missing columns {sorted(missing)}")
-    bad = sheet.loc[~sheet["type"].isin(BONE_TYPES), "name"].tolist()
-    if bad:
-        raise ValueError(f"bone sheet {path}: unknown type for {bad} (use {', '.join(BONE_TYPES)})")
-    bad = sheet.loc[~sheet["units"].isin(["mm", "m"]), "name"].tolist()
-    if bad:
-        raise ValueError(f"bone sheet {path}: units must be mm or m for {bad}")
+    validate(sheet, schema="../config/bone_sheet.schema.yaml")
     if sheet["name"].duplicated().any():
-        raise ValueError(f"bone sheet {path}: duplicate names {sheet.loc[sheet['name'].duplicated(), 'name'].tolist()}")
-    if config.get("include"):
+        duplicates = sheet.loc[sheet["name"].duplicated(), "name"].tolist()
+        raise ValueError(f"bone sheet {path}: duplicate names {duplicates}")
+    if config["include"]:
         unknown = sorted(set(config["include"]) - set(sheet["name"]))
         if unknown:
             raise ValueError(f"config include: bones not in the sheet: {unknown}")
@@ -64,45 +53,47 @@ def bone_units(wildcards):
     return "mm" if row["path"] == "builtin" else row["units"]
 
 
-def bone_params(wildcards):
-    """Per-type settings, with the defaults under bone_types.default."""
-    types = config["bone_types"]
-    merged = dict(types.get("default", {}))
-    merged.update(types.get(BONES.loc[wildcards.bone, "type"], {}))
-    return merged
-
-
 def bone_param(key):
-    return lambda wildcards: bone_params(wildcards)[key]
+    """A per-type setting of the bone (bone_types, with the defaults under bone_types.default)."""
+    return lambda wildcards: bone_type_settings(config, BONES.loc[wildcards.bone, "type"])[key]
 
 
 def optional_flag(flag, key):
     def value(wildcards):
-        v = bone_params(wildcards).get(key)
+        v = bone_type_settings(config, BONES.loc[wildcards.bone, "type"]).get(key)
         return "" if v is None else f"{flag} {v}"
 
     return value
 
 
 # the surface whose face count picks the Boolean path of clip and assemble (whole or band)
-BOOLEAN_SURFACE = {"clip": "results/{bone}/work/iso.ply", "assemble": "results/{bone}/work/thinned.ply"}
+BOOLEAN_SURFACE = {
+    "clip": "results/{bone}/work/iso.ply",
+    "assemble": "results/{bone}/work/thinned.ply",
+}
 
 
 def mem_mb(stage):
-    """mem_mb from the bone's size (prepare.json; for clip and assemble also the face count
-    of the surface they cut, once it exists), grown on each retry."""
+    """mem_mb from the bone's shape.json (for clip and assemble also the face count of the
+    surface they cut, once it exists), grown on each retry."""
 
     def estimate(wildcards, attempt):
-        info_path = f"results/{wildcards.bone}/work/prepare.json"
-        if stage == "prepare" or not os.path.exists(info_path):
+        shape_path = f"results/{wildcards.bone}/work/shape.json"
+        if stage in ("prepare", "shape") or not os.path.exists(shape_path):
             return 2000 * attempt
-        with open(info_path) as fh:
-            info = json.load(fh)
+        with open(shape_path) as fh:
+            shape = json.load(fh)
         surface = BOOLEAN_SURFACE.get(stage, "").format(bone=wildcards.bone)
         faces = ply_face_count(surface) if surface and os.path.exists(surface) else None
         return estimate_mem_mb(
-            stage, info, 1.0 / config["field"]["samples_per_mm"], config["thin"]["spacing_mm"],
-            config["voxel_size_mm"], attempt, input_faces=faces,
+            stage,
+            shape,
+            field_spacing_mm=1.0 / config["field"]["samples_per_mm"],
+            thin_spacing_mm=config["thin"]["spacing_mm"],
+            voxel_size_mm=config["voxel_size_mm"],
+            band_min_faces=config.get(stage, {}).get("band_min_faces"),
+            attempt=attempt,
+            input_faces=faces,
         )
 
     return estimate
@@ -112,7 +103,8 @@ def largest_mem_mb(stage):
     """mem_mb for a job over every bone in turn: the largest bone's estimate for ``stage``."""
 
     def estimate(wildcards, attempt):
-        return max([mem_mb(stage)(SimpleNamespace(bone=b), attempt) for b in BONES.index] + [2000 * attempt])
+        estimates = [mem_mb(stage)(SimpleNamespace(bone=b), attempt) for b in BONES.index]
+        return max(estimates + [2000 * attempt])
 
     return estimate
 
@@ -125,6 +117,12 @@ def bone_outputs(bone):
 def all_outputs():
     out = [o for b in BONES.index for o in bone_outputs(b)]
     out += [f"results/{b}/{n}.png" for b in BONES.index for n in ("cutaway", "thickness")]
-    return out + ["results/morphometry.csv", "results/validation.csv", "results/validation.md",
-                  "results/benchmarks.csv", "results/torso.png", "results/thickness_histograms.png",
-                  "results/benchmarks.png"]
+    return out + [
+        "results/morphometry.csv",
+        "results/validation.csv",
+        "results/validation.md",
+        "results/benchmarks.csv",
+        "results/torso.png",
+        "results/thickness_histograms.png",
+        "results/benchmarks.png",
+    ]

@@ -2,7 +2,7 @@ rule field:
     """Eq. (1) on the 5 samples/mm grid over the inner surface's box (bone blocks only)."""
     input:
         inner="results/{bone}/inner.ply",
-        info="results/{bone}/work/prepare.json",
+        shape="results/{bone}/work/shape.json",
     output:
         field=temp("results/{bone}/work/field.npz"),
         waves="results/{bone}/work/waves.npz",

@@ -2,7 +2,7 @@ rule iso:
     """Closed iso-surface G = xi (Eq. 2)."""
     input:
         field="results/{bone}/work/field.npz",
-        info="results/{bone}/work/prepare.json",
+        shape="results/{bone}/work/shape.json",
     output:
         temp("results/{bone}/work/iso.ply"),
     log:

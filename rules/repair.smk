@@ -2,7 +2,7 @@ rule repair:
     """PyMeshLab checks and repairs: 2-manifold, watertight, no self-intersections."""
     input:
         mesh="results/{bone}/work/clipped.ply",
-        info="results/{bone}/work/prepare.json",
+        shape="results/{bone}/work/shape.json",
     output:
         mesh=temp("results/{bone}/work/repaired.ply"),
         info="results/{bone}/work/repair.json",

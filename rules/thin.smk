@@ -5,7 +5,7 @@ rule thin:
         mesh="results/{bone}/work/repaired.ply",
         anchor="results/{bone}/work/anchor.ply",
         waves="results/{bone}/work/waves.npz",
-        info="results/{bone}/work/prepare.json",
+        shape="results/{bone}/work/shape.json",
     output:
         mesh=temp("results/{bone}/work/thinned.ply"),
         info="results/{bone}/work/thin.json",

@@ -6,7 +6,7 @@ rule validate:
         marrow="results/{bone}/marrow.ply",
         voxel_info="results/{bone}/work/voxelize.json",
         labels="results/{bone}/labels.nii.gz",
-        info="results/{bone}/work/prepare.json",
+        shape="results/{bone}/work/shape.json",
     output:
         "results/{bone}/metrics.json",
     log:
@@ -96,6 +96,8 @@ rule benchmarks:
         field_spacing=1.0 / config["field"]["samples_per_mm"],
         thin_spacing=config["thin"]["spacing_mm"],
         voxel=config["voxel_size_mm"],
+        clip_band=config["clip"]["band_min_faces"],
+        assemble_band=config["assemble"]["band_min_faces"],
     threads: 1
     resources:
         mem_mb=500,
@@ -104,4 +106,5 @@ rule benchmarks:
     shell:
         "{params.cli} benchmarks --bone all --out {output} --dir benchmarks --results results --logs logs"
         " --field-spacing-mm {params.field_spacing} --thin-spacing-mm {params.thin_spacing}"
-        " --voxel-size-mm {params.voxel} --log {log}"
+        " --voxel-size-mm {params.voxel} --clip-band-min-faces {params.clip_band}"
+        " --assemble-band-min-faces {params.assemble_band} --log {log}"

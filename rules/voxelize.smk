@@ -4,7 +4,7 @@ rule voxelize:
         outer="results/{bone}/outer.ply",
         inner="results/{bone}/inner.ply",
         trabecular="results/{bone}/trabecular.ply",
-        info="results/{bone}/work/prepare.json",
+        shape="results/{bone}/work/shape.json",
     output:
         labels="results/{bone}/labels.nii.gz",
         info="results/{bone}/work/voxelize.json",

@@ -45,8 +45,12 @@ import scipy.sparse.csgraph
 import trimesh
 from scipy.spatial import cKDTree
 
-from .meshutil import (face_components, fill_loop, free_dropped_meshes, is_closed_oriented, is_float32_exact,
-                       loops_from_half_edges, to_manifold)
+from .convert import to_manifold
+from .holes import fill_loop, loops_from_half_edges
+from .intersect import self_intersecting_faces
+from .measure import is_float32_exact
+from .memory import free_dropped_meshes
+from .topology import directed_edges, edge_keys, face_components, is_closed_oriented
 
 log = logging.getLogger("bonepipe")
 
@@ -58,14 +62,6 @@ BAND_REACH_EDGES = 0.6
 
 class BandError(RuntimeError):
     """The band decomposition did not reproduce the whole Boolean (caller falls back)."""
-
-
-def _edge_keys(edges: np.ndarray, n: int) -> np.ndarray:
-    return edges[:, 0] * np.int64(n) + edges[:, 1]
-
-
-def _directed_edges(faces: np.ndarray) -> np.ndarray:
-    return faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
 
 
 class SurfaceDistance:
@@ -114,13 +110,13 @@ def split_band(faces: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndar
         touched = np.zeros(n_v, bool)
         touched[faces[band].ravel()] = True
         # a loop edge joins two far vertices of a band face, and is an edge of a far face
-        band_edges = _directed_edges(faces[band])
+        band_edges = directed_edges(faces[band])
         band_edges = band_edges[~near[band_edges].any(axis=1)]
         far_faces = faces[~band]
         far_faces = far_faces[touched[far_faces].sum(axis=1) >= 2]
-        far_edges = _directed_edges(far_faces)
+        far_edges = directed_edges(far_faces)
         far_edges = far_edges[touched[far_edges].all(axis=1)]
-        loop = far_edges[np.isin(_edge_keys(far_edges, n_v), _edge_keys(band_edges[:, ::-1], n_v))]
+        loop = far_edges[np.isin(edge_keys(far_edges, n_v), edge_keys(band_edges[:, ::-1], n_v))]
         pinched = np.bincount(loop[:, 0], minlength=n_v) > 1
         if not pinched.any():
             break
@@ -153,7 +149,7 @@ def cap_loops(vertices: np.ndarray, loop_edges: np.ndarray, loop_label: np.ndarr
     loop_of = np.full(n_v, -1, np.int64)
     loop_of[loop_edges[:, 0]] = loop_label
     # edges of the surface between two vertices of the same loop: chords a cap must not use
-    e = _directed_edges(np.asarray(surface_faces, dtype=np.int64))
+    e = directed_edges(np.asarray(surface_faces, dtype=np.int64))
     e = e[(loop_of[e[:, 0]] >= 0) & (loop_of[e[:, 0]] == loop_of[e[:, 1]])]
     e_label = loop_of[e[:, 0]]
     order = np.argsort(e_label, kind="stable")
@@ -401,10 +397,10 @@ def _used_vertices(faces: np.ndarray, n_vertices: int) -> np.ndarray:
 
 def _boundary_mismatch(faces: np.ndarray, expected_edges: np.ndarray, n_vertices: int) -> np.ndarray:
     """Vertices where the directed boundary of ``faces`` differs from ``expected_edges``."""
-    e = _directed_edges(faces)
-    keys = _edge_keys(e, n_vertices)
-    boundary = e[~np.isin(_edge_keys(e[:, ::-1], n_vertices), keys)]
-    got, want = _edge_keys(boundary, n_vertices), _edge_keys(expected_edges, n_vertices)
+    e = directed_edges(faces)
+    keys = edge_keys(e, n_vertices)
+    boundary = e[~np.isin(edge_keys(e[:, ::-1], n_vertices), keys)]
+    got, want = edge_keys(boundary, n_vertices), edge_keys(expected_edges, n_vertices)
     if len(got) == len(want) and np.array_equal(np.sort(got), np.sort(want)):
         return np.zeros(0, np.int64)
     diff = np.setxor1d(got, want)
@@ -420,8 +416,6 @@ def _caps_meeting(vertices, caps, cap_loop, small, distance) -> np.ndarray:
     caps and the surface together; a flagged face of the surface marks the cap
     nearest to it).
     """
-    from .repair import self_intersecting_faces
-
     corners = vertices[caps]
     centre = corners.mean(axis=1)
     radius = np.sqrt(((corners - centre[:, None]) ** 2).sum(axis=2)).max(axis=1)

@@ -1,23 +1,9 @@
-"""Stage 6, thin: move over-thick parts of the trabecular surface inward.
+"""Stage thin: move over-thick parts of the trabecular surface inward (:func:`thin_trabecular`).
 
 Local thickness T is the shape diameter function (SDF; Shapira et al. 2008)
-per vertex of the repaired trabecular surface, from PyMeshLab: rays cast
-inward (default 120), their weighted mean length (how, below). PyMeshLab
-2025.07 ignores the cone's amplitude (measured: byte-identical output for 30 to
-170 degrees; ``tests/test_stages.py`` pins it), so its cone is MeshLab's own:
-on a 0.5 mm slab its SDF reads 2.4 mm (wide, grazing rays), on a 1 mm rod
-0.86-1.13 mm (by where it sits, see below), and on a trabecular field surface
-its median is within 0.5 % of that of a 120 degree cone (0.427 vs 0.428 mm,
-against a Shapira-style estimator cast with Embree to check). MeshLab's filter (vcglib's
-``EmbreeAdaptor::computeSDF``) casts, from the barycentre of every face, the
-directions of a Fibonacci sphere of ``rays`` points that point inward (about half
-of them), averages the hit lengths weighted by 1 / (angle between the ray and the
-barycentre taken as a vector from the world origin), with no outlier trimming,
-and gives each vertex the mean of its faces' values. That weight makes the SDF
-depend on where a surface sits: the same 1 mm rod reads 1.03 mm at the origin,
-1.12 mm 100 mm up z and 0.86 mm 100 mm along x (``tests/test_stages.py`` pins
-it), so bones are thinned a little differently at different places in the
-torso. The thinning rules below are calibrated on this SDF, with the built-in
+per vertex of the repaired trabecular surface (:mod:`bonepipe.mesh.sdf`: PyMeshLab,
+which ignores the cone and depends on where a surface sits; ``docs/design.md``).
+The thinning rules below are calibrated on this SDF, with the built-in
 torso's bones where they are. The inward move per vertex
 follows one of two rules:
 
@@ -47,42 +33,133 @@ function (no Boolean) and reduced to its largest component: closed,
 2-manifold and free of self-intersections by construction.
 """
 
+
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
-import pymeshlab
 import trimesh
 from scipy.spatial import cKDTree
 
-from .field import field_and_gradient_block, grid_for_bounds
-from .meshutil import is_closed_oriented, mesh_to_mask, mesh_volume, unique_edges
+from ..mesh.contour import contour_index
+from ..mesh.measure import mesh_volume
+from ..mesh.rasterize import mesh_to_mask
+from ..mesh.repair import repair_mesh
+from ..mesh.sdf import shape_diameter
+from ..mesh.topology import component_volumes, is_closed_oriented, keep_faces, surface_stats, unique_edges
+from ..randomfield import field_and_gradient_block, grid_for_bounds
 
 log = logging.getLogger("bonepipe")
 
 
-def shape_diameter(mesh: trimesh.Trimesh, rays: int = 120, cone_deg: float = 120.0) -> np.ndarray:
-    """Per-vertex shape diameter function (mm) of a closed surface (PyMeshLab, CPU, one thread).
+def thin_trabecular(
+    mesh: trimesh.Trimesh,
+    fixed: np.ndarray,
+    anchor: trimesh.Trimesh,
+    q: np.ndarray,
+    theta: np.ndarray,
+    level: float,
+    *,
+    target_mm: float,
+    mode: str,
+    keep_fraction: float | None,
+    rays: int,
+    cone_deg: float,
+    spacing_mm: float,
+    bone: str = "bone",
+    progress: Callable[[int, int], None] | None = None,
+    threads: int = 1,
+) -> tuple[trimesh.Trimesh, dict]:
+    """Thin the trabecular surface by the SDF rule; return the new closed surface and a summary.
 
-    ``cone_deg`` is checked and passed on, but PyMeshLab 2025.07 ignores it
-    (see the module docstring): the result depends on ``rays`` only.
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Repaired, clipped trabecular surface (mm).
+    fixed : ndarray of bool
+        Vertices on the anchor surface (not moved).
+    anchor : trimesh.Trimesh
+        The clipping surface (mid-cortical).
+    q, theta, level : the bone's field (Eq. 1) and iso-level.
+    target_mm, mode, keep_fraction : thinning rule (module docstring): T* (mm),
+        ``proportional`` or ``above_target``, s (None: T* / median T).
+    rays, cone_deg : SDF rays per vertex and cone (deg; PyMeshLab ignores the cone).
+    spacing_mm : grid spacing on which the thinned surface is extracted (mm).
+    bone : bone name for messages.
+    progress : callable(done, total), optional; called after each slab.
+    threads : threads for the extraction (the SDF runs on one); the result is the same for any number.
+
+    Returns
+    -------
+    mesh : trimesh.Trimesh
+        Thinned trabecular surface (largest component, clipped by ``anchor``),
+        closed and oriented, float32-exact coordinates.
+    info : dict
+        The rule, SDF and displacement statistics, volumes before and after,
+        and the surface's measures (:func:`bonepipe.mesh.topology.surface_stats`).
+
+    Raises
+    ------
+    ValueError
+        For a bad rule or an empty thinned solid.
     """
-    if rays < 1 or not 0 < cone_deg < 180:
-        raise ValueError(f"need rays >= 1 and 0 < cone < 180 deg, got {rays}, {cone_deg}")
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int32)))
-    ms.compute_scalar_by_shape_diameter_function_per_vertex(rays=int(rays), cone_amplitude=float(cone_deg))
-    sdf = np.asarray(ms.current_mesh().vertex_scalar_array(), dtype=np.float64)
-    sdf[~np.isfinite(sdf)] = 0.0
-    return sdf
+    T = shape_diameter(mesh, rays, cone_deg)
+    d = _thinning_displacement(T, target_mm, mode, keep_fraction)
+    d[np.asarray(fixed, bool)] = 0.0
+    d = _smooth_on_mesh(d, mesh, 2)
+    d[np.asarray(fixed, bool)] = 0.0
+    log.info("thin: SDF median %.3f mm; mean inward move %.3f mm (max %.3f)", np.median(T), d.mean(), d.max())
+    surf, closed = _thinned_surface(mesh, d, anchor, q, theta, level, spacing_mm, progress=progress,
+                                   threads=threads)
+    labels, comp_volume = component_volumes(surf)
+    total_volume, volume_after = float(comp_volume.sum()), float(comp_volume.max())
+    out, _ = keep_faces(surf, labels == int(np.argmax(comp_volume)))
+    n_components = len(comp_volume)
+    del surf, labels
+    valid = T[T > 0]
+    info = {
+        "mode": mode,
+        "target_mm": target_mm,
+        "keep_fraction": keep_fraction,
+        "sdf_rays": rays,
+        "sdf_cone_deg": cone_deg,
+        "grid_spacing_mm": spacing_mm,
+        "sdf_mean_mm": float(valid.mean()) if valid.size else 0.0,
+        "sdf_median_mm": float(np.median(valid)) if valid.size else 0.0,
+        "displacement_mean_mm": float(d.mean()),
+        "displacement_max_mm": float(d.max()),
+        "volume_before_mm3": mesh_volume(mesh),
+        "volume_after_mm3": volume_after,
+        "components_after": n_components,
+        "kept_volume_fraction": volume_after / total_volume if total_volume > 0 else 0.0,
+        # a component of a closed, oriented surface is one too
+        "closed_oriented": closed,
+    }
+    # float32 coordinates (assemble's Booleans compute in float32 anyway): a quarter less disk,
+    # and assemble uses the array as it is instead of rounding a copy
+    out.vertices = out.vertices.astype(np.float32).astype(np.float64)
+    # marching cubes of a padded grid is closed, oriented and free of self-intersections by
+    # construction (every triangle lies in its own grid cell), so the repair is run again only
+    # if the check finds otherwise (documented fallback, logged)
+    if closed:
+        info["repair"] = {"repaired": False, "note": "closed and oriented as extracted"}
+        # one connected component (the largest was kept)
+        info.update(surface_stats(out, np.zeros(len(out.faces), np.int64)))
+    else:
+        log.warning("thin: the extracted surface is not a closed, oriented 2-manifold; repairing it")
+        out, _, info["repair"] = repair_mesh(out, None, bone)
+        info.update(surface_stats(out))
+    log.info("thin: %d faces, genus %d, %.1f mm3", info["n_faces"], info["genus"], info["volume_mm3"])
+    return out, info
 
 
-def thinning_displacement(
+def _thinning_displacement(
     thickness_mm: np.ndarray,
     target_mm: float,
-    mode: str = "above_target",
+    mode: str,
     keep_fraction: float | None = None,
 ) -> np.ndarray:
     """Inward displacement (mm) per vertex for a thickness map.
@@ -111,7 +188,7 @@ def thinning_displacement(
     raise ValueError(f"unknown thinning mode {mode!r} (use 'above_target' or 'proportional')")
 
 
-def smooth_on_mesh(values: np.ndarray, mesh: trimesh.Trimesh, iterations: int = 2) -> np.ndarray:
+def _smooth_on_mesh(values: np.ndarray, mesh: trimesh.Trimesh, iterations: int = 2) -> np.ndarray:
     """Average a per-vertex value over each vertex's 1-ring, ``iterations`` times."""
     n = len(values)
     edges = unique_edges(mesh.faces, len(mesh.vertices))
@@ -124,7 +201,7 @@ def smooth_on_mesh(values: np.ndarray, mesh: trimesh.Trimesh, iterations: int = 
     return v
 
 
-def thinned_surface(
+def _thinned_surface(
     mesh: trimesh.Trimesh,
     displacement_mm: np.ndarray,
     anchor: trimesh.Trimesh,
@@ -177,8 +254,6 @@ def thinned_surface(
         Whether it is a closed, oriented 2-manifold.
     """
     import edt
-
-    from .iso import contour_index
 
     d = np.asarray(displacement_mm, dtype=np.float64)
     if d.shape != (len(mesh.vertices),):
@@ -273,79 +348,3 @@ def thinned_surface(
     if mesh_volume(out) < 0:
         out.invert()
     return out, is_closed_oriented(out)
-
-
-def thin_trabecular(
-    mesh: trimesh.Trimesh,
-    fixed: np.ndarray,
-    anchor: trimesh.Trimesh,
-    q: np.ndarray,
-    theta: np.ndarray,
-    level: float,
-    target_mm: float,
-    mode: str = "above_target",
-    keep_fraction: float | None = None,
-    rays: int = 120,
-    cone_deg: float = 120.0,
-    spacing_mm: float = 0.1,
-    bone: str = "bone",
-    progress=None,
-    threads: int = 1,
-) -> tuple[trimesh.Trimesh, dict]:
-    """Thin the trabecular surface by the SDF rule; return the new closed surface.
-
-    Parameters
-    ----------
-    mesh : trimesh.Trimesh
-        Repaired, clipped trabecular surface (mm).
-    fixed : ndarray of bool
-        Vertices on the anchor surface (not moved).
-    anchor : trimesh.Trimesh
-        The clipping surface (mid-cortical).
-    q, theta, level : the bone's field (Eq. 1) and iso-level.
-    target_mm, mode, keep_fraction : thinning rule, see :func:`thinning_displacement`.
-    rays, cone_deg : SDF parameters.
-    spacing_mm : grid spacing on which the thinned surface is extracted.
-    threads : threads for the extraction (:func:`thinned_surface`; the SDF runs on one).
-
-    Returns
-    -------
-    mesh : trimesh.Trimesh
-        Thinned trabecular surface (largest component, clipped by ``anchor``).
-    info : dict
-    """
-    from .meshutil import component_volumes, keep_faces
-
-    T = shape_diameter(mesh, rays, cone_deg)
-    d = thinning_displacement(T, target_mm, mode, keep_fraction)
-    d[np.asarray(fixed, bool)] = 0.0
-    d = smooth_on_mesh(d, mesh, 2)
-    d[np.asarray(fixed, bool)] = 0.0
-    log.info("thin: SDF median %.3f mm; mean inward move %.3f mm (max %.3f)", np.median(T), d.mean(), d.max())
-    surf, closed = thinned_surface(mesh, d, anchor, q, theta, level, spacing_mm, progress=progress,
-                                   threads=threads)
-    labels, comp_volume = component_volumes(surf)
-    total_volume, volume_after = float(comp_volume.sum()), float(comp_volume.max())
-    out, _ = keep_faces(surf, labels == int(np.argmax(comp_volume)))
-    n_components = len(comp_volume)
-    del surf, labels
-    valid = T[T > 0]
-    info = {
-        "mode": mode,
-        "target_mm": target_mm,
-        "keep_fraction": keep_fraction,
-        "sdf_rays": rays,
-        "sdf_cone_deg": cone_deg,
-        "grid_spacing_mm": spacing_mm,
-        "sdf_mean_mm": float(valid.mean()) if valid.size else 0.0,
-        "sdf_median_mm": float(np.median(valid)) if valid.size else 0.0,
-        "displacement_mean_mm": float(d.mean()),
-        "displacement_max_mm": float(d.max()),
-        "volume_before_mm3": mesh_volume(mesh),
-        "volume_after_mm3": volume_after,
-        "components_after": n_components,
-        "kept_volume_fraction": volume_after / total_volume if total_volume > 0 else 0.0,
-        # a component of a closed, oriented surface is one too
-        "closed_oriented": closed,
-    }
-    return out, info

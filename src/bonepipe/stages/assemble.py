@@ -1,4 +1,4 @@
-"""Stage 7, assemble: cortical shell, trabecular bone, total bone and marrow (Eq. 3).
+"""Stage assemble: cortical shell, trabecular bone, total bone and marrow (Eq. 3), :func:`assemble_bone`.
 
     cortical    = outer \\ inner
     trabecular  = thinned trabecular solid  intersected with  inner
@@ -14,7 +14,7 @@ plus the marrow's surface reversed, which is how it is built (exact, no third
 Boolean, and bone and marrow share their interface vertices bit for bit).
 
 The two trabecular Booleans are computed only in a band about the inner
-surface (:func:`bonepipe.boolean.banded_booleans`): the faces of the thinned
+surface (:func:`bonepipe.mesh.boolean.banded_booleans`): the faces of the thinned
 surface deeper inside are kept as they are, so memory and time follow the
 band, not the whole trabecular surface. ``trabecular + marrow = inner`` is
 checked on the volumes.
@@ -27,14 +27,128 @@ import logging
 import numpy as np
 import trimesh
 
-from .boolean import banded_booleans
-from .meshutil import drop_slivers, free_dropped_meshes, from_manifold, surface_stats, to_manifold
+from collections.abc import Callable
+
+from ..mesh.boolean import banded_booleans
+from ..mesh.convert import from_manifold, to_manifold
+from ..mesh.memory import free_dropped_meshes
+from ..mesh.topology import drop_slivers, surface_stats
 
 log = logging.getLogger("bonepipe")
 
 
-def outer_minus_inner_stats(outer: dict, inner: dict) -> dict:
-    """:func:`bonepipe.meshutil.surface_stats` of a closed surface joined with a second one
+def assemble_bone(
+    outer: trimesh.Trimesh, inner: trimesh.Trimesh, anchored: trimesh.Trimesh, *, band_min_faces: int,
+    bone: str = "bone", min_sliver_mm3: float = 1e-5,
+    sink: Callable[[str, trimesh.Trimesh], None] | None = None,
+) -> tuple[dict[str, trimesh.Trimesh], dict]:
+    """Build the four compartments of one bone from its surfaces.
+
+    Parameters
+    ----------
+    outer, inner : trimesh.Trimesh
+        Outer and inner cortical surfaces (mm).
+    anchored : trimesh.Trimesh
+        Thinned trabecular solid clipped by the anchor surface (mm).
+    band_min_faces : int
+        From this many faces of ``anchored`` on, the trabecular Booleans are
+        computed in a band about ``inner``; below, on the whole surfaces.
+    bone : str
+        Bone name for messages.
+    min_sliver_mm3 : float
+        Surface components enclosing less than this (mm^3, Boolean round-off
+        slivers) are removed from every output.
+    sink : callable(name, mesh), optional
+        Receives each mesh as soon as it is final, which is then not kept
+        (memory: the big meshes are not all held at once).
+
+    Returns
+    -------
+    meshes : dict
+        ``cortical``, ``trabecular``, ``bone``, ``marrow`` closed meshes
+        (empty with ``sink``).
+    info : dict
+        Exact volumes, areas and topology of each.
+
+    Raises
+    ------
+    ValueError
+        If no trabecular bone lies inside the inner surface, or the two
+        Booleans do not partition the inner solid.
+    """
+    meshes, info = {}, {}
+
+    def finish(name, make, empty_error=None):
+        # ``make`` builds the mesh, so that this frame holds the only reference to it and the
+        # sliver-free copy replaces it (freed at once: see bonepipe.mesh.memory)
+        mesh, dropped, labels = drop_slivers(make(), min_sliver_mm3, return_labels=True)
+        free_dropped_meshes()
+        if empty_error and len(mesh.faces) == 0:
+            raise ValueError(empty_error)
+        if dropped:
+            log.info("assemble: dropped %d Boolean round-off sliver(s) from %s", dropped, name)
+        info[name] = surface_stats(mesh, labels)
+        info[name]["slivers_dropped"] = dropped
+        del labels
+        if sink is None:
+            meshes[name] = mesh
+        else:
+            sink(name, mesh)
+        return mesh
+
+    # trabecular = thinned ^ inner and marrow = inner - thinned, computed near the inner surface;
+    # each result is built when popped, so one large surface is held at a time
+    results, band_info = banded_booleans(anchored, inner, ("intersection", "small_minus_big"), bone,
+                                         min_faces=band_min_faces)
+    # (ruff's F821 below: the lambdas run inside finish, before the names are deleted)
+    finish("trabecular", lambda: results.pop("intersection")[0],  # noqa: F821
+           f"{bone}: no trabecular bone inside the inner cortical surface")
+    free_dropped_meshes()
+    marrow = finish("marrow", lambda: results.pop("small_minus_big")[0])  # noqa: F821
+    del results
+    # the two Booleans partition the inner solid (a check on the band decomposition)
+    inner_volume = float(surface_stats(inner)["volume_mm3"])
+    closure = info["trabecular"]["volume_mm3"] + info["marrow"]["volume_mm3"] - inner_volume
+    info["boolean"] = dict(band_info, partition_error_mm3=closure)
+    if abs(closure) > 1e-6 * inner_volume + 1e-6:
+        raise ValueError(f"{bone}: trabecular + marrow differ from the inner volume by {closure:.3g} mm3")
+    # bone = cortical U thinned = outer \ marrow; the marrow lies strictly inside the outer
+    # surface (inside the inner one), so that difference is the outer surface plus the
+    # marrow's surface turned inside out: no Boolean, and it shares the marrow's vertices
+    total = trimesh.Trimesh(
+        np.vstack([outer.vertices, marrow.vertices]),
+        np.vstack([outer.faces, marrow.faces[:, ::-1] + len(outer.vertices)]),
+        process=False,
+    )
+    del marrow
+    free_dropped_meshes()
+    # its measures follow from those of its two disjoint parts (no pass over the joined surface)
+    info["bone"] = _outer_minus_inner_stats(surface_stats(outer), info["marrow"])
+    info["bone"]["slivers_dropped"] = 0
+    if sink is None:
+        meshes["bone"] = total
+    else:
+        sink("bone", total)
+    del total
+    free_dropped_meshes()
+    mi = to_manifold(inner, f"{bone}: inner surface")
+    cortical = to_manifold(outer, f"{bone}: outer surface") - mi
+    finish("cortical", lambda: from_manifold(cortical))  # noqa: F821
+    del cortical, mi
+    order = ("cortical", "trabecular", "bone", "marrow")
+    meshes = {name: meshes[name] for name in order if name in meshes}
+    info = {name: info[name] for name in (*order, "boolean")}
+    info["bone"]["note"] = "cortical shell union trabecular network; its cavities are the marrow"
+    log.info(
+        "assemble: cortical %.1f mm3, trabecular %.1f mm3, marrow %.1f mm3, bone in %d solid piece(s)",
+        info["cortical"]["volume_mm3"], info["trabecular"]["volume_mm3"], info["marrow"]["volume_mm3"],
+        info["bone"]["solid_pieces"],
+    )
+    return meshes, info
+
+
+def _outer_minus_inner_stats(outer: dict, inner: dict) -> dict:
+    """:func:`bonepipe.mesh.topology.surface_stats` of a closed surface joined with a second one
     inside it, turned inside out, from the stats of the two.
 
     The two surfaces share no vertex and do not meet, so vertices, faces, areas,
@@ -56,102 +170,3 @@ def outer_minus_inner_stats(outer: dict, inner: dict) -> dict:
         "genus": int(n_comp - chi // 2),
         "closed": bool(outer["closed"] and inner["closed"]),
     }
-
-
-def assemble_bone(
-    outer: trimesh.Trimesh, inner: trimesh.Trimesh, anchored: trimesh.Trimesh, bone: str = "bone",
-    min_sliver_mm3: float = 1e-5, sink=None,
-) -> tuple[dict[str, trimesh.Trimesh], dict]:
-    """Build the four compartments of one bone from its surfaces.
-
-    Parameters
-    ----------
-    outer, inner : trimesh.Trimesh
-        Outer and inner cortical surfaces (mm).
-    anchored : trimesh.Trimesh
-        Thinned trabecular solid clipped by the anchor surface (mm).
-    bone : str
-        Bone name for messages.
-    min_sliver_mm3 : float
-        Surface components enclosing less than this (mm^3, Boolean round-off
-        slivers) are removed from every output.
-    sink : callable(name, mesh), optional
-        Receives each mesh as soon as it is final, which is then not kept
-        (memory: the big meshes are not all held at once).
-
-    Returns
-    -------
-    meshes : dict
-        ``cortical``, ``trabecular``, ``bone``, ``marrow`` closed meshes
-        (empty with ``sink``).
-    info : dict
-        Exact volumes, areas and topology of each.
-    """
-    meshes, info = {}, {}
-
-    def finish(name, make, empty_error=None):
-        # ``make`` builds the mesh, so that this frame holds the only reference to it and the
-        # sliver-free copy replaces it (freed at once: see meshutil.free_dropped_meshes)
-        mesh, dropped, labels = drop_slivers(make(), min_sliver_mm3, return_labels=True)
-        free_dropped_meshes()
-        if empty_error and len(mesh.faces) == 0:
-            raise ValueError(empty_error)
-        if dropped:
-            log.info("assemble: dropped %d Boolean round-off sliver(s) from %s", dropped, name)
-        info[name] = surface_stats(mesh, labels)
-        info[name]["slivers_dropped"] = dropped
-        del labels
-        if sink is None:
-            meshes[name] = mesh
-        else:
-            sink(name, mesh)
-        return mesh
-
-    # trabecular = thinned ^ inner and marrow = inner - thinned, computed near the inner surface;
-    # each result is built when popped, so one large surface is held at a time
-    results, band_info = banded_booleans(anchored, inner, ("intersection", "small_minus_big"), bone)
-    finish("trabecular", lambda: results.pop("intersection")[0],
-           f"{bone}: no trabecular bone inside the inner cortical surface")
-    free_dropped_meshes()
-    marrow = finish("marrow", lambda: results.pop("small_minus_big")[0])
-    del results
-    # the two Booleans partition the inner solid (a check on the band decomposition)
-    inner_volume = float(surface_stats(inner)["volume_mm3"])
-    closure = info["trabecular"]["volume_mm3"] + info["marrow"]["volume_mm3"] - inner_volume
-    info["boolean"] = dict(band_info, partition_error_mm3=closure)
-    if abs(closure) > 1e-6 * inner_volume + 1e-6:
-        raise ValueError(f"{bone}: trabecular + marrow differ from the inner volume by {closure:.3g} mm3")
-    # bone = cortical U thinned = outer \ marrow; the marrow lies strictly inside the outer
-    # surface (inside the inner one), so that difference is the outer surface plus the
-    # marrow's surface turned inside out: no Boolean, and it shares the marrow's vertices
-    total = trimesh.Trimesh(
-        np.vstack([outer.vertices, marrow.vertices]),
-        np.vstack([outer.faces, marrow.faces[:, ::-1] + len(outer.vertices)]),
-        process=False,
-    )
-    del marrow
-    free_dropped_meshes()
-    # its measures follow from those of its two disjoint parts (no pass over the joined surface)
-    info["bone"] = outer_minus_inner_stats(surface_stats(outer), info["marrow"])
-    info["bone"]["slivers_dropped"] = 0
-    if sink is None:
-        meshes["bone"] = total
-    else:
-        sink("bone", total)
-    del total
-    free_dropped_meshes()
-    mi = to_manifold(inner, f"{bone}: inner surface")
-    cortical = to_manifold(outer, f"{bone}: outer surface") - mi
-    finish("cortical", lambda: from_manifold(cortical))
-    del cortical, mi
-    order = ("cortical", "trabecular", "bone", "marrow")
-    meshes = {name: meshes[name] for name in order if name in meshes}
-    info = {name: info[name] for name in (*order, "boolean")}
-    info["bone"]["note"] = "cortical shell union trabecular network; its cavities are the marrow"
-    log.info(
-        "assemble: cortical %.1f mm3, trabecular %.1f mm3, marrow %.1f mm3, bone in %d solid piece(s)",
-        info["cortical"]["volume_mm3"], info["trabecular"]["volume_mm3"], info["marrow"]["volume_mm3"],
-        info["bone"]["solid_pieces"],
-    )
-    return meshes, info
-

@@ -1,4 +1,4 @@
-"""Stage 2, field: the sum-of-cosines Gaussian random field of Eq. (1).
+"""The sum-of-cosines Gaussian random field of Eq. (1) and its iso-level (Eq. 2).
 
     G(x) = sqrt(2 / N) * sum_n cos(q_n . x + theta_n)
 
@@ -10,20 +10,18 @@ variance 1, so the solid ``G > xi`` with ``xi = -sqrt(2) erfinv(2 D - 1)``
 
 On a regular grid the sum is evaluated *exactly* (to the NUFFT tolerance,
 1e-7 relative by default) as a type-1 non-uniform FFT (finufft), block by
-block, and only in blocks that meet the bone; elsewhere the grid holds
-``OUTSIDE_VALUE``, far below any iso-level (that is: no solid).
+block, and only in blocks that are asked for; elsewhere the grid holds
+:data:`OUTSIDE_VALUE`, far below any iso-level (that is: no solid).
 """
 
 from __future__ import annotations
 
 import hashlib
-import logging
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from scipy.special import erfinv
 
-log = logging.getLogger("bonepipe")
 
 OUTSIDE_VALUE = -20.0  # field value written where the field is not evaluated
 
@@ -243,49 +241,3 @@ def grid_for_bounds(bbox_min_mm, bbox_max_mm, samples_per_mm: float = 5.0, buffe
     hi = np.asarray(bbox_max_mm, float) + buffer_mm
     shape = tuple(int(np.ceil((hi[d] - lo[d]) / spacing)) + 1 for d in range(3))
     return lo, shape, spacing
-
-
-def generate_field(
-    inner,
-    seed: int,
-    n_waves: int = 1000,
-    wavelength_mm: float = 0.75,
-    spectral_width: float = 0.0,
-    cone_half_angle_deg: float | None = None,
-    samples_per_mm: float = 5.0,
-    buffer_mm: float = 0.5,
-    restrict_to_bone: bool = True,
-    threads: int = 1,
-    progress=None,
-) -> dict:
-    """Field of Eq. (1) on the grid over the inner cortical surface's bounding box.
-
-    Parameters
-    ----------
-    inner : trimesh.Trimesh
-        Inner cortical surface (mm).
-    restrict_to_bone : bool
-        Evaluate only blocks that meet the inner surface's interior dilated by
-        ``buffer_mm`` (the result inside that region is identical).
-
-    Returns
-    -------
-    dict with ``G`` (float32 [x, y, z]), ``origin_mm``, ``spacing_mm``, ``q``,
-    ``theta``, ``evaluated_fraction``.
-    """
-    from scipy import ndimage
-
-    from .meshutil import mesh_to_mask
-
-    origin, shape, spacing = grid_for_bounds(inner.bounds[0], inner.bounds[1], samples_per_mm, buffer_mm)
-    q, theta = wave_vectors(n_waves, wavelength_mm, seed, spectral_width, cone_half_angle_deg)
-    active = None
-    if restrict_to_bone:
-        inside = mesh_to_mask(inner, origin, shape, spacing)
-        margin = max(1, int(np.ceil(buffer_mm / spacing)))
-        active = ndimage.binary_dilation(inside, iterations=margin)
-    G = field_grid(origin, shape, spacing, q, theta, active=active, threads=threads, progress=progress)
-    if active is not None:
-        G[~active] = OUTSIDE_VALUE  # the iso-surface then closes just outside the bone
-    evaluated = float(np.mean(G != OUTSIDE_VALUE))
-    return {"G": G, "origin_mm": origin, "spacing_mm": spacing, "q": q, "theta": theta, "evaluated_fraction": evaluated}

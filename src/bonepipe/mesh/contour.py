@@ -1,22 +1,17 @@
-"""Stage 3, iso: the closed surface G = xi of the field (Eq. 2).
+"""Closed iso-surfaces of sampled fields (VTK's flying-edges marching cubes).
 
-The grid is padded by one layer of :data:`bonepipe.field.OUTSIDE_VALUE`, so
-the surface is closed where the solid ``G > xi`` meets the edge of the
-evaluated region; those closing faces lie outside the bone and are removed by
-the clip stage. Extraction is VTK's flying-edges marching cubes.
+A grid padded by one layer of :data:`bonepipe.randomfield.OUTSIDE_VALUE`
+gives a surface closed where the solid meets the edge of the evaluated region.
 """
 
 from __future__ import annotations
 
-import logging
-
 import numpy as np
 import trimesh
 
-from .field import OUTSIDE_VALUE
-from .meshutil import is_closed_oriented, mesh_volume
-
-log = logging.getLogger("bonepipe")
+from ..randomfield import OUTSIDE_VALUE
+from .measure import mesh_volume
+from .topology import is_closed_oriented
 
 
 def contour_index(G: np.ndarray, level: float, margin: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
@@ -61,20 +56,6 @@ def padded_grid(G: np.ndarray) -> np.ndarray:
     out = np.full(tuple(n + 2 for n in G.shape), OUTSIDE_VALUE, dtype=G.dtype, order="F")
     out[1:-1, 1:-1, 1:-1] = G
     return out
-
-
-def extract_isosurface(
-    G: np.ndarray, origin_mm, spacing_mm: float, level: float, margin: float = 1e-4, pad: bool = True,
-) -> trimesh.Trimesh:
-    """Closed, outward-oriented triangle surface of the solid ``G > level``.
-
-    As :func:`contour_surface`, but raises ValueError unless the surface is a
-    closed, oriented 2-manifold.
-    """
-    mesh, closed = contour_surface(G, origin_mm, spacing_mm, level, margin, pad)
-    if not closed:
-        raise ValueError("iso-surface is not a closed, oriented 2-manifold")
-    return mesh
 
 
 def contour_surface(

@@ -1,4 +1,4 @@
-"""Stage 5, repair: make a surface a watertight 2-manifold without self-intersections.
+"""Make a surface a watertight 2-manifold without self-intersections (PyMeshLab).
 
 The procedure follows the reference paper, with PyMeshLab filters:
 
@@ -13,14 +13,13 @@ A surface that is already a closed, oriented 2-manifold whose only defect is
 a few self-intersecting faces (at most 0.1 %: Boolean round-off) is first
 repaired locally, without PyMeshLab passes over the whole surface: those faces
 and their neighbours are removed, each hole is filled with its least-area
-triangulation from its own rim vertices (:func:`fill_loop`), and only the
-fills and the surface within 0.5 mm of them are tested again (a fill that
-still intersects is reopened one ring wider), so the cost follows the defects.
-If that fails, the procedure above runs; if that fails too on such a surface,
-the input is kept, with a logged warning.
+triangulation from its own rim vertices (:func:`bonepipe.mesh.holes.fill_loop`),
+and only the fills and the surface within 0.5 mm of them are tested again (a
+fill that still intersects is reopened one ring wider), so the cost follows the
+defects. If that fails, the procedure above runs; if that fails too on such a
+surface, the input is kept, with a logged warning.
 
 Vertex flags (PLY vertex quality) survive the repair for the vertices kept.
-The genus and Euler characteristic of the result are reported.
 """
 
 from __future__ import annotations
@@ -31,20 +30,13 @@ import numpy as np
 import pymeshlab
 import trimesh
 
-from .meshutil import (fill_loop, is_closed_oriented, keep_faces, largest_component, loops_from_half_edges,
-                       mesh_volume,
-                       surface_stats, to_manifold)
+from .convert import to_manifold, to_meshset
+from .holes import fill_loop, loops_from_half_edges
+from .intersect import self_intersecting_faces
+from .measure import mesh_volume
+from .topology import is_closed_oriented, keep_faces, largest_component, surface_stats
 
 log = logging.getLogger("bonepipe")
-
-
-def _meshset(mesh: trimesh.Trimesh, flags: np.ndarray | None) -> pymeshlab.MeshSet:
-    ms = pymeshlab.MeshSet()
-    kw = {}
-    if flags is not None:
-        kw["v_scalar_array"] = np.asarray(flags, dtype=np.float64)
-    ms.add_mesh(pymeshlab.Mesh(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int32), **kw))
-    return ms
 
 
 def check_mesh(mesh: trimesh.Trimesh, return_faces: bool = False, candidates: np.ndarray | None = None):
@@ -54,14 +46,8 @@ def check_mesh(mesh: trimesh.Trimesh, return_faces: bool = False, candidates: np
     ``candidates`` (face indices) limits the self-intersection test to those
     faces (the topology is checked everywhere).
     """
-    ms = _meshset(mesh, None)
-    topo = ms.get_topological_measures()
-    if candidates is None:
-        ms.compute_selection_by_self_intersections_per_face()
-        selected = np.flatnonzero(np.asarray(ms.current_mesh().face_selection_array(), dtype=bool))
-    else:
-        del ms
-        selected = self_intersecting_faces(mesh, candidates)
+    topo = to_meshset(mesh).get_topological_measures()
+    selected = self_intersecting_faces(mesh, candidates)
     report = {
         "non_manifold_edges": int(topo["non_two_manifold_edges"]),
         "non_manifold_vertices": int(topo["non_two_manifold_vertices"]),
@@ -108,17 +94,6 @@ def _only_round_off(report: dict, n_faces: int, max_fraction: float) -> bool:
         and report["boundary_edges"] == 0
         and report["self_intersecting_faces"] <= max_fraction * n_faces
     )
-
-
-def self_intersecting_faces(mesh: trimesh.Trimesh, faces: np.ndarray | None = None) -> np.ndarray:
-    """Indices of the faces (among ``faces``, default all) that intersect another of them (PyMeshLab)."""
-    idx = np.arange(len(mesh.faces)) if faces is None else np.asarray(faces, dtype=np.int64)
-    if len(idx) == 0:
-        return idx
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int32)[idx]))
-    ms.compute_selection_by_self_intersections_per_face()
-    return idx[np.asarray(ms.current_mesh().face_selection_array(), dtype=bool)]
 
 
 def _faces_near(mesh: trimesh.Trimesh, points_mm: np.ndarray, radius_mm: float) -> np.ndarray:
@@ -300,7 +275,7 @@ def repair_mesh(
                      before["self_intersecting_faces"], len(mesh.faces), len(out.faces), report["genus"])
             return out, out_flags, report
     report["method"] = "full procedure"
-    ms = _meshset(mesh, flags)
+    ms = to_meshset(mesh, flags)
     n0 = ms.current_mesh().face_number()
     _fix_topology(ms)
     _remove_self_intersecting_faces(ms)

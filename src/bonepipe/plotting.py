@@ -12,18 +12,16 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from .meshutil import free_dropped_meshes
+from .io.mesh import load_mesh
+from .mesh.convert import to_polydata
+from .mesh.measure import mesh_area
+from .mesh.memory import free_dropped_meshes
+from .mesh.sdf import shape_diameter
+from .mesh.topology import keep_faces
 
 BONE_COLOUR = "#e8dcc0"
 MARROW_COLOUR = "#b03a2e"
 CORTEX_COLOUR = "#f5f0e6"
-
-
-def _poly(mesh: trimesh.Trimesh):
-    import pyvista as pv
-
-    faces = np.hstack([np.full((len(mesh.faces), 1), 3), mesh.faces]).astype(np.int64).ravel()
-    return pv.PolyData(np.asarray(mesh.vertices, dtype=np.float64), faces)
 
 
 def _plotter(size=(900, 700)):
@@ -41,8 +39,6 @@ def posterior_part(mesh: trimesh.Trimesh, y_mm: float) -> trimesh.Trimesh:
     Picked with numpy: no clipping of surfaces of tens of millions of faces in
     VTK; the jagged edge (one face, ~0.1 mm) is below a pixel.
     """
-    from .meshutil import keep_faces
-
     behind = np.asarray(mesh.vertices)[:, 1] <= y_mm
     return keep_faces(mesh, behind[np.asarray(mesh.faces)].all(axis=1))[0]
 
@@ -63,9 +59,9 @@ def render_cutaway(cortical, trabecular, marrow, path, size=(900, 700)) -> None:
     p = _plotter(size)
     centre = cortical.bounds.mean(axis=0)
     normal = (0.0, 1.0, 0.0)  # cut away the anterior half (+y)
-    shell = _poly(cortical).clip(normal=normal, origin=centre, invert=True)
-    trab = _poly(posterior_part(trabecular() if callable(trabecular) else trabecular, centre[1]))
-    marrow_half = _poly(posterior_part(marrow() if callable(marrow) else marrow, centre[1]))
+    shell = to_polydata(cortical).clip(normal=normal, origin=centre, invert=True)
+    trab = to_polydata(posterior_part(trabecular() if callable(trabecular) else trabecular, centre[1]))
+    marrow_half = to_polydata(posterior_part(marrow() if callable(marrow) else marrow, centre[1]))
     free_dropped_meshes()  # the whole surfaces and their halves, now in VTK
     p.add_mesh(shell, color=CORTEX_COLOUR, opacity=0.35, smooth_shading=True)
     p.add_mesh(trab, color=BONE_COLOUR, smooth_shading=True)
@@ -87,9 +83,6 @@ def render_thickness_closeup(trabecular, path, box_mm: float = 3.0, rays: int = 
     rays meet the walls beyond the cube's edges; no Boolean with the whole
     surface). Returns the SDF statistics.
     """
-    from .meshutil import keep_faces
-    from .thin import shape_diameter
-
     v = np.asarray(trabecular.vertices)
     centre = v[np.argmin(np.linalg.norm(v - trabecular.bounds.mean(0), axis=1))]
 
@@ -101,7 +94,7 @@ def render_thickness_closeup(trabecular, path, box_mm: float = 3.0, rays: int = 
     sdf_around = shape_diameter(around, rays, 120.0)
     piece, index = keep_faces(around, faces_within(around, box_mm / 2))
     sdf = sdf_around[index]
-    poly = _poly(piece)
+    poly = to_polydata(piece)
     poly.point_data["thickness_mm"] = sdf
     p = _plotter(size)
     hi = float(np.percentile(sdf[sdf > 0], 98)) if (sdf > 0).any() else 1.0
@@ -149,15 +142,13 @@ def render_torso(mesh_paths: dict[str, str], path, max_faces_per_bone: int = 200
     about ``max_faces_per_bone`` faces (the cell from its area), so memory
     follows the largest bone, not the torso.
     """
-    from .meshutil import load_mesh, mesh_area
-
     p = _plotter(size)
     for bone_path in mesh_paths.values():
         mesh = load_mesh(bone_path)
         if len(mesh.faces) > max_faces_per_bone:
             # about two faces per occupied cell of the surface
             mesh = cluster_vertices(mesh, float(np.sqrt(2.0 * mesh_area(mesh) / max_faces_per_bone)))
-        p.add_mesh(_poly(mesh), color=BONE_COLOUR, smooth_shading=True)
+        p.add_mesh(to_polydata(mesh), color=BONE_COLOUR, smooth_shading=True)
         del mesh
     p.view_vector((0.0, 1.0, 0.0), viewup=(0, 0, 1))  # camera in front of the patient (anterior = +y)
     p.add_text(f"trabecular bone, {len(mesh_paths)} bones", font_size=10, color="black")

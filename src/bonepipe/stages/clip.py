@@ -1,4 +1,4 @@
-"""Stage 4, clip: Boolean intersection of the iso-surface solid with the bone.
+"""Stage clip: Boolean intersection of the iso-surface solid with the bone (:func:`clip_to_bone`).
 
 The solid is clipped by the *anchor* surface, which lies midway through the
 cortical shell (half the cortical thickness inside the outer surface), so
@@ -16,21 +16,15 @@ import logging
 import numpy as np
 import trimesh
 
-from .boolean import banded_booleans
-from .meshutil import component_volumes, keep_faces
-from .resources import CLIP_BAND_MIN_FACES
+from ..mesh.boolean import banded_booleans
+from ..mesh.topology import component_volumes, keep_faces
 
 log = logging.getLogger("bonepipe")
 
 
-# The iso surface bounds the excursion set at D ~ 0.5: its sections by any surface near the anchor
-# sit at the 2-D percolation threshold, so the band's boundary loops are as large as the bone, their
-# caps meet the anchor and the band path falls back after its tries (measured on full-size T6:
-# 4 tries, 150 s, then the whole Boolean in 36 s at 3.3 GB). Below CLIP_BAND_MIN_FACES faces
-# (about 6.5 GB for the whole Boolean) it is therefore run directly.
-
-
-def clip_to_bone(solid: trimesh.Trimesh, anchor: trimesh.Trimesh, bone: str = "bone") -> tuple[trimesh.Trimesh, np.ndarray, dict]:
+def clip_to_bone(
+    solid: trimesh.Trimesh, anchor: trimesh.Trimesh, *, band_min_faces: int, bone: str = "bone"
+) -> tuple[trimesh.Trimesh, np.ndarray, dict]:
     """Intersect a closed solid with a closed bone surface; keep the largest piece.
 
     Parameters
@@ -39,6 +33,11 @@ def clip_to_bone(solid: trimesh.Trimesh, anchor: trimesh.Trimesh, bone: str = "b
         Closed iso-surface of the field (mm).
     anchor : trimesh.Trimesh
         Closed surface to clip by (mm).
+    band_min_faces : int
+        From this many faces of ``solid`` on, the Boolean is computed in a band
+        about ``anchor`` (:func:`bonepipe.mesh.boolean.banded_booleans`); below,
+        on the whole surfaces (see ``docs/design.md`` for why clip's threshold
+        is high).
     bone : str
         Bone name for messages.
 
@@ -50,9 +49,13 @@ def clip_to_bone(solid: trimesh.Trimesh, anchor: trimesh.Trimesh, bone: str = "b
         Per vertex: lies on a face that came from ``anchor``.
     info : dict
         Component count and the volume fraction kept.
+
+    Raises
+    ------
+    ValueError
+        If the solid does not meet the bone interior.
     """
-    # whole-surface Boolean up to CLIP_BAND_MIN_FACES, in a band about the anchor surface above
-    results, band_info = banded_booleans(solid, anchor, ("intersection",), bone, min_faces=CLIP_BAND_MIN_FACES)
+    results, band_info = banded_booleans(solid, anchor, ("intersection",), bone, min_faces=band_min_faces)
     cut, face_from_anchor = results["intersection"]
     if len(cut.faces) == 0:
         raise ValueError(f"{bone}: the trabecular solid does not meet the bone interior")
@@ -75,4 +78,3 @@ def clip_to_bone(solid: trimesh.Trimesh, anchor: trimesh.Trimesh, bone: str = "b
     }
     log.info("clip: %d components, kept %.1f %% of the volume", n_comp, 100 * info["kept_volume_fraction"])
     return largest, flags, info
-

@@ -1,0 +1,167 @@
+"""The workflow's configuration: defaults from the schema, per-bone-type settings, reference docs.
+
+``config/schema.yaml`` is the one place every default lives. :func:`with_defaults`
+deep-merges a user's configuration over them (so a bone type a user sets keeps
+its built-in settings for the keys it does not name), the Snakefile validates
+the result, and ``python -m bonepipe.config --markdown`` prints the README's
+configuration reference from the schema's descriptions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import sys
+from functools import lru_cache
+from pathlib import Path
+
+import yaml
+
+CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
+SCHEMA_PATH = CONFIG_DIR / "schema.yaml"
+BONE_SHEET_SCHEMA_PATH = CONFIG_DIR / "bone_sheet.schema.yaml"
+REFERENCE_MARKERS = ("<!-- config-reference:start -->", "<!-- config-reference:end -->")
+
+
+@lru_cache(maxsize=None)
+def _read_yaml(path: str) -> dict:
+    return yaml.safe_load(Path(path).read_text())
+
+
+def load_schema(path: str | Path = SCHEMA_PATH) -> dict:
+    """The configuration schema (a fresh copy)."""
+    return copy.deepcopy(_read_yaml(str(path)))
+
+
+def bone_types() -> tuple[str, ...]:
+    """The bone types bonepipe knows: the bone sheet schema's ``type`` enum."""
+    return tuple(_read_yaml(str(BONE_SHEET_SCHEMA_PATH))["properties"]["type"]["enum"])
+
+
+def _resolve(node: dict, schema: dict) -> dict:
+    """``node`` with a local ``$ref`` replaced by its target (its own keys win)."""
+    if "$ref" not in node:
+        return node
+    target = schema
+    for part in node["$ref"].lstrip("#/").split("/"):
+        target = target[part]
+    return {**target, **{k: v for k, v in node.items() if k != "$ref"}}
+
+
+def _deep_merge(base: dict, over: dict) -> dict:
+    out = copy.deepcopy(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _deep_merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def schema_defaults(schema: dict | None = None, node: dict | None = None) -> dict:
+    """Every default of the schema, nested as the configuration is.
+
+    An object's own ``default`` is merged under the defaults of its properties.
+    """
+    schema = load_schema() if schema is None else schema
+    node = _resolve(schema if node is None else node, schema)
+    out = copy.deepcopy(node.get("default", {})) if node.get("type") == "object" else {}
+    for key, sub in node.get("properties", {}).items():
+        sub = _resolve(sub, schema)
+        if sub.get("type") == "object":
+            if "default" in sub or any("default" in _resolve(s, schema) for s in sub.get("properties", {}).values()):
+                out[key] = _deep_merge(schema_defaults(schema, sub), out.get(key, {}))
+        elif "default" in sub:
+            out.setdefault(key, copy.deepcopy(sub["default"]))
+    return out
+
+
+def with_defaults(config: dict, schema: dict | None = None) -> dict:
+    """A user's configuration deep-merged over the schema's defaults (a new dict).
+
+    Parameters
+    ----------
+    config : dict
+        The configuration as given (config files and ``--config`` merged).
+    schema : dict, optional
+        The schema (default: ``config/schema.yaml``).
+
+    Returns
+    -------
+    dict
+        The full configuration; validate it against the schema afterwards.
+    """
+    return _deep_merge(schema_defaults(schema), config or {})
+
+
+def bone_type_settings(config: dict, bone_type: str) -> dict:
+    """The structure settings of one bone type: ``bone_types.default`` with the type's own over it.
+
+    Raises
+    ------
+    ValueError
+        For a type the bone sheet schema does not know.
+    """
+    if bone_type not in bone_types():
+        raise ValueError(f"unknown bone type {bone_type!r} (use {', '.join(bone_types())})")
+    types = config["bone_types"]
+    return {**types.get("default", {}), **types.get(bone_type, {})}
+
+
+def _rows(node: dict, schema: dict, prefix: str = "") -> list[tuple[str, str, str, str]]:
+    rows = []
+    for key, sub in node.get("properties", {}).items():
+        sub = _resolve(sub, schema)
+        name = f"{prefix}{key}"
+        kind = sub.get("type", "")
+        kind = " or ".join(kind) if isinstance(kind, list) else kind
+        if "enum" in sub:
+            kind = " \\| ".join(f"`{v}`" for v in sub["enum"])
+        default = sub.get("default")
+        shown = "" if kind == "object" or "default" not in sub else f"`{json.dumps(default)}`"
+        if kind == "object" and default:
+            shown = f"`{json.dumps(default)}`"
+        rows.append((f"`{name}`", kind, shown, " ".join(str(sub.get("description", "")).split())))
+        if kind == "object":
+            rows += _rows(sub, schema, name + ".")
+    return rows
+
+
+def config_reference_markdown(schema: dict | None = None) -> str:
+    """The configuration reference as a Markdown table: key, type, default, description."""
+    schema = load_schema() if schema is None else schema
+    lines = ["| key | type | default | description |", "|---|---|---|---|"]
+    lines += [f"| {k} | {t} | {d} | {desc} |" for k, t, d, desc in _rows(schema, schema)]
+    return "\n".join(lines)
+
+
+def readme_with_reference(text: str, schema: dict | None = None) -> str:
+    """``text`` (the README) with the generated reference between its two markers."""
+    start, end = REFERENCE_MARKERS
+    if start not in text or end not in text:
+        raise ValueError(f"the README lacks the markers {start} and {end}")
+    head, rest = text.split(start, 1)
+    _, tail = rest.split(end, 1)
+    return f"{head}{start}\n{config_reference_markdown(schema)}\n{end}{tail}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m bonepipe.config --markdown`` prints the reference; ``--update README.md`` writes it in."""
+    p = argparse.ArgumentParser(prog="python -m bonepipe.config", description=main.__doc__)
+    p.add_argument("--markdown", action="store_true", help="print the configuration reference")
+    p.add_argument("--update", metavar="README", help="write the reference between the README's markers")
+    p.add_argument("--defaults", action="store_true", help="print every default as YAML")
+    a = p.parse_args(argv)
+    if a.markdown:
+        print(config_reference_markdown())
+    if a.defaults:
+        print(yaml.safe_dump(schema_defaults(), sort_keys=False))
+    if a.update:
+        path = Path(a.update)
+        path.write_text(readme_with_reference(path.read_text()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,86 @@
+"""The atomic writer behind every output, and JSON and NumPy archive files.
+
+A file is written under a temporary name beside its target and renamed into
+place when complete, so a job that dies never leaves a half-written output
+that looks finished.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+
+@contextlib.contextmanager
+def atomic_write(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it to ``path`` when the block succeeds.
+
+    The temporary name keeps the file's suffixes (``x.partial.ply``,
+    ``x.partial.nii.gz``), so writers that choose a format by suffix still do.
+    On an exception the temporary file is removed and ``path`` is untouched.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    name = path.name
+    stem, dot, suffix = name.partition(".")
+    tmp = path.with_name(f"{stem}.partial{dot}{suffix}" if dot else f"{name}.partial")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def _json_default(obj):
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    raise TypeError(f"not JSON serialisable: {type(obj)}")
+
+
+def write_json(data: dict, path: str | os.PathLike) -> None:
+    """Write a JSON file atomically, with NumPy scalars and arrays converted."""
+    with atomic_write(path) as tmp:
+        tmp.write_text(json.dumps(data, indent=2, sort_keys=False, default=_json_default) + "\n")
+
+
+def read_json(path: str | os.PathLike) -> dict:
+    """Read a JSON file."""
+    return json.loads(Path(path).read_text())
+
+
+def save_npz(path: str | os.PathLike, **arrays: np.ndarray) -> None:
+    """Write arrays to an uncompressed ``.npz`` archive atomically."""
+    with atomic_write(path) as tmp:
+        np.savez(tmp, **arrays)
+
+
+def load_padded_field(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Read the field stage's grid, padded by one outside layer, held once.
+
+    The grid is copied once into a padded, Fortran-ordered array (what VTK
+    reads without another copy) and the loaded one dropped, so the iso stage
+    holds one grid.
+
+    Returns
+    -------
+    G : ndarray (nx + 2, ny + 2, nz + 2) float32
+    origin_mm : ndarray (3,)
+        Position of the padded grid's point (0, 0, 0) (mm).
+    spacing_mm, level : float
+    """
+    from ..mesh.contour import padded_grid
+
+    with np.load(path) as f:
+        G, spacing, level = f["G"], float(f["spacing_mm"]), float(f["level"])
+        origin = np.asarray(f["origin_mm"], float) - spacing
+    padded = padded_grid(G)
+    del G
+    return padded, origin, spacing, level

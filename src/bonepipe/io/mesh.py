@@ -1,0 +1,114 @@
+"""Bone surfaces in and out: STL, PLY or OBJ in any of mm, cm or m, always returned in mm.
+
+bonepipe's own intermediate surfaces are binary PLY (:mod:`bonepipe.io.ply`);
+the clip stage's carry per-vertex flags in the PLY vertex quality.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from ..mesh.memory import LARGE_FACES, free_dropped_meshes
+from ..mesh.topology import count_edges
+from .files import atomic_write
+from .ply import read_ply_arrays, write_ply_arrays, written_by_bonepipe
+
+MESH_SUFFIXES = (".stl", ".ply", ".obj")
+UNIT_SCALE_TO_MM = {"mm": 1.0, "m": 1000.0, "cm": 10.0}
+
+
+def load_mesh(path: str | os.PathLike, units: str = "mm") -> trimesh.Trimesh:
+    """Read an STL, PLY or OBJ surface and return it in millimetres.
+
+    Coincident vertices are merged for STL (which stores none shared) and OBJ
+    (which often duplicates vertices per face for texture/normal indices), so
+    the topology can be judged. Indexed PLY files are kept as written: a
+    closed manifold may have two distinct vertices at one position (pieces
+    touching at a point), which merging would turn non-manifold.
+
+    Parameters
+    ----------
+    path : path-like
+        Mesh file (.stl, .ply or .obj).
+    units : {"mm", "m", "cm"}
+        Units of the coordinates stored in the file.
+
+    Returns
+    -------
+    trimesh.Trimesh
+        Triangle mesh with vertices in mm.
+    """
+    path = Path(path)
+    if path.suffix.lower() not in MESH_SUFFIXES:
+        raise ValueError(f"{path}: unsupported mesh format {path.suffix!r} (use STL, PLY or OBJ)")
+    if units not in UNIT_SCALE_TO_MM:
+        raise ValueError(f"{path}: unknown units {units!r} (use one of {sorted(UNIT_SCALE_TO_MM)})")
+    if not path.is_file():
+        raise ValueError(f"{path}: file not found")
+    if path.stat().st_size > 24 * LARGE_FACES:  # a PLY takes about 20 bytes per face
+        free_dropped_meshes()
+    arrays = None
+    if path.suffix.lower() == ".ply":
+        try:
+            arrays = read_ply_arrays(path)
+        except (OSError, ValueError):
+            arrays = None
+    if arrays is None:
+        try:
+            loaded = trimesh.load(path, force="mesh", process=False)
+        except Exception as exc:  # trimesh raises many types on corrupt files
+            raise ValueError(f"{path}: cannot be read as a mesh ({exc})") from exc
+        if not isinstance(loaded, trimesh.Trimesh):
+            raise ValueError(f"{path}: contains no triangles")
+        arrays = (loaded.vertices, loaded.faces, {})
+    vertices, faces, _ = arrays
+    if len(faces) == 0:
+        raise ValueError(f"{path}: contains no triangles")
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise ValueError(f"{path}: face indices out of range")
+    vertices = np.asarray(vertices, dtype=np.float64)
+    if UNIT_SCALE_TO_MM[units] != 1.0:
+        vertices = vertices * UNIT_SCALE_TO_MM[units]
+    mesh = trimesh.Trimesh(vertices, np.asarray(faces, dtype=np.int64), process=False)
+    del vertices, faces, arrays
+    # a PLY that bonepipe wrote is closed and indexed as it must stay; another one is checked
+    # (some tools write every face with its own vertices)
+    if path.suffix.lower() != ".ply" or (not written_by_bonepipe(path)
+                                         and not count_edges(mesh.faces, len(mesh.vertices))[1]):
+        mesh.merge_vertices(merge_tex=True, merge_norm=True)
+    if np.count_nonzero(np.bincount(mesh.faces.ravel(), minlength=len(mesh.vertices))) < len(mesh.vertices):
+        mesh.remove_unreferenced_vertices()
+    return mesh
+
+
+def save_mesh(mesh: trimesh.Trimesh, path: str | os.PathLike) -> None:
+    """Write a mesh atomically: binary PLY (:func:`bonepipe.io.ply.write_ply_arrays`) or STL/OBJ by trimesh."""
+    with atomic_write(path) as tmp:
+        if Path(path).suffix.lower() == ".ply":
+            write_ply_arrays(tmp, mesh.vertices, mesh.faces)
+        else:
+            mesh.export(tmp)
+
+
+def save_mesh_with_flags(mesh: trimesh.Trimesh, flags: np.ndarray, path: str | os.PathLike) -> None:
+    """Write a binary PLY whose per-vertex ``quality`` holds ``flags`` (0/1), atomically.
+
+    Used to carry which vertices lie on the clipping surface from stage to stage.
+    """
+    with atomic_write(path) as tmp:
+        write_ply_arrays(tmp, mesh.vertices, mesh.faces, np.asarray(flags, dtype=np.float64))
+
+
+def load_mesh_with_flags(path: str | os.PathLike) -> tuple[trimesh.Trimesh, np.ndarray]:
+    """Read a PLY written by :func:`save_mesh_with_flags`: mesh and boolean flags."""
+    arrays = read_ply_arrays(path)
+    if arrays is None:
+        raise ValueError(f"{path}: not a binary little-endian triangle PLY")
+    vertices, faces, extra = arrays
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    flags = extra["quality"] > 0.5 if "quality" in extra else np.zeros(len(vertices), bool)
+    return mesh, flags

@@ -1,0 +1,149 @@
+"""Binary PLY straight to and from NumPy arrays (NumPy only: the Snakefile imports it).
+
+bonepipe writes little-endian binary PLY: ``x, y, z`` as ``float`` where that
+is lossless (every Boolean output is: manifold3d computes in float32) and as
+``double`` otherwise, an optional per-vertex ``quality`` (the clip stage's
+flags), and int32 triangles.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from ..mesh.measure import is_float32_exact
+from ..mesh.memory import LARGE_FACES, free_dropped_meshes
+
+_PLY_DTYPES = {
+    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
+    "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+}
+
+
+def read_ply_header(fh, max_lines: int | None = None) -> tuple[str | None, list] | None:
+    """Parse a PLY header from an open binary file, leaving it at the first data byte.
+
+    Returns ``(format, elements)``, each element ``(name, count, properties)``
+    with properties as lists of words, or None if the file is not a PLY or the
+    header does not end (within ``max_lines`` lines, if given).
+    """
+    if fh.readline().strip() != b"ply":
+        return None
+    elements, fmt = [], None
+    n = 1
+    while max_lines is None or n < max_lines:
+        line = fh.readline()
+        n += 1
+        if not line:
+            return None
+        words = line.decode("ascii", "replace").split()
+        if not words or words[0] in ("comment", "obj_info"):
+            continue
+        if words[0] == "format":
+            fmt = words[1]
+        elif words[0] == "element":
+            elements.append((words[1], int(words[2]), []))
+        elif words[0] == "property" and elements:
+            elements[-1][2].append(words[1:])
+        elif words[0] == "end_header":
+            return fmt, elements
+    return None
+
+
+def ply_face_count(path: str | os.PathLike) -> int | None:
+    """Faces of a PLY file from its header alone (``element face N``); None if it has none.
+
+    Cheap (the header is a few hundred bytes), so a rule's ``mem_mb`` can read
+    the size of a surface its job is about to load.
+    """
+    with open(path, "rb") as fh:
+        header = read_ply_header(fh, max_lines=64)
+    if header is None:
+        return None
+    counts = [count for name, count, _ in header[1] if name == "face"]
+    return counts[0] if counts else None
+
+
+def read_ply_arrays(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, dict] | None:
+    """Read a binary little-endian triangle PLY straight into numpy arrays.
+
+    Handles the layout bonepipe and most tools write: a ``vertex`` element of
+    scalar properties, then a ``face`` element with one list property whose
+    lists all have three entries. Returns (vertices float64 (n, 3), faces int64
+    (m, 3), the other vertex properties by name), or None for any other layout
+    (the caller falls back to a general reader).
+    """
+    with open(path, "rb") as fh:
+        header = read_ply_header(fh)
+        if header is None:
+            return None
+        fmt, elements = header
+        if fmt != "binary_little_endian" or [e[0] for e in elements] != ["vertex", "face"]:
+            return None
+        (_, n_vertices, vprops), (_, n_faces, fprops) = elements
+        if any(p[0] == "list" or p[0] not in _PLY_DTYPES for p in vprops):
+            return None
+        if len(fprops) != 1 or fprops[0][0] != "list" or fprops[0][1] not in _PLY_DTYPES \
+                or fprops[0][2] not in _PLY_DTYPES:
+            return None
+        vdtype = np.dtype([(p[1], "<" + _PLY_DTYPES[p[0]]) for p in vprops])
+        if not {"x", "y", "z"} <= set(vdtype.names):
+            return None
+        vdata = np.fromfile(fh, dtype=vdtype, count=n_vertices)
+        fdtype = np.dtype([("n", "<" + _PLY_DTYPES[fprops[0][1]]), ("i", "<" + _PLY_DTYPES[fprops[0][2]], 3)])
+        fdata = np.fromfile(fh, dtype=fdtype, count=n_faces)
+    if len(vdata) != n_vertices or len(fdata) != n_faces or not np.all(fdata["n"] == 3):
+        return None
+    vertices = np.empty((n_vertices, 3), np.float64)
+    for k, name in enumerate("xyz"):
+        vertices[:, k] = vdata[name]
+    extra = {name: vdata[name].copy() for name in vdtype.names if name not in ("x", "y", "z")}
+    del vdata
+    faces = fdata["i"].astype(np.int64)
+    del fdata
+    return vertices, faces, extra
+
+
+def written_by_bonepipe(path: str | os.PathLike) -> bool:
+    """Whether a PLY's header carries the comment :func:`write_ply_arrays` writes."""
+    with open(path, "rb") as fh:
+        for _ in range(8):
+            line = fh.readline().strip()
+            if line == b"comment bonepipe":
+                return True
+            if line == b"end_header" or not line:
+                return False
+    return False
+
+
+def write_ply_arrays(path: str | os.PathLike, vertices: np.ndarray, faces: np.ndarray,
+                     quality: np.ndarray | None = None) -> None:
+    """Write a binary little-endian PLY (x, y, z [, double quality]; int32 triangles).
+
+    Coordinates are written as ``float`` (4 bytes) when that is lossless, i.e.
+    every one is a float32 value (the Boolean outputs are: manifold3d computes
+    in float32), and as ``double`` otherwise; a reader gets the same numbers
+    back either way. Large trabecular surfaces take a quarter less disk.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces)
+    if len(f) > LARGE_FACES:
+        free_dropped_meshes()
+    coord = "<f4" if is_float32_exact(v) else "<f8"
+    fields = [("x", coord), ("y", coord), ("z", coord)] + ([("quality", "<f8")] if quality is not None else [])
+    vdata = np.empty(len(v), dtype=fields)
+    vdata["x"], vdata["y"], vdata["z"] = v[:, 0], v[:, 1], v[:, 2]
+    if quality is not None:
+        vdata["quality"] = np.asarray(quality, dtype=np.float64)
+    fdata = np.empty(len(f), dtype=[("n", "u1"), ("i", "<i4", 3)])
+    fdata["n"] = 3
+    fdata["i"] = f
+    header = ["ply", "format binary_little_endian 1.0", "comment bonepipe", f"element vertex {len(v)}"]
+    header += [f"property {'float' if dtype == '<f4' else 'double'} {name}" for name, dtype in fields]
+    header += [f"element face {len(f)}", "property list uchar int vertex_indices", "end_header"]
+    with open(path, "wb") as fh:
+        fh.write(("\n".join(header) + "\n").encode("ascii"))
+        vdata.tofile(fh)
+        fdata.tofile(fh)

@@ -1,0 +1,67 @@
+"""Logging for the rules' jobs: each line names the bone, long work reports progress,
+and every job ends with its peak memory (which ``results/benchmarks.csv`` reads back)."""
+
+from __future__ import annotations
+
+import logging
+import os
+import re
+import resource
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+log = logging.getLogger("bonepipe")
+
+
+def configure_logging(log_path: str | os.PathLike | None, bone: str | None = None) -> logging.Logger:
+    """Log to a file (the rule's log) and stderr, each line naming the bone."""
+    prefix = f"[{bone}] " if bone else ""
+    fmt = logging.Formatter(f"%(asctime)s %(levelname)s {prefix}%(message)s", "%H:%M:%S")
+    root = logging.getLogger("bonepipe")
+    root.setLevel(logging.INFO)
+    root.handlers.clear()
+    handler = logging.StreamHandler()
+    handler.setFormatter(fmt)
+    root.addHandler(handler)
+    if log_path:
+        Path(log_path).parent.mkdir(parents=True, exist_ok=True)
+        fh = logging.FileHandler(log_path, mode="w")
+        fh.setFormatter(fmt)
+        root.addHandler(fh)
+    return root
+
+
+def progress_reporter(label: str, every_s: float = 10.0) -> Callable[[int, int], None]:
+    """A ``progress(done, total)`` callback that logs at most every ``every_s`` seconds and at the end."""
+    state = {"t": 0.0}
+
+    def report(done: int, total: int) -> None:
+        now = time.time()
+        if done == total or now - state["t"] > every_s:
+            state["t"] = now
+            log.info("%s: %d/%d blocks (%.0f %%)", label, done, total, 100.0 * done / max(total, 1))
+
+    return report
+
+
+def peak_memory_mb() -> float:
+    """This process's peak resident memory (MB): the kernel's high-water mark, not a sample.
+
+    Snakemake's ``benchmark:`` samples memory every 0.5 s for the first 15 s
+    of a job and every 30 s after, so it can miss the peak of a long job; the
+    rules' logs carry this value and ``results/benchmarks.csv`` reads it back.
+    """
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # kB on Linux
+
+
+PEAK_PATTERN = r"done in [0-9.]+ s, peak memory ([0-9]+) MB"
+
+
+def logged_peak_mb(log_path: str | os.PathLike) -> float:
+    """The peak memory (MB) a rule's log reports at its end, NaN if none."""
+    path = Path(log_path)
+    if not path.is_file():
+        return float("nan")
+    found = re.findall(PEAK_PATTERN, path.read_text(errors="replace"))
+    return float(found[-1]) if found else float("nan")

@@ -1,0 +1,102 @@
+"""One converter each way between trimesh and the libraries bonepipe computes with.
+
+- manifold3d (exact Booleans): :func:`to_manifold`, :func:`from_manifold`;
+- PyMeshLab (checks, repair, shape diameter): :func:`to_meshset`, :func:`from_meshset`;
+- VTK through PyVista (contouring, scan conversion, rendering): :func:`to_polydata`.
+
+Coordinates keep their units (mm in bonepipe).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+
+
+def to_manifold(mesh: trimesh.Trimesh, what: str = "mesh"):
+    """Convert a closed, oriented triangle mesh to a manifold3d solid.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Closed, consistently oriented surface.
+    what : str
+        Name of the surface in the error message.
+
+    Returns
+    -------
+    manifold3d.Manifold
+
+    Raises
+    ------
+    ValueError
+        If manifold3d rejects the mesh (not 2-manifold or not closed).
+    """
+    from manifold3d import Manifold, Mesh64
+
+    m = Manifold(
+        Mesh64(
+            vert_properties=np.array(mesh.vertices, dtype=np.float64, order="C").view(np.ndarray),
+            tri_verts=np.array(mesh.faces, dtype=np.uint64, order="C").view(np.ndarray),
+        )
+    )
+    status = m.status()
+    if status.name != "NoError":
+        raise ValueError(f"{what} is not a closed 2-manifold ({status.name})")
+    return m
+
+
+def from_manifold(m) -> trimesh.Trimesh:
+    """Convert a manifold3d solid to a trimesh (vertices in the same units).
+
+    manifold3d returns float32 coordinates (~1e-5 mm), which rounds away
+    sub-1e-7 mm slivers.
+    """
+    out = m.to_mesh()
+    return trimesh.Trimesh(
+        np.asarray(out.vert_properties[:, :3], dtype=np.float64),
+        np.asarray(out.tri_verts, dtype=np.int64),
+        process=False,
+    )
+
+
+def to_meshset(mesh: trimesh.Trimesh, flags: np.ndarray | None = None, face_index: np.ndarray | None = None):
+    """A PyMeshLab ``MeshSet`` holding the surface (float64 vertices, int32 faces).
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+    flags : ndarray, optional
+        Per-vertex scalars to carry (PyMeshLab vertex quality).
+    face_index : ndarray of int, optional
+        Only these faces (all vertices are kept).
+
+    Returns
+    -------
+    pymeshlab.MeshSet
+    """
+    import pymeshlab
+
+    faces = np.asarray(mesh.faces, np.int32)
+    if face_index is not None:
+        faces = faces[face_index]
+    kw = {}
+    if flags is not None:
+        kw["v_scalar_array"] = np.asarray(flags, dtype=np.float64)
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(np.asarray(mesh.vertices, np.float64), faces, **kw))
+    return ms
+
+
+def from_meshset(ms) -> trimesh.Trimesh:
+    """The current mesh of a PyMeshLab ``MeshSet`` as a trimesh (no processing)."""
+    m = ms.current_mesh()
+    return trimesh.Trimesh(m.vertex_matrix(), m.face_matrix(), process=False)
+
+
+def to_polydata(mesh: trimesh.Trimesh):
+    """A PyVista ``PolyData`` of the triangles (float64 points)."""
+    import pyvista as pv
+
+    faces = np.hstack([np.full((len(mesh.faces), 1), 3), mesh.faces]).astype(np.int64)
+    return pv.PolyData(np.asarray(mesh.vertices, dtype=np.float64), faces.ravel())

@@ -1,0 +1,81 @@
+"""Exact measures of triangle surfaces: volumes, areas, edge lengths, normals.
+
+Computed in blocks of faces, so that surfaces of tens of millions of faces
+need little more memory than their arrays. Lengths in mm.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    import trimesh
+
+
+def is_float32_exact(values: np.ndarray, block: int = 4_000_000) -> bool:
+    """Whether every value is exactly representable in float32 (checked in blocks of rows)."""
+    for start in range(0, len(values), block):
+        part = values[start: start + block]
+        if not np.array_equal(part.astype(np.float32).astype(np.float64), part):
+            return False
+    return True
+
+
+def face_volumes_areas(mesh: trimesh.Trimesh, chunk: int = 1_000_000) -> tuple[np.ndarray, np.ndarray]:
+    """Signed volume of the tetrahedron (centre, face) and area of every face.
+
+    Computed ``chunk`` faces at a time, so the temporaries stay small beside
+    the two result arrays on surfaces of tens of millions of faces.
+    """
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    # about the centroid of the bounding box: less round-off than about the origin
+    centre = 0.5 * (v.min(axis=0) + v.max(axis=0)) if len(v) else np.zeros(3)
+    vol = np.empty(len(f))
+    area = np.empty(len(f))
+    for start in range(0, len(f), chunk):
+        block = f[start: start + chunk]
+        a, b, c = (v[block[:, k]] - centre for k in range(3))
+        cross = np.cross(b - a, c - a)
+        area[start: start + chunk] = 0.5 * np.sqrt(np.einsum("ij,ij->i", cross, cross))
+        vol[start: start + chunk] = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
+    return vol, area
+
+
+def longest_edge(mesh: trimesh.Trimesh, chunk: int = 1_000_000) -> float:
+    """Length (mm) of the longest edge of a surface (in blocks of faces)."""
+    v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    longest = 0.0
+    for s in range(0, len(f), chunk):
+        t = v[f[s:s + chunk]]
+        for i, j in ((0, 1), (1, 2), (2, 0)):
+            longest = max(longest, float(np.sqrt(((t[:, i] - t[:, j]) ** 2).sum(axis=1).max())))
+    return longest
+
+
+def mesh_volume(mesh: trimesh.Trimesh) -> float:
+    """Signed enclosed volume (mm^3) of a closed surface, in blocks of faces.
+
+    ``trimesh.Trimesh.volume`` computes the whole mass properties at once
+    (several float64 arrays per face: gigabytes on a bone's surface).
+    """
+    return float(face_volumes_areas(mesh)[0].sum())
+
+
+def mesh_area(mesh: trimesh.Trimesh) -> float:
+    """Surface area (mm^2), in blocks of faces."""
+    return float(face_volumes_areas(mesh)[1].sum())
+
+
+def vertex_normals(mesh: trimesh.Trimesh) -> np.ndarray:
+    """Area-weighted outward unit vertex normals."""
+    tri = mesh.vertices[mesh.faces]
+    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # length = 2*area
+    vn = np.zeros_like(mesh.vertices)
+    for k in range(3):
+        np.add.at(vn, mesh.faces[:, k], fn)
+    norm = np.linalg.norm(vn, axis=1, keepdims=True)
+    norm[norm == 0] = 1.0
+    return vn / norm

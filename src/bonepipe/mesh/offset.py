@@ -1,0 +1,157 @@
+"""The inner cortical surface: a closed surface offset inward along its vertex normals.
+
+Every vertex moves inward along its (area-weighted) normal by the cortical
+thickness, as in the reference paper. If that offset self-intersects (a crease
+sharper than the thickness), the normals are smoothed over their neighbours
+and the offset retried; if folds remain, the folded faces are cut out and the
+holes closed. Each such automatic repair is logged.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pymeshlab
+import trimesh
+
+from ..errors import BoneError
+from .convert import from_meshset, to_manifold, to_meshset
+from .intersect import self_intersecting_faces
+from .measure import vertex_normals
+from .repair import repair_mesh
+
+log = logging.getLogger("bonepipe")
+
+
+def orient_outward(mesh: trimesh.Trimesh, bone: str = "bone") -> trimesh.Trimesh:
+    """Check that a surface is a closed 2-manifold and orient it outward.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Candidate outer surface (mm).
+    bone : str
+        Bone name, used in error messages.
+
+    Returns
+    -------
+    trimesh.Trimesh
+        A copy with consistent winding and positive enclosed volume.
+
+    Raises
+    ------
+    BoneError
+        If the surface has holes or non-manifold edges.
+    """
+    mesh = mesh.copy()
+    mesh.remove_unreferenced_vertices()
+    if not mesh.is_watertight:
+        raise BoneError(f"{bone}: outer surface is not closed (has holes or non-manifold edges)")
+    if not mesh.is_winding_consistent:
+        log.info("winding was inconsistent: re-oriented faces consistently")
+        trimesh.repair.fix_winding(mesh)
+    if mesh.volume < 0:
+        log.info("surface was oriented inward: faces inverted")
+        mesh.invert()
+    if not mesh.volume > 0:
+        raise BoneError(f"{bone}: outer surface encloses no volume")
+    return mesh
+
+
+def smooth_vertex_normals(mesh: trimesh.Trimesh, iterations: int) -> np.ndarray:
+    """Vertex normals averaged over the 1-ring ``iterations`` times (unit length)."""
+    normals = vertex_normals(mesh)
+    edges = mesh.edges_unique
+    for _ in range(iterations):
+        acc = normals.copy()
+        np.add.at(acc, edges[:, 0], normals[edges[:, 1]])
+        np.add.at(acc, edges[:, 1], normals[edges[:, 0]])
+        normals = acc / np.linalg.norm(acc, axis=1, keepdims=True)
+    return normals
+
+
+def _plausible_inner(outer: trimesh.Trimesh, inner: trimesh.Trimesh, thickness_mm: float) -> bool:
+    """The inner surface lies inside the outer one and leaves a shell of about the right volume."""
+    if not 0 < inner.volume < outer.volume:
+        return False
+    try:
+        outside = (to_manifold(inner) - to_manifold(outer)).volume()
+    except ValueError:
+        return False
+    shell_ratio = (outer.volume - inner.volume) / (outer.area * thickness_mm)
+    return outside < 1e-3 * inner.volume and 0.5 < shell_ratio < 1.5
+
+
+def inner_cortical_surface(
+    outer: trimesh.Trimesh,
+    thickness_mm: float = 0.25,
+    bone: str = "bone",
+    max_smoothing: int = 3,
+    max_repair_fraction: float = 0.05,
+) -> trimesh.Trimesh:
+    """Offset an outward-oriented closed surface inward along its vertex normals.
+
+    Parameters
+    ----------
+    outer : trimesh.Trimesh
+        Outer cortical surface, closed and outward oriented (mm).
+    thickness_mm : float
+        Cortical thickness: inward displacement of every vertex (mm).
+    bone : str
+        Bone name for messages.
+    max_smoothing : int
+        How many rounds of normal smoothing to try if the plain offset
+        self-intersects.
+    max_repair_fraction : float
+        If smoothing does not help and at most this fraction of the faces
+        self-intersect, the folds are removed and the holes closed
+        (:func:`bonepipe.mesh.repair.repair_mesh`); the repair is logged.
+
+    Returns
+    -------
+    trimesh.Trimesh
+        Inner cortical surface (same connectivity as ``outer``), outward oriented,
+        without self-intersections.
+    """
+    if not thickness_mm > 0:
+        raise ValueError(f"{bone}: cortical thickness must be positive, got {thickness_mm}")
+    best = None
+    for rounds in range(max_smoothing + 1):
+        normals = smooth_vertex_normals(outer, 2 * rounds) if rounds else vertex_normals(outer)
+        inner = trimesh.Trimesh(outer.vertices - thickness_mm * normals, outer.faces.copy(), process=False)
+        n_bad = len(self_intersecting_faces(inner))
+        if n_bad == 0 and _plausible_inner(outer, inner, thickness_mm):
+            if rounds:
+                log.info("inner surface: normals smoothed %d times to remove self-intersections", 2 * rounds)
+            return inner
+        log.info("inner surface offset has %d self-intersecting faces; smoothing normals", n_bad)
+        if best is None or n_bad < best[0]:
+            best = (n_bad, inner)
+    # last resort (documented automatic repair): cut out the overlapping folds, close the holes
+    n_bad, inner = best
+    if n_bad <= max_repair_fraction * len(inner.faces):
+        try:
+            repaired, _, report = repair_mesh(inner, None, bone)
+        except ValueError:
+            repaired = None
+        if repaired is not None and _plausible_inner(outer, repaired, thickness_mm):
+            log.info("inner surface: %d self-intersecting faces removed and holes closed (%d -> %d faces)",
+                     n_bad, len(inner.faces), len(repaired.faces))
+            return repaired
+    raise BoneError(
+        f"{bone}: cannot offset the outer surface inward by {thickness_mm} mm without "
+        f"self-intersections (features thinner than twice the cortical thickness?)"
+    )
+
+
+def isotropic_remesh(mesh: trimesh.Trimesh, edge_mm: float, iterations: int = 5) -> trimesh.Trimesh:
+    """Remesh a closed surface to near-equilateral triangles of edge ``edge_mm`` (PyMeshLab)."""
+    ms = to_meshset(mesh)
+    ms.meshing_isotropic_explicit_remeshing(targetlen=pymeshlab.PureValue(edge_mm), iterations=iterations)
+    out = from_meshset(ms)
+    if not out.is_watertight:
+        raise BoneError("isotropic remeshing opened the surface")
+    if out.volume < 0:
+        out.invert()
+    return out

@@ -1,0 +1,234 @@
+"""Surfaces to voxels: VTK scan conversion, and exact masks and measures of a surface in a box.
+
+:func:`column_faces` gathers the triangles over a box's columns (the box's
+cross-section extended along an axis); clipped to the box they give its exact
+volume and area (:func:`measures_from_columns`) and a voxel mask by ray parity
+(:func:`mask_from_column`), without a Boolean or a copy of the whole surface.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+
+from .convert import to_polydata
+from .measure import longest_edge
+from .topology import keep_faces
+
+
+def mesh_to_mask(
+    mesh: trimesh.Trimesh,
+    origin_mm: np.ndarray,
+    shape: tuple[int, int, int],
+    spacing_mm: float,
+) -> np.ndarray:
+    """Boolean mask of the grid points (voxel centres) inside a closed surface.
+
+    Grid point ``(i, j, k)`` sits at ``origin_mm + spacing_mm * (i, j, k)``;
+    the array is indexed ``[i, j, k]`` (x, y, z). Uses VTK's scan-conversion
+    (``vtkPolyDataToImageStencil`` through PyVista), slice by slice.
+    """
+    import pyvista as pv
+
+    poly = to_polydata(mesh)
+    ref = pv.ImageData(dimensions=tuple(int(s) for s in shape), spacing=(spacing_mm,) * 3, origin=tuple(origin_mm))
+    out = poly.voxelize_binary_mask(reference_volume=ref)
+    return np.asarray(out.point_data["mask"], dtype=bool).reshape(tuple(shape), order="F")
+
+
+def crop_mesh(mesh: trimesh.Trimesh, lo_mm, hi_mm) -> tuple[trimesh.Trimesh, np.ndarray]:
+    """The faces of ``mesh`` with a vertex inside the box [lo, hi] (an open sub-surface).
+
+    Returns the sub-mesh and, for each of its vertices, the index in ``mesh``.
+    """
+    v = np.asarray(mesh.vertices)
+    inside = np.all((v >= np.asarray(lo_mm)) & (v <= np.asarray(hi_mm)), axis=1)
+    return keep_faces(mesh, inside[mesh.faces].any(axis=1))
+
+
+def column_faces(mesh: trimesh.Trimesh, lo: np.ndarray, hi: np.ndarray, axes=(0, 1, 2),
+                  margin_mm: float | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Triangles over the box's column along each of ``axes``.
+
+    The column along an axis is the box's cross-section extended without end
+    along it: a line along that axis through the cross-section crosses only
+    the faces whose bounding box meets the column. Such a face has a vertex
+    within ``margin_mm`` (at least the longest edge; measured if not given) of
+    the column, which preselects it cheaply. Each set is returned as compact
+    (vertices, faces) arrays.
+    """
+    v = np.asarray(mesh.vertices)
+    f = np.asarray(mesh.faces)
+    if margin_mm is None:
+        margin_mm = longest_edge(mesh)
+    near = (v > lo - margin_mm) & (v < hi + margin_mm)  # (n, 3) per axis
+    out = []
+    for axis in axes:
+        others = [d for d in range(3) if d != axis]
+        cand = np.flatnonzero(near[:, others].all(axis=1)[f].any(axis=1))
+        tri = v[f[cand]]
+        meets = (tri.max(axis=1) > lo) & (tri.min(axis=1) < hi)
+        faces = f[cand[meets[:, others].all(axis=1)]]
+        used, inverse = np.unique(faces, return_inverse=True)
+        out.append((v[used], inverse.reshape(-1, 3)))
+    return out
+
+
+def _clip(vertices: np.ndarray, faces: np.ndarray, normal, origin) -> tuple[np.ndarray, np.ndarray]:
+    """The part of a triangle set on the side of the plane that ``normal`` points to."""
+    if len(faces) == 0:
+        return vertices, faces
+    v, f = trimesh.intersections.slice_faces_plane(vertices, faces, np.asarray(normal, float),
+                                                  np.asarray(origin, float))[:2]
+    return v, f
+
+
+def _column_parts(column: tuple[np.ndarray, np.ndarray], lo: np.ndarray, hi: np.ndarray, axis: int):
+    """A column's triangles cut by its four side walls and by the box's two walls across it.
+
+    Returns three triangle sets (vertices, faces): below the lower wall,
+    between the walls (inside the box) and above the upper wall.
+    """
+    v, f = column
+    for d in range(3):  # the four side walls of the column
+        if d == axis or len(f) == 0:
+            continue
+        e = np.eye(3)[d]
+        v, f = _clip(v, f, e, lo)
+        v, f = _clip(v, f, -e, hi)
+    e = np.eye(3)[axis]
+    below = _clip(v, f, -e, lo)
+    above = _clip(v, f, e, hi)
+    mid = _clip(*_clip(v, f, e, lo), -e, hi)
+    return below, mid, above
+
+
+def _doubled_normals(t: np.ndarray) -> np.ndarray:
+    """Normal of each triangle (m, 3, 3) with twice its area for length."""
+    return np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+
+
+def _projected_areas(part, axis: int) -> np.ndarray:
+    """Signed area of each triangle's projection across ``axis`` (its area times n_axis)."""
+    v, f = part
+    if len(f) == 0:
+        return np.zeros(0)
+    return 0.5 * _doubled_normals(v[f])[:, axis]
+
+
+def box_measures(mesh: trimesh.Trimesh, lo_mm, edge_mm: float, margin_mm: float | None = None) -> dict:
+    """Exact volume, surface area and wall areas of a closed solid inside an axis-aligned cube.
+
+    No Boolean: only the faces over the cube's columns are used. Along each
+    axis a line through the cube meets the solid in intervals, whose length
+    inside the cube is the sum, over the surface crossings, of the clamped
+    coordinate times the sign of the normal; integrated over the cube's cross
+    section this is ``sum over faces of clamp(x_axis) * n_axis * area``, exact
+    for the faces cut by the cube's walls (linear on each piece). The area of
+    the solid on a wall is the count of entering minus exiting crossings below
+    it, integrated the same way.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Closed, outward-oriented surface (mm).
+    lo_mm : array (3,)
+        Lowest corner of the cube (mm).
+    edge_mm : float
+        Edge of the cube (mm).
+    margin_mm : float, optional
+        At least the longest edge of ``mesh`` (measured if not given).
+
+    Returns
+    -------
+    dict
+        ``volume_mm3`` (solid inside the cube), ``surface_mm2`` (its surface
+        inside the cube, without the walls), ``walls_mm2`` (area of the solid
+        on the six walls).
+    """
+    if not edge_mm > 0:
+        raise ValueError(f"cube edge must be positive, got {edge_mm}")
+    lo = np.asarray(lo_mm, dtype=np.float64)
+    return measures_from_columns(column_faces(mesh, lo, lo + edge_mm, margin_mm=margin_mm), lo, edge_mm)
+
+
+def measures_from_columns(columns, lo: np.ndarray, edge_mm: float) -> dict:
+    """:func:`box_measures` from the cube's three columns (:func:`_column_faces`)."""
+    hi = lo + edge_mm
+    volume, surface, walls = 0.0, 0.0, 0.0
+    for axis, column in enumerate(columns):
+        below, mid, above = _column_parts(column, lo, hi, axis)
+        p_below, p_mid, p_above = (_projected_areas(x, axis) for x in (below, mid, above))
+        # solid on the lower and upper walls: entering (n < 0) minus exiting crossings below them
+        walls += -p_below.sum() - (p_below.sum() + p_mid.sum())
+        if axis == 2:
+            centre = mid[0][mid[1]].mean(axis=1)[:, axis] if len(mid[1]) else np.zeros(0)
+            volume = float((p_mid * (centre - lo[axis])).sum() + p_above.sum() * edge_mm)
+            if len(mid[1]):
+                surface = float(0.5 * np.linalg.norm(_doubled_normals(mid[0][mid[1]]), axis=1).sum())
+    return {"volume_mm3": volume, "surface_mm2": surface, "walls_mm2": float(walls)}
+
+
+def box_mask(mesh: trimesh.Trimesh, lo_mm, n: int, voxel_size_mm: float,
+             margin_mm: float | None = None) -> np.ndarray:
+    """Voxels of a cube whose centres lie inside a closed surface, by exact ray parity.
+
+    The cube has ``n`` voxels of ``voxel_size_mm`` along each axis from corner
+    ``lo_mm``. Rays along z through the voxel centres are crossed with the
+    faces over the cube's column (ties on shared edges broken by the top-left
+    rule, so a crossing is counted once); the winding number below each voxel
+    centre is the number of entering minus exiting crossings. ``margin_mm``:
+    at least the longest edge of ``mesh`` (measured if not given).
+
+    Returns
+    -------
+    ndarray of bool, shape (n, n, n), indexed [x, y, z].
+    """
+    lo = np.asarray(lo_mm, dtype=np.float64)
+    column = column_faces(mesh, lo, lo + n * voxel_size_mm, axes=(2,), margin_mm=margin_mm)[0]
+    return mask_from_column(column, lo, n, voxel_size_mm)
+
+
+def mask_from_column(column, lo: np.ndarray, n: int, voxel_size_mm: float) -> np.ndarray:
+    """:func:`box_mask` from the faces over the cube's z column (:func:`_column_faces`)."""
+    h = float(voxel_size_mm)
+    cv, cf = column
+    tri = cv[cf]  # (m, 3, 3)
+    centre0 = lo + 0.5 * h
+    winding = np.zeros((n, n, n + 1), dtype=np.int32)
+    if len(tri):
+        p_area = 0.5 * _doubled_normals(tri)[:, 2]
+        keep = p_area != 0
+        tri, p_area = tri[keep], p_area[keep]
+        # pixel ranges of each triangle's bounding box
+        i0 = np.clip(np.ceil((tri[:, :, 0].min(1) - centre0[0]) / h), 0, n).astype(np.int64)
+        i1 = np.clip(np.floor((tri[:, :, 0].max(1) - centre0[0]) / h), -1, n - 1).astype(np.int64)
+        j0 = np.clip(np.ceil((tri[:, :, 1].min(1) - centre0[1]) / h), 0, n).astype(np.int64)
+        j1 = np.clip(np.floor((tri[:, :, 1].max(1) - centre0[1]) / h), -1, n - 1).astype(np.int64)
+        ni, nj = np.maximum(i1 - i0 + 1, 0), np.maximum(j1 - j0 + 1, 0)
+        count = ni * nj
+        t = np.repeat(np.arange(len(tri)), count)
+        k = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+        pi = i0[t] + k // nj[t]
+        pj = j0[t] + k % nj[t]
+        px, py = centre0[0] + h * pi, centre0[1] + h * pj
+        # edge functions, all >= 0 inside whatever the triangle's projected orientation
+        sgn = np.sign(p_area)[t]
+        inside = np.ones(len(t), dtype=bool)
+        w = []
+        for a_i, b_i in ((0, 1), (1, 2), (2, 0)):
+            a, b = tri[t, a_i, :2], tri[t, b_i, :2]
+            dx, dy = (b[:, 0] - a[:, 0]) * sgn, (b[:, 1] - a[:, 1]) * sgn
+            e = (dx * (py - a[:, 1]) - dy * (px - a[:, 0]))
+            top_left = (dy < 0) | ((dy == 0) & (dx > 0))
+            inside &= (e > 0) | ((e == 0) & top_left)
+            w.append(np.abs(e))
+        t, pi, pj = t[inside], pi[inside], pj[inside]
+        w = [x[inside] for x in w]
+        total = w[0] + w[1] + w[2]
+        # barycentric weight of vertex c is the edge function opposite it
+        z = (w[1] * tri[t, 0, 2] + w[2] * tri[t, 1, 2] + w[0] * tri[t, 2, 2]) / total
+        kz = np.clip(np.ceil((z - centre0[2]) / h), 0, n).astype(np.int64)
+        # entering (projected normal along -z) adds one to every voxel above the crossing
+        np.add.at(winding, (pi, pj, kz), np.where(p_area[t] < 0, 1, -1).astype(np.int32))
+    return np.cumsum(winding, axis=2)[:, :, :n] > 0

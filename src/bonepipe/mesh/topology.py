@@ -1,0 +1,274 @@
+"""Topology of triangle surfaces: edges, closedness, components, genus.
+
+Edges are handled as sorted int64 keys (one per half-edge), a fraction of the
+memory of trimesh's edge tables on surfaces of tens of millions of faces.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse
+import scipy.sparse.csgraph
+import trimesh
+
+from .measure import face_volumes_areas
+from .memory import LARGE_FACES, free_dropped_meshes
+
+
+def edge_keys(edges: np.ndarray, n: int) -> np.ndarray:
+    return edges[:, 0] * np.int64(n) + edges[:, 1]
+
+
+def directed_edges(faces: np.ndarray) -> np.ndarray:
+    return faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+
+
+def _edge_keys_sorted(faces: np.ndarray, n_vertices: int, directed: bool) -> np.ndarray:
+    """Sorted keys of the faces' three edges (``a * n + b``; unordered pairs unless ``directed``).
+
+    Built one edge slot at a time and sorted in place: one int64 per half-edge.
+    """
+    n_f = len(faces)
+    keys = np.empty(3 * n_f, dtype=np.int64)
+    for k in range(3):
+        a, b = faces[:, k], faces[:, (k + 1) % 3]
+        if directed:
+            keys[k * n_f: (k + 1) * n_f] = a * n_vertices + b
+        else:
+            keys[k * n_f: (k + 1) * n_f] = np.minimum(a, b) * n_vertices + np.maximum(a, b)
+    keys.sort()
+    return keys
+
+
+def unique_edges(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """The distinct undirected edges ``(a, b)``, ``a < b``, of a triangle set (sorted).
+
+    One int64 key per half-edge, sorted in place: a fraction of the memory of
+    ``trimesh.Trimesh.edges_unique`` on surfaces of tens of millions of faces.
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    keys = _edge_keys_sorted(faces, n_vertices, directed=False)
+    if len(keys):
+        keep = np.ones(len(keys), dtype=bool)
+        keep[1:] = keys[1:] != keys[:-1]
+        keys = keys[keep]
+    return np.stack([keys // n_vertices, keys % n_vertices], axis=1)
+
+
+def count_edges(faces: np.ndarray, n_vertices: int) -> tuple[int, bool]:
+    """Number of distinct edges, and whether every edge has exactly two faces."""
+    faces = np.asarray(faces, dtype=np.int64)
+    if len(faces) == 0:
+        return 0, True
+    keys = _edge_keys_sorted(faces, n_vertices, directed=False)
+    # every edge twice: the sorted keys pair up, and no pair repeats the next one
+    if np.array_equal(keys[0::2], keys[1::2]) and not np.any(keys[1:-1:2] == keys[2::2]):
+        return len(keys) // 2, True
+    return int(1 + np.count_nonzero(keys[1:] != keys[:-1])), False
+
+
+def is_closed_oriented(mesh: trimesh.Trimesh) -> bool:
+    """True if every edge has exactly two faces, traversed in opposite directions.
+
+    This is the condition manifold3d checks (a closed, consistently oriented,
+    edge-manifold surface), computed with two sorts instead of a conversion.
+    """
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    if len(faces) == 0:
+        return False
+    n_v = len(mesh.vertices)
+    _, closed = count_edges(faces, n_v)
+    if not closed:
+        return False
+    directed = _edge_keys_sorted(faces, n_v, directed=True)
+    return not bool(np.any(directed[1:] == directed[:-1]))
+
+
+def _vertex_components(faces: np.ndarray, n_vertices: int) -> tuple[int, np.ndarray]:
+    """scipy's vertex components of a face set: count and label per vertex (unused ones alone)."""
+    index = np.int32 if n_vertices < 2**31 else np.int64  # half the memory on large surfaces
+    # two edges per face join its three vertices
+    rows = np.empty(2 * len(faces), index)
+    cols = np.empty(2 * len(faces), index)
+    rows[:len(faces)], rows[len(faces):] = faces[:, 0], faces[:, 1]
+    cols[:len(faces)], cols[len(faces):] = faces[:, 1], faces[:, 2]
+    graph = scipy.sparse.csr_matrix(
+        (np.ones(rows.size, dtype=np.float64), (rows, cols)), shape=(n_vertices, n_vertices)
+    )
+    del rows, cols
+    return scipy.sparse.csgraph.connected_components(graph, directed=False)
+
+
+def face_components(faces: np.ndarray, n_vertices: int, block: int = 2_000_000) -> np.ndarray:
+    """Label of the vertex-connected component of every face (0-based).
+
+    Components are numbered in the order of their lowest vertex index. Large
+    face sets are labelled ``block`` faces at a time, over each block's own
+    vertices, and the blocks' components joined where they share a vertex:
+    the graph search then needs memory for one block, not for all faces
+    (scipy's takes about 80 bytes per face), and a surface whose faces come
+    in spatial order (marching cubes, Booleans) shares few vertices across blocks.
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    if len(faces) == 0:
+        return np.zeros(0, dtype=np.int64)
+    if len(faces) <= block:
+        _, vertex_labels = _vertex_components(faces, n_vertices)
+        vertex_labels = vertex_labels.astype(np.int64)
+        node_of_face = vertex_labels[faces[:, 0]]
+        n_nodes = int(vertex_labels.max()) + 1
+        vertex_node = vertex_labels
+    else:
+        # per block: components over its own vertices, as nodes numbered across blocks
+        vertex_node = np.full(n_vertices, -1, np.int64)  # the first node that reached each vertex
+        node_of_face = np.empty(len(faces), np.int64)
+        join_a, join_b = [], []
+        n_nodes = 0
+        in_block = np.zeros(n_vertices, bool)
+        local_index = np.empty(n_vertices, np.int64)
+        for start in range(0, len(faces), block):
+            part = faces[start: start + block]
+            in_block[part.ravel()] = True
+            used = np.flatnonzero(in_block)
+            in_block[used] = False
+            local_index[used] = np.arange(len(used))
+            local = local_index[part]
+            k, labels = _vertex_components(local, len(used))
+            nodes = labels.astype(np.int64) + n_nodes
+            node_of_face[start: start + len(part)] = nodes[local[:, 0]]
+            seen = vertex_node[used]
+            shared = seen >= 0
+            join_a.append(seen[shared])
+            join_b.append(nodes[shared])
+            vertex_node[used[~shared]] = nodes[~shared]
+            n_nodes += int(k)
+            del part, used, local, labels, nodes, seen, shared
+        del in_block, local_index
+        a, b = np.concatenate(join_a), np.concatenate(join_b)
+        joins = scipy.sparse.csr_matrix((np.ones(len(a)), (a, b)), shape=(n_nodes, n_nodes))
+        _, node_label = scipy.sparse.csgraph.connected_components(joins, directed=False)
+        node_label = node_label.astype(np.int64)
+        np.take(node_label, node_of_face, out=node_of_face, mode="clip")  # in place (indices in range)
+        vertex_node = np.where(vertex_node >= 0, node_label[np.maximum(vertex_node, 0)], -1)
+        n_nodes = int(node_label.max()) + 1
+    # number the components of the faces by their lowest vertex index (as one graph search would)
+    present = np.zeros(n_nodes, bool)
+    present[node_of_face] = True
+    lowest = np.full(n_nodes, -1, np.int64)
+    used_nodes = vertex_node[vertex_node >= 0]
+    first_vertex = np.flatnonzero(vertex_node >= 0)
+    # vertices in ascending order: the first hit of each node is its lowest vertex
+    order, first_index = np.unique(used_nodes, return_index=True)
+    lowest[order] = first_vertex[first_index]
+    ranked = np.flatnonzero(present)[np.argsort(lowest[present], kind="stable")]
+    rank = np.full(n_nodes, -1, np.int64)
+    rank[ranked] = np.arange(len(ranked))
+    np.take(rank, node_of_face, out=node_of_face, mode="clip")
+    return node_of_face
+
+
+def keep_faces(mesh: trimesh.Trimesh, keep: np.ndarray) -> tuple[trimesh.Trimesh, np.ndarray]:
+    """Sub-mesh of the faces ``keep`` (bool mask); also the kept vertices' indices in ``mesh``."""
+    if len(mesh.faces) > LARGE_FACES:
+        free_dropped_meshes()
+    kept_faces = np.asarray(mesh.faces, dtype=np.int64)[keep]
+    # a mask and a running count instead of a sort: the same (ascending) vertex order
+    used = np.zeros(len(mesh.vertices), dtype=bool)
+    used[kept_faces.ravel()] = True
+    vertex_index = np.flatnonzero(used)
+    new_index = np.cumsum(used, dtype=np.int64) - 1
+    del used
+    np.take(new_index, kept_faces, out=kept_faces, mode="clip")  # renumbered in place
+    sub = trimesh.Trimesh(np.asarray(mesh.vertices)[vertex_index], kept_faces, process=False)
+    return sub, vertex_index
+
+
+def component_volumes(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
+    """Face component labels and the signed enclosed volume of each component (mm^3)."""
+    labels = face_components(mesh.faces, len(mesh.vertices))
+    vol, _ = face_volumes_areas(mesh)
+    return labels, np.bincount(labels, weights=vol)
+
+
+def largest_component(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int, np.ndarray]:
+    """Keep the connected component of largest enclosed volume.
+
+    Returns
+    -------
+    mesh : trimesh.Trimesh
+        The largest component.
+    n_components : int
+        How many components the input had.
+    vertex_index : ndarray of int
+        For each kept vertex, its index in the input mesh.
+    """
+    if len(mesh.faces) == 0:
+        return mesh, 0, np.arange(len(mesh.vertices))
+    labels, comp_vol = component_volumes(mesh)
+    n = len(comp_vol)
+    if n <= 1:
+        return mesh, n, np.arange(len(mesh.vertices))
+    sub, vertex_index = keep_faces(mesh, labels == int(np.argmax(comp_vol)))
+    return sub, n, vertex_index
+
+
+def drop_slivers(
+    mesh: trimesh.Trimesh, min_volume_mm3: float = 1e-5, return_labels: bool = False,
+):
+    """Remove surface components enclosing less than ``min_volume_mm3`` (Boolean round-off).
+
+    Returns the mesh and the number of components removed; with
+    ``return_labels`` also the face component labels of the result (for
+    :func:`surface_stats`).
+    """
+    if len(mesh.faces) == 0:
+        return (mesh, 0, np.zeros(0, np.int64)) if return_labels else (mesh, 0)
+    labels, vols = component_volumes(mesh)
+    small = np.abs(vols) < min_volume_mm3
+    out, n = mesh, 0
+    if small.any():
+        keep = ~small[labels]
+        out, _ = keep_faces(mesh, keep)
+        # the kept components renumbered in order (a running count, not a sort)
+        labels = labels[keep]
+        np.take(np.cumsum(~small) - 1, labels, out=labels, mode="clip")
+        n = int(small.sum())
+    return (out, n, labels) if return_labels else (out, n)
+
+
+def surface_stats(mesh: trimesh.Trimesh, face_labels: np.ndarray | None = None) -> dict:
+    """Exact measures of a closed surface: volume (mm^3), area (mm^2), topology.
+
+    ``solid_pieces`` counts the surface components enclosing positive volume,
+    ``cavities`` those enclosing negative volume (inner boundaries); ``genus``
+    sums the genus of every component; ``euler_characteristic`` is the
+    surface's V - E + F (the enclosed solid's is half of it). ``closed`` says
+    whether every edge has exactly two faces (the genus assumes it).
+    ``face_labels`` may pass the component labels of the faces if known.
+    """
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    if len(faces) == 0:
+        return {"volume_mm3": 0.0, "area_mm2": 0.0, "n_vertices": int(len(mesh.vertices)), "n_faces": 0,
+                "n_components": 0, "solid_pieces": 0, "cavities": 0, "euler_characteristic": 0, "genus": 0,
+                "closed": True}
+    n_v = len(mesh.vertices)
+    vol, area = face_volumes_areas(mesh)
+    labels = face_components(faces, n_v) if face_labels is None else np.asarray(face_labels)
+    comp_vol = np.bincount(labels, weights=vol)
+    n_edges, closed = count_edges(faces, n_v)
+    used = int(np.count_nonzero(np.bincount(faces.ravel(), minlength=n_v)))
+    chi = used - n_edges + len(faces)
+    n_comp = len(comp_vol)
+    return {
+        "volume_mm3": float(vol.sum()),
+        "area_mm2": float(area.sum()),
+        "n_vertices": used,
+        "n_faces": int(len(faces)),
+        "n_components": n_comp,
+        "solid_pieces": int((comp_vol > 0).sum()),
+        "cavities": int((comp_vol < 0).sum()),
+        "euler_characteristic": int(chi),
+        # for closed orientable surfaces: chi = 2 * (components - sum of genus)
+        "genus": int(n_comp - chi // 2),
+        "closed": closed,
+    }

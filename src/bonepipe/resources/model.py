@@ -1,0 +1,180 @@
+"""Memory estimates per stage from a bone's size (used by the rules' ``mem_mb``).
+
+Each estimate is a fixed base (the Python libraries), plus bytes per grid
+point of the stage's largest arrays (from the inner surface's or the outer
+surface's bounding box), plus MB per mm^3 of
+trabecular volume TV and per mm^2 of inner surface for the stages whose cost
+is a mesh (the field is evaluated in the bone plus a margin, so the mesh
+grows with TV and, through the margin, with the surface). Two stages see the
+bone's shape too: render scales with the part behind its cut-away plane and
+voxelize with its fullest slab. Every measure comes from the bone's
+``shape.json`` (:func:`bonepipe.resources.shape.bone_shape`); clip and
+assemble switch from the whole Booleans to the band at a face count of the
+surface they cut (read from its PLY header). The coefficients are
+fitted to measured peaks by ``bench/memory_model.py``
+(``results/benchmarks.csv`` lists measured peaks beside these estimates);
+Snakemake multiplies them by the attempt number on retries.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# stage: (base MB, MB per million grid points, grid, MB per mm^3 of TV, MB per mm^2 of inner
+# surface, MB per mm^3 of TV in voxelize's fullest slab), fitted by bench/memory_model.py --fit to
+# logged peaks (every estimate >= 1.1 x its peak; fits and ratios: docs/performance.md)
+_MODEL = {
+    "prepare": (235, 0.00, "field", 0.0000, 0.0013, 0.0),
+    "field": (332, 7.23, "field", 0.0000, 0.0000, 0.0),
+    "iso": (396, 3.99, "field", 0.0175, 0.0231, 0.0),
+    "clip": (894, 0.00, "field", 0.0050, 0.1753, 0.0),  # the band path; see clip_mem_mb
+    "repair": (249, 0.00, "field", 0.0847, 0.0518, 0.0),
+    "thin": (484, 0.00, "thin", 0.0983, 0.1011, 0.0),
+    "assemble": (367, 0.00, "thin", 0.0578, 0.2709, 0.0),  # the band path; see assemble_mem_mb
+    "render": (1062, 0.00, "thin", 0.2681, 0.0000, 0.0),  # TV behind the cut-away plane
+    "voxelize": (319, 0.71, "voxel", 0.0586, 0.0479, 0.1628),  # + TV of the fullest slab
+    "validate": (478, 1.77, "voxel", 0.0832, 0.0000, 0.0),
+}
+
+
+# clip's whole Boolean (below its band threshold): 305 MB + 0.67 MB per thousand predicted iso
+# faces; the iso surface has 300-330 faces per mm^3 of TV, so ISO_FACES_PER_MM3 x TV bounds it
+ISO_FACES_PER_MM3 = 340.0
+_CLIP_WHOLE_MB_PER_MFACE = 671.0
+_CLIP_WHOLE_BASE_MB = 305.0
+# predicted faces above this many times the threshold: surely the band path
+CLIP_SURELY_BAND = 1.25
+
+# assemble's whole Booleans: 300 MB + 0.70 MB per thousand thinned faces (about 780 per mm^3 of TV)
+THIN_FACES_PER_MM3 = 800.0
+_ASSEMBLE_WHOLE_BASE_MB = 300.0
+_ASSEMBLE_WHOLE_MB_PER_MFACE = 700.0
+
+# voxelize's slab (64 planes, bonepipe.stages.voxelize) at the default 0.1 mm voxels
+VOXELIZE_SLAB_MM = 6.4
+
+# planes of the thinning grid held at once: a slab and its halo (bonepipe.stages.thin defaults)
+THIN_SLAB_PLANES = 48 + 2 * 10
+
+
+def grid_points(bbox_min_mm, bbox_max_mm, spacing_mm: float, buffer_mm: float = 0.5) -> float:
+    """Points of a grid of ``spacing_mm`` over a bounding box plus a buffer."""
+    ext = np.asarray(bbox_max_mm, float) - np.asarray(bbox_min_mm, float) + 2 * buffer_mm
+    return float(np.prod(np.maximum(ext, spacing_mm) / spacing_mm + 1))
+
+
+def stage_grid_points(stage: str, shape: dict, field_spacing_mm: float, thin_spacing_mm: float,
+                      voxel_size_mm: float) -> float:
+    """Points of the largest grid a stage holds at once.
+
+    The field's grid over the inner surface's box; the labels' over the outer
+    surface's box; for thin, one slab of its grid (the box's cross-section
+    times the slab and its halo planes, see :mod:`bonepipe.stages.thin`).
+    """
+    grid = _MODEL[stage][2]
+    spacing = {"field": field_spacing_mm, "thin": thin_spacing_mm, "voxel": voxel_size_mm}[grid]
+    box = "outer" if grid == "voxel" else "inner"
+    lo, hi = shape[f"{box}_bbox_min_mm"], shape[f"{box}_bbox_max_mm"]
+    points = grid_points(lo, hi, spacing)
+    if grid == "thin":
+        nz = (float(hi[2]) - float(lo[2]) + 1.0) / spacing + 1
+        points *= min(1.0, THIN_SLAB_PLANES / nz)
+    return points
+
+
+def stage_tv_mm3(stage: str, shape: dict) -> float:
+    """The trabecular volume (mm^3) a stage's estimate scales with.
+
+    TV for every stage but render, which holds in VTK only the part of the
+    bone behind its cut-away plane: TV times the bone's
+    ``posterior_volume_fraction``.
+    """
+    tv = float(shape["tv_mm3"])
+    if stage == "render":
+        tv *= float(shape["posterior_volume_fraction"])
+    return tv
+
+
+def fullest_slab_tv_mm3(shape: dict) -> float:
+    """TV (mm^3) times the bone's ``slab_area_fraction``: what voxelize, which scan-converts
+    slab by slab, holds at once."""
+    return float(shape["tv_mm3"]) * float(shape["slab_area_fraction"])
+
+
+def estimate_mem_mb(stage: str, shape: dict, *, field_spacing_mm: float, thin_spacing_mm: float,
+                    voxel_size_mm: float, band_min_faces: int | None = None, attempt: int = 1,
+                    input_faces: int | None = None) -> int:
+    """Estimated peak memory (MB) of a stage for one bone.
+
+    Parameters
+    ----------
+    stage : str
+        Rule name (one of the stages in the model).
+    shape : dict
+        The bone's ``shape.json`` (:func:`bonepipe.resources.shape.bone_shape`):
+        TV (mm^3), inner area (mm^2), bounding boxes (mm), shape fractions.
+    field_spacing_mm, thin_spacing_mm, voxel_size_mm : float
+        Grid spacings of the field, the thinning grid and the labels (mm).
+    band_min_faces : int, optional
+        For clip and assemble (required there): the face count from which the
+        stage computes its Booleans in a band (config ``clip.band_min_faces``,
+        ``assemble.band_min_faces``).
+    attempt : int
+        Snakemake attempt number (retries get proportionally more).
+    input_faces : int, optional
+        For clip and assemble: faces of the surface the Booleans run on (the iso
+        surface, the thinned surface), when it exists. It decides between the
+        whole Booleans and the band, as the stage does; without it the path is
+        predicted from TV, and near the threshold the larger of the two is taken.
+
+    Returns
+    -------
+    int
+        Megabytes, rounded up.
+
+    Raises
+    ------
+    ValueError
+        For a stage the model does not know, or clip and assemble without
+        ``band_min_faces``.
+    """
+    if stage not in _MODEL:
+        raise ValueError(f"unknown stage {stage!r}")
+    if stage in ("clip", "assemble") and band_min_faces is None:
+        raise ValueError(f"{stage}: band_min_faces is needed")
+    base, per_point, grid, per_tv, per_area, per_slab_tv = _MODEL[stage]
+    points = stage_grid_points(stage, shape, field_spacing_mm, thin_spacing_mm, voxel_size_mm)
+    tv = stage_tv_mm3(stage, shape)
+    area = float(shape["inner_area_mm2"])
+    mb = (base + per_point * points / 1e6 + per_tv * tv + per_area * area
+          + per_slab_tv * fullest_slab_tv_mm3(shape))
+    if stage == "clip":
+        mb = _two_regimes_mb(ISO_FACES_PER_MM3 * tv, band_min_faces, mb, _CLIP_WHOLE_BASE_MB,
+                             _CLIP_WHOLE_MB_PER_MFACE, input_faces)
+    elif stage == "assemble":
+        mb = _two_regimes_mb(THIN_FACES_PER_MM3 * tv, band_min_faces, mb, _ASSEMBLE_WHOLE_BASE_MB,
+                             _ASSEMBLE_WHOLE_MB_PER_MFACE, input_faces)
+    return int(np.ceil(mb * attempt))
+
+
+def _two_regimes_mb(predicted_faces: float, threshold: int, band_mb: float, whole_base_mb: float,
+                    whole_mb_per_mface: float, input_faces: int | None = None) -> float:
+    """The larger of the band path's and the whole Booleans' estimate, or the one the path takes.
+
+    The whole Boolean's peak follows the surface's face count (predicted from
+    TV, capped at the threshold, so a bone predicted just above it is still
+    covered if its surface comes out just below); a bone predicted below the
+    threshold takes it alone, one predicted above :data:`CLIP_SURELY_BAND`
+    times it the band's alone. With the real ``input_faces`` the path is known.
+    """
+    # the whole path's coefficients were fitted on the predicted faces (an upper bound of the
+    # real count), so its estimate keeps them, or the real count where that is larger
+    faces = max(predicted_faces, input_faces or 0)
+    whole_mb = whole_base_mb + whole_mb_per_mface * min(faces, threshold) / 1e6
+    if input_faces is not None:  # bonepipe.mesh.boolean.banded_booleans: whole below min_faces
+        return whole_mb if input_faces < threshold else band_mb
+    if predicted_faces <= threshold:
+        return whole_mb
+    if predicted_faces > CLIP_SURELY_BAND * threshold:
+        return band_mb
+    return max(band_mb, whole_mb)

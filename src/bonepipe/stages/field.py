@@ -1,0 +1,99 @@
+"""Stage field: Eq. (1) on the 5 samples/mm grid over the inner cortical surface's box
+(:func:`generate_field`), evaluated only near the bone."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+
+import numpy as np
+import trimesh
+from scipy import ndimage
+
+from ..mesh.rasterize import mesh_to_mask
+from ..randomfield import OUTSIDE_VALUE, bone_seed, field_grid, grid_for_bounds, iso_level, wave_vectors
+
+log = logging.getLogger("bonepipe")
+
+
+def generate_field(
+    inner: trimesh.Trimesh,
+    *,
+    global_seed: int,
+    bone: str,
+    n_waves: int,
+    wavelength_mm: float,
+    spectral_width: float,
+    cone_half_angle_deg: float | None,
+    samples_per_mm: float,
+    buffer_mm: float,
+    volume_fraction: float,
+    restrict_to_bone: bool,
+    threads: int = 1,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict:
+    """The bone's field of Eq. (1) on a grid over its inner cortical surface, and its Eq. (2) level.
+
+    Parameters
+    ----------
+    inner : trimesh.Trimesh
+        Inner cortical surface (mm).
+    global_seed : int
+        The workflow's seed; the bone's own seed derives from it and ``bone``
+        (:func:`bonepipe.randomfield.bone_seed`), so a bone's field does not
+        depend on which other bones are built.
+    bone : str
+        Bone name (seed and messages).
+    n_waves : int
+        Number of cosine waves N.
+    wavelength_mm : float
+        Wavelength L of the waves (mm).
+    spectral_width : float
+        Relative standard deviation of the wave numbers (0 = one shell).
+    cone_half_angle_deg : float or None
+        Directions within this angle of the z axis (plate-like); None = isotropic.
+    samples_per_mm : float
+        Grid density (the reference paper: 5 samples/mm).
+    buffer_mm : float
+        Margin of the grid around the inner surface's bounding box (mm).
+    volume_fraction : float
+        Volume fraction D of the solid ``G > xi`` (Eq. 2), in (0, 1).
+    restrict_to_bone : bool
+        Evaluate only blocks that meet the inner surface's interior dilated by
+        ``buffer_mm`` (the values there are identical); elsewhere the grid holds
+        :data:`bonepipe.randomfield.OUTSIDE_VALUE`.
+    threads : int
+        Threads of the NUFFT blocks.
+    progress : callable(done, total), optional
+        Called after each block.
+
+    Returns
+    -------
+    dict
+        ``G`` (float32, indexed [x, y, z]), ``origin_mm``, ``spacing_mm``,
+        ``q`` and ``theta`` (the waves), ``level`` (xi), ``seed`` (the bone's),
+        ``evaluated_fraction``.
+
+    Raises
+    ------
+    ValueError
+        For a volume fraction outside (0, 1) or a non-positive grid density.
+    """
+    seed = bone_seed(global_seed, bone)
+    level = iso_level(volume_fraction)
+    origin, shape, spacing = grid_for_bounds(inner.bounds[0], inner.bounds[1], samples_per_mm, buffer_mm)
+    q, theta = wave_vectors(n_waves, wavelength_mm, seed, spectral_width, cone_half_angle_deg)
+    active = None
+    if restrict_to_bone:
+        inside = mesh_to_mask(inner, origin, shape, spacing)
+        margin = max(1, int(np.ceil(buffer_mm / spacing)))
+        active = ndimage.binary_dilation(inside, iterations=margin)
+    G = field_grid(origin, shape, spacing, q, theta, active=active, threads=threads, progress=progress)
+    if active is not None:
+        G[~active] = OUTSIDE_VALUE  # the iso-surface then closes just outside the bone
+    evaluated = float(np.mean(G != OUTSIDE_VALUE))
+    inside_values = G[G != OUTSIDE_VALUE]
+    log.info("field: grid %s, %.0f %% evaluated, mean %.4f var %.4f, xi = %.4f (D = %.3f)",
+             G.shape, 100 * evaluated, inside_values.mean(), inside_values.var(), level, volume_fraction)
+    return {"G": G, "origin_mm": origin, "spacing_mm": spacing, "q": q, "theta": theta, "level": level,
+            "seed": seed, "evaluated_fraction": evaluated}

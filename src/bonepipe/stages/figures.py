@@ -1,0 +1,40 @@
+"""Stage figures: the whole torso (like Fig. 5), the Tb.Th / Tb.Sp histograms and the
+benchmark plot (:func:`make_figures`)."""
+
+from __future__ import annotations
+
+import os
+
+import pandas as pd
+
+from ..plotting import plot_benchmarks, plot_length_histograms, render_torso
+
+
+def make_figures(
+    metrics: list[dict],
+    targets: dict,
+    trabecular_paths: dict[str, str],
+    benchmarks: pd.DataFrame,
+    *,
+    histograms_path: str | os.PathLike,
+    torso_path: str | os.PathLike,
+    benchmark_plot_path: str | os.PathLike,
+) -> None:
+    """Draw the whole build's figures.
+
+    Parameters
+    ----------
+    metrics : list of dict
+        Every bone's ``metrics.json``.
+    targets : dict
+        ``config/targets.yaml`` (the ranges shaded in the histograms).
+    trabecular_paths : dict
+        Bone name -> its ``trabecular.ply`` (loaded one at a time).
+    benchmarks : DataFrame
+        ``results/benchmarks.csv``.
+    histograms_path, torso_path, benchmark_plot_path : path-like
+        The PNG files to write.
+    """
+    plot_length_histograms(metrics, targets, histograms_path)
+    render_torso(trabecular_paths, torso_path)
+    plot_benchmarks(benchmarks, benchmark_plot_path)

@@ -1,0 +1,38 @@
+"""Stage render: per bone, a cortical cut-away (like Fig. 4) and a thickness-coloured
+close-up (like Fig. 2) as PNG (:func:`render_bone`)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+
+import trimesh
+
+from ..plotting import render_cutaway, render_thickness_closeup
+
+
+def render_bone(
+    cortical: trimesh.Trimesh,
+    load_trabecular: Callable[[], trimesh.Trimesh],
+    load_marrow: Callable[[], trimesh.Trimesh],
+    *,
+    cutaway_path: str | os.PathLike,
+    thickness_path: str | os.PathLike,
+    closeup_mm: float,
+) -> None:
+    """Render one bone's two report figures, offscreen.
+
+    Parameters
+    ----------
+    cortical : trimesh.Trimesh
+        The cortical shell (mm).
+    load_trabecular, load_marrow : callable
+        Functions that load the trabecular and marrow surfaces: each is loaded
+        when drawn, so one whole surface is held at a time.
+    cutaway_path, thickness_path : path-like
+        The PNG files to write.
+    closeup_mm : float
+        Edge of the thickness-coloured close-up cube (mm).
+    """
+    render_thickness_closeup(load_trabecular(), thickness_path, box_mm=closeup_mm)
+    render_cutaway(cortical, load_trabecular, load_marrow, cutaway_path)

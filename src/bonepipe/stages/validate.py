@@ -1,0 +1,143 @@
+"""Stage validate: the morphometry of one bone from its meshes and label volume (:func:`measure_bone`).
+
+Exact mesh metrics over the whole bone; the shape diameter and the
+BoneJ-equivalent voxel metrics in sample cubes drawn from the seed, so their
+cost does not grow with the bone (:mod:`bonepipe.morphometry.mesh`).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+import trimesh
+
+from ..morphometry.mesh import (
+    METRIC_UNITS,
+    cube_boxes,
+    label_cube_morphometry,
+    label_morphometry,
+    mean_of_cubes,
+    mesh_morphometry,
+    sdf_length_stats,
+    subvolume_centres,
+    subvolume_morphometry,
+)
+
+log = logging.getLogger("bonepipe")
+
+
+def measure_bone(
+    inner: trimesh.Trimesh,
+    trabecular: trimesh.Trimesh,
+    marrow: trimesh.Trimesh,
+    labels: np.ndarray,
+    labels_voxel_mm: float,
+    voxel_info: dict,
+    *,
+    bone: str,
+    bone_type: str,
+    sdf_rays: int,
+    n_subvolumes: int,
+    subvolume_mm: float,
+    subvolume_voxel_mm: float,
+    sample_mm: float,
+    seed: int,
+) -> dict:
+    """Every metric of one bone, with units and methods (the content of ``metrics.json``).
+
+    Parameters
+    ----------
+    inner, trabecular, marrow : trimesh.Trimesh
+        Inner cortical surface, trabecular bone and marrow (closed, mm).
+    labels : ndarray of uint8 [x, y, z]
+        The voxelize stage's label volume.
+    labels_voxel_mm : float
+        Its voxel size as stored with it (mm; the NIfTI header's, float32).
+    voxel_info : dict
+        The voxelize stage's summary: ``origin_mm_las``, ``label_volumes_mm3``.
+    bone, bone_type : str
+        Name and type of the bone (recorded in the metrics).
+    sdf_rays : int
+        Rays of the shape diameter for Tb.Th.SDF and Tb.Sp.SDF (0: not measured).
+    n_subvolumes : int
+        Sample cubes drawn from ``seed`` wholly inside the inner surface
+        (0: the label metrics over the whole bone, no fine sub-volumes).
+    subvolume_mm, subvolume_voxel_mm : float
+        Edge of the cubes voxelized from the mesh, and their voxel size (mm).
+    sample_mm : float
+        Edge of the cubes about the same centres where the SDF and the label
+        metrics are measured (mm).
+    seed : int
+        Seed of the cube positions.
+
+    Returns
+    -------
+    dict
+        Metrics (``BV/TV`` %, ``BS/TV``, ``BS/BV`` mm^-1, ``Conn.D`` mm^-3, ...),
+        ``voxel`` (BoneJ-equivalent metrics per voxel size), ``units``, ``method``.
+
+    Raises
+    ------
+    ValueError
+        If the surfaces or labels hold no trabecular compartment.
+    """
+    voxel_mm = float(labels_voxel_mm)
+    m = mesh_morphometry(inner, trabecular, marrow)
+    log.info("validate: exact mesh metrics done")
+    # sample cubes, drawn from the seed, wholly inside the inner surface: the SDF and the label
+    # metrics are measured there (cost independent of the bone's size); none -> whole bone
+    centres = (subvolume_centres(inner, subvolume_mm, n_subvolumes, seed=seed)
+               if n_subvolumes > 0 else np.zeros((0, 3)))
+    cubes = cube_boxes(centres, sample_mm) if len(centres) else None
+    where = f"{len(centres)} cube(s) of {sample_mm:g} mm" if cubes else "the whole bone"
+    if sdf_rays > 0:
+        t = time.time()
+        th = sdf_length_stats(trabecular, sdf_rays, cubes=cubes)
+        sp = sdf_length_stats(marrow, sdf_rays, cubes=cubes)
+        m.update({"Tb.Th.SDF": th["mean"], "Tb.Th.SDF.SD": th["sd"], "Tb.Sp.SDF": sp["mean"], "Tb.Sp.SDF.SD": sp["sd"]})
+        m["Tb.Th.SDF_hist"] = {"area_mm2": th["hist_area_mm2"], "edges_mm": th["hist_edges_mm"]}
+        m["Tb.Sp.SDF_hist"] = {"area_mm2": sp["hist_area_mm2"], "edges_mm": sp["hist_edges_mm"]}
+        log.info("validate: SDF on %s (%d + %d vertices) in %.1f s", where, th["n_vertices"], sp["n_vertices"],
+                 time.time() - t)
+    t = time.time()
+    key = f"{voxel_mm:g}mm"
+    vois = (label_cube_morphometry(labels, voxel_info["origin_mm_las"], voxel_mm, centres, sample_mm)
+            if cubes else [])
+    label_where = where
+    if vois:
+        m["voxel"] = {key: mean_of_cubes(vois), f"{key}_cubes": vois}
+    else:  # no sample cube, or none holding both bone and marrow: the whole label volume
+        label_where = "the whole bone"
+        m["voxel"] = {key: label_morphometry(labels, voxel_mm)}
+    log.info("validate: voxel morphometry at %.3g mm on %s in %.1f s", voxel_mm, label_where, time.time() - t)
+    if len(centres):
+        t = time.time()
+        subs = subvolume_morphometry(trabecular, centres, subvolume_mm, subvolume_voxel_mm)
+        m["voxel"][f"{subvolume_voxel_mm:g}mm_subvolumes"] = subs
+        if subs:
+            m["voxel"][f"{subvolume_voxel_mm:g}mm"] = mean_of_cubes(subs)
+        log.info("validate: %d sub-volume(s) of %.2f mm at %.3g mm in %.1f s", len(subs), subvolume_mm,
+                 subvolume_voxel_mm, time.time() - t)
+    vols = voxel_info["label_volumes_mm3"]
+    if vols["trabecular"] + vols["marrow"] > 0:
+        m["label_BV/TV_%"] = 100.0 * vols["trabecular"] / (vols["trabecular"] + vols["marrow"])
+    m["label_volumes_mm3"] = vols
+    m["bone"] = bone
+    m["bone_type"] = bone_type
+    m["units"] = {k: v for k, v in METRIC_UNITS.items() if k in m}
+    m["method"] = {
+        "TV/BV/BS": "exact mesh volumes and areas (BS = bone-marrow interface)",
+        "Conn.D": "(1 - chi) / TV, chi = Euler characteristic of the trabecular solid (exact, mesh)",
+        "Conn.D_genus_per_BV": "reference paper Table 1: genus / BV",
+        "Tb.Th.SDF/Tb.Sp.SDF": f"area-weighted mean shape diameter function ({sdf_rays} rays, 120 deg) on the "
+                               f"trabecular / marrow surface, over {where}",
+        "voxel": f"BoneJ-equivalent voxel morphometry (bonepipe.voxel_morphometry): the label volume at its "
+                 f"voxel size over {label_where} (TV = labels 2 and 3 there); cubic sub-volumes of "
+                 f"{subvolume_mm:g} mm voxelized from the mesh at {subvolume_voxel_mm:g} mm",
+        "label_BV/TV_%": "whole bone, label voxel counts",
+    }
+    log.info("validate: BV/TV %.1f %%, BS/TV %.2f, BS/BV %.1f, Conn.D %.2f",
+             m["BV/TV"], m["BS/TV"], m["BS/BV"], m["Conn.D"])
+    return m
