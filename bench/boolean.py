@@ -26,9 +26,11 @@ OPS = ("intersection", "small_minus_big")
 
 
 def _run(thinned: str, inner: str, band: bool, queue) -> None:
-    from bonepipe import boolean, meshutil
+    from bonepipe.io.mesh import load_mesh
+    from bonepipe.mesh import boolean
+    from bonepipe.mesh.measure import face_volumes_areas
 
-    big, small = meshutil.load_mesh(thinned), meshutil.load_mesh(inner)
+    big, small = load_mesh(thinned), load_mesh(inner)
     base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     t = time.perf_counter()
     if band:
@@ -37,10 +39,16 @@ def _run(thinned: str, inner: str, band: bool, queue) -> None:
         results, info = boolean.whole_booleans(big, small, OPS, "bench"), {"path": "whole"}
     seconds = time.perf_counter() - t
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    out = {"s": seconds, "peak_mb": peak / 1024, "added_mb": (peak - base) / 1024, "faces_in": len(big.faces),
-           "path": info["path"], "band_fraction": info.get("band_face_fraction", 1.0)}
+    out = {
+        "s": seconds,
+        "peak_mb": peak / 1024,
+        "added_mb": (peak - base) / 1024,
+        "faces_in": len(big.faces),
+        "path": info["path"],
+        "band_fraction": info.get("band_face_fraction", 1.0),
+    }
     for op in OPS:
-        v, a = meshutil.face_volumes_areas(results[op][0])
+        v, a = face_volumes_areas(results[op][0])
         out[op] = (len(results[op][0].faces), float(v.sum()), float(a.sum()))
     queue.put(out)
 

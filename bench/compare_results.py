@@ -27,6 +27,7 @@ def digest(path: Path) -> str:
 
 def compare(a: Path, b: Path, suffixes: tuple[str, ...]) -> tuple[list[str], list[str]]:
     """Relative paths of the files that are identical, and of those that differ or are one-sided."""
+
     def files(root: Path) -> set[str]:
         return {str(p.relative_to(root)) for p in root.rglob("*") if p.is_file() and p.name.endswith(suffixes)}
 

@@ -1,6 +1,6 @@
 """Benchmark: face components of a large surface in one graph search vs block by block.
 
-``meshutil.face_components`` labels the vertex-connected components of the
+``bonepipe.mesh.topology.face_components`` labels the vertex-connected components of the
 faces. scipy's graph search over all faces at once needs about 60-80 bytes
 per face (the graph in CSR form, twice, with float64 weights); labelled
 ``block`` faces at a time and the blocks joined where they share vertices,
@@ -30,20 +30,29 @@ def _run(path, block, queue):
 
     import numpy as np
 
-    from bonepipe import meshutil
+    from bonepipe.io.mesh import load_mesh
+    from bonepipe.mesh.topology import face_components
 
-    mesh = meshutil.load_mesh(path)
+    mesh = load_mesh(path)
     faces, n_vertices = np.asarray(mesh.faces), len(mesh.vertices)
     gc.collect()
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     t = time.perf_counter()
-    labels = meshutil.face_components(faces, n_vertices, block=block)
+    labels = face_components(faces, n_vertices, block=block)
     seconds = time.perf_counter() - t
     # the process's high-water mark may predate the call (loading): the call's own extra is
     # bounded below by the growth of the mark
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    queue.put({"s": seconds, "peak_mb": peak, "extra_mb": peak - before, "faces": len(faces),
-               "components": int(labels.max()) + 1, "digest": np.asarray(labels[::97]).tobytes()})
+    queue.put(
+        {
+            "s": seconds,
+            "peak_mb": peak,
+            "extra_mb": peak - before,
+            "faces": len(faces),
+            "components": int(labels.max()) + 1,
+            "digest": np.asarray(labels[::97]).tobytes(),
+        }
+    )
 
 
 def main() -> None:
@@ -54,10 +63,14 @@ def main() -> None:
     one = in_fresh_process(_run, a.surface, 1 << 62)
     blocks = in_fresh_process(_run, a.surface, a.block)
     for name, r in (("one graph", one), (f"blocks of {a.block}", blocks)):
-        print(f"{name:>20}: {r['faces']} faces, {r['components']} components, {r['s']:.1f} s, "
-              f"process peak {r['peak_mb']:.0f} MB, {2**20 * r['extra_mb'] / r['faces']:.0f} bytes/face above the loaded mesh")
-    print(f"time_ratio={blocks['s'] / one['s']:.2f} memory_ratio={one['extra_mb'] / max(blocks['extra_mb'], 1):.2f} "
-          f"same_labels={one['digest'] == blocks['digest'] and one['components'] == blocks['components']}")
+        print(
+            f"{name:>20}: {r['faces']} faces, {r['components']} components, {r['s']:.1f} s, "
+            f"process peak {r['peak_mb']:.0f} MB, {2**20 * r['extra_mb'] / r['faces']:.0f} bytes/face above the loaded mesh"
+        )
+    print(
+        f"time_ratio={blocks['s'] / one['s']:.2f} memory_ratio={one['extra_mb'] / max(blocks['extra_mb'], 1):.2f} "
+        f"same_labels={one['digest'] == blocks['digest'] and one['components'] == blocks['components']}"
+    )
 
 
 if __name__ == "__main__":

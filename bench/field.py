@@ -25,7 +25,7 @@ from _process import in_fresh_process  # noqa: E402
 
 
 def _run(method: str, n: int, waves: int, out: str, queue) -> None:
-    from bonepipe import field
+    from bonepipe import randomfield as field
 
     q, theta = field.wave_vectors(waves, 0.75, seed=field.bone_seed(1, "bench"))
     base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss

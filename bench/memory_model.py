@@ -1,10 +1,11 @@
-"""Fit and check the per-stage memory model (bonepipe.resources) against measured peaks.
+"""Fit and check the per-stage memory model (bonepipe.resources.model) against measured peaks.
 
 Reads the benchmark files (``benchmarks/{bone}/{rule}.tsv``, column max_rss in
 MB), the peak memory each job logs at its end (``logs/{bone}/{rule}.log``: the
 kernel's high-water mark; snakemake's sample can miss the peak of a job longer
 than 15 s, and the larger of the two is used) and the bones'
-``results/{bone}/work/prepare.json`` from one or more workflow directories. For every stage it prints measured peak, current
+``results/{bone}/work/shape.json`` (or, for runs older than the shape rule,
+prepare.json and inner.ply) from one or more workflow directories. For every stage it prints measured peak, current
 estimate and their ratio per bone; with ``--fit`` it also solves, per stage, a
 linear programme for the coefficients (base MB, MB per million grid points,
 MB per mm^3 of TV, MB per mm^2 of inner surface, and for voxelize MB per mm^3 of
@@ -12,11 +13,11 @@ TV in its fullest slab; clip's and assemble's on their band-path bones only)
 that keep every estimate at
 or above ``--headroom`` x the measured peak while minimizing the largest
 estimate / peak ratio, and prints them in the form of
-``bonepipe.resources._MODEL``.
+``bonepipe.resources.model._MODEL``.
 
     python bench/memory_model.py DIR [DIR ...] [--fit] [--headroom 1.1] [--ratio-above-mb 1000]
 
-The target (issue 4) is every estimate in [1, 1.5] x the measured peak.
+The target is every estimate in [1, 1.5] x the measured peak.
 """
 
 from __future__ import annotations
@@ -33,29 +34,51 @@ import pandas as pd
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from bonepipe import resources  # noqa: E402
-from bonepipe.cli import logged_peak_mb  # noqa: E402
+from bonepipe.config import schema_defaults  # noqa: E402
+from bonepipe.logs import logged_peak_mb  # noqa: E402
+from bonepipe.resources import model as resources  # noqa: E402
+
+# the default config's Boolean band thresholds (clip and assemble band_min_faces)
+BAND_MIN_FACES = {stage: schema_defaults()[stage]["band_min_faces"] for stage in ("clip", "assemble")}
 
 
-def features(stage: str, info: dict, spacing: dict) -> tuple[float, float, float, float]:
+def features(stage: str, shape: dict, spacing: dict) -> tuple[float, float, float, float]:
     """(million grid points of the stage's grid, TV in mm^3, inner area in mm^2, TV in mm^3 of
     voxelize's fullest slab) for one bone."""
-    points = resources.stage_grid_points(stage, info, spacing["field"], spacing["thin"], spacing["voxel"])
-    return (points / 1e6, resources.stage_tv_mm3(stage, info), float(info["inner"]["area_mm2"]),
-            resources.fullest_slab_tv_mm3(info))
+    points = resources.stage_grid_points(stage, shape, spacing["field"], spacing["thin"], spacing["voxel"])
+    return (
+        points / 1e6,
+        resources.stage_tv_mm3(stage, shape),
+        float(shape["inner_area_mm2"]),
+        resources.fullest_slab_tv_mm3(shape),
+    )
 
 
-def with_shape_fractions(info: dict, results: Path) -> dict:
-    """``info`` with ``posterior_volume_fraction`` and ``slab_area_fraction``, computed from the
-    bone's inner.ply where a prepare.json written before they were recorded lacks them."""
-    missing = {"posterior_volume_fraction", "slab_area_fraction"} - set(info)
-    if missing and (results / "inner.ply").is_file():
-        from bonepipe.meshutil import load_mesh
-        from bonepipe.prepare import shape_fractions
+def bone_shape_of(work: Path) -> dict | None:
+    """The bone's ``shape.json``; for a run older than the shape rule, the same measures from its
+    ``prepare.json`` and, where that lacks the two shape fractions, its ``inner.ply``."""
+    if (work / "shape.json").is_file():
+        return json.loads((work / "shape.json").read_text())
+    if not (work / "prepare.json").is_file():
+        return None
+    info = json.loads((work / "prepare.json").read_text())
+    shape = {"tv_mm3": info["inner"]["volume_mm3"], "inner_area_mm2": info["inner"]["area_mm2"]}
+    shape |= {k: info[k] for k in info if k.endswith("_bbox_min_mm") or k.endswith("_bbox_max_mm")}
+    fractions = ("posterior_volume_fraction", "slab_area_fraction")
+    if all(k in info for k in fractions):
+        return shape | {k: info[k] for k in fractions}
+    inner_path = work.parent / "inner.ply"
+    if not inner_path.is_file():
+        return shape | {k: info.get(k, 1.0) for k in fractions}
+    from bonepipe.io.mesh import load_mesh
+    from bonepipe.resources.shape import largest_slab_area_fraction, posterior_volume_fraction
 
-        inner = load_mesh(results / "inner.ply")
-        info = dict(info, **shape_fractions(inner, info["outer_bbox_min_mm"], info["outer_bbox_max_mm"]))
-    return info
+    inner = load_mesh(inner_path)
+    y_mm = 0.5 * (float(info["outer_bbox_min_mm"][1]) + float(info["outer_bbox_max_mm"][1]))
+    return shape | {
+        "posterior_volume_fraction": posterior_volume_fraction(inner, y_mm),
+        "slab_area_fraction": largest_slab_area_fraction(inner, resources.VOXELIZE_SLAB_MM),
+    }
 
 
 def boolean_input_faces(stage: str, work: Path, log_path: Path) -> int | None:
@@ -78,33 +101,55 @@ def collect(dirs: list[Path], spacing: dict) -> pd.DataFrame:
     for d in dirs:
         for tsv in sorted(d.glob("benchmarks/*/*.tsv")):
             bone, stage = tsv.parent.name, tsv.stem
-            prep = d / "results" / bone / "work" / "prepare.json"
-            if stage not in resources._MODEL or not prep.is_file():
+            work = d / "results" / bone / "work"
+            shape = bone_shape_of(work) if stage in resources._MODEL else None
+            if shape is None:
                 continue
-            info = json.loads(prep.read_text())
-            if stage in ("render", "voxelize"):
-                info = with_shape_fractions(info, prep.parent.parent)
             bench = pd.read_csv(tsv, sep="\t")
-            mpoints, tv, area, slab_tv = features(stage, info, spacing)
+            mpoints, tv, area, slab_tv = features(stage, shape, spacing)
             log_path = d / "logs" / bone / f"{stage}.log"
-            est = resources.estimate_mem_mb(stage, info, spacing["field"], spacing["thin"], spacing["voxel"],
-                                            input_faces=boolean_input_faces(stage, prep.parent, log_path))
+            est = resources.estimate_mem_mb(
+                stage,
+                shape,
+                field_spacing_mm=spacing["field"],
+                thin_spacing_mm=spacing["thin"],
+                voxel_size_mm=spacing["voxel"],
+                band_min_faces=BAND_MIN_FACES.get(stage),
+                input_faces=boolean_input_faces(stage, work, log_path),
+            )
             # the job's own high-water mark from its log where there is one: snakemake samples
             # memory every 30 s after a job's first 15 s and can miss the peak
             sampled = float(bench["max_rss"].iloc[-1])
             logged = logged_peak_mb(log_path)
             # clip and assemble have two regimes: their model's coefficients are the band path's
-            band = (stage in ("clip", "assemble") and log_path.is_file()
-                    and "Booleans on a band" in log_path.read_text())
-            rows.append({"dir": d.name, "bone": bone, "stage": stage, "s": float(bench["s"].iloc[-1]),
-                         "max_rss_mb": sampled if np.isnan(logged) else max(sampled, logged),
-                         "logged": not np.isnan(logged), "band": band, "estimate_mb": est,
-                         "mpoints": mpoints, "TV_mm3": tv, "area_mm2": area, "slab_TV_mm3": slab_tv})
+            band = stage in ("clip", "assemble") and log_path.is_file() and "Booleans on a band" in log_path.read_text()
+            rows.append(
+                {
+                    "dir": d.name,
+                    "bone": bone,
+                    "stage": stage,
+                    "s": float(bench["s"].iloc[-1]),
+                    "max_rss_mb": sampled if np.isnan(logged) else max(sampled, logged),
+                    "logged": not np.isnan(logged),
+                    "band": band,
+                    "estimate_mb": est,
+                    "mpoints": mpoints,
+                    "TV_mm3": tv,
+                    "area_mm2": area,
+                    "slab_TV_mm3": slab_tv,
+                }
+            )
     return pd.DataFrame(rows)
 
 
-def fit_stage(g: pd.DataFrame, headroom: float, min_base: float, ratio_above_mb: float = 0.0,
-              use_points: bool = True, use_slab: bool = False) -> tuple[tuple[float, ...], float]:
+def fit_stage(
+    g: pd.DataFrame,
+    headroom: float,
+    min_base: float,
+    ratio_above_mb: float = 0.0,
+    use_points: bool = True,
+    use_slab: bool = False,
+) -> tuple[tuple[float, ...], float]:
     """Coefficients (base MB, MB per million points, MB per mm^3 TV, MB per mm^2 inner area,
     MB per mm^3 of TV in voxelize's fullest slab: ``use_slab`` only)
     minimizing the largest estimate / measured ratio, every estimate >= headroom x measured
@@ -124,8 +169,14 @@ def fit_stage(g: pd.DataFrame, headroom: float, min_base: float, ratio_above_mb:
     b_ub = np.concatenate([-headroom * m, np.zeros(int(large.sum()))])
     c = np.zeros(n + 1)
     c[-1] = 1.0
-    bounds = [(min_base, None), (0, None if use_points else 0), (0, None), (0, None),
-              (0, None if use_slab else 0), (0, None)]
+    bounds = [
+        (min_base, None),
+        (0, None if use_points else 0),
+        (0, None),
+        (0, None),
+        (0, None if use_slab else 0),
+        (0, None),
+    ]
     res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=bounds)
     if not res.success:
         raise RuntimeError(res.message)
@@ -138,8 +189,12 @@ def main() -> None:
     ap.add_argument("--fit", action="store_true", help="fit new coefficients")
     ap.add_argument("--headroom", type=float, default=1.1)
     ap.add_argument("--min-base", type=float, default=200.0)
-    ap.add_argument("--ratio-above-mb", type=float, default=0.0,
-                    help="minimize the largest ratio over jobs with at least this peak (MB) only")
+    ap.add_argument(
+        "--ratio-above-mb",
+        type=float,
+        default=0.0,
+        help="minimize the largest ratio over jobs with at least this peak (MB) only",
+    )
     ap.add_argument("--field-spacing-mm", type=float, default=0.2)
     ap.add_argument("--thin-spacing-mm", type=float, default=0.1)
     ap.add_argument("--voxel-size-mm", type=float, default=0.1)
@@ -147,12 +202,14 @@ def main() -> None:
     spacing = {"field": args.field_spacing_mm, "thin": args.thin_spacing_mm, "voxel": args.voxel_size_mm}
     data = collect(args.dirs, spacing)
     if data.empty:
-        sys.exit("no benchmark files with a prepare.json found")
+        sys.exit("no benchmark files with a shape.json or prepare.json found")
     data["ratio"] = data["estimate_mb"] / data["max_rss_mb"]
     pd.set_option("display.width", 160)
     print(data.sort_values(["stage", "TV_mm3"]).to_string(index=False, float_format=lambda x: f"{x:.2f}"))
-    print(f"\nestimate / measured: min {data['ratio'].min():.2f}, max {data['ratio'].max():.2f} "
-          f"(target 1.0-1.5); {int((data['ratio'] < 1).sum())} below 1, {int((data['ratio'] > 1.5).sum())} above 1.5")
+    print(
+        f"\nestimate / measured: min {data['ratio'].min():.2f}, max {data['ratio'].max():.2f} "
+        f"(target 1.0-1.5); {int((data['ratio'] < 1).sum())} below 1, {int((data['ratio'] > 1.5).sum())} above 1.5"
+    )
     if args.fit:
         print("\n_MODEL = {")
         worst = []
@@ -163,10 +220,13 @@ def main() -> None:
             if g.empty:
                 continue
             (base, per_mpoint, per_tv, per_area, per_slab), ratio = fit_stage(
-                g, args.headroom, args.min_base, args.ratio_above_mb, stage != "clip", stage == "voxelize")
+                g, args.headroom, args.min_base, args.ratio_above_mb, stage != "clip", stage == "voxelize"
+            )
             worst.append(ratio)
-            print(f'    "{stage}": ({base:.0f}, {per_mpoint:.2f}, "{entry[2]}", {per_tv:.4f}, {per_area:.4f}, '
-                  f"{per_slab:.4f}),  # largest ratio {ratio:.2f} on {len(g)} bones")
+            print(
+                f'    "{stage}": ({base:.0f}, {per_mpoint:.2f}, "{entry[2]}", {per_tv:.4f}, {per_area:.4f}, '
+                f"{per_slab:.4f}),  # largest ratio {ratio:.2f} on {len(g)} bones"
+            )
         print("}")
         print(f"fitted: largest estimate / measured = {max(worst):.2f}")
 

@@ -38,9 +38,24 @@ def read_run(work: Path, scale) -> pd.DataFrame:
 
 
 def run_scale(scale: float, work: Path) -> pd.DataFrame:
-    cmd = [sys.executable, "-m", "snakemake", "--snakefile", str(ROOT / "Snakefile"), "--directory", str(work),
-           "--configfile", str(ROOT / "config" / "test.yaml"), "--config", f"torso_scale={scale}",
-           "--cores", "2", "--resources", "mem_mb=20000", "--quiet"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "snakemake",
+        "--snakefile",
+        str(ROOT / "Snakefile"),
+        "--directory",
+        str(work),
+        "--configfile",
+        str(ROOT / "config" / "test.yaml"),
+        "--config",
+        f"torso_scale={scale}",
+        "--cores",
+        "2",
+        "--resources",
+        "mem_mb=20000",
+        "--quiet",
+    ]
     subprocess.run(cmd, check=True)
     return read_run(work, scale)
 

@@ -6,7 +6,7 @@ from a real surface, reports rays per second, and projects the cost for the
 whole torso from the surface's vertices per mm^3 of TV: the SDF alone is a
 lower bound on the torso's CPU time at the default parameters.
 
-    python bench/sdf.py results/T6/work/repaired.ply results/T6/work/prepare.json
+    python bench/sdf.py results/T6/work/repaired.ply results/T6/work/shape.json
 
 Last line: ``mrays_per_s=<r> vertices_per_mm3=<v> torso_sdf_cpu_h=<h> torso_sdf_min_on_2_cores=<m>``.
 """
@@ -22,25 +22,26 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
-# TV (mm^3) of the built-in torso: the sum of the 46 inner cortical volumes in prepare.json
+# TV (mm^3) of the built-in torso: the sum of the 46 bones' tv_mm3 in shape.json
 TORSO_TV_MM3 = 1.125e6
 
 
 def main() -> None:
-    from bonepipe import meshutil
-    from bonepipe.thin import shape_diameter
-    from bonepipe.validate import crop_mesh
+    from bonepipe.io.files import read_json
+    from bonepipe.io.mesh import load_mesh
+    from bonepipe.mesh.rasterize import crop_mesh
+    from bonepipe.mesh.sdf import shape_diameter
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("surface", help="repaired trabecular surface (results/{bone}/work/repaired.ply)")
-    ap.add_argument("prepare", help="the bone's prepare.json (its TV)")
+    ap.add_argument("shape", help="the bone's shape.json (its TV)")
     ap.add_argument("--rays", type=int, default=120)
     ap.add_argument("--cube-mm", type=float, default=6.0)
     ap.add_argument("--cubes", type=int, default=3)
     ap.add_argument("--torso-tv-mm3", type=float, default=TORSO_TV_MM3)
     args = ap.parse_args()
-    mesh = meshutil.load_mesh(args.surface)
-    tv = float(meshutil.read_json(args.prepare)["inner"]["volume_mm3"])
+    mesh = load_mesh(args.surface)
+    tv = float(read_json(args.shape)["tv_mm3"])
     density = len(mesh.vertices) / tv
     rng = np.random.default_rng(0)
     rays, seconds = 0, 0.0
@@ -58,8 +59,10 @@ def main() -> None:
     rate = rays / seconds
     cpu_s = density * args.torso_tv_mm3 * args.rays / rate
     print(f"torso: {density * args.torso_tv_mm3 / 1e6:.0f} M vertices x {args.rays} rays at this rate")
-    print(f"mrays_per_s={rate / 1e6:.2f} vertices_per_mm3={density:.1f} torso_sdf_cpu_h={cpu_s / 3600:.2f} "
-          f"torso_sdf_min_on_2_cores={cpu_s / 120:.0f}")
+    print(
+        f"mrays_per_s={rate / 1e6:.2f} vertices_per_mm3={density:.1f} torso_sdf_cpu_h={cpu_s / 3600:.2f} "
+        f"torso_sdf_min_on_2_cores={cpu_s / 120:.0f}"
+    )
 
 
 if __name__ == "__main__":

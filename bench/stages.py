@@ -6,7 +6,10 @@ baseline commit's code (a temporary git worktree) and with this tree, one
 after the other, and prints wall time and peak memory (``/usr/bin/time``) of
 each and the ratios baseline / this tree.
 
-    python bench/stages.py --baseline 34c9527 [--bone rib_L12] [--scale 1.0]
+    python bench/stages.py --baseline COMMIT [--bone rib_L12] [--scale 1.0]
+
+The inputs are built with this tree's CLI (its clip needs --band-min-faces,
+so a baseline from before that flag still gets its inputs from this tree).
 
 Both runs see identical inputs, so the outputs differ only where the code
 does; the metrics of the two validate runs are printed beside each other.
@@ -36,6 +39,21 @@ def timed(cmd: list[str], src: Path, log: Path) -> tuple[float, float]:
     return float(wall), float(kb) / 1024.0
 
 
+def flags(stage: str, bone: str, **options) -> list[str]:
+    """A CLI command line: ``stage --bone BONE --key value ...`` (underscores become dashes)."""
+    out = [stage, "--bone", bone]
+    for key, value in options.items():
+        out += [f"--{key.replace('_', '-')}", str(value)]
+    return out
+
+
+def accepts(src: Path, stage: str, flag: str) -> bool:
+    """Whether the tree's CLI knows ``flag`` for ``stage`` (older commits lack some)."""
+    env = dict(os.environ, PYTHONPATH=str(src))
+    cmd = [sys.executable, "-m", "bonepipe.cli", stage, "--help"]
+    return flag in subprocess.run(cmd, capture_output=True, text=True, env=env).stdout
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--baseline", required=True, help="git commit of the baseline code")
@@ -48,53 +66,132 @@ def main() -> None:
     work.mkdir(parents=True, exist_ok=True)
     base_tree = work / "baseline"
     if not base_tree.exists():
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(base_tree), args.baseline],
-                       check=True, capture_output=True)
+        subprocess.run(
+            ["git", "-C", str(ROOT), "worktree", "add", "--detach", str(base_tree), args.baseline],
+            check=True,
+            capture_output=True,
+        )
     trees = {"baseline": base_tree / "src", "this": ROOT / "src"}
     b, d = args.bone, work / "inputs"
     d.mkdir(exist_ok=True)
     now = trees["this"]
-    seed, dflt = 20261214, "0.5"
+    seed = 20261214
     print(f"inputs for {b} at scale {args.scale} in {d}", flush=True)
-    timed(["torso", "--bone", b, "--scale", str(args.scale), "--out", str(d / "bone.stl")], now, d / "torso.log")
-    timed(["prepare", "--bone", b, "--mesh", str(d / "bone.stl"), "--units", "mm", "--thickness-mm", "0.25",
-           "--outer", str(d / "outer.ply"), "--inner", str(d / "inner.ply"), "--anchor", str(d / "anchor.ply"),
-           "--info", str(d / "prepare.json")], now, d / "prepare.log")
-    timed(["field", "--bone", b, "--inner", str(d / "inner.ply"), "--seed", str(seed), "--samples-per-mm", "5",
-           "--buffer-mm", "0.5", "--n-waves", "1000", "--volume-fraction", dflt, "--wavelength-mm", "0.65",
-           "--spectral-width", "0.15", "--out", str(d / "field.npz"), "--waves", str(d / "waves.npz")],
-          now, d / "field.log")
-    timed(["iso", "--bone", b, "--field", str(d / "field.npz"), "--out", str(d / "iso.ply")], now, d / "iso.log")
-    timed(["clip", "--bone", b, "--iso", str(d / "iso.ply"), "--anchor", str(d / "anchor.ply"),
-           "--out", str(d / "clipped.ply"), "--info", str(d / "clip.json")], now, d / "clip.log")
+    timed(flags("torso", b, scale=args.scale, out=d / "bone.stl"), now, d / "torso.log")
+    timed(
+        flags(
+            "prepare",
+            b,
+            mesh=d / "bone.stl",
+            units="mm",
+            thickness_mm=0.25,
+            outer=d / "outer.ply",
+            inner=d / "inner.ply",
+            anchor=d / "anchor.ply",
+            info=d / "prepare.json",
+        ),
+        now,
+        d / "prepare.log",
+    )
+    timed(
+        flags(
+            "field",
+            b,
+            inner=d / "inner.ply",
+            seed=seed,
+            samples_per_mm=5,
+            buffer_mm=0.5,
+            n_waves=1000,
+            volume_fraction=0.5,
+            wavelength_mm=0.65,
+            spectral_width=0.15,
+            threads=1,
+            out=d / "field.npz",
+            waves=d / "waves.npz",
+        ),
+        now,
+        d / "field.log",
+    )
+    timed(flags("iso", b, field=d / "field.npz", out=d / "iso.ply"), now, d / "iso.log")
+    timed(
+        flags(
+            "clip",
+            b,
+            iso=d / "iso.ply",
+            anchor=d / "anchor.ply",
+            out=d / "clipped.ply",
+            info=d / "clip.json",
+            band_min_faces=12_000_000,
+        ),
+        now,
+        d / "clip.log",
+    )
 
     rows, metrics = [], {}
     for name, src in trees.items():
         o = work / name
         o.mkdir(exist_ok=True)
+        # flags an older tree's CLI may lack (it then uses its own default)
+        band = accepts(src, "assemble", "--band-min-faces")
         stages = {
-            "repair": ["repair", "--bone", b, "--mesh", str(d / "clipped.ply"), "--out", str(o / "repaired.ply"),
-                       "--info", str(o / "repair.json")],
-            "thin": ["thin", "--bone", b, "--mesh", str(o / "repaired.ply"), "--anchor", str(d / "anchor.ply"),
-                     "--waves", str(d / "waves.npz"), "--out", str(o / "thinned.ply"), "--info",
-                     str(o / "thin.json"), "--target-mm", "0.15", "--mode", "proportional", "--keep-fraction",
-                     "0.4", "--rays", "120", "--cone-deg", "120", "--spacing-mm", "0.1"],
-            "assemble": ["assemble", "--bone", b, "--outer", str(d / "outer.ply"), "--inner", str(d / "inner.ply"),
-                         "--thinned", str(o / "thinned.ply"), "--cortical", str(o / "cortical.ply"),
-                         "--trabecular", str(o / "trabecular.ply"), "--marrow", str(o / "marrow.ply"),
-                         "--bone-out", str(o / "bone.ply"), "--info", str(o / "assemble.json")],
-            "voxelize": ["voxelize", "--bone", b, "--outer", str(d / "outer.ply"), "--inner", str(d / "inner.ply"),
-                         "--trabecular", str(o / "trabecular.ply"), "--voxel-size-mm", "0.1",
-                         "--out", str(o / "labels.nii.gz"), "--info", str(o / "voxelize.json")],
-            "validate": ["validate", "--bone", b, "--bone-type", "rib", "--inner", str(d / "inner.ply"),
-                         "--trabecular", str(o / "trabecular.ply"), "--marrow", str(o / "marrow.ply"),
-                         "--voxel-info", str(o / "voxelize.json"), "--labels", str(o / "labels.nii.gz"),
-                         "--sdf-rays", "30", "--n-subvolumes", "2", "--subvolume-mm", "2",
-                         "--subvolume-voxel-mm", "0.02", "--seed", str(seed), "--out", str(o / "metrics.json")],
+            "repair": flags("repair", b, mesh=d / "clipped.ply", out=o / "repaired.ply", info=o / "repair.json"),
+            "thin": flags(
+                "thin",
+                b,
+                mesh=o / "repaired.ply",
+                anchor=d / "anchor.ply",
+                waves=d / "waves.npz",
+                out=o / "thinned.ply",
+                info=o / "thin.json",
+                target_mm=0.15,
+                mode="proportional",
+                keep_fraction=0.4,
+                rays=120,
+                cone_deg=120,
+                spacing_mm=0.1,
+                threads=1,
+            ),
+            "assemble": flags(
+                "assemble",
+                b,
+                outer=d / "outer.ply",
+                inner=d / "inner.ply",
+                thinned=o / "thinned.ply",
+                cortical=o / "cortical.ply",
+                trabecular=o / "trabecular.ply",
+                marrow=o / "marrow.ply",
+                bone_out=o / "bone.ply",
+                info=o / "assemble.json",
+                **({"band_min_faces": 3_000_000} if band else {}),
+            ),
+            "voxelize": flags(
+                "voxelize",
+                b,
+                outer=d / "outer.ply",
+                inner=d / "inner.ply",
+                trabecular=o / "trabecular.ply",
+                voxel_size_mm=0.1,
+                out=o / "labels.nii.gz",
+                info=o / "voxelize.json",
+            ),
+            "validate": flags(
+                "validate",
+                b,
+                bone_type="rib",
+                inner=d / "inner.ply",
+                trabecular=o / "trabecular.ply",
+                marrow=o / "marrow.ply",
+                voxel_info=o / "voxelize.json",
+                labels=o / "labels.nii.gz",
+                sdf_rays=30,
+                n_subvolumes=2,
+                subvolume_mm=2,
+                subvolume_voxel_mm=0.02,
+                seed=seed,
+                out=o / "metrics.json",
+            ),
         }
-        help_text = subprocess.run([sys.executable, "-m", "bonepipe.cli", "validate", "--help"], capture_output=True,
-                                   text=True, env=dict(os.environ, PYTHONPATH=str(src))).stdout
-        if "--sample-mm" in help_text:
+        if accepts(src, "validate", "--sample-mm"):
             stages["validate"] += ["--sample-mm", "4"]
         for stage, cmd in stages.items():
             s, mb = timed(cmd, src, o / f"{stage}.log")
@@ -105,8 +202,9 @@ def main() -> None:
     print(f"\n{'stage':<10}{'baseline s':>11}{'this s':>8}{'ratio':>7}{'baseline MB':>13}{'this MB':>9}{'ratio':>7}")
     tot = {"baseline": 0.0, "this": 0.0}
     for stage in ("repair", "thin", "assemble", "voxelize", "validate"):
-        (s0, m0), (s1, m1) = [(s, mb) for n in ("baseline", "this") for (nn, st, s, mb) in rows
-                              if nn == n and st == stage]
+        (s0, m0), (s1, m1) = [
+            (s, mb) for n in ("baseline", "this") for (nn, st, s, mb) in rows if nn == n and st == stage
+        ]
         tot["baseline"] += s0
         tot["this"] += s1
         print(f"{stage:<10}{s0:11.1f}{s1:8.1f}{s0 / s1:7.2f}{m0:13.0f}{m1:9.0f}{m0 / m1:7.2f}")

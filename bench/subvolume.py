@@ -3,7 +3,7 @@
 The sub-volume cubes (0.02 mm voxels) were cut from the trabecular surface by
 an exact Boolean in a band about the cube (manifold3d) and scan-converted by
 VTK; now they are measured from the faces over the cube's columns only
-(``validate.box_mask`` and ``validate.box_measures``). Both run on the same
+(``bonepipe.mesh.rasterize.box_mask`` and ``box_measures``). Both run on the same
 surface and cubes, each in its own process, and their values are compared.
 
     python bench/subvolume.py results/T6/trabecular.ply results/T6/inner.ply
@@ -29,9 +29,10 @@ def _boolean_cubes(trabecular, centres, cube_mm, voxel_mm):
     import numpy as np
     from manifold3d import Manifold
 
-    from bonepipe.boolean import banded_booleans
-    from bonepipe.meshutil import from_manifold, mesh_to_mask
-    from bonepipe.voxel_morphometry import voxel_morphometry
+    from bonepipe.mesh.boolean import banded_booleans
+    from bonepipe.mesh.convert import from_manifold
+    from bonepipe.mesh.rasterize import mesh_to_mask
+    from bonepipe.morphometry.voxel import voxel_morphometry
 
     n = int(round(cube_mm / voxel_mm))
     out = []
@@ -47,9 +48,10 @@ def _boolean_cubes(trabecular, centres, cube_mm, voxel_mm):
 
 
 def _run(trabecular: str, inner: str, method: str, n_cubes: int, queue) -> None:
-    from bonepipe import meshutil, validate
+    from bonepipe.io.mesh import load_mesh
+    from bonepipe.morphometry import mesh as validate
 
-    trab, inner_mesh = meshutil.load_mesh(trabecular), meshutil.load_mesh(inner)
+    trab, inner_mesh = load_mesh(trabecular), load_mesh(inner)
     centres = validate.subvolume_centres(inner_mesh, 2.0, n_cubes, seed=1)
     base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     t = time.perf_counter()
@@ -59,9 +61,16 @@ def _run(trabecular: str, inner: str, method: str, n_cubes: int, queue) -> None:
         subs = validate.subvolume_morphometry(trab, centres, 2.0, 0.02)
     seconds = time.perf_counter() - t
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    queue.put({"s": seconds, "added_mb": (peak - base) / 1024, "faces": len(trab.faces),
-               "bvtv": [s["BV/TV_%"] for s in subs], "mesh_bvtv": [s["mesh_BV/TV_%"] for s in subs],
-               "tbth": [s.get("Tb.Th_mm", float("nan")) for s in subs]})
+    queue.put(
+        {
+            "s": seconds,
+            "added_mb": (peak - base) / 1024,
+            "faces": len(trab.faces),
+            "bvtv": [s["BV/TV_%"] for s in subs],
+            "mesh_bvtv": [s["mesh_BV/TV_%"] for s in subs],
+            "tbth": [s.get("Tb.Th_mm", float("nan")) for s in subs],
+        }
+    )
 
 
 def main() -> None:
@@ -78,8 +87,10 @@ def main() -> None:
         vals = "; ".join(f"{a:.4f}, {b:.4f}, {c:.4f}" for a, b, c in zip(r["bvtv"], r["mesh_bvtv"], r["tbth"]))
         print(f"{name:<10}{r['s']:>8.1f}{r['added_mb']:>10.0f}   {vals}")
     diff = max((abs(a - b) / b for a, b in zip(new["mesh_bvtv"], old["mesh_bvtv"]) if b), default=0.0)
-    print(f"time_ratio={old['s'] / new['s']:.1f} memory_ratio={old['added_mb'] / max(new['added_mb'], 1):.1f} "
-          f"max_rel_diff_bvtv={diff:.2e}")
+    print(
+        f"time_ratio={old['s'] / new['s']:.1f} memory_ratio={old['added_mb'] / max(new['added_mb'], 1):.1f} "
+        f"max_rel_diff_bvtv={diff:.2e}"
+    )
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Benchmark: the thin stage's extraction on one thread and on several, side by side.
 
-Extracts the thinned surface (``thin.thinned_surface``: the field and its
+Extracts the thinned surface (``bonepipe.stages.thin._thinned_surface``: the field and its
 gradient on the 0.1 mm grid, the nearest-vertex displacement, the anchor's
 depth, marching cubes) from a repaired trabecular surface with a uniform
 inward move (the SDF is left out: it runs on one thread either way), once per
@@ -31,8 +31,8 @@ def _extract(mesh_path, anchor_path, waves_path, move_mm, threads, queue):
 
     import numpy as np
 
-    from bonepipe.meshutil import load_mesh
-    from bonepipe.thin import thinned_surface
+    from bonepipe.io.mesh import load_mesh
+    from bonepipe.stages.thin import _thinned_surface as thinned_surface
 
     mesh, anchor = load_mesh(mesh_path), load_mesh(anchor_path)
     with np.load(waves_path) as w:
@@ -41,10 +41,18 @@ def _extract(mesh_path, anchor_path, waves_path, move_mm, threads, queue):
     t = time.perf_counter()
     surf, closed = thinned_surface(mesh, d, anchor, q, theta, level, 0.1, threads=threads)
     seconds = time.perf_counter() - t
-    digest = hashlib.sha256(np.ascontiguousarray(surf.vertices).tobytes()
-                            + np.ascontiguousarray(surf.faces).tobytes()).hexdigest()
-    queue.put({"s": seconds, "faces": len(surf.faces), "closed": closed, "digest": digest,
-               "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024})
+    digest = hashlib.sha256(
+        np.ascontiguousarray(surf.vertices).tobytes() + np.ascontiguousarray(surf.faces).tobytes()
+    ).hexdigest()
+    queue.put(
+        {
+            "s": seconds,
+            "faces": len(surf.faces),
+            "closed": closed,
+            "digest": digest,
+            "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        }
+    )
 
 
 def main() -> None:

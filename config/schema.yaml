@@ -208,7 +208,7 @@ properties:
             maximum: 1
             default: 0.40
             description: Fraction s of each strut's thickness the proportional rule keeps (null = T* / median T).
-      vertebra: {$ref: "#/$defs/bone_type", default: {}, description: Vertebrae (T1-T12, L1-L5).}
+      vertebra: {$ref: "#/$defs/bone_type", default: {}, description: "Vertebrae (T1-T12, L1-L5)."}
       rib: {$ref: "#/$defs/bone_type", default: {}, description: Ribs.}
       sternum:
         $ref: "#/$defs/bone_type"
@@ -221,10 +221,11 @@ $defs:
   bone_type:
     type: object
     additionalProperties: false
+    description: One bone type's own settings, over those of bone_types.default.
     properties:
-      volume_fraction: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
-      wavelength_mm: {type: number, exclusiveMinimum: 0}
-      spectral_width: {type: number, minimum: 0}
-      cone_half_angle_deg: {type: ["number", "null"], exclusiveMinimum: 0, maximum: 90}
-      thickness_target_mm: {type: number, exclusiveMinimum: 0}
-      keep_fraction: {type: ["number", "null"], exclusiveMinimum: 0, maximum: 1}
+      volume_fraction: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, description: As in bone_types.default.}
+      wavelength_mm: {type: number, exclusiveMinimum: 0, description: As in bone_types.default.}
+      spectral_width: {type: number, minimum: 0, description: As in bone_types.default.}
+      cone_half_angle_deg: {type: ["number", "null"], exclusiveMinimum: 0, maximum: 90, description: As in bone_types.default.}
+      thickness_target_mm: {type: number, exclusiveMinimum: 0, description: As in bone_types.default.}
+      keep_fraction: {type: ["number", "null"], exclusiveMinimum: 0, maximum: 1, description: As in bone_types.default.}

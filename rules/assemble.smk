@@ -15,14 +15,14 @@ rule assemble:
         "logs/{bone}/assemble.log",
     benchmark:
         "benchmarks/{bone}/assemble.tsv"
-    params:
-        cli=BONEPIPE,
-        band_min_faces=config["assemble"]["band_min_faces"],
+    conda:
+        "../envs/bonepipe.yaml"
     threads: 1
     resources:
         mem_mb=mem_mb("assemble"),
-    conda:
-        "../envs/bonepipe.yaml"
+    params:
+        cli=BONEPIPE,
+        band_min_faces=config["assemble"]["band_min_faces"],
     shell:
         "{params.cli} assemble --bone {wildcards.bone} --outer {input.outer} --inner {input.inner}"
         " --thinned {input.thinned} --cortical {output.cortical} --trabecular {output.trabecular}"

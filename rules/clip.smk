@@ -11,14 +11,14 @@ rule clip:
         "logs/{bone}/clip.log",
     benchmark:
         "benchmarks/{bone}/clip.tsv"
-    params:
-        cli=BONEPIPE,
-        band_min_faces=config["clip"]["band_min_faces"],
+    conda:
+        "../envs/bonepipe.yaml"
     threads: 1
     resources:
         mem_mb=mem_mb("clip"),
-    conda:
-        "../envs/bonepipe.yaml"
+    params:
+        cli=BONEPIPE,
+        band_min_faces=config["clip"]["band_min_faces"],
     shell:
         "{params.cli} clip --bone {wildcards.bone} --iso {input.iso} --anchor {input.anchor}"
         " --band-min-faces {params.band_min_faces} --out {output.mesh} --info {output.info} --log {log}"

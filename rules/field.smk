@@ -10,6 +10,14 @@ rule field:
         "logs/{bone}/field.log",
     benchmark:
         "benchmarks/{bone}/field.tsv"
+    conda:
+        "../envs/bonepipe.yaml"
+    # one thread: the field takes seconds, and a 2-thread job on a 2-core machine waits until
+    # no other bone's job runs (measured: the sternum's 10 s field waited an hour); the NUFFT
+    # uses more where a cluster profile or --set-threads field=N gives them
+    threads: 1
+    resources:
+        mem_mb=mem_mb("field"),
     params:
         cli=BONEPIPE,
         seed=config["seed"],
@@ -21,14 +29,6 @@ rule field:
         width=bone_param("spectral_width"),
         cone=optional_flag("--cone-deg", "cone_half_angle_deg"),
         fraction=bone_param("volume_fraction"),
-    # one thread: the field takes seconds, and a 2-thread job on a 2-core machine waits until
-    # no other bone's job runs (measured: the sternum's 10 s field waited an hour); the NUFFT
-    # uses more where a cluster profile or --set-threads field=N gives them
-    threads: 1
-    resources:
-        mem_mb=mem_mb("field"),
-    conda:
-        "../envs/bonepipe.yaml"
     shell:
         "{params.cli} field --bone {wildcards.bone} --inner {input.inner} --out {output.field}"
         " --waves {output.waves} --seed {params.seed} --n-waves {params.n_waves}"

@@ -9,12 +9,12 @@ rule iso:
         "logs/{bone}/iso.log",
     benchmark:
         "benchmarks/{bone}/iso.tsv"
-    params:
-        cli=BONEPIPE,
+    conda:
+        "../envs/bonepipe.yaml"
     threads: 1
     resources:
         mem_mb=mem_mb("iso"),
-    conda:
-        "../envs/bonepipe.yaml"
+    params:
+        cli=BONEPIPE,
     shell:
         "{params.cli} iso --bone {wildcards.bone} --field {input.field} --out {output} --log {log}"

@@ -11,15 +11,15 @@ rule prepare:
         "logs/{bone}/prepare.log",
     benchmark:
         "benchmarks/{bone}/prepare.tsv"
+    conda:
+        "../envs/bonepipe.yaml"
+    threads: 1
+    resources:
+        mem_mb=mem_mb("prepare"),
     params:
         cli=BONEPIPE,
         units=bone_units,
         thickness=config["cortical_thickness_mm"],
-    threads: 1
-    resources:
-        mem_mb=mem_mb("prepare"),
-    conda:
-        "../envs/bonepipe.yaml"
     shell:
         "{params.cli} prepare --bone {wildcards.bone} --mesh {input} --units {params.units}"
         " --thickness-mm {params.thickness} --outer {output.outer} --inner {output.inner}"

@@ -10,13 +10,13 @@ rule repair:
         "logs/{bone}/repair.log",
     benchmark:
         "benchmarks/{bone}/repair.tsv"
-    params:
-        cli=BONEPIPE,
+    conda:
+        "../envs/bonepipe.yaml"
     threads: 1
     resources:
         mem_mb=mem_mb("repair"),
-    conda:
-        "../envs/bonepipe.yaml"
+    params:
+        cli=BONEPIPE,
     shell:
         "{params.cli} repair --bone {wildcards.bone} --mesh {input.mesh} --out {output.mesh}"
         " --info {output.info} --log {log}"

@@ -5,23 +5,33 @@ rule render:
         trabecular="results/{bone}/trabecular.ply",
         marrow="results/{bone}/marrow.ply",
     output:
-        cutaway=report("results/{bone}/cutaway.png", caption="../report/cutaway.rst", category="Bones",
-                       subcategory="{bone}", labels={"bone": "{bone}", "figure": "cut-away"}),
-        thickness=report("results/{bone}/thickness.png", caption="../report/thickness.rst", category="Bones",
-                         subcategory="{bone}", labels={"bone": "{bone}", "figure": "thickness close-up"}),
+        cutaway=report(
+            "results/{bone}/cutaway.png",
+            caption="../report/cutaway.rst",
+            category="Bones",
+            subcategory="{bone}",
+            labels={"bone": "{bone}", "figure": "cut-away"},
+        ),
+        thickness=report(
+            "results/{bone}/thickness.png",
+            caption="../report/thickness.rst",
+            category="Bones",
+            subcategory="{bone}",
+            labels={"bone": "{bone}", "figure": "thickness close-up"},
+        ),
     log:
         "logs/{bone}/render.log",
     benchmark:
         "benchmarks/{bone}/render.tsv"
-    params:
-        cli=BONEPIPE,
-        closeup=config["report"]["closeup_mm"],
+    conda:
+        "../envs/bonepipe.yaml"
     threads: 1
     resources:
         # a whole trabecular surface, then VTK copies of the back halves of it and of the marrow
         mem_mb=mem_mb("render"),
-    conda:
-        "../envs/bonepipe.yaml"
+    params:
+        cli=BONEPIPE,
+        closeup=config["report"]["closeup_mm"],
     shell:
         "{params.cli} render --bone {wildcards.bone} --cortical {input.cortical} --trabecular {input.trabecular}"
         " --marrow {input.marrow} --cutaway {output.cutaway} --thickness {output.thickness}"
@@ -37,20 +47,19 @@ rule figures:
         targets=workflow_path(config["targets"]),
     output:
         torso=report("results/torso.png", caption="../report/torso.rst", category="Torso"),
-        histograms=report("results/thickness_histograms.png", caption="../report/histograms.rst",
-                          category="Validation"),
+        histograms=report("results/thickness_histograms.png", caption="../report/histograms.rst", category="Validation"),
         benchmark_plot=report("results/benchmarks.png", caption="../report/benchmarks.rst", category="Benchmarks"),
     log:
         "logs/figures.log",
     benchmark:
         "benchmarks/figures.tsv"
-    params:
-        cli=BONEPIPE,
+    conda:
+        "../envs/bonepipe.yaml"
     threads: 1
     resources:
         mem_mb=largest_mem_mb("validate"),  # one bone's trabecular surface at a time
-    conda:
-        "../envs/bonepipe.yaml"
+    params:
+        cli=BONEPIPE,
     shell:
         "{params.cli} figures --bone all --targets {input.targets} --benchmarks {input.benchmarks}"
         " --histograms {output.histograms} --torso {output.torso} --benchmark-plot {output.benchmark_plot}"

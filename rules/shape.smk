@@ -9,13 +9,13 @@ rule shape:
         "logs/{bone}/shape.log",
     benchmark:
         "benchmarks/{bone}/shape.tsv"
-    params:
-        cli=BONEPIPE,
+    conda:
+        "../envs/bonepipe.yaml"
     threads: 1
     resources:
         mem_mb=mem_mb("shape"),
-    conda:
-        "../envs/bonepipe.yaml"
+    params:
+        cli=BONEPIPE,
     shell:
         "{params.cli} shape --bone {wildcards.bone} --outer {input.outer} --inner {input.inner}"
         " --out {output} --log {log}"

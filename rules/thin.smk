@@ -13,6 +13,14 @@ rule thin:
         "logs/{bone}/thin.log",
     benchmark:
         "benchmarks/{bone}/thin.tsv"
+    conda:
+        "../envs/bonepipe.yaml"
+    # one thread: the SDF (most of the stage) casts on one, so on a 2-core machine a 2-thread
+    # job would idle a core another bone's job could use; the extraction uses more where a
+    # cluster profile or --set-threads thin=N gives them
+    threads: 1
+    resources:
+        mem_mb=mem_mb("thin"),
     params:
         cli=BONEPIPE,
         target=bone_param("thickness_target_mm"),
@@ -21,14 +29,6 @@ rule thin:
         rays=config["thin"]["sdf_rays"],
         cone=config["thin"]["sdf_cone_deg"],
         spacing=config["thin"]["spacing_mm"],
-    # one thread: the SDF (most of the stage) casts on one, so on a 2-core machine a 2-thread
-    # job would idle a core another bone's job could use; the extraction uses more where a
-    # cluster profile or --set-threads thin=N gives them
-    threads: 1
-    resources:
-        mem_mb=mem_mb("thin"),
-    conda:
-        "../envs/bonepipe.yaml"
     shell:
         "{params.cli} thin --bone {wildcards.bone} --mesh {input.mesh} --anchor {input.anchor}"
         " --waves {input.waves} --out {output.mesh} --info {output.info} --target-mm {params.target}"

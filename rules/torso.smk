@@ -6,13 +6,13 @@ rule torso:
         "logs/{bone}/torso.log",
     benchmark:
         "benchmarks/{bone}/torso.tsv"
-    params:
-        cli=BONEPIPE,
-        scale=config["torso_scale"],
+    conda:
+        "../envs/bonepipe.yaml"
     threads: 1
     resources:
         mem_mb=1000,
-    conda:
-        "../envs/bonepipe.yaml"
+    params:
+        cli=BONEPIPE,
+        scale=config["torso_scale"],
     shell:
         "{params.cli} torso --bone {wildcards.bone} --scale {params.scale} --out {output} --log {log}"

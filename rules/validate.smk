@@ -13,6 +13,11 @@ rule validate:
         "logs/{bone}/validate.log",
     benchmark:
         "benchmarks/{bone}/validate.tsv"
+    conda:
+        "../envs/bonepipe.yaml"
+    threads: 1
+    resources:
+        mem_mb=mem_mb("validate"),
     params:
         cli=BONEPIPE,
         bone_type=lambda wildcards: BONES.loc[wildcards.bone, "type"],
@@ -22,11 +27,6 @@ rule validate:
         sub_voxel=config["validate"]["subvolume_voxel_mm"],
         sample=config["validate"]["sample_mm"],
         seed=config["seed"],
-    threads: 1
-    resources:
-        mem_mb=mem_mb("validate"),
-    conda:
-        "../envs/bonepipe.yaml"
     shell:
         "{params.cli} validate --bone {wildcards.bone} --bone-type {params.bone_type}"
         " --inner {input.inner} --trabecular {input.trabecular} --marrow {input.marrow}"
@@ -46,13 +46,13 @@ rule aggregate:
         "logs/aggregate.log",
     benchmark:
         "benchmarks/aggregate.tsv"
-    params:
-        cli=BONEPIPE,
+    conda:
+        "../envs/bonepipe.yaml"
     threads: 1
     resources:
         mem_mb=500,
-    conda:
-        "../envs/bonepipe.yaml"
+    params:
+        cli=BONEPIPE,
     shell:
         "{params.cli} aggregate --bone all --out {output} {input} --log {log}"
 
@@ -69,13 +69,13 @@ rule validation:
         "logs/validation.log",
     benchmark:
         "benchmarks/validation.tsv"
-    params:
-        cli=BONEPIPE,
+    conda:
+        "../envs/bonepipe.yaml"
     threads: 1
     resources:
         mem_mb=500,
-    conda:
-        "../envs/bonepipe.yaml"
+    params:
+        cli=BONEPIPE,
     shell:
         "{params.cli} validation --bone all --morphometry {input.morphometry} --targets {input.targets}"
         " --csv {output.csv} --md {output.md} --log {log}"
@@ -91,6 +91,11 @@ rule benchmarks:
         "logs/benchmarks.log",
     benchmark:
         "benchmarks/benchmarks.tsv"
+    conda:
+        "../envs/bonepipe.yaml"
+    threads: 1
+    resources:
+        mem_mb=500,
     params:
         cli=BONEPIPE,
         field_spacing=1.0 / config["field"]["samples_per_mm"],
@@ -98,11 +103,6 @@ rule benchmarks:
         voxel=config["voxel_size_mm"],
         clip_band=config["clip"]["band_min_faces"],
         assemble_band=config["assemble"]["band_min_faces"],
-    threads: 1
-    resources:
-        mem_mb=500,
-    conda:
-        "../envs/bonepipe.yaml"
     shell:
         "{params.cli} benchmarks --bone all --out {output} --dir benchmarks --results results --logs logs"
         " --field-spacing-mm {params.field_spacing} --thin-spacing-mm {params.thin_spacing}"

@@ -12,14 +12,14 @@ rule voxelize:
         "logs/{bone}/voxelize.log",
     benchmark:
         "benchmarks/{bone}/voxelize.tsv"
-    params:
-        cli=BONEPIPE,
-        voxel=config["voxel_size_mm"],
+    conda:
+        "../envs/bonepipe.yaml"
     threads: 1
     resources:
         mem_mb=mem_mb("voxelize"),
-    conda:
-        "../envs/bonepipe.yaml"
+    params:
+        cli=BONEPIPE,
+        voxel=config["voxel_size_mm"],
     shell:
         "{params.cli} voxelize --bone {wildcards.bone} --outer {input.outer} --inner {input.inner}"
         " --trabecular {input.trabecular} --out {output.labels} --info {output.info}"

@@ -19,7 +19,7 @@ fi
 stamp="$VENV/.bonepipe-installed"
 if [ ! -f "$stamp" ] || [ "$ROOT/pyproject.toml" -nt "$stamp" ]; then
   "$VENV/bin/python" -m pip install -q --upgrade pip >/dev/null
-  "$VENV/bin/python" -m pip install -q -e "$ROOT[test]"
+  "$VENV/bin/python" -m pip install -q -e "$ROOT[test,dev]"
   touch "$stamp"
 fi
 export PATH="$VENV/bin:$PATH"

@@ -25,6 +25,7 @@ log = logging.getLogger("bonepipe")
 
 
 def cmd_torso(a: argparse.Namespace) -> None:
+    """The ``torso`` rule: build one bone of the built-in phantom and write its outer surface."""
     from .mesh.measure import mesh_volume
     from .phantom import build_bone
 
@@ -34,6 +35,7 @@ def cmd_torso(a: argparse.Namespace) -> None:
 
 
 def cmd_prepare(a: argparse.Namespace) -> None:
+    """The ``prepare`` rule: outer, inner and anchor surfaces of a bone from its mesh, and their summary."""
     from .stages.prepare import prepare_bone
 
     outer, inner, anchor, info = prepare_bone(load_mesh(a.mesh, a.units), thickness_mm=a.thickness_mm, bone=a.bone)
@@ -44,25 +46,37 @@ def cmd_prepare(a: argparse.Namespace) -> None:
 
 
 def cmd_shape(a: argparse.Namespace) -> None:
+    """The ``shape`` rule: the bone's size and shape measures for the memory model (``shape.json``)."""
     from .resources.shape import bone_shape
 
     write_json(bone_shape(load_mesh(a.outer), load_mesh(a.inner)), a.out)
 
 
 def cmd_field(a: argparse.Namespace) -> None:
+    """The ``field`` rule: the bone's field of Eq. (1) on its grid, and its waves and level."""
     from .stages.field import generate_field
 
     f = generate_field(
-        load_mesh(a.inner), global_seed=a.seed, bone=a.bone, n_waves=a.n_waves, wavelength_mm=a.wavelength_mm,
-        spectral_width=a.spectral_width, cone_half_angle_deg=a.cone_deg, samples_per_mm=a.samples_per_mm,
-        buffer_mm=a.buffer_mm, volume_fraction=a.volume_fraction, restrict_to_bone=not a.full_box,
-        threads=a.threads, progress=progress_reporter("field"),
+        load_mesh(a.inner),
+        global_seed=a.seed,
+        bone=a.bone,
+        n_waves=a.n_waves,
+        wavelength_mm=a.wavelength_mm,
+        spectral_width=a.spectral_width,
+        cone_half_angle_deg=a.cone_deg,
+        samples_per_mm=a.samples_per_mm,
+        buffer_mm=a.buffer_mm,
+        volume_fraction=a.volume_fraction,
+        restrict_to_bone=not a.full_box,
+        threads=a.threads,
+        progress=progress_reporter("field"),
     )
     save_npz(a.out, G=f["G"], origin_mm=f["origin_mm"], spacing_mm=f["spacing_mm"], level=f["level"])
     save_npz(a.waves, q=f["q"], theta=f["theta"], level=f["level"], seed=f["seed"], volume_fraction=a.volume_fraction)
 
 
 def cmd_iso(a: argparse.Namespace) -> None:
+    """The ``iso`` rule: the closed iso-surface of the field at its level (Eq. 2)."""
     from .stages.iso import extract_isosurface
 
     G, origin, spacing, level = load_padded_field(a.field)
@@ -72,15 +86,18 @@ def cmd_iso(a: argparse.Namespace) -> None:
 
 
 def cmd_clip(a: argparse.Namespace) -> None:
+    """The ``clip`` rule: the iso-surface solid intersected with the anchor surface, with vertex flags."""
     from .stages.clip import clip_to_bone
 
-    mesh, flags, info = clip_to_bone(load_mesh(a.iso), load_mesh(a.anchor), band_min_faces=a.band_min_faces,
-                                     bone=a.bone)
+    mesh, flags, info = clip_to_bone(
+        load_mesh(a.iso), load_mesh(a.anchor), band_min_faces=a.band_min_faces, bone=a.bone
+    )
     save_mesh_with_flags(mesh, flags, a.out)
     write_json(info, a.info)
 
 
 def cmd_repair(a: argparse.Namespace) -> None:
+    """The ``repair`` rule: the clipped surface made a closed 2-manifold without self-intersections."""
     from .stages.repair import repair_surface
 
     mesh, flags, report = repair_surface(*load_mesh_with_flags(a.mesh), bone=a.bone)
@@ -89,6 +106,7 @@ def cmd_repair(a: argparse.Namespace) -> None:
 
 
 def cmd_thin(a: argparse.Namespace) -> None:
+    """The ``thin`` rule: the trabecular surface thinned by the SDF rule."""
     import numpy as np
 
     from .stages.thin import thin_trabecular
@@ -97,51 +115,87 @@ def cmd_thin(a: argparse.Namespace) -> None:
     with np.load(a.waves) as w:
         q, theta, level = w["q"], w["theta"], float(w["level"])
     out, info = thin_trabecular(
-        mesh, flags, load_mesh(a.anchor), q, theta, level, target_mm=a.target_mm, mode=a.mode,
-        keep_fraction=a.keep_fraction, rays=a.rays, cone_deg=a.cone_deg, spacing_mm=a.spacing_mm, bone=a.bone,
-        progress=progress_reporter("thin"), threads=a.threads,
+        mesh,
+        flags,
+        load_mesh(a.anchor),
+        q,
+        theta,
+        level,
+        target_mm=a.target_mm,
+        mode=a.mode,
+        keep_fraction=a.keep_fraction,
+        rays=a.rays,
+        cone_deg=a.cone_deg,
+        spacing_mm=a.spacing_mm,
+        bone=a.bone,
+        progress=progress_reporter("thin"),
+        threads=a.threads,
     )
     save_mesh(out, a.out)
     write_json(info, a.info)
 
 
 def cmd_assemble(a: argparse.Namespace) -> None:
+    """The ``assemble`` rule: cortical, trabecular, bone and marrow surfaces (Eq. 3), each written when final."""
     from .stages.assemble import assemble_bone
 
     paths = {"cortical": a.cortical, "trabecular": a.trabecular, "marrow": a.marrow, "bone": a.bone_mesh}
     # each mesh is written as soon as it is final (not all held at once); the info file last, so
     # a crash leaves the job incomplete for snakemake
-    _, info = assemble_bone(load_mesh(a.outer), load_mesh(a.inner), load_mesh(a.thinned),
-                            band_min_faces=a.band_min_faces, bone=a.bone,
-                            sink=lambda name, mesh: save_mesh(mesh, paths[name]))
+    _, info = assemble_bone(
+        load_mesh(a.outer),
+        load_mesh(a.inner),
+        load_mesh(a.thinned),
+        band_min_faces=a.band_min_faces,
+        bone=a.bone,
+        sink=lambda name, mesh: save_mesh(mesh, paths[name]),
+    )
     write_json(info, a.info)
 
 
 def cmd_voxelize(a: argparse.Namespace) -> None:
+    """The ``voxelize`` rule: the bone's label volume as NIfTI, and its summary."""
     from .io.nifti import save_labels_nifti
     from .stages.voxelize import voxelize_bone
 
-    labels, origin, info = voxelize_bone(load_mesh(a.outer), load_mesh(a.inner), load_mesh(a.trabecular),
-                                         voxel_size_mm=a.voxel_size_mm, progress=progress_reporter("voxelize"))
+    labels, origin, info = voxelize_bone(
+        load_mesh(a.outer),
+        load_mesh(a.inner),
+        load_mesh(a.trabecular),
+        voxel_size_mm=a.voxel_size_mm,
+        progress=progress_reporter("voxelize"),
+    )
     save_labels_nifti(labels, origin, a.voxel_size_mm, a.out)
     write_json(info, a.info)
 
 
 def cmd_validate(a: argparse.Namespace) -> None:
+    """The ``validate`` rule: every metric of one bone (``metrics.json``)."""
     from .io.nifti import load_labels_nifti
     from .stages.validate import measure_bone
 
     labels, voxel_mm = load_labels_nifti(a.labels)
     metrics = measure_bone(
-        load_mesh(a.inner), load_mesh(a.trabecular), load_mesh(a.marrow), labels, voxel_mm,
-        read_json(a.voxel_info), bone=a.bone, bone_type=a.bone_type, sdf_rays=a.sdf_rays,
-        n_subvolumes=a.n_subvolumes, subvolume_mm=a.subvolume_mm, subvolume_voxel_mm=a.subvolume_voxel_mm,
-        sample_mm=a.sample_mm, seed=a.seed,
+        load_mesh(a.inner),
+        load_mesh(a.trabecular),
+        load_mesh(a.marrow),
+        labels,
+        voxel_mm,
+        read_json(a.voxel_info),
+        bone=a.bone,
+        bone_type=a.bone_type,
+        sdf_rays=a.sdf_rays,
+        n_subvolumes=a.n_subvolumes,
+        subvolume_mm=a.subvolume_mm,
+        subvolume_voxel_mm=a.subvolume_voxel_mm,
+        sample_mm=a.sample_mm,
+        seed=a.seed,
     )
     write_json(metrics, a.out)
 
 
 def cmd_aggregate(a: argparse.Namespace) -> None:
+    """The ``aggregate`` rule: the bones' metrics as one table (``morphometry.csv``)."""
     from .io.files import atomic_write
     from .stages.aggregate import morphometry_table
 
@@ -151,6 +205,7 @@ def cmd_aggregate(a: argparse.Namespace) -> None:
 
 
 def cmd_validation(a: argparse.Namespace) -> None:
+    """The ``validation`` rule: the model's means against the empirical ranges, as CSV and Markdown."""
     import pandas as pd
     import yaml
 
@@ -165,36 +220,67 @@ def cmd_validation(a: argparse.Namespace) -> None:
 
 
 def cmd_render(a: argparse.Namespace) -> None:
+    """The ``render`` rule: the bone's cut-away and thickness close-up figures."""
     from .stages.render import render_bone
 
-    render_bone(load_mesh(a.cortical), lambda: load_mesh(a.trabecular), lambda: load_mesh(a.marrow),
-                cutaway_path=a.cutaway, thickness_path=a.thickness, closeup_mm=a.closeup_mm)
+    render_bone(
+        load_mesh(a.cortical),
+        lambda: load_mesh(a.trabecular),
+        lambda: load_mesh(a.marrow),
+        cutaway_path=a.cutaway,
+        thickness_path=a.thickness,
+        closeup_mm=a.closeup_mm,
+    )
 
 
 def cmd_figures(a: argparse.Namespace) -> None:
+    """The ``figures`` rule: the torso, histogram and benchmark figures."""
     import pandas as pd
     import yaml
 
     from .stages.figures import make_figures
 
-    make_figures([read_json(p) for p in a.metrics], yaml.safe_load(Path(a.targets).read_text()),
-                 {Path(p).parent.name: p for p in a.trabecular}, pd.read_csv(a.benchmarks),
-                 histograms_path=a.histograms, torso_path=a.torso, benchmark_plot_path=a.benchmark_plot)
+    make_figures(
+        [read_json(p) for p in a.metrics],
+        yaml.safe_load(Path(a.targets).read_text()),
+        {Path(p).parent.name: p for p in a.trabecular},
+        pd.read_csv(a.benchmarks),
+        histograms_path=a.histograms,
+        torso_path=a.torso,
+        benchmark_plot_path=a.benchmark_plot,
+    )
 
 
 def cmd_benchmarks(a: argparse.Namespace) -> None:
+    """The ``benchmarks`` rule: every job's time and memory beside its estimate (``benchmarks.csv``)."""
     from .io.files import atomic_write
     from .stages.benchmarks import benchmark_table
 
-    table = benchmark_table(a.dir, a.results, a.logs, field_spacing_mm=a.field_spacing_mm,
-                            thin_spacing_mm=a.thin_spacing_mm, voxel_size_mm=a.voxel_size_mm,
-                            band_min_faces={"clip": a.clip_band_min_faces, "assemble": a.assemble_band_min_faces})
+    table = benchmark_table(
+        a.dir,
+        a.results,
+        a.logs,
+        field_spacing_mm=a.field_spacing_mm,
+        thin_spacing_mm=a.thin_spacing_mm,
+        voxel_size_mm=a.voxel_size_mm,
+        band_min_faces={"clip": a.clip_band_min_faces, "assemble": a.assemble_band_min_faces},
+    )
     with atomic_write(a.out) as tmp:
         table.to_csv(tmp, index=False)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The ``bonepipe`` argument parser: one subcommand per rule, every parameter required."""
+    """The ``bonepipe`` argument parser: one subcommand per rule, every parameter required.
+
+    Every subcommand also takes ``--bone`` (default ``bone``) and ``--log``;
+    the only other optional flags are ``field --cone-deg``/``--full-box`` and
+    ``thin --keep-fraction``. Each subcommand's handler is its ``func`` default.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The parser (``prog="bonepipe"``, the module docstring as description).
+    """
     p = argparse.ArgumentParser(prog="bonepipe", description=__doc__)
     sub = p.add_subparsers(dest="stage", required=True)
 
@@ -213,43 +299,135 @@ def build_parser() -> argparse.ArgumentParser:
         return (flag, {"type": kind, **kw})
 
     add("torso", cmd_torso, "--out", num("--scale"))
-    add("prepare", cmd_prepare, "--mesh", ("--units", {"choices": ["mm", "cm", "m"]}), "--outer", "--inner",
-        "--anchor", "--info", num("--thickness-mm"))
+    add(
+        "prepare",
+        cmd_prepare,
+        "--mesh",
+        ("--units", {"choices": ["mm", "cm", "m"]}),
+        "--outer",
+        "--inner",
+        "--anchor",
+        "--info",
+        num("--thickness-mm"),
+    )
     add("shape", cmd_shape, "--outer", "--inner", "--out")
     f = sub.choices
-    add("field", cmd_field, "--inner", "--out", "--waves", num("--seed", int), num("--n-waves", int),
-        num("--wavelength-mm"), num("--spectral-width"), num("--samples-per-mm"), num("--buffer-mm"),
-        num("--volume-fraction"), num("--threads", int))
+    add(
+        "field",
+        cmd_field,
+        "--inner",
+        "--out",
+        "--waves",
+        num("--seed", int),
+        num("--n-waves", int),
+        num("--wavelength-mm"),
+        num("--spectral-width"),
+        num("--samples-per-mm"),
+        num("--buffer-mm"),
+        num("--volume-fraction"),
+        num("--threads", int),
+    )
     f["field"].add_argument("--cone-deg", type=float, default=None, help="plate-like cone (deg); omit: isotropic")
     f["field"].add_argument("--full-box", action="store_true", help="evaluate the whole bounding box")
     add("iso", cmd_iso, "--field", "--out")
     add("clip", cmd_clip, "--iso", "--anchor", "--out", "--info", num("--band-min-faces", int))
     add("repair", cmd_repair, "--mesh", "--out", "--info")
-    add("thin", cmd_thin, "--mesh", "--anchor", "--waves", "--out", "--info", num("--target-mm"),
-        ("--mode", {"choices": ["proportional", "above_target"]}), num("--rays", int), num("--cone-deg"),
-        num("--spacing-mm"), num("--threads", int))
+    add(
+        "thin",
+        cmd_thin,
+        "--mesh",
+        "--anchor",
+        "--waves",
+        "--out",
+        "--info",
+        num("--target-mm"),
+        ("--mode", {"choices": ["proportional", "above_target"]}),
+        num("--rays", int),
+        num("--cone-deg"),
+        num("--spacing-mm"),
+        num("--threads", int),
+    )
     f["thin"].add_argument("--keep-fraction", type=float, default=None, help="s of the proportional rule")
-    add("assemble", cmd_assemble, "--outer", "--inner", "--thinned", "--cortical", "--trabecular", "--marrow",
-        ("--bone-out", {"dest": "bone_mesh"}), "--info", num("--band-min-faces", int))
+    add(
+        "assemble",
+        cmd_assemble,
+        "--outer",
+        "--inner",
+        "--thinned",
+        "--cortical",
+        "--trabecular",
+        "--marrow",
+        ("--bone-out", {"dest": "bone_mesh"}),
+        "--info",
+        num("--band-min-faces", int),
+    )
     add("voxelize", cmd_voxelize, "--outer", "--inner", "--trabecular", "--out", "--info", num("--voxel-size-mm"))
-    add("validate", cmd_validate, "--inner", "--trabecular", "--marrow", "--voxel-info", "--labels", "--out",
-        "--bone-type", num("--sdf-rays", int), num("--n-subvolumes", int), num("--subvolume-mm"),
-        num("--subvolume-voxel-mm"), num("--sample-mm"), num("--seed", int))
+    add(
+        "validate",
+        cmd_validate,
+        "--inner",
+        "--trabecular",
+        "--marrow",
+        "--voxel-info",
+        "--labels",
+        "--out",
+        "--bone-type",
+        num("--sdf-rays", int),
+        num("--n-subvolumes", int),
+        num("--subvolume-mm"),
+        num("--subvolume-voxel-mm"),
+        num("--sample-mm"),
+        num("--seed", int),
+    )
     add("aggregate", cmd_aggregate, "--out")
     f["aggregate"].add_argument("metrics", nargs="+")
-    add("render", cmd_render, "--cortical", "--trabecular", "--marrow", "--cutaway", "--thickness",
-        num("--closeup-mm"))
-    add("figures", cmd_figures, "--targets", "--benchmarks", "--histograms", "--torso", "--benchmark-plot",
-        ("--metrics", {"nargs": "+"}), ("--trabecular", {"nargs": "+"}))
+    add("render", cmd_render, "--cortical", "--trabecular", "--marrow", "--cutaway", "--thickness", num("--closeup-mm"))
+    add(
+        "figures",
+        cmd_figures,
+        "--targets",
+        "--benchmarks",
+        "--histograms",
+        "--torso",
+        "--benchmark-plot",
+        ("--metrics", {"nargs": "+"}),
+        ("--trabecular", {"nargs": "+"}),
+    )
     add("validation", cmd_validation, "--morphometry", "--targets", "--csv", "--md")
-    add("benchmarks", cmd_benchmarks, "--out", "--dir", "--results", "--logs", num("--field-spacing-mm"),
-        num("--thin-spacing-mm"), num("--voxel-size-mm"), num("--clip-band-min-faces", int),
-        num("--assemble-band-min-faces", int))
+    add(
+        "benchmarks",
+        cmd_benchmarks,
+        "--out",
+        "--dir",
+        "--results",
+        "--logs",
+        num("--field-spacing-mm"),
+        num("--thin-spacing-mm"),
+        num("--voxel-size-mm"),
+        num("--clip-band-min-faces", int),
+        num("--assemble-band-min-faces", int),
+    )
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run one stage; return the exit status (1 with a one-line message naming the bone on bad data)."""
+    """Run one stage; return the exit status (1 with a one-line message naming the bone on bad data).
+
+    A ``ValueError`` (including :class:`bonepipe.errors.BoneError`) or
+    ``OSError`` is logged and printed to stderr as ``bonepipe STAGE: bone:
+    message`` instead of a traceback; on success the log's last line gives the
+    time and peak memory (:func:`bonepipe.logs.peak_memory_mb`).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        0 on success, 1 on a data or file error.
+    """
     args = build_parser().parse_args(argv)
     configure_logging(args.log, args.bone)
     t0 = time.time()

@@ -13,7 +13,7 @@ import argparse
 import copy
 import json
 import sys
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import yaml
@@ -24,7 +24,7 @@ BONE_SHEET_SCHEMA_PATH = CONFIG_DIR / "bone_sheet.schema.yaml"
 REFERENCE_MARKERS = ("<!-- config-reference:start -->", "<!-- config-reference:end -->")
 
 
-@lru_cache(maxsize=None)
+@cache
 def _read_yaml(path: str) -> dict:
     return yaml.safe_load(Path(path).read_text())
 
@@ -112,6 +112,7 @@ def bone_type_settings(config: dict, bone_type: str) -> dict:
 def _rows(node: dict, schema: dict, prefix: str = "") -> list[tuple[str, str, str, str]]:
     rows = []
     for key, sub in node.get("properties", {}).items():
+        shared = "$ref" in sub  # a bone type: its keys are those of bone_types.default
         sub = _resolve(sub, schema)
         name = f"{prefix}{key}"
         kind = sub.get("type", "")
@@ -123,7 +124,7 @@ def _rows(node: dict, schema: dict, prefix: str = "") -> list[tuple[str, str, st
         if kind == "object" and default:
             shown = f"`{json.dumps(default)}`"
         rows.append((f"`{name}`", kind, shown, " ".join(str(sub.get("description", "")).split())))
-        if kind == "object":
+        if kind == "object" and not shared:
             rows += _rows(sub, schema, name + ".")
     return rows
 

@@ -15,7 +15,25 @@ log = logging.getLogger("bonepipe")
 
 
 def configure_logging(log_path: str | os.PathLike | None, bone: str | None = None) -> logging.Logger:
-    """Log to a file (the rule's log) and stderr, each line naming the bone."""
+    """Log to a file (the rule's log) and stderr, each line naming the bone.
+
+    The ``bonepipe`` logger is set to INFO and its handlers are replaced, so a
+    second call does not duplicate lines. Lines read
+    ``HH:MM:SS LEVEL [bone] message``.
+
+    Parameters
+    ----------
+    log_path : str or os.PathLike or None
+        The rule's log file, overwritten (its folder is created); None or empty
+        logs to stderr only.
+    bone : str, optional
+        Bone name put in front of every message; None or empty for none.
+
+    Returns
+    -------
+    logging.Logger
+        The configured ``bonepipe`` logger.
+    """
     prefix = f"[{bone}] " if bone else ""
     fmt = logging.Formatter(f"%(asctime)s %(levelname)s {prefix}%(message)s", "%H:%M:%S")
     root = logging.getLogger("bonepipe")
@@ -33,7 +51,21 @@ def configure_logging(log_path: str | os.PathLike | None, bone: str | None = Non
 
 
 def progress_reporter(label: str, every_s: float = 10.0) -> Callable[[int, int], None]:
-    """A ``progress(done, total)`` callback that logs at most every ``every_s`` seconds and at the end."""
+    """A ``progress(done, total)`` callback that logs at most every ``every_s`` seconds and at the end.
+
+    Parameters
+    ----------
+    label : str
+        Name of the work in the progress lines (e.g. the stage).
+    every_s : float
+        Least time between two lines (s); the call with ``done == total`` is
+        always logged.
+
+    Returns
+    -------
+    Callable[[int, int], None]
+        ``report(done, total)``, logging ``label: done/total blocks (percent)``.
+    """
     state = {"t": 0.0}
 
     def report(done: int, total: int) -> None:
@@ -51,6 +83,11 @@ def peak_memory_mb() -> float:
     Snakemake's ``benchmark:`` samples memory every 0.5 s for the first 15 s
     of a job and every 30 s after, so it can miss the peak of a long job; the
     rules' logs carry this value and ``results/benchmarks.csv`` reads it back.
+
+    Returns
+    -------
+    float
+        ``ru_maxrss`` of this process in MB (kB / 1024, the Linux unit).
     """
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # kB on Linux
 
@@ -59,7 +96,20 @@ PEAK_PATTERN = r"done in [0-9.]+ s, peak memory ([0-9]+) MB"
 
 
 def logged_peak_mb(log_path: str | os.PathLike) -> float:
-    """The peak memory (MB) a rule's log reports at its end, NaN if none."""
+    """The peak memory (MB) a rule's log reports at its end, NaN if none.
+
+    Parameters
+    ----------
+    log_path : str or os.PathLike
+        The rule's log file.
+
+    Returns
+    -------
+    float
+        The value of the last ``done in ... s, peak memory N MB`` line
+        (:data:`PEAK_PATTERN`, written by :func:`bonepipe.cli.main`); NaN if the
+        file does not exist or has no such line.
+    """
     path = Path(log_path)
     if not path.is_file():
         return float("nan")

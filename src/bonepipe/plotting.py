@@ -9,6 +9,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
 import numpy as np
 import trimesh
 
@@ -18,6 +21,11 @@ from .mesh.measure import mesh_area
 from .mesh.memory import free_dropped_meshes
 from .mesh.sdf import shape_diameter
 from .mesh.topology import keep_faces
+
+if TYPE_CHECKING:
+    import os
+
+    import pandas as pd
 
 BONE_COLOUR = "#e8dcc0"
 MARROW_COLOUR = "#b03a2e"
@@ -38,13 +46,36 @@ def posterior_part(mesh: trimesh.Trimesh, y_mm: float) -> trimesh.Trimesh:
 
     Picked with numpy: no clipping of surfaces of tens of millions of faces in
     VTK; the jagged edge (one face, ~0.1 mm) is below a pixel.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        The surface (mm, LAS+ torso frame: y anterior).
+    y_mm : float
+        Position of the plane along y (mm).
+
+    Returns
+    -------
+    trimesh.Trimesh
+        The faces whose three vertices have y <= ``y_mm`` (an open surface).
     """
     behind = np.asarray(mesh.vertices)[:, 1] <= y_mm
     return keep_faces(mesh, behind[np.asarray(mesh.faces)].all(axis=1))[0]
 
 
-def render_cutaway(cortical, trabecular, marrow, path, size=(900, 700)) -> None:
+def render_cutaway(
+    cortical: trimesh.Trimesh,
+    trabecular: trimesh.Trimesh | Callable[[], trimesh.Trimesh],
+    marrow: trimesh.Trimesh | Callable[[], trimesh.Trimesh],
+    path: str | os.PathLike,
+    size: tuple[int, int] = (900, 700),
+) -> None:
     """Cortical shell with its front half removed, trabeculae, marrow half-transparent.
+
+    The cut is the plane y = centre of the cortical shell's bounding box: the
+    shell is clipped there by VTK, the trabecular and marrow surfaces are cut
+    along face edges (:func:`posterior_part`); the anterior (+y) half is
+    removed. Like the reference paper's Fig. 4.
 
     Parameters
     ----------
@@ -53,8 +84,10 @@ def render_cutaway(cortical, trabecular, marrow, path, size=(900, 700)) -> None:
     trabecular, marrow : trimesh.Trimesh or callable
         The other compartments (mm), or functions that load them: each is
         then loaded and cut in turn, so only one whole surface is held at once.
-    path : str or Path
+    path : str or os.PathLike
         PNG to write.
+    size : tuple of 2 int
+        Image width and height (pixels).
     """
     p = _plotter(size)
     centre = cortical.bounds.mean(axis=0)
@@ -74,14 +107,40 @@ def render_cutaway(cortical, trabecular, marrow, path, size=(900, 700)) -> None:
     p.close()
 
 
-def render_thickness_closeup(trabecular, path, box_mm: float = 3.0, rays: int = 30, size=(900, 700)) -> dict:
+def render_thickness_closeup(
+    trabecular: trimesh.Trimesh,
+    path: str | os.PathLike,
+    box_mm: float = 3.0,
+    rays: int = 30,
+    size: tuple[int, int] = (900, 700),
+) -> dict:
     """Close-up cube of the trabeculae coloured by shape-diameter thickness (mm).
 
-    The cube is centred where the bone is deepest inside its bounding box
-    (the trabecular vertex nearest the box centre); it shows the faces inside
-    the cube, with the SDF computed on the faces within 1 mm around it (so
-    rays meet the walls beyond the cube's edges; no Boolean with the whole
-    surface). Returns the SDF statistics.
+    The cube is centred on the trabecular vertex nearest the centre of the
+    surface's bounding box; it shows the faces wholly inside the cube, with the
+    SDF computed on the faces within 1 mm around it (so rays meet the walls
+    beyond the cube's edges; no Boolean with the whole surface). The colour
+    scale runs from 0 to the 98th percentile of the positive values. Like the
+    reference paper's Fig. 2B/D.
+
+    Parameters
+    ----------
+    trabecular : trimesh.Trimesh
+        Closed trabecular surface (mm).
+    path : str or os.PathLike
+        PNG to write.
+    box_mm : float
+        Edge of the close-up cube (mm).
+    rays : int
+        SDF rays per face (:func:`bonepipe.mesh.sdf.shape_diameter`).
+    size : tuple of 2 int
+        Image width and height (pixels).
+
+    Returns
+    -------
+    dict
+        ``sdf_median_mm``: median of the positive SDF values shown (mm; 0 if
+        none).
     """
     v = np.asarray(trabecular.vertices)
     centre = v[np.argmin(np.linalg.norm(v - trabecular.bounds.mean(0), axis=1))]
@@ -98,8 +157,14 @@ def render_thickness_closeup(trabecular, path, box_mm: float = 3.0, rays: int = 
     poly.point_data["thickness_mm"] = sdf
     p = _plotter(size)
     hi = float(np.percentile(sdf[sdf > 0], 98)) if (sdf > 0).any() else 1.0
-    p.add_mesh(poly, scalars="thickness_mm", cmap="viridis", clim=[0.0, hi], smooth_shading=True,
-               scalar_bar_args={"title": "local thickness (SDF), mm", "color": "black"})
+    p.add_mesh(
+        poly,
+        scalars="thickness_mm",
+        cmap="viridis",
+        clim=[0.0, hi],
+        smooth_shading=True,
+        scalar_bar_args={"title": "local thickness (SDF), mm", "color": "black"},
+    )
     p.view_isometric()
     p.add_text(f"{box_mm:g} mm close-up", font_size=10, color="black")
     p.screenshot(str(path))
@@ -115,6 +180,25 @@ def cluster_vertices(mesh: trimesh.Trimesh, cell_mm: float) -> trimesh.Trimesh:
     and light on memory (a few copies of the face array), unlike quadric
     decimation, so a 40 M-face trabecular surface is reduced within the
     figure rule's memory. The result is for rendering only (not closed in general).
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        The surface (mm).
+    cell_mm : float
+        Edge of the cubic cells (mm), > 0; cells start at the vertices' lowest
+        corner.
+
+    Returns
+    -------
+    trimesh.Trimesh
+        One vertex per occupied cell, the surviving faces in their first
+        order (not processed).
+
+    Raises
+    ------
+    ValueError
+        If ``cell_mm`` is not positive.
     """
     if not cell_mm > 0:
         raise ValueError(f"cell size must be positive, got {cell_mm}")
@@ -134,13 +218,28 @@ def cluster_vertices(mesh: trimesh.Trimesh, cell_mm: float) -> trimesh.Trimesh:
     return trimesh.Trimesh(centre, f[np.sort(first)], process=False)
 
 
-def render_torso(mesh_paths: dict[str, str], path, max_faces_per_bone: int = 200_000,
-                 size=(900, 1100)) -> None:
+def render_torso(
+    mesh_paths: dict[str, str],
+    path: str | os.PathLike,
+    max_faces_per_bone: int = 200_000,
+    size: tuple[int, int] = (900, 1100),
+) -> None:
     """All trabecular models in the torso frame, seen from the front (LAS+: -y).
 
     Each bone is loaded in turn and reduced by :func:`cluster_vertices` to
     about ``max_faces_per_bone`` faces (the cell from its area), so memory
-    follows the largest bone, not the torso.
+    follows the largest bone, not the torso. Like the reference paper's Fig. 5.
+
+    Parameters
+    ----------
+    mesh_paths : dict of str to str
+        Bone name -> its trabecular surface file (:func:`bonepipe.io.mesh.load_mesh`).
+    path : str or os.PathLike
+        PNG to write.
+    max_faces_per_bone : int
+        Surfaces with more faces are reduced to about this many.
+    size : tuple of 2 int
+        Image width and height (pixels).
     """
     p = _plotter(size)
     for bone_path in mesh_paths.values():
@@ -156,8 +255,23 @@ def render_torso(mesh_paths: dict[str, str], path, max_faces_per_bone: int = 200
     p.close()
 
 
-def plot_length_histograms(metrics: list[dict], targets: dict, path) -> None:
-    """Area-weighted Tb.Th and Tb.Sp (SDF) histograms per bone type with the empirical ranges shaded."""
+def plot_length_histograms(metrics: list[dict], targets: dict, path: str | os.PathLike) -> None:
+    """Area-weighted Tb.Th and Tb.Sp (SDF) histograms per bone type with the empirical ranges shaded.
+
+    One row per bone type, the bones' histograms summed and normalised to
+    surface fractions; bones without the histograms are skipped.
+
+    Parameters
+    ----------
+    metrics : list of dict
+        The bones' ``metrics.json``: ``bone_type`` and ``Tb.Th.SDF_hist``,
+        ``Tb.Sp.SDF_hist`` (``area_mm2`` per bin, ``edges_mm``).
+    targets : dict
+        ``config/targets.yaml``: ``{bone_type: {"Tb.Th": {"range": [lo, hi]}, ...}}``
+        (mm); types or metrics without a range are drawn unshaded.
+    path : str or os.PathLike
+        Image file to write (format from the suffix, 110 dpi).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -190,8 +304,18 @@ def plot_length_histograms(metrics: list[dict], targets: dict, path) -> None:
     plt.close(fig)
 
 
-def plot_benchmarks(bench, path) -> None:
-    """Time and peak memory per rule (sums and maxima over bones)."""
+def plot_benchmarks(bench: pd.DataFrame, path: str | os.PathLike) -> None:
+    """Time and peak memory per rule (sums and maxima over bones).
+
+    Parameters
+    ----------
+    bench : DataFrame
+        ``results/benchmarks.csv``: columns ``rule``, ``s`` (wall time, s) and
+        ``max_rss_mb`` and/or ``peak_rss_mb`` (MB; the larger of the two is
+        used per job).
+    path : str or os.PathLike
+        Image file to write (format from the suffix, 110 dpi).
+    """
     import matplotlib
 
     matplotlib.use("Agg")

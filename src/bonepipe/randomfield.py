@@ -17,11 +17,11 @@ block, and only in blocks that are asked for; elsewhere the grid holds
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from scipy.special import erfinv
-
 
 OUTSIDE_VALUE = -20.0  # field value written where the field is not evaluated
 
@@ -31,13 +31,49 @@ def bone_seed(global_seed: int, bone: str) -> int:
 
     Independent of the order or the set of bones, so one bone's field never
     changes when others are added.
+
+    Parameters
+    ----------
+    global_seed : int
+        The workflow's seed (config ``seed``).
+    bone : str
+        The bone's name.
+
+    Returns
+    -------
+    int
+        The first 8 bytes (little-endian) of the SHA-256 of
+        ``"{global_seed}:{bone}"``, shifted right by one: in [0, 2^63).
     """
     digest = hashlib.sha256(f"{int(global_seed)}:{bone}".encode()).digest()
     return int.from_bytes(digest[:8], "little") >> 1
 
 
 def iso_level(volume_fraction: float) -> float:
-    """Eq. (2): the level xi such that the solid G > xi fills ``volume_fraction``."""
+    """Eq. (2): the level xi such that the solid G > xi fills ``volume_fraction``.
+
+    ``xi = -sqrt(2) erfinv(2 D - 1)``, for G of mean 0 and variance 1.
+
+    Parameters
+    ----------
+    volume_fraction : float
+        Volume fraction D of the solid, in (0, 1).
+
+    Returns
+    -------
+    float
+        The iso-level xi (dimensionless, in units of G's standard deviation).
+
+    Raises
+    ------
+    ValueError
+        If ``volume_fraction`` is not in (0, 1).
+
+    References
+    ----------
+    Surface-based anthropomorphic bone structures for use in high-resolution
+    simulated medical imaging (the reference paper), Eq. (2).
+    """
     if not 0.0 < volume_fraction < 1.0:
         raise ValueError(f"volume fraction must be in (0, 1), got {volume_fraction}")
     return float(-np.sqrt(2.0) * erfinv(2.0 * volume_fraction - 1.0))
@@ -55,17 +91,18 @@ def wave_vectors(
     Parameters
     ----------
     n_waves : int
-        Number of cosine waves N.
+        Number of cosine waves N, >= 1.
     wavelength_mm : float
-        Wavelength L; ``|q| = 2 pi / L`` (rad/mm).
+        Wavelength L (mm), > 0; ``|q| = 2 pi / L`` (rad/mm).
     seed : int
         Seed of the random generator (see :func:`bone_seed`).
     spectral_width : float
-        Relative standard deviation of ``|q|`` (0 = a single spectral shell);
-        the Gaussian spread is truncated at 3 standard deviations.
+        Relative standard deviation of ``|q|`` (0 = a single spectral shell),
+        >= 0; the Gaussian spread is truncated at 3 standard deviations.
     cone_half_angle_deg : float or None
-        If given, directions are uniform on the two polar caps within this
-        angle of +z and -z (plate-like, anisotropic structure); None = isotropic.
+        If given, in (0, 90] (deg): directions are uniform on the two polar
+        caps within this angle of +z and -z (plate-like, anisotropic
+        structure); None = isotropic.
 
     Returns
     -------
@@ -73,6 +110,17 @@ def wave_vectors(
         Wave vectors (rad/mm).
     theta : ndarray, shape (N,)
         Phases in (0, 2 pi].
+
+    Raises
+    ------
+    ValueError
+        If ``n_waves < 1``, ``wavelength_mm <= 0``, ``spectral_width < 0`` or
+        ``cone_half_angle_deg`` is not in (0, 90].
+
+    References
+    ----------
+    Surface-based anthropomorphic bone structures for use in high-resolution
+    simulated medical imaging (the reference paper), Eq. (1).
     """
     if n_waves < 1:
         raise ValueError(f"n_waves must be >= 1, got {n_waves}")
@@ -109,7 +157,18 @@ def field_direct(points_mm: np.ndarray, q: np.ndarray, theta: np.ndarray, chunk:
     Parameters
     ----------
     points_mm : ndarray, shape (M, 3)
-    q, theta : wave vectors (rad/mm) and phases from :func:`wave_vectors`.
+        Points (mm); any shape with 3 coordinates last is flattened to (M, 3).
+    q : ndarray (N, 3)
+        Wave vectors (rad/mm) from :func:`wave_vectors`.
+    theta : ndarray (N,)
+        Phases (rad) from :func:`wave_vectors`.
+    chunk : int
+        Points evaluated at a time.
+
+    Returns
+    -------
+    ndarray (M,) float64
+        ``G`` at each point (dimensionless, mean 0, variance 1).
     """
     points_mm = np.asarray(points_mm, dtype=np.float64).reshape(-1, 3)
     out = np.empty(len(points_mm))
@@ -119,8 +178,33 @@ def field_direct(points_mm: np.ndarray, q: np.ndarray, theta: np.ndarray, chunk:
     return out * np.sqrt(2.0 / len(q))
 
 
-def field_grid_direct(origin_mm, shape, spacing_mm, q, theta) -> np.ndarray:
-    """Direct per-wave cosine loop over a whole grid (the slow baseline)."""
+def field_grid_direct(
+    origin_mm: np.ndarray | Sequence[float],
+    shape: tuple[int, int, int],
+    spacing_mm: float,
+    q: np.ndarray,
+    theta: np.ndarray,
+) -> np.ndarray:
+    """Direct per-wave cosine loop over a whole grid (the slow baseline).
+
+    Parameters
+    ----------
+    origin_mm : array-like (3,)
+        Position of grid point (0, 0, 0) (mm).
+    shape : tuple of 3 int
+        Grid size (nx, ny, nz).
+    spacing_mm : float
+        Grid spacing (mm).
+    q : ndarray (N, 3)
+        Wave vectors (rad/mm).
+    theta : ndarray (N,)
+        Phases (rad).
+
+    Returns
+    -------
+    ndarray float32 of ``shape``
+        ``G`` on the grid, indexed [x, y, z] (summed in float64).
+    """
     axes = [origin_mm[d] + spacing_mm * np.arange(shape[d]) for d in range(3)]
     x, y, z = np.meshgrid(*axes, indexing="ij", sparse=True)
     out = np.zeros(tuple(shape), dtype=np.float64)
@@ -154,8 +238,39 @@ def _nufft_block(origin_mm, shape, spacing_mm, q, theta, eps, gradient=False):
     return (np.sqrt(2.0 / len(q)) * f.real).astype(np.float32)
 
 
-def field_and_gradient_block(origin_mm, shape, spacing_mm, q, theta, eps=1e-7):
-    """G and its gradient on one grid block: arrays (4, nx, ny, nz), G first."""
+def field_and_gradient_block(
+    origin_mm: np.ndarray | Sequence[float],
+    shape: tuple[int, int, int],
+    spacing_mm: float,
+    q: np.ndarray,
+    theta: np.ndarray,
+    eps: float = 1e-7,
+) -> np.ndarray:
+    """G and its gradient on one grid block: arrays (4, nx, ny, nz), G first.
+
+    Computed by one type-1 NUFFT with four sets of strengths, so the gradient
+    is exact (not a finite difference).
+
+    Parameters
+    ----------
+    origin_mm : array-like (3,)
+        Position of the block's point (0, 0, 0) (mm).
+    shape : tuple of 3 int
+        Block size (nx, ny, nz).
+    spacing_mm : float
+        Grid spacing (mm).
+    q : ndarray (N, 3)
+        Wave vectors (rad/mm).
+    theta : ndarray (N,)
+        Phases (rad).
+    eps : float
+        NUFFT relative tolerance.
+
+    Returns
+    -------
+    ndarray float32 (4, nx, ny, nz)
+        ``G``, then ``dG/dx``, ``dG/dy``, ``dG/dz`` (per mm), indexed [x, y, z].
+    """
     return _nufft_block(origin_mm, shape, spacing_mm, q, theta, eps, gradient=True)
 
 
@@ -169,7 +284,7 @@ def field_grid(
     block: int = 96,
     eps: float = 1e-7,
     threads: int = 1,
-    progress=None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> np.ndarray:
     """Evaluate Eq. (1) exactly on a regular grid by blocked type-1 NUFFTs.
 
@@ -181,21 +296,38 @@ def field_grid(
         Grid size; array indexed [x, y, z].
     spacing_mm : float
         Grid spacing h (mm). Needs ``|q| h < pi`` (two samples per wavelength).
-    q, theta : from :func:`wave_vectors`.
+    q : ndarray (N, 3)
+        Wave vectors (rad/mm) from :func:`wave_vectors`.
+    theta : ndarray (N,)
+        Phases (rad) from :func:`wave_vectors`.
     active : bool ndarray of ``shape``, optional
         Where the field is needed (bone interior plus margin). Blocks with no
-        active point are skipped and hold :data:`OUTSIDE_VALUE`.
+        active point are skipped and hold :data:`OUTSIDE_VALUE`; an evaluated
+        block holds the field at all its points, active or not.
     block : int
         Block edge in grid points (memory ~ 8 x 16 bytes x block^3).
     eps : float
         NUFFT relative tolerance.
     threads : int
-        Blocks evaluated in parallel.
+        Blocks evaluated in parallel (each NUFFT on one thread, so the result
+        is the same for any number).
     progress : callable(done, total), optional
+        Called after each evaluated block.
 
     Returns
     -------
     ndarray float32 of ``shape``
+
+    Raises
+    ------
+    ValueError
+        If the grid undersamples the field (``max |q| h >= pi``) or ``active``
+        does not have the grid's shape.
+
+    References
+    ----------
+    Surface-based anthropomorphic bone structures for use in high-resolution
+    simulated medical imaging (the reference paper), Eq. (1).
     """
     shape = tuple(int(s) for s in shape)
     if np.max(np.linalg.norm(q, axis=1)) * spacing_mm >= np.pi:
@@ -211,7 +343,11 @@ def field_grid(
     for i in range(0, shape[0], block):
         for j in range(0, shape[1], block):
             for k in range(0, shape[2], block):
-                sl = (slice(i, min(i + block, shape[0])), slice(j, min(j + block, shape[1])), slice(k, min(k + block, shape[2])))
+                sl = (
+                    slice(i, min(i + block, shape[0])),
+                    slice(j, min(j + block, shape[1])),
+                    slice(k, min(k + block, shape[2])),
+                )
                 if active is not None and not active[sl].any():
                     continue
                 tasks.append(sl)
@@ -227,12 +363,38 @@ def field_grid(
     return out
 
 
-def grid_for_bounds(bbox_min_mm, bbox_max_mm, samples_per_mm: float = 5.0, buffer_mm: float = 0.5):
+def grid_for_bounds(
+    bbox_min_mm: np.ndarray | Sequence[float],
+    bbox_max_mm: np.ndarray | Sequence[float],
+    samples_per_mm: float = 5.0,
+    buffer_mm: float = 0.5,
+) -> tuple[np.ndarray, tuple[int, int, int], float]:
     """Grid covering a bounding box plus a buffer on every side.
+
+    Parameters
+    ----------
+    bbox_min_mm, bbox_max_mm : array-like (3,)
+        Corners of the bounding box (mm).
+    samples_per_mm : float
+        Grid density (points per mm), > 0; the spacing is its inverse.
+    buffer_mm : float
+        Margin added on every side (mm).
 
     Returns
     -------
-    origin_mm : ndarray (3,), shape : tuple, spacing_mm : float
+    origin_mm : ndarray (3,)
+        Position of grid point (0, 0, 0): the box's lower corner minus the
+        buffer (mm).
+    shape : tuple of 3 int
+        Points along x, y, z; the grid reaches at least to the upper corner
+        plus the buffer.
+    spacing_mm : float
+        Grid spacing (mm).
+
+    Raises
+    ------
+    ValueError
+        If ``samples_per_mm`` is not positive.
     """
     if not samples_per_mm > 0:
         raise ValueError(f"samples per mm must be positive, got {samples_per_mm}")

@@ -23,6 +23,19 @@ def atomic_write(path: str | os.PathLike) -> Iterator[Path]:
     The temporary name keeps the file's suffixes (``x.partial.ply``,
     ``x.partial.nii.gz``), so writers that choose a format by suffix still do.
     On an exception the temporary file is removed and ``path`` is untouched.
+    The parent folder is created if missing.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to write.
+
+    Returns
+    -------
+    Iterator[pathlib.Path]
+        Used as a context manager (``with atomic_write(path) as tmp:``): yields
+        the temporary path to write to, which is renamed to ``path`` on leaving
+        the block without an exception.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -46,18 +59,50 @@ def _json_default(obj):
 
 
 def write_json(data: dict, path: str | os.PathLike) -> None:
-    """Write a JSON file atomically, with NumPy scalars and arrays converted."""
+    """Write a JSON file atomically, with NumPy scalars and arrays converted.
+
+    The file is indented by 2, its keys in the order of ``data``, and ends with
+    a newline.
+
+    Parameters
+    ----------
+    data : dict
+        The content; NumPy scalars become Python numbers, arrays lists.
+    path : str or os.PathLike
+        The JSON file to write (via :func:`atomic_write`).
+    """
     with atomic_write(path) as tmp:
         tmp.write_text(json.dumps(data, indent=2, sort_keys=False, default=_json_default) + "\n")
 
 
 def read_json(path: str | os.PathLike) -> dict:
-    """Read a JSON file."""
+    """Read a JSON file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The JSON file.
+
+    Returns
+    -------
+    dict
+        Its content, as :func:`json.loads` gives it.
+    """
     return json.loads(Path(path).read_text())
 
 
 def save_npz(path: str | os.PathLike, **arrays: np.ndarray) -> None:
-    """Write arrays to an uncompressed ``.npz`` archive atomically."""
+    """Write arrays to an uncompressed ``.npz`` archive atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The archive to write. Its name must end in ``.npz``: otherwise
+        :func:`numpy.savez` appends the suffix to the temporary name and the
+        rename into place fails.
+    **arrays : ndarray
+        The arrays to store, by name (scalars are stored as 0-d arrays).
+    """
     with atomic_write(path) as tmp:
         np.savez(tmp, **arrays)
 
@@ -69,12 +114,24 @@ def load_padded_field(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, 
     reads without another copy) and the loaded one dropped, so the iso stage
     holds one grid.
 
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The field stage's ``.npz`` archive (``G``, ``origin_mm``, ``spacing_mm``,
+        ``level``).
+
     Returns
     -------
     G : ndarray (nx + 2, ny + 2, nz + 2) float32
+        The grid with one layer of :data:`bonepipe.randomfield.OUTSIDE_VALUE`
+        around it, Fortran order (:func:`bonepipe.mesh.contour.padded_grid`).
     origin_mm : ndarray (3,)
-        Position of the padded grid's point (0, 0, 0) (mm).
-    spacing_mm, level : float
+        Position of the padded grid's point (0, 0, 0) (mm): the stored origin
+        moved one spacing down.
+    spacing_mm : float
+        Grid spacing (mm).
+    level : float
+        Iso-level xi of Eq. (2).
     """
     from ..mesh.contour import padded_grid
 

@@ -26,21 +26,34 @@ def load_mesh(path: str | os.PathLike, units: str = "mm") -> trimesh.Trimesh:
 
     Coincident vertices are merged for STL (which stores none shared) and OBJ
     (which often duplicates vertices per face for texture/normal indices), so
-    the topology can be judged. Indexed PLY files are kept as written: a
-    closed manifold may have two distinct vertices at one position (pieces
-    touching at a point), which merging would turn non-manifold.
+    the topology can be judged. Indexed PLY files are kept as written when
+    bonepipe wrote them (header comment, :func:`bonepipe.io.ply.written_by_bonepipe`)
+    or when every edge already has exactly two faces: a closed manifold may have
+    two distinct vertices at one position (pieces touching at a point), which
+    merging would turn non-manifold. Any other PLY (e.g. one whose faces each
+    have their own vertices) is merged like STL. Unreferenced vertices are
+    removed in every case. Binary little-endian triangle PLY files are read
+    directly (:func:`bonepipe.io.ply.read_ply_arrays`), everything else by
+    trimesh.
 
     Parameters
     ----------
-    path : path-like
-        Mesh file (.stl, .ply or .obj).
+    path : str or os.PathLike
+        Mesh file (.stl, .ply or .obj, any case).
     units : {"mm", "m", "cm"}
         Units of the coordinates stored in the file.
 
     Returns
     -------
     trimesh.Trimesh
-        Triangle mesh with vertices in mm.
+        Triangle mesh with vertices in mm (float64) and int64 faces.
+
+    Raises
+    ------
+    ValueError
+        If the suffix or the units are not supported, the file does not exist,
+        cannot be read as a mesh, holds no triangles, or has face indices out of
+        range.
     """
     path = Path(path)
     if path.suffix.lower() not in MESH_SUFFIXES:
@@ -77,8 +90,9 @@ def load_mesh(path: str | os.PathLike, units: str = "mm") -> trimesh.Trimesh:
     del vertices, faces, arrays
     # a PLY that bonepipe wrote is closed and indexed as it must stay; another one is checked
     # (some tools write every face with its own vertices)
-    if path.suffix.lower() != ".ply" or (not written_by_bonepipe(path)
-                                         and not count_edges(mesh.faces, len(mesh.vertices))[1]):
+    if path.suffix.lower() != ".ply" or (
+        not written_by_bonepipe(path) and not count_edges(mesh.faces, len(mesh.vertices))[1]
+    ):
         mesh.merge_vertices(merge_tex=True, merge_norm=True)
     if np.count_nonzero(np.bincount(mesh.faces.ravel(), minlength=len(mesh.vertices))) < len(mesh.vertices):
         mesh.remove_unreferenced_vertices()
@@ -86,7 +100,17 @@ def load_mesh(path: str | os.PathLike, units: str = "mm") -> trimesh.Trimesh:
 
 
 def save_mesh(mesh: trimesh.Trimesh, path: str | os.PathLike) -> None:
-    """Write a mesh atomically: binary PLY (:func:`bonepipe.io.ply.write_ply_arrays`) or STL/OBJ by trimesh."""
+    """Write a mesh atomically: binary PLY (:func:`bonepipe.io.ply.write_ply_arrays`) or STL/OBJ by trimesh.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        The surface (mm).
+    path : str or os.PathLike
+        Target file; a ``.ply`` suffix (any case) writes bonepipe's binary PLY,
+        any other suffix is written by :meth:`trimesh.Trimesh.export`, which
+        picks the format from it.
+    """
     with atomic_write(path) as tmp:
         if Path(path).suffix.lower() == ".ply":
             write_ply_arrays(tmp, mesh.vertices, mesh.faces)
@@ -98,13 +122,41 @@ def save_mesh_with_flags(mesh: trimesh.Trimesh, flags: np.ndarray, path: str | o
     """Write a binary PLY whose per-vertex ``quality`` holds ``flags`` (0/1), atomically.
 
     Used to carry which vertices lie on the clipping surface from stage to stage.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        The surface (mm).
+    flags : ndarray (n_vertices,)
+        Per-vertex flags (bool or 0/1), stored as float64 quality.
+    path : str or os.PathLike
+        Target PLY file (binary PLY whatever the suffix).
     """
     with atomic_write(path) as tmp:
         write_ply_arrays(tmp, mesh.vertices, mesh.faces, np.asarray(flags, dtype=np.float64))
 
 
 def load_mesh_with_flags(path: str | os.PathLike) -> tuple[trimesh.Trimesh, np.ndarray]:
-    """Read a PLY written by :func:`save_mesh_with_flags`: mesh and boolean flags."""
+    """Read a PLY written by :func:`save_mesh_with_flags`: mesh and boolean flags.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Binary little-endian triangle PLY.
+
+    Returns
+    -------
+    mesh : trimesh.Trimesh
+        The surface as stored (mm, not processed, vertices not merged).
+    flags : ndarray of bool (n_vertices,)
+        True where the vertex quality is > 0.5; all False if the file has no
+        ``quality`` property.
+
+    Raises
+    ------
+    ValueError
+        If the file is not a binary little-endian triangle PLY.
+    """
     arrays = read_ply_arrays(path)
     if arrays is None:
         raise ValueError(f"{path}: not a binary little-endian triangle PLY")

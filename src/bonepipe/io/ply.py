@@ -9,6 +9,7 @@ flags), and int32 triangles.
 from __future__ import annotations
 
 import os
+from typing import BinaryIO
 
 import numpy as np
 
@@ -16,18 +17,48 @@ from ..mesh.measure import is_float32_exact
 from ..mesh.memory import LARGE_FACES, free_dropped_meshes
 
 _PLY_DTYPES = {
-    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
-    "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+    "char": "i1",
+    "int8": "i1",
+    "uchar": "u1",
+    "uint8": "u1",
+    "short": "i2",
+    "int16": "i2",
+    "ushort": "u2",
+    "uint16": "u2",
+    "int": "i4",
+    "int32": "i4",
+    "uint": "u4",
+    "uint32": "u4",
+    "float": "f4",
+    "float32": "f4",
+    "double": "f8",
+    "float64": "f8",
 }
 
 
-def read_ply_header(fh, max_lines: int | None = None) -> tuple[str | None, list] | None:
+def read_ply_header(
+    fh: BinaryIO, max_lines: int | None = None
+) -> tuple[str | None, list[tuple[str, int, list[list[str]]]]] | None:
     """Parse a PLY header from an open binary file, leaving it at the first data byte.
 
-    Returns ``(format, elements)``, each element ``(name, count, properties)``
-    with properties as lists of words, or None if the file is not a PLY or the
-    header does not end (within ``max_lines`` lines, if given).
+    Parameters
+    ----------
+    fh : BinaryIO
+        File opened in binary mode, at its start.
+    max_lines : int, optional
+        Give up (return None) after this many header lines, counting the
+        ``ply`` line; None reads until ``end_header`` or the end of the file.
+
+    Returns
+    -------
+    tuple or None
+        ``(format, elements)``: ``format`` the word after ``format``
+        (``binary_little_endian``, ``ascii``, ...; None if the header has no
+        format line), ``elements`` a list of ``(name, count, properties)`` in
+        file order, each property the list of words after ``property`` (e.g.
+        ``["float", "x"]`` or ``["list", "uchar", "int", "vertex_indices"]``).
+        None if the file is not a PLY or the header does not end (within
+        ``max_lines`` lines, if given); the file position is then undefined.
     """
     if fh.readline().strip() != b"ply":
         return None
@@ -55,8 +86,19 @@ def read_ply_header(fh, max_lines: int | None = None) -> tuple[str | None, list]
 def ply_face_count(path: str | os.PathLike) -> int | None:
     """Faces of a PLY file from its header alone (``element face N``); None if it has none.
 
-    Cheap (the header is a few hundred bytes), so a rule's ``mem_mb`` can read
-    the size of a surface its job is about to load.
+    Cheap (the header is a few hundred bytes; at most 64 lines are read), so a
+    rule's ``mem_mb`` can read the size of a surface its job is about to load.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The PLY file.
+
+    Returns
+    -------
+    int or None
+        The count of the first ``face`` element; None if the file is not a PLY,
+        its header does not end within 64 lines, or it has no ``face`` element.
     """
     with open(path, "rb") as fh:
         header = read_ply_header(fh, max_lines=64)
@@ -70,10 +112,23 @@ def read_ply_arrays(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, di
     """Read a binary little-endian triangle PLY straight into numpy arrays.
 
     Handles the layout bonepipe and most tools write: a ``vertex`` element of
-    scalar properties, then a ``face`` element with one list property whose
-    lists all have three entries. Returns (vertices float64 (n, 3), faces int64
-    (m, 3), the other vertex properties by name), or None for any other layout
-    (the caller falls back to a general reader).
+    scalar properties (including ``x``, ``y``, ``z``), then a ``face`` element
+    with one list property whose lists all have three entries. Any other layout
+    (ASCII or big-endian, other elements, list vertex properties, polygons, a
+    truncated file) gives None, and the caller falls back to a general reader.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The PLY file.
+
+    Returns
+    -------
+    tuple or None
+        ``(vertices, faces, extra)``: vertices float64 (n, 3) (mm in bonepipe),
+        faces int64 (m, 3), and the other vertex properties by name (1-D arrays
+        of n values, in their stored dtype, e.g. ``quality``); None for any
+        other layout.
     """
     with open(path, "rb") as fh:
         header = read_ply_header(fh)
@@ -85,8 +140,12 @@ def read_ply_arrays(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, di
         (_, n_vertices, vprops), (_, n_faces, fprops) = elements
         if any(p[0] == "list" or p[0] not in _PLY_DTYPES for p in vprops):
             return None
-        if len(fprops) != 1 or fprops[0][0] != "list" or fprops[0][1] not in _PLY_DTYPES \
-                or fprops[0][2] not in _PLY_DTYPES:
+        if (
+            len(fprops) != 1
+            or fprops[0][0] != "list"
+            or fprops[0][1] not in _PLY_DTYPES
+            or fprops[0][2] not in _PLY_DTYPES
+        ):
             return None
         vdtype = np.dtype([(p[1], "<" + _PLY_DTYPES[p[0]]) for p in vprops])
         if not {"x", "y", "z"} <= set(vdtype.names):
@@ -107,7 +166,20 @@ def read_ply_arrays(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, di
 
 
 def written_by_bonepipe(path: str | os.PathLike) -> bool:
-    """Whether a PLY's header carries the comment :func:`write_ply_arrays` writes."""
+    """Whether a PLY's header carries the comment :func:`write_ply_arrays` writes.
+
+    Only the first 8 header lines are read (bonepipe writes the comment third).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The PLY file.
+
+    Returns
+    -------
+    bool
+        True if a ``comment bonepipe`` line comes before ``end_header``.
+    """
     with open(path, "rb") as fh:
         for _ in range(8):
             line = fh.readline().strip()
@@ -118,14 +190,30 @@ def written_by_bonepipe(path: str | os.PathLike) -> bool:
     return False
 
 
-def write_ply_arrays(path: str | os.PathLike, vertices: np.ndarray, faces: np.ndarray,
-                     quality: np.ndarray | None = None) -> None:
+def write_ply_arrays(
+    path: str | os.PathLike, vertices: np.ndarray, faces: np.ndarray, quality: np.ndarray | None = None
+) -> None:
     """Write a binary little-endian PLY (x, y, z [, double quality]; int32 triangles).
 
     Coordinates are written as ``float`` (4 bytes) when that is lossless, i.e.
     every one is a float32 value (the Boolean outputs are: manifold3d computes
     in float32), and as ``double`` otherwise; a reader gets the same numbers
-    back either way. Large trabecular surfaces take a quarter less disk.
+    back either way. Large trabecular surfaces take a quarter less disk. The
+    header carries ``comment bonepipe`` (:func:`written_by_bonepipe`). The file
+    is written in place, not atomically (callers pass a temporary path from
+    :func:`bonepipe.io.files.atomic_write`).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The PLY file to write.
+    vertices : ndarray (n, 3)
+        Vertex coordinates (mm).
+    faces : ndarray of int (m, 3)
+        Triangles as vertex indices (stored as int32).
+    quality : ndarray (n,), optional
+        Per-vertex scalar stored as the ``double quality`` property (the clip
+        stage's flags); None writes no such property.
     """
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces)

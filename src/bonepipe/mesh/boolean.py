@@ -37,7 +37,7 @@ is computed and the reason logged):
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 import scipy.sparse
@@ -74,14 +74,27 @@ class SurfaceDistance:
     """
 
     def __init__(self, surface: trimesh.Trimesh, resolution_mm: float = 0.15, workers: int = 1):
-        v, _ = trimesh.remesh.subdivide_to_size(surface.vertices, surface.faces, max_edge=resolution_mm,
-                                                max_iter=20)
+        v, _ = trimesh.remesh.subdivide_to_size(surface.vertices, surface.faces, max_edge=resolution_mm, max_iter=20)
         self.tree = cKDTree(v)
         self.resolution_mm = float(resolution_mm)
         self.workers = workers
 
-    def farther_than(self, points: np.ndarray, reach_mm) -> np.ndarray:
-        """True where a point is certainly farther than ``reach_mm`` (scalar or per point)."""
+    def farther_than(self, points: np.ndarray, reach_mm: float | np.ndarray) -> np.ndarray:
+        """True where a point is certainly farther than ``reach_mm`` (scalar or per point).
+
+        Parameters
+        ----------
+        points : ndarray (n, 3)
+            Query points (mm).
+        reach_mm : float or ndarray (n,)
+            Distance to exceed (mm), one for all or one per point.
+
+        Returns
+        -------
+        ndarray of bool (n,)
+            True where the lower bound on the distance to the surface exceeds
+            ``reach_mm``; False where the point may be within it.
+        """
         reach = np.broadcast_to(np.asarray(reach_mm, float), (len(points),))
         bound = float(reach.max()) + self.resolution_mm if len(points) else 0.0
         dist, _ = self.tree.query(points, distance_upper_bound=bound, workers=self.workers)
@@ -91,17 +104,25 @@ class SurfaceDistance:
 def split_band(faces: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Band faces and the loops that separate them from the far faces.
 
-    A far vertex where the far faces meet the band more than once (a pinch,
-    which a cap cannot close as a 2-manifold) is moved into the band.
+    A face is in the band if any of its vertices is ``near``. A far vertex
+    where the far faces meet the band more than once (a pinch, which a cap
+    cannot close as a 2-manifold) is moved into the band, until there is none.
+
+    Parameters
+    ----------
+    faces : ndarray of int64 (m, 3)
+        Triangles of the large surface.
+    near : ndarray of bool (n_vertices,)
+        Per vertex: may be within reach of the small surface (not modified).
 
     Returns
     -------
     band : ndarray of bool
         Per face.
-    loop_edges : ndarray (m, 2)
+    loop_edges : ndarray (k, 2)
         Boundary half-edges of the far faces, oriented as in them.
-    loop_label : ndarray (m,)
-        Loop of each boundary half-edge.
+    loop_label : ndarray (k,)
+        Loop of each boundary half-edge (0-based).
     """
     n_v = int(faces.max()) + 1 if len(faces) else 0
     near = near.copy()
@@ -129,20 +150,53 @@ def split_band(faces: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndar
     return band, loop, loop_label
 
 
-def cap_loops(vertices: np.ndarray, loop_edges: np.ndarray, loop_label: np.ndarray,
-              surface_faces: np.ndarray, cache: dict | None = None) -> np.ndarray:
+def cap_loops(
+    vertices: np.ndarray,
+    loop_edges: np.ndarray,
+    loop_label: np.ndarray,
+    surface_faces: np.ndarray,
+    cache: dict | None = None,
+) -> np.ndarray:
     """Triangles closing boundary loops over the loops' own vertices.
 
     Each loop is followed along its half-edges (``loop_edges``, as in the
     faces the caps stand for) and filled with its least-area triangulation
-    (:func:`bonepipe.meshutil.fill_loop`), avoiding chords that are already
-    edges of ``surface_faces``; no vertex is added. Returns the new faces,
-    oriented like the half-edges.
+    (:func:`bonepipe.mesh.holes.fill_loop`), avoiding chords that are already
+    edges of ``surface_faces``; no vertex is added.
 
     ``cache`` (a dict kept by the caller) remembers each loop's triangulation
     by the loop's vertex positions, in order, and its forbidden chords: a band
     built again after it was widened re-fills only the loops that changed (the
     same input gives the same triangulation, so the result is unchanged).
+
+    Parameters
+    ----------
+    vertices : ndarray (n, 3)
+        Vertex positions (mm).
+    loop_edges : ndarray of int (k, 2)
+        Boundary half-edges of the loops (:func:`split_band`).
+    loop_label : ndarray of int (k,)
+        Loop of each half-edge.
+    surface_faces : ndarray of int (m, 3)
+        Faces whose edges a cap must not repeat (the band's faces).
+    cache : dict, optional
+        Triangulations of earlier calls, filled in place; None caches nothing.
+
+    Returns
+    -------
+    ndarray of int64 (c, 3)
+        The new faces, as indices into ``vertices``, oriented like the
+        half-edges.
+
+    Raises
+    ------
+    BandError
+        If a loop cannot be capped without repeating an edge of the surface.
+
+    References
+    ----------
+    G. Barequet and M. Sharir, "Filling gaps in the boundary of a polyhedron",
+    Computer Aided Geometric Design 12 (1995) 207-229.
     """
     loop_edges = np.asarray(loop_edges, dtype=np.int64)
     n_v = len(vertices)
@@ -160,15 +214,17 @@ def cap_loops(vertices: np.ndarray, loop_edges: np.ndarray, loop_label: np.ndarr
     for ring in loops_from_half_edges(loop_edges):
         label = int(loop_of[ring[0]])
         pos[ring] = np.arange(len(ring))
-        forbidden = pos[e[bounds[label]: bounds[label + 1]]]
+        forbidden = pos[e[bounds[label] : bounds[label + 1]]]
         pos[ring] = -1
         points = vertices[ring]
         if cache is None:
             tri = fill_loop(points, forbidden)
         else:
             # the chords as unordered pairs, once each: what fill_loop's result depends on
-            key = (np.ascontiguousarray(points).tobytes(),
-                   np.unique(np.sort(forbidden, axis=1), axis=0).tobytes() if len(forbidden) else b"")
+            key = (
+                np.ascontiguousarray(points).tobytes(),
+                np.unique(np.sort(forbidden, axis=1), axis=0).tobytes() if len(forbidden) else b"",
+            )
             if key not in cache:
                 cache[key] = fill_loop(points, forbidden)
             tri = cache[key]
@@ -201,6 +257,7 @@ def _loop_vertices_and_caps(vertices: np.ndarray, faces: np.ndarray, loop_keys: 
 
 
 def _result_arrays(solid, small_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A manifold3d result's float32 vertices, int64 faces, and per face whether it came from ``small_id``."""
     out = solid.to_mesh()  # float32 coordinates, as the whole-surface path gives
     verts = np.asarray(out.vert_properties[:, :3], dtype=np.float32)
     faces = np.asarray(out.tri_verts, dtype=np.int64)
@@ -208,12 +265,39 @@ def _result_arrays(solid, small_id: int) -> tuple[np.ndarray, np.ndarray, np.nda
     run_index = np.asarray(out.run_index, dtype=np.int64)
     for r, oid in enumerate(np.asarray(out.run_original_id, dtype=np.int64)):
         if oid == small_id:
-            from_small[run_index[r] // 3: run_index[r + 1] // 3] = True
+            from_small[run_index[r] // 3 : run_index[r + 1] // 3] = True
     return verts, faces, from_small
 
 
-def whole_booleans(big: trimesh.Trimesh, small: trimesh.Trimesh, ops=OPS, what: str = "bone") -> dict:
-    """The same results as :func:`banded_booleans`, from the whole surfaces."""
+def whole_booleans(
+    big: trimesh.Trimesh, small: trimesh.Trimesh, ops: Sequence[str] = OPS, what: str = "bone"
+) -> dict[str, tuple[trimesh.Trimesh, np.ndarray]]:
+    """The same results as :func:`banded_booleans`, from the whole surfaces.
+
+    Every op other than ``"intersection"`` is computed as ``small`` minus
+    ``big`` (the ops are not checked here; :func:`banded_booleans` checks them).
+
+    Parameters
+    ----------
+    big, small : trimesh.Trimesh
+        Closed, consistently oriented surfaces (mm).
+    ops : sequence of {"intersection", "small_minus_big"}
+        Results wanted.
+    what : str
+        Name for messages (the bone).
+
+    Returns
+    -------
+    dict
+        ``op -> (mesh, face_from_small)``: closed surfaces with float32-exact
+        coordinates (manifold3d's output), and per face whether it came from
+        ``small``.
+
+    Raises
+    ------
+    ValueError
+        If manifold3d rejects either surface (:func:`bonepipe.mesh.convert.to_manifold`).
+    """
     a = to_manifold(big, f"{what}: large surface").as_original()
     b = to_manifold(small, f"{what}: bounding surface").as_original()
     small_id = b.original_id()
@@ -229,13 +313,17 @@ def whole_booleans(big: trimesh.Trimesh, small: trimesh.Trimesh, ops=OPS, what: 
 def banded_booleans(
     big: trimesh.Trimesh,
     small: trimesh.Trimesh,
-    ops=OPS,
+    ops: Sequence[str] = OPS,
     what: str = "bone",
     resolution_mm: float = 0.15,
     workers: int = 1,
     min_faces: int = 3_000_000,
-) -> tuple[dict, dict]:
+) -> tuple[dict[str, tuple[trimesh.Trimesh, np.ndarray]] | JoinedResults, dict]:
     """``big`` intersected with ``small`` and ``small`` minus ``big``, computed near ``small``.
+
+    The method and its checks are described in the module docstring; a band
+    that fails its checks after four widenings falls back to the whole
+    surfaces (logged, and recorded in ``info``).
 
     Parameters
     ----------
@@ -256,12 +344,19 @@ def banded_booleans(
 
     Returns
     -------
-    results : dict
+    results : dict or JoinedResults
         ``op -> (mesh, face_from_small)``: closed surfaces with float32-exact
-        coordinates, and per face whether it lies on ``small``.
+        coordinates, and per face whether it lies on ``small``. On the band
+        path a :class:`JoinedResults`, which builds each result when asked
+        for (take them with ``pop`` to hold one at a time).
     info : dict
         ``path`` (``band`` or ``whole`` and why), band face fraction, and
         ``input_faces``, the faces of ``big`` (what the path was chosen by).
+
+    Raises
+    ------
+    ValueError
+        For an unknown op, or if manifold3d rejects a surface.
     """
     for op in ops:
         if op not in OPS:
@@ -278,12 +373,14 @@ def banded_booleans(
 
 
 class _CapsCut(BandError):
+    """A cap check failed near ``vertices`` (loop vertices): the band can be widened there."""
     def __init__(self, message, vertices):
         super().__init__(message)
         self.vertices = vertices
 
 
 def _banded(big, small, ops, what, resolution_mm, workers, attempts=4):
+    """The band path of :func:`banded_booleans`: the band widened at failed loops, up to ``attempts`` tries."""
     faces = np.asarray(big.faces, dtype=np.int64)
     # float32 coordinates throughout: what manifold3d returns for the band, bit for bit (the
     # surface's own array when it is float32-exact already: no copy)
@@ -295,9 +392,9 @@ def _banded(big, small, ops, what, resolution_mm, workers, attempts=4):
     # faces (the edge vectors of every face at once take 72 bytes per face, twice)
     longest, needles = 0.0, []
     for start in range(0, len(faces), 1_000_000):
-        block = faces[start: start + 1_000_000]
+        block = faces[start : start + 1_000_000]
         edges = verts[block[:, [1, 2, 0]]] - verts[block]
-        edge_len = np.sqrt((edges ** 2).sum(axis=2)).max(axis=1)
+        edge_len = np.sqrt((edges**2).sum(axis=2)).max(axis=1)
         longest = max(longest, float(edge_len.max()))
         height = np.linalg.norm(np.cross(edges[:, 0], edges[:, 1]), axis=1) / np.maximum(edge_len, 1e-300)
         needles.append(block[height < 1e-6].ravel())
@@ -353,8 +450,13 @@ class JoinedResults(Mapping):
         return value
 
 
-def winding_numbers(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray,
-                    direction=(0.5773, 0.5774, 0.5775), pairs_per_block: int = 1_000_000) -> np.ndarray:
+def winding_numbers(
+    points: np.ndarray,
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    direction: Sequence[float] = (0.5773, 0.5774, 0.5775),
+    pairs_per_block: int = 1_000_000,
+) -> np.ndarray:
     """Signed crossings of a ray from each point with triangles: a closed surface's winding numbers.
 
     Triangles are counter-clockwise seen from outside (+1 for a point inside).
@@ -362,6 +464,25 @@ def winding_numbers(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray,
     vertex is ambiguous; callers use points away from the surface and a
     direction off the grid axes. Points and faces are crossed in blocks of
     about ``pairs_per_block`` point-triangle pairs.
+
+    Parameters
+    ----------
+    points : ndarray (p, 3)
+        Query points (mm).
+    vertices : ndarray (n, 3)
+        Vertex positions of the triangles (mm).
+    faces : ndarray of int (m, 3)
+        Triangles as indices into ``vertices``.
+    direction : sequence of 3 floats
+        Direction of the rays (normalised here).
+    pairs_per_block : int
+        Point-triangle pairs tested at a time (memory).
+
+    Returns
+    -------
+    ndarray of int64 (p,)
+        Winding number of the triangles about each point (0 outside a closed
+        surface, 1 inside an outward-oriented one).
     """
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     d = np.asarray(direction, float)
@@ -371,7 +492,7 @@ def winding_numbers(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray,
         return total
     chunk = max(1, pairs_per_block // len(pts))
     for start in range(0, len(faces), chunk):
-        t = vertices[faces[start: start + chunk]]
+        t = vertices[faces[start : start + chunk]]
         e1, e2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
         pvec = np.cross(d, e2)
         det = (e1 * pvec).sum(axis=1)
@@ -425,8 +546,11 @@ def _caps_meeting(vertices, caps, cap_loop, small, distance) -> np.ndarray:
     mine = np.isin(cap_loop, unsure)
     cap_v, cap_f = np.unique(caps[mine], return_inverse=True)
     n_small = len(small.vertices)
-    both = trimesh.Trimesh(np.vstack([small.vertices, vertices[cap_v]]),
-                           np.vstack([small.faces, cap_f.reshape(-1, 3) + n_small]), process=False)
+    both = trimesh.Trimesh(
+        np.vstack([small.vertices, vertices[cap_v]]),
+        np.vstack([small.faces, cap_f.reshape(-1, 3) + n_small]),
+        process=False,
+    )
     flagged = self_intersecting_faces(both)
     hit = flagged[flagged < len(small.faces)]
     if len(hit) == 0:
@@ -436,6 +560,7 @@ def _caps_meeting(vertices, caps, cap_loop, small, distance) -> np.ndarray:
 
 
 def _band_once(verts, faces, near, big, small, ops, what, distance, fills=None):
+    """One try of the band Booleans for the band given by ``near``; raises BandError when a check fails."""
     band, loop, loop_label = split_band(faces, near)
     fraction = float(band.mean()) if len(band) else 1.0
     info = {"path": "band", "band_face_fraction": fraction, "loops": int(loop_label.max() + 1) if len(loop) else 0}
@@ -459,8 +584,9 @@ def _band_once(verts, faces, near, big, small, ops, what, distance, fills=None):
         raise BandError("a cap joins two loops")
     met = _caps_meeting(verts[used], caps, cap_loop, small, distance)
     if len(met):
-        raise _CapsCut(f"{len(met)} of {n_loops} caps meet the bounding surface",
-                       np.unique(loop[np.isin(loop_label, met)]))
+        raise _CapsCut(
+            f"{len(met)} of {n_loops} caps meet the bounding surface", np.unique(loop[np.isin(loop_label, met)])
+        )
 
     # which far pieces are inside the small surface: one vertex of each decides (it is far from it)
     far_faces = faces[~band]
@@ -481,10 +607,10 @@ def _band_once(verts, faces, near, big, small, ops, what, distance, fills=None):
     # small surface (far faces by distance, caps by coming out whole, checked below), so one point
     # per piece of the small surface decides. Counted now, while the far faces are at hand.
     small_pieces = face_components(small_f, len(small_v))
-    points = np.array([small_v[small_f[np.argmax(small_pieces == piece)]].mean(axis=0)
-                       for piece in np.unique(small_pieces)])
-    certificate = (winding_numbers(points, verts, far_faces)
-                   + winding_numbers(points, verts, used[caps][:, ::-1]))
+    points = np.array(
+        [small_v[small_f[np.argmax(small_pieces == piece)]].mean(axis=0) for piece in np.unique(small_pieces)]
+    )
+    certificate = winding_numbers(points, verts, far_faces) + winding_numbers(points, verts, used[caps][:, ::-1])
     # the far faces every result keeps (those inside), and their vertices' places in the results
     kept = np.zeros(len(faces), bool)
     kept[np.flatnonzero(~band)[far_inside[far_label]]] = True
@@ -510,13 +636,14 @@ def _band_once(verts, faces, near, big, small, ops, what, distance, fills=None):
     # those loops before any Boolean is computed.
     built_v, built_f, _ = _result_arrays(a, small_id)
     built_index, built_cap = _loop_vertices_and_caps(built_v, built_f, loop_keys)
-    changed = _boundary_mismatch(built_index[built_f[built_cap]], np.searchsorted(loop_vertex, loop),
-                                 len(loop_vertex))
+    changed = _boundary_mismatch(built_index[built_f[built_cap]], np.searchsorted(loop_vertex, loop), len(loop_vertex))
     del built_v, built_f, built_index, built_cap
     if len(changed):
         bad_loops = np.unique(loop_of_vertex[loop_vertex[changed]])
-        raise _CapsCut(f"{len(bad_loops)} cap(s) re-triangulated as the band was built",
-                       np.unique(loop[np.isin(loop_label, bad_loops)]))
+        raise _CapsCut(
+            f"{len(bad_loops)} cap(s) re-triangulated as the band was built",
+            np.unique(loop[np.isin(loop_label, bad_loops)]),
+        )
     # the join is closed if the caps that came out have the inside loops for boundary
     inside_loop_edges = loop[loop_inside[loop_label]]
     band_parts = {}
@@ -540,8 +667,9 @@ def _band_once(verts, faces, near, big, small, ops, what, distance, fills=None):
         open_loops = _boundary_mismatch(removed, expected, len(far_used))
         if len(open_loops):
             bad_loops = np.unique(loop_of_vertex[far_used[open_loops]])
-            raise _CapsCut(f"{op}: the join is open at {len(bad_loops)} loop(s)",
-                           np.unique(loop[np.isin(loop_label, bad_loops)]))
+            raise _CapsCut(
+                f"{op}: the join is open at {len(bad_loops)} loop(s)", np.unique(loop[np.isin(loop_label, bad_loops)])
+            )
         # the op's own faces, numbered as in the joined result: far vertices first, then the
         # band's other vertices; loop vertices are the far faces' own
         rv_to_out = np.where(on_loop, -1, np.cumsum(~on_loop) - 1 + len(far_used))
@@ -554,9 +682,12 @@ def _band_once(verts, faces, near, big, small, ops, what, distance, fills=None):
         del rv, rf, rv_index, on_loop, rv_to_out
     del a, b
     if np.any(certificate != 0):
-        raise BandError(f"the capped far faces wind {int(certificate[certificate != 0][0])} time(s) "
-                        "about the small surface")
-    log.info("%s: Booleans on a band of %.1f %% of %d faces (%d loops capped)", what, 100 * fraction, len(faces), n_loops)
+        raise BandError(
+            f"the capped far faces wind {int(certificate[certificate != 0][0])} time(s) about the small surface"
+        )
+    log.info(
+        "%s: Booleans on a band of %.1f %% of %d faces (%d loops capped)", what, 100 * fraction, len(faces), n_loops
+    )
 
     def build(op):
         band_v, band_faces, from_small = band_parts[op]
@@ -565,13 +696,13 @@ def _band_once(verts, faces, near, big, small, ops, what, distance, fills=None):
         # the far faces renumbered block by block (no second whole copy of them)
         rows = np.flatnonzero(kept)
         for start in range(0, n_kept, 2_000_000):
-            block = table[faces[rows[start: start + 2_000_000]]]
-            out_faces[start: start + len(block)] = block if op == "intersection" else block[:, ::-1]
+            block = table[faces[rows[start : start + 2_000_000]]]
+            out_faces[start : start + len(block)] = block if op == "intersection" else block[:, ::-1]
         del rows
         out_faces[n_kept:] = band_faces
         out_v = np.empty((len(far_used) + len(band_v), 3), np.float64)
-        out_v[:len(far_used)] = verts[far_used]
-        out_v[len(far_used):] = band_v
+        out_v[: len(far_used)] = verts[far_used]
+        out_v[len(far_used) :] = band_v
         mesh = trimesh.Trimesh(out_v, out_faces, process=False)
         return mesh, np.concatenate([np.zeros(n_kept, bool), from_small])
 

@@ -6,6 +6,8 @@ gives a surface closed where the solid meets the edge of the evaluated region.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import trimesh
 
@@ -22,12 +24,25 @@ def contour_index(G: np.ndarray, level: float, margin: float = 1e-4) -> tuple[np
     the solid meets the grid's edge. A point is ``(i + t, j, k)`` for a cut
     edge along x (and so on), computed from the two samples of its edge only:
     grids that share a plane of samples give that plane's points bit for bit,
-    which is how :mod:`bonepipe.thin` joins slabs.
+    which is how :mod:`bonepipe.stages.thin` joins slabs.
+
+    Parameters
+    ----------
+    G : ndarray (nx, ny, nz), float
+        Samples indexed [x, y, z]; modified in place by the margin push. A
+        Fortran-ordered grid is handed to VTK without a copy.
+    level : float
+        Iso-level.
+    margin : float
+        Samples closer than this to ``level`` are moved to ``level +- margin``
+        (keeping their side).
 
     Returns
     -------
-    points : ndarray (n, 3) float64, in units of the grid spacing
+    points : ndarray (n, 3) float64
+        In units of the grid spacing: grid index coordinates.
     faces : ndarray (m, 3) int64
+        Triangles; both arrays are empty if the field never crosses the level.
     """
     import pyvista as pv
 
@@ -46,12 +61,22 @@ def contour_index(G: np.ndarray, level: float, margin: float = 1e-4) -> tuple[np
 
 
 def padded_grid(G: np.ndarray) -> np.ndarray:
-    """``G`` with one layer of :data:`bonepipe.field.OUTSIDE_VALUE` around it, in Fortran order.
+    """``G`` with one layer of :data:`bonepipe.randomfield.OUTSIDE_VALUE` around it, in Fortran order.
 
     One copy (VTK reads a Fortran-ordered grid without another), so a caller
     that drops ``G`` afterwards holds the grid once; pass the result to
     :func:`contour_surface` with ``pad=False`` and the origin moved one
     spacing down.
+
+    Parameters
+    ----------
+    G : ndarray (nx, ny, nz)
+        Field samples, indexed [x, y, z].
+
+    Returns
+    -------
+    ndarray (nx + 2, ny + 2, nz + 2)
+        Same dtype as ``G``, Fortran order, ``G`` in its interior.
     """
     out = np.full(tuple(n + 2 for n in G.shape), OUTSIDE_VALUE, dtype=G.dtype, order="F")
     out[1:-1, 1:-1, 1:-1] = G
@@ -59,18 +84,29 @@ def padded_grid(G: np.ndarray) -> np.ndarray:
 
 
 def contour_surface(
-    G: np.ndarray, origin_mm, spacing_mm: float, level: float, margin: float = 1e-4, pad: bool = True,
+    G: np.ndarray,
+    origin_mm: np.ndarray | Sequence[float],
+    spacing_mm: float,
+    level: float,
+    margin: float = 1e-4,
+    pad: bool = True,
 ) -> tuple[trimesh.Trimesh, bool]:
     """Outward-oriented triangle surface of the solid ``G > level``, and whether it is closed.
+
+    If the marching-cubes surface is not closed and oriented as it comes,
+    coincident points are welded and degenerate triangles dropped, and it is
+    checked again.
 
     Parameters
     ----------
     G : ndarray (nx, ny, nz)
         Field samples, indexed [x, y, z]; point (i, j, k) at origin + h (i, j, k).
-    origin_mm : array (3,)
+    origin_mm : array-like (3,)
+        Position of grid point (0, 0, 0) (mm).
     spacing_mm : float
+        Grid spacing h (mm).
     level : float
-        Iso-level xi.
+        Iso-level xi; must exceed :data:`bonepipe.randomfield.OUTSIDE_VALUE`.
     margin : float
         Samples closer than this to the level are pushed to ``level +- margin``
         (keeping their side), so no surface vertex falls on a grid point and
@@ -84,10 +120,24 @@ def contour_surface(
     Returns
     -------
     mesh : trimesh.Trimesh
-        Surface with positive volume; marching cubes on a padded grid makes
-        no self-intersections.
+        Surface with positive volume (mm); marching cubes on a padded grid
+        makes no self-intersections.
     closed : bool
         Whether it is a closed, oriented 2-manifold (every edge checked).
+
+    Raises
+    ------
+    ValueError
+        If ``G`` is not 3-D, ``level`` is not above the outside value, or the
+        field never crosses the level.
+
+    References
+    ----------
+    W. E. Lorensen and H. E. Cline, "Marching cubes: a high resolution 3D
+    surface construction algorithm", Computer Graphics (SIGGRAPH '87) 21(4)
+    (1987) 163-169. VTK's flying edges variant: W. Schroeder, R. Maynard and
+    B. Geveci, "Flying edges: a high-performance scalable isocontouring
+    algorithm", IEEE LDAV (2015).
     """
     if G.ndim != 3:
         raise ValueError(f"field must be 3-D, got shape {G.shape}")

@@ -9,23 +9,34 @@ Coordinates keep their units (mm in bonepipe).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import trimesh
 
+if TYPE_CHECKING:
+    import manifold3d
+    import pymeshlab
+    import pyvista
 
-def to_manifold(mesh: trimesh.Trimesh, what: str = "mesh"):
+
+def to_manifold(mesh: trimesh.Trimesh, what: str = "mesh") -> manifold3d.Manifold:
     """Convert a closed, oriented triangle mesh to a manifold3d solid.
+
+    The vertices go in as float64 (``Mesh64``); manifold3d checks the mesh as
+    it builds the solid.
 
     Parameters
     ----------
     mesh : trimesh.Trimesh
-        Closed, consistently oriented surface.
+        Closed, consistently oriented surface (mm).
     what : str
         Name of the surface in the error message.
 
     Returns
     -------
     manifold3d.Manifold
+        The solid (same units as ``mesh``).
 
     Raises
     ------
@@ -46,11 +57,22 @@ def to_manifold(mesh: trimesh.Trimesh, what: str = "mesh"):
     return m
 
 
-def from_manifold(m) -> trimesh.Trimesh:
+def from_manifold(m: manifold3d.Manifold) -> trimesh.Trimesh:
     """Convert a manifold3d solid to a trimesh (vertices in the same units).
 
     manifold3d returns float32 coordinates (~1e-5 mm), which rounds away
     sub-1e-7 mm slivers.
+
+    Parameters
+    ----------
+    m : manifold3d.Manifold
+        The solid.
+
+    Returns
+    -------
+    trimesh.Trimesh
+        Its surface (float64 vertices holding float32 values, int64 faces), not
+        processed.
     """
     out = m.to_mesh()
     return trimesh.Trimesh(
@@ -60,20 +82,24 @@ def from_manifold(m) -> trimesh.Trimesh:
     )
 
 
-def to_meshset(mesh: trimesh.Trimesh, flags: np.ndarray | None = None, face_index: np.ndarray | None = None):
+def to_meshset(
+    mesh: trimesh.Trimesh, flags: np.ndarray | None = None, face_index: np.ndarray | None = None
+) -> pymeshlab.MeshSet:
     """A PyMeshLab ``MeshSet`` holding the surface (float64 vertices, int32 faces).
 
     Parameters
     ----------
     mesh : trimesh.Trimesh
+        The surface (mm).
     flags : ndarray, optional
-        Per-vertex scalars to carry (PyMeshLab vertex quality).
+        Per-vertex scalars to carry (PyMeshLab vertex quality, float64).
     face_index : ndarray of int, optional
         Only these faces (all vertices are kept).
 
     Returns
     -------
     pymeshlab.MeshSet
+        A mesh set whose current (only) mesh is the surface.
     """
     import pymeshlab
 
@@ -88,14 +114,36 @@ def to_meshset(mesh: trimesh.Trimesh, flags: np.ndarray | None = None, face_inde
     return ms
 
 
-def from_meshset(ms) -> trimesh.Trimesh:
-    """The current mesh of a PyMeshLab ``MeshSet`` as a trimesh (no processing)."""
+def from_meshset(ms: pymeshlab.MeshSet) -> trimesh.Trimesh:
+    """The current mesh of a PyMeshLab ``MeshSet`` as a trimesh (no processing).
+
+    Parameters
+    ----------
+    ms : pymeshlab.MeshSet
+        The mesh set.
+
+    Returns
+    -------
+    trimesh.Trimesh
+        Its current mesh's vertices and faces (vertex quality is not carried).
+    """
     m = ms.current_mesh()
     return trimesh.Trimesh(m.vertex_matrix(), m.face_matrix(), process=False)
 
 
-def to_polydata(mesh: trimesh.Trimesh):
-    """A PyVista ``PolyData`` of the triangles (float64 points)."""
+def to_polydata(mesh: trimesh.Trimesh) -> pyvista.PolyData:
+    """A PyVista ``PolyData`` of the triangles (float64 points).
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        The surface (mm).
+
+    Returns
+    -------
+    pyvista.PolyData
+        The triangles as VTK cells, points in the same units.
+    """
     import pyvista as pv
 
     faces = np.hstack([np.full((len(mesh.faces), 1), 3), mesh.faces]).astype(np.int64)

@@ -10,7 +10,22 @@ import numpy as np
 def loops_from_half_edges(edges: np.ndarray) -> list[np.ndarray]:
     """Vertex cycles traced along half-edges ``(a, b)``, each vertex starting at most one.
 
-    Returns one array per cycle, its vertices in the half-edges' direction.
+    The half-edges are followed from each start vertex to the next one until
+    the cycle closes; they must form disjoint cycles (every vertex with one
+    outgoing and one incoming half-edge), as the boundary of a surface with
+    no pinched vertex does. If a vertex starts several half-edges only the last
+    one is used; a chain that does not close raises ``KeyError``.
+
+    Parameters
+    ----------
+    edges : ndarray of int (k, 2)
+        Half-edges ``(a, b)``, as vertex indices.
+
+    Returns
+    -------
+    list of ndarray of int64
+        One array per cycle, its vertices in the half-edges' direction (in no
+        particular order of cycles).
     """
     nxt = dict(zip(np.asarray(edges)[:, 0].tolist(), np.asarray(edges)[:, 1].tolist()))
     loops = []
@@ -42,18 +57,31 @@ def fill_loop(points_mm: np.ndarray, forbidden: np.ndarray | None = None, max_ex
     Parameters
     ----------
     points_mm : ndarray (n, 3)
-        Polygon vertices in order, n >= 3.
+        Polygon vertices in order, n >= 3 (mm).
     forbidden : ndarray, optional
         Chords that must not be used (edges the surface already has): an
-        (n, n) bool matrix or (k, 2) vertex index pairs.
+        (n, n) bool matrix or (k, 2) vertex index pairs, either orientation.
+        The polygon's own closing edge ``(0, n - 1)`` is always allowed.
     max_exact : int
         Largest polygon triangulated by the programme directly.
 
     Returns
     -------
-    ndarray of int (n - 2, 3) or None
+    ndarray of int64 (n - 2, 3) or None
         Triangles as indices into ``points_mm``; None if every triangulation
         uses a forbidden chord.
+
+    Raises
+    ------
+    ValueError
+        If the polygon has fewer than 3 vertices.
+
+    References
+    ----------
+    G. Barequet and M. Sharir, "Filling gaps in the boundary of a polyhedron",
+    Computer Aided Geometric Design 12 (1995) 207-229.
+    P. Liepa, "Filling holes in meshes", Eurographics Symposium on Geometry
+    Processing (2003).
     """
     p = np.asarray(points_mm, dtype=np.float64)
     n = len(p)
@@ -81,7 +109,7 @@ def _fill(p: np.ndarray, pairs: np.ndarray, max_exact: int) -> np.ndarray | None
     a, b, c = p[i3], p[m3], p[j3]
     ab, ac, bc = b - a, c - a, c - b
     area = 0.5 * np.linalg.norm(np.cross(ab, ac), axis=1)
-    edges2 = np.sum(ab ** 2, axis=1) + np.sum(ac ** 2, axis=1) + np.sum(bc ** 2, axis=1)
+    edges2 = np.sum(ab**2, axis=1) + np.sum(ac**2, axis=1) + np.sum(bc**2, axis=1)
     del a, b, c, ab, ac, bc
     quality = 4.0 * np.sqrt(3.0) * area / np.maximum(edges2, 1e-300)
     scale = np.mean(np.linalg.norm(p - np.roll(p, 1, axis=0), axis=1)) ** 2

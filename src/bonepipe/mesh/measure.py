@@ -15,9 +15,24 @@ if TYPE_CHECKING:
 
 
 def is_float32_exact(values: np.ndarray, block: int = 4_000_000) -> bool:
-    """Whether every value is exactly representable in float32 (checked in blocks of rows)."""
+    """Whether every value is exactly representable in float32 (checked in blocks of rows).
+
+    Parameters
+    ----------
+    values : ndarray
+        Array to check (e.g. vertex coordinates, (n, 3) float64).
+    block : int
+        Rows compared at a time (bounds the temporary float32 and float64
+        copies).
+
+    Returns
+    -------
+    bool
+        True if a float32 round trip gives every value back unchanged (True for
+        an empty array).
+    """
     for start in range(0, len(values), block):
-        part = values[start: start + block]
+        part = values[start : start + block]
         if not np.array_equal(part.astype(np.float32).astype(np.float64), part):
             return False
     return True
@@ -26,8 +41,27 @@ def is_float32_exact(values: np.ndarray, block: int = 4_000_000) -> bool:
 def face_volumes_areas(mesh: trimesh.Trimesh, chunk: int = 1_000_000) -> tuple[np.ndarray, np.ndarray]:
     """Signed volume of the tetrahedron (centre, face) and area of every face.
 
-    Computed ``chunk`` faces at a time, so the temporaries stay small beside
-    the two result arrays on surfaces of tens of millions of faces.
+    The centre is the centre of the vertices' bounding box (less round-off than
+    the origin); the signed volumes of a closed, outward-oriented surface sum to
+    its enclosed volume whatever the centre. Computed ``chunk`` faces at a
+    time, so the temporaries stay small beside the two result arrays on
+    surfaces of tens of millions of faces.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Triangle surface (mm).
+    chunk : int
+        Faces per block.
+
+    Returns
+    -------
+    volumes : ndarray (m,) float64
+        Signed volume of each face's tetrahedron with the centre (mm^3);
+        their sum is the enclosed volume of a closed surface (positive if it
+        is outward oriented).
+    areas : ndarray (m,) float64
+        Area of each face (mm^2).
     """
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces, dtype=np.int64)
@@ -36,20 +70,33 @@ def face_volumes_areas(mesh: trimesh.Trimesh, chunk: int = 1_000_000) -> tuple[n
     vol = np.empty(len(f))
     area = np.empty(len(f))
     for start in range(0, len(f), chunk):
-        block = f[start: start + chunk]
+        block = f[start : start + chunk]
         a, b, c = (v[block[:, k]] - centre for k in range(3))
         cross = np.cross(b - a, c - a)
-        area[start: start + chunk] = 0.5 * np.sqrt(np.einsum("ij,ij->i", cross, cross))
-        vol[start: start + chunk] = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
+        area[start : start + chunk] = 0.5 * np.sqrt(np.einsum("ij,ij->i", cross, cross))
+        vol[start : start + chunk] = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
     return vol, area
 
 
 def longest_edge(mesh: trimesh.Trimesh, chunk: int = 1_000_000) -> float:
-    """Length (mm) of the longest edge of a surface (in blocks of faces)."""
+    """Length (mm) of the longest edge of a surface (in blocks of faces).
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Triangle surface (mm).
+    chunk : int
+        Faces per block.
+
+    Returns
+    -------
+    float
+        The longest edge (mm); 0.0 for a surface without faces.
+    """
     v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
     longest = 0.0
     for s in range(0, len(f), chunk):
-        t = v[f[s:s + chunk]]
+        t = v[f[s : s + chunk]]
         for i, j in ((0, 1), (1, 2), (2, 0)):
             longest = max(longest, float(np.sqrt(((t[:, i] - t[:, j]) ** 2).sum(axis=1).max())))
     return longest
@@ -60,17 +107,56 @@ def mesh_volume(mesh: trimesh.Trimesh) -> float:
 
     ``trimesh.Trimesh.volume`` computes the whole mass properties at once
     (several float64 arrays per face: gigabytes on a bone's surface).
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Closed triangle surface (mm).
+
+    Returns
+    -------
+    float
+        Enclosed volume (mm^3): positive for an outward-oriented surface,
+        negative for an inward-oriented one; meaningless for an open surface.
     """
     return float(face_volumes_areas(mesh)[0].sum())
 
 
 def mesh_area(mesh: trimesh.Trimesh) -> float:
-    """Surface area (mm^2), in blocks of faces."""
+    """Surface area (mm^2), in blocks of faces.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Triangle surface (mm).
+
+    Returns
+    -------
+    float
+        Total area of the faces (mm^2).
+    """
     return float(face_volumes_areas(mesh)[1].sum())
 
 
 def vertex_normals(mesh: trimesh.Trimesh) -> np.ndarray:
-    """Area-weighted outward unit vertex normals."""
+    """Area-weighted outward unit vertex normals.
+
+    Each vertex gets the sum of its faces' normals weighted by their areas,
+    normalised to unit length ("outward" for an outward-oriented surface).
+    Unlike the other measures here this works on the whole arrays at once, not
+    in blocks.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Triangle surface (mm).
+
+    Returns
+    -------
+    ndarray (n_vertices, 3) float64
+        Unit normal per vertex; zero for a vertex no face uses (or whose face
+        normals cancel).
+    """
     tri = mesh.vertices[mesh.faces]
     fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # length = 2*area
     vn = np.zeros_like(mesh.vertices)

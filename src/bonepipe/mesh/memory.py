@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import gc
 
-
 LARGE_FACES = 1_000_000
 
 

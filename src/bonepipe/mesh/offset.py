@@ -27,6 +27,9 @@ log = logging.getLogger("bonepipe")
 def orient_outward(mesh: trimesh.Trimesh, bone: str = "bone") -> trimesh.Trimesh:
     """Check that a surface is a closed 2-manifold and orient it outward.
 
+    Unreferenced vertices are dropped; inconsistent winding is fixed and an
+    inward-oriented surface inverted (each logged).
+
     Parameters
     ----------
     mesh : trimesh.Trimesh
@@ -42,7 +45,7 @@ def orient_outward(mesh: trimesh.Trimesh, bone: str = "bone") -> trimesh.Trimesh
     Raises
     ------
     BoneError
-        If the surface has holes or non-manifold edges.
+        If the surface has holes or non-manifold edges, or encloses no volume.
     """
     mesh = mesh.copy()
     mesh.remove_unreferenced_vertices()
@@ -60,7 +63,23 @@ def orient_outward(mesh: trimesh.Trimesh, bone: str = "bone") -> trimesh.Trimesh
 
 
 def smooth_vertex_normals(mesh: trimesh.Trimesh, iterations: int) -> np.ndarray:
-    """Vertex normals averaged over the 1-ring ``iterations`` times (unit length)."""
+    """Vertex normals averaged over the 1-ring ``iterations`` times (unit length).
+
+    Each round replaces a vertex's normal by the normalised sum of its own and
+    its edge neighbours' normals, starting from :func:`bonepipe.mesh.measure.vertex_normals`.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Triangle surface (mm).
+    iterations : int
+        Rounds of averaging (0 gives the area-weighted normals).
+
+    Returns
+    -------
+    ndarray (n_vertices, 3) float64
+        Unit normal per vertex.
+    """
     normals = vertex_normals(mesh)
     edges = mesh.edges_unique
     for _ in range(iterations):
@@ -92,27 +111,43 @@ def inner_cortical_surface(
 ) -> trimesh.Trimesh:
     """Offset an outward-oriented closed surface inward along its vertex normals.
 
+    Every vertex moves inward by ``thickness_mm`` along its area-weighted
+    normal (the reference paper's construction). An offset is accepted if it
+    has no self-intersecting face and is plausible: it lies inside ``outer``
+    and the shell volume is 0.5 to 1.5 times area x thickness. Otherwise the
+    normals are smoothed (2, 4, ... rounds) and the offset retried; if that
+    fails too, the folds of the best try are removed and the holes closed
+    (logged).
+
     Parameters
     ----------
     outer : trimesh.Trimesh
         Outer cortical surface, closed and outward oriented (mm).
     thickness_mm : float
-        Cortical thickness: inward displacement of every vertex (mm).
+        Cortical thickness: inward displacement of every vertex (mm), > 0.
     bone : str
         Bone name for messages.
     max_smoothing : int
         How many rounds of normal smoothing to try if the plain offset
-        self-intersects.
+        self-intersects (try ``k`` smooths the normals ``2 k`` times).
     max_repair_fraction : float
         If smoothing does not help and at most this fraction of the faces
         self-intersect, the folds are removed and the holes closed
         (:func:`bonepipe.mesh.repair.repair_mesh`); the repair is logged.
+        0 leaves no folds to repair (the prepare stage's first try).
 
     Returns
     -------
     trimesh.Trimesh
-        Inner cortical surface (same connectivity as ``outer``), outward oriented,
-        without self-intersections.
+        Inner cortical surface, outward oriented, without self-intersections:
+        the same connectivity as ``outer`` unless the folds were repaired.
+
+    Raises
+    ------
+    ValueError
+        If ``thickness_mm`` is not positive.
+    BoneError
+        If no offset without self-intersections (and plausible) is found.
     """
     if not thickness_mm > 0:
         raise ValueError(f"{bone}: cortical thickness must be positive, got {thickness_mm}")
@@ -136,8 +171,12 @@ def inner_cortical_surface(
         except ValueError:
             repaired = None
         if repaired is not None and _plausible_inner(outer, repaired, thickness_mm):
-            log.info("inner surface: %d self-intersecting faces removed and holes closed (%d -> %d faces)",
-                     n_bad, len(inner.faces), len(repaired.faces))
+            log.info(
+                "inner surface: %d self-intersecting faces removed and holes closed (%d -> %d faces)",
+                n_bad,
+                len(inner.faces),
+                len(repaired.faces),
+            )
             return repaired
     raise BoneError(
         f"{bone}: cannot offset the outer surface inward by {thickness_mm} mm without "
@@ -146,7 +185,31 @@ def inner_cortical_surface(
 
 
 def isotropic_remesh(mesh: trimesh.Trimesh, edge_mm: float, iterations: int = 5) -> trimesh.Trimesh:
-    """Remesh a closed surface to near-equilateral triangles of edge ``edge_mm`` (PyMeshLab)."""
+    """Remesh a closed surface to near-equilateral triangles of edge ``edge_mm`` (PyMeshLab).
+
+    PyMeshLab's isotropic explicit remeshing with an absolute target edge
+    length; the result is turned outward if it came out inward.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Closed surface (mm).
+    edge_mm : float
+        Target edge length (mm).
+    iterations : int
+        Remeshing iterations.
+
+    Returns
+    -------
+    trimesh.Trimesh
+        The remeshed surface, closed and outward oriented (mm).
+
+    Raises
+    ------
+    BoneError
+        If the remeshed surface is not watertight (the message does not name
+        the bone: this function is not given it).
+    """
     ms = to_meshset(mesh)
     ms.meshing_isotropic_explicit_remeshing(targetlen=pymeshlab.PureValue(edge_mm), iterations=iterations)
     out = from_meshset(ms)

@@ -8,6 +8,8 @@ volume and area (:func:`measures_from_columns`) and a voxel mask by ray parity
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import trimesh
 
@@ -27,6 +29,22 @@ def mesh_to_mask(
     Grid point ``(i, j, k)`` sits at ``origin_mm + spacing_mm * (i, j, k)``;
     the array is indexed ``[i, j, k]`` (x, y, z). Uses VTK's scan-conversion
     (``vtkPolyDataToImageStencil`` through PyVista), slice by slice.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Closed surface (mm).
+    origin_mm : ndarray (3,)
+        Position of grid point (0, 0, 0) (mm).
+    shape : tuple of 3 int
+        Grid points along x, y, z.
+    spacing_mm : float
+        Isotropic grid spacing (mm).
+
+    Returns
+    -------
+    ndarray of bool, shape ``shape``
+        True at the grid points inside the surface.
     """
     import pyvista as pv
 
@@ -36,18 +54,37 @@ def mesh_to_mask(
     return np.asarray(out.point_data["mask"], dtype=bool).reshape(tuple(shape), order="F")
 
 
-def crop_mesh(mesh: trimesh.Trimesh, lo_mm, hi_mm) -> tuple[trimesh.Trimesh, np.ndarray]:
+def crop_mesh(
+    mesh: trimesh.Trimesh, lo_mm: np.ndarray | Sequence[float], hi_mm: np.ndarray | Sequence[float]
+) -> tuple[trimesh.Trimesh, np.ndarray]:
     """The faces of ``mesh`` with a vertex inside the box [lo, hi] (an open sub-surface).
 
-    Returns the sub-mesh and, for each of its vertices, the index in ``mesh``.
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        The surface (mm).
+    lo_mm, hi_mm : array-like (3,)
+        Lowest and highest corners of the axis-aligned box (mm), inclusive.
+
+    Returns
+    -------
+    sub : trimesh.Trimesh
+        The faces with at least one vertex in the box (whole faces, not cut).
+    vertex_index : ndarray of int
+        For each vertex of ``sub``, its index in ``mesh``.
     """
     v = np.asarray(mesh.vertices)
     inside = np.all((v >= np.asarray(lo_mm)) & (v <= np.asarray(hi_mm)), axis=1)
     return keep_faces(mesh, inside[mesh.faces].any(axis=1))
 
 
-def column_faces(mesh: trimesh.Trimesh, lo: np.ndarray, hi: np.ndarray, axes=(0, 1, 2),
-                  margin_mm: float | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
+def column_faces(
+    mesh: trimesh.Trimesh,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    axes: Sequence[int] = (0, 1, 2),
+    margin_mm: float | None = None,
+) -> list[tuple[np.ndarray, np.ndarray]]:
     """Triangles over the box's column along each of ``axes``.
 
     The column along an axis is the box's cross-section extended without end
@@ -56,6 +93,23 @@ def column_faces(mesh: trimesh.Trimesh, lo: np.ndarray, hi: np.ndarray, axes=(0,
     within ``margin_mm`` (at least the longest edge; measured if not given) of
     the column, which preselects it cheaply. Each set is returned as compact
     (vertices, faces) arrays.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        The surface (mm).
+    lo, hi : ndarray (3,)
+        Lowest and highest corners of the box (mm).
+    axes : sequence of int
+        Axes (0 = x, 1 = y, 2 = z) of the columns wanted.
+    margin_mm : float, optional
+        At least the longest edge of ``mesh`` (mm); None measures it.
+
+    Returns
+    -------
+    list of (vertices, faces)
+        One per axis, in the order of ``axes``: the vertices the faces use
+        ((k, 3), mm) and the faces as indices into them ((m, 3)).
     """
     v = np.asarray(mesh.vertices)
     f = np.asarray(mesh.faces)
@@ -78,8 +132,9 @@ def _clip(vertices: np.ndarray, faces: np.ndarray, normal, origin) -> tuple[np.n
     """The part of a triangle set on the side of the plane that ``normal`` points to."""
     if len(faces) == 0:
         return vertices, faces
-    v, f = trimesh.intersections.slice_faces_plane(vertices, faces, np.asarray(normal, float),
-                                                  np.asarray(origin, float))[:2]
+    v, f = trimesh.intersections.slice_faces_plane(
+        vertices, faces, np.asarray(normal, float), np.asarray(origin, float)
+    )[:2]
     return v, f
 
 
@@ -116,7 +171,9 @@ def _projected_areas(part, axis: int) -> np.ndarray:
     return 0.5 * _doubled_normals(v[f])[:, axis]
 
 
-def box_measures(mesh: trimesh.Trimesh, lo_mm, edge_mm: float, margin_mm: float | None = None) -> dict:
+def box_measures(
+    mesh: trimesh.Trimesh, lo_mm: np.ndarray | Sequence[float], edge_mm: float, margin_mm: float | None = None
+) -> dict:
     """Exact volume, surface area and wall areas of a closed solid inside an axis-aligned cube.
 
     No Boolean: only the faces over the cube's columns are used. Along each
@@ -132,7 +189,7 @@ def box_measures(mesh: trimesh.Trimesh, lo_mm, edge_mm: float, margin_mm: float 
     ----------
     mesh : trimesh.Trimesh
         Closed, outward-oriented surface (mm).
-    lo_mm : array (3,)
+    lo_mm : array-like (3,)
         Lowest corner of the cube (mm).
     edge_mm : float
         Edge of the cube (mm).
@@ -145,6 +202,11 @@ def box_measures(mesh: trimesh.Trimesh, lo_mm, edge_mm: float, margin_mm: float 
         ``volume_mm3`` (solid inside the cube), ``surface_mm2`` (its surface
         inside the cube, without the walls), ``walls_mm2`` (area of the solid
         on the six walls).
+
+    Raises
+    ------
+    ValueError
+        If ``edge_mm`` is not positive.
     """
     if not edge_mm > 0:
         raise ValueError(f"cube edge must be positive, got {edge_mm}")
@@ -152,8 +214,26 @@ def box_measures(mesh: trimesh.Trimesh, lo_mm, edge_mm: float, margin_mm: float 
     return measures_from_columns(column_faces(mesh, lo, lo + edge_mm, margin_mm=margin_mm), lo, edge_mm)
 
 
-def measures_from_columns(columns, lo: np.ndarray, edge_mm: float) -> dict:
-    """:func:`box_measures` from the cube's three columns (:func:`_column_faces`)."""
+def measures_from_columns(
+    columns: Sequence[tuple[np.ndarray, np.ndarray]], lo: np.ndarray, edge_mm: float
+) -> dict:
+    """:func:`box_measures` from the cube's three columns (:func:`column_faces`).
+
+    Parameters
+    ----------
+    columns : sequence of (vertices, faces)
+        The columns along x, y and z, in that order (:func:`column_faces` with
+        the default ``axes``).
+    lo : ndarray (3,)
+        Lowest corner of the cube (mm).
+    edge_mm : float
+        Edge of the cube (mm).
+
+    Returns
+    -------
+    dict
+        ``volume_mm3``, ``surface_mm2`` and ``walls_mm2``, as :func:`box_measures`.
+    """
     hi = lo + edge_mm
     volume, surface, walls = 0.0, 0.0, 0.0
     for axis, column in enumerate(columns):
@@ -169,28 +249,64 @@ def measures_from_columns(columns, lo: np.ndarray, edge_mm: float) -> dict:
     return {"volume_mm3": volume, "surface_mm2": surface, "walls_mm2": float(walls)}
 
 
-def box_mask(mesh: trimesh.Trimesh, lo_mm, n: int, voxel_size_mm: float,
-             margin_mm: float | None = None) -> np.ndarray:
+def box_mask(
+    mesh: trimesh.Trimesh,
+    lo_mm: np.ndarray | Sequence[float],
+    n: int,
+    voxel_size_mm: float,
+    margin_mm: float | None = None,
+) -> np.ndarray:
     """Voxels of a cube whose centres lie inside a closed surface, by exact ray parity.
 
     The cube has ``n`` voxels of ``voxel_size_mm`` along each axis from corner
     ``lo_mm``. Rays along z through the voxel centres are crossed with the
     faces over the cube's column (ties on shared edges broken by the top-left
     rule, so a crossing is counted once); the winding number below each voxel
-    centre is the number of entering minus exiting crossings. ``margin_mm``:
-    at least the longest edge of ``mesh`` (measured if not given).
+    centre is the number of entering minus exiting crossings.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Closed, outward-oriented surface (mm).
+    lo_mm : array-like (3,)
+        Lowest corner of the cube (mm): voxel (0, 0, 0) is centred half a voxel
+        above it on every axis.
+    n : int
+        Voxels along each axis.
+    voxel_size_mm : float
+        Voxel edge (mm).
+    margin_mm : float, optional
+        At least the longest edge of ``mesh`` (measured if not given).
 
     Returns
     -------
-    ndarray of bool, shape (n, n, n), indexed [x, y, z].
+    ndarray of bool, shape (n, n, n), indexed [x, y, z]
+        True where the winding number about the voxel centre is positive.
     """
     lo = np.asarray(lo_mm, dtype=np.float64)
     column = column_faces(mesh, lo, lo + n * voxel_size_mm, axes=(2,), margin_mm=margin_mm)[0]
     return mask_from_column(column, lo, n, voxel_size_mm)
 
 
-def mask_from_column(column, lo: np.ndarray, n: int, voxel_size_mm: float) -> np.ndarray:
-    """:func:`box_mask` from the faces over the cube's z column (:func:`_column_faces`)."""
+def mask_from_column(column: tuple[np.ndarray, np.ndarray], lo: np.ndarray, n: int, voxel_size_mm: float) -> np.ndarray:
+    """:func:`box_mask` from the faces over the cube's z column (:func:`column_faces`).
+
+    Parameters
+    ----------
+    column : (vertices, faces)
+        The faces over the cube's column along z (``column_faces(..., axes=(2,))[0]``).
+    lo : ndarray (3,)
+        Lowest corner of the cube (mm).
+    n : int
+        Voxels along each axis.
+    voxel_size_mm : float
+        Voxel edge (mm).
+
+    Returns
+    -------
+    ndarray of bool, shape (n, n, n), indexed [x, y, z]
+        True where the voxel centre is inside the surface.
+    """
     h = float(voxel_size_mm)
     cv, cf = column
     tri = cv[cf]  # (m, 3, 3)
@@ -219,7 +335,7 @@ def mask_from_column(column, lo: np.ndarray, n: int, voxel_size_mm: float) -> np
         for a_i, b_i in ((0, 1), (1, 2), (2, 0)):
             a, b = tri[t, a_i, :2], tri[t, b_i, :2]
             dx, dy = (b[:, 0] - a[:, 0]) * sgn, (b[:, 1] - a[:, 1]) * sgn
-            e = (dx * (py - a[:, 1]) - dy * (px - a[:, 0]))
+            e = dx * (py - a[:, 1]) - dy * (px - a[:, 0])
             top_left = (dy < 0) | ((dy == 0) & (dx > 0))
             inside &= (e > 0) | ((e == 0) & top_left)
             w.append(np.abs(e))

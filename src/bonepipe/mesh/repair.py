@@ -24,6 +24,7 @@ Vertex flags (PLY vertex quality) survive the repair for the vertices kept.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 
 import numpy as np
@@ -39,12 +40,33 @@ from .topology import is_closed_oriented, keep_faces, largest_component, surface
 log = logging.getLogger("bonepipe")
 
 
-def check_mesh(mesh: trimesh.Trimesh, return_faces: bool = False, candidates: np.ndarray | None = None):
+def check_mesh(
+    mesh: trimesh.Trimesh, return_faces: bool = False, candidates: np.ndarray | None = None
+) -> dict | tuple[dict, np.ndarray]:
     """Defects of a surface: non-manifold elements, boundary edges, self-intersections.
 
-    With ``return_faces`` also the indices of the self-intersecting faces.
-    ``candidates`` (face indices) limits the self-intersection test to those
-    faces (the topology is checked everywhere).
+    The topology comes from PyMeshLab's topological measures over the whole
+    surface; the self-intersections from :func:`bonepipe.mesh.intersect.self_intersecting_faces`.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        The surface (mm).
+    return_faces : bool
+        Also return the indices of the self-intersecting faces.
+    candidates : ndarray of int, optional
+        Face indices: limits the self-intersection test to those faces (tested
+        among themselves); the topology is checked everywhere. None tests every
+        face.
+
+    Returns
+    -------
+    report : dict
+        ``non_manifold_edges``, ``non_manifold_vertices``, ``boundary_edges``,
+        ``self_intersecting_faces`` (counts) and ``components`` (connected
+        components).
+    faces : ndarray of int
+        Only with ``return_faces``: the self-intersecting faces' indices.
     """
     topo = to_meshset(mesh).get_topological_measures()
     selected = self_intersecting_faces(mesh, candidates)
@@ -59,6 +81,19 @@ def check_mesh(mesh: trimesh.Trimesh, return_faces: bool = False, candidates: np
 
 
 def is_clean(report: dict) -> bool:
+    """Whether a :func:`check_mesh` report shows no defect.
+
+    Parameters
+    ----------
+    report : dict
+        A :func:`check_mesh` report.
+
+    Returns
+    -------
+    bool
+        True if it has no non-manifold edge or vertex, no boundary edge and no
+        self-intersecting face (the number of components is not considered).
+    """
     return (
         report["non_manifold_edges"] == 0
         and report["non_manifold_vertices"] == 0
@@ -68,6 +103,7 @@ def is_clean(report: dict) -> bool:
 
 
 def _fix_topology(ms: pymeshlab.MeshSet) -> None:
+    """Remove duplicate and null faces and non-manifold edges' faces, split non-manifold vertices."""
     ms.meshing_remove_duplicate_faces()
     ms.meshing_remove_null_faces()
     ms.meshing_repair_non_manifold_edges(method="Remove Faces")
@@ -124,7 +160,10 @@ def _hole_loops(faces: np.ndarray, removed: np.ndarray, n_vertices: int) -> tupl
 
 
 def _local_repair(
-    mesh: trimesh.Trimesh, flags: np.ndarray | None, bad: np.ndarray, max_rounds: int = 12,
+    mesh: trimesh.Trimesh,
+    flags: np.ndarray | None,
+    bad: np.ndarray,
+    max_rounds: int = 12,
     radius_mm: float = 0.5,
 ) -> tuple[trimesh.Trimesh, np.ndarray | None] | None:
     """Repair a closed, oriented 2-manifold whose only defect is a few self-intersecting faces.
@@ -185,8 +224,10 @@ def _local_repair(
         ball = tree.query_ball_point(verts[touched], radius_mm)
         around = faces_at(np.unique(np.concatenate([np.asarray(b, dtype=np.int64) for b in ball])))
         around = around[~removed[around]]
-        test, test_vertices = keep_faces(trimesh.Trimesh(verts, np.vstack([fill, faces[around]]), process=False),
-                                         np.ones(len(fill) + len(around), dtype=bool))
+        test, test_vertices = keep_faces(
+            trimesh.Trimesh(verts, np.vstack([fill, faces[around]]), process=False),
+            np.ones(len(fill) + len(around), dtype=bool),
+        )
         hit = self_intersecting_faces(test)
         if len(hit) == 0:
             out = trimesh.Trimesh(verts, np.vstack([faces[~removed], fill]), process=False)
@@ -209,6 +250,12 @@ def repair_mesh(
 ) -> tuple[trimesh.Trimesh, np.ndarray | None, dict]:
     """Repair a surface into a watertight, self-intersection-free 2-manifold.
 
+    A surface that is already clean and in one piece is returned as it is
+    (after manifold3d accepts it). A closed, oriented surface whose only defect
+    is at most ``max_round_off_fraction`` of its faces self-intersecting is
+    first repaired locally (module docstring); otherwise, or if that fails,
+    the full procedure runs and the largest component is kept.
+
     Parameters
     ----------
     mesh : trimesh.Trimesh
@@ -218,13 +265,17 @@ def repair_mesh(
     bone : str
         Bone name for messages.
     max_rounds : int
-        Rounds of hole closing (hole size limit 30, 300, 3000, ... edges).
+        Rounds of hole closing. The largest hole closed starts at 30 edges and
+        grows tenfold after each round that removed no self-intersecting faces
+        (30, 300, 3000, ... edges); the rounds stop once the surface is closed
+        and 2-manifold.
     max_round_off_fraction : float
         If the repair cannot close every patch, but the input was already a
         closed 2-manifold whose only defect is at most this fraction of faces
         flagged as self-intersecting (near-degenerate slivers from Boolean
         round-off), the input is kept and the fact logged and reported
-        (``residual_self_intersecting_faces``).
+        (``residual_self_intersecting_faces``). The same limit selects the
+        local repair.
     cut_radius_mm : float or None
         For a closed, oriented surface with flagged vertices (the clip stage's
         cut along the anchor surface), only the faces within this distance of
@@ -235,24 +286,40 @@ def repair_mesh(
 
     Returns
     -------
-    mesh, flags, report
-        ``report`` holds the defects found before, what was removed, and the
-        genus and Euler characteristic of the result.
+    mesh : trimesh.Trimesh
+        The repaired surface (mm); the input itself when it needed no repair
+        or was kept. The full procedure orients it outward, the local repair
+        keeps the input's orientation.
+    flags : ndarray of bool or None
+        The flags of the vertices kept (None if ``flags`` was None).
+    report : dict
+        ``before`` (the defects found, :func:`check_mesh`), ``repaired``,
+        ``method``, what was removed (``faces_in``, ``faces_out``,
+        ``components_before_keep``; ``after`` for the full procedure) and the
+        result's :func:`bonepipe.mesh.topology.surface_stats` (genus, Euler
+        characteristic, ...).
 
     Raises
     ------
     ValueError
-        If the surface is still not a closed 2-manifold after ``max_rounds``.
+        If the result still has defects (holes, non-manifold elements or
+        self-intersections) and the input was not a closed 2-manifold with only
+        round-off defects, or if manifold3d rejects the result.
     """
     candidates = None
     if cut_radius_mm is not None and flags is not None and np.any(flags) and is_closed_oriented(mesh):
         candidates = _faces_near(mesh, np.asarray(mesh.vertices)[np.asarray(flags, bool)], cut_radius_mm)
     before, bad = check_mesh(mesh, return_faces=True, candidates=candidates)
     if candidates is not None:
-        before["self_intersection_test"] = (f"{len(candidates)} of {len(mesh.faces)} faces, "
-                                            f"those within {cut_radius_mm:g} mm of the cut")
-        log.info("repair: self-intersections tested near the cut: %d of %d faces, %d found", len(candidates),
-                 len(mesh.faces), len(bad))
+        before["self_intersection_test"] = (
+            f"{len(candidates)} of {len(mesh.faces)} faces, those within {cut_radius_mm:g} mm of the cut"
+        )
+        log.info(
+            "repair: self-intersections tested near the cut: %d of %d faces, %d found",
+            len(candidates),
+            len(mesh.faces),
+            len(bad),
+        )
     report = {"before": before, "repaired": False}
     if is_clean(before) and before["components"] == 1:
         to_manifold(mesh, f"{bone}: surface")
@@ -267,12 +334,22 @@ def repair_mesh(
             if out_flags is not None:
                 out_flags = out_flags[vidx]
             # closed and oriented (checked by _local_repair): what manifold3d needs
-            report.update({"method": "local: flagged faces removed and patched, the surface re-checked near the patches",
-                           "faces_in": int(len(mesh.faces)), "faces_out": int(len(out.faces)),
-                           "components_before_keep": int(n_comp)})
+            report.update(
+                {
+                    "method": "local: flagged faces removed and patched, the surface re-checked near the patches",
+                    "faces_in": int(len(mesh.faces)),
+                    "faces_out": int(len(out.faces)),
+                    "components_before_keep": int(n_comp),
+                }
+            )
             report.update(surface_stats(out))
-            log.info("repair: %d self-intersecting faces re-patched locally; %d -> %d faces, genus %d",
-                     before["self_intersecting_faces"], len(mesh.faces), len(out.faces), report["genus"])
+            log.info(
+                "repair: %d self-intersecting faces re-patched locally; %d -> %d faces, genus %d",
+                before["self_intersecting_faces"],
+                len(mesh.faces),
+                len(out.faces),
+                report["genus"],
+            )
             return out, out_flags, report
     report["method"] = "full procedure"
     ms = to_meshset(mesh, flags)
@@ -286,10 +363,8 @@ def repair_mesh(
         ms.meshing_remove_selected_faces()
         ms.meshing_remove_unreferenced_vertices()
         _fix_topology(ms)
-        try:
+        with contextlib.suppress(pymeshlab.PyMeshLabException):
             ms.meshing_close_holes(maxholesize=hole, selfintersection=False)
-        except pymeshlab.PyMeshLabException:
-            pass
         _fix_topology(ms)
         topo = ms.get_topological_measures()
         if _remove_self_intersecting_faces(ms):
@@ -310,12 +385,20 @@ def repair_mesh(
         if _only_round_off(before, len(mesh.faces), max_round_off_fraction):
             # documented fallback: a closed 2-manifold whose only defect is a few near-degenerate
             # faces flagged as intersecting (Boolean round-off) is kept as it was
-            log.warning("repair: could not close every patch (%s); keeping the input, a closed 2-manifold with "
-                        "%d near-degenerate faces flagged as self-intersecting", after,
-                        before["self_intersecting_faces"])
+            log.warning(
+                "repair: could not close every patch (%s); keeping the input, a closed 2-manifold with "
+                "%d near-degenerate faces flagged as self-intersecting",
+                after,
+                before["self_intersecting_faces"],
+            )
             to_manifold(mesh, f"{bone}: surface")
-            report.update({"repaired": False, "residual_self_intersecting_faces": before["self_intersecting_faces"],
-                           "repair_attempt": after})
+            report.update(
+                {
+                    "repaired": False,
+                    "residual_self_intersecting_faces": before["self_intersecting_faces"],
+                    "repair_attempt": after,
+                }
+            )
             report.update(surface_stats(mesh))
             return mesh, flags, report
         raise ValueError(f"{bone}: mesh repair failed to give a closed self-intersection-free 2-manifold ({after})")
@@ -331,6 +414,9 @@ def repair_mesh(
     report.update(surface_stats(out))
     log.info(
         "repair: %d -> %d faces, genus %d, Euler characteristic %d",
-        n0, len(out.faces), report["genus"], report["euler_characteristic"],
+        n0,
+        len(out.faces),
+        report["genus"],
+        report["euler_characteristic"],
     )
     return out, out_flags, report

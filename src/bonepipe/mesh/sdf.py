@@ -20,7 +20,33 @@ def shape_diameter(mesh: trimesh.Trimesh, rays: int = 120, cone_deg: float = 120
     """Per-vertex shape diameter function (mm) of a closed surface (PyMeshLab, CPU, one thread).
 
     ``cone_deg`` is checked and passed on, but PyMeshLab 2025.07 ignores it
-    (see the module docstring): the result depends on ``rays`` only.
+    (see the module docstring): the result depends on ``rays`` only. Vertices
+    whose rays hit nothing (non-finite values) get 0.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Closed, outward-oriented surface (mm).
+    rays : int
+        Rays cast per face, >= 1.
+    cone_deg : float
+        Cone amplitude (deg), in (0, 180); ignored by PyMeshLab (see above).
+
+    Returns
+    -------
+    ndarray (n_vertices,) float64
+        Shape diameter per vertex (mm), 0 where it is undefined.
+
+    Raises
+    ------
+    ValueError
+        If ``rays < 1`` or ``cone_deg`` is not in (0, 180).
+
+    References
+    ----------
+    L. Shapira, A. Shamir and D. Cohen-Or, "Consistent mesh partitioning and
+    skeletonisation using the shape diameter function", The Visual Computer 24
+    (2008) 249-259.
     """
     if rays < 1 or not 0 < cone_deg < 180:
         raise ValueError(f"need rays >= 1 and 0 < cone < 180 deg, got {rays}, {cone_deg}")

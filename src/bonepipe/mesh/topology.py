@@ -16,10 +16,38 @@ from .memory import LARGE_FACES, free_dropped_meshes
 
 
 def edge_keys(edges: np.ndarray, n: int) -> np.ndarray:
+    """One int64 key per directed edge: ``a * n + b`` for the edge ``(a, b)``.
+
+    Parameters
+    ----------
+    edges : ndarray of int64 (k, 2)
+        Directed edges as vertex index pairs ``(a, b)``.
+    n : int
+        Number of vertices (greater than every index), the key's radix.
+
+    Returns
+    -------
+    ndarray of int64 (k,)
+        ``edges[:, 0] * n + edges[:, 1]``: equal keys for equal directed edges;
+        ``edge_keys(edges[:, ::-1], n)`` gives the keys of the opposite edges.
+    """
     return edges[:, 0] * np.int64(n) + edges[:, 1]
 
 
 def directed_edges(faces: np.ndarray) -> np.ndarray:
+    """The three half-edges of every face, in face order: ``(0, 1), (1, 2), (2, 0)``.
+
+    Parameters
+    ----------
+    faces : ndarray of int (m, 3)
+        Triangles as vertex indices.
+
+    Returns
+    -------
+    ndarray (3 m, 2)
+        Half-edges ``(a, b)`` oriented as in their faces; rows ``3 i`` to
+        ``3 i + 2`` belong to face ``i``.
+    """
     return faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
 
 
@@ -33,9 +61,9 @@ def _edge_keys_sorted(faces: np.ndarray, n_vertices: int, directed: bool) -> np.
     for k in range(3):
         a, b = faces[:, k], faces[:, (k + 1) % 3]
         if directed:
-            keys[k * n_f: (k + 1) * n_f] = a * n_vertices + b
+            keys[k * n_f : (k + 1) * n_f] = a * n_vertices + b
         else:
-            keys[k * n_f: (k + 1) * n_f] = np.minimum(a, b) * n_vertices + np.maximum(a, b)
+            keys[k * n_f : (k + 1) * n_f] = np.minimum(a, b) * n_vertices + np.maximum(a, b)
     keys.sort()
     return keys
 
@@ -45,6 +73,18 @@ def unique_edges(faces: np.ndarray, n_vertices: int) -> np.ndarray:
 
     One int64 key per half-edge, sorted in place: a fraction of the memory of
     ``trimesh.Trimesh.edges_unique`` on surfaces of tens of millions of faces.
+
+    Parameters
+    ----------
+    faces : ndarray of int (m, 3)
+        Triangles as vertex indices.
+    n_vertices : int
+        Number of vertices (greater than every index).
+
+    Returns
+    -------
+    ndarray of int64 (k, 2)
+        Each edge once, ``a < b``, sorted by ``(a, b)``.
     """
     faces = np.asarray(faces, dtype=np.int64)
     keys = _edge_keys_sorted(faces, n_vertices, directed=False)
@@ -56,7 +96,23 @@ def unique_edges(faces: np.ndarray, n_vertices: int) -> np.ndarray:
 
 
 def count_edges(faces: np.ndarray, n_vertices: int) -> tuple[int, bool]:
-    """Number of distinct edges, and whether every edge has exactly two faces."""
+    """Number of distinct edges, and whether every edge has exactly two faces.
+
+    Parameters
+    ----------
+    faces : ndarray of int (m, 3)
+        Triangles as vertex indices.
+    n_vertices : int
+        Number of vertices (greater than every index).
+
+    Returns
+    -------
+    n_edges : int
+        Distinct undirected edges.
+    closed : bool
+        True if every edge belongs to exactly two faces (orientation is not
+        checked: see :func:`is_closed_oriented`); True for no faces.
+    """
     faces = np.asarray(faces, dtype=np.int64)
     if len(faces) == 0:
         return 0, True
@@ -72,6 +128,17 @@ def is_closed_oriented(mesh: trimesh.Trimesh) -> bool:
 
     This is the condition manifold3d checks (a closed, consistently oriented,
     edge-manifold surface), computed with two sorts instead of a conversion.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Triangle surface.
+
+    Returns
+    -------
+    bool
+        Whether the surface is closed and consistently oriented; False for a
+        surface without faces.
     """
     faces = np.asarray(mesh.faces, dtype=np.int64)
     if len(faces) == 0:
@@ -90,8 +157,8 @@ def _vertex_components(faces: np.ndarray, n_vertices: int) -> tuple[int, np.ndar
     # two edges per face join its three vertices
     rows = np.empty(2 * len(faces), index)
     cols = np.empty(2 * len(faces), index)
-    rows[:len(faces)], rows[len(faces):] = faces[:, 0], faces[:, 1]
-    cols[:len(faces)], cols[len(faces):] = faces[:, 1], faces[:, 2]
+    rows[: len(faces)], rows[len(faces) :] = faces[:, 0], faces[:, 1]
+    cols[: len(faces)], cols[len(faces) :] = faces[:, 1], faces[:, 2]
     graph = scipy.sparse.csr_matrix(
         (np.ones(rows.size, dtype=np.float64), (rows, cols)), shape=(n_vertices, n_vertices)
     )
@@ -102,12 +169,28 @@ def _vertex_components(faces: np.ndarray, n_vertices: int) -> tuple[int, np.ndar
 def face_components(faces: np.ndarray, n_vertices: int, block: int = 2_000_000) -> np.ndarray:
     """Label of the vertex-connected component of every face (0-based).
 
-    Components are numbered in the order of their lowest vertex index. Large
-    face sets are labelled ``block`` faces at a time, over each block's own
-    vertices, and the blocks' components joined where they share a vertex:
-    the graph search then needs memory for one block, not for all faces
-    (scipy's takes about 80 bytes per face), and a surface whose faces come
-    in spatial order (marching cubes, Booleans) shares few vertices across blocks.
+    Faces sharing a vertex are in one component. Components are numbered in the
+    order of their lowest vertex index. Large face sets are labelled ``block``
+    faces at a time, over each block's own vertices, and the blocks'
+    components joined where they share a vertex: the graph search then needs
+    memory for one block, not for all faces (scipy's takes about 80 bytes per
+    face), and a surface whose faces come in spatial order (marching cubes,
+    Booleans) shares few vertices across blocks. The labels are the same
+    either way.
+
+    Parameters
+    ----------
+    faces : ndarray of int (m, 3)
+        Triangles as vertex indices.
+    n_vertices : int
+        Number of vertices (greater than every index).
+    block : int
+        Faces labelled at a time.
+
+    Returns
+    -------
+    ndarray of int64 (m,)
+        Component of each face, 0 to (number of components - 1).
     """
     faces = np.asarray(faces, dtype=np.int64)
     if len(faces) == 0:
@@ -127,7 +210,7 @@ def face_components(faces: np.ndarray, n_vertices: int, block: int = 2_000_000) 
         in_block = np.zeros(n_vertices, bool)
         local_index = np.empty(n_vertices, np.int64)
         for start in range(0, len(faces), block):
-            part = faces[start: start + block]
+            part = faces[start : start + block]
             in_block[part.ravel()] = True
             used = np.flatnonzero(in_block)
             in_block[used] = False
@@ -135,7 +218,7 @@ def face_components(faces: np.ndarray, n_vertices: int, block: int = 2_000_000) 
             local = local_index[part]
             k, labels = _vertex_components(local, len(used))
             nodes = labels.astype(np.int64) + n_nodes
-            node_of_face[start: start + len(part)] = nodes[local[:, 0]]
+            node_of_face[start : start + len(part)] = nodes[local[:, 0]]
             seen = vertex_node[used]
             shared = seen >= 0
             join_a.append(seen[shared])
@@ -168,7 +251,25 @@ def face_components(faces: np.ndarray, n_vertices: int, block: int = 2_000_000) 
 
 
 def keep_faces(mesh: trimesh.Trimesh, keep: np.ndarray) -> tuple[trimesh.Trimesh, np.ndarray]:
-    """Sub-mesh of the faces ``keep`` (bool mask); also the kept vertices' indices in ``mesh``."""
+    """Sub-mesh of the faces ``keep`` (bool mask); also the kept vertices' indices in ``mesh``.
+
+    The kept vertices keep their relative order, so the sub-mesh is indexed as
+    a sort of the used vertices would give, without the sort.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        The surface.
+    keep : ndarray of bool (m,)
+        Per face: keep it.
+
+    Returns
+    -------
+    sub : trimesh.Trimesh
+        The kept faces and the vertices they use (not processed).
+    vertex_index : ndarray of int (k,)
+        For each vertex of ``sub``, its index in ``mesh`` (ascending).
+    """
     if len(mesh.faces) > LARGE_FACES:
         free_dropped_meshes()
     kept_faces = np.asarray(mesh.faces, dtype=np.int64)[keep]
@@ -184,7 +285,22 @@ def keep_faces(mesh: trimesh.Trimesh, keep: np.ndarray) -> tuple[trimesh.Trimesh
 
 
 def component_volumes(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
-    """Face component labels and the signed enclosed volume of each component (mm^3)."""
+    """Face component labels and the signed enclosed volume of each component (mm^3).
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Surface whose components are closed (mm).
+
+    Returns
+    -------
+    labels : ndarray of int64 (m,)
+        Component of each face (:func:`face_components`).
+    volumes : ndarray of float64 (n_components,)
+        Signed volume enclosed by each component (mm^3): positive for an
+        outward-oriented piece, negative for a cavity (an inward-facing inner
+        boundary).
+    """
     labels = face_components(mesh.faces, len(mesh.vertices))
     vol, _ = face_volumes_areas(mesh)
     return labels, np.bincount(labels, weights=vol)
@@ -192,6 +308,15 @@ def component_volumes(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
 
 def largest_component(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int, np.ndarray]:
     """Keep the connected component of largest enclosed volume.
+
+    Components are compared by signed volume (:func:`component_volumes`); a
+    surface with no faces or a single component is returned as it is (not a
+    copy).
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Surface whose components are closed (mm).
 
     Returns
     -------
@@ -213,13 +338,35 @@ def largest_component(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int, np.n
 
 
 def drop_slivers(
-    mesh: trimesh.Trimesh, min_volume_mm3: float = 1e-5, return_labels: bool = False,
-):
+    mesh: trimesh.Trimesh,
+    min_volume_mm3: float = 1e-5,
+    return_labels: bool = False,
+) -> tuple[trimesh.Trimesh, int] | tuple[trimesh.Trimesh, int, np.ndarray]:
     """Remove surface components enclosing less than ``min_volume_mm3`` (Boolean round-off).
 
-    Returns the mesh and the number of components removed; with
-    ``return_labels`` also the face component labels of the result (for
-    :func:`surface_stats`).
+    A component is removed if the absolute value of its signed volume is below
+    the limit, so tiny cavities go as well as tiny solid pieces. The mesh is
+    returned as it is (not a copy) if nothing is removed.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Surface whose components are closed (mm).
+    min_volume_mm3 : float
+        Least enclosed volume (absolute, mm^3) of a component that is kept.
+    return_labels : bool
+        Also return the face component labels of the result (for
+        :func:`surface_stats`).
+
+    Returns
+    -------
+    mesh : trimesh.Trimesh
+        The surface without the small components.
+    n_removed : int
+        Number of components removed.
+    labels : ndarray of int64 (m,)
+        Only with ``return_labels``: component of each face of the result,
+        numbered 0, 1, ... in the order of :func:`face_components`.
     """
     if len(mesh.faces) == 0:
         return (mesh, 0, np.zeros(0, np.int64)) if return_labels else (mesh, 0)
@@ -239,18 +386,42 @@ def drop_slivers(
 def surface_stats(mesh: trimesh.Trimesh, face_labels: np.ndarray | None = None) -> dict:
     """Exact measures of a closed surface: volume (mm^3), area (mm^2), topology.
 
-    ``solid_pieces`` counts the surface components enclosing positive volume,
-    ``cavities`` those enclosing negative volume (inner boundaries); ``genus``
-    sums the genus of every component; ``euler_characteristic`` is the
-    surface's V - E + F (the enclosed solid's is half of it). ``closed`` says
-    whether every edge has exactly two faces (the genus assumes it).
-    ``face_labels`` may pass the component labels of the faces if known.
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Closed triangle surface (mm).
+    face_labels : ndarray of int (m,), optional
+        The component labels of the faces if known (:func:`face_components`,
+        numbered from 0), to save the labelling.
+
+    Returns
+    -------
+    dict
+        ``volume_mm3`` (enclosed, signed), ``area_mm2``, ``n_vertices`` (the
+        vertices the faces use), ``n_faces``, ``n_components``,
+        ``solid_pieces`` (components enclosing positive volume), ``cavities``
+        (those enclosing negative volume: inner boundaries), ``euler_characteristic``
+        (the surface's V - E + F; the enclosed solid's is half of it), ``genus``
+        (summed over the components, ``components - chi / 2``; valid for a
+        closed orientable surface) and ``closed`` (whether every edge has
+        exactly two faces, which the genus assumes). A surface without faces
+        gives zeros, ``closed`` True and ``n_vertices`` the count of all its
+        vertices.
     """
     faces = np.asarray(mesh.faces, dtype=np.int64)
     if len(faces) == 0:
-        return {"volume_mm3": 0.0, "area_mm2": 0.0, "n_vertices": int(len(mesh.vertices)), "n_faces": 0,
-                "n_components": 0, "solid_pieces": 0, "cavities": 0, "euler_characteristic": 0, "genus": 0,
-                "closed": True}
+        return {
+            "volume_mm3": 0.0,
+            "area_mm2": 0.0,
+            "n_vertices": int(len(mesh.vertices)),
+            "n_faces": 0,
+            "n_components": 0,
+            "solid_pieces": 0,
+            "cavities": 0,
+            "euler_characteristic": 0,
+            "genus": 0,
+            "closed": True,
+        }
     n_v = len(mesh.vertices)
     vol, area = face_volumes_areas(mesh)
     labels = face_components(faces, n_v) if face_labels is None else np.asarray(face_labels)

@@ -21,6 +21,8 @@ sample cubes drawn from the seed, so their cost does not grow with the bone.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import trimesh
 
@@ -29,7 +31,6 @@ from ..mesh.rasterize import column_faces, crop_mesh, mask_from_column, measures
 from ..mesh.sdf import shape_diameter
 from ..mesh.topology import surface_stats
 from .voxel import voxel_morphometry
-
 
 METRIC_UNITS = {
     "TV": "mm^3",
@@ -56,6 +57,11 @@ def mesh_morphometry(
 ) -> dict:
     """Exact mesh morphometry of the trabecular compartment.
 
+    TV is the volume inside the inner cortical surface, BV the trabecular
+    volume, ``BS = (A_trabecular + A_marrow - A_inner) / 2`` (module
+    docstring), ``Conn.D = (1 - chi) / TV`` with chi the Euler characteristic
+    of the trabecular solid (half that of its surface).
+
     Parameters
     ----------
     inner, trabecular, marrow : trimesh.Trimesh
@@ -64,9 +70,26 @@ def mesh_morphometry(
     Returns
     -------
     dict
-        TV, BV, BS, BV/TV (%), BS/TV, BS/BV (mm^-1), Conn.D (mm^-3, per TV),
-        Conn.D_genus_per_BV (the paper's Table 1 definition), genus and Euler
-        characteristic of the trabecular surface, component count.
+        ``TV``, ``BV`` (mm^3), ``BS`` (mm^2), ``BV/TV`` (%), ``BS/TV``,
+        ``BS/BV`` (mm^-1), ``Conn.D`` (mm^-3, per TV), ``Conn.D_genus_per_BV``
+        (genus / BV, mm^-3: the paper's Table 1 definition), ``genus`` and
+        ``euler_characteristic`` of the trabecular surface, and
+        ``trabecular_pieces`` and ``trabecular_cavities`` (its components
+        enclosing positive and negative volume).
+
+    Raises
+    ------
+    ValueError
+        If the inner surface or the trabecular bone encloses no volume.
+
+    References
+    ----------
+    M. L. Bouxsein et al., "Guidelines for assessment of bone microstructure in
+    rodents using micro-computed tomography", J. Bone Miner. Res. 25 (2010)
+    1468-1486 (nomenclature).
+    A. Odgaard and H. J. G. Gundersen, "Quantification of connectivity in
+    cancellous bone, with special emphasis on 3-D reconstructions", Bone 14
+    (1993) 173-182 (connectivity).
     """
     si, st, sm = surface_stats(inner), surface_stats(trabecular), surface_stats(marrow)
     tv, bv = si["volume_mm3"], st["volume_mm3"]
@@ -103,26 +126,52 @@ def _vertex_areas(mesh: trimesh.Trimesh) -> np.ndarray:
 
 
 def sdf_length_stats(
-    mesh: trimesh.Trimesh, rays: int = 30, cone_deg: float = 120.0,
-    cubes: list[tuple[np.ndarray, np.ndarray]] | None = None, margin_mm: float = 1.5,
+    mesh: trimesh.Trimesh,
+    rays: int = 30,
+    cone_deg: float = 120.0,
+    cubes: list[tuple[np.ndarray, np.ndarray]] | None = None,
+    margin_mm: float = 1.5,
 ) -> dict:
     """Area-weighted mean and SD of the shape diameter function over a surface (mm).
+
+    Each vertex is weighted by a third of the area of its faces; vertices
+    where the SDF is 0 (no valid ray) are left out.
 
     Parameters
     ----------
     mesh : trimesh.Trimesh
         Closed trabecular or marrow surface (mm).
-    rays, cone_deg : SDF parameters (PyMeshLab).
+    rays : int
+        Rays per face of the SDF (PyMeshLab).
+    cone_deg : float
+        Cone amplitude of the SDF (deg; ignored by PyMeshLab,
+        :func:`bonepipe.mesh.sdf.shape_diameter`).
     cubes : list of (lo, hi), optional
         Sample boxes (mm). The SDF is then computed on the surface cropped to
         each box plus ``margin_mm`` (rays reach the surface around the box) and
         averaged over the vertices inside the boxes: the cost no longer grows
         with the bone. ``None`` measures the whole surface.
+    margin_mm : float
+        Margin around each box of the cropped surface (mm).
 
     Returns
     -------
-    dict with ``mean``, ``sd``, ``n_vertices``, ``hist_area_mm2`` (40 bins on 0-2 mm)
-    and ``hist_edges_mm``.
+    dict
+        ``mean`` and ``sd`` (mm, area weighted; population SD), ``n_vertices``
+        (vertices used), ``hist_area_mm2`` (area per bin, 40 bins on 0-2 mm;
+        values above 2 mm are not counted) and ``hist_edges_mm`` (the 41 bin
+        edges).
+
+    Raises
+    ------
+    ValueError
+        If no vertex has a valid (positive) SDF.
+
+    References
+    ----------
+    L. Shapira, A. Shamir and D. Cohen-Or, "Consistent mesh partitioning and
+    skeletonisation using the shape diameter function", The Visual Computer 24
+    (2008) 249-259.
     """
     if cubes is None:
         sdf, area = shape_diameter(mesh, rays, cone_deg), _vertex_areas(mesh)
@@ -145,12 +194,36 @@ def sdf_length_stats(
     mean = float((w * sdf[ok]).sum())
     sd = float(np.sqrt((w * (sdf[ok] - mean) ** 2).sum()))
     hist, edges = np.histogram(sdf[ok], bins=40, range=(0.0, 2.0), weights=area[ok])
-    return {"mean": mean, "sd": sd, "n_vertices": int(ok.sum()), "hist_area_mm2": hist.tolist(),
-            "hist_edges_mm": edges.tolist()}
+    return {
+        "mean": mean,
+        "sd": sd,
+        "n_vertices": int(ok.sum()),
+        "hist_area_mm2": hist.tolist(),
+        "hist_edges_mm": edges.tolist(),
+    }
 
 
 def label_morphometry(labels: np.ndarray, voxel_size_mm: float) -> dict:
-    """BoneJ-equivalent voxel morphometry of a label volume (bone = 2, TV = 2 or 3)."""
+    """BoneJ-equivalent voxel morphometry of a label volume (bone = 2, TV = 2 or 3).
+
+    Parameters
+    ----------
+    labels : ndarray of uint8
+        Label volume (0 outside, 1 cortical, 2 trabecular, 3 marrow).
+    voxel_size_mm : float
+        Isotropic voxel edge (mm).
+
+    Returns
+    -------
+    dict
+        :func:`bonepipe.morphometry.voxel.voxel_morphometry` of the whole
+        volume: bone = label 2, TV = labels 2 and 3.
+
+    Raises
+    ------
+    ValueError
+        If the volume has no trabecular voxel (or the morphometry rejects it).
+    """
     bone = labels == 2
     roi = bone | (labels == 3)
     if not bone.any() or not roi.any():
@@ -159,29 +232,61 @@ def label_morphometry(labels: np.ndarray, voxel_size_mm: float) -> dict:
 
 
 def cube_boxes(centres_mm: np.ndarray, edge_mm: float) -> list[tuple[np.ndarray, np.ndarray]]:
-    """(lo, hi) corners (mm) of axis-aligned cubes of edge ``edge_mm`` about each centre."""
-    return [(np.asarray(c, float) - 0.5 * edge_mm, np.asarray(c, float) + 0.5 * edge_mm)
-            for c in np.asarray(centres_mm, float).reshape(-1, 3)]
+    """(lo, hi) corners (mm) of axis-aligned cubes of edge ``edge_mm`` about each centre.
+
+    Parameters
+    ----------
+    centres_mm : array-like (n, 3)
+        Cube centres (mm).
+    edge_mm : float
+        Cube edge (mm).
+
+    Returns
+    -------
+    list of (ndarray (3,), ndarray (3,))
+        ``(centre - edge / 2, centre + edge / 2)`` per centre.
+    """
+    return [
+        (np.asarray(c, float) - 0.5 * edge_mm, np.asarray(c, float) + 0.5 * edge_mm)
+        for c in np.asarray(centres_mm, float).reshape(-1, 3)
+    ]
 
 
 def label_cube_morphometry(
-    labels: np.ndarray, origin_mm, voxel_size_mm: float, centres_mm: np.ndarray, edge_mm: float,
+    labels: np.ndarray,
+    origin_mm: np.ndarray | Sequence[float],
+    voxel_size_mm: float,
+    centres_mm: np.ndarray,
+    edge_mm: float,
 ) -> list[dict]:
     """BoneJ-equivalent morphometry of the label volume in cubic volumes of interest.
 
-    Each cube (edge ``edge_mm``, about a centre in mm, cut to the volume) is
-    measured as BoneJ measures a VOI with a mask: bone = label 2, TV = labels 2
-    and 3 inside the cube. The cost depends on the cubes, not on the bone.
+    Each cube (``n = max(round(edge_mm / voxel_size_mm), 2)`` voxels along each
+    axis about a centre in mm) is measured as BoneJ measures a VOI with a mask:
+    bone = label 2, TV = labels 2 and 3 inside the cube. A cube that would
+    reach beyond the volume is shifted inside it (cut only where the volume is
+    smaller than the cube). Cubes without bone or without marrow are skipped.
+    The cost depends on the cubes, not on the bone.
 
     Parameters
     ----------
     labels : ndarray uint8 [x, y, z]
-        Label volume (see :mod:`bonepipe.voxelize`).
-    origin_mm : array (3,)
+        Label volume (see :mod:`bonepipe.stages.voxelize`).
+    origin_mm : array-like (3,)
         Position (mm) of the centre of voxel (0, 0, 0), in the meshes' frame.
     voxel_size_mm : float
-    centres_mm : array (n, 3)
+        Isotropic voxel edge (mm).
+    centres_mm : array-like (n, 3)
+        Cube centres (mm).
     edge_mm : float
+        Cube edge (mm).
+
+    Returns
+    -------
+    list of dict
+        Per measured cube, :func:`bonepipe.morphometry.voxel.voxel_morphometry`
+        with ``centre_mm`` (the requested centre) and ``cube_mm`` (the cube's
+        edge, n voxels, mm).
     """
     n = max(int(round(edge_mm / voxel_size_mm)), 2)
     shape = np.array(labels.shape)
@@ -189,7 +294,7 @@ def label_cube_morphometry(
     for c in np.asarray(centres_mm, float).reshape(-1, 3):
         i0 = np.round((c - np.asarray(origin_mm, float)) / voxel_size_mm - 0.5 * n).astype(int)
         i0 = np.clip(i0, 0, np.maximum(shape - n, 0))
-        sub = labels[i0[0]:i0[0] + n, i0[1]:i0[1] + n, i0[2]:i0[2] + n]
+        sub = labels[i0[0] : i0[0] + n, i0[1] : i0[1] + n, i0[2] : i0[2] + n]
         bone = sub == 2
         roi = bone | (sub == 3)
         if not bone.any() or not (roi & ~bone).any():
@@ -201,7 +306,20 @@ def label_cube_morphometry(
 
 
 def mean_of_cubes(cubes: list[dict]) -> dict:
-    """Mean over cubes of every numeric metric, and the number of cubes."""
+    """Mean over cubes of every numeric metric, and the number of cubes.
+
+    Parameters
+    ----------
+    cubes : list of dict
+        Per-cube metrics (:func:`label_cube_morphometry`,
+        :func:`subvolume_morphometry`); the numeric keys (int or float, not
+        bool) of the first are averaged.
+
+    Returns
+    -------
+    dict
+        Metric -> mean (float), plus ``n_cubes``; empty if ``cubes`` is.
+    """
     if not cubes:
         return {}
     numeric = [k for k, v in cubes[0].items() if isinstance(v, (int, float)) and not isinstance(v, bool)]
@@ -211,9 +329,26 @@ def mean_of_cubes(cubes: list[dict]) -> dict:
 def subvolume_centres(inner: trimesh.Trimesh, cube_mm: float, n_cubes: int, seed: int) -> np.ndarray:
     """Centres (mm) of up to ``n_cubes`` cubes of edge ``cube_mm`` lying wholly inside ``inner``.
 
-    Candidates are the points of a coarse grid whose distance to the outside
-    exceeds half the cube's diagonal; they are drawn reproducibly from ``seed``
-    and kept at least one cube edge apart.
+    Candidates are the points of a coarse grid (spacing ``max(cube_mm / 4,
+    0.1)`` mm) whose distance to the outside exceeds half the cube's diagonal
+    plus one grid step; they are drawn reproducibly from ``seed`` and kept at
+    least one cube edge apart along some axis (the cubes do not overlap).
+
+    Parameters
+    ----------
+    inner : trimesh.Trimesh
+        Closed inner cortical surface (mm).
+    cube_mm : float
+        Cube edge (mm).
+    n_cubes : int
+        Most cubes wanted.
+    seed : int
+        Seed of the draw.
+
+    Returns
+    -------
+    ndarray (k, 3)
+        Cube centres (mm), k <= ``n_cubes`` (k = 0 if the bone is too thin).
     """
     from scipy import ndimage
 
@@ -251,10 +386,30 @@ def subvolume_morphometry(
     same cube (:func:`bonepipe.mesh.rasterize.box_measures`) are reported beside the voxel values. Only
     the faces over the cube's columns are touched: no Boolean, no copy of the
     whole surface.
+
+    Parameters
+    ----------
+    trabecular : trimesh.Trimesh
+        Closed trabecular surface (mm).
+    centres_mm : array-like (n, 3)
+        Cube centres (mm), e.g. from :func:`subvolume_centres`.
+    cube_mm : float
+        Cube edge (mm), rounded to a whole number of voxels.
+    voxel_size_mm : float
+        Voxel edge of the cubes (mm).
+
+    Returns
+    -------
+    list of dict
+        Per cube holding bone, :func:`bonepipe.morphometry.voxel.voxel_morphometry`
+        with ``centre_mm``, ``cube_mm`` (the edge used), ``mesh_BV/TV_%``,
+        ``mesh_BS/TV_mm-1`` (exact, inside the cube) and
+        ``mesh_BS+walls/TV_mm-1`` (with the bone cut by the walls, as BoneJ's
+        padded stack counts it).
     """
     n = int(round(cube_mm / voxel_size_mm))
     edge = n * voxel_size_mm
-    tv = edge ** 3
+    tv = edge**3
     margin = longest_edge(trabecular)
     out = []
     for c in np.asarray(centres_mm).reshape(-1, 3):
@@ -265,11 +420,16 @@ def subvolume_morphometry(
             continue
         exact = measures_from_columns(columns, lo, edge)
         m = voxel_morphometry(mask, np.ones_like(mask), voxel_size_mm)
-        m.update({"centre_mm": c.tolist(), "cube_mm": edge,
-                  "mesh_BV/TV_%": 100.0 * exact["volume_mm3"] / tv,
-                  # exact mesh BS inside the cube: the cube walls are not bone surface
-                  "mesh_BS/TV_mm-1": exact["surface_mm2"] / tv,
-                  # BoneJ pads the stack, so the bone cut by the cube walls counts as surface too
-                  "mesh_BS+walls/TV_mm-1": (exact["surface_mm2"] + exact["walls_mm2"]) / tv})
+        m.update(
+            {
+                "centre_mm": c.tolist(),
+                "cube_mm": edge,
+                "mesh_BV/TV_%": 100.0 * exact["volume_mm3"] / tv,
+                # exact mesh BS inside the cube: the cube walls are not bone surface
+                "mesh_BS/TV_mm-1": exact["surface_mm2"] / tv,
+                # BoneJ pads the stack, so the bone cut by the cube walls counts as surface too
+                "mesh_BS+walls/TV_mm-1": (exact["surface_mm2"] + exact["walls_mm2"]) / tv,
+            }
+        )
         out.append(m)
     return out

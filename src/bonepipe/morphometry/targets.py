@@ -24,7 +24,24 @@ UNITS = {"BV/TV": "%", "BS/TV": "mm^-1", "Conn.D": "mm^-3", "BS/BV": "mm^-1", "T
 
 
 def epsilon_pct(value: float, low: float, high: float) -> float:
-    """Percent error of a value outside [low, high] (0 inside)."""
+    """Percent error of a value outside [low, high] (0 inside).
+
+    The paper's epsilon: the distance to the nearer bound relative to that
+    bound.
+
+    Parameters
+    ----------
+    value : float
+        The model's value.
+    low, high : float
+        The empirical range (same units as ``value``; nonzero bounds).
+
+    Returns
+    -------
+    float
+        ``100 (low - value) / low`` below the range, ``100 (value - high) / high``
+        above it, 0 inside (%).
+    """
     if value < low:
         return 100.0 * (low - value) / low
     if value > high:
@@ -35,6 +52,11 @@ def epsilon_pct(value: float, low: float, high: float) -> float:
 def validation_table(morphometry: pd.DataFrame, targets: dict) -> pd.DataFrame:
     """One row per bone type and metric (plus ``pooled`` over all bones).
 
+    Only the bone types and metrics ``targets`` names are compared; a metric is
+    read from the first of its candidate columns (:data:`METRIC_SOURCES`) that
+    has a value, and averaged over the bones ignoring NaN. The ``pooled`` row
+    uses every bone and is there only if ``targets`` has a ``pooled`` entry.
+
     Parameters
     ----------
     morphometry : DataFrame
@@ -44,9 +66,20 @@ def validation_table(morphometry: pd.DataFrame, targets: dict) -> pd.DataFrame:
 
     Returns
     -------
-    DataFrame with columns ``bone_type``, ``metric``, ``model_mean``,
-    ``range_low``, ``range_high``, ``inside``, ``epsilon_pct``, ``n_bones``,
-    ``units``, ``method``, ``source``.
+    DataFrame
+        Columns ``bone_type``, ``metric``, ``model_mean``, ``range_low``,
+        ``range_high``, ``inside``, ``epsilon_pct`` (:func:`epsilon_pct`),
+        ``n_bones`` (bones with a value), ``units``, ``method``, ``source``.
+
+    Raises
+    ------
+    ValueError
+        If the table has no ``bone_type`` column.
+
+    References
+    ----------
+    Surface-based anthropomorphic bone structures for use in high-resolution
+    simulated medical imaging (the reference paper), Tables 2-6.
     """
     if "bone_type" not in morphometry:
         raise ValueError("morphometry table has no bone_type column")
@@ -66,19 +99,54 @@ def validation_table(morphometry: pd.DataFrame, targets: dict) -> pd.DataFrame:
             low, high = (float(x) for x in targets[bone_type][metric]["range"])
             mean = float(np.nanmean(g[column].astype(float)))
             eps = epsilon_pct(mean, low, high)
-            rows.append({
-                "bone_type": bone_type, "metric": metric, "model_mean": mean, "range_low": low,
-                "range_high": high, "inside": bool(eps == 0.0), "epsilon_pct": eps,
-                "n_bones": int(g[column].notna().sum()), "units": UNITS[metric],
-                "method": method + ("" if column == columns[0] else f" ({column.split(':')[0]})"),
-                "source": targets[bone_type][metric].get("source", ""),
-            })
-    return pd.DataFrame(rows, columns=["bone_type", "metric", "model_mean", "range_low", "range_high", "inside",
-                                       "epsilon_pct", "n_bones", "units", "method", "source"])
+            rows.append(
+                {
+                    "bone_type": bone_type,
+                    "metric": metric,
+                    "model_mean": mean,
+                    "range_low": low,
+                    "range_high": high,
+                    "inside": bool(eps == 0.0),
+                    "epsilon_pct": eps,
+                    "n_bones": int(g[column].notna().sum()),
+                    "units": UNITS[metric],
+                    "method": method + ("" if column == columns[0] else f" ({column.split(':')[0]})"),
+                    "source": targets[bone_type][metric].get("source", ""),
+                }
+            )
+    return pd.DataFrame(
+        rows,
+        columns=[
+            "bone_type",
+            "metric",
+            "model_mean",
+            "range_low",
+            "range_high",
+            "inside",
+            "epsilon_pct",
+            "n_bones",
+            "units",
+            "method",
+            "source",
+        ],
+    )
 
 
 def validation_markdown(table: pd.DataFrame) -> str:
-    """Tables 2-6 style summary: per bone type, model mean vs range and epsilon."""
+    """Tables 2-6 style summary: per bone type, model mean vs range and epsilon.
+
+    Parameters
+    ----------
+    table : DataFrame
+        :func:`validation_table`'s result.
+
+    Returns
+    -------
+    str
+        Markdown: a title, the count of cells inside the ranges, then one
+        table per bone type (metric, model mean, empirical range, inside,
+        epsilon %, method, source); no trailing newline.
+    """
     lines = ["# Validation against the empirical ranges (reference paper, Tables 2-6)", ""]
     inside_total, cells_total = int(table["inside"].sum()), len(table)
     lines.append(f"{inside_total} of {cells_total} cells inside the empirical ranges.")

@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import math
 import numbers
-from typing import Optional
 
 import numpy as np
 
@@ -67,23 +66,22 @@ def _as_mask(mask, name: str = "mask", allow_empty: bool = False) -> np.ndarray:
     except Exception as exc:  # pragma: no cover - exotic inputs
         raise ValueError(f"{name} cannot be converted to an array: {exc}") from exc
     if arr.ndim != 3:
-        raise ValueError(f"{name} must be a 3-D array (z, y, x), got {arr.ndim}-D "
-                         f"with shape {arr.shape}")
+        raise ValueError(f"{name} must be a 3-D array (z, y, x), got {arr.ndim}-D with shape {arr.shape}")
     if arr.size == 0:
         raise ValueError(f"{name} is empty (shape {arr.shape})")
     if arr.dtype == bool:
         out = arr
     elif np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating):
         if np.issubdtype(arr.dtype, np.floating) and not np.isfinite(arr).all():
-            raise ValueError(f"{name} contains NaN or infinite values; "
-                             "it must be boolean (0/1)")
+            raise ValueError(f"{name} contains NaN or infinite values; it must be boolean (0/1)")
         if not np.isin(arr, (0, 1)).all():
             bad = arr[~np.isin(arr, (0, 1))].flat[0]
             raise ValueError(f"{name} must be boolean (only 0 and 1), found value {bad!r}")
         out = arr.astype(bool)
     else:
-        raise ValueError(f"{name} has dtype {arr.dtype}, which is not boolean-castable; "
-                         "pass a bool array or a numeric array of 0/1")
+        raise ValueError(
+            f"{name} has dtype {arr.dtype}, which is not boolean-castable; pass a bool array or a numeric array of 0/1"
+        )
     if not allow_empty and not out.any():
         raise ValueError(f"{name} has no foreground voxels")
     return out
@@ -94,8 +92,7 @@ def _as_spacing(spacing_mm) -> float:
     if isinstance(spacing_mm, np.ndarray) and spacing_mm.ndim == 0:
         spacing_mm = spacing_mm.item()
     if isinstance(spacing_mm, (bool, np.bool_)) or not isinstance(spacing_mm, numbers.Real):
-        raise ValueError("spacing_mm must be a positive real number (isotropic voxel "
-                         f"edge in mm), got {spacing_mm!r}")
+        raise ValueError(f"spacing_mm must be a positive real number (isotropic voxel edge in mm), got {spacing_mm!r}")
     s = float(spacing_mm)
     if not math.isfinite(s) or s <= 0.0:
         raise ValueError(f"spacing_mm must be finite and > 0, got {spacing_mm!r}")
@@ -122,7 +119,7 @@ _NEIGHBOURS_26 = _offsets(1) + _offsets(2) + _offsets(3)
 def _shifted(padded: np.ndarray, off, shape):
     """View of ``padded`` (padded by 1 on each side) displaced by ``off``."""
     dz, dy, dx = off
-    return padded[1 + dz:1 + dz + shape[0], 1 + dy:1 + dy + shape[1], 1 + dx:1 + dx + shape[2]]
+    return padded[1 + dz : 1 + dz + shape[0], 1 + dy : 1 + dy + shape[1], 1 + dx : 1 + dx + shape[2]]
 
 
 def _scan_cube(rsq_values: np.ndarray, dx: int, dy: int, dz: int) -> np.ndarray:
@@ -145,8 +142,8 @@ def _scan_cube(rsq_values: np.ndarray, dx: int, dy: int, dz: int) -> np.ndarray:
         rem = rsq - scankj[ok]
         iplus = np.floor(np.sqrt(rem.astype(np.float64))).astype(np.int64)
         # guard the float sqrt against rounding (Java: (int) Math.sqrt(int))
-        iplus -= (iplus * iplus > rem)
-        iplus += ((iplus + 1) * (iplus + 1) <= rem)
+        iplus -= iplus * iplus > rem
+        iplus += (iplus + 1) * (iplus + 1) <= rem
         iplus += ax
         dkji = (kk[ok] + az) ** 2 + (jj[ok] + ay) ** 2 + iplus * iplus
         out[n] = dkji.max()
@@ -164,7 +161,7 @@ def _distance_ridge(fg: np.ndarray, r: np.ndarray, rsq: np.ndarray) -> np.ndarra
     values = np.unique(rsq[fg])
     lut_len = int(values.max()) + 1
     thresholds = []
-    for comp, (dx, dy, dz) in enumerate(((1, 0, 0), (1, 1, 0), (1, 1, 1))):
+    for dx, dy, dz in ((1, 0, 0), (1, 1, 0), (1, 1, 1)):
         lut = np.full(lut_len, np.inf, dtype=np.float32)
         lut[values] = _scan_cube(values, dx, dy, dz).astype(np.float32)
         thresholds.append(lut)
@@ -208,11 +205,11 @@ def _paint_spheres(shape, centres: np.ndarray, rsq: np.ndarray) -> np.ndarray:
         g = np.arange(-ri, ri + 1, dtype=np.int64)
         gz, gy, gx = np.meshgrid(g, g, g, indexing="ij")
         inside = gz * gz + gy * gy + gx * gx <= R
-        offs = (gz[inside] * strides[0] + gy[inside] * strides[1] + gx[inside])
+        offs = gz[inside] * strides[0] + gy[inside] * strides[1] + gx[inside]
         per_chunk = max(1, _PAINT_CHUNK // len(offs))
         cs = centre_sorted[a:b]
         for c in range(0, len(cs), per_chunk):
-            idx = cs[c:c + per_chunk, None] + offs[None, :]
+            idx = cs[c : c + per_chunk, None] + offs[None, :]
             flat[idx.ravel()] = R
     sl = tuple(slice(rmax, rmax + n) for n in shape)
     return work[sl]
@@ -256,15 +253,15 @@ def _thickness_voxels(fg: np.ndarray) -> np.ndarray:
     if not fg.any():
         return out
     if fg.all():
-        raise ValueError("mask has no background voxels: local thickness is undefined "
-                         "(the image border is not background, as in BoneJ)")
+        raise ValueError(
+            "mask has no background voxels: local thickness is undefined "
+            "(the image border is not background, as in BoneJ)"
+        )
     # Crop to the bounding box + 2 voxels.  The 1st margin layer is background,
     # so the EDT and every ball stay inside bbox+1; the 2nd layer stays 0 and
     # makes the clean-up see the same neighbours as on the full image.
-    nzc = [np.flatnonzero(np.any(fg, axis=tuple(a for a in range(3) if a != ax)))
-           for ax in range(3)]
-    sl = tuple(slice(max(int(c[0]) - 2, 0), min(int(c[-1]) + 3, n))
-               for c, n in zip(nzc, fg.shape))
+    nzc = [np.flatnonzero(np.any(fg, axis=tuple(a for a in range(3) if a != ax))) for ax in range(3)]
+    sl = tuple(slice(max(int(c[0]) - 2, 0), min(int(c[-1]) + 3, n)) for c, n in zip(nzc, fg.shape))
     sub = np.ascontiguousarray(fg[sl])
     # 1. exact squared EDT to the nearest background voxel centre (border is
     #    not background), then single precision like Fiji's EDT_S1D output.
@@ -287,8 +284,7 @@ def _thickness_voxels(fg: np.ndarray) -> np.ndarray:
     return out
 
 
-def local_thickness(mask: np.ndarray, spacing_mm: float = 1.0,
-                    mask_output: bool = False) -> np.ndarray:
+def local_thickness(mask: np.ndarray, spacing_mm: float = 1.0, mask_output: bool = False) -> np.ndarray:
     """Local thickness map by sphere fitting, exactly as BoneJ / Fiji compute it.
 
     Hildebrand & Ruegsegger (1997) as implemented by Fiji's LocalThickness
@@ -333,6 +329,14 @@ def local_thickness(mask: np.ndarray, spacing_mm: float = 1.0,
         If ``mask`` is not 3-D, is empty, is not boolean-castable, has no
         foreground or no background, or ``spacing_mm`` is not a positive
         finite number.
+
+    References
+    ----------
+    T. Hildebrand and P. Ruegsegger, "A new method for the model-independent
+    assessment of thickness in three-dimensional images", Journal of Microscopy
+    185 (1997) 67-75.
+    M. Doube et al., "BoneJ: free and extensible bone image analysis in
+    ImageJ", Bone 47 (2010) 1076-1079.
     """
     fg = _as_mask(mask, "mask")
     spacing = _as_spacing(spacing_mm)
@@ -380,6 +384,21 @@ def thickness_stats(mask: np.ndarray, spacing_mm: float, over: str = "foreground
     dict
         ``{"mean_mm", "sd_mm", "max_mm", "n_voxels", "over"}``; thickness in
         mm, SD is the population SD (ddof = 0).
+
+    Raises
+    ------
+    ValueError
+        If ``mask`` is not a valid mask with foreground and background (see
+        :func:`local_thickness`), ``spacing_mm`` is not a positive finite
+        number, or ``over`` is not one of the two conventions.
+
+    References
+    ----------
+    T. Hildebrand and P. Ruegsegger, "A new method for the model-independent
+    assessment of thickness in three-dimensional images", Journal of Microscopy
+    185 (1997) 67-75.
+    M. Doube et al., "BoneJ: free and extensible bone image analysis in
+    ImageJ", Bone 47 (2010) 1076-1079.
     """
     fg = _as_mask(mask, "mask")
     spacing = _as_spacing(spacing_mm)
@@ -392,8 +411,7 @@ def thickness_stats(mask: np.ndarray, spacing_mm: float, over: str = "foreground
     return out
 
 
-def separation_stats(mask: np.ndarray, roi: np.ndarray, spacing_mm: float,
-                     over: str = "foreground") -> dict:
+def separation_stats(mask: np.ndarray, roi: np.ndarray, spacing_mm: float, over: str = "foreground") -> dict:
     """Trabecular separation (Tb.Sp): local thickness of the marrow inside ``roi``.
 
     The marrow phase is ``~mask & roi``; bone and everything outside ``roi``
@@ -416,6 +434,22 @@ def separation_stats(mask: np.ndarray, roi: np.ndarray, spacing_mm: float,
     -------
     dict
         ``{"mean_mm", "sd_mm", "max_mm", "n_voxels", "over"}`` in mm.
+
+    Raises
+    ------
+    ValueError
+        If ``mask`` or ``roi`` is not a valid mask (``roi`` must have
+        foreground), their shapes differ, the marrow ``~mask & roi`` is empty
+        or fills the whole array, ``spacing_mm`` is not a positive finite
+        number, or ``over`` is not one of the two conventions.
+
+    References
+    ----------
+    T. Hildebrand and P. Ruegsegger, "A new method for the model-independent
+    assessment of thickness in three-dimensional images", Journal of Microscopy
+    185 (1997) 67-75.
+    M. Doube et al., "BoneJ: free and extensible bone image analysis in
+    ImageJ", Bone 47 (2010) 1076-1079.
     """
     bone = _as_mask(mask, "mask", allow_empty=True)
     region = _as_mask(roi, "roi")
@@ -508,13 +542,22 @@ def euler_characteristic(mask: np.ndarray) -> int:
     -------
     int
         Euler characteristic (dimensionless).
+
+    Raises
+    ------
+    ValueError
+        If ``mask`` is not 3-D, is empty or is not boolean-castable.
+
+    References
+    ----------
+    J. Toriwaki and T. Yonekura, "Euler number and connectivity indexes of a
+    three dimensional digital picture", Forma 17 (2002) 183-209.
     """
     fg = _as_mask(mask, "mask", allow_empty=True)
     return _euler_and_boundary(fg)[0]
 
 
-def connectivity(mask: np.ndarray, spacing_mm: float = 1.0,
-                 tv_mm3: Optional[float] = None) -> dict:
+def connectivity(mask: np.ndarray, spacing_mm: float = 1.0, tv_mm3: float | None = None) -> dict:
     """Connectivity and connectivity density (Odgaard & Gundersen 1993), as BoneJ.
 
     delta_chi = chi - [chi(X on the 6 stack faces)/2 + chi(X on the 12 stack
@@ -540,14 +583,30 @@ def connectivity(mask: np.ndarray, spacing_mm: float = 1.0,
         ``"euler"`` (int, chi), ``"delta_euler"`` (float, delta_chi),
         ``"conn"`` (float, 1 - delta_chi), ``"conn_density_mm-3"`` (Conn / TV,
         mm^-3), ``"tv_mm3"`` (mm^3).
+
+    Raises
+    ------
+    ValueError
+        If ``mask`` is not 3-D, is empty or is not boolean-castable, or
+        ``spacing_mm`` or ``tv_mm3`` is not a positive finite number.
+
+    References
+    ----------
+    A. Odgaard and H. J. G. Gundersen, "Quantification of connectivity in
+    cancellous bone, with special emphasis on 3-D reconstructions", Bone 14
+    (1993) 173-182.
     """
     fg = _as_mask(mask, "mask", allow_empty=True)
     spacing = _as_spacing(spacing_mm)
     if tv_mm3 is None:
-        tv = float(fg.size) * spacing ** 3
+        tv = float(fg.size) * spacing**3
     else:
-        if isinstance(tv_mm3, (bool, np.bool_)) or not isinstance(tv_mm3, numbers.Real) \
-                or not math.isfinite(float(tv_mm3)) or float(tv_mm3) <= 0:
+        if (
+            isinstance(tv_mm3, (bool, np.bool_))
+            or not isinstance(tv_mm3, numbers.Real)
+            or not math.isfinite(float(tv_mm3))
+            or float(tv_mm3) <= 0
+        ):
             raise ValueError(f"tv_mm3 must be a positive finite number, got {tv_mm3!r}")
         tv = float(tv_mm3)
     chi, chi_f, chi_e, chi_c = _euler_and_boundary(fg)
@@ -577,6 +636,11 @@ def purify(mask: np.ndarray) -> np.ndarray:
     Returns
     -------
     numpy.ndarray of bool
+
+    Raises
+    ------
+    ValueError
+        If ``mask`` is not 3-D, is empty or is not boolean-castable.
     """
     import cc3d
 
@@ -620,6 +684,18 @@ def surface_area(mask: np.ndarray, spacing_mm: float = 1.0) -> float:
         Mesh area in mm^2.  At this isolevel an isolated voxel has ~0 area
         and a 1-voxel-thick plate of n x n voxels meshes to two coincident
         sheets, 2 (n - 1)^2 voxel faces (a property of BoneJ's method).
+
+    Raises
+    ------
+    ValueError
+        If ``mask`` is not 3-D, is empty or is not boolean-castable, or
+        ``spacing_mm`` is not a positive finite number.
+
+    References
+    ----------
+    W. E. Lorensen and H. E. Cline, "Marching cubes: a high resolution 3D
+    surface construction algorithm", Computer Graphics (SIGGRAPH '87) 21(4)
+    (1987) 163-169.
     """
     from skimage import measure
 
@@ -629,8 +705,7 @@ def surface_area(mask: np.ndarray, spacing_mm: float = 1.0) -> float:
         return 0.0
     vol = np.pad(fg, 1).astype(np.float32)
     try:
-        verts, faces, _, _ = measure.marching_cubes(
-            vol, level=1.0 - 1e-6, spacing=(spacing,) * 3, method="lorensen")
+        verts, faces, _, _ = measure.marching_cubes(vol, level=1.0 - 1e-6, spacing=(spacing,) * 3, method="lorensen")
     except (RuntimeError, ValueError):
         return 0.0
     return float(measure.mesh_surface_area(verts, faces))
@@ -668,6 +743,28 @@ def voxel_morphometry(bone: np.ndarray, roi: np.ndarray, spacing_mm: float) -> d
         with BoneJ's edge correction, on the purified bone -- largest
         26-connected particle, cavities filled -- inside the bounding box of
         ``roi``, Conn.D = Conn / TV); ``"Conn_method"``.
+
+    Raises
+    ------
+    ValueError
+        If ``bone`` or ``roi`` is not a valid mask (``roi`` must have
+        foreground), their shapes differ, no bone voxel lies inside ``roi``,
+        the bone fills the whole array (no background for the thickness), or
+        ``spacing_mm`` is not a positive finite number.
+
+    References
+    ----------
+    M. L. Bouxsein et al., "Guidelines for assessment of bone microstructure in
+    rodents using micro-computed tomography", J. Bone Miner. Res. 25 (2010)
+    1468-1486 (nomenclature).
+    T. Hildebrand and P. Ruegsegger, "A new method for the model-independent
+    assessment of thickness in three-dimensional images", Journal of Microscopy
+    185 (1997) 67-75.
+    M. Doube et al., "BoneJ: free and extensible bone image analysis in
+    ImageJ", Bone 47 (2010) 1076-1079.
+    A. Odgaard and H. J. G. Gundersen, "Quantification of connectivity in
+    cancellous bone, with special emphasis on 3-D reconstructions", Bone 14
+    (1993) 173-182.
     """
     b = _as_mask(bone, "bone", allow_empty=True)
     region = _as_mask(roi, "roi")
@@ -678,7 +775,7 @@ def voxel_morphometry(bone: np.ndarray, roi: np.ndarray, spacing_mm: float) -> d
     if not b.any():
         raise ValueError("no bone voxels inside roi")
     marrow = region & ~b
-    vox = spacing ** 3
+    vox = spacing**3
     tv = float(np.count_nonzero(region)) * vox
     bv = float(np.count_nonzero(b)) * vox
     bs = surface_area(b, spacing)
@@ -691,8 +788,7 @@ def voxel_morphometry(bone: np.ndarray, roi: np.ndarray, spacing_mm: float) -> d
         sp_stats = {"mean_mm": float("nan"), "sd_mm": float("nan"), "max_mm": float("nan")}
 
     # connectivity on the purified bone inside the roi's bounding box
-    nzc = [np.flatnonzero(np.any(region, axis=tuple(a for a in range(3) if a != ax)))
-           for ax in range(3)]
+    nzc = [np.flatnonzero(np.any(region, axis=tuple(a for a in range(3) if a != ax))) for ax in range(3)]
     box = tuple(slice(int(c[0]), int(c[-1]) + 1) for c in nzc)
     conn = connectivity(purify(b[box]), spacing, tv_mm3=tv)
 
@@ -709,7 +805,7 @@ def voxel_morphometry(bone: np.ndarray, roi: np.ndarray, spacing_mm: float) -> d
         "BS/TV_mm-1": bs / tv,
         "BS/BV_mm-1": bs / bv,
         "BS_method": "marching cubes (Lorensen) on the binary bone & roi volume at "
-                     "isolevel 1 (vertices on boundary voxel centres), zero-padded, as BoneJ",
+        "isolevel 1 (vertices on boundary voxel centres), zero-padded, as BoneJ",
         "Tb.Th_mm": tbth,
         "Tb.Th.SD_mm": th_stats["sd_mm"],
         "Tb.Th.Max_mm": th_stats["max_mm"],
@@ -717,7 +813,7 @@ def voxel_morphometry(bone: np.ndarray, roi: np.ndarray, spacing_mm: float) -> d
         "Tb.Sp.SD_mm": sp_stats["sd_mm"],
         "Tb.Sp.Max_mm": sp_stats["max_mm"],
         "Thickness_method": "Hildebrand-Ruegsegger sphere fitting (BoneJ/Fiji LocalThickness), "
-                            "mean/SD/max over phase voxels (masked map)",
+        "mean/SD/max over phase voxels (masked map)",
         "Tb.N_mm-1": bvtv / tbth,
         "Tb.N.1/(Th+Sp)_mm-1": 1.0 / (tbth + tbsp) if math.isfinite(tbsp) else float("nan"),
         "Tb.N_method": "plate model: (BV/TV) / Tb.Th",
@@ -726,5 +822,5 @@ def voxel_morphometry(bone: np.ndarray, roi: np.ndarray, spacing_mm: float) -> d
         "Conn": conn["conn"],
         "Conn.D_mm-3": conn["conn_density_mm-3"],
         "Conn_method": "Odgaard-Gundersen, BoneJ edge correction on the roi bounding box, "
-                       "purified bone (largest particle, cavities filled), Conn / TV",
+        "purified bone (largest particle, cavities filled), Conn / TV",
     }

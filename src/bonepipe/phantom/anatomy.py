@@ -93,9 +93,10 @@ Where a robustness rule required it, thin structures were thickened
 (e.g. mid-thoracic pedicles 6.5 mm instead of ~4.5 mm, scapular blade
 5 mm, xiphoid 6.5 mm).
 """
+
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import trimesh
@@ -126,7 +127,25 @@ del _n
 
 
 def bone_type(name: str) -> str:
-    """Return the bone type (vertebra | rib | sternum | clavicle | scapula)."""
+    """Return the bone type (vertebra | rib | sternum | clavicle | scapula).
+
+    Parameters
+    ----------
+    name : str
+        A name of :data:`BONE_NAMES` (``T1``-``T12``, ``L1``-``L5``,
+        ``rib_L1``-``rib_R12``, ``sternum``, ``clavicle_L``/``_R``,
+        ``scapula_L``/``_R``).
+
+    Returns
+    -------
+    str
+        The bone's type, as in :data:`BONE_TYPES`.
+
+    Raises
+    ------
+    ValueError
+        For a name the phantom does not have.
+    """
     try:
         return BONE_TYPES[name]
     except KeyError:
@@ -161,12 +180,25 @@ _VTAB = {
 }
 # disc heights below each vertebra (mid-disc), T1/T2 ... L4/L5
 _DISC_BELOW = {
-    "T1": 4.0, "T2": 4.0, "T3": 4.5, "T4": 4.5, "T5": 5.0, "T6": 5.0,
-    "T7": 5.0, "T8": 5.5, "T9": 5.5, "T10": 6.0, "T11": 6.5, "T12": 7.0,
-    "L1": 8.0, "L2": 9.0, "L3": 9.5, "L4": 10.0,
+    "T1": 4.0,
+    "T2": 4.0,
+    "T3": 4.5,
+    "T4": 4.5,
+    "T5": 5.0,
+    "T6": 5.0,
+    "T7": 5.0,
+    "T8": 5.5,
+    "T9": 5.5,
+    "T10": 6.0,
+    "T11": 6.5,
+    "T12": 7.0,
+    "L1": 8.0,
+    "L2": 9.0,
+    "L3": 9.5,
+    "L4": 10.0,
 }
-_KYPHOSIS_AMP = 18.0   # mm, posterior sag of the thoracic spine axis
-_LORDOSIS_AMP = 8.0    # mm, anterior sag of the lumbar spine axis (C1 match)
+_KYPHOSIS_AMP = 18.0  # mm, posterior sag of the thoracic spine axis
+_LORDOSIS_AMP = 8.0  # mm, anterior sag of the lumbar spine axis (C1 match)
 
 
 # ---------------------------------------------------------------------------
@@ -191,7 +223,7 @@ def _rot_z(a):
 # ---------------------------------------------------------------------------
 # spine layout
 # ---------------------------------------------------------------------------
-@lru_cache(maxsize=None)
+@cache
 def _spine_layout():
     """Return {name: (centre(3,), R(3,3))} of every vertebral body.
 
@@ -202,7 +234,7 @@ def _spine_layout():
     # z of body centres on a straight axis, T12/L1 disc centre at z=0
     zc = {}
     z = _DISC_BELOW["T12"] / 2.0
-    for n in reversed(_THORACIC):       # T12 -> T1 upwards
+    for n in reversed(_THORACIC):  # T12 -> T1 upwards
         h = _VTAB[n][2]
         zc[n] = z + h / 2.0
         z += h
@@ -210,7 +242,7 @@ def _spine_layout():
             z += _DISC_BELOW[f"T{int(n[1:]) - 1}"]
     z_top = z
     z = -_DISC_BELOW["T12"] / 2.0
-    for n in _LUMBAR:                   # L1 -> L5 downwards
+    for n in _LUMBAR:  # L1 -> L5 downwards
         h = _VTAB[n][2]
         zc[n] = z - h / 2.0
         z -= h
@@ -235,7 +267,7 @@ def _spine_layout():
     out = {}
     for n in names:
         c = np.array([0.0, y_of(zc[n]), zc[n]])
-        th = -np.arctan(slope(zc[n]))   # local +z -> (0, slope, 1)/norm
+        th = -np.arctan(slope(zc[n]))  # local +z -> (0, slope, 1)/norm
         out[n] = (c, _rot_x(th))
     return out
 
@@ -288,8 +320,7 @@ def _sd_round_cone(P, a, b, r1, r2):
     d_b = np.sqrt(x2 + z2) * il2 - r2
     d_a = np.sqrt(x2 + y2) * il2 - r1
     d_m = (np.sqrt(np.maximum(x2 * a2 * il2, 0.0)) + y * rr) * il2 - r1
-    return np.where(np.sign(z) * a2 * z2 > k, d_b,
-                    np.where(np.sign(y) * a2 * y2 < k, d_a, d_m))
+    return np.where(np.sign(z) * a2 * z2 > k, d_b, np.where(np.sign(y) * a2 * y2 < k, d_a, d_m))
 
 
 def _sd_polygon2(px, py, poly):
@@ -338,8 +369,7 @@ def _sd_rounded_ecyl(P, c, R, a, b, hz, rr):
     d2 = _sd_ellipse2(q[..., 0], q[..., 1], a, b)
     dz = np.abs(q[..., 2]) - hz
     qx, qy = d2 + rr, dz + rr
-    return (np.sqrt(np.maximum(qx, 0) ** 2 + np.maximum(qy, 0) ** 2)
-            + np.minimum(np.maximum(qx, qy), 0.0) - rr)
+    return np.sqrt(np.maximum(qx, 0) ** 2 + np.maximum(qy, 0) ** 2) + np.minimum(np.maximum(qx, qy), 0.0) - rr
 
 
 def _smin(a, b, k):
@@ -347,7 +377,7 @@ def _smin(a, b, k):
     return np.minimum(a, b) - h * h * k * 0.25
 
 
-_BAND = 6.0   # mm: primitives are evaluated only within their box + _BAND
+_BAND = 6.0  # mm: primitives are evaluated only within their box + _BAND
 
 
 def _eval_union(P, prims):
@@ -378,8 +408,7 @@ def _p_cone(a, b, r1, r2, k):
     a = np.asarray(a, float)
     b = np.asarray(b, float)
     r = max(r1, r2)
-    return (lambda P: _sd_round_cone(P, a, b, r1, r2),
-            np.minimum(a, b) - r, np.maximum(a, b) + r, k)
+    return (lambda P: _sd_round_cone(P, a, b, r1, r2), np.minimum(a, b) - r, np.maximum(a, b) + r, k)
 
 
 def _p_slab(o, e1, e2, poly, r, k, kappa=1.0 / 250.0):
@@ -389,8 +418,7 @@ def _p_slab(o, e1, e2, poly, r, k, kappa=1.0 / 250.0):
     pts = np.array([o + u * e1 + v * e2u for u, v in poly])
     cu, cv = np.mean(np.asarray(poly, float), axis=0)
     sag = 0.5 * kappa * np.max([(u - cu) ** 2 + (v - cv) ** 2 for u, v in poly])
-    return (lambda P: _sd_slab(P, o, e1, e2u, poly, r, kappa),
-            pts.min(0) - r - sag, pts.max(0) + r + sag, k)
+    return (lambda P: _sd_slab(P, o, e1, e2u, poly, r, kappa), pts.min(0) - r - sag, pts.max(0) + r + sag, k)
 
 
 # ---------------------------------------------------------------------------
@@ -411,9 +439,9 @@ def _mesh_field(fn, lo, hi, h):
     Fc = np.asarray(fn(Pc), dtype=np.float64).reshape([len(a) for a in cax])
     near = np.abs(Fc) < 1.5 * cf * h * np.sqrt(3.0)
     from scipy.ndimage import binary_dilation
+
     near = binary_dilation(near, iterations=1)
-    idx = [np.minimum(np.round(np.arange(n[i]) / cf).astype(int), Fc.shape[i] - 1)
-           for i in range(3)]
+    idx = [np.minimum(np.round(np.arange(n[i]) / cf).astype(int), Fc.shape[i] - 1) for i in range(3)]
     F = Fc[np.ix_(*idx)]
     mask = near[np.ix_(*idx)]
     I, J, K = np.nonzero(mask)
@@ -429,9 +457,7 @@ def _mesh_field(fn, lo, hi, h):
     # push values away from the iso level -> no degenerate triangles
     eps = 0.04 * h
     F = np.where(np.abs(F) < eps, np.where(F < 0, -eps, eps), F)
-    verts, faces, _, _ = marching_cubes(F.astype(np.float32), level=0.0,
-                                        spacing=(h, h, h),
-                                        allow_degenerate=True)
+    verts, faces, _, _ = marching_cubes(F.astype(np.float32), level=0.0, spacing=(h, h, h), allow_degenerate=True)
     verts = verts.astype(np.float64) + lo
     mesh = trimesh.Trimesh(verts, faces, process=True, validate=False)
     mesh = _finish(mesh)
@@ -449,8 +475,7 @@ def _relax(mesh, fn, h, iterations=9, lam=0.5):
     V = mesh.vertices.copy()
     E = mesh.edges_unique
     n = len(V)
-    A = coo_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])),
-                   shape=(n, n)).tocsr()
+    A = coo_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n)).tocsr()
     deg = np.asarray(A.sum(axis=1)).ravel()
     e = 0.05 * h
     off = np.array([[e, 0, 0], [0, e, 0], [0, 0, e]])
@@ -462,7 +487,7 @@ def _relax(mesh, fn, h, iterations=9, lam=0.5):
         f = F7[0]
         g = np.stack([F7[1 + i] - F7[4 + i] for i in range(3)], axis=1) / (2 * e)
         gg = np.maximum(np.sum(g * g, axis=1), 1e-12)
-        V = V - (f / gg)[:, None] * g                     # project to f = 0
+        V = V - (f / gg)[:, None] * g  # project to f = 0
         if it == iterations - 1:
             break
         nrm = g / np.sqrt(gg)[:, None]
@@ -538,14 +563,14 @@ def _sweep(C, a, b, ref, c0, c1, n_around=36, n_cap=8):
     M = len(C)
     nr = 2 * (n_cap - 1) + M
     phase = 0.5 * (np.arange(nr) % 2)
-    S = _sections(a, b, n_around, phase[n_cap - 1:n_cap - 1 + M])
+    S = _sections(a, b, n_around, phase[n_cap - 1 : n_cap - 1 + M])
 
     def ring(sec, i, scale, ctr):
         return ctr + scale * (sec[:, 0:1] * N[i] + sec[:, 1:2] * B[i])
 
     rings = []
     r = 0
-    for k in range(n_cap - 1, 0, -1):         # start cap (pole -> C[0])
+    for k in range(n_cap - 1, 0, -1):  # start cap (pole -> C[0])
         al = 0.5 * np.pi * k / n_cap
         sec = _sections([a[0]], [b[0]], n_around, phase[r])[0]
         rings.append(ring(sec, 0, np.cos(al), C[0] - T[0] * c0 * np.sin(al)))
@@ -553,7 +578,7 @@ def _sweep(C, a, b, ref, c0, c1, n_around=36, n_cap=8):
     for i in range(M):
         rings.append(ring(S[i], i, 1.0, C[i]))
         r += 1
-    for k in range(1, n_cap):                  # end cap
+    for k in range(1, n_cap):  # end cap
         al = 0.5 * np.pi * k / n_cap
         sec = _sections([a[-1]], [b[-1]], n_around, phase[r])[0]
         rings.append(ring(sec, -1, np.cos(al), C[-1] + T[-1] * c1 * np.sin(al)))
@@ -569,10 +594,10 @@ def _sweep(C, a, b, ref, c0, c1, n_around=36, n_cap=8):
         a1 = r * n_around + jn
         b0 = (r + 1) * n_around + j
         b1 = (r + 1) * n_around + jn
-        if phase[r] == 0.0:      # upper ring shifted by +1/2 step
+        if phase[r] == 0.0:  # upper ring shifted by +1/2 step
             faces.append(np.stack([a0, b0, a1], 1))
             faces.append(np.stack([a1, b0, b1], 1))
-        else:                    # lower ring shifted by +1/2 step
+        else:  # lower ring shifted by +1/2 step
             faces.append(np.stack([a0, b0, b1], 1))
             faces.append(np.stack([a0, b1, a1], 1))
     faces.append(np.stack([np.full(n_around, p0), j, jn], 1))
@@ -599,10 +624,10 @@ def _vertebra_parts(name):
     """Geometric parameters of a vertebra in its local frame."""
     W, D, H, cw, cd, t, hp, hl, xtp, lsp, phi = _VTAB[name]
     lumbar = name.startswith("L")
-    A = cw / 2 + t / 2               # ring centre-line semi-axes
+    A = cw / 2 + t / 2  # ring centre-line semi-axes
     Bc = cd / 2 + t / 2
-    yc = -D / 2 - cd / 2             # foramen front = posterior body wall
-    zc = H / 2 - hp / 2 - 1.5        # pedicles arise from the upper body
+    yc = -D / 2 - cd / 2  # foramen front = posterior body wall
+    zc = H / 2 - hp / 2 - 1.5  # pedicles arise from the upper body
     if lumbar:
         r_root, r_tip = 5.0, 4.0
         tip = np.array([xtp, yc + 2.0, zc])
@@ -614,10 +639,30 @@ def _vertebra_parts(name):
     ph = np.radians(phi)
     sp_dir = np.array([0.0, -np.cos(ph), -np.sin(ph)])
     sp_tip = sp_base + lsp * sp_dir
-    return dict(W=W, D=D, H=H, cw=cw, cd=cd, t=t, hp=hp, hl=hl, A=A, Bc=Bc,
-                yc=yc, zc=zc, tp_root=root, tp_tip=tip, r_root=r_root,
-                r_tip=r_tip, sp_base=sp_base, sp_tip=sp_tip, sp_dir=sp_dir,
-                lsp=lsp, phi=ph, lumbar=lumbar)
+    return dict(
+        W=W,
+        D=D,
+        H=H,
+        cw=cw,
+        cd=cd,
+        t=t,
+        hp=hp,
+        hl=hl,
+        A=A,
+        Bc=Bc,
+        yc=yc,
+        zc=zc,
+        tp_root=root,
+        tp_tip=tip,
+        r_root=r_root,
+        r_tip=r_tip,
+        sp_base=sp_base,
+        sp_tip=sp_tip,
+        sp_dir=sp_dir,
+        lsp=lsp,
+        phi=ph,
+        lumbar=lumbar,
+    )
 
 
 def _vertebra_sdf(name):
@@ -641,8 +686,7 @@ def _vertebra_sdf(name):
         rho2 = np.clip((x / (g["W"] / 2)) ** 2 + (y / (g["D"] / 2)) ** 2, 0.0, 1.0)
         dz = np.abs(z) - (hz - 0.7 * (1.0 - rho2))
         qx, qy = d2 + rr, dz + rr
-        return (np.sqrt(np.maximum(qx, 0) ** 2 + np.maximum(qy, 0) ** 2)
-                + np.minimum(np.maximum(qx, qy), 0.0) - rr)
+        return np.sqrt(np.maximum(qx, 0) ** 2 + np.maximum(qy, 0) ** 2) + np.minimum(np.maximum(qx, qy), 0.0) - rr
 
     def ring(P):
         # neural arch: pedicles (front, height hp) + laminae (back, height hl)
@@ -656,19 +700,16 @@ def _vertebra_sdf(name):
         rho = 0.95 * min(t / 2, hp / 2)
         qx = de + rho
         qy = np.abs(z - zc) - hr + rho
-        return (np.sqrt(np.maximum(qx, 0) ** 2 + np.maximum(qy, 0) ** 2)
-                + np.minimum(np.maximum(qx, qy), 0.0) - rho)
+        return np.sqrt(np.maximum(qx, 0) ** 2 + np.maximum(qy, 0) ** 2) + np.minimum(np.maximum(qx, qy), 0.0) - rho
 
     prims = [
-        (body, -np.array([g["W"], g["D"], g["H"]]) / 2,
-         np.array([g["W"], g["D"], g["H"]]) / 2, 0.0),
-        (ring, np.array([-A - t, yc - Bc - t, zc - hl / 2]),
-         np.array([A + t, yc + Bc + t, zc + hl / 2]), k),
+        (body, -np.array([g["W"], g["D"], g["H"]]) / 2, np.array([g["W"], g["D"], g["H"]]) / 2, 0.0),
+        (ring, np.array([-A - t, yc - Bc - t, zc - hl / 2]), np.array([A + t, yc + Bc + t, zc + hl / 2]), k),
     ]
     for sx in (1.0, -1.0):
         m = np.array([sx, 1.0, 1.0])
         prims.append(_p_cone(g["tp_root"] * m, g["tp_tip"] * m, g["r_root"], g["r_tip"], k))
-        if not g["lumbar"]:   # costal facet tubercle on the transverse process tip
+        if not g["lumbar"]:  # costal facet tubercle on the transverse process tip
             prims.append(_p_ellipsoid(g["tp_tip"] * m, I3, (5.5, 5.0, 6.0), 2.0))
         # superior / inferior articular processes (small smooth bumps)
         sup = np.array([sx * (A - 1.5), yc + 1.0, zc + hp / 2 - 0.5])
@@ -695,7 +736,7 @@ _H_VERT = 0.9
 def _build_vertebra(name):
     f, lo, hi = _vertebra_sdf(name)
     h = _H_VERT if name.startswith("T") else 1.1
-    xm = h * np.ceil(hi[0] / h)          # symmetric grid in x
+    xm = h * np.ceil(hi[0] / h)  # symmetric grid in x
     lo = np.array([-xm, lo[1], lo[2]])
     hi = np.array([xm, hi[1], hi[2]])
     mesh = _mesh_field(f, lo + 3 * h, hi - 3 * h, h)  # _mesh_field pads 3h
@@ -707,14 +748,22 @@ def _build_vertebra(name):
 # ---------------------------------------------------------------------------
 # sternum (needed by the ribs)
 # ---------------------------------------------------------------------------
-_STERNUM_TILT = np.radians(16.0)      # from vertical, lower end anterior
-_STERNUM_BACK_Y = 58.0                # posterior surface at the jugular notch
+_STERNUM_TILT = np.radians(16.0)  # from vertical, lower end anterior
+_STERNUM_BACK_Y = 58.0  # posterior surface at the jugular notch
 # (arclength s from the top [mm], full width, full thickness)
-_STERNUM_W = [(0.0, 50.0), (6.0, 52.0), (14.0, 48.0), (46.0, 29.0),
-              (52.0, 28.0), (100.0, 34.0), (142.0, 27.0), (152.0, 19.0),
-              (165.0, 15.0), (180.0, 10.0)]
-_STERNUM_T = [(0.0, 13.0), (46.0, 13.0), (56.0, 11.0), (142.0, 11.0),
-              (154.0, 6.5), (180.0, 6.5)]
+_STERNUM_W = [
+    (0.0, 50.0),
+    (6.0, 52.0),
+    (14.0, 48.0),
+    (46.0, 29.0),
+    (52.0, 28.0),
+    (100.0, 34.0),
+    (142.0, 27.0),
+    (152.0, 19.0),
+    (165.0, 15.0),
+    (180.0, 10.0),
+]
+_STERNUM_T = [(0.0, 13.0), (46.0, 13.0), (56.0, 11.0), (142.0, 11.0), (154.0, 6.5), (180.0, 6.5)]
 _STERNUM_LEN = 180.0
 # sternal (costal notch) positions of ribs 1-7, arclength from the top
 _NOTCH_S = (20.0, 50.0, 72.0, 93.0, 113.0, 132.0, 150.0)
@@ -770,8 +819,8 @@ _RIBTAB = {
 }
 # anterior ends of ribs 8-10 (x, y) at the costal margin
 _COSTAL_MARGIN = {8: (40.0, 106.0), 9: (60.0, 96.0), 10: (78.0, 82.0)}
-_RIB_B = 3.3            # mid-shaft half thickness (6.6 mm)
-_RIB_GAP_END = 4.0      # rib end <-> sternum (costal cartilage / joint)
+_RIB_B = 3.3  # mid-shaft half thickness (6.6 mm)
+_RIB_GAP_END = 4.0  # rib end <-> sternum (costal cartilage / joint)
 
 
 def _rib_keypoints(k):
@@ -796,7 +845,10 @@ def _rib_keypoints(k):
     tub = g["tp_tip"] + ut * (5.5 + 2.5 + 3.8 + (3.0 if k == 1 else 0.0))
     tt = np.array([np.cos(np.radians(35)), -np.sin(np.radians(35)), -0.05])
     th = _unit(0.3 * n + 0.7 * _unit(tub - head))
-    to = lambda p: np.asarray(p) @ R.T + c
+
+    def to(p):
+        return np.asarray(p) @ R.T + c
+
     return to(head), R @ th, to(tub), _unit(R @ tt), r_head
 
 
@@ -814,13 +866,13 @@ def _rib_curve(k):
         s = _NOTCH_S[k - 1]
         sp = _sternum_point(s)
         w = _pchip(_STERNUM_W)(s) / 2
-        c_end = max(3.6, 0.6 * (_RIBTAB[k][3] + 0.5))   # see _rib_profile
+        c_end = max(3.6, 0.6 * (_RIBTAB[k][3] + 0.5))  # see _rib_profile
         xE, yE, zE = w + _RIB_GAP_END + c_end, sp[1], sp[2]
     elif k <= 10:
         xE, yE = _COSTAL_MARGIN[k]
         zE = zH - dzE
     else:
-        xE, yE = 0.35 * xL, yL + 60.0     # virtual (rib stops earlier)
+        xE, yE = 0.35 * xL, yL + 60.0  # virtual (rib stops earlier)
         zE = zH - dzE
     zL = zH - dzL
     # xy path: two quarter ellipses A -> L -> E (G1 at L)
@@ -831,7 +883,8 @@ def _rib_curve(k):
     xy = np.where(
         (psi <= np.pi / 2)[:, None],
         np.stack([xA + ax1 * np.sin(psi), yL - ay1 * np.cos(psi)], 1),
-        np.stack([xE + ax2 * np.cos(psi - np.pi / 2), yL + ay2 * np.sin(psi - np.pi / 2)], 1))
+        np.stack([xE + ax2 * np.cos(psi - np.pi / 2), yL + ay2 * np.sin(psi - np.pi / 2)], 1),
+    )
     sig = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
     iL = np.searchsorted(psi, np.pi / 2)
     # z(sigma): monotone cubic through A, L, (E)
@@ -841,15 +894,26 @@ def _rib_curve(k):
     else:
         # sigma of the virtual end: extend with the anterior ellipse
         psi2 = np.linspace(np.pi / 2, np.pi, 2000)
-        xy2 = np.stack([xE + ax2 * np.cos(psi2 - np.pi / 2),
-                        yL + ay2 * np.sin(psi2 - np.pi / 2)], 1)
+        xy2 = np.stack([xE + ax2 * np.cos(psi2 - np.pi / 2), yL + ay2 * np.sin(psi2 - np.pi / 2)], 1)
         sig_full_E = sig[min(iL, len(sig) - 1)] + np.sum(np.linalg.norm(np.diff(xy2, axis=0), axis=1))
         if psi_end > np.pi / 2:
             kn = [(0.0, A[2]), (sig[iL], zL), (sig_full_E, zE)]
         else:
-            sigL = np.sum(np.linalg.norm(np.diff(np.stack(
-                [xA + ax1 * np.sin(np.linspace(0, np.pi / 2, 2000)),
-                 yL - ay1 * np.cos(np.linspace(0, np.pi / 2, 2000))], 1), axis=0), axis=1))
+            sigL = np.sum(
+                np.linalg.norm(
+                    np.diff(
+                        np.stack(
+                            [
+                                xA + ax1 * np.sin(np.linspace(0, np.pi / 2, 2000)),
+                                yL - ay1 * np.cos(np.linspace(0, np.pi / 2, 2000)),
+                            ],
+                            1,
+                        ),
+                        axis=0,
+                    ),
+                    axis=1,
+                )
+            )
             kn = [(0.0, A[2]), (sigL, zL), (sigL + 100.0, zE)]
     kn = np.array(kn)
     zf = PchipInterpolator(kn[:, 0], kn[:, 1], extrapolate=True)
@@ -878,10 +942,26 @@ def _rib_profile(k, s, L, s_tub):
     else:
         a_end, b_end = 4.2, 3.4
     b_sh = 3.5 if k == 1 else _RIB_B
-    ka = [(0.0, r_head), (2.0, r_head), (0.55 * s_tub, 4.5), (s_tub, 5.5),
-          (s_tub + 25.0, a_sh), (L - 30.0, a_sh), (L - 3.0, a_end), (L, a_end)]
-    kb = [(0.0, r_head), (2.0, r_head), (0.55 * s_tub, 3.6), (s_tub, 3.8),
-          (s_tub + 25.0, b_sh), (L - 30.0, b_sh), (L - 3.0, b_end), (L, b_end)]
+    ka = [
+        (0.0, r_head),
+        (2.0, r_head),
+        (0.55 * s_tub, 4.5),
+        (s_tub, 5.5),
+        (s_tub + 25.0, a_sh),
+        (L - 30.0, a_sh),
+        (L - 3.0, a_end),
+        (L, a_end),
+    ]
+    kb = [
+        (0.0, r_head),
+        (2.0, r_head),
+        (0.55 * s_tub, 3.6),
+        (s_tub, 3.8),
+        (s_tub + 25.0, b_sh),
+        (L - 30.0, b_sh),
+        (L - 3.0, b_end),
+        (L, b_end),
+    ]
     a = _pchip(ka)(s)
     b = _pchip(kb)(s)
     return a, b, r_head, max(b_end, 0.6 * a_end)
@@ -915,7 +995,7 @@ def _build_rib_left(k):
 # ---------------------------------------------------------------------------
 # scapula (left; right = mirror)
 # ---------------------------------------------------------------------------
-_SCAP_ROT = np.radians(30.0)     # scapular plane vs coronal plane
+_SCAP_ROT = np.radians(30.0)  # scapular plane vs coronal plane
 _SCAP_ORIGIN_XY = (76.0, -70.0)  # medial border at the spine root (torso x, y)
 _H_SCAP = 1.65
 
@@ -938,14 +1018,24 @@ def _scapula_prims():
     ls = float(np.hypot(80.0, 50.0))
     prims = [
         _p_slab(np.zeros(3), ku, kv, blade, 2.5, 0.0, kappa=1.0 / 900.0),
-        _p_cone((12.0, -96.0, 0.8), (80.0, 6.0, 1.5), 3.8, 5.5, 3.0),   # lateral border
-        _p_cone((1.0, 50.0, 0.0), (9.0, -97.0, 0.0), 2.8, 3.0, 2.5),     # medial border
-        _p_slab(np.array([0.0, 4.0, 0.0]), spine_dir, kw,                  # spine
-                [(0.0, -1.0), (ls + 4.0, -1.0), (ls + 4.0, 19.0), (0.45 * ls, 12.0),
-                 (0.0, 5.0)], 3.5, 4.0),
-        _p_slab(np.array([0.0, 58.0, 0.0]), ku, kw + 0.15 * kv,            # acromion
-                [(76.0, 22.0), (100.0, 17.0), (120.0, 4.0), (124.0, -14.0),
-                 (116.0, -26.0), (100.0, -16.0), (80.0, 8.0)], 4.0, 4.0),
+        _p_cone((12.0, -96.0, 0.8), (80.0, 6.0, 1.5), 3.8, 5.5, 3.0),  # lateral border
+        _p_cone((1.0, 50.0, 0.0), (9.0, -97.0, 0.0), 2.8, 3.0, 2.5),  # medial border
+        _p_slab(
+            np.array([0.0, 4.0, 0.0]),
+            spine_dir,
+            kw,  # spine
+            [(0.0, -1.0), (ls + 4.0, -1.0), (ls + 4.0, 19.0), (0.45 * ls, 12.0), (0.0, 5.0)],
+            3.5,
+            4.0,
+        ),
+        _p_slab(
+            np.array([0.0, 58.0, 0.0]),
+            ku,
+            kw + 0.15 * kv,  # acromion
+            [(76.0, 22.0), (100.0, 17.0), (120.0, 4.0), (124.0, -14.0), (116.0, -26.0), (100.0, -16.0), (80.0, 8.0)],
+            4.0,
+            4.0,
+        ),
         _p_cone((80.0, 24.0, 0.0), (92.0, 27.0, -3.0), 8.0, 10.0, 4.0),  # neck
         _p_ellipsoid((97.0, 28.0, -4.0), np.eye(3), (10.0, 19.0, 13.0), 4.0),  # glenoid
         _p_cone((72.0, 38.0, -2.0), (80.0, 46.0, -14.0), 6.0, 5.5, 4.0),  # coracoid
@@ -978,10 +1068,24 @@ def _build_scapula_left():
 # ---------------------------------------------------------------------------
 # clavicle (left; right = mirror)
 # ---------------------------------------------------------------------------
-_CLAV_A = [(0.0, 10.0), (0.06, 10.0), (0.3, 6.5), (0.55, 6.0), (0.75, 5.0),
-           (0.95, 4.8), (1.0, 4.8)]       # vertical semi-axis vs s/L
-_CLAV_B = [(0.0, 9.0), (0.06, 9.0), (0.3, 6.5), (0.55, 6.2), (0.75, 8.5),
-           (0.95, 10.5), (1.0, 10.5)]     # horizontal semi-axis vs s/L
+_CLAV_A = [
+    (0.0, 10.0),
+    (0.06, 10.0),
+    (0.3, 6.5),
+    (0.55, 6.0),
+    (0.75, 5.0),
+    (0.95, 4.8),
+    (1.0, 4.8),
+]  # vertical semi-axis vs s/L
+_CLAV_B = [
+    (0.0, 9.0),
+    (0.06, 9.0),
+    (0.3, 6.5),
+    (0.55, 6.2),
+    (0.75, 8.5),
+    (0.95, 10.5),
+    (1.0, 10.5),
+]  # horizontal semi-axis vs s/L
 _CLAV_C0, _CLAV_C1 = 7.0, 6.0
 
 
@@ -990,15 +1094,14 @@ def _clavicle_path(med, lat, ds=1.2):
     ch = lat - med
     Lc = np.linalg.norm(ch)
     ex = ch / Lc
-    ey = _unit(np.cross([0.0, 0.0, 1.0], ex))          # horizontal, anterior
+    ey = _unit(np.cross([0.0, 0.0, 1.0], ex))  # horizontal, anterior
     if ey[1] < 0:
         ey = -ey
     xi = np.linspace(0.0, Lc, 3000)
     j = 0.64 * Lc
     a1 = 9.0
     a2 = a1 * (Lc - j) / j
-    eta = np.where(xi <= j, a1 * np.sin(np.pi * xi / j),
-                   -a2 * np.sin(np.pi * (xi - j) / (Lc - j)))
+    eta = np.where(xi <= j, a1 * np.sin(np.pi * xi / j), -a2 * np.sin(np.pi * (xi - j) / (Lc - j)))
     # slight rise towards the acromion is already in the chord
     P = med + np.outer(xi, ex) + np.outer(eta, ey)
     seg = np.linalg.norm(np.diff(P, axis=0), axis=1)
@@ -1023,8 +1126,7 @@ def _clavicle_curve():
         B = np.cross(t, N)
         S = _sections([_CLAV_A[-1][1]], [_CLAV_B[-1][1]], 32)[0]
         al = np.linspace(0, np.pi / 2, 6)
-        pts = [C[-1] + np.cos(q) * (S[:, 0:1] * N + S[:, 1:2] * B)
-               + np.sin(q) * _CLAV_C1 * t for q in al]
+        pts = [C[-1] + np.cos(q) * (S[:, 0:1] * N + S[:, 1:2] * B) + np.sin(q) * _CLAV_C1 * t for q in al]
         if _scapula_sdf_torso(np.concatenate(pts)).min() >= 3.0:
             break
         lat = lat - 0.5 * t
@@ -1043,7 +1145,7 @@ def _build_clavicle_left():
 # ---------------------------------------------------------------------------
 # public API
 # ---------------------------------------------------------------------------
-@lru_cache(maxsize=None)
+@cache
 def _build_unscaled(name):
     t = bone_type(name)
     if t == "vertebra":
@@ -1073,7 +1175,25 @@ def _build_unscaled(name):
 def build_bone(name: str, scale: float = 1.0) -> trimesh.Trimesh:
     """Outer cortical surface of one bone, mm, LAS+ torso frame.
 
-    ``scale`` multiplies every length about the torso origin.
+    The unscaled surface is built once per bone and cached (read-only arrays);
+    each call returns a new mesh.
+
+    Parameters
+    ----------
+    name : str
+        A name of :data:`BONE_NAMES`.
+    scale : float
+        Multiplies every length about the torso origin (exact), > 0.
+
+    Returns
+    -------
+    trimesh.Trimesh
+        Closed, outward-oriented 2-manifold without self-intersections (mm).
+
+    Raises
+    ------
+    ValueError
+        For an unknown bone name or a scale that is not positive and finite.
     """
     bone_type(name)  # raises ValueError for unknown names
     scale = float(scale)
@@ -1084,5 +1204,21 @@ def build_bone(name: str, scale: float = 1.0) -> trimesh.Trimesh:
 
 
 def build_torso(scale: float = 1.0) -> dict[str, trimesh.Trimesh]:
-    """All 46 bones {name: mesh} in BONE_NAMES order."""
+    """All 46 bones {name: mesh} in BONE_NAMES order.
+
+    Parameters
+    ----------
+    scale : float
+        Multiplies every length about the torso origin, > 0.
+
+    Returns
+    -------
+    dict of str to trimesh.Trimesh
+        :func:`build_bone` of every bone.
+
+    Raises
+    ------
+    ValueError
+        For a scale that is not positive and finite.
+    """
     return {n: build_bone(n, scale) for n in BONE_NAMES}

@@ -18,6 +18,8 @@ Snakemake multiplies them by the attempt number on retries.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 # stage: (base MB, MB per million grid points, grid, MB per mm^3 of TV, MB per mm^2 of inner
@@ -57,8 +59,26 @@ VOXELIZE_SLAB_MM = 6.4
 THIN_SLAB_PLANES = 48 + 2 * 10
 
 
-def grid_points(bbox_min_mm, bbox_max_mm, spacing_mm: float, buffer_mm: float = 0.5) -> float:
-    """Points of a grid of ``spacing_mm`` over a bounding box plus a buffer."""
+def grid_points(bbox_min_mm: np.ndarray | Sequence[float], bbox_max_mm: np.ndarray | Sequence[float],
+                spacing_mm: float, buffer_mm: float = 0.5) -> float:
+    """Points of a grid of ``spacing_mm`` over a bounding box plus a buffer.
+
+    Parameters
+    ----------
+    bbox_min_mm, bbox_max_mm : array-like (3,)
+        Corners of the bounding box (mm).
+    spacing_mm : float
+        Grid spacing (mm).
+    buffer_mm : float
+        Margin added on every side (mm).
+
+    Returns
+    -------
+    float
+        Product over the axes of (extent / spacing + 1), each extent at least
+        one spacing (a continuous estimate of
+        :func:`bonepipe.randomfield.grid_for_bounds`'s point count).
+    """
     ext = np.asarray(bbox_max_mm, float) - np.asarray(bbox_min_mm, float) + 2 * buffer_mm
     return float(np.prod(np.maximum(ext, spacing_mm) / spacing_mm + 1))
 
@@ -70,6 +90,26 @@ def stage_grid_points(stage: str, shape: dict, field_spacing_mm: float, thin_spa
     The field's grid over the inner surface's box; the labels' over the outer
     surface's box; for thin, one slab of its grid (the box's cross-section
     times the slab and its halo planes, see :mod:`bonepipe.stages.thin`).
+
+    Parameters
+    ----------
+    stage : str
+        Rule name (a key of the model).
+    shape : dict
+        The bone's ``shape.json``: ``inner_bbox_min_mm``, ``inner_bbox_max_mm``,
+        ``outer_bbox_min_mm``, ``outer_bbox_max_mm`` (mm).
+    field_spacing_mm : float
+        Spacing of the field's grid (mm).
+    thin_spacing_mm : float
+        Spacing of the thinning grid (mm).
+    voxel_size_mm : float
+        Voxel size of the label volume (mm).
+
+    Returns
+    -------
+    float
+        Grid points of the stage's grid (0.5 mm buffer on every side), or of
+        one slab of it for thin.
     """
     grid = _MODEL[stage][2]
     spacing = {"field": field_spacing_mm, "thin": thin_spacing_mm, "voxel": voxel_size_mm}[grid]
@@ -88,6 +128,19 @@ def stage_tv_mm3(stage: str, shape: dict) -> float:
     TV for every stage but render, which holds in VTK only the part of the
     bone behind its cut-away plane: TV times the bone's
     ``posterior_volume_fraction``.
+
+    Parameters
+    ----------
+    stage : str
+        Rule name.
+    shape : dict
+        The bone's ``shape.json``: ``tv_mm3`` and, for render,
+        ``posterior_volume_fraction``.
+
+    Returns
+    -------
+    float
+        The volume (mm^3).
     """
     tv = float(shape["tv_mm3"])
     if stage == "render":
@@ -96,8 +149,21 @@ def stage_tv_mm3(stage: str, shape: dict) -> float:
 
 
 def fullest_slab_tv_mm3(shape: dict) -> float:
-    """TV (mm^3) times the bone's ``slab_area_fraction``: what voxelize, which scan-converts
-    slab by slab, holds at once."""
+    """TV (mm^3) times the bone's ``slab_area_fraction``: what voxelize holds at once.
+
+    Voxelize scan-converts slab by slab, so its memory follows the fullest
+    slab (:func:`bonepipe.resources.shape.largest_slab_area_fraction`).
+
+    Parameters
+    ----------
+    shape : dict
+        The bone's ``shape.json``: ``tv_mm3`` and ``slab_area_fraction``.
+
+    Returns
+    -------
+    float
+        The volume (mm^3).
+    """
     return float(shape["tv_mm3"]) * float(shape["slab_area_fraction"])
 
 

@@ -23,11 +23,10 @@ checked on the volumes.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 
 import numpy as np
 import trimesh
-
-from collections.abc import Callable
 
 from ..mesh.boolean import banded_booleans
 from ..mesh.convert import from_manifold, to_manifold
@@ -38,8 +37,13 @@ log = logging.getLogger("bonepipe")
 
 
 def assemble_bone(
-    outer: trimesh.Trimesh, inner: trimesh.Trimesh, anchored: trimesh.Trimesh, *, band_min_faces: int,
-    bone: str = "bone", min_sliver_mm3: float = 1e-5,
+    outer: trimesh.Trimesh,
+    inner: trimesh.Trimesh,
+    anchored: trimesh.Trimesh,
+    *,
+    band_min_faces: int,
+    bone: str = "bone",
+    min_sliver_mm3: float = 1e-5,
     sink: Callable[[str, trimesh.Trimesh], None] | None = None,
 ) -> tuple[dict[str, trimesh.Trimesh], dict]:
     """Build the four compartments of one bone from its surfaces.
@@ -73,8 +77,14 @@ def assemble_bone(
     Raises
     ------
     ValueError
-        If no trabecular bone lies inside the inner surface, or the two
-        Booleans do not partition the inner solid.
+        If no trabecular bone lies inside the inner surface, the two
+        Booleans do not partition the inner solid, or manifold3d rejects a
+        surface.
+
+    References
+    ----------
+    Surface-based anthropomorphic bone structures for use in high-resolution
+    simulated medical imaging (the reference paper), Eq. (3).
     """
     meshes, info = {}, {}
 
@@ -98,11 +108,15 @@ def assemble_bone(
 
     # trabecular = thinned ^ inner and marrow = inner - thinned, computed near the inner surface;
     # each result is built when popped, so one large surface is held at a time
-    results, band_info = banded_booleans(anchored, inner, ("intersection", "small_minus_big"), bone,
-                                         min_faces=band_min_faces)
+    results, band_info = banded_booleans(
+        anchored, inner, ("intersection", "small_minus_big"), bone, min_faces=band_min_faces
+    )
     # (ruff's F821 below: the lambdas run inside finish, before the names are deleted)
-    finish("trabecular", lambda: results.pop("intersection")[0],  # noqa: F821
-           f"{bone}: no trabecular bone inside the inner cortical surface")
+    finish(
+        "trabecular",
+        lambda: results.pop("intersection")[0],  # noqa: F821
+        f"{bone}: no trabecular bone inside the inner cortical surface",
+    )
     free_dropped_meshes()
     marrow = finish("marrow", lambda: results.pop("small_minus_big")[0])  # noqa: F821
     del results
@@ -141,7 +155,9 @@ def assemble_bone(
     info["bone"]["note"] = "cortical shell union trabecular network; its cavities are the marrow"
     log.info(
         "assemble: cortical %.1f mm3, trabecular %.1f mm3, marrow %.1f mm3, bone in %d solid piece(s)",
-        info["cortical"]["volume_mm3"], info["trabecular"]["volume_mm3"], info["marrow"]["volume_mm3"],
+        info["cortical"]["volume_mm3"],
+        info["trabecular"]["volume_mm3"],
+        info["marrow"]["volume_mm3"],
         info["bone"]["solid_pieces"],
     )
     return meshes, info

@@ -54,11 +54,22 @@ def benchmark_table(
         shape_path = Path(results_dir) / bone / "work" / "shape.json"
         estimate = float("nan")
         if shape_path.exists() and rule in _MODEL:
-            estimate = estimate_mem_mb(rule, read_json(shape_path), field_spacing_mm=field_spacing_mm,
-                                       thin_spacing_mm=thin_spacing_mm, voxel_size_mm=voxel_size_mm,
-                                       band_min_faces=band_min_faces.get(rule))
-        rows.append({"bone": bone, "rule": rule, "s": float(t["s"].iloc[-1]),
-                     "max_rss_mb": float(t["max_rss"].iloc[-1]) if "max_rss" in t else float("nan"),
-                     "peak_rss_mb": logged_peak_mb(Path(logs_dir) / bone / f"{rule}.log"),
-                     "mem_mb_estimate": estimate})
+            estimate = estimate_mem_mb(
+                rule,
+                read_json(shape_path),
+                field_spacing_mm=field_spacing_mm,
+                thin_spacing_mm=thin_spacing_mm,
+                voxel_size_mm=voxel_size_mm,
+                band_min_faces=band_min_faces.get(rule),
+            )
+        rows.append(
+            {
+                "bone": bone,
+                "rule": rule,
+                "s": float(t["s"].iloc[-1]),
+                "max_rss_mb": float(t["max_rss"].iloc[-1]) if "max_rss" in t else float("nan"),
+                "peak_rss_mb": logged_peak_mb(Path(logs_dir) / bone / f"{rule}.log"),
+                "mem_mb_estimate": estimate,
+            }
+        )
     return pd.DataFrame(rows, columns=COLUMNS)

@@ -48,12 +48,15 @@ def clip_to_bone(
     on_anchor : ndarray of bool
         Per vertex: lies on a face that came from ``anchor``.
     info : dict
-        Component count and the volume fraction kept.
+        Component count, the volume of all components and of the kept one
+        (mm^3), the volume fraction kept, the number of faces from ``anchor``
+        and the Boolean's path (``boolean``).
 
     Raises
     ------
     ValueError
-        If the solid does not meet the bone interior.
+        If the solid does not meet the bone interior, or manifold3d rejects
+        a surface.
     """
     results, band_info = banded_booleans(solid, anchor, ("intersection",), bone, min_faces=band_min_faces)
     cut, face_from_anchor = results["intersection"]

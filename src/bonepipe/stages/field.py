@@ -77,7 +77,14 @@ def generate_field(
     Raises
     ------
     ValueError
-        For a volume fraction outside (0, 1) or a non-positive grid density.
+        For a volume fraction outside (0, 1), a non-positive grid density,
+        invalid wave parameters (:func:`bonepipe.randomfield.wave_vectors`)
+        or a grid that undersamples the waves (``|q| h >= pi``).
+
+    References
+    ----------
+    Surface-based anthropomorphic bone structures for use in high-resolution
+    simulated medical imaging (the reference paper), Eqs. (1) and (2).
     """
     seed = bone_seed(global_seed, bone)
     level = iso_level(volume_fraction)
@@ -93,7 +100,22 @@ def generate_field(
         G[~active] = OUTSIDE_VALUE  # the iso-surface then closes just outside the bone
     evaluated = float(np.mean(G != OUTSIDE_VALUE))
     inside_values = G[G != OUTSIDE_VALUE]
-    log.info("field: grid %s, %.0f %% evaluated, mean %.4f var %.4f, xi = %.4f (D = %.3f)",
-             G.shape, 100 * evaluated, inside_values.mean(), inside_values.var(), level, volume_fraction)
-    return {"G": G, "origin_mm": origin, "spacing_mm": spacing, "q": q, "theta": theta, "level": level,
-            "seed": seed, "evaluated_fraction": evaluated}
+    log.info(
+        "field: grid %s, %.0f %% evaluated, mean %.4f var %.4f, xi = %.4f (D = %.3f)",
+        G.shape,
+        100 * evaluated,
+        inside_values.mean(),
+        inside_values.var(),
+        level,
+        volume_fraction,
+    )
+    return {
+        "G": G,
+        "origin_mm": origin,
+        "spacing_mm": spacing,
+        "q": q,
+        "theta": theta,
+        "level": level,
+        "seed": seed,
+        "evaluated_fraction": evaluated,
+    }

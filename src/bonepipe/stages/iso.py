@@ -20,7 +20,12 @@ log = logging.getLogger("bonepipe")
 
 
 def extract_isosurface(
-    G: np.ndarray, origin_mm: np.ndarray, spacing_mm: float, level: float, *, margin: float = 1e-4,
+    G: np.ndarray,
+    origin_mm: np.ndarray,
+    spacing_mm: float,
+    level: float,
+    *,
+    margin: float = 1e-4,
     pad: bool = True,
 ) -> trimesh.Trimesh:
     """Closed, outward-oriented triangle surface of the solid ``G > level``.
@@ -51,7 +56,16 @@ def extract_isosurface(
     Raises
     ------
     ValueError
-        If the field never crosses the level, or the surface is not closed.
+        If ``G`` is not 3-D, the level is not above the outside value, the
+        field never crosses the level, or the surface is not closed.
+
+    References
+    ----------
+    Surface-based anthropomorphic bone structures for use in high-resolution
+    simulated medical imaging (the reference paper), Eq. (2).
+    W. E. Lorensen and H. E. Cline, "Marching cubes: a high resolution 3D
+    surface construction algorithm", Computer Graphics (SIGGRAPH '87) 21(4)
+    (1987) 163-169.
     """
     mesh, closed = contour_surface(G, origin_mm, spacing_mm, level, margin, pad)
     if not closed:

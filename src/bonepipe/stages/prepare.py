@@ -48,8 +48,16 @@ def prepare_bone(
     Raises
     ------
     BoneError
-        If the surface is not closed, encloses no volume, or cannot be offset
-        without self-intersections.
+        If the surface is not closed, encloses no volume, is rejected by
+        manifold3d, or cannot be offset without self-intersections (also if
+        the isotropic remeshing opens it).
+    ValueError
+        If ``thickness_mm`` is not positive.
+
+    References
+    ----------
+    Surface-based anthropomorphic bone structures for use in high-resolution
+    simulated medical imaging (the reference paper), Sec. 2.1.
     """
     outer = orient_outward(mesh, bone)
     try:
@@ -69,9 +77,14 @@ def prepare_bone(
             except BoneError:
                 continue
             if candidate is remeshed:
-                log.info("outer surface remeshed isotropically (edge %.2f mm, %d -> %d faces, volume change "
-                         "%.2f %%) so that the inward offset does not fold", edge_mm, len(outer.faces),
-                         len(remeshed.faces), 100 * (remeshed.volume / outer.volume - 1))
+                log.info(
+                    "outer surface remeshed isotropically (edge %.2f mm, %d -> %d faces, volume change "
+                    "%.2f %%) so that the inward offset does not fold",
+                    edge_mm,
+                    len(outer.faces),
+                    len(remeshed.faces),
+                    100 * (remeshed.volume / outer.volume - 1),
+                )
                 outer = remeshed
             break
         if inner is None:
@@ -92,6 +105,10 @@ def prepare_bone(
         "shell_volume_over_area_thickness": shell / (so["area_mm2"] * thickness_mm),
         "anchor_depth_mm": thickness_mm / 2.0,
     }
-    log.info("prepare: outer %.0f mm3, inner %.0f mm3, shell/(area x t) = %.3f",
-             so["volume_mm3"], si["volume_mm3"], info["shell_volume_over_area_thickness"])
+    log.info(
+        "prepare: outer %.0f mm3, inner %.0f mm3, shell/(area x t) = %.3f",
+        so["volume_mm3"],
+        si["volume_mm3"],
+        info["shell_volume_over_area_thickness"],
+    )
     return outer, inner, anchor, info

@@ -33,7 +33,6 @@ function (no Boolean) and reduced to its largest component: closed,
 2-manifold and free of self-intersections by construction.
 """
 
-
 from __future__ import annotations
 
 import logging
@@ -79,18 +78,36 @@ def thin_trabecular(
     ----------
     mesh : trimesh.Trimesh
         Repaired, clipped trabecular surface (mm).
-    fixed : ndarray of bool
+    fixed : ndarray of bool (n_vertices,)
         Vertices on the anchor surface (not moved).
     anchor : trimesh.Trimesh
-        The clipping surface (mid-cortical).
-    q, theta, level : the bone's field (Eq. 1) and iso-level.
-    target_mm, mode, keep_fraction : thinning rule (module docstring): T* (mm),
-        ``proportional`` or ``above_target``, s (None: T* / median T).
-    rays, cone_deg : SDF rays per vertex and cone (deg; PyMeshLab ignores the cone).
-    spacing_mm : grid spacing on which the thinned surface is extracted (mm).
-    bone : bone name for messages.
-    progress : callable(done, total), optional; called after each slab.
-    threads : threads for the extraction (the SDF runs on one); the result is the same for any number.
+        The clipping surface (mid-cortical, mm).
+    q : ndarray (N, 3)
+        The bone's wave vectors of Eq. (1) (rad/mm).
+    theta : ndarray (N,)
+        Their phases (rad).
+    level : float
+        The iso-level xi of Eq. (2).
+    target_mm : float
+        Target thickness T* (mm), > 0.
+    mode : {"proportional", "above_target"}
+        Thinning rule (module docstring).
+    keep_fraction : float or None
+        For ``proportional``: the fraction s of the thickness kept, in
+        (0, 1]; None: T* / median T, capped at 1.
+    rays : int
+        SDF rays per face (:func:`bonepipe.mesh.sdf.shape_diameter`).
+    cone_deg : float
+        SDF cone (deg; PyMeshLab ignores it).
+    spacing_mm : float
+        Grid spacing on which the thinned surface is extracted (mm).
+    bone : str
+        Bone name for messages.
+    progress : callable(done, total), optional
+        Called after each slab.
+    threads : int
+        Threads for the extraction (the SDF runs on one); the result is the
+        same for any number.
 
     Returns
     -------
@@ -104,7 +121,17 @@ def thin_trabecular(
     Raises
     ------
     ValueError
-        For a bad rule or an empty thinned solid.
+        For a bad rule (``target_mm`` not positive, an unknown ``mode``, a
+        keep fraction outside (0, 1]) or an empty thinned solid.
+
+    References
+    ----------
+    Surface-based anthropomorphic bone structures for use in high-resolution
+    simulated medical imaging (the reference paper): the ``above_target``
+    rule.
+    L. Shapira, A. Shamir and D. Cohen-Or, "Consistent mesh partitioning and
+    skeletonisation using the shape diameter function", The Visual Computer 24
+    (2008) 249-259.
     """
     T = shape_diameter(mesh, rays, cone_deg)
     d = _thinning_displacement(T, target_mm, mode, keep_fraction)
@@ -112,8 +139,7 @@ def thin_trabecular(
     d = _smooth_on_mesh(d, mesh, 2)
     d[np.asarray(fixed, bool)] = 0.0
     log.info("thin: SDF median %.3f mm; mean inward move %.3f mm (max %.3f)", np.median(T), d.mean(), d.max())
-    surf, closed = _thinned_surface(mesh, d, anchor, q, theta, level, spacing_mm, progress=progress,
-                                   threads=threads)
+    surf, closed = _thinned_surface(mesh, d, anchor, q, theta, level, spacing_mm, progress=progress, threads=threads)
     labels, comp_volume = component_volumes(surf)
     total_volume, volume_after = float(comp_volume.sum()), float(comp_volume.max())
     out, _ = keep_faces(surf, labels == int(np.argmax(comp_volume)))
@@ -278,15 +304,18 @@ def _thinned_surface(
         H = np.full((nx, ny, z1 - z0 + (previous is not None)), floor, dtype=np.float32, order="F")
         if previous is not None:
             H[:, :, 0] = previous
-        core = H[:, :, (previous is not None):]
-        if inside[:, :, z0 - zlo: z1 - zlo].any():
+        core = H[:, :, (previous is not None) :]
+        if inside[:, :, z0 - zlo : z1 - zlo].any():
             # signed distance to the anchor surface inside it (mm); the slab's z ends are not
             # outside, so the transform sees the halo planes and no false border
             depth = edt.edt(inside, anisotropy=(spacing,) * 3, black_border=False, parallel=threads)
-            depth = depth[:, :, z0 - zlo: z1 - zlo].astype(np.float32) - np.float32(0.5 * spacing)
-            act_slab = inside[:, :, z0 - zlo: z1 - zlo]
-            boxes = [(slice(i, min(i + block, nx)), slice(j, min(j + block, ny)), slice(None))
-                     for i in range(0, nx, block) for j in range(0, ny, block)]
+            depth = depth[:, :, z0 - zlo : z1 - zlo].astype(np.float32) - np.float32(0.5 * spacing)
+            act_slab = inside[:, :, z0 - zlo : z1 - zlo]
+            boxes = [
+                (slice(i, min(i + block, nx)), slice(j, min(j + block, ny)), slice(None))
+                for i in range(0, nx, block)
+                for j in range(0, ny, block)
+            ]
             boxes = [sl for sl in boxes if act_slab[sl].any()]
 
             def box_values(sl, z0=z0, depth=depth, act_slab=act_slab):

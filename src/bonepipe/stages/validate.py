@@ -81,15 +81,21 @@ def measure_bone(
     Raises
     ------
     ValueError
-        If the surfaces or labels hold no trabecular compartment.
+        If the surfaces or labels hold no trabecular compartment, or no
+        vertex has a valid shape diameter.
+
+    References
+    ----------
+    M. L. Bouxsein et al., "Guidelines for assessment of bone microstructure in
+    rodents using micro-computed tomography", J. Bone Miner. Res. 25 (2010)
+    1468-1486 (nomenclature).
     """
     voxel_mm = float(labels_voxel_mm)
     m = mesh_morphometry(inner, trabecular, marrow)
     log.info("validate: exact mesh metrics done")
     # sample cubes, drawn from the seed, wholly inside the inner surface: the SDF and the label
     # metrics are measured there (cost independent of the bone's size); none -> whole bone
-    centres = (subvolume_centres(inner, subvolume_mm, n_subvolumes, seed=seed)
-               if n_subvolumes > 0 else np.zeros((0, 3)))
+    centres = subvolume_centres(inner, subvolume_mm, n_subvolumes, seed=seed) if n_subvolumes > 0 else np.zeros((0, 3))
     cubes = cube_boxes(centres, sample_mm) if len(centres) else None
     where = f"{len(centres)} cube(s) of {sample_mm:g} mm" if cubes else "the whole bone"
     if sdf_rays > 0:
@@ -99,12 +105,16 @@ def measure_bone(
         m.update({"Tb.Th.SDF": th["mean"], "Tb.Th.SDF.SD": th["sd"], "Tb.Sp.SDF": sp["mean"], "Tb.Sp.SDF.SD": sp["sd"]})
         m["Tb.Th.SDF_hist"] = {"area_mm2": th["hist_area_mm2"], "edges_mm": th["hist_edges_mm"]}
         m["Tb.Sp.SDF_hist"] = {"area_mm2": sp["hist_area_mm2"], "edges_mm": sp["hist_edges_mm"]}
-        log.info("validate: SDF on %s (%d + %d vertices) in %.1f s", where, th["n_vertices"], sp["n_vertices"],
-                 time.time() - t)
+        log.info(
+            "validate: SDF on %s (%d + %d vertices) in %.1f s",
+            where,
+            th["n_vertices"],
+            sp["n_vertices"],
+            time.time() - t,
+        )
     t = time.time()
     key = f"{voxel_mm:g}mm"
-    vois = (label_cube_morphometry(labels, voxel_info["origin_mm_las"], voxel_mm, centres, sample_mm)
-            if cubes else [])
+    vois = label_cube_morphometry(labels, voxel_info["origin_mm_las"], voxel_mm, centres, sample_mm) if cubes else []
     label_where = where
     if vois:
         m["voxel"] = {key: mean_of_cubes(vois), f"{key}_cubes": vois}
@@ -118,8 +128,13 @@ def measure_bone(
         m["voxel"][f"{subvolume_voxel_mm:g}mm_subvolumes"] = subs
         if subs:
             m["voxel"][f"{subvolume_voxel_mm:g}mm"] = mean_of_cubes(subs)
-        log.info("validate: %d sub-volume(s) of %.2f mm at %.3g mm in %.1f s", len(subs), subvolume_mm,
-                 subvolume_voxel_mm, time.time() - t)
+        log.info(
+            "validate: %d sub-volume(s) of %.2f mm at %.3g mm in %.1f s",
+            len(subs),
+            subvolume_mm,
+            subvolume_voxel_mm,
+            time.time() - t,
+        )
     vols = voxel_info["label_volumes_mm3"]
     if vols["trabecular"] + vols["marrow"] > 0:
         m["label_BV/TV_%"] = 100.0 * vols["trabecular"] / (vols["trabecular"] + vols["marrow"])
@@ -132,12 +147,13 @@ def measure_bone(
         "Conn.D": "(1 - chi) / TV, chi = Euler characteristic of the trabecular solid (exact, mesh)",
         "Conn.D_genus_per_BV": "reference paper Table 1: genus / BV",
         "Tb.Th.SDF/Tb.Sp.SDF": f"area-weighted mean shape diameter function ({sdf_rays} rays, 120 deg) on the "
-                               f"trabecular / marrow surface, over {where}",
+        f"trabecular / marrow surface, over {where}",
         "voxel": f"BoneJ-equivalent voxel morphometry (bonepipe.voxel_morphometry): the label volume at its "
-                 f"voxel size over {label_where} (TV = labels 2 and 3 there); cubic sub-volumes of "
-                 f"{subvolume_mm:g} mm voxelized from the mesh at {subvolume_voxel_mm:g} mm",
+        f"voxel size over {label_where} (TV = labels 2 and 3 there); cubic sub-volumes of "
+        f"{subvolume_mm:g} mm voxelized from the mesh at {subvolume_voxel_mm:g} mm",
         "label_BV/TV_%": "whole bone, label voxel counts",
     }
-    log.info("validate: BV/TV %.1f %%, BS/TV %.2f, BS/BV %.1f, Conn.D %.2f",
-             m["BV/TV"], m["BS/TV"], m["BS/BV"], m["Conn.D"])
+    log.info(
+        "validate: BV/TV %.1f %%, BS/TV %.2f, BS/BV %.1f, Conn.D %.2f", m["BV/TV"], m["BS/TV"], m["BS/BV"], m["Conn.D"]
+    )
     return m

@@ -82,8 +82,12 @@ def voxelize_bone(
         if progress is not None:
             progress(n, len(starts))
     volumes = _label_volumes_mm3(labels, voxel_size_mm)
-    info = {"voxel_size_mm": voxel_size_mm, "shape": list(labels.shape), "origin_mm_las": origin.tolist(),
-            "label_volumes_mm3": volumes}
+    info = {
+        "voxel_size_mm": voxel_size_mm,
+        "shape": list(labels.shape),
+        "origin_mm_las": origin.tolist(),
+        "label_volumes_mm3": volumes,
+    }
     log.info("voxelize: %s voxels; volumes %s", labels.shape, {k: round(v, 1) for k, v in volumes.items()})
     return labels, origin, info
 
@@ -118,5 +122,5 @@ def _label_volumes_mm3(labels: np.ndarray, voxel_size_mm: float) -> dict:
     # slab by slab: a bincount of the whole volume would hold it as int64 (8 bytes per voxel)
     counts = np.zeros(4, np.int64)
     for k in range(0, labels.shape[-1], 16):
-        counts += np.bincount(labels[..., k: k + 16].ravel(), minlength=4)[:4]
+        counts += np.bincount(labels[..., k : k + 16].ravel(), minlength=4)[:4]
     return {name: float(counts[v]) * voxel_size_mm**3 for name, v in LABELS.items() if v}

@@ -1,0 +1,146 @@
+"""The configuration: every default in the schema, strict validation, docs generated from it."""
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import jsonschema
+import pytest
+import yaml
+
+from bonepipe import config as C
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def validate(cfg):
+    jsonschema.Draft202012Validator(C.load_schema()).validate(cfg)
+
+
+def full_config(**over):
+    return C.with_defaults(C._deep_merge(yaml.safe_load((ROOT / "config" / "config.yaml").read_text()), over))
+
+
+def objects(node, schema, path="config"):
+    """Every node of the schema with its dotted path (a bone type's keys under $defs)."""
+    yield path, node
+    for key, sub in node.get("properties", {}).items():
+        yield from objects(sub, schema, f"{path}.{key}")
+    for key, sub in node.get("$defs", {}).items():
+        yield from objects(sub, schema, f"$defs.{key}")
+
+
+def test_the_default_config_is_the_schema_defaults_and_validates():
+    cfg = full_config()
+    validate(cfg)
+    assert cfg["bone_types"]["sternum"] == {"wavelength_mm": 0.62, "cone_half_angle_deg": 45, "thickness_target_mm": 0.12}
+    assert cfg["field"]["samples_per_mm"] == 5 and cfg["voxel_size_mm"] == 0.1
+    assert cfg["thin"]["mode"] == "proportional"
+
+
+def test_every_key_is_described_and_every_object_is_closed():
+    schema = C.load_schema()
+    for path, node in objects(schema, schema):
+        if C._resolve(node, schema).get("type") == "object":
+            assert C._resolve(node, schema).get("additionalProperties") is False, path
+        if path not in ("config", "$defs.bone_type"):
+            assert node.get("description"), f"{path} has no description"
+    sheet = C.load_schema(C.BONE_SHEET_SCHEMA_PATH)
+    assert sheet["additionalProperties"] is False
+    assert all(p.get("description") for p in sheet["properties"].values())
+
+
+def test_a_user_type_setting_is_merged_over_the_built_in_one():
+    cfg = full_config(bone_types={"sternum": {"keep_fraction": 0.3}, "default": {"volume_fraction": 0.45}})
+    sternum = C.bone_type_settings(cfg, "sternum")
+    assert sternum["keep_fraction"] == 0.3 and sternum["wavelength_mm"] == 0.62
+    assert sternum["volume_fraction"] == 0.45
+    rib = C.bone_type_settings(cfg, "rib")
+    assert rib["wavelength_mm"] == 0.65 and rib["keep_fraction"] == 0.40
+    with pytest.raises(ValueError, match="unknown bone type 'femur'"):
+        C.bone_type_settings(cfg, "femur")
+
+
+@pytest.mark.parametrize(
+    "over, message",
+    [
+        ({"fields": {}}, "Additional properties"),
+        ({"thin": {"sdf_ray": 30}}, "Additional properties"),
+        ({"bone_types": {"femur": {}}}, "Additional properties"),
+        ({"seed": "one"}, "is not of type 'integer'"),
+        ({"bone_types": {"rib": {"volume_fraction": 1.2}}}, "greater than or equal to the maximum"),
+        ({"bone_types": {"default": {"volume_fraction": 0.0}}}, "less than or equal to the minimum"),
+        ({"voxel_size_mm": 0}, "less than or equal to the minimum"),
+        ({"field": {"samples_per_mm": -5}}, "less than or equal to the minimum"),
+        ({"thin": {"mode": "halve"}}, "is not one of"),
+    ],
+)
+def test_a_bad_config_is_refused(over, message):
+    with pytest.raises(jsonschema.ValidationError, match=re.escape(message)):
+        validate(full_config(**over))
+
+
+def test_the_bone_types_are_the_bone_sheet_schemas():
+    assert C.bone_types() == ("vertebra", "rib", "sternum", "clavicle", "scapula")
+    assert set(C.bone_types()) == set(C.load_schema()["properties"]["bone_types"]["properties"]) - {"default"}
+    from bonepipe.phantom import BONE_TYPES
+
+    assert set(BONE_TYPES.values()) == set(C.bone_types())
+
+
+def test_the_readme_configuration_reference_is_generated_from_the_schema():
+    readme = (ROOT / "README.md").read_text()
+    assert C.readme_with_reference(readme) == readme, "run: python -m bonepipe.config --update README.md"
+    reference = C.config_reference_markdown()
+    schema = C.load_schema()
+    for path, _ in objects(schema, schema):
+        if path != "config" and not path.startswith("$defs") and path.count(".") <= 3:
+            key = path.removeprefix("config.")
+            if not re.match(r"bone_types\.(vertebra|rib|sternum|clavicle|scapula)\.", key):
+                assert f"`{key}`" in reference, path
+
+
+def test_the_cli_requires_every_parameter_a_rule_passes():
+    from bonepipe.cli import build_parser
+
+    optional = {"--bone", "--log", "--help", "--cone-deg", "--keep-fraction", "--full-box"}
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "stage")
+    for stage, p in sub.choices.items():
+        for action in p._actions:
+            flags = set(action.option_strings)
+            if not flags or flags & optional:
+                continue
+            assert action.required, f"bonepipe {stage} {sorted(flags)} has a default"
+    # the field's optional cone is a real choice (isotropic when omitted), not a hidden default
+    field = sub.choices["field"]
+    assert next(a for a in field._actions if "--cone-deg" in a.option_strings).default is None
+
+
+def test_the_conda_env_pins_what_pyproject_does():
+    import tomllib
+
+    deps = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
+    env = yaml.safe_load((ROOT / "envs" / "bonepipe.yaml").read_text())["dependencies"]
+    pip = next(d["pip"] for d in env if isinstance(d, dict))
+    conda = [d for d in env if isinstance(d, str)]
+    listed = {re.split(r"[ <>=]", d.replace("-base", ""), maxsplit=1)[0].strip(): d.replace(" ", "") for d in conda + pip}
+    for dep in deps:
+        name = re.split(r"[<>=\[]", dep, maxsplit=1)[0].strip()
+        if name == "snakemake":  # the workflow engine runs the rules; their env needs no copy
+            continue
+        assert name in listed, f"{name} missing from envs/bonepipe.yaml"
+        bound = dep.split("#")[0].replace(" ", "")[len(name):]
+        assert listed[name].endswith(bound), (dep, listed[name])
+
+
+@pytest.mark.workflow
+def test_snakemake_refuses_a_bad_config_before_any_job(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("thin:\n  sdf_ray: 30\n")
+    res = subprocess.run([sys.executable, "-m", "snakemake", "--snakefile", str(ROOT / "Snakefile"), "--directory",
+                          str(tmp_path), "-n", "--configfile", str(bad)], capture_output=True, text=True)
+    assert res.returncode != 0
+    assert "sdf_ray" in res.stdout + res.stderr
+    assert not (tmp_path / "results").exists()

@@ -1,0 +1,90 @@
+"""The memory model of the rules: estimates that follow the bone and never fall below a measured peak."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from bonepipe.resources.model import _MODEL, estimate_mem_mb
+
+DATA = Path(__file__).resolve().parent / "data"
+GRIDS = {"field_spacing_mm": 0.2, "thin_spacing_mm": 0.1, "voxel_size_mm": 0.1}
+BANDS = {"clip": 12_000_000, "assemble": 3_000_000}
+
+
+def shape_of(scale, **over):
+    s = {"inner_bbox_min_mm": [0, 0, 0], "inner_bbox_max_mm": [20 * scale] * 3, "outer_bbox_min_mm": [0, 0, 0],
+         "outer_bbox_max_mm": [21 * scale] * 3, "tv_mm3": 4000.0 * scale**3, "inner_area_mm2": 1200.0 * scale**2,
+         "posterior_volume_fraction": 0.5, "slab_area_fraction": 0.3}
+    return {**s, **over}
+
+
+def estimate(stage, shape, **kw):
+    return estimate_mem_mb(stage, shape, band_min_faces=BANDS.get(stage), **GRIDS, **kw)
+
+
+@pytest.mark.parametrize("stage", sorted(_MODEL))
+def test_estimates_grow_with_the_bone_and_the_attempt(stage):
+    small, mid, big = (estimate(stage, shape_of(s)) for s in (0.5, 1.0, 2.0))
+    assert 0 < small <= mid <= big
+    assert estimate(stage, shape_of(1.0), attempt=2) >= 2 * mid - 1
+
+
+def test_bad_arguments_are_refused():
+    with pytest.raises(ValueError, match="unknown stage"):
+        estimate_mem_mb("nope", shape_of(1.0), **GRIDS)
+    with pytest.raises(ValueError, match="band_min_faces"):
+        estimate_mem_mb("clip", shape_of(1.0), **GRIDS)
+
+
+@pytest.mark.parametrize("stage", ["clip", "assemble"])
+def test_the_real_face_count_picks_the_boolean_path_as_the_stage_does(stage):
+    shape = shape_of(3.0)
+    n = BANDS[stage]
+    whole, band = estimate(stage, shape, input_faces=n - 1), estimate(stage, shape, input_faces=n)
+    assert whole != band
+    # a threshold moved past the count moves the estimate with it
+    assert abs(estimate_mem_mb(stage, shape, band_min_faces=n + 10, input_faces=n, **GRIDS) - whole) <= 1
+    # without the count the path is predicted, and near the threshold both are covered
+    predicted = estimate(stage, shape)
+    near = [estimate(stage, shape, input_faces=f) for f in (n - 1, n)]
+    if predicted not in near:
+        assert predicted >= max(near) - 1
+
+
+def test_render_follows_the_part_behind_its_cut_and_voxelize_its_fullest_slab():
+    quarter, whole = (estimate("render", shape_of(2.0, posterior_volume_fraction=f)) for f in (0.25, 1.0))
+    assert quarter < whole
+    thin_slab, full_slab = (estimate("voxelize", shape_of(2.0, slab_area_fraction=f)) for f in (0.05, 1.0))
+    assert thin_slab < full_slab
+
+
+def test_no_estimate_is_below_the_peak_of_a_recorded_job():
+    jobs = pd.read_csv(DATA / "recorded_jobs.csv")
+    assert len(jobs) >= 100 and set(jobs["stage"]) >= set(_MODEL) - {"prepare", "field", "iso"}
+    low = []
+    for _, job in jobs.iterrows():
+        faces = None if pd.isna(job["input_faces"]) else int(job["input_faces"])
+        mb = estimate(job["stage"], json.loads(job["shape"]), input_faces=faces)
+        if mb < job["peak_mb"]:
+            low.append(f"{job['source']} {job['bone']} {job['stage']}: {mb} MB < peak {job['peak_mb']:.0f} MB")
+    assert not low, "\n".join(low)
+    full = jobs[jobs["source"].str.startswith("full size")]
+    ratio = np.array([estimate(j["stage"], json.loads(j["shape"])) / j["peak_mb"] for _, j in full.iterrows()])
+    assert len(full) >= 100 and ratio.min() >= 1.0
+
+
+def test_bone_shape_measures_the_inner_surface(egg_bone):
+    from bonepipe.mesh.measure import mesh_area, mesh_volume
+    from bonepipe.resources.shape import bone_shape
+
+    outer, inner, _, _ = egg_bone
+    s = bone_shape(outer, inner)
+    assert s["tv_mm3"] == pytest.approx(mesh_volume(inner))
+    assert s["inner_area_mm2"] == pytest.approx(mesh_area(inner))
+    assert s["posterior_volume_fraction"] == pytest.approx(0.5, abs=0.02)  # symmetric about its centre
+    # the egg's inner surface is 6.7 mm tall: one 6.4 mm slab holds all but its top
+    assert 0.9 < s["slab_area_fraction"] < 1.0
+    assert s["inner_bbox_max_mm"][2] - s["inner_bbox_min_mm"][2] == pytest.approx(6.7, abs=0.05)
