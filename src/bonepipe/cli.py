@@ -17,11 +17,17 @@ import time
 import traceback
 from pathlib import Path
 
-from .io.files import load_padded_field, read_json, save_npz, write_json
+from .io.files import atomic_write, load_padded_field, read_json, save_npz, write_json
 from .io.mesh import load_mesh, load_mesh_with_flags, save_mesh, save_mesh_with_flags
 from .logs import configure_logging, peak_memory_mb, progress_reporter
 
 log = logging.getLogger("bonepipe")
+
+
+def _options(a: argparse.Namespace, *names: str, **renamed: str) -> dict:
+    """Parsed arguments as keyword arguments of a stage: ``names`` as they are, ``renamed`` as
+    ``parameter="argument"``."""
+    return {**{n: getattr(a, n) for n in names}, **{k: getattr(a, v) for k, v in renamed.items()}}
 
 
 def cmd_torso(a: argparse.Namespace) -> None:
@@ -58,17 +64,20 @@ def cmd_field(a: argparse.Namespace) -> None:
 
     f = generate_field(
         load_mesh(a.inner),
-        global_seed=a.seed,
-        bone=a.bone,
-        n_waves=a.n_waves,
-        wavelength_mm=a.wavelength_mm,
-        spectral_width=a.spectral_width,
-        cone_half_angle_deg=a.cone_deg,
-        samples_per_mm=a.samples_per_mm,
-        buffer_mm=a.buffer_mm,
-        volume_fraction=a.volume_fraction,
+        **_options(
+            a,
+            "bone",
+            "n_waves",
+            "wavelength_mm",
+            "spectral_width",
+            "samples_per_mm",
+            "buffer_mm",
+            "volume_fraction",
+            "threads",
+            global_seed="seed",
+            cone_half_angle_deg="cone_deg",
+        ),
         restrict_to_bone=not a.full_box,
-        threads=a.threads,
         progress=progress_reporter("field"),
     )
     save_npz(a.out, G=f["G"], origin_mm=f["origin_mm"], spacing_mm=f["spacing_mm"], level=f["level"])
@@ -182,21 +191,23 @@ def cmd_validate(a: argparse.Namespace) -> None:
         labels,
         voxel_mm,
         read_json(a.voxel_info),
-        bone=a.bone,
-        bone_type=a.bone_type,
-        sdf_rays=a.sdf_rays,
-        n_subvolumes=a.n_subvolumes,
-        subvolume_mm=a.subvolume_mm,
-        subvolume_voxel_mm=a.subvolume_voxel_mm,
-        sample_mm=a.sample_mm,
-        seed=a.seed,
+        **_options(
+            a,
+            "bone",
+            "bone_type",
+            "sdf_rays",
+            "n_subvolumes",
+            "subvolume_mm",
+            "subvolume_voxel_mm",
+            "sample_mm",
+            "seed",
+        ),
     )
     write_json(metrics, a.out)
 
 
 def cmd_aggregate(a: argparse.Namespace) -> None:
     """The ``aggregate`` rule: the bones' metrics as one table (``morphometry.csv``)."""
-    from .io.files import atomic_write
     from .stages.aggregate import morphometry_table
 
     table = morphometry_table([read_json(p) for p in a.metrics])
@@ -209,7 +220,6 @@ def cmd_validation(a: argparse.Namespace) -> None:
     import pandas as pd
     import yaml
 
-    from .io.files import atomic_write
     from .stages.validation import validate_against_targets
 
     table, markdown = validate_against_targets(pd.read_csv(a.morphometry), yaml.safe_load(Path(a.targets).read_text()))
@@ -223,14 +233,15 @@ def cmd_render(a: argparse.Namespace) -> None:
     """The ``render`` rule: the bone's cut-away and thickness close-up figures."""
     from .stages.render import render_bone
 
-    render_bone(
-        load_mesh(a.cortical),
-        lambda: load_mesh(a.trabecular),
-        lambda: load_mesh(a.marrow),
-        cutaway_path=a.cutaway,
-        thickness_path=a.thickness,
-        closeup_mm=a.closeup_mm,
-    )
+    with atomic_write(a.cutaway) as cutaway, atomic_write(a.thickness) as thickness:
+        render_bone(
+            load_mesh(a.cortical),
+            lambda: load_mesh(a.trabecular),
+            lambda: load_mesh(a.marrow),
+            cutaway_path=cutaway,
+            thickness_path=thickness,
+            closeup_mm=a.closeup_mm,
+        )
 
 
 def cmd_figures(a: argparse.Namespace) -> None:
@@ -240,20 +251,24 @@ def cmd_figures(a: argparse.Namespace) -> None:
 
     from .stages.figures import make_figures
 
-    make_figures(
-        [read_json(p) for p in a.metrics],
-        yaml.safe_load(Path(a.targets).read_text()),
-        {Path(p).parent.name: p for p in a.trabecular},
-        pd.read_csv(a.benchmarks),
-        histograms_path=a.histograms,
-        torso_path=a.torso,
-        benchmark_plot_path=a.benchmark_plot,
-    )
+    with (
+        atomic_write(a.histograms) as histograms,
+        atomic_write(a.torso) as torso,
+        atomic_write(a.benchmark_plot) as benchmark_plot,
+    ):
+        make_figures(
+            [read_json(p) for p in a.metrics],
+            yaml.safe_load(Path(a.targets).read_text()),
+            {Path(p).parent.name: p for p in a.trabecular},
+            pd.read_csv(a.benchmarks),
+            histograms_path=histograms,
+            torso_path=torso,
+            benchmark_plot_path=benchmark_plot,
+        )
 
 
 def cmd_benchmarks(a: argparse.Namespace) -> None:
     """The ``benchmarks`` rule: every job's time and memory beside its estimate (``benchmarks.csv``)."""
-    from .io.files import atomic_write
     from .stages.benchmarks import benchmark_table
 
     table = benchmark_table(

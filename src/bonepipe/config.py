@@ -26,16 +26,37 @@ REFERENCE_MARKERS = ("<!-- config-reference:start -->", "<!-- config-reference:e
 
 @cache
 def _read_yaml(path: str) -> dict:
+    """A YAML file's content, read once per path (cached: callers copy before changing it)."""
     return yaml.safe_load(Path(path).read_text())
 
 
 def load_schema(path: str | Path = SCHEMA_PATH) -> dict:
-    """The configuration schema (a fresh copy)."""
+    """The configuration schema (a fresh copy).
+
+    The file is read once per path and cached; every call returns a deep copy,
+    which the caller may change.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The schema file (default ``config/schema.yaml``).
+
+    Returns
+    -------
+    dict
+        The JSON schema (as YAML gives it).
+    """
     return copy.deepcopy(_read_yaml(str(path)))
 
 
 def bone_types() -> tuple[str, ...]:
-    """The bone types bonepipe knows: the bone sheet schema's ``type`` enum."""
+    """The bone types bonepipe knows: the bone sheet schema's ``type`` enum.
+
+    Returns
+    -------
+    tuple of str
+        The types, in the order of ``config/bone_sheet.schema.yaml``.
+    """
     return tuple(_read_yaml(str(BONE_SHEET_SCHEMA_PATH))["properties"]["type"]["enum"])
 
 
@@ -50,6 +71,7 @@ def _resolve(node: dict, schema: dict) -> dict:
 
 
 def _deep_merge(base: dict, over: dict) -> dict:
+    """``over`` merged into a deep copy of ``base``: dicts merged key by key, anything else replaced."""
     out = copy.deepcopy(base)
     for key, value in over.items():
         if isinstance(value, dict) and isinstance(out.get(key), dict):
@@ -62,7 +84,23 @@ def _deep_merge(base: dict, over: dict) -> dict:
 def schema_defaults(schema: dict | None = None, node: dict | None = None) -> dict:
     """Every default of the schema, nested as the configuration is.
 
-    An object's own ``default`` is merged under the defaults of its properties.
+    Local ``$ref`` nodes are resolved. An object's own ``default`` takes
+    precedence over the defaults of its properties, which fill the keys it
+    does not set. An object property is included only if it has a ``default``
+    or one of its own properties has one (one level down).
+
+    Parameters
+    ----------
+    schema : dict, optional
+        The schema (default: :func:`load_schema`).
+    node : dict, optional
+        The schema node to collect (default: the whole schema); used for the
+        recursion.
+
+    Returns
+    -------
+    dict
+        The defaults (deep copies), keyed as the configuration.
     """
     schema = load_schema() if schema is None else schema
     node = _resolve(schema if node is None else node, schema)
@@ -98,6 +136,22 @@ def with_defaults(config: dict, schema: dict | None = None) -> dict:
 def bone_type_settings(config: dict, bone_type: str) -> dict:
     """The structure settings of one bone type: ``bone_types.default`` with the type's own over it.
 
+    The two are merged one level deep (a key the type sets replaces the
+    default's value whole).
+
+    Parameters
+    ----------
+    config : dict
+        The full configuration (:func:`with_defaults`), with ``bone_types``.
+    bone_type : str
+        One of :func:`bone_types`.
+
+    Returns
+    -------
+    dict
+        The type's settings (a new dict; nested values are shared with
+        ``config``).
+
     Raises
     ------
     ValueError
@@ -130,7 +184,19 @@ def _rows(node: dict, schema: dict, prefix: str = "") -> list[tuple[str, str, st
 
 
 def config_reference_markdown(schema: dict | None = None) -> str:
-    """The configuration reference as a Markdown table: key, type, default, description."""
+    """The configuration reference as a Markdown table: key, type, default, description.
+
+    Parameters
+    ----------
+    schema : dict, optional
+        The schema (default: :func:`load_schema`).
+
+    Returns
+    -------
+    str
+        The table, one row per schema key (nested keys dotted), without a
+        trailing newline.
+    """
     schema = load_schema() if schema is None else schema
     lines = ["| key | type | default | description |", "|---|---|---|---|"]
     lines += [f"| {k} | {t} | {d} | {desc} |" for k, t, d, desc in _rows(schema, schema)]
@@ -138,7 +204,26 @@ def config_reference_markdown(schema: dict | None = None) -> str:
 
 
 def readme_with_reference(text: str, schema: dict | None = None) -> str:
-    """``text`` (the README) with the generated reference between its two markers."""
+    """``text`` (the README) with the generated reference between its two markers.
+
+    Parameters
+    ----------
+    text : str
+        The README's content, holding both :data:`REFERENCE_MARKERS`.
+    schema : dict, optional
+        The schema (default: :func:`load_schema`).
+
+    Returns
+    -------
+    str
+        ``text`` with whatever lay between the markers replaced by
+        :func:`config_reference_markdown`.
+
+    Raises
+    ------
+    ValueError
+        If either marker is missing.
+    """
     start, end = REFERENCE_MARKERS
     if start not in text or end not in text:
         raise ValueError(f"the README lacks the markers {start} and {end}")
@@ -148,8 +233,21 @@ def readme_with_reference(text: str, schema: dict | None = None) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m bonepipe.config --markdown`` prints the reference; ``--update README.md`` writes it in."""
-    p = argparse.ArgumentParser(prog="python -m bonepipe.config", description=main.__doc__)
+    """``python -m bonepipe.config --markdown`` prints the reference; ``--update README.md`` writes it in.
+
+    ``--defaults`` prints every default as YAML.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit status, 0.
+    """
+    p = argparse.ArgumentParser(prog="python -m bonepipe.config", description=__doc__.split("\n\n")[0])
     p.add_argument("--markdown", action="store_true", help="print the configuration reference")
     p.add_argument("--update", metavar="README", help="write the reference between the README's markers")
     p.add_argument("--defaults", action="store_true", help="print every default as YAML")

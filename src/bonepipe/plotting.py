@@ -33,6 +33,7 @@ CORTEX_COLOUR = "#f5f0e6"
 
 
 def _plotter(size=(900, 700)):
+    """An offscreen PyVista plotter of ``size`` pixels on a white background."""
     import pyvista as pv
 
     pv.OFF_SCREEN = True

@@ -103,8 +103,8 @@ def save_npz(path: str | os.PathLike, **arrays: np.ndarray) -> None:
     **arrays : ndarray
         The arrays to store, by name (scalars are stored as 0-d arrays).
     """
-    with atomic_write(path) as tmp:
-        np.savez(tmp, **arrays)
+    with atomic_write(path) as tmp, open(tmp, "wb") as fh:  # a file object: savez adds no suffix
+        np.savez(fh, **arrays)
 
 
 def load_padded_field(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, float, float]:

@@ -374,6 +374,7 @@ def banded_booleans(
 
 class _CapsCut(BandError):
     """A cap check failed near ``vertices`` (loop vertices): the band can be widened there."""
+
     def __init__(self, message, vertices):
         super().__init__(message)
         self.vertices = vertices

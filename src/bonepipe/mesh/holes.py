@@ -95,6 +95,7 @@ def fill_loop(points_mm: np.ndarray, forbidden: np.ndarray | None = None, max_ex
 
 
 def _fill(p: np.ndarray, pairs: np.ndarray, max_exact: int) -> np.ndarray | None:
+    """The least-area triangulation of polygon ``p`` avoiding the chords ``pairs`` (:func:`fill_loop`)."""
     n = len(p)
     if n == 3:
         return np.array([[0, 1, 2]], dtype=np.int64)

@@ -214,9 +214,7 @@ def box_measures(
     return measures_from_columns(column_faces(mesh, lo, lo + edge_mm, margin_mm=margin_mm), lo, edge_mm)
 
 
-def measures_from_columns(
-    columns: Sequence[tuple[np.ndarray, np.ndarray]], lo: np.ndarray, edge_mm: float
-) -> dict:
+def measures_from_columns(columns: Sequence[tuple[np.ndarray, np.ndarray]], lo: np.ndarray, edge_mm: float) -> dict:
     """:func:`box_measures` from the cube's three columns (:func:`column_faces`).
 
     Parameters

@@ -100,10 +100,9 @@ def count_edges(faces: np.ndarray, n_vertices: int) -> tuple[int, bool]:
 
     Parameters
     ----------
-    faces : ndarray of int (m, 3)
-        Triangles as vertex indices.
-    n_vertices : int
-        Number of vertices (greater than every index).
+    faces, n_vertices : ndarray of int (m, 3), int
+        The triangles as vertex indices, and the number of vertices (greater
+        than every index), as in :func:`unique_edges`.
 
     Returns
     -------
@@ -180,10 +179,9 @@ def face_components(faces: np.ndarray, n_vertices: int, block: int = 2_000_000) 
 
     Parameters
     ----------
-    faces : ndarray of int (m, 3)
-        Triangles as vertex indices.
-    n_vertices : int
-        Number of vertices (greater than every index).
+    faces, n_vertices : ndarray of int (m, 3), int
+        As in :func:`count_edges`: triangles as vertex indices, and the
+        number of vertices (greater than every index).
     block : int
         Faces labelled at a time.
 

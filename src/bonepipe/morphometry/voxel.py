@@ -347,6 +347,7 @@ def local_thickness(mask: np.ndarray, spacing_mm: float = 1.0, mask_output: bool
 
 
 def _stats(values: np.ndarray, spacing: float) -> dict:
+    """Mean, population SD and maximum (mm) of thickness values given in voxels, and their count."""
     v = values.astype(np.float64)
     return {
         "mean_mm": float(v.mean()) * spacing,
@@ -394,11 +395,8 @@ def thickness_stats(mask: np.ndarray, spacing_mm: float, over: str = "foreground
 
     References
     ----------
-    T. Hildebrand and P. Ruegsegger, "A new method for the model-independent
-    assessment of thickness in three-dimensional images", Journal of Microscopy
-    185 (1997) 67-75.
-    M. Doube et al., "BoneJ: free and extensible bone image analysis in
-    ImageJ", Bone 47 (2010) 1076-1079.
+    Hildebrand & Ruegsegger (1997) and Doube et al. (2010), as in
+    :func:`local_thickness`.
     """
     fg = _as_mask(mask, "mask")
     spacing = _as_spacing(spacing_mm)
@@ -445,11 +443,8 @@ def separation_stats(mask: np.ndarray, roi: np.ndarray, spacing_mm: float, over:
 
     References
     ----------
-    T. Hildebrand and P. Ruegsegger, "A new method for the model-independent
-    assessment of thickness in three-dimensional images", Journal of Microscopy
-    185 (1997) 67-75.
-    M. Doube et al., "BoneJ: free and extensible bone image analysis in
-    ImageJ", Bone 47 (2010) 1076-1079.
+    Hildebrand & Ruegsegger (1997) and Doube et al. (2010), as in
+    :func:`local_thickness`.
     """
     bone = _as_mask(mask, "mask", allow_empty=True)
     region = _as_mask(roi, "roi")
@@ -757,14 +752,9 @@ def voxel_morphometry(bone: np.ndarray, roi: np.ndarray, spacing_mm: float) -> d
     M. L. Bouxsein et al., "Guidelines for assessment of bone microstructure in
     rodents using micro-computed tomography", J. Bone Miner. Res. 25 (2010)
     1468-1486 (nomenclature).
-    T. Hildebrand and P. Ruegsegger, "A new method for the model-independent
-    assessment of thickness in three-dimensional images", Journal of Microscopy
-    185 (1997) 67-75.
-    M. Doube et al., "BoneJ: free and extensible bone image analysis in
-    ImageJ", Bone 47 (2010) 1076-1079.
-    A. Odgaard and H. J. G. Gundersen, "Quantification of connectivity in
-    cancellous bone, with special emphasis on 3-D reconstructions", Bone 14
-    (1993) 173-182.
+    Hildebrand & Ruegsegger (1997) and Doube et al. (2010), see
+    :func:`local_thickness`; Odgaard & Gundersen (1993), see
+    :func:`connectivity`.
     """
     b = _as_mask(bone, "bone", allow_empty=True)
     region = _as_mask(roi, "roi")

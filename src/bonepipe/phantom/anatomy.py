@@ -942,26 +942,10 @@ def _rib_profile(k, s, L, s_tub):
     else:
         a_end, b_end = 4.2, 3.4
     b_sh = 3.5 if k == 1 else _RIB_B
-    ka = [
-        (0.0, r_head),
-        (2.0, r_head),
-        (0.55 * s_tub, 4.5),
-        (s_tub, 5.5),
-        (s_tub + 25.0, a_sh),
-        (L - 30.0, a_sh),
-        (L - 3.0, a_end),
-        (L, a_end),
-    ]
-    kb = [
-        (0.0, r_head),
-        (2.0, r_head),
-        (0.55 * s_tub, 3.6),
-        (s_tub, 3.8),
-        (s_tub + 25.0, b_sh),
-        (L - 30.0, b_sh),
-        (L - 3.0, b_end),
-        (L, b_end),
-    ]
+    # the two semi-axes' knots along the rib: head, neck, tubercle, shaft, sternal end
+    knots = (0.0, 2.0, 0.55 * s_tub, s_tub, s_tub + 25.0, L - 30.0, L - 3.0, L)
+    ka = list(zip(knots, (r_head, r_head, 4.5, 5.5, a_sh, a_sh, a_end, a_end)))
+    kb = list(zip(knots, (r_head, r_head, 3.6, 3.8, b_sh, b_sh, b_end, b_end)))
     a = _pchip(ka)(s)
     b = _pchip(kb)(s)
     return a, b, r_head, max(b_end, 0.6 * a_end)

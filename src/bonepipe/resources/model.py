@@ -59,8 +59,12 @@ VOXELIZE_SLAB_MM = 6.4
 THIN_SLAB_PLANES = 48 + 2 * 10
 
 
-def grid_points(bbox_min_mm: np.ndarray | Sequence[float], bbox_max_mm: np.ndarray | Sequence[float],
-                spacing_mm: float, buffer_mm: float = 0.5) -> float:
+def grid_points(
+    bbox_min_mm: np.ndarray | Sequence[float],
+    bbox_max_mm: np.ndarray | Sequence[float],
+    spacing_mm: float,
+    buffer_mm: float = 0.5,
+) -> float:
     """Points of a grid of ``spacing_mm`` over a bounding box plus a buffer.
 
     Parameters
@@ -83,8 +87,9 @@ def grid_points(bbox_min_mm: np.ndarray | Sequence[float], bbox_max_mm: np.ndarr
     return float(np.prod(np.maximum(ext, spacing_mm) / spacing_mm + 1))
 
 
-def stage_grid_points(stage: str, shape: dict, field_spacing_mm: float, thin_spacing_mm: float,
-                      voxel_size_mm: float) -> float:
+def stage_grid_points(
+    stage: str, shape: dict, field_spacing_mm: float, thin_spacing_mm: float, voxel_size_mm: float
+) -> float:
     """Points of the largest grid a stage holds at once.
 
     The field's grid over the inner surface's box; the labels' over the outer
@@ -167,9 +172,17 @@ def fullest_slab_tv_mm3(shape: dict) -> float:
     return float(shape["tv_mm3"]) * float(shape["slab_area_fraction"])
 
 
-def estimate_mem_mb(stage: str, shape: dict, *, field_spacing_mm: float, thin_spacing_mm: float,
-                    voxel_size_mm: float, band_min_faces: int | None = None, attempt: int = 1,
-                    input_faces: int | None = None) -> int:
+def estimate_mem_mb(
+    stage: str,
+    shape: dict,
+    *,
+    field_spacing_mm: float,
+    thin_spacing_mm: float,
+    voxel_size_mm: float,
+    band_min_faces: int | None = None,
+    attempt: int = 1,
+    input_faces: int | None = None,
+) -> int:
     """Estimated peak memory (MB) of a stage for one bone.
 
     Parameters
@@ -212,19 +225,31 @@ def estimate_mem_mb(stage: str, shape: dict, *, field_spacing_mm: float, thin_sp
     points = stage_grid_points(stage, shape, field_spacing_mm, thin_spacing_mm, voxel_size_mm)
     tv = stage_tv_mm3(stage, shape)
     area = float(shape["inner_area_mm2"])
-    mb = (base + per_point * points / 1e6 + per_tv * tv + per_area * area
-          + per_slab_tv * fullest_slab_tv_mm3(shape))
+    mb = base + per_point * points / 1e6 + per_tv * tv + per_area * area + per_slab_tv * fullest_slab_tv_mm3(shape)
     if stage == "clip":
-        mb = _two_regimes_mb(ISO_FACES_PER_MM3 * tv, band_min_faces, mb, _CLIP_WHOLE_BASE_MB,
-                             _CLIP_WHOLE_MB_PER_MFACE, input_faces)
+        mb = _two_regimes_mb(
+            ISO_FACES_PER_MM3 * tv, band_min_faces, mb, _CLIP_WHOLE_BASE_MB, _CLIP_WHOLE_MB_PER_MFACE, input_faces
+        )
     elif stage == "assemble":
-        mb = _two_regimes_mb(THIN_FACES_PER_MM3 * tv, band_min_faces, mb, _ASSEMBLE_WHOLE_BASE_MB,
-                             _ASSEMBLE_WHOLE_MB_PER_MFACE, input_faces)
+        mb = _two_regimes_mb(
+            THIN_FACES_PER_MM3 * tv,
+            band_min_faces,
+            mb,
+            _ASSEMBLE_WHOLE_BASE_MB,
+            _ASSEMBLE_WHOLE_MB_PER_MFACE,
+            input_faces,
+        )
     return int(np.ceil(mb * attempt))
 
 
-def _two_regimes_mb(predicted_faces: float, threshold: int, band_mb: float, whole_base_mb: float,
-                    whole_mb_per_mface: float, input_faces: int | None = None) -> float:
+def _two_regimes_mb(
+    predicted_faces: float,
+    threshold: int,
+    band_mb: float,
+    whole_base_mb: float,
+    whole_mb_per_mface: float,
+    input_faces: int | None = None,
+) -> float:
     """The larger of the band path's and the whole Booleans' estimate, or the one the path takes.
 
     The whole Boolean's peak follows the surface's face count (predicted from

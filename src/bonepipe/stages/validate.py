@@ -142,6 +142,7 @@ def measure_bone(
     m["bone"] = bone
     m["bone_type"] = bone_type
     m["units"] = {k: v for k, v in METRIC_UNITS.items() if k in m}
+    # this text is part of every metrics.json (its old module name too): a change is a result change
     m["method"] = {
         "TV/BV/BS": "exact mesh volumes and areas (BS = bone-marrow interface)",
         "Conn.D": "(1 - chi) / TV, chi = Euler characteristic of the trabecular solid (exact, mesh)",

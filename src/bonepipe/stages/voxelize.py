@@ -101,7 +101,7 @@ def _label_grid(outer: trimesh.Trimesh, voxel_size_mm: float, pad_voxels: int = 
 
 
 def _faces_by_z(mesh: trimesh.Trimesh):
-    """Sorted z ranges of a mesh's faces, for cutting it into slabs."""
+    """Lowest and highest z of every face (two arrays in face order), for cutting a mesh into slabs."""
     z = np.asarray(mesh.vertices)[:, 2][np.asarray(mesh.faces)]
     return z.min(axis=1), z.max(axis=1)
 
