@@ -240,7 +240,7 @@ def main(argv: list[str] | None = None) -> int:
     Parameters
     ----------
     argv : list of str, optional
-        The arguments (default ``sys.argv[1:]``).
+        The command-line arguments, ``sys.argv[1:]`` by default.
 
     Returns
     -------

@@ -199,7 +199,7 @@ def cluster_vertices(mesh: trimesh.Trimesh, cell_mm: float) -> trimesh.Trimesh:
     Raises
     ------
     ValueError
-        If ``cell_mm`` is not positive.
+        If ``cell_mm``, the cell edge, is not positive.
     """
     if not cell_mm > 0:
         raise ValueError(f"cell size must be positive, got {cell_mm}")

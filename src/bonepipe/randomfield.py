@@ -25,6 +25,9 @@ from scipy.special import erfinv
 
 OUTSIDE_VALUE = -20.0  # field value written where the field is not evaluated
 
+# a point in mm (a grid's origin, a box's corner), as an array or a sequence of three numbers
+Point = np.ndarray | Sequence[float]
+
 
 def bone_seed(global_seed: int, bone: str) -> int:
     """A 63-bit seed from the workflow's global seed and the bone's name.
@@ -179,11 +182,7 @@ def field_direct(points_mm: np.ndarray, q: np.ndarray, theta: np.ndarray, chunk:
 
 
 def field_grid_direct(
-    origin_mm: np.ndarray | Sequence[float],
-    shape: tuple[int, int, int],
-    spacing_mm: float,
-    q: np.ndarray,
-    theta: np.ndarray,
+    origin_mm: Point, shape: tuple[int, ...], spacing_mm: float, q: np.ndarray, theta: np.ndarray
 ) -> np.ndarray:
     """Direct per-wave cosine loop over a whole grid (the slow baseline).
 
@@ -239,7 +238,7 @@ def _nufft_block(origin_mm, shape, spacing_mm, q, theta, eps, gradient=False):
 
 
 def field_and_gradient_block(
-    origin_mm: np.ndarray | Sequence[float],
+    origin_mm: Point,
     shape: tuple[int, int, int],
     spacing_mm: float,
     q: np.ndarray,
@@ -257,12 +256,9 @@ def field_and_gradient_block(
         Position of the block's point (0, 0, 0) (mm).
     shape : tuple of 3 int
         Block size (nx, ny, nz).
-    spacing_mm : float
-        Grid spacing (mm).
-    q : ndarray (N, 3)
-        Wave vectors (rad/mm).
-    theta : ndarray (N,)
-        Phases (rad).
+    spacing_mm, q, theta : float, ndarray (N, 3), ndarray (N,)
+        Grid spacing (mm), wave vectors (rad/mm) and phases (rad), as in
+        :func:`field_grid_direct`.
     eps : float
         NUFFT relative tolerance.
 
@@ -364,8 +360,8 @@ def field_grid(
 
 
 def grid_for_bounds(
-    bbox_min_mm: np.ndarray | Sequence[float],
-    bbox_max_mm: np.ndarray | Sequence[float],
+    bbox_min_mm: Point,
+    bbox_max_mm: Point,
     samples_per_mm: float = 5.0,
     buffer_mm: float = 0.5,
 ) -> tuple[np.ndarray, tuple[int, int, int], float]:

@@ -92,7 +92,7 @@ def ply_face_count(path: str | os.PathLike) -> int | None:
     Parameters
     ----------
     path : str or os.PathLike
-        The PLY file.
+        The PLY file whose header is read.
 
     Returns
     -------
@@ -120,7 +120,7 @@ def read_ply_arrays(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, di
     Parameters
     ----------
     path : str or os.PathLike
-        The PLY file.
+        The PLY file to read.
 
     Returns
     -------
@@ -173,7 +173,7 @@ def written_by_bonepipe(path: str | os.PathLike) -> bool:
     Parameters
     ----------
     path : str or os.PathLike
-        The PLY file.
+        The PLY file to check.
 
     Returns
     -------

@@ -83,10 +83,9 @@ def longest_edge(mesh: trimesh.Trimesh, chunk: int = 1_000_000) -> float:
 
     Parameters
     ----------
-    mesh : trimesh.Trimesh
-        Triangle surface (mm).
-    chunk : int
-        Faces per block.
+    mesh, chunk : trimesh.Trimesh, int
+        The triangle surface (mm) and the faces per block, as in
+        :func:`face_volumes_areas`.
 
     Returns
     -------
@@ -128,7 +127,7 @@ def mesh_area(mesh: trimesh.Trimesh) -> float:
     Parameters
     ----------
     mesh : trimesh.Trimesh
-        Triangle surface (mm).
+        Triangle surface (mm), open or closed.
 
     Returns
     -------

@@ -206,7 +206,7 @@ def box_measures(
     Raises
     ------
     ValueError
-        If ``edge_mm`` is not positive.
+        If the cube edge ``edge_mm`` is not a positive number.
     """
     if not edge_mm > 0:
         raise ValueError(f"cube edge must be positive, got {edge_mm}")

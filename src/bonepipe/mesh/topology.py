@@ -314,7 +314,7 @@ def largest_component(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int, np.n
     Parameters
     ----------
     mesh : trimesh.Trimesh
-        Surface whose components are closed (mm).
+        Surface in mm, each of its components closed.
 
     Returns
     -------

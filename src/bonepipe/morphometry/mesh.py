@@ -276,10 +276,8 @@ def label_cube_morphometry(
         Position (mm) of the centre of voxel (0, 0, 0), in the meshes' frame.
     voxel_size_mm : float
         Isotropic voxel edge (mm).
-    centres_mm : array-like (n, 3)
-        Cube centres (mm).
-    edge_mm : float
-        Cube edge (mm).
+    centres_mm, edge_mm : array-like (n, 3), float
+        Cube centres and cube edge (mm), as in :func:`cube_boxes`.
 
     Returns
     -------
