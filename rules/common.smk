@@ -5,7 +5,7 @@ from types import SimpleNamespace
 
 import pandas as pd
 
-from bonepipe.config import bone_type_settings
+from bonepipe.config import bone_type_settings, check_bone_sheet
 from bonepipe.io.ply import ply_face_count  # NumPy only: cheap to import here
 from bonepipe.resources.model import estimate_mem_mb
 
@@ -22,10 +22,7 @@ def workflow_path(path):
 def load_bone_sheet():
     path = workflow_path(config["bone_sheet"])
     sheet = pd.read_csv(path, sep="\t", dtype=str, comment="#").fillna("")
-    validate(sheet, schema="../config/bone_sheet.schema.yaml")
-    if sheet["name"].duplicated().any():
-        duplicates = sheet.loc[sheet["name"].duplicated(), "name"].tolist()
-        raise ValueError(f"bone sheet {path}: duplicate names {duplicates}")
+    check_bone_sheet(sheet.to_dict("records"), path)  # config/bone_sheet.schema.yaml
     if config["include"]:
         unknown = sorted(set(config["include"]) - set(sheet["name"]))
         if unknown:

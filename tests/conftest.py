@@ -24,10 +24,62 @@ def egg_bone():
     """A small ellipsoidal bone (semi-axes 6, 4.8, 3.6 mm): outer, inner, anchor surfaces."""
     from manifold3d import Manifold
 
-    from bonepipe.meshutil import from_manifold
-    from bonepipe.prepare import inner_cortical_surface, prepare_bone
+    from bonepipe.mesh.convert import from_manifold
+    from bonepipe.stages.prepare import prepare_bone
 
     outer = from_manifold(Manifold.sphere(6.0, 72).scale([1.0, 0.8, 0.6]))
-    outer, inner, info = prepare_bone(outer, 0.25, "egg")
-    anchor = inner_cortical_surface(outer, 0.125, "egg")
-    return outer, inner, anchor, info
+    return prepare_bone(outer, thickness_mm=0.25, bone="egg")
+
+
+@pytest.fixture(scope="session")
+def egg_pipeline(egg_bone):
+    """The egg through field, iso, clip, repair and thin (500 waves, proportional rule, s = 0.45):
+    outer, inner, anchor, the repaired cut surface, the thinned surface and thin's info."""
+    from bonepipe.stages.clip import clip_to_bone
+    from bonepipe.stages.field import generate_field
+    from bonepipe.stages.iso import extract_isosurface
+    from bonepipe.stages.repair import repair_surface
+    from bonepipe.stages.thin import thin_trabecular
+
+    outer, inner, anchor, _ = egg_bone
+    f = generate_field(
+        inner,
+        global_seed=1,
+        bone="egg",
+        n_waves=500,
+        wavelength_mm=0.75,
+        spectral_width=0.15,
+        cone_half_angle_deg=None,
+        samples_per_mm=5.0,
+        buffer_mm=0.5,
+        volume_fraction=0.5,
+        restrict_to_bone=True,
+    )
+    solid = extract_isosurface(f["G"], f["origin_mm"], f["spacing_mm"], f["level"])
+    cut, flags, _ = clip_to_bone(solid, anchor, band_min_faces=12_000_000, bone="egg")
+    cut, flags, _ = repair_surface(cut, flags, bone="egg")
+    thinned, info = thin_trabecular(
+        cut,
+        flags,
+        anchor,
+        f["q"],
+        f["theta"],
+        f["level"],
+        target_mm=0.15,
+        mode="proportional",
+        keep_fraction=0.45,
+        rays=60,
+        cone_deg=120.0,
+        spacing_mm=0.1,
+    )
+    return outer, inner, anchor, cut, thinned, info
+
+
+@pytest.fixture(scope="session")
+def egg_assembled(egg_pipeline):
+    """The egg's four compartments (whole-surface Booleans): outer, inner, meshes, assemble's info."""
+    from bonepipe.stages.assemble import assemble_bone
+
+    outer, inner, _, _, thinned, _ = egg_pipeline
+    meshes, info = assemble_bone(outer, inner, thinned, band_min_faces=3_000_000, bone="egg")
+    return outer, inner, meshes, info

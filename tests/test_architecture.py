@@ -16,8 +16,22 @@ import pytest
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 PACKAGE = SRC / "bonepipe"
-STAGE_ORDER = ("prepare", "field", "iso", "clip", "repair", "thin", "assemble", "voxelize", "validate",
-               "aggregate", "validation", "render", "figures", "benchmarks")
+STAGE_ORDER = (
+    "prepare",
+    "field",
+    "iso",
+    "clip",
+    "repair",
+    "thin",
+    "assemble",
+    "voxelize",
+    "validate",
+    "aggregate",
+    "validation",
+    "render",
+    "figures",
+    "benchmarks",
+)
 
 
 def module_name(path: Path) -> str:
@@ -43,7 +57,11 @@ def imported_modules(path: Path) -> set[str]:
             if target.startswith("bonepipe"):
                 out.add(target)
                 # "from .pkg import module" imports the module too
-                out |= {f"{target}.{a.name}" for a in node.names if (SRC / f"{target}.{a.name}".replace(".", "/")).with_suffix(".py").exists()}
+                out |= {
+                    f"{target}.{a.name}"
+                    for a in node.names
+                    if (SRC / f"{target}.{a.name}".replace(".", "/")).with_suffix(".py").exists()
+                }
     return out
 
 
@@ -84,8 +102,11 @@ def test_a_library_never_imports_a_stage_or_the_cli():
 
 
 def test_library_imports_have_no_cycle():
-    graph = {n: {i for i in imps if i in MODULES and i != n and not is_stage(i)}
-             for n, imps in MODULES.items() if not is_stage(n) and n != "bonepipe.cli"}
+    graph = {
+        n: {i for i in imps if i in MODULES and i != n and not is_stage(i)}
+        for n, imps in MODULES.items()
+        if not is_stage(n) and n != "bonepipe.cli"
+    }
     state = {}
 
     def visit(n, path):
@@ -103,9 +124,12 @@ def test_library_imports_have_no_cycle():
 
 
 def test_what_the_snakefile_imports_loads_no_mesh_library():
-    code = ("import sys; sys.path.insert(0, %r); import bonepipe.config, bonepipe.resources.model, bonepipe.io.ply; "
-            "heavy = [m for m in ('trimesh', 'pymeshlab', 'manifold3d', 'pyvista', 'vtk', 'scipy') if m in sys.modules]; "
-            "print(heavy); sys.exit(1 if heavy else 0)") % str(SRC)
+    code = (
+        f"import sys; sys.path.insert(0, {str(SRC)!r}); "
+        "import bonepipe.config, bonepipe.resources.model, bonepipe.io.ply; "
+        "heavy = [m for m in ('trimesh', 'pymeshlab', 'manifold3d', 'pyvista', 'vtk', 'scipy') if m in sys.modules]; "
+        "print(heavy); sys.exit(1 if heavy else 0)"
+    )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert res.returncode == 0, res.stdout + res.stderr
 
@@ -124,6 +148,13 @@ def test_every_public_function_has_a_numpy_docstring_and_type_hints():
             args = [a for a in node.args.args + node.args.kwonlyargs if a.arg not in ("self", "cls")]
             if node.returns is None or any(a.annotation is None for a in args):
                 problems.append(f"{where}: missing type hints")
+            if path.name == "cli.py" and node.name.startswith("cmd_"):
+                continue  # a subcommand handler: one line says which rule
+            if len(args) >= 2 and "Parameters\n---" not in (doc or ""):
+                problems.append(f"{where}: no Parameters section")
+            returns = not (isinstance(node.returns, ast.Constant) and node.returns.value is None)
+            if returns and "Returns\n---" not in (doc or ""):
+                problems.append(f"{where}: no Returns section")
     assert not problems, "\n".join(problems)
 
 
@@ -134,6 +165,8 @@ def test_each_stage_has_one_documented_public_entry_point():
         tree = ast.parse(path.read_text())
         public = [n.name for n in tree.body if isinstance(n, ast.FunctionDef) and not n.name.startswith("_")]
         assert len(public) == 1, (path.name, public)
-        doc = ast.get_docstring(next(n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == public[0]))
-        assert "Parameters\n    ----------" in f"    {doc}".replace("\n", "\n    ") or "Parameters" in doc, path.name
-        assert "Returns" in doc or "-> None" in ast.unparse(tree), path.name
+        entry = next(n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == public[0])
+        doc = ast.get_docstring(entry)
+        assert "Parameters\n----------" in doc, path.name
+        returns_none = isinstance(entry.returns, ast.Constant) and entry.returns.value is None
+        assert returns_none or "Returns\n-------" in doc, path.name

@@ -1,10 +1,14 @@
-"""Band Booleans (bonepipe.boolean) against the whole-surface Booleans they replace."""
+"""Band Booleans (bonepipe.mesh.boolean) against the whole-surface Booleans they replace."""
 
 import numpy as np
 import pytest
 import trimesh
+from manifold3d import Manifold
 
-from bonepipe import boolean, iso, meshutil
+from bonepipe.mesh import boolean
+from bonepipe.mesh.contour import contour_surface
+from bonepipe.mesh.convert import from_manifold
+from bonepipe.mesh.topology import is_closed_oriented
 
 
 def gyroid_solid(clip_radius=None, half=5.6, h=0.1):
@@ -16,7 +20,7 @@ def gyroid_solid(clip_radius=None, half=5.6, h=0.1):
         G = np.minimum(G, clip_radius - np.sqrt(X**2 + Y**2 + Z**2))
     else:
         G = np.minimum.reduce([G, half - np.abs(X), half - np.abs(Y), half - np.abs(Z)])
-    mesh, closed = iso.contour_surface(np.asfortranarray(G, dtype=np.float32), np.full(3, -6.0), h, 0.0)
+    mesh, closed = contour_surface(np.asfortranarray(G, dtype=np.float32), np.full(3, -6.0), h, 0.0)
     assert closed
     return mesh
 
@@ -35,7 +39,7 @@ def test_band_booleans_equal_whole_booleans(ball):
     for op in boolean.OPS:
         mesh, on_small = band[op]
         ref, ref_on_small = whole[op]
-        assert meshutil.is_closed_oriented(mesh)
+        assert is_closed_oriented(mesh)
         assert len(mesh.faces) == len(ref.faces)
         assert on_small.sum() == ref_on_small.sum()
         assert mesh.volume == pytest.approx(ref.volume, rel=1e-6)
@@ -45,6 +49,7 @@ def test_band_booleans_equal_whole_booleans(ball):
     assert total == pytest.approx(ball.volume, rel=1e-6)
 
 
+@pytest.mark.slow
 def test_band_falls_back_to_whole_surface_when_a_cap_would_be_cut(ball, caplog):
     # a network that runs out of the ball in every direction: its far outside piece has long
     # loops whose caps cross the ball; the result must still be the exact Boolean
@@ -54,7 +59,7 @@ def test_band_falls_back_to_whole_surface_when_a_cap_would_be_cut(ball, caplog):
     whole = boolean.whole_booleans(big, ball, ("intersection",))
     assert info["path"] in ("band", "whole")
     mesh = band["intersection"][0]
-    assert meshutil.is_closed_oriented(mesh)
+    assert is_closed_oriented(mesh)
     assert mesh.volume == pytest.approx(whole["intersection"][0].volume, rel=1e-6)
     if info["path"] == "whole":
         assert "computing it on the whole surface" in caplog.text
@@ -95,3 +100,12 @@ def test_cap_loops_from_the_cache_are_the_fresh_caps(ball):
     wider = v[:, 2] > 0.5
     assert np.array_equal(caps_of(wider, cache), caps_of(wider, None))
     assert len(cache) > n_cached
+
+
+def test_winding_numbers_of_many_points_at_once():
+    ball = from_manifold(Manifold.sphere(2.0, 48))
+    pts = np.array([[0.0, 0.0, 0.0], [0.3, -1.2, 0.5], [3.0, 0.0, 0.0], [0.0, 2.5, -2.5]])
+    v, f = np.asarray(ball.vertices), np.asarray(ball.faces)
+    assert boolean.winding_numbers(pts, v, f).tolist() == [1, 1, 0, 0]
+    assert boolean.winding_numbers(pts, v, f[:, ::-1], pairs_per_block=7).tolist() == [-1, -1, 0, 0]
+    assert boolean.winding_numbers(pts[1], v, f).tolist() == [1]  # one point, as a 3-vector

@@ -34,7 +34,11 @@ def objects(node, schema, path="config"):
 def test_the_default_config_is_the_schema_defaults_and_validates():
     cfg = full_config()
     validate(cfg)
-    assert cfg["bone_types"]["sternum"] == {"wavelength_mm": 0.62, "cone_half_angle_deg": 45, "thickness_target_mm": 0.12}
+    assert cfg["bone_types"]["sternum"] == {
+        "wavelength_mm": 0.62,
+        "cone_half_angle_deg": 45,
+        "thickness_target_mm": 0.12,
+    }
     assert cfg["field"]["samples_per_mm"] == 5 and cfg["voxel_size_mm"] == 0.1
     assert cfg["thin"]["mode"] == "proportional"
 
@@ -125,13 +129,15 @@ def test_the_conda_env_pins_what_pyproject_does():
     env = yaml.safe_load((ROOT / "envs" / "bonepipe.yaml").read_text())["dependencies"]
     pip = next(d["pip"] for d in env if isinstance(d, dict))
     conda = [d for d in env if isinstance(d, str)]
-    listed = {re.split(r"[ <>=]", d.replace("-base", ""), maxsplit=1)[0].strip(): d.replace(" ", "") for d in conda + pip}
+    listed = {
+        re.split(r"[ <>=]", d.replace("-base", ""), maxsplit=1)[0].strip(): d.replace(" ", "") for d in conda + pip
+    }
     for dep in deps:
         name = re.split(r"[<>=\[]", dep, maxsplit=1)[0].strip()
         if name == "snakemake":  # the workflow engine runs the rules; their env needs no copy
             continue
         assert name in listed, f"{name} missing from envs/bonepipe.yaml"
-        bound = dep.split("#")[0].replace(" ", "")[len(name):]
+        bound = dep.split("#")[0].replace(" ", "")[len(name) :]
         assert listed[name].endswith(bound), (dep, listed[name])
 
 
@@ -139,8 +145,47 @@ def test_the_conda_env_pins_what_pyproject_does():
 def test_snakemake_refuses_a_bad_config_before_any_job(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("thin:\n  sdf_ray: 30\n")
-    res = subprocess.run([sys.executable, "-m", "snakemake", "--snakefile", str(ROOT / "Snakefile"), "--directory",
-                          str(tmp_path), "-n", "--configfile", str(bad)], capture_output=True, text=True)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "snakemake",
+            "--snakefile",
+            str(ROOT / "Snakefile"),
+            "--directory",
+            str(tmp_path),
+            "-n",
+            "--configfile",
+            str(bad),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert res.returncode != 0
     assert "sdf_ray" in res.stdout + res.stderr
     assert not (tmp_path / "results").exists()
+
+
+def test_a_bad_bone_sheet_is_refused_naming_each_bone():
+    good = {"name": "L3", "type": "vertebra", "path": "/data/L3.obj", "units": "m"}
+    C.check_bone_sheet([good], "bones.tsv")
+    rows = [
+        good,
+        {**good, "name": "femur", "type": "longbone"},
+        {**good, "name": "T1", "units": "inch"},
+        {**good, "name": "L3"},
+        {**good, "name": "a/b"},
+        {"name": "rib_x", "type": "rib", "path": "x.stl"},
+    ]
+    with pytest.raises(ValueError) as err:
+        C.check_bone_sheet(rows, "bones.tsv")
+    msg = str(err.value)
+    assert msg.startswith("bone sheet bones.tsv: ") and "\n" not in msg
+    for part in (
+        "femur: type 'longbone' is not one of",
+        "T1: units 'inch' is not one of",
+        "L3: duplicate name",
+        "a/b: name 'a/b' does not match",
+        "rib_x: 'units' is a required property",
+    ):
+        assert part in msg, part

@@ -1,21 +1,23 @@
-"""Field stage: Eq. (1) statistics, Eq. (2) level, exact fast evaluation, seeds."""
+"""Stage field (bonepipe.stages.field) and bonepipe.randomfield: Eq. (1) statistics, Eq. (2) level,
+exact fast evaluation, seeds."""
 
 import numpy as np
 import pytest
 from scipy.stats import norm
 
-from bonepipe import field
+from bonepipe import randomfield
+from bonepipe.stages.field import generate_field
 
 
 @pytest.fixture(scope="module")
 def waves():
-    return field.wave_vectors(1000, 0.75, seed=field.bone_seed(7, "T7"))
+    return randomfield.wave_vectors(1000, 0.75, seed=randomfield.bone_seed(7, "T7"))
 
 
 @pytest.fixture(scope="module")
 def big_field(waves):
     q, theta = waves
-    return field.field_grid(np.zeros(3), (150, 150, 150), 0.2, q, theta, threads=2)
+    return randomfield.field_grid(np.zeros(3), (150, 150, 150), 0.2, q, theta, threads=2)
 
 
 def test_mean_zero_variance_one(big_field):
@@ -25,7 +27,7 @@ def test_mean_zero_variance_one(big_field):
 
 @pytest.mark.parametrize("D", [0.2, 0.35, 0.5, 0.65])
 def test_fraction_above_level_matches_D(big_field, D):
-    xi = field.iso_level(D)
+    xi = randomfield.iso_level(D)
     assert xi == pytest.approx(norm.ppf(1 - D), abs=1e-12)  # Eq. (2) is the normal quantile
     assert abs(float((big_field > xi).mean()) - D) < 0.01 * D
 
@@ -33,11 +35,11 @@ def test_fraction_above_level_matches_D(big_field, D):
 def test_iso_level_rejects_bad_fraction():
     for bad in (0.0, 1.0, -0.1, 1.5):
         with pytest.raises(ValueError):
-            field.iso_level(bad)
+            randomfield.iso_level(bad)
 
 
 def test_wave_vectors_shell_directions_phases():
-    q, theta = field.wave_vectors(20000, 0.8, seed=3)
+    q, theta = randomfield.wave_vectors(20000, 0.8, seed=3)
     k = np.linalg.norm(q, axis=1)
     assert np.allclose(k, 2 * np.pi / 0.8)
     d = q / k[:, None]
@@ -47,7 +49,7 @@ def test_wave_vectors_shell_directions_phases():
 
 
 def test_cone_and_spectral_width():
-    q, _ = field.wave_vectors(5000, 0.8, seed=3, spectral_width=0.15, cone_half_angle_deg=45)
+    q, _ = randomfield.wave_vectors(5000, 0.8, seed=3, spectral_width=0.15, cone_half_angle_deg=45)
     k = np.linalg.norm(q, axis=1)
     cos_polar = np.abs(q[:, 2]) / k
     assert cos_polar.min() >= np.cos(np.radians(45)) - 1e-12
@@ -58,16 +60,17 @@ def test_nufft_matches_direct_sum(waves):
     q, theta = waves
     origin = np.array([-3.3, 1.7, 12.1])
     shape = (23, 19, 17)
-    fast = field.field_grid(origin, shape, 0.2, q, theta, block=8)
-    slow = field.field_grid_direct(origin, shape, 0.2, q, theta)
+    fast = randomfield.field_grid(origin, shape, 0.2, q, theta, block=8)
+    slow = randomfield.field_grid_direct(origin, shape, 0.2, q, theta)
     assert np.max(np.abs(fast - slow)) < 1e-4
     pts = origin + 0.2 * np.array([[0, 0, 0], [22, 18, 16], [5, 9, 3]])
-    assert np.allclose(field.field_direct(pts, q, theta), fast[(0, 22, 5), (0, 18, 9), (0, 16, 3)], atol=1e-5)
+    direct = randomfield.field_direct(pts, q, theta)
+    assert np.allclose(direct, fast[(0, 22, 5), (0, 18, 9), (0, 16, 3)], atol=1e-5)
 
 
 def test_gradient_matches_finite_difference(waves):
     q, theta = waves
-    fg = field.field_and_gradient_block(np.zeros(3), (12, 12, 12), 0.01, q, theta)
+    fg = randomfield.field_and_gradient_block(np.zeros(3), (12, 12, 12), 0.01, q, theta)
     fd = (fg[0, 7, 5, 5] - fg[0, 5, 5, 5]) / 0.02
     assert fg[1, 6, 5, 5] == pytest.approx(fd, rel=2e-3, abs=2e-3)
 
@@ -77,35 +80,49 @@ def test_restricted_evaluation_is_identical_where_active(waves):
     shape = (60, 50, 40)
     active = np.zeros(shape, bool)
     active[5:20, 5:15, 3:9] = True
-    full = field.field_grid(np.zeros(3), shape, 0.2, q, theta, block=16)
-    part = field.field_grid(np.zeros(3), shape, 0.2, q, theta, active=active, block=16)
+    full = randomfield.field_grid(np.zeros(3), shape, 0.2, q, theta, block=16)
+    part = randomfield.field_grid(np.zeros(3), shape, 0.2, q, theta, active=active, block=16)
     assert np.array_equal(full[active], part[active])
-    assert (part == field.OUTSIDE_VALUE).mean() > 0.5
+    assert (part == randomfield.OUTSIDE_VALUE).mean() > 0.5
 
 
 def test_undersampled_grid_rejected(waves):
     q, theta = waves
     with pytest.raises(ValueError, match="undersamples"):
-        field.field_grid(np.zeros(3), (4, 4, 4), 0.5, q, theta)
+        randomfield.field_grid(np.zeros(3), (4, 4, 4), 0.5, q, theta)
 
 
 def test_seeds_reproducible_and_independent():
-    assert field.bone_seed(1, "T7") == field.bone_seed(1, "T7")
-    assert field.bone_seed(1, "T7") != field.bone_seed(1, "T8")
-    assert field.bone_seed(1, "T7") != field.bone_seed(2, "T7")
-    a = field.field_grid(np.zeros(3), (30, 30, 30), 0.2, *field.wave_vectors(200, 0.75, field.bone_seed(1, "x")),
-                         block=16, threads=2)
-    b = field.field_grid(np.zeros(3), (30, 30, 30), 0.2, *field.wave_vectors(200, 0.75, field.bone_seed(1, "x")),
-                         block=16, threads=1)
+    assert randomfield.bone_seed(1, "T7") == randomfield.bone_seed(1, "T7")
+    assert randomfield.bone_seed(1, "T7") != randomfield.bone_seed(1, "T8")
+    assert randomfield.bone_seed(1, "T7") != randomfield.bone_seed(2, "T7")
+    waves = randomfield.wave_vectors(200, 0.75, randomfield.bone_seed(1, "x"))
+    a = randomfield.field_grid(np.zeros(3), (30, 30, 30), 0.2, *waves, block=16, threads=2)
+    b = randomfield.field_grid(np.zeros(3), (30, 30, 30), 0.2, *waves, block=16, threads=1)
     assert np.array_equal(a, b)  # bit-identical, whatever the thread count
 
 
 def test_generate_field_restricts_to_bone(egg_bone):
     _, inner, _, _ = egg_bone
-    f = field.generate_field(inner, seed=5, n_waves=300)
+    f = generate_field(
+        inner,
+        global_seed=5,
+        bone="egg",
+        n_waves=300,
+        wavelength_mm=0.75,
+        spectral_width=0.0,
+        cone_half_angle_deg=None,
+        samples_per_mm=5.0,
+        buffer_mm=0.5,
+        volume_fraction=0.5,
+        restrict_to_bone=True,
+    )
     assert f["G"].dtype == np.float32
     assert 0.1 < f["evaluated_fraction"] < 1.0
     lo = np.asarray(f["origin_mm"])
     assert np.all(lo <= inner.bounds[0] - 0.5 + 1e-9)
     hi = lo + f["spacing_mm"] * (np.array(f["G"].shape) - 1)
     assert np.all(hi >= inner.bounds[1] + 0.5 - 1e-9)
+    # the bone's own seed derives from the workflow's and the bone's name; the level is Eq. (2)'s
+    assert f["seed"] == randomfield.bone_seed(5, "egg")
+    assert f["level"] == randomfield.iso_level(0.5)

@@ -1,4 +1,5 @@
-"""Tests for bonepipe.anatomy (procedural adult male chest)."""
+"""Tests for bonepipe.phantom (procedural adult male chest; private helpers in bonepipe.phantom.anatomy)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -7,8 +8,8 @@ import pytest
 import trimesh
 from manifold3d import Manifold, Mesh
 
-from bonepipe import anatomy as A
-from bonepipe.anatomy import BONE_NAMES, BONE_TYPES, bone_type, build_bone, build_torso
+from bonepipe.phantom import BONE_NAMES, BONE_TYPES, bone_type, build_bone, build_torso
+from bonepipe.phantom import anatomy as A
 
 OFFSET_TYPES = ("rib", "vertebra", "clavicle", "sternum")
 
@@ -22,13 +23,13 @@ def self_intersecting_faces(vertices, faces) -> int:
 
 
 def inward_offset(mesh: trimesh.Trimesh, d: float) -> trimesh.Trimesh:
-    return trimesh.Trimesh(mesh.vertices - d * mesh.vertex_normals, mesh.faces,
-                           process=False, validate=False)
+    return trimesh.Trimesh(mesh.vertices - d * mesh.vertex_normals, mesh.faces, process=False, validate=False)
 
 
 def to_manifold(mesh: trimesh.Trimesh) -> Manifold:
-    m = Manifold(Mesh(vert_properties=np.asarray(mesh.vertices, np.float32),
-                      tri_verts=np.asarray(mesh.faces, np.uint32)))
+    m = Manifold(
+        Mesh(vert_properties=np.asarray(mesh.vertices, np.float32), tri_verts=np.asarray(mesh.faces, np.uint32))
+    )
     assert m.status().name == "NoError"
     return m
 
@@ -51,9 +52,13 @@ def torso_quarter():
 def test_names_and_types():
     assert len(BONE_NAMES) == 46
     assert len(set(BONE_NAMES)) == 46
-    expected = ([f"T{i}" for i in range(1, 13)] + [f"L{i}" for i in range(1, 6)]
-                + [f"rib_L{i}" for i in range(1, 13)] + [f"rib_R{i}" for i in range(1, 13)]
-                + ["sternum", "clavicle_L", "clavicle_R", "scapula_L", "scapula_R"])
+    expected = (
+        [f"T{i}" for i in range(1, 13)]
+        + [f"L{i}" for i in range(1, 6)]
+        + [f"rib_L{i}" for i in range(1, 13)]
+        + [f"rib_R{i}" for i in range(1, 13)]
+        + ["sternum", "clavicle_L", "clavicle_R", "scapula_L", "scapula_R"]
+    )
     assert list(BONE_NAMES) == expected
     assert set(BONE_TYPES) == set(BONE_NAMES)
     counts = {t: list(BONE_TYPES.values()).count(t) for t in set(BONE_TYPES.values())}
@@ -144,7 +149,7 @@ def test_no_bones_touch(torso):
     mans = {n: to_manifold(m) for n, m in torso.items()}
     checked = 0
     for i, a in enumerate(names):
-        for b in names[i + 1:]:
+        for b in names[i + 1 :]:
             ba, bb = torso[a].bounds, torso[b].bounds
             if np.any(ba[0] > bb[1] + 2.0) or np.any(bb[0] > ba[1] + 2.0):
                 continue
@@ -187,15 +192,14 @@ def _local(name, v):
 
 def test_vertebral_body_sizes(torso):
     lv = _local("L3", torso["L3"].vertices)
-    width = np.ptp(lv[lv[:, 1] > 0, 0])        # anterior half = body only
+    width = np.ptp(lv[lv[:, 1] > 0, 0])  # anterior half = body only
     assert 40.0 <= width <= 55.0
     t1 = _local("T1", torso["T1"].vertices)
     assert 20.0 <= np.ptp(t1[t1[:, 1] > 0, 0]) <= 30.0
     l5 = _local("L5", torso["L5"].vertices)
     assert 45.0 <= np.ptp(l5[l5[:, 1] > 0, 0]) <= 55.0
     # widths grow caudally
-    w = [np.ptp(_local(n, torso[n].vertices)[_local(n, torso[n].vertices)[:, 1] > 0, 0])
-         for n in A._VERTEBRAE]
+    w = [np.ptp(_local(n, torso[n].vertices)[_local(n, torso[n].vertices)[:, 1] > 0, 0]) for n in A._VERTEBRAE]
     assert all(b >= a - 0.5 for a, b in zip(w, w[1:]))
 
 
@@ -208,7 +212,7 @@ def test_spine_stacking_order(torso):
     zs = [torso[n].centroid[2] for n in A._VERTEBRAE]
     assert all(a > b for a, b in zip(zs, zs[1:]))
     for n in A._VERTEBRAE:
-        assert abs(torso[n].centroid[0]) < 1.0          # midline
+        assert abs(torso[n].centroid[0]) < 1.0  # midline
 
 
 def test_rib_lengths():
@@ -251,7 +255,7 @@ def test_clavicle_length(torso):
 def test_sternum_and_scapula_sizes(torso):
     st = torso["sternum"]
     assert 170.0 <= np.ptp(st.vertices[:, 2]) / np.cos(A._STERNUM_TILT) <= 200.0
-    assert abs(st.centroid[0]) < 1.0 and st.bounds[0, 1] > 40.0    # anterior midline
+    assert abs(st.centroid[0]) < 1.0 and st.bounds[0, 1] > 40.0  # anterior midline
     sc = torso["scapula_L"]
     assert 150.0 <= np.ptp(sc.vertices[:, 2]) <= 185.0
     o, R = A._scapula_frame()
@@ -281,8 +285,10 @@ def test_layout(torso):
 
 
 # ---------------------------------------------------------------- symmetry / determinism / speed
-@pytest.mark.parametrize("pair", [(f"rib_L{k}", f"rib_R{k}") for k in range(1, 13)]
-                         + [("clavicle_L", "clavicle_R"), ("scapula_L", "scapula_R")])
+@pytest.mark.parametrize(
+    "pair",
+    [(f"rib_L{k}", f"rib_R{k}") for k in range(1, 13)] + [("clavicle_L", "clavicle_R"), ("scapula_L", "scapula_R")],
+)
 def test_mirror(torso, pair):
     l, r = torso[pair[0]], torso[pair[1]]
     mv = l.vertices * np.array([-1.0, 1.0, 1.0])
@@ -297,6 +303,7 @@ def test_midline_bones_symmetric(torso):
         assert b[0, 0] == pytest.approx(-b[1, 0], abs=0.5)
 
 
+@pytest.mark.slow
 def test_deterministic():
     # (its speed is not asserted here: a timed test fails on a loaded machine)
     ref = {n: build_bone(n) for n in BONE_NAMES}

@@ -15,9 +15,16 @@ BANDS = {"clip": 12_000_000, "assemble": 3_000_000}
 
 
 def shape_of(scale, **over):
-    s = {"inner_bbox_min_mm": [0, 0, 0], "inner_bbox_max_mm": [20 * scale] * 3, "outer_bbox_min_mm": [0, 0, 0],
-         "outer_bbox_max_mm": [21 * scale] * 3, "tv_mm3": 4000.0 * scale**3, "inner_area_mm2": 1200.0 * scale**2,
-         "posterior_volume_fraction": 0.5, "slab_area_fraction": 0.3}
+    s = {
+        "inner_bbox_min_mm": [0, 0, 0],
+        "inner_bbox_max_mm": [20 * scale] * 3,
+        "outer_bbox_min_mm": [0, 0, 0],
+        "outer_bbox_max_mm": [21 * scale] * 3,
+        "tv_mm3": 4000.0 * scale**3,
+        "inner_area_mm2": 1200.0 * scale**2,
+        "posterior_volume_fraction": 0.5,
+        "slab_area_fraction": 0.3,
+    }
     return {**s, **over}
 
 

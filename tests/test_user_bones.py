@@ -1,19 +1,23 @@
 """User bones: the real Visible Human vertebrae in ../shared (OBJ, metres)."""
 
 import pytest
-
-from bonepipe import meshutil, prepare
 from conftest import shared_path
 
+from bonepipe.io.mesh import load_mesh
+from bonepipe.mesh.intersect import self_intersecting_faces
+from bonepipe.stages.prepare import prepare_bone
 
-@pytest.mark.parametrize("name", ["L1_vertebra", "L3_body"])
+
+# L3_body: its plain offset folds, and prepare tries the remeshed surface and a repair before more
+# normal smoothing of the given one succeeds (about 20 s)
+@pytest.mark.parametrize("name", ["L1_vertebra", pytest.param("L3_body", marks=pytest.mark.slow)])
 def test_real_vertebra_prepares_in_mm(name):
     path = shared_path("data", "meshes", "lumbar-visible-human", f"{name}.obj")
-    mesh = meshutil.load_mesh(path, "m")
+    mesh = load_mesh(path, "m")
     assert mesh.is_watertight  # after merging the OBJ's duplicated vertices
     assert 10_000 < mesh.volume < 200_000  # mm^3: tens of cm^3
-    outer, inner, info = prepare.prepare_bone(mesh, 0.25, name)
-    assert prepare.count_self_intersections(inner) == 0
+    outer, inner, _, info = prepare_bone(mesh, thickness_mm=0.25, bone=name)
+    assert len(self_intersecting_faces(inner)) == 0
     assert info["outer"]["genus"] == (1 if name.endswith("vertebra") else 0)
     # shell volume ~ area x thickness (curvature makes it a little less)
     assert 0.9 < info["shell_volume_over_area_thickness"] <= 1.01
@@ -29,7 +33,22 @@ def test_bone_sheet_rejects_bad_rows(tmp_path):
     sheet.write_text("name\ttype\tpath\tunits\nfemur\tlongbone\tx.stl\tmm\n")
     cfg = tmp_path / "c.yaml"
     cfg.write_text(f"bone_sheet: {sheet}\n")
-    res = subprocess.run([sys.executable, "-m", "snakemake", "--snakefile", str(root / "Snakefile"), "-n",
-                          "--directory", str(tmp_path), "--configfile", str(cfg)], capture_output=True, text=True)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "snakemake",
+            "--snakefile",
+            str(root / "Snakefile"),
+            "-n",
+            "--directory",
+            str(tmp_path),
+            "--configfile",
+            str(cfg),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert res.returncode != 0
-    assert "unknown type for ['femur']" in res.stdout + res.stderr
+    out = res.stdout + res.stderr
+    assert "femur: type 'longbone' is not one of" in out  # one line naming the bone and the problem

@@ -1,31 +1,20 @@
-"""Tests for bonepipe.voxel_morphometry (BoneJ-compatible voxel morphometry)."""
+"""Tests for bonepipe.morphometry.voxel (BoneJ-compatible voxel morphometry)."""
 
 from __future__ import annotations
 
 import csv
 import math
-import os
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import shared_path
 from scipy import ndimage as ndi
 from skimage.measure import euler_number
 
-from bonepipe import voxel_morphometry as vm
+from bonepipe.morphometry import voxel as vm
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
-SHAPES_DIR = SHARED / "data" / "bonej-shapes"
-
-
-def _need_shared(path: Path) -> Path:
-    if not path.exists():
-        msg = f"shared reference data not found: {path}"
-        if os.environ.get("CI", "").lower() == "true":
-            pytest.fail(msg + " (required when CI=true)")
-        pytest.skip(msg)
-    return path
+SHAPES = ("data", "bonej-shapes")
 
 
 # ---------------------------------------------------------------------------
@@ -34,10 +23,11 @@ def _need_shared(path: Path) -> Path:
 @pytest.fixture(scope="module")
 def bonej_results():
     """BoneJ reference means and our maps' means for the 67 oracle shapes."""
-    npz = _need_shared(SHAPES_DIR / "shapes.npz")
-    ref_csv = _need_shared(SHAPES_DIR / "bonej_thickness_means.csv")
+    npz = shared_path(*SHAPES, "shapes.npz")
+    ref_csv = shared_path(*SHAPES, "bonej_thickness_means.csv")
     z = np.load(npz)
-    rows = list(csv.DictReader(open(ref_csv)))
+    with open(ref_csv) as fh:
+        rows = list(csv.DictReader(fh))
     results = []
     t0 = time.perf_counter()
     for row in rows:
@@ -45,36 +35,40 @@ def bonej_results():
         shape = tuple(int(v) for v in z[name + "_shape"])
         mask = np.unpackbits(z[name], count=int(np.prod(shape))).reshape(shape).astype(bool)
         thick = vm.local_thickness(mask, 1.0)  # unmasked, voxel units
-        results.append({
-            "shape": row["shape"],
-            "size": int(row["size_vox"]),
-            "bonej": float(row["bonej_mean_thickness_vox"]),
-            "nonzero": float(thick[thick > 0].mean()),
-            "foreground": float(thick[mask].mean()),
-        })
+        results.append(
+            {
+                "shape": row["shape"],
+                "size": int(row["size_vox"]),
+                "bonej": float(row["bonej_mean_thickness_vox"]),
+                "nonzero": float(thick[thick > 0].mean()),
+                "foreground": float(thick[mask].mean()),
+            }
+        )
     elapsed = time.perf_counter() - t0
     print(f"\nlocal thickness of {len(results)} BoneJ shapes: {elapsed:.1f} s")
     return results
 
 
+@pytest.mark.slow
 def test_all_67_shapes_present(bonej_results):
     kinds = [r["shape"] for r in bonej_results]
     assert len(bonej_results) == 67
     assert kinds.count("rod") == 24 and kinds.count("sphere") == 23 and kinds.count("brick") == 20
 
 
+@pytest.mark.slow
 def test_thickness_means_match_bonej_java(bonej_results):
     # BoneJ's convention: unmasked map, mean over voxels > 0
     diffs = np.array([abs(r["nonzero"] - r["bonej"]) for r in bonej_results])
     worst = bonej_results[int(np.argmax(diffs))]
-    print(f"\nmax |ours - BoneJ| = {diffs.max():.2e} voxel "
-          f"({worst['shape']} {worst['size']})")
+    print(f"\nmax |ours - BoneJ| = {diffs.max():.2e} voxel ({worst['shape']} {worst['size']})")
     for r, d in zip(bonej_results, diffs):
         assert d <= 1e-2, f"{r['shape']} {r['size']}: {r['nonzero']} vs BoneJ {r['bonej']}"
     # the reference CSV is rounded to 1e-4; we match it to that rounding
     assert diffs.max() <= 1e-3
 
 
+@pytest.mark.slow
 def test_foreground_mean_is_not_the_bonej_test_convention(bonej_results):
     # the mean over foreground voxels (= masked map) includes no low overshoot
     # voxels, so it is never below the voxels>0 mean and clearly above on balls
@@ -84,6 +78,7 @@ def test_foreground_mean_is_not_the_bonej_test_convention(bonej_results):
     assert all(r["foreground"] - r["bonej"] > 0.1 for r in balls)
 
 
+@pytest.mark.slow
 def test_bonej_acceptance_bands(bonej_results):
     for r in bonej_results:
         m, s = r["nonzero"], r["size"]
@@ -98,7 +93,7 @@ def test_bonej_acceptance_bands(bonej_results):
 
 
 def test_thickness_stats_conventions_on_oracle_shape():
-    npz = _need_shared(SHAPES_DIR / "shapes.npz")
+    npz = shared_path(*SHAPES, "shapes.npz")
     z = np.load(npz)
     shape = tuple(int(v) for v in z["sphere_10_shape"])
     ball = np.unpackbits(z["sphere_10"], count=int(np.prod(shape))).reshape(shape).astype(bool)
@@ -131,7 +126,7 @@ def test_single_voxel_map():
 def test_infinite_even_slab_reads_exactly_t(t):
     # the slab spans the whole stack laterally; the border is not background
     a = np.zeros((t + 6, 12, 12), bool)
-    a[3:3 + t] = True
+    a[3 : 3 + t] = True
     th = vm.local_thickness(a, 0.25)
     assert np.allclose(th[a], 0.25 * t)
     assert np.allclose(th[th > 0], 0.25 * t)
@@ -183,6 +178,7 @@ def test_map_at_least_twice_local_distance_inside():
     assert t.max() <= 2 * d.max() + 1e-4
 
 
+@pytest.mark.slow
 def test_thickness_256_cubed_timing():
     rng = np.random.default_rng(0)
     f = ndi.gaussian_filter(rng.standard_normal((256, 256, 256)).astype(np.float32), 3.0)
@@ -190,30 +186,35 @@ def test_thickness_256_cubed_timing():
     t0 = time.perf_counter()
     t = vm.local_thickness(a, 1.0)
     elapsed = time.perf_counter() - t0
-    print(f"\nlocal_thickness 256^3, {100 * a.mean():.1f} % bone: {elapsed:.1f} s, "
-          f"mean over bone {t[a].mean():.3f} voxel")
+    print(
+        f"\nlocal_thickness 256^3, {100 * a.mean():.1f} % bone: {elapsed:.1f} s, mean over bone {t[a].mean():.3f} voxel"
+    )
     assert (t[a] > 0).all()
 
 
 # ---------------------------------------------------------------------------
 # input validation
 # ---------------------------------------------------------------------------
-@pytest.mark.parametrize("bad", [
-    np.ones((4, 4), bool),                       # 2-D
-    np.zeros((0, 3, 3), bool),                   # empty
-    np.full((3, 3, 3), 2, np.uint8),             # not 0/1
-    np.full((3, 3, 3), np.nan),                  # NaN
-    np.array([[["a"]]]),                         # strings
-    np.zeros((4, 4, 4), bool),                   # no foreground
-    np.ones((4, 4, 4), bool),                    # no background
-])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        np.ones((4, 4), bool),  # 2-D
+        np.zeros((0, 3, 3), bool),  # empty
+        np.full((3, 3, 3), 2, np.uint8),  # not 0/1
+        np.full((3, 3, 3), np.nan),  # NaN
+        np.array([[["a"]]]),  # strings
+        np.zeros((4, 4, 4), bool),  # no foreground
+        np.ones((4, 4, 4), bool),  # no background
+    ],
+)
 def test_local_thickness_rejects_bad_masks(bad):
     with pytest.raises(ValueError):
         vm.local_thickness(bad)
 
 
-@pytest.mark.parametrize("spacing", [0, -1.0, float("nan"), float("inf"), True,
-                                     "0.1", None, (0.1, 0.1, 0.1), np.array([0.1])])
+@pytest.mark.parametrize(
+    "spacing", [0, -1.0, float("nan"), float("inf"), True, "0.1", None, (0.1, 0.1, 0.1), np.array([0.1])]
+)
 def test_rejects_bad_spacing(spacing):
     a = np.zeros((5, 5, 5), bool)
     a[2, 2, 2] = True
@@ -230,8 +231,7 @@ def test_accepts_numeric_01_masks():
     a = np.zeros((5, 5, 5), np.uint8)
     a[2, 2, 2] = 1
     assert np.array_equal(vm.local_thickness(a), vm.local_thickness(a.astype(bool)))
-    assert np.array_equal(vm.local_thickness(a, np.float32(0.5)),
-                          vm.local_thickness(a, np.array(0.5)))
+    assert np.array_equal(vm.local_thickness(a, np.float32(0.5)), vm.local_thickness(a, np.array(0.5)))
     assert vm.euler_characteristic(a.astype(float)) == 1
 
 
@@ -253,8 +253,8 @@ def test_other_functions_validate():
 # ---------------------------------------------------------------------------
 def _ring_xy(n, z, shape, x0=0, y0=0):
     a = np.zeros(shape, bool)
-    a[z, y0:y0 + n, x0] = a[z, y0:y0 + n, x0 + n - 1] = True
-    a[z, y0, x0:x0 + n] = a[z, y0 + n - 1, x0:x0 + n] = True
+    a[z, y0 : y0 + n, x0] = a[z, y0 : y0 + n, x0 + n - 1] = True
+    a[z, y0, x0 : x0 + n] = a[z, y0 + n - 1, x0 : x0 + n] = True
     return a
 
 
@@ -330,7 +330,7 @@ def test_box_frame_bonej_conn_5():
     assert r["euler"] == -4
     assert r["delta_euler"] == -4
     assert r["conn"] == 5
-    stack_volume = frame.size * 0.5 ** 3
+    stack_volume = frame.size * 0.5**3
     assert r["tv_mm3"] == pytest.approx(stack_volume)
     assert r["conn_density_mm-3"] == pytest.approx(5 / stack_volume)
     r2 = vm.connectivity(frame, 0.5, tv_mm3=100.0)
@@ -355,8 +355,11 @@ def test_cube_filling_stack_delta_zero():
 def _rod_lattice(n, p, lo, hi):
     c = np.arange(n * p) % p
     s = (c >= lo) & (c <= hi)
-    return ((s[None, :, None] & s[None, None, :]) | (s[:, None, None] & s[None, None, :])
-            | (s[:, None, None] & s[None, :, None]))
+    return (
+        (s[None, :, None] & s[None, None, :])
+        | (s[:, None, None] & s[None, None, :])
+        | (s[:, None, None] & s[None, :, None])
+    )
 
 
 @pytest.mark.parametrize("n", [1, 2, 3])
@@ -365,12 +368,12 @@ def test_rod_lattice_delta_chi_per_cell(n):
     # while the uncorrected chi is -2 n^3 + 3 n^2
     lat = _rod_lattice(n, 8, 3, 5)
     r = vm.connectivity(lat)
-    assert r["euler"] == -2 * n ** 3 + 3 * n ** 2
-    assert r["delta_euler"] == -2 * n ** 3
+    assert r["euler"] == -2 * n**3 + 3 * n**2
+    assert r["delta_euler"] == -2 * n**3
     # the same lattice cut through its nodes (frame-like cells)
     m = 8 * n + 1
     lat2 = _rod_lattice(n + 1, 8, 0, 0)[:m, :m, :m]
-    assert vm.connectivity(lat2)["delta_euler"] == -2 * n ** 3
+    assert vm.connectivity(lat2)["delta_euler"] == -2 * n**3
 
 
 def test_delta_chi_symmetry():
@@ -385,8 +388,8 @@ def test_delta_chi_symmetry():
 def test_purify():
     a = np.zeros((12, 12, 12), bool)
     a[1:8, 1:8, 1:8] = True
-    a[3:5, 3:5, 3:5] = False        # cavity
-    a[10, 10, 10] = True            # small particle
+    a[3:5, 3:5, 3:5] = False  # cavity
+    a[10, 10, 10] = True  # small particle
     p = vm.purify(a)
     expected = np.zeros_like(a)
     expected[1:8, 1:8, 1:8] = True
@@ -401,7 +404,7 @@ def test_surface_area_bonej_cube():
     a = np.zeros((5, 5, 5), bool)
     a[1:4, 1:4, 1:4] = True
     assert vm.surface_area(a, 0.1) == pytest.approx(0.24, rel=1e-5)
-    full = np.ones((3, 3, 3), bool)   # the surface closes at the stack faces
+    full = np.ones((3, 3, 3), bool)  # the surface closes at the stack faces
     assert vm.surface_area(full, 0.1) == pytest.approx(0.24, rel=1e-5)
 
 
@@ -410,7 +413,7 @@ def _plates(spacing):
     n = 20
     bone = np.zeros((30, n, n), bool)
     for z0 in (1, 13, 25):
-        bone[z0:z0 + 4] = True
+        bone[z0 : z0 + 4] = True
     roi = np.zeros_like(bone)
     roi[1:29] = True
     return bone, roi, n
@@ -421,7 +424,7 @@ def test_voxel_morphometry_on_plates():
     bone, roi, n = _plates(s)
     r = vm.voxel_morphometry(bone, roi, s)
     assert r["voxel_size_mm"] == s
-    assert r["TV_mm3"] == pytest.approx(28 * n * n * s ** 3)
+    assert r["TV_mm3"] == pytest.approx(28 * n * n * s**3)
     assert r["BV/TV"] == pytest.approx(12 / 28)
     assert r["BV/TV_%"] == pytest.approx(1200 / 28)
     # each plate meshes to a closed box through the boundary voxel centres
@@ -447,12 +450,12 @@ def test_voxel_morphometry_conn_density_on_rod_lattice():
     n = 3
     bone = _rod_lattice(n, 8, 3, 5)
     noise = np.zeros_like(bone)
-    noise[0, 0, 0] = True             # a stray particle, removed by purify
+    noise[0, 0, 0] = True  # a stray particle, removed by purify
     roi = np.ones_like(bone)
     r = vm.voxel_morphometry(bone | noise, roi, s)
-    tv = bone.size * s ** 3
-    assert r["Conn"] == 1 + 2 * n ** 3
-    assert r["Conn.D_mm-3"] == pytest.approx((1 + 2 * n ** 3) / tv)
+    tv = bone.size * s**3
+    assert r["Conn"] == 1 + 2 * n**3
+    assert r["Conn.D_mm-3"] == pytest.approx((1 + 2 * n**3) / tv)
     assert r["Tb.Th_mm"] == pytest.approx(vm.thickness_stats(bone | noise, s)["mean_mm"])
 
 

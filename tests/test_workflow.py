@@ -14,7 +14,8 @@ import pandas as pd
 import pytest
 import yaml
 
-from bonepipe import meshutil
+from bonepipe.io.mesh import load_mesh
+from bonepipe.mesh.convert import to_manifold
 
 ROOT = Path(__file__).resolve().parents[1]
 TEST_CONFIG = ROOT / "config" / "test.yaml"
@@ -26,8 +27,22 @@ pytestmark = pytest.mark.workflow
 def snakemake(workdir, *args):
     env = dict(os.environ)
     env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
-    cmd = [sys.executable, "-m", "snakemake", "--snakefile", str(ROOT / "Snakefile"), "--directory", str(workdir),
-           "--configfile", str(TEST_CONFIG), "--cores", "2", "--resources", "mem_mb=20000", *args]
+    cmd = [
+        sys.executable,
+        "-m",
+        "snakemake",
+        "--snakefile",
+        str(ROOT / "Snakefile"),
+        "--directory",
+        str(workdir),
+        "--configfile",
+        str(TEST_CONFIG),
+        "--cores",
+        "2",
+        "--resources",
+        "mem_mb=20000",
+        *args,
+    ]
     return subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=workdir)
 
 
@@ -56,9 +71,9 @@ def test_meshes_watertight_manifold_positive(built):
     work, bones = built
     for bone in bones:
         for name in ("trabecular", "bone", "cortical", "marrow"):
-            mesh = meshutil.load_mesh(work / "results" / bone / f"{name}.ply")
+            mesh = load_mesh(work / "results" / bone / f"{name}.ply")
             assert mesh.is_watertight and mesh.is_winding_consistent, (bone, name)
-            meshutil.to_manifold(mesh, f"{bone} {name}")  # raises unless a closed 2-manifold
+            to_manifold(mesh, f"{bone} {name}")  # raises unless a closed 2-manifold
             assert mesh.volume > 0, (bone, name)
 
 
@@ -66,9 +81,9 @@ def test_trabeculae_inside_inner_surface_and_fused(built):
     work, bones = built
     for bone in bones:
         d = work / "results" / bone
-        trab = meshutil.load_mesh(d / "trabecular.ply")
-        inner = meshutil.load_mesh(d / "inner.ply")
-        outside = meshutil.to_manifold(trab) - meshutil.to_manifold(inner)
+        trab = load_mesh(d / "trabecular.ply")
+        inner = load_mesh(d / "inner.ply")
+        outside = to_manifold(trab) - to_manifold(inner)
         assert outside.volume() < 1e-5 * trab.volume + 1e-4, bone
         assembled = json.loads((d / "work" / "assemble.json").read_text())
         assert assembled["bone"]["solid_pieces"] == 1, bone  # trabeculae touch the cortex
@@ -85,10 +100,10 @@ def test_labels_agree_with_meshes(built):
         assert np.allclose(np.abs(np.diag(img.affine)[:3]), 0.1)
         assert set(np.unique(labels)) <= {0, 1, 2, 3}
         counts = np.bincount(labels.ravel(), minlength=4) * voxel**3
-        trab = meshutil.load_mesh(d / "trabecular.ply").volume
-        cort = meshutil.load_mesh(d / "cortical.ply").volume
-        bone_v = meshutil.load_mesh(d / "bone.ply").volume
-        marrow = meshutil.load_mesh(d / "marrow.ply").volume
+        trab = load_mesh(d / "trabecular.ply").volume
+        cort = load_mesh(d / "cortical.ply").volume
+        bone_v = load_mesh(d / "bone.ply").volume
+        marrow = load_mesh(d / "marrow.ply").volume
         assert counts[2] == pytest.approx(trab, rel=0.03), bone
         assert counts[1] == pytest.approx(cort, rel=0.03), bone
         assert counts[1] + counts[2] == pytest.approx(bone_v, rel=0.03), bone
@@ -156,8 +171,15 @@ def test_report_has_tables_and_images(built):
     assert html.count("cutaway.png") >= len(bones) and html.count("thickness.png") >= len(bones)
     assert "data:image/png;base64" in html or "iVBORw0KGgo" in html  # the PNGs are embedded
     table = pd.read_csv(work / "results" / "validation.csv")
-    assert list(table.columns[:7]) == ["bone_type", "metric", "model_mean", "range_low", "range_high", "inside",
-                                       "epsilon_pct"]
+    assert list(table.columns[:7]) == [
+        "bone_type",
+        "metric",
+        "model_mean",
+        "range_low",
+        "range_high",
+        "inside",
+        "epsilon_pct",
+    ]
     assert set(table["metric"]) == {"BV/TV", "BS/TV", "Conn.D", "BS/BV", "Tb.Th", "Tb.Sp"}
 
 

@@ -60,6 +60,41 @@ def bone_types() -> tuple[str, ...]:
     return tuple(_read_yaml(str(BONE_SHEET_SCHEMA_PATH))["properties"]["type"]["enum"])
 
 
+def check_bone_sheet(rows: list[dict], path: str | Path) -> None:
+    """Check the bone sheet's rows against its schema, naming every bad bone.
+
+    Parameters
+    ----------
+    rows : list of dict
+        The sheet's rows, column name to text.
+    path : str or Path
+        The sheet (for the message).
+
+    Raises
+    ------
+    ValueError
+        One message listing, per bad row, the bone's name (or row number) and
+        what is wrong: an unknown type or unit, a missing or extra column, a
+        name that cannot be a path, a duplicate name.
+    """
+    import jsonschema
+
+    validator = jsonschema.Draft202012Validator(load_schema(BONE_SHEET_SCHEMA_PATH))
+    problems = []
+    seen = set()
+    for i, row in enumerate(rows):
+        # the header is line 1 of the file
+        who = row.get("name") or f"line {i + 2}"
+        for error in sorted(validator.iter_errors(row), key=lambda e: list(e.path)):
+            column = ".".join(str(p) for p in error.path)
+            problems.append(f"{who}: {column + ' ' if column else ''}{error.message}")
+        if row.get("name") in seen:
+            problems.append(f"{who}: duplicate name")
+        seen.add(row.get("name"))
+    if problems:
+        raise ValueError(f"bone sheet {path}: " + "; ".join(problems))
+
+
 def _resolve(node: dict, schema: dict) -> dict:
     """``node`` with a local ``$ref`` replaced by its target (its own keys win)."""
     if "$ref" not in node:

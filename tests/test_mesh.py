@@ -1,0 +1,144 @@
+"""The shared mesh algorithms: bonepipe.mesh.measure, topology, convert, intersect and offset."""
+
+import numpy as np
+import pytest
+import trimesh
+from manifold3d import Manifold
+
+from bonepipe.errors import BoneError
+from bonepipe.mesh.convert import from_manifold, from_meshset, to_manifold, to_meshset, to_polydata
+from bonepipe.mesh.intersect import self_intersecting_faces
+from bonepipe.mesh.measure import face_volumes_areas, is_float32_exact, longest_edge, mesh_area, mesh_volume
+from bonepipe.mesh.offset import inner_cortical_surface, orient_outward
+from bonepipe.mesh.topology import (
+    drop_slivers,
+    face_components,
+    is_closed_oriented,
+    keep_faces,
+    largest_component,
+    surface_stats,
+    unique_edges,
+)
+
+
+def sphere(r, n=96):
+    return from_manifold(Manifold.sphere(r, n))
+
+
+# ---------------------------------------------------------------- measure
+def test_unique_edges_volume_area_match_trimesh():
+    m = sphere(1.5, 40)
+    e = unique_edges(m.faces, len(m.vertices))
+    assert np.array_equal(e, np.unique(np.sort(m.edges_unique, axis=1), axis=0))
+    assert mesh_volume(m) == pytest.approx(m.volume, rel=1e-12)
+    assert mesh_area(m) == pytest.approx(m.area, rel=1e-12)
+
+
+def test_measures_in_blocks_equal_one_block():
+    m = sphere(1.5, 40)
+    vol, area = face_volumes_areas(m)
+    vol7, area7 = face_volumes_areas(m, chunk=7)
+    assert np.allclose(vol, vol7, rtol=0, atol=1e-15) and np.allclose(area, area7, rtol=0, atol=1e-15)
+    assert longest_edge(m) == pytest.approx(longest_edge(m, chunk=5), rel=0)
+    assert longest_edge(m) == pytest.approx(np.max(m.edges_unique_length), rel=1e-12)
+    assert is_float32_exact(m.vertices)  # manifold3d computes in float32
+    assert not is_float32_exact(m.vertices + 1e-9, block=10)
+
+
+# ---------------------------------------------------------------- topology
+def test_face_components_in_blocks_equal_one_graph_search():
+    import scipy.sparse
+    import scipy.sparse.csgraph
+
+    rng = np.random.default_rng(3)
+    # random faces share vertices across every block: the joins are exercised hardest
+    for n_vertices, n_faces, block in ((1000, 300, 37), (100_000, 40_000, 5_000), (50, 2_000, 100)):
+        faces = rng.integers(0, n_vertices, (n_faces, 3))
+        rows = np.concatenate([faces[:, 0], faces[:, 1]])
+        cols = np.concatenate([faces[:, 1], faces[:, 2]])
+        graph = scipy.sparse.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n_vertices, n_vertices))
+        _, vertex_labels = scipy.sparse.csgraph.connected_components(graph, directed=False)
+        _, expected = np.unique(vertex_labels[faces[:, 0]], return_inverse=True)
+        assert np.array_equal(face_components(faces, n_vertices, block=block), expected)
+        assert np.array_equal(face_components(faces, n_vertices), expected)
+    # two spheres, faces interleaved across blocks
+    a, b = sphere(1.0, 24), sphere(1.0, 24)
+    faces = np.vstack([a.faces, b.faces + len(a.vertices)])[rng.permutation(len(a.faces) * 2)]
+    labels = face_components(faces, 2 * len(a.vertices), block=50)
+    assert np.array_equal(labels, (faces[:, 0] >= len(a.vertices)).astype(int))
+
+
+def test_closed_oriented_and_components_of_two_balls():
+    big, small = sphere(2.0, 48), sphere(0.5, 24)
+    small.apply_translation([5.0, 0.0, 0.0])
+    tiny = sphere(0.01, 8)
+    tiny.apply_translation([0.0, 5.0, 0.0])
+    both = trimesh.util.concatenate([big, small, tiny])
+    assert is_closed_oriented(both)
+    flipped = both.copy()
+    flipped.faces[0] = flipped.faces[0, ::-1]
+    assert not is_closed_oriented(flipped)
+    assert not is_closed_oriented(trimesh.Trimesh(big.vertices, big.faces[1:], process=False))
+    kept, n, vertex_index = largest_component(both)
+    assert n == 3 and len(kept.faces) == len(big.faces)
+    assert np.array_equal(kept.vertices, both.vertices[vertex_index])
+    sub, index = keep_faces(both, np.arange(len(both.faces)) < len(big.faces))
+    assert np.array_equal(sub.faces, kept.faces) and np.array_equal(index, vertex_index)
+    cleaned, dropped = drop_slivers(both, 1e-5)  # the 0.01 mm ball encloses ~4e-6 mm^3
+    assert dropped == 1 and len(cleaned.faces) == len(big.faces) + len(small.faces)
+    stats = surface_stats(both)
+    assert stats["n_components"] == 3 and stats["solid_pieces"] == 3 and stats["cavities"] == 0
+    assert stats["genus"] == 0 and stats["euler_characteristic"] == 6 and stats["closed"]
+    assert stats["volume_mm3"] == pytest.approx(both.volume, rel=1e-12)
+
+
+# ---------------------------------------------------------------- convert
+def test_converters_keep_the_surface():
+    m = sphere(1.0, 32)
+    back = from_manifold(to_manifold(m))
+    assert np.array_equal(back.faces, m.faces) and np.array_equal(back.vertices, m.vertices)
+    ms = to_meshset(m)
+    assert np.array_equal(from_meshset(ms).faces, m.faces)
+    assert np.array_equal(from_meshset(ms).vertices, m.vertices)
+    poly = to_polydata(m)
+    assert poly.n_points == len(m.vertices) and poly.n_cells == len(m.faces)
+    with pytest.raises(ValueError, match="holed is not a closed 2-manifold"):
+        to_manifold(trimesh.Trimesh(m.vertices, m.faces[1:], process=False), "holed")
+
+
+# ---------------------------------------------------------------- intersect
+def test_self_intersecting_faces_of_a_fold():
+    m = trimesh.creation.icosphere(subdivisions=3, radius=3.0)
+    assert len(self_intersecting_faces(m)) == 0
+    v = m.vertices.copy()
+    v[0] *= -1.1  # one vertex pushed through the ball: its fan pierces the far side
+    folded = trimesh.Trimesh(v, m.faces, process=False)
+    hit = self_intersecting_faces(folded)
+    assert len(hit) > 0
+    fan = np.flatnonzero((m.faces == 0).any(axis=1))
+    assert set(fan) & set(hit)
+    # only the faces asked about are tested, among themselves
+    assert len(self_intersecting_faces(folded, fan)) == 0
+    assert len(self_intersecting_faces(folded, np.zeros(0, np.int64))) == 0
+
+
+# ---------------------------------------------------------------- offset
+def test_inward_offset_of_a_sphere():
+    outer = orient_outward(sphere(5.0))
+    inner = inner_cortical_surface(outer, 0.25, "ball")
+    assert np.array_equal(inner.faces, outer.faces)
+    r = np.linalg.norm(inner.vertices, axis=1)
+    assert np.allclose(r, np.linalg.norm(outer.vertices, axis=1) - 0.25, atol=1e-3)
+    assert len(self_intersecting_faces(inner)) == 0 and 0 < inner.volume < outer.volume
+    with pytest.raises(ValueError, match="thickness must be positive"):
+        inner_cortical_surface(outer, 0.0, "ball")
+
+
+def test_orient_outward_inverts_and_rejects_holes():
+    m = sphere(2.0, 32)
+    m.invert()
+    assert m.volume < 0
+    out = orient_outward(m, "ball")
+    assert out.volume > 0 and m.volume < 0  # a copy
+    with pytest.raises(BoneError, match="ball: outer surface is not closed"):
+        orient_outward(trimesh.Trimesh(m.vertices, m.faces[3:], process=False), "ball")

@@ -1,0 +1,142 @@
+"""Stage thin (bonepipe.stages.thin) and the shape diameter function (bonepipe.mesh.sdf)."""
+
+import numpy as np
+import pytest
+from manifold3d import Manifold
+
+from bonepipe.mesh import repair
+from bonepipe.mesh.convert import from_manifold, to_manifold
+from bonepipe.mesh.sdf import shape_diameter
+from bonepipe.stages import thin
+from bonepipe.stages.field import generate_field
+from bonepipe.stages.iso import extract_isosurface
+
+
+def sphere(r, n=96):
+    return from_manifold(Manifold.sphere(r, n))
+
+
+# ---------------------------------------------------------------- rules
+def test_thinning_rules():
+    T = np.array([0.1, 0.2, 0.5])
+    assert np.allclose(thin._thinning_displacement(T, 0.15, "above_target"), [0, 0.025, 0.175])
+    assert np.allclose(thin._thinning_displacement(T, 0.15, "proportional", 0.4), 0.3 * T)
+    with pytest.raises(ValueError):
+        thin._thinning_displacement(T, 0.15, "melt")
+
+
+def test_smoothing_on_mesh_is_the_one_ring_mean():
+    m = sphere(1.0, 24)
+    rng = np.random.default_rng(3)
+    x = rng.random(len(m.vertices))
+    got = thin._smooth_on_mesh(x, m, 1)
+    nbrs = [[] for _ in range(len(x))]
+    for a, b in m.edges_unique:
+        nbrs[a].append(b)
+        nbrs[b].append(a)
+    want = np.array([(x[i] + x[nb].sum()) / (len(nb) + 1) for i, nb in enumerate(nbrs)])
+    assert np.allclose(got, want, rtol=1e-12)
+
+
+# ---------------------------------------------------------------- shape diameter
+def test_shape_diameter_of_rod_is_its_diameter():
+    rod = from_manifold(Manifold.cylinder(20, 1.0, 1.0, 64).refine_to_length(0.3))
+    sdf = shape_diameter(rod, 120, 120)
+    mid = np.abs(rod.vertices[:, 2] - 10) < 5
+    # rays tilted along the axis are longer than the diameter: the SDF reads a little high
+    assert 2.0 < np.median(sdf[mid]) < 2.4  # measured 2.23 (120 rays, 120 deg)
+
+
+def test_shape_diameter_ignores_the_cone_as_documented():
+    # PyMeshLab 2025.07 ignores cone_amplitude (bonepipe.mesh.sdf's docstring says so); if a
+    # new PyMeshLab honours it, this fails and the docstring and calibration need a look
+    rod = from_manifold(Manifold.cylinder(6, 0.5, 0.5, 32).refine_to_length(0.3))
+    assert np.array_equal(shape_diameter(rod, 30, 60), shape_diameter(rod, 30, 150))
+    with pytest.raises(ValueError):
+        shape_diameter(rod, 30, 180)
+
+
+def test_shape_diameter_depends_on_position_as_documented():
+    # PyMeshLab 2025.07 weights each ray by 1 / (angle between the ray and the face's
+    # barycentre taken as a vector from the world origin), so the same rod reads differently
+    # where it sits (bonepipe.mesh.sdf's docstring says so; measured 0.87-1.12 mm for a 1 mm
+    # rod). If a new PyMeshLab makes the SDF translation invariant, this fails and the thinning
+    # calibration needs a look
+    rod = from_manifold(Manifold.cylinder(6, 0.5, 0.5, 32).refine_to_length(0.3))
+    mid = np.abs(rod.vertices[:, 2] - 3) < 1
+    medians = []
+    for shift in ((0, 0, 0), (0, 0, 100), (100, 0, 0)):
+        moved = rod.copy()
+        moved.apply_translation(shift)
+        medians.append(np.median(shape_diameter(moved, 120)[mid]))
+    assert max(medians) / min(medians) > 1.1
+    assert all(0.7 < m < 1.3 for m in medians)
+
+
+# ---------------------------------------------------------------- stage
+def test_thinning_reduces_volume_and_stays_manifold(egg_pipeline):
+    _, _, anchor, cut, thinned, info = egg_pipeline
+    assert thinned.is_watertight and thinned.volume > 0
+    assert repair.is_clean(repair.check_mesh(thinned))
+    # struts keep ~45 % of their thickness: volume drops to roughly 0.2-0.5 of the raw cut
+    assert 0.15 < thinned.volume / cut.volume < 0.6
+    assert info["displacement_max_mm"] > 0
+    outside = to_manifold(thinned) - to_manifold(anchor)
+    # the cut follows the anchor voxelized on the 0.1 mm grid: nothing beyond it but slivers
+    # thinner than a tenth of a grid cell
+    assert outside.volume() < 1e-3 * thinned.volume
+    if not outside.is_empty():
+        assert outside.volume() / (0.5 * outside.surface_area()) < 0.01  # mean sliver thickness (mm)
+
+
+def test_thinned_surface_is_float32_exact_and_measured(egg_pipeline):
+    # the stage rounds the coordinates to float32 (what assemble's Booleans compute in) and
+    # reports the closed surface's measures
+    _, _, _, _, thinned, info = egg_pipeline
+    assert np.array_equal(thinned.vertices, thinned.vertices.astype(np.float32).astype(np.float64))
+    assert info["closed_oriented"] and info["repair"]["repaired"] is False
+    assert info["n_faces"] == len(thinned.faces) and info["n_components"] == 1
+    assert info["volume_mm3"] == pytest.approx(thinned.volume, rel=1e-9)
+
+
+@pytest.fixture(scope="module")
+def egg_thinning_args(egg_bone):
+    """_thinned_surface's arguments for the egg: its field surface moved in by 0.02 mm, 0.1 mm grid."""
+    _, inner, anchor, _ = egg_bone
+    f = generate_field(
+        inner,
+        global_seed=1,
+        bone="egg",
+        n_waves=200,
+        wavelength_mm=0.75,
+        spectral_width=0.0,
+        cone_half_angle_deg=None,
+        samples_per_mm=5.0,
+        buffer_mm=0.5,
+        volume_fraction=0.5,
+        restrict_to_bone=True,
+    )
+    solid = extract_isosurface(f["G"], f["origin_mm"], f["spacing_mm"], f["level"])
+    d = np.full(len(solid.vertices), 0.02)
+    return solid, d, anchor, f["q"], f["theta"], f["level"], 0.1
+
+
+def test_thinned_surface_is_the_same_slab_by_slab(egg_thinning_args):
+    # slabs of 5 planes against one slab: the joined surface is the same closed surface
+    args = egg_thinning_args
+    one, closed_one = thin._thinned_surface(*args, slab=10_000)
+    many, closed_many = thin._thinned_surface(*args, slab=5)
+    assert closed_one and closed_many
+    assert len(many.faces) == len(one.faces) and len(many.vertices) == len(one.vertices)
+    # the field blocks differ, so its values differ within the NUFFT tolerance (1e-7)
+    assert many.volume == pytest.approx(one.volume, rel=1e-6)
+    assert many.area == pytest.approx(one.area, rel=1e-6)
+
+
+def test_thinned_surface_is_the_same_on_more_threads(egg_thinning_args):
+    # the boxes of a slab evaluated on three threads: the same surface, bit for bit
+    args = egg_thinning_args
+    one, _ = thin._thinned_surface(*args, block=24, slab=40)
+    three, _ = thin._thinned_surface(*args, block=24, slab=40, threads=3)
+    assert np.array_equal(one.faces, three.faces)
+    assert np.array_equal(one.vertices, three.vertices)

@@ -1,0 +1,141 @@
+"""Stage validate (bonepipe.stages.validate), the mesh morphometry (bonepipe.morphometry.mesh)
+and the exact box masks and measures it uses (bonepipe.mesh.rasterize)."""
+
+import numpy as np
+import pytest
+from manifold3d import Manifold
+
+from bonepipe.mesh.convert import from_manifold, to_manifold
+from bonepipe.mesh.rasterize import box_mask, box_measures
+from bonepipe.morphometry.mesh import (
+    label_morphometry,
+    mesh_morphometry,
+    subvolume_centres,
+    subvolume_morphometry,
+)
+from bonepipe.stages.validate import measure_bone
+from bonepipe.stages.voxelize import voxelize_bone
+
+
+# ---------------------------------------------------------------- exact mesh metrics
+def test_mesh_morphometry_analytic():
+    inner = from_manifold(Manifold.cube([10, 10, 10], center=True))
+    torus_like = Manifold.cube([4, 4, 1], center=True) - Manifold.cube([2, 2, 2], center=True)  # a square ring
+    trab = from_manifold(torus_like)
+    marrow = from_manifold(to_manifold(inner) - torus_like)
+    m = mesh_morphometry(inner, trab, marrow)
+    assert m["TV"] == pytest.approx(1000)
+    assert m["BV"] == pytest.approx(12)
+    assert m["BV/TV"] == pytest.approx(1.2)
+    area = 2 * 12 + 4 * 4 * 1 + 4 * 2 * 1
+    assert m["BS"] == pytest.approx(area)
+    assert m["BS/BV"] == pytest.approx(area / 12)
+    assert m["genus"] == 1
+    assert m["Conn.D"] == pytest.approx(1 / 1000)
+    assert m["Conn.D_genus_per_BV"] == pytest.approx(1 / 12)
+
+
+def test_bs_excludes_the_fused_interface():
+    inner = from_manifold(Manifold.cube([10, 10, 10], center=True))
+    slab = Manifold.cube([10, 10, 1], center=True)  # spans the TV wall to wall
+    trab = from_manifold(slab)
+    marrow = from_manifold(to_manifold(inner) - slab)
+    m = mesh_morphometry(inner, trab, marrow)
+    assert m["BS"] == pytest.approx(200.0)  # two faces of 10 x 10; the four cut sides are cortex
+
+
+# ---------------------------------------------------------------- boxes (columns)
+@pytest.mark.parametrize("lo", [(-1.0, -2.5, 0.3), (-4.0, -4.0, -4.0), (1.5, 1.2, -0.7)])
+def test_box_measures_equal_the_boolean(lo):
+    # a cube partly outside (first, last) or wholly around (middle) a polyhedral sphere: the
+    # column integrals give the Boolean's volume, inner area and wall area exactly (to the
+    # float32 round-off of manifold3d's output)
+    ball = Manifold.sphere(2.0, 64)
+    mesh = from_manifold(ball)
+    edge = 8.0 if lo[0] == -4.0 else 2.0
+    piece = from_manifold(ball ^ Manifold.cube([edge] * 3).translate(lo))
+    got = box_measures(mesh, lo, edge)
+    assert got["volume_mm3"] == pytest.approx(piece.volume, rel=1e-6)
+    assert got["surface_mm2"] + got["walls_mm2"] == pytest.approx(piece.area, rel=1e-6)
+    on_walls = 0.0
+    for d in range(3):
+        for w in (lo[d], lo[d] + edge):
+            on = np.all(np.abs(piece.triangles[:, :, d] - w) < 1e-6, axis=1)
+            on_walls += piece.area_faces[on].sum()
+    assert got["walls_mm2"] == pytest.approx(on_walls, rel=1e-6, abs=1e-9)
+
+
+def test_box_mask_is_exact_point_in_polyhedron():
+    # convex polyhedron: a voxel centre is inside iff it is behind every face plane
+    mesh = from_manifold(Manifold.sphere(1.0, 24))
+    lo, n, h = np.array([-0.55, -1.2, -0.9]), 60, 0.025
+    mask = box_mask(mesh, lo, n, h)
+    g = lo + h * (np.stack(np.meshgrid(*[np.arange(n)] * 3, indexing="ij"), -1) + 0.5)
+    normals = mesh.face_normals
+    offsets = (normals * mesh.triangles[:, 0]).sum(1)
+    inside = np.all(g.reshape(-1, 3) @ normals.T < offsets, axis=1).reshape(n, n, n)
+    assert mask.any() and (~mask).any()
+    assert np.array_equal(mask, inside)
+
+
+# ---------------------------------------------------------------- on the egg
+def test_mesh_and_voxel_metrics_agree_at_fine_voxels(egg_assembled):
+    # where both are exact: BV/TV within 2 %, BS/TV within 10 % (BoneJ's marching cubes on voxels
+    # reads a little high; both count the bone cut by the cube walls, as BoneJ's padded stack does)
+    _, inner, m, _ = egg_assembled
+    centres = subvolume_centres(inner, 1.0, 2, seed=4)
+    assert len(centres) >= 1
+    subs = subvolume_morphometry(m["trabecular"], centres, 1.0, 0.02)
+    for s in subs:
+        assert s["BV/TV_%"] == pytest.approx(s["mesh_BV/TV_%"], rel=0.02)
+        assert s["BS/TV_mm-1"] == pytest.approx(s["mesh_BS+walls/TV_mm-1"], rel=0.10)
+        assert s["voxel_size_mm"] == 0.02
+
+
+@pytest.fixture(scope="module")
+def egg_labels(egg_assembled):
+    outer, inner, m, _ = egg_assembled
+    return voxelize_bone(outer, inner, m["trabecular"], voxel_size_mm=0.05)
+
+
+def test_label_morphometry_matches_mesh_volume_fraction(egg_assembled, egg_labels):
+    _, inner, m, _ = egg_assembled
+    labels, _, _ = egg_labels
+    vox = label_morphometry(labels, 0.05)
+    mesh = mesh_morphometry(inner, m["trabecular"], m["marrow"])
+    assert vox["BV/TV_%"] == pytest.approx(mesh["BV/TV"], rel=0.03)
+    assert vox["Tb.Th_mm"] > 0 and vox["Tb.Sp_mm"] > vox["Tb.Th_mm"]
+
+
+def test_measure_bone_reports_every_metric_with_units(egg_assembled):
+    # the stage's entry point on the whole egg, without sample cubes and without the SDF:
+    # the exact mesh metrics and the label metrics over the whole bone (0.1 mm labels, as the workflow's)
+    outer, inner, m, _ = egg_assembled
+    labels, _, info = voxelize_bone(outer, inner, m["trabecular"], voxel_size_mm=0.1)
+    got = measure_bone(
+        inner,
+        m["trabecular"],
+        m["marrow"],
+        labels,
+        0.1,
+        info,
+        bone="egg",
+        bone_type="vertebra",
+        sdf_rays=0,
+        n_subvolumes=0,
+        subvolume_mm=1.0,
+        subvolume_voxel_mm=0.02,
+        sample_mm=2.0,
+        seed=4,
+    )
+    exact = mesh_morphometry(inner, m["trabecular"], m["marrow"])
+    for key in ("TV", "BV", "BS", "BV/TV", "BS/TV", "BS/BV", "Conn.D", "genus"):
+        assert got[key] == exact[key], key
+        assert key in got["units"], key
+    assert got["bone"] == "egg" and got["bone_type"] == "vertebra"
+    vox = label_morphometry(labels, 0.1)
+    assert set(got["voxel"]) == {"0.1mm"}
+    assert got["voxel"]["0.1mm"]["BV/TV_%"] == vox["BV/TV_%"] and got["voxel"]["0.1mm"]["Tb.Th_mm"] == vox["Tb.Th_mm"]
+    vols = info["label_volumes_mm3"]
+    assert got["label_BV/TV_%"] == pytest.approx(100 * vols["trabecular"] / (vols["trabecular"] + vols["marrow"]))
+    assert "Tb.Th.SDF" not in got

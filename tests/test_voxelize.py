@@ -1,0 +1,64 @@
+"""Stage voxelize (bonepipe.stages.voxelize) and the label volume's NIfTI file (bonepipe.io.nifti)."""
+
+import numpy as np
+import pytest
+from manifold3d import Manifold
+
+from bonepipe.io.nifti import load_labels_nifti, save_labels_nifti
+from bonepipe.mesh.convert import from_manifold
+from bonepipe.stages.voxelize import voxelize_bone
+
+
+def sphere(r, n=96):
+    return from_manifold(Manifold.sphere(r, n))
+
+
+def test_labels_are_the_same_slab_by_slab(egg_assembled):
+    outer, inner, m, _ = egg_assembled
+    one, o1, _ = voxelize_bone(outer, inner, m["trabecular"], voxel_size_mm=0.05, slab=100_000)
+    many, o2, _ = voxelize_bone(outer, inner, m["trabecular"], voxel_size_mm=0.05, slab=7)
+    assert np.array_equal(o1, o2) and np.array_equal(one, many)
+
+
+def test_labels_agree_with_meshes_and_affine(egg_assembled, tmp_path):
+    import nibabel as nib
+
+    outer, inner, m, _ = egg_assembled
+    labels, origin, info = voxelize_bone(outer, inner, m["trabecular"], voxel_size_mm=0.05)
+    vols = info["label_volumes_mm3"]
+    assert vols["cortical"] == pytest.approx(m["cortical"].volume, rel=0.03)
+    assert vols["trabecular"] == pytest.approx(m["trabecular"].volume, rel=0.03)
+    assert vols["marrow"] == pytest.approx(m["marrow"].volume, rel=0.03)
+    path = tmp_path / "labels.nii.gz"
+    save_labels_nifti(labels, origin, 0.05, path)
+    img = nib.load(path)
+    assert np.array_equal(np.asarray(img.dataobj), labels)
+    ijk = np.array([3, 4, 5, 1])
+    las = origin + 0.05 * ijk[:3]
+    assert np.allclose(img.affine @ ijk, [-las[0], las[1], las[2], 1])
+    assert img.header.get_xyzt_units()[0] == "mm"
+    # what validate reads back: the labels and the voxel size
+    back, voxel_mm = load_labels_nifti(path)
+    assert np.array_equal(back, labels) and voxel_mm == pytest.approx(0.05)
+    assert list(tmp_path.iterdir()) == [path]  # written atomically: no partial file left
+
+
+def test_voxelized_sphere_volume():
+    ball = sphere(3.0, 128)
+    inner = sphere(2.75, 128)
+    trab = sphere(1.0, 64)
+    labels, origin, info = voxelize_bone(ball, inner, trab, voxel_size_mm=0.05)
+    vols = info["label_volumes_mm3"]
+    assert vols["trabecular"] == pytest.approx(4 / 3 * np.pi, rel=0.02)
+    assert vols["cortical"] == pytest.approx(ball.volume - inner.volume, rel=0.02)
+    # the summary describes the grid it returns
+    assert info["shape"] == list(labels.shape) and info["origin_mm_las"] == origin.tolist()
+    assert info["voxel_size_mm"] == 0.05
+    counts = np.bincount(labels.ravel(), minlength=4)
+    assert vols["marrow"] == pytest.approx(counts[3] * 0.05**3)
+
+
+def test_bad_voxel_size_is_rejected():
+    ball = sphere(1.0, 32)
+    with pytest.raises(ValueError, match="voxel size must be positive"):
+        voxelize_bone(ball, ball, ball, voxel_size_mm=0.0)
