@@ -9,6 +9,37 @@ sys.path.insert(0, str(ROOT / "src"))
 SHARED = ROOT.parent / "shared"
 
 
+def snakemake(workdir, *args, **kw):
+    """Run the workflow's Snakefile in ``workdir`` (the venv's tools on PATH); the completed process."""
+    import subprocess
+
+    env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}")
+    cmd = [sys.executable, "-m", "snakemake", "--snakefile", str(ROOT / "Snakefile"), "--directory", str(workdir)]
+    return subprocess.run([*cmd, *map(str, args)], capture_output=True, text=True, env=env, **kw)
+
+
+# the test field: Eq. (1) over the egg with the paper's grid (tests override what they vary)
+FIELD = {
+    "global_seed": 1,
+    "bone": "egg",
+    "n_waves": 500,
+    "wavelength_mm": 0.75,
+    "spectral_width": 0.15,
+    "cone_half_angle_deg": None,
+    "samples_per_mm": 5.0,
+    "buffer_mm": 0.5,
+    "volume_fraction": 0.5,
+    "restrict_to_bone": True,
+}
+
+
+def egg_field(inner, **over):
+    """:func:`bonepipe.stages.field.generate_field` of ``inner`` with :data:`FIELD`, ``over`` replacing keys."""
+    from bonepipe.stages.field import generate_field
+
+    return generate_field(inner, **{**FIELD, **over})
+
+
 def shared_path(*parts) -> Path:
     """A path under ../shared; skip when it is absent, fail under CI."""
     path = SHARED.joinpath(*parts)
@@ -36,25 +67,12 @@ def egg_pipeline(egg_bone):
     """The egg through field, iso, clip, repair and thin (500 waves, proportional rule, s = 0.45):
     outer, inner, anchor, the repaired cut surface, the thinned surface and thin's info."""
     from bonepipe.stages.clip import clip_to_bone
-    from bonepipe.stages.field import generate_field
     from bonepipe.stages.iso import extract_isosurface
     from bonepipe.stages.repair import repair_surface
     from bonepipe.stages.thin import thin_trabecular
 
     outer, inner, anchor, _ = egg_bone
-    f = generate_field(
-        inner,
-        global_seed=1,
-        bone="egg",
-        n_waves=500,
-        wavelength_mm=0.75,
-        spectral_width=0.15,
-        cone_half_angle_deg=None,
-        samples_per_mm=5.0,
-        buffer_mm=0.5,
-        volume_fraction=0.5,
-        restrict_to_bone=True,
-    )
+    f = egg_field(inner)
     solid = extract_isosurface(f["G"], f["origin_mm"], f["spacing_mm"], f["level"])
     cut, flags, _ = clip_to_bone(solid, anchor, band_min_faces=12_000_000, bone="egg")
     cut, flags, _ = repair_surface(cut, flags, bone="egg")

@@ -16,21 +16,8 @@ import pytest
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 PACKAGE = SRC / "bonepipe"
-STAGE_ORDER = (
-    "prepare",
-    "field",
-    "iso",
-    "clip",
-    "repair",
-    "thin",
-    "assemble",
-    "voxelize",
-    "validate",
-    "aggregate",
-    "validation",
-    "render",
-    "figures",
-    "benchmarks",
+STAGE_ORDER = tuple(
+    "prepare field iso clip repair thin assemble voxelize validate aggregate validation render figures benchmarks".split()
 )
 
 

@@ -1,13 +1,12 @@
 """The configuration: every default in the schema, strict validation, docs generated from it."""
 
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import jsonschema
 import pytest
 import yaml
+from conftest import snakemake
 
 from bonepipe import config as C
 
@@ -145,22 +144,7 @@ def test_the_conda_env_pins_what_pyproject_does():
 def test_snakemake_refuses_a_bad_config_before_any_job(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("thin:\n  sdf_ray: 30\n")
-    res = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "snakemake",
-            "--snakefile",
-            str(ROOT / "Snakefile"),
-            "--directory",
-            str(tmp_path),
-            "-n",
-            "--configfile",
-            str(bad),
-        ],
-        capture_output=True,
-        text=True,
-    )
+    res = snakemake(tmp_path, "-n", "--configfile", bad)
     assert res.returncode != 0
     assert "sdf_ray" in res.stdout + res.stderr
     assert not (tmp_path / "results").exists()

@@ -1,41 +1,17 @@
 """The default workflow's DAG: every stage for all 46 built-in bones; lint clean."""
 
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from conftest import snakemake
 
 ROOT = Path(__file__).resolve().parents[1]
-STAGES = (
-    "torso",
-    "prepare",
-    "shape",
-    "field",
-    "iso",
-    "clip",
-    "repair",
-    "thin",
-    "assemble",
-    "voxelize",
-    "validate",
-    "render",
-)
+STAGES = tuple("torso prepare shape field iso clip repair thin assemble voxelize validate render".split())
 
 
 def run(tmp_path, *args):
-    cmd = [
-        sys.executable,
-        "-m",
-        "snakemake",
-        "--snakefile",
-        str(ROOT / "Snakefile"),
-        "--directory",
-        str(tmp_path),
-        *args,
-    ]
-    return subprocess.run(cmd, capture_output=True, text=True)
+    return snakemake(tmp_path, *args)
 
 
 @pytest.mark.workflow

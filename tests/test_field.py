@@ -3,10 +3,10 @@ exact fast evaluation, seeds."""
 
 import numpy as np
 import pytest
+from conftest import egg_field
 from scipy.stats import norm
 
 from bonepipe import randomfield
-from bonepipe.stages.field import generate_field
 
 
 @pytest.fixture(scope="module")
@@ -104,19 +104,7 @@ def test_seeds_reproducible_and_independent():
 
 def test_generate_field_restricts_to_bone(egg_bone):
     _, inner, _, _ = egg_bone
-    f = generate_field(
-        inner,
-        global_seed=5,
-        bone="egg",
-        n_waves=300,
-        wavelength_mm=0.75,
-        spectral_width=0.0,
-        cone_half_angle_deg=None,
-        samples_per_mm=5.0,
-        buffer_mm=0.5,
-        volume_fraction=0.5,
-        restrict_to_bone=True,
-    )
+    f = egg_field(inner, global_seed=5, n_waves=300, spectral_width=0.0)
     assert f["G"].dtype == np.float32
     assert 0.1 < f["evaluated_fraction"] < 1.0
     lo = np.asarray(f["origin_mm"])

@@ -2,13 +2,13 @@
 
 import numpy as np
 import pytest
+from conftest import egg_field
 from manifold3d import Manifold
 
 from bonepipe.mesh import repair
 from bonepipe.mesh.convert import from_manifold, to_manifold
 from bonepipe.mesh.sdf import shape_diameter
 from bonepipe.stages import thin
-from bonepipe.stages.field import generate_field
 from bonepipe.stages.iso import extract_isosurface
 
 
@@ -103,19 +103,7 @@ def test_thinned_surface_is_float32_exact_and_measured(egg_pipeline):
 def egg_thinning_args(egg_bone):
     """_thinned_surface's arguments for the egg: its field surface moved in by 0.02 mm, 0.1 mm grid."""
     _, inner, anchor, _ = egg_bone
-    f = generate_field(
-        inner,
-        global_seed=1,
-        bone="egg",
-        n_waves=200,
-        wavelength_mm=0.75,
-        spectral_width=0.0,
-        cone_half_angle_deg=None,
-        samples_per_mm=5.0,
-        buffer_mm=0.5,
-        volume_fraction=0.5,
-        restrict_to_bone=True,
-    )
+    f = egg_field(inner, n_waves=200, spectral_width=0.0)
     solid = extract_isosurface(f["G"], f["origin_mm"], f["spacing_mm"], f["level"])
     d = np.full(len(solid.vertices), 0.02)
     return solid, d, anchor, f["q"], f["theta"], f["level"], 0.1

@@ -1,7 +1,7 @@
 """User bones: the real Visible Human vertebrae in ../shared (OBJ, metres)."""
 
 import pytest
-from conftest import shared_path
+from conftest import shared_path, snakemake
 
 from bonepipe.io.mesh import load_mesh
 from bonepipe.mesh.intersect import self_intersecting_faces
@@ -24,31 +24,11 @@ def test_real_vertebra_prepares_in_mm(name):
 
 
 def test_bone_sheet_rejects_bad_rows(tmp_path):
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[1]
     sheet = tmp_path / "bones.tsv"
     sheet.write_text("name\ttype\tpath\tunits\nfemur\tlongbone\tx.stl\tmm\n")
     cfg = tmp_path / "c.yaml"
     cfg.write_text(f"bone_sheet: {sheet}\n")
-    res = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "snakemake",
-            "--snakefile",
-            str(root / "Snakefile"),
-            "-n",
-            "--directory",
-            str(tmp_path),
-            "--configfile",
-            str(cfg),
-        ],
-        capture_output=True,
-        text=True,
-    )
+    res = snakemake(tmp_path, "-n", "--configfile", cfg)
     assert res.returncode != 0
     out = res.stdout + res.stderr
     assert "femur: type 'longbone' is not one of" in out  # one line naming the bone and the problem

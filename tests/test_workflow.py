@@ -1,11 +1,8 @@
 """End to end: config/test.yaml through snakemake, then reruns."""
 
 import json
-import os
 import re
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import nibabel as nib
@@ -13,6 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import yaml
+from conftest import snakemake as run_snakemake
 
 from bonepipe.io.mesh import load_mesh
 from bonepipe.mesh.convert import to_manifold
@@ -25,25 +23,9 @@ pytestmark = pytest.mark.workflow
 
 
 def snakemake(workdir, *args):
-    env = dict(os.environ)
-    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
-    cmd = [
-        sys.executable,
-        "-m",
-        "snakemake",
-        "--snakefile",
-        str(ROOT / "Snakefile"),
-        "--directory",
-        str(workdir),
-        "--configfile",
-        str(TEST_CONFIG),
-        "--cores",
-        "2",
-        "--resources",
-        "mem_mb=20000",
-        *args,
-    ]
-    return subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=workdir)
+    return run_snakemake(
+        workdir, "--configfile", TEST_CONFIG, "--cores", 2, "--resources", "mem_mb=20000", *args, cwd=workdir
+    )
 
 
 def planned_jobs(result):
@@ -171,15 +153,7 @@ def test_report_has_tables_and_images(built):
     assert html.count("cutaway.png") >= len(bones) and html.count("thickness.png") >= len(bones)
     assert "data:image/png;base64" in html or "iVBORw0KGgo" in html  # the PNGs are embedded
     table = pd.read_csv(work / "results" / "validation.csv")
-    assert list(table.columns[:7]) == [
-        "bone_type",
-        "metric",
-        "model_mean",
-        "range_low",
-        "range_high",
-        "inside",
-        "epsilon_pct",
-    ]
+    assert list(table.columns[:7]) == "bone_type metric model_mean range_low range_high inside epsilon_pct".split()
     assert set(table["metric"]) == {"BV/TV", "BS/TV", "Conn.D", "BS/BV", "Tb.Th", "Tb.Sp"}
 
 
