@@ -1,14 +1,17 @@
-"""Benchmark: the shape diameter function's ray throughput, and what it costs the torso.
+"""Benchmark: the shape diameter function as defined (Embree) against PyMeshLab's, side by side.
 
-thin computes the SDF (PyMeshLab, 120 rays in a 120 degree cone) at every
-vertex of the repaired trabecular surface. This script times it on cubes cut
-from a real surface, reports rays per second, and projects the cost for the
-whole torso from the surface's vertices per mm^3 of TV: the SDF alone is a
-lower bound on the torso's CPU time at the default parameters.
+On one closed surface (a trabecular or marrow surface of a finished build),
+each method runs at five placements of the same surface (where it sits, centred
+at the origin, and moved 100 and 300 mm along x and z) and reports its time,
+rays per second, the area-weighted mean thickness and the spread of that mean
+over the placements (a translation-invariant SDF has none). The Embree SDF
+runs as the stages call it (``--rays`` in a 120 degree cone, one face per
+``--sample-mm`` cube) and on every face.
 
-    python bench/sdf.py results/T6/work/repaired.ply results/T6/work/shape.json
+    python bench/sdf.py results/T6/trabecular.ply [--rays 30] [--pymeshlab-rays 120] [--threads 2]
 
-Last line: ``mrays_per_s=<r> vertices_per_mm3=<v> torso_sdf_cpu_h=<h> torso_sdf_min_on_2_cores=<m>``.
+Last line: ``time_ratio=<pymeshlab / embree> mean_ratio=<embree / pymeshlab>
+spread_pymeshlab_pct=<..> spread_embree_pct=<..>``.
 """
 
 from __future__ import annotations
@@ -22,47 +25,49 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
-# TV (mm^3) of the built-in torso: the sum of the 46 bones' tv_mm3 in shape.json
-TORSO_TV_MM3 = 1.125e6
-
 
 def main() -> None:
-    from bonepipe.io.files import read_json
     from bonepipe.io.mesh import load_mesh
-    from bonepipe.mesh.rasterize import crop_mesh
-    from bonepipe.mesh.sdf import shape_diameter
+    from bonepipe.mesh.sdf import pymeshlab_shape_diameter, shape_diameter
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("surface", help="repaired trabecular surface (results/{bone}/work/repaired.ply)")
-    ap.add_argument("shape", help="the bone's shape.json (its TV)")
-    ap.add_argument("--rays", type=int, default=120)
-    ap.add_argument("--cube-mm", type=float, default=6.0)
-    ap.add_argument("--cubes", type=int, default=3)
-    ap.add_argument("--torso-tv-mm3", type=float, default=TORSO_TV_MM3)
+    ap.add_argument("surface", help="a closed surface, e.g. results/{bone}/trabecular.ply")
+    ap.add_argument("--rays", type=int, default=30, help="Embree SDF rays per face")
+    ap.add_argument("--pymeshlab-rays", type=int, default=120)
+    ap.add_argument("--sample-mm", type=float, default=0.1)
+    ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
     mesh = load_mesh(args.surface)
-    tv = float(read_json(args.shape)["tv_mm3"])
-    density = len(mesh.vertices) / tv
-    rng = np.random.default_rng(0)
-    rays, seconds = 0, 0.0
-    print(f"{len(mesh.vertices)} vertices over TV {tv:.0f} mm^3: {density:.1f} per mm^3")
-    print(f"{'cube':<6}{'vertices':>10}{'s':>8}{'Mrays/s':>9}")
-    centres = mesh.vertices[rng.choice(len(mesh.vertices), args.cubes, replace=False)]
-    for n, c in enumerate(centres, 1):
-        sub, _ = crop_mesh(mesh, c - args.cube_mm / 2, c + args.cube_mm / 2)
-        t = time.perf_counter()
-        shape_diameter(sub, args.rays, 120.0)
-        dt = time.perf_counter() - t
-        rays += args.rays * len(sub.vertices)
-        seconds += dt
-        print(f"{n:<6}{len(sub.vertices):>10}{dt:>8.2f}{args.rays * len(sub.vertices) / dt / 1e6:>9.2f}")
-    rate = rays / seconds
-    cpu_s = density * args.torso_tv_mm3 * args.rays / rate
-    print(f"torso: {density * args.torso_tv_mm3 / 1e6:.0f} M vertices x {args.rays} rays at this rate")
-    print(
-        f"mrays_per_s={rate / 1e6:.2f} vertices_per_mm3={density:.1f} torso_sdf_cpu_h={cpu_s / 3600:.2f} "
-        f"torso_sdf_min_on_2_cores={cpu_s / 120:.0f}"
-    )
+    area = np.zeros(len(mesh.vertices))
+    for k in range(3):
+        np.add.at(area, mesh.faces[:, k], mesh.area_faces / 3)
+    centre = 0.5 * (mesh.bounds[0] + mesh.bounds[1])
+    placements = [np.zeros(3), -centre, np.array([100.0, 0, 0]), np.array([0, 0, 300.0]), np.array([300.0, 0, 0])]
+    methods = {
+        "pymeshlab": (lambda m: pymeshlab_shape_diameter(m, args.pymeshlab_rays, 120.0), args.pymeshlab_rays / 2),
+        "embree": (lambda m: shape_diameter(m, args.rays, 120.0, sample_mm=args.sample_mm, threads=args.threads), None),
+        "embree_all_faces": (lambda m: shape_diameter(m, args.rays, 120.0, threads=args.threads), args.rays),
+    }
+    print(f"{len(mesh.faces)} faces; five placements each; threads={args.threads}")
+    print(f"{'method':<18}{'s (mean)':>9}{'Mrays/s':>9}{'mean mm':>9}{'spread %':>10}")
+    result = {}
+    for name, (sdf, rays_per_face) in methods.items():
+        means, seconds = [], []
+        for shift in placements:
+            moved = mesh.copy()
+            moved.apply_translation(shift)
+            t = time.perf_counter()
+            s = sdf(moved)
+            seconds.append(time.perf_counter() - t)
+            ok = s > 0
+            means.append(float((s[ok] * area[ok]).sum() / area[ok].sum()))
+        dt, mean = float(np.mean(seconds)), float(np.mean(means))
+        spread = 100 * (max(means) - min(means)) / mean
+        rate = f"{rays_per_face * len(mesh.faces) / dt / 1e6:9.2f}" if rays_per_face else f"{'-':>9}"
+        print(f"{name:<18}{dt:>9.2f}{rate}{mean:>9.4f}{spread:>10.3f}")
+        result[name] = (dt, mean, spread)
+    (tp, mp, sp), (te, me, se) = result["pymeshlab"], result["embree"]
+    print(f"time_ratio={tp / te:.2f} mean_ratio={me / mp:.3f} spread_pymeshlab_pct={sp:.2f} spread_embree_pct={se:.3f}")
 
 
 if __name__ == "__main__":

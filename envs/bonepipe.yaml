@@ -20,3 +20,4 @@ dependencies:
       - finufft>=2.2
       - edt>=2.3
       - connected-components-3d>=3.12
+      - embreex>=4.3

@@ -1,4 +1,4 @@
-"""Stage thin (bonepipe.stages.thin) and the shape diameter function (bonepipe.mesh.sdf)."""
+"""Stage thin (bonepipe.stages.thin) and the PyMeshLab shape diameter it uses (bonepipe.mesh.sdf)."""
 
 import numpy as np
 import pytest
@@ -7,7 +7,7 @@ from manifold3d import Manifold
 
 from bonepipe.mesh import repair
 from bonepipe.mesh.convert import from_manifold, to_manifold
-from bonepipe.mesh.sdf import shape_diameter
+from bonepipe.mesh.sdf import pymeshlab_shape_diameter as shape_diameter
 from bonepipe.stages import thin
 from bonepipe.stages.iso import extract_isosurface
 

@@ -1,27 +1,227 @@
-"""Shape diameter function (Shapira, Shamir and Cohen-Or 2008), via PyMeshLab.
+"""The shape diameter function (Shapira, Shamir and Cohen-Or 2008): local thickness of a solid.
 
-MeshLab's filter (vcglib's ``EmbreeAdaptor::computeSDF``) casts, from the
-barycentre of every face, the inward half of a Fibonacci sphere of ``rays``
-directions, averages the hit lengths weighted by the inverse angle between
-each ray and the barycentre taken as a vector from the world origin, and gives
-each vertex the mean of its faces' values. It ignores the cone amplitude and
-depends on where a surface sits (``docs/design.md``).
+:func:`shape_diameter` follows the definition (``../shared/reference/shape-diameter.md``):
+from each face's centroid, a cone of rays about the inward normal, cast against
+the surface itself with Embree (embreex); a ray counts if its first hit is a
+far wall (a face seen from inside); the lengths farther than one standard
+deviation from their median are dropped; the rest are averaged with weights
+1 / (angle to the axis). Nothing refers to the world frame, so the value moves
+with the mesh. The rays are spread evenly in polar angle over the cone (golden
+angle in azimuth): the 1 / angle weights then balance the oblique rays, and a
+slab reads its thickness within 4 % even with a 120 degree cone (rays even in
+solid angle read 25 % over).
+
+:func:`pymeshlab_shape_diameter` is PyMeshLab's filter, which ignores the cone
+and weights each ray by its angle to the barycentre's position vector, so its
+value depends on where the surface sits (``docs/design.md``).
 """
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import trimesh
+from scipy.spatial import cKDTree
 
 from .convert import to_meshset
 
+# the rays start this far inside the surface (mm), so none hits its own face
+_RAY_START_MM = 1e-4
+# faces cast per batch: 100 k faces x 30 rays hold about 100 MB of ray arrays
+_BATCH_FACES = 100_000
 
-def shape_diameter(mesh: trimesh.Trimesh, rays: int = 120, cone_deg: float = 120.0) -> np.ndarray:
-    """Per-vertex shape diameter function (mm) of a closed surface (PyMeshLab, CPU, one thread).
+
+def cone_directions(rays: int, cone_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """Unit directions of a cone about +z, evenly spread in polar angle, and their angles.
+
+    Parameters
+    ----------
+    rays : int
+        Number of directions, >= 1.
+    cone_deg : float
+        Full opening angle of the cone (deg), in (0, 180).
+
+    Returns
+    -------
+    directions : ndarray (rays, 3)
+        Unit vectors; ray i at polar angle (i + 1/2) / rays x half the cone, the
+        azimuths a golden angle apart.
+    angles : ndarray (rays,)
+        Their angles to the axis (rad), all positive.
+
+    Raises
+    ------
+    ValueError
+        If ``rays < 1`` or ``cone_deg`` is not in (0, 180).
+    """
+    if rays < 1 or not 0 < cone_deg < 180:
+        raise ValueError(f"need rays >= 1 and 0 < cone < 180 deg, got {rays}, {cone_deg}")
+    i = np.arange(rays) + 0.5
+    theta = i / rays * np.radians(cone_deg) / 2.0
+    phi = i * np.pi * (3.0 - np.sqrt(5.0))
+    s = np.sin(theta)
+    return np.stack([s * np.cos(phi), s * np.sin(phi), np.cos(theta)], axis=1), theta
+
+
+def _face_frames(local: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per face: inward unit normal and two tangents, from the face itself (they move with it)."""
+    a, b, c = (local[faces[:, k]] for k in range(3))
+    normal = np.cross(b - a, c - a)
+    length = np.linalg.norm(normal, axis=1, keepdims=True)
+    inward = -normal / np.where(length > 0, length, 1.0)
+    tangent = b - a
+    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-300)
+    return inward, tangent, np.cross(inward, tangent)
+
+
+def _sample_indices(points: np.ndarray, sample_mm: float) -> np.ndarray:
+    """One point per occupied cube of ``sample_mm`` (cells from the points' own box corner, so
+    the choice moves with the mesh), as sorted indices into ``points``."""
+    cell = np.floor((points - points.min(axis=0)) / sample_mm).astype(np.int64)
+    _, first = np.unique(cell, axis=0, return_index=True)
+    return np.sort(first)
+
+
+def shape_diameter(
+    mesh: trimesh.Trimesh,
+    rays: int = 30,
+    cone_deg: float = 120.0,
+    *,
+    sample_mm: float = 0.0,
+    vertices: np.ndarray | None = None,
+    threads: int = 1,
+) -> np.ndarray:
+    """Per-vertex shape diameter (mm) of a closed, outward-oriented surface.
+
+    The rays start at face centroids, about the inward face normals (a face's
+    normal is well defined where a vertex's is not: on knife edges and where
+    large and small faces meet); a vertex gets the area-weighted mean of its
+    faces' values, as MeshLab's filter gives it.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Closed, outward-oriented surface (mm).
+    rays : int
+        Rays per face, >= 1.
+    cone_deg : float
+        Full opening angle of the cone of rays about the inward normal (deg), in (0, 180).
+    sample_mm : float
+        0: cast from every face. Otherwise from one face per cube of this edge
+        (mm), every other face taking the value of the nearest face cast from
+        (thickness varies on the scale of a strut, not of a triangle), before
+        the per-vertex means.
+    vertices : ndarray of int, optional
+        Only these vertices are wanted (only their faces cast); the others
+        get 0. The rays still see the whole surface.
+    threads : int
+        Threads casting batches of rays at once (Embree releases the GIL); the
+        result does not depend on it.
+
+    Returns
+    -------
+    ndarray (n_vertices,) float64
+        Shape diameter per vertex (mm), 0 where no ray found a far wall.
+
+    Raises
+    ------
+    ValueError
+        If ``rays < 1``, ``cone_deg`` is not in (0, 180) or ``sample_mm < 0``.
+
+    References
+    ----------
+    L. Shapira, A. Shamir and D. Cohen-Or, "Consistent mesh partitioning and
+    skeletonisation using the shape diameter function", The Visual Computer 24
+    (2008) 249-259.
+    """
+    from embreex import rtcore_scene
+    from embreex.mesh_construction import TriangleMesh
+
+    directions, theta = cone_directions(rays, cone_deg)
+    if sample_mm < 0:
+        raise ValueError(f"sample spacing must be >= 0, got {sample_mm}")
+    n_v = len(mesh.vertices)
+    out = np.zeros(n_v)
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    if n_v == 0 or len(faces) == 0:
+        return out
+    wanted = np.ones(n_v, bool) if vertices is None else np.isin(np.arange(n_v), vertices)
+    p = np.asarray(mesh.vertices, dtype=np.float64)
+    # Embree computes in float32: about the mesh's own centre, so the precision (and the value)
+    # does not depend on where the mesh sits
+    local = p - 0.5 * (p.min(axis=0) + p.max(axis=0))
+    candidates = np.flatnonzero(wanted[faces].any(axis=1))
+    centroids = local[faces[candidates]].mean(axis=1)
+    cast_from = _sample_indices(centroids, sample_mm) if sample_mm > 0 else np.arange(len(candidates))
+    scene = rtcore_scene.EmbreeScene()
+    TriangleMesh(scene, local.astype(np.float32)[faces])
+    inward, tangent, bitangent = _face_frames(local, faces)
+    weight = 1.0 / theta
+
+    def cast(batch: np.ndarray) -> np.ndarray:
+        idx = candidates[batch]
+        d = (
+            directions[None, :, 0:1] * tangent[idx, None]
+            + directions[None, :, 1:2] * bitangent[idx, None]
+            + directions[None, :, 2:3] * inward[idx, None]
+        ).reshape(-1, 3)
+        o = np.repeat(centroids[batch] + _RAY_START_MM * inward[idx], rays, axis=0)
+        hit = scene.run(o.astype(np.float32), d.astype(np.float32), output=1)
+        face = hit["primID"]
+        far = face >= 0
+        # a far wall: the hit face is seen from inside (its outward normal along the ray)
+        far[far] = np.einsum("ij,ij->i", inward[face[far]], d[far]) < 0
+        length = np.where(far, hit["tfar"].astype(np.float64) + _RAY_START_MM, np.nan)
+        return _trimmed_weighted_mean(length.reshape(-1, rays), weight)
+
+    batches = [cast_from[s : s + _BATCH_FACES] for s in range(0, len(cast_from), _BATCH_FACES)]
+    if threads > 1:
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            values = np.concatenate(list(pool.map(cast, batches)))
+    else:
+        values = np.concatenate([cast(b) for b in batches])
+    if len(cast_from) < len(candidates):
+        # a face not cast from takes the value of the nearest face cast from (that found a wall)
+        found = values > 0
+        _, nearest = cKDTree(centroids[cast_from[found]]).query(centroids, workers=threads)
+        values = values[found][nearest]
+    # per vertex: the area-weighted mean of its faces that found a far wall
+    f = faces[candidates]
+    area = np.linalg.norm(np.cross(local[f[:, 1]] - local[f[:, 0]], local[f[:, 2]] - local[f[:, 0]]), axis=1)
+    area = np.where(values > 0, area, 0.0)
+    total = np.zeros(n_v)
+    weights = np.zeros(n_v)
+    for k in range(3):
+        np.add.at(total, f[:, k], area * values)
+        np.add.at(weights, f[:, k], area)
+    has = wanted & (weights > 0)
+    out[has] = total[has] / weights[has]
+    return out
+
+
+def _trimmed_weighted_mean(length: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """Per row of ray lengths (NaN = no far wall): drop those beyond one SD of the median,
+    then the weighted mean; 0 for a row without a valid ray."""
+    out = np.zeros(len(length))
+    rows = np.isfinite(length).any(axis=1)
+    if not rows.any():
+        return out
+    L = length[rows]
+    med = np.nanmedian(L, axis=1, keepdims=True)
+    sd = np.nanstd(L, axis=1, keepdims=True)
+    keep = np.isfinite(L) & (np.abs(L - med) <= sd * (1 + 1e-9) + 1e-12)
+    w = np.where(keep, weight[None, :], 0.0)
+    out[rows] = (np.where(keep, L, 0.0) * w).sum(axis=1) / w.sum(axis=1)
+    return out
+
+
+def pymeshlab_shape_diameter(mesh: trimesh.Trimesh, rays: int = 120, cone_deg: float = 120.0) -> np.ndarray:
+    """Per-vertex shape diameter (mm) by PyMeshLab's filter (CPU, one thread).
 
     ``cone_deg`` is checked and passed on, but PyMeshLab 2025.07 ignores it
-    (see the module docstring): the result depends on ``rays`` only. Vertices
-    whose rays hit nothing (non-finite values) get 0.
+    (see the module docstring): the result depends on ``rays`` only, and on
+    where the surface sits. Vertices whose rays hit nothing get 0.
 
     Parameters
     ----------
@@ -41,12 +241,6 @@ def shape_diameter(mesh: trimesh.Trimesh, rays: int = 120, cone_deg: float = 120
     ------
     ValueError
         If ``rays < 1`` or ``cone_deg`` is not in (0, 180).
-
-    References
-    ----------
-    L. Shapira, A. Shamir and D. Cohen-Or, "Consistent mesh partitioning and
-    skeletonisation using the shape diameter function", The Visual Computer 24
-    (2008) 249-259.
     """
     if rays < 1 or not 0 < cone_deg < 180:
         raise ValueError(f"need rays >= 1 and 0 < cone < 180 deg, got {rays}, {cone_deg}")

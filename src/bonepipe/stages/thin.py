@@ -47,7 +47,7 @@ from ..mesh.contour import contour_index
 from ..mesh.measure import mesh_volume
 from ..mesh.rasterize import mesh_to_mask
 from ..mesh.repair import repair_mesh
-from ..mesh.sdf import shape_diameter
+from ..mesh.sdf import pymeshlab_shape_diameter as shape_diameter
 from ..mesh.topology import component_volumes, is_closed_oriented, keep_faces, surface_stats, unique_edges
 from ..randomfield import field_and_gradient_block, grid_for_bounds
 

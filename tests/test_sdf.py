@@ -1,0 +1,95 @@
+"""The shape diameter function as defined (bonepipe.mesh.sdf.shape_diameter): analytic shapes,
+invariance to where and how a surface sits, the cone, sampling, threads."""
+
+import numpy as np
+import pytest
+import trimesh
+from conftest import egg_field
+
+from bonepipe.mesh.sdf import cone_directions, shape_diameter
+from bonepipe.stages.iso import extract_isosurface
+
+R = trimesh.transformations.rotation_matrix(1.1, [0.3, -0.5, 0.8])
+
+
+def rod(diameter=1.0, length=20.0):
+    m = trimesh.creation.cylinder(radius=diameter / 2, height=length, sections=96)
+    m = trimesh.Trimesh(m.vertices, m.faces).subdivide().subdivide()
+    core = np.abs(m.vertices[:, 2]) < length / 4
+    return m, core
+
+
+def slab(thickness=1.0, side=20.0):
+    m = trimesh.creation.box(extents=(side, side, thickness))
+    for _ in range(4):
+        m = m.subdivide()
+    core = (np.abs(m.vertices[:, 0]) < side / 4) & (np.abs(m.vertices[:, 1]) < side / 4)
+    return m, core
+
+
+def placed(mesh, shift, rotate):
+    m = mesh.copy()
+    if rotate:
+        m.apply_transform(R)
+    m.apply_translation(shift)
+    return m
+
+
+@pytest.mark.parametrize("shift", [(0, 0, 0), (300, 0, 0), (0, -212, 212)])
+@pytest.mark.parametrize("rotate", [False, True])
+def test_a_rod_reads_its_diameter_and_a_slab_its_thickness_anywhere(shift, rotate):
+    m, core = rod(1.0)
+    assert np.median(shape_diameter(placed(m, shift, rotate))[core]) == pytest.approx(1.0, rel=0.03)
+    m, core = slab(0.6)
+    assert np.median(shape_diameter(placed(m, shift, rotate))[core]) == pytest.approx(0.6, rel=0.05)
+
+
+def test_the_value_moves_with_the_surface():
+    m, _ = rod(0.8)
+    here = shape_diameter(m)
+    assert np.abs(shape_diameter(placed(m, (200, -150, 300), False)) - here).max() < 1e-6
+    assert np.abs(shape_diameter(placed(m, (200, -150, 300), True)) - here).max() < 1e-3
+
+
+def test_the_cone_is_honoured():
+    m, core = slab(1.0)
+    narrow, wide = (np.median(shape_diameter(m, 30, c)[core]) for c in (40, 150))
+    assert narrow < wide  # oblique rays through a slab are longer
+    d, angles = cone_directions(30, 40)
+    assert np.all(np.degrees(np.arccos(d[:, 2])) <= 20 + 1e-9) and np.allclose(np.linalg.norm(d, axis=1), 1)
+    assert np.allclose(np.arccos(d[:, 2]), angles)
+    with pytest.raises(ValueError):
+        shape_diameter(m, 30, 180)
+    with pytest.raises(ValueError):
+        shape_diameter(m, 0, 90)
+
+
+def test_a_sphere_reads_its_diameter_and_threads_change_nothing():
+    ball = trimesh.creation.icosphere(subdivisions=4, radius=0.75)
+    one = shape_diameter(ball, 30, 120)
+    assert np.median(one) == pytest.approx(1.5, rel=0.03)
+    assert np.array_equal(one, shape_diameter(ball, 30, 120, threads=2))
+
+
+def test_sampling_keeps_the_mean_on_a_trabecular_surface(egg_bone):
+    # thickness varies on the scale of a strut: casting from one face per 0.1 mm cube keeps the
+    # area-weighted mean within 1 % (measured 0.7 % on a 35 % T6 trabecular surface)
+    _, inner, _, _ = egg_bone
+    f = egg_field(inner, n_waves=300)
+    solid = extract_isosurface(f["G"], f["origin_mm"], f["spacing_mm"], f["level"])
+    full = shape_diameter(solid, 30, 120)
+    sampled = shape_diameter(solid, 30, 120, sample_mm=0.1)
+    area = np.zeros(len(solid.vertices))
+    for k in range(3):
+        np.add.at(area, solid.faces[:, k], solid.area_faces / 3)
+    mean = lambda s: (s * area).sum() / area.sum()  # noqa: E731
+    assert (full > 0).mean() > 0.99
+    assert mean(sampled) == pytest.approx(mean(full), rel=0.01)
+
+
+def test_only_the_vertices_asked_for_are_measured():
+    m, core = rod(1.0)
+    some = np.flatnonzero(core)[::5]
+    part = shape_diameter(m, vertices=some)
+    assert np.all(part[np.setdiff1d(np.arange(len(m.vertices)), some)] == 0)
+    assert np.allclose(part[some], shape_diameter(m)[some])
