@@ -133,6 +133,7 @@ def main() -> None:
         o.mkdir(exist_ok=True)
         # flags an older tree's CLI may lack (it then uses its own default)
         band = accepts(src, "assemble", "--band-min-faces")
+        sample = accepts(src, "thin", "--sdf-sample-mm")  # the Embree SDF (30 rays), else PyMeshLab's (120)
         stages = {
             "repair": flags("repair", b, mesh=d / "clipped.ply", out=o / "repaired.ply", info=o / "repair.json"),
             "thin": flags(
@@ -146,10 +147,11 @@ def main() -> None:
                 target_mm=0.15,
                 mode="proportional",
                 keep_fraction=0.4,
-                rays=120,
+                rays=30 if sample else 120,
                 cone_deg=120,
                 spacing_mm=0.1,
                 threads=1,
+                **({"sdf_sample_mm": 0.1} if sample else {}),
             ),
             "assemble": flags(
                 "assemble",

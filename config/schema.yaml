@@ -93,14 +93,21 @@ properties:
       sdf_rays:
         type: integer
         minimum: 1
-        default: 120
-        description: Rays per vertex of the shape diameter function.
+        default: 30
+        description: Rays per face of the shape diameter function (Shapira et al. 2008 use about 30).
       sdf_cone_deg:
         type: number
         exclusiveMinimum: 0
         exclusiveMaximum: 180
         default: 120
-        description: Cone of the shape diameter function (passed to PyMeshLab, which ignores it).
+        description: Full opening angle of the shape diameter function's cone of rays about the inward normal.
+      sdf_sample_mm:
+        type: number
+        minimum: 0
+        default: 0.1
+        description: >-
+          The shape diameter is cast from one face per cube of this edge and spread to the others
+          (0 = every face); 0.1 mm keeps the mean thickness within 1 %.
       spacing_mm:
         type: number
         exclusiveMinimum: 0
@@ -212,7 +219,7 @@ properties:
       rib: {$ref: "#/$defs/bone_type", default: {}, description: Ribs.}
       sternum:
         $ref: "#/$defs/bone_type"
-        default: {wavelength_mm: 0.62, cone_half_angle_deg: 45, thickness_target_mm: 0.12}
+        default: {wavelength_mm: 0.62, cone_half_angle_deg: 45, thickness_target_mm: 0.12, keep_fraction: 0.30}
         description: The sternum.
       clavicle: {$ref: "#/$defs/bone_type", default: {}, description: Clavicles.}
       scapula: {$ref: "#/$defs/bone_type", default: {}, description: Scapulae.}

@@ -28,9 +28,10 @@ rule thin:
         keep=optional_flag("--keep-fraction", "keep_fraction"),
         rays=config["thin"]["sdf_rays"],
         cone=config["thin"]["sdf_cone_deg"],
+        sample=config["thin"]["sdf_sample_mm"],
         spacing=config["thin"]["spacing_mm"],
     shell:
         "{params.cli} thin --bone {wildcards.bone} --mesh {input.mesh} --anchor {input.anchor}"
         " --waves {input.waves} --out {output.mesh} --info {output.info} --target-mm {params.target}"
-        " --mode {params.mode} {params.keep} --rays {params.rays} --cone-deg {params.cone}"
+        " --mode {params.mode} {params.keep} --rays {params.rays} --cone-deg {params.cone} --sdf-sample-mm {params.sample}"
         " --spacing-mm {params.spacing} --threads {threads} --log {log}"

@@ -86,8 +86,9 @@ def egg_pipeline(egg_bone):
         target_mm=0.15,
         mode="proportional",
         keep_fraction=0.45,
-        rays=60,
+        rays=30,
         cone_deg=120.0,
+        sdf_sample_mm=0.1,
         spacing_mm=0.1,
     )
     return outer, inner, anchor, cut, thinned, info

@@ -37,6 +37,7 @@ def test_the_default_config_is_the_schema_defaults_and_validates():
         "wavelength_mm": 0.62,
         "cone_half_angle_deg": 45,
         "thickness_target_mm": 0.12,
+        "keep_fraction": 0.30,
     }
     assert cfg["field"]["samples_per_mm"] == 5 and cfg["voxel_size_mm"] == 0.1
     assert cfg["thin"]["mode"] == "proportional"
@@ -55,9 +56,9 @@ def test_every_key_is_described_and_every_object_is_closed():
 
 
 def test_a_user_type_setting_is_merged_over_the_built_in_one():
-    cfg = full_config(bone_types={"sternum": {"keep_fraction": 0.3}, "default": {"volume_fraction": 0.45}})
+    cfg = full_config(bone_types={"sternum": {"keep_fraction": 0.25}, "default": {"volume_fraction": 0.45}})
     sternum = C.bone_type_settings(cfg, "sternum")
-    assert sternum["keep_fraction"] == 0.3 and sternum["wavelength_mm"] == 0.62
+    assert sternum["keep_fraction"] == 0.25 and sternum["wavelength_mm"] == 0.62
     assert sternum["volume_fraction"] == 0.45
     rib = C.bone_type_settings(cfg, "rib")
     assert rib["wavelength_mm"] == 0.65 and rib["keep_fraction"] == 0.40

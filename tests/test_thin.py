@@ -128,3 +128,44 @@ def test_thinned_surface_is_the_same_on_more_threads(egg_thinning_args):
     three, _ = thin._thinned_surface(*args, block=24, slab=40, threads=3)
     assert np.array_equal(one.faces, three.faces)
     assert np.array_equal(one.vertices, three.vertices)
+
+
+@pytest.mark.slow
+def test_a_moved_bone_gets_the_same_structure_moved(egg_bone):
+    """Eq. (1) is drawn in the bone's frame and the SDF ignores the world: field, iso, clip,
+    repair and thin of the egg moved by (200, -150, 300) mm give its thinned surface, moved."""
+    from bonepipe.stages.clip import clip_to_bone
+    from bonepipe.stages.prepare import prepare_bone
+    from bonepipe.stages.repair import repair_surface
+
+    shift = np.array([200.0, -150.0, 300.0])
+    surfaces, volumes = [], []
+    for move in (np.zeros(3), shift):
+        outer = egg_bone[0].copy()
+        outer.apply_translation(move)
+        _, inner, anchor, _ = prepare_bone(outer, thickness_mm=0.25, bone="egg")
+        f = egg_field(inner, n_waves=300)
+        solid = extract_isosurface(f["G"], f["origin_mm"], f["spacing_mm"], f["level"])
+        cut, flags, _ = clip_to_bone(solid, anchor, band_min_faces=12_000_000, bone="egg")
+        cut, flags, _ = repair_surface(cut, flags, bone="egg")
+        out, info = thin.thin_trabecular(
+            cut,
+            flags,
+            anchor,
+            f["q"],
+            f["theta"],
+            f["level"],
+            target_mm=0.15,
+            mode="proportional",
+            keep_fraction=0.45,
+            rays=30,
+            cone_deg=120.0,
+            sdf_sample_mm=0.1,
+            spacing_mm=0.1,
+        )
+        surfaces.append(out)
+        volumes.append(info["volume_mm3"])
+    here, there = surfaces
+    assert len(here.faces) == len(there.faces) and len(here.vertices) == len(there.vertices)
+    assert np.abs(there.vertices - shift - here.vertices).max() < 1e-4
+    assert volumes[1] == pytest.approx(volumes[0], rel=1e-3)

@@ -81,7 +81,15 @@ def cmd_field(a: argparse.Namespace) -> None:
         progress=progress_reporter("field"),
     )
     save_npz(a.out, G=f["G"], origin_mm=f["origin_mm"], spacing_mm=f["spacing_mm"], level=f["level"])
-    save_npz(a.waves, q=f["q"], theta=f["theta"], level=f["level"], seed=f["seed"], volume_fraction=a.volume_fraction)
+    save_npz(
+        a.waves,
+        q=f["q"],
+        theta=f["theta"],
+        level=f["level"],
+        seed=f["seed"],
+        frame_origin_mm=f["frame_origin_mm"],
+        volume_fraction=a.volume_fraction,
+    )
 
 
 def cmd_iso(a: argparse.Namespace) -> None:
@@ -135,6 +143,7 @@ def cmd_thin(a: argparse.Namespace) -> None:
         keep_fraction=a.keep_fraction,
         rays=a.rays,
         cone_deg=a.cone_deg,
+        sdf_sample_mm=a.sdf_sample_mm,
         spacing_mm=a.spacing_mm,
         bone=a.bone,
         progress=progress_reporter("thin"),
@@ -359,6 +368,7 @@ def build_parser() -> argparse.ArgumentParser:
         ("--mode", {"choices": ["proportional", "above_target"]}),
         num("--rays", int),
         num("--cone-deg"),
+        num("--sdf-sample-mm"),
         num("--spacing-mm"),
         num("--threads", int),
     )

@@ -19,7 +19,7 @@ from .io.mesh import load_mesh
 from .mesh.convert import to_polydata
 from .mesh.measure import mesh_area
 from .mesh.memory import free_dropped_meshes
-from .mesh.sdf import pymeshlab_shape_diameter as shape_diameter
+from .mesh.sdf import shape_diameter
 from .mesh.topology import keep_faces
 
 if TYPE_CHECKING:

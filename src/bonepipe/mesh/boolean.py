@@ -345,13 +345,14 @@ def banded_booleans(
     Returns
     -------
     results : dict or JoinedResults
-        ``op -> (mesh, face_from_small)``: closed surfaces with float32-exact
-        coordinates, and per face whether it lies on ``small``. On the band
+        ``op -> (mesh, face_from_small)``: closed surfaces (float32-exact about
+        ``info["frame_offset_mm"]``), and per face whether it lies on ``small``. On the band
         path a :class:`JoinedResults`, which builds each result when asked
         for (take them with ``pop`` to hold one at a time).
     info : dict
-        ``path`` (``band`` or ``whole`` and why), band face fraction, and
-        ``input_faces``, the faces of ``big`` (what the path was chosen by).
+        ``path`` (``band`` or ``whole`` and why), band face fraction,
+        ``input_faces``, the faces of ``big`` (what the path was chosen by),
+        and ``frame_offset_mm``, the whole-mm point the Booleans ran about.
 
     Raises
     ------
@@ -362,14 +363,41 @@ def banded_booleans(
         if op not in OPS:
             raise ValueError(f"unknown Boolean {op!r} (use one of {OPS})")
     n_faces = {"input_faces": int(len(big.faces))}
+    # about a whole-mm point at the small surface's centre: manifold3d's float32 then rounds alike
+    # wherever the bone sits (a float32-exact surface stays exact, shifted by whole millimetres)
+    offset = np.round(0.5 * (np.asarray(small.bounds[0], float) + np.asarray(small.bounds[1], float)))
+    big, small = _translated(big, -offset), _translated(small, -offset)
     if len(big.faces) < min_faces:
-        return whole_booleans(big, small, ops, what), {"path": "whole (small surface)", **n_faces}
-    try:
-        results, info = _banded(big, small, ops, what, resolution_mm, workers)
-        return results, {**info, **n_faces}
-    except BandError as exc:
-        log.info("%s: band Boolean not exact (%s): computing it on the whole surface", what, exc)
-        return whole_booleans(big, small, ops, what), {"path": "whole", "reason": str(exc), **n_faces}
+        results, info = whole_booleans(big, small, ops, what), {"path": "whole (small surface)"}
+    else:
+        try:
+            results, info = _banded(big, small, ops, what, resolution_mm, workers)
+        except BandError as exc:
+            log.info("%s: band Boolean not exact (%s): computing it on the whole surface", what, exc)
+            results, info = whole_booleans(big, small, ops, what), {"path": "whole", "reason": str(exc)}
+    del big, small
+    return _moved_results(results, offset), {**info, **n_faces, "frame_offset_mm": offset.tolist()}
+
+
+def _translated(mesh: trimesh.Trimesh, offset: np.ndarray) -> trimesh.Trimesh:
+    """``mesh`` moved by ``offset`` (mm; the same mesh when it is zero); faces shared, not copied."""
+    if not np.any(offset):
+        return mesh
+    return trimesh.Trimesh(np.asarray(mesh.vertices, dtype=np.float64) + offset, mesh.faces, process=False)
+
+
+def _moved_results(results, offset: np.ndarray):
+    """Boolean results moved back by ``offset``; a :class:`JoinedResults` stays lazy."""
+    if not np.any(offset):
+        return results
+
+    def moved(pair):
+        mesh, from_small = pair
+        return _translated(mesh, offset), from_small
+
+    if isinstance(results, JoinedResults):
+        return JoinedResults(list(results), lambda op: moved(results[op]))
+    return {op: moved(pair) for op, pair in results.items()}
 
 
 class _CapsCut(BandError):

@@ -28,7 +28,7 @@ import trimesh
 
 from ..mesh.measure import face_volumes_areas, longest_edge
 from ..mesh.rasterize import column_faces, crop_mesh, mask_from_column, measures_from_columns, mesh_to_mask
-from ..mesh.sdf import pymeshlab_shape_diameter as shape_diameter
+from ..mesh.sdf import shape_diameter
 from ..mesh.topology import surface_stats
 from .voxel import voxel_morphometry
 

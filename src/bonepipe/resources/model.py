@@ -31,11 +31,11 @@ _MODEL = {
     "iso": (396, 3.99, "field", 0.0175, 0.0231, 0.0),
     "clip": (894, 0.00, "field", 0.0050, 0.1753, 0.0),  # the band path; see clip_mem_mb
     "repair": (249, 0.00, "field", 0.0847, 0.0518, 0.0),
-    "thin": (484, 0.00, "thin", 0.0983, 0.1011, 0.0),
+    "thin": (604, 0.00, "thin", 0.0983, 0.1011, 0.0),
     "assemble": (367, 0.00, "thin", 0.0578, 0.2709, 0.0),  # the band path; see assemble_mem_mb
     "render": (1062, 0.00, "thin", 0.2681, 0.0000, 0.0),  # TV behind the cut-away plane
     "voxelize": (319, 0.71, "voxel", 0.0586, 0.0479, 0.1628),  # + TV of the fullest slab
-    "validate": (478, 1.77, "voxel", 0.0832, 0.0000, 0.0),
+    "validate": (583, 1.77, "voxel", 0.0832, 0.0000, 0.0),
 }
 
 

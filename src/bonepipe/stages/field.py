@@ -71,7 +71,9 @@ def generate_field(
     -------
     dict
         ``G`` (float32, indexed [x, y, z]), ``origin_mm``, ``spacing_mm``,
-        ``q`` and ``theta`` (the waves), ``level`` (xi), ``seed`` (the bone's),
+        ``q`` and ``theta`` (the waves, phases in world coordinates),
+        ``level`` (xi), ``seed`` (the bone's), ``frame_origin_mm`` (the point
+        of the bone the field is drawn about: its inner surface's box centre),
         ``evaluated_fraction``.
 
     Raises
@@ -90,6 +92,11 @@ def generate_field(
     level = iso_level(volume_fraction)
     origin, shape, spacing = grid_for_bounds(inner.bounds[0], inner.bounds[1], samples_per_mm, buffer_mm)
     q, theta = wave_vectors(n_waves, wavelength_mm, seed, spectral_width, cone_half_angle_deg)
+    # Eq. (1) in the bone's own frame, about the centre of its inner surface's box: a bone moved
+    # elsewhere gets the same structure, moved. Folded into the phases, cos(q.(x - c) + theta) =
+    # cos(q.x + theta - q.c), so every later evaluation (thin's) stays in world coordinates.
+    frame_origin = 0.5 * (np.asarray(inner.bounds[0], float) + np.asarray(inner.bounds[1], float))
+    theta = np.mod(theta - q @ frame_origin, 2.0 * np.pi)
     active = None
     if restrict_to_bone:
         inside = mesh_to_mask(inner, origin, shape, spacing)
@@ -117,5 +124,6 @@ def generate_field(
         "theta": theta,
         "level": level,
         "seed": seed,
+        "frame_origin_mm": frame_origin,
         "evaluated_fraction": evaluated,
     }

@@ -1,8 +1,8 @@
 """Stage thin: move over-thick parts of the trabecular surface inward (:func:`thin_trabecular`).
 
 Local thickness T is the shape diameter function (SDF; Shapira et al. 2008)
-per vertex of the repaired trabecular surface (:mod:`bonepipe.mesh.sdf`: PyMeshLab,
-which ignores the cone and depends on where a surface sits; ``docs/design.md``).
+per vertex of the repaired trabecular surface (:func:`bonepipe.mesh.sdf.shape_diameter`:
+rays in a cone about the inward normal, invariant to where the bone sits).
 The thinning rules below are calibrated on this SDF, with the built-in
 torso's bones where they are. The inward move per vertex
 follows one of two rules:
@@ -47,7 +47,7 @@ from ..mesh.contour import contour_index
 from ..mesh.measure import mesh_volume
 from ..mesh.rasterize import mesh_to_mask
 from ..mesh.repair import repair_mesh
-from ..mesh.sdf import pymeshlab_shape_diameter as shape_diameter
+from ..mesh.sdf import shape_diameter
 from ..mesh.topology import component_volumes, is_closed_oriented, keep_faces, surface_stats, unique_edges
 from ..randomfield import field_and_gradient_block, grid_for_bounds
 
@@ -67,6 +67,7 @@ def thin_trabecular(
     keep_fraction: float | None,
     rays: int,
     cone_deg: float,
+    sdf_sample_mm: float,
     spacing_mm: float,
     bone: str = "bone",
     progress: Callable[[int, int], None] | None = None,
@@ -98,7 +99,9 @@ def thin_trabecular(
     rays : int
         SDF rays per face (:func:`bonepipe.mesh.sdf.shape_diameter`).
     cone_deg : float
-        SDF cone (deg; PyMeshLab ignores it).
+        Full opening angle of the SDF's cone of rays (deg).
+    sdf_sample_mm : float
+        The SDF is cast from one face per cube of this edge (mm; 0: every face).
     spacing_mm : float
         Grid spacing on which the thinned surface is extracted (mm).
     bone : str
@@ -106,8 +109,8 @@ def thin_trabecular(
     progress : callable(done, total), optional
         Called after each slab.
     threads : int
-        Threads for the extraction (the SDF runs on one); the result is the
-        same for any number.
+        Threads for the SDF and the extraction; the result is the same for
+        any number.
 
     Returns
     -------
@@ -133,7 +136,7 @@ def thin_trabecular(
     skeletonisation using the shape diameter function", The Visual Computer 24
     (2008) 249-259.
     """
-    T = shape_diameter(mesh, rays, cone_deg)
+    T = shape_diameter(mesh, rays, cone_deg, sample_mm=sdf_sample_mm, threads=threads)
     d = _thinning_displacement(T, target_mm, mode, keep_fraction)
     d[np.asarray(fixed, bool)] = 0.0
     d = _smooth_on_mesh(d, mesh, 2)
@@ -152,6 +155,7 @@ def thin_trabecular(
         "keep_fraction": keep_fraction,
         "sdf_rays": rays,
         "sdf_cone_deg": cone_deg,
+        "sdf_sample_mm": sdf_sample_mm,
         "grid_spacing_mm": spacing_mm,
         "sdf_mean_mm": float(valid.mean()) if valid.size else 0.0,
         "sdf_median_mm": float(np.median(valid)) if valid.size else 0.0,
