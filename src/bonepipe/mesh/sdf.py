@@ -190,11 +190,8 @@ def shape_diameter(
     f = faces[candidates]
     area = np.linalg.norm(np.cross(local[f[:, 1]] - local[f[:, 0]], local[f[:, 2]] - local[f[:, 0]]), axis=1)
     area = np.where(values > 0, area, 0.0)
-    total = np.zeros(n_v)
-    weights = np.zeros(n_v)
-    for k in range(3):
-        np.add.at(total, f[:, k], area * values)
-        np.add.at(weights, f[:, k], area)
+    total = sum(np.bincount(f[:, k], weights=area * values, minlength=n_v) for k in range(3))
+    weights = sum(np.bincount(f[:, k], weights=area, minlength=n_v) for k in range(3))
     has = wanted & (weights > 0)
     out[has] = total[has] / weights[has]
     return out
