@@ -139,3 +139,18 @@ def test_measure_bone_reports_every_metric_with_units(egg_assembled):
     vols = info["label_volumes_mm3"]
     assert got["label_BV/TV_%"] == pytest.approx(100 * vols["trabecular"] / (vols["trabecular"] + vols["marrow"]))
     assert "Tb.Th.SDF" not in got
+
+
+def test_validation_lists_the_papers_connectivity_beside_the_standard_one():
+    import pandas as pd
+
+    from bonepipe.stages.validation import validate_against_targets
+
+    morph = pd.DataFrame(
+        {"bone": ["a", "b"], "bone_type": ["rib", "rib"], "Conn.D": [2.5, 3.5], "Conn.D_genus_per_BV": [10.0, 14.0]}
+    )
+    targets = {"rib": {"Conn.D": {"range": [2, 5], "source": "Odgaard and Gundersen 1993"}}}
+    table, md = validate_against_targets(morph, targets)
+    assert len(table) == 1 and bool(table["inside"].iloc[0])  # the paper's value is not a cell
+    assert "1 of 1 cells inside" in md
+    assert "| Conn.D as the paper's Table 1 (genus / BV) (mm^-3) | 12 | not a range |" in md

@@ -132,13 +132,18 @@ def validation_table(morphometry: pd.DataFrame, targets: dict) -> pd.DataFrame:
     )
 
 
-def validation_markdown(table: pd.DataFrame) -> str:
+def validation_markdown(table: pd.DataFrame, morphometry: pd.DataFrame | None = None) -> str:
     """Tables 2-6 style summary: per bone type, model mean vs range and epsilon.
 
     Parameters
     ----------
     table : DataFrame
         :func:`validation_table`'s result.
+    morphometry : DataFrame, optional
+        ``results/morphometry.csv``: with its ``Conn.D_genus_per_BV`` column, the
+        reference paper's Table 1 connectivity (genus / BV) is listed under
+        each type's standard Conn.D (per TV, what the ranges use), labelled,
+        and not counted as a cell.
 
     Returns
     -------
@@ -162,5 +167,20 @@ def validation_markdown(table: pd.DataFrame) -> str:
                 f"| {r['metric']} ({r['units']}) | {r['model_mean']:.3g} | {r['range_low']:g}-{r['range_high']:g} | "
                 f"{'yes' if r['inside'] else 'no'} | {eps} | {r['method']} | {r['source']} |"
             )
+            paper = _paper_connectivity(morphometry, bone_type) if r["metric"] == "Conn.D" else None
+            if paper is not None:
+                lines.append(
+                    f"| Conn.D as the paper's Table 1 (genus / BV) (mm^-3) | {paper:.3g} | not a range | | | "
+                    "mesh, exact genus per BV | reference paper, Table 1 |"
+                )
         lines.append("")
     return "\n".join(lines)
+
+
+def _paper_connectivity(morphometry: pd.DataFrame | None, bone_type: str) -> float | None:
+    """Mean genus / BV (mm^-3) of a bone type (``pooled``: every bone), None if not recorded."""
+    if morphometry is None or "Conn.D_genus_per_BV" not in morphometry:
+        return None
+    rows = morphometry if bone_type == "pooled" else morphometry[morphometry["bone_type"] == bone_type]
+    values = rows["Conn.D_genus_per_BV"].astype(float)
+    return float(np.nanmean(values)) if values.notna().any() else None

@@ -27,8 +27,9 @@ def validate_against_targets(morphometry: pd.DataFrame, targets: dict) -> tuple[
     table : DataFrame
         One row per bone type and metric (:func:`bonepipe.morphometry.targets.validation_table`).
     markdown : str
-        The same as Markdown tables, one per bone type.
+        The same as Markdown tables, one per bone type, with the reference
+        paper's Table 1 connectivity (genus / BV) under each standard Conn.D.
     """
     table = validation_table(morphometry, targets)
     log.info("validation: %d of %d cells inside the empirical ranges", int(table["inside"].sum()), len(table))
-    return table, validation_markdown(table)
+    return table, validation_markdown(table, morphometry)
