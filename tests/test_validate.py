@@ -154,3 +154,15 @@ def test_validation_lists_the_papers_connectivity_beside_the_standard_one():
     assert len(table) == 1 and bool(table["inside"].iloc[0])  # the paper's value is not a cell
     assert "1 of 1 cells inside" in md
     assert "| Conn.D as the paper's Table 1 (genus / BV) (mm^-3) | 12 | not a range |" in md
+
+
+def test_the_mean_of_cubes_carries_its_standard_error():
+    from bonepipe.morphometry.mesh import mean_of_cubes
+
+    cubes = [{"Tb.Th_mm": t, "centre_mm": [0, 0, 0], "flag": True} for t in (0.10, 0.12, 0.14, 0.16)]
+    m = mean_of_cubes(cubes)
+    assert m["Tb.Th_mm"] == pytest.approx(0.13) and m["n_cubes"] == 4
+    assert m["Tb.Th_mm_se"] == pytest.approx(np.std([0.10, 0.12, 0.14, 0.16], ddof=1) / 2)
+    assert "flag" not in m and "flag_se" not in m
+    assert "Tb.Th_mm_se" not in mean_of_cubes(cubes[:1])  # one cube: no spread to tell
+    assert mean_of_cubes([]) == {}

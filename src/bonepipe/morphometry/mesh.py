@@ -316,12 +316,18 @@ def mean_of_cubes(cubes: list[dict]) -> dict:
     Returns
     -------
     dict
-        Metric -> mean (float), plus ``n_cubes``; empty if ``cubes`` is.
+        Metric -> mean (float), plus ``n_cubes``, and with two cubes or more
+        ``<metric>_se``, the cube-to-cube standard error of the mean
+        (sample SD / sqrt(n)); empty if ``cubes`` is.
     """
     if not cubes:
         return {}
     numeric = [k for k, v in cubes[0].items() if isinstance(v, (int, float)) and not isinstance(v, bool)]
-    return {k: float(np.mean([c[k] for c in cubes])) for k in numeric} | {"n_cubes": len(cubes)}
+    values = {k: np.array([c[k] for c in cubes], dtype=float) for k in numeric}
+    out = {k: float(v.mean()) for k, v in values.items()} | {"n_cubes": len(cubes)}
+    if len(cubes) > 1:
+        out |= {f"{k}_se": float(v.std(ddof=1) / np.sqrt(len(v))) for k, v in values.items()}
+    return out
 
 
 def subvolume_centres(inner: trimesh.Trimesh, cube_mm: float, n_cubes: int, seed: int) -> np.ndarray:
