@@ -32,6 +32,12 @@ _RAY_START_MM = 1e-4
 _BATCH_FACES = 100_000
 
 
+def _check_rays(rays: int, cone_deg: float) -> None:
+    """Raise ValueError unless rays >= 1 and the cone is in (0, 180) degrees."""
+    if rays < 1 or not 0 < cone_deg < 180:
+        raise ValueError(f"need rays >= 1 and 0 < cone < 180 deg, got {rays}, {cone_deg}")
+
+
 def cone_directions(rays: int, cone_deg: float) -> tuple[np.ndarray, np.ndarray]:
     """Unit directions of a cone about +z, evenly spread in polar angle, and their angles.
 
@@ -55,8 +61,7 @@ def cone_directions(rays: int, cone_deg: float) -> tuple[np.ndarray, np.ndarray]
     ValueError
         If ``rays < 1`` or ``cone_deg`` is not in (0, 180).
     """
-    if rays < 1 or not 0 < cone_deg < 180:
-        raise ValueError(f"need rays >= 1 and 0 < cone < 180 deg, got {rays}, {cone_deg}")
+    _check_rays(rays, cone_deg)
     i = np.arange(rays) + 0.5
     theta = i / rays * np.radians(cone_deg) / 2.0
     phi = i * np.pi * (3.0 - np.sqrt(5.0))
@@ -237,10 +242,9 @@ def pymeshlab_shape_diameter(mesh: trimesh.Trimesh, rays: int = 120, cone_deg: f
     Raises
     ------
     ValueError
-        If ``rays < 1`` or ``cone_deg`` is not in (0, 180).
+        For fewer than one ray, or a cone amplitude outside (0, 180) degrees.
     """
-    if rays < 1 or not 0 < cone_deg < 180:
-        raise ValueError(f"need rays >= 1 and 0 < cone < 180 deg, got {rays}, {cone_deg}")
+    _check_rays(rays, cone_deg)
     ms = to_meshset(mesh)
     ms.compute_scalar_by_shape_diameter_function_per_vertex(rays=int(rays), cone_amplitude=float(cone_deg))
     sdf = np.asarray(ms.current_mesh().vertex_scalar_array(), dtype=np.float64)
