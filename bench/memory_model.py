@@ -102,7 +102,7 @@ def collect(dirs: list[Path], spacing: dict) -> pd.DataFrame:
         for tsv in sorted(d.glob("benchmarks/*/*.tsv")):
             bone, stage = tsv.parent.name, tsv.stem
             work = d / "results" / bone / "work"
-            shape = bone_shape_of(work) if stage in resources._MODEL else None
+            shape = bone_shape_of(work) if stage in resources.MODELLED_STAGES else None
             if shape is None:
                 continue
             bench = pd.read_csv(tsv, sep="\t")

@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
 from bonepipe.logs import logged_peak_mb  # noqa: E402
-from bonepipe.resources.model import _MODEL  # noqa: E402
+from bonepipe.resources.model import MODELLED_STAGES  # noqa: E402
 
 
 def from_workflow(d: Path) -> list[dict]:
@@ -33,7 +33,7 @@ def from_workflow(d: Path) -> list[dict]:
     for tsv in sorted(d.glob("benchmarks/*/*.tsv")):
         bone, stage = tsv.parent.name, tsv.stem
         work = d / "results" / bone / "work"
-        if stage not in _MODEL or not (work / "shape.json").is_file():
+        if stage not in MODELLED_STAGES or not (work / "shape.json").is_file():
             continue
         peak = logged_peak_mb(d / "logs" / bone / f"{stage}.log")
         sampled = float(pd.read_csv(tsv, sep="\t")["max_rss"].iloc[-1])

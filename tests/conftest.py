@@ -62,35 +62,37 @@ def egg_bone():
     return prepare_bone(outer, thickness_mm=0.25, bone="egg")
 
 
-@pytest.fixture(scope="session")
-def egg_pipeline(egg_bone):
-    """The egg through field, iso, clip, repair and thin (500 waves, proportional rule, s = 0.45):
-    outer, inner, anchor, the repaired cut surface, the thinned surface and thin's info."""
+def thin_egg(inner, anchor, **field):
+    """An egg's field through iso, clip, repair and thin (proportional rule, s = 0.45, 0.1 mm grid):
+    the repaired cut surface, the thinned surface and thin's info. ``field`` overrides :data:`FIELD`."""
     from bonepipe.stages.clip import clip_to_bone
     from bonepipe.stages.iso import extract_isosurface
     from bonepipe.stages.repair import repair_surface
     from bonepipe.stages.thin import thin_trabecular
 
-    outer, inner, anchor, _ = egg_bone
-    f = egg_field(inner)
+    f = egg_field(inner, **field)
     solid = extract_isosurface(f["G"], f["origin_mm"], f["spacing_mm"], f["level"])
     cut, flags, _ = clip_to_bone(solid, anchor, band_min_faces=12_000_000, bone="egg")
     cut, flags, _ = repair_surface(cut, flags, bone="egg")
-    thinned, info = thin_trabecular(
-        cut,
-        flags,
-        anchor,
-        f["q"],
-        f["theta"],
-        f["level"],
-        target_mm=0.15,
-        mode="proportional",
-        keep_fraction=0.45,
-        rays=30,
-        cone_deg=120.0,
-        sdf_sample_mm=0.1,
-        spacing_mm=0.1,
-    )
+    rule = {
+        "target_mm": 0.15,
+        "mode": "proportional",
+        "keep_fraction": 0.45,
+        "rays": 30,
+        "cone_deg": 120.0,
+        "sdf_sample_mm": 0.1,
+        "spacing_mm": 0.1,
+    }
+    thinned, info = thin_trabecular(cut, flags, anchor, f["q"], f["theta"], f["level"], **rule)
+    return cut, thinned, info
+
+
+@pytest.fixture(scope="session")
+def egg_pipeline(egg_bone):
+    """The egg through field, iso, clip, repair and thin (500 waves, proportional rule, s = 0.45):
+    outer, inner, anchor, the repaired cut surface, the thinned surface and thin's info."""
+    outer, inner, anchor, _ = egg_bone
+    cut, thinned, info = thin_egg(inner, anchor)
     return outer, inner, anchor, cut, thinned, info
 
 

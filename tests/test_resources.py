@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from bonepipe.resources.model import _MODEL, estimate_mem_mb
+from bonepipe.resources.model import MODELLED_STAGES, estimate_mem_mb
 
 DATA = Path(__file__).resolve().parent / "data"
 GRIDS = {"field_spacing_mm": 0.2, "thin_spacing_mm": 0.1, "voxel_size_mm": 0.1}
@@ -32,7 +32,7 @@ def estimate(stage, shape, **kw):
     return estimate_mem_mb(stage, shape, band_min_faces=BANDS.get(stage), **GRIDS, **kw)
 
 
-@pytest.mark.parametrize("stage", sorted(_MODEL))
+@pytest.mark.parametrize("stage", sorted(MODELLED_STAGES))
 def test_estimates_grow_with_the_bone_and_the_attempt(stage):
     small, mid, big = (estimate(stage, shape_of(s)) for s in (0.5, 1.0, 2.0))
     assert 0 < small <= mid <= big
@@ -70,7 +70,7 @@ def test_render_follows_the_part_behind_its_cut_and_voxelize_its_fullest_slab():
 
 def test_no_estimate_is_below_the_peak_of_a_recorded_job():
     jobs = pd.read_csv(DATA / "recorded_jobs.csv")
-    assert len(jobs) >= 100 and set(jobs["stage"]) >= set(_MODEL) - {"prepare", "field", "iso"}
+    assert len(jobs) >= 100 and set(jobs["stage"]) >= set(MODELLED_STAGES) - {"prepare", "field", "iso"}
     low = []
     for _, job in jobs.iterrows():
         faces = None if pd.isna(job["input_faces"]) else int(job["input_faces"])

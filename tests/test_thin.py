@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from conftest import egg_field
+from conftest import egg_field, thin_egg
 from manifold3d import Manifold
 
 from bonepipe.mesh import repair
@@ -134,9 +134,7 @@ def test_thinned_surface_is_the_same_on_more_threads(egg_thinning_args):
 def test_a_moved_bone_gets_the_same_structure_moved(egg_bone):
     """Eq. (1) is drawn in the bone's frame and the SDF ignores the world: field, iso, clip,
     repair and thin of the egg moved by (200, -150, 300) mm give its thinned surface, moved."""
-    from bonepipe.stages.clip import clip_to_bone
     from bonepipe.stages.prepare import prepare_bone
-    from bonepipe.stages.repair import repair_surface
 
     shift = np.array([200.0, -150.0, 300.0])
     surfaces, volumes = [], []
@@ -144,25 +142,7 @@ def test_a_moved_bone_gets_the_same_structure_moved(egg_bone):
         outer = egg_bone[0].copy()
         outer.apply_translation(move)
         _, inner, anchor, _ = prepare_bone(outer, thickness_mm=0.25, bone="egg")
-        f = egg_field(inner, n_waves=300)
-        solid = extract_isosurface(f["G"], f["origin_mm"], f["spacing_mm"], f["level"])
-        cut, flags, _ = clip_to_bone(solid, anchor, band_min_faces=12_000_000, bone="egg")
-        cut, flags, _ = repair_surface(cut, flags, bone="egg")
-        out, info = thin.thin_trabecular(
-            cut,
-            flags,
-            anchor,
-            f["q"],
-            f["theta"],
-            f["level"],
-            target_mm=0.15,
-            mode="proportional",
-            keep_fraction=0.45,
-            rays=30,
-            cone_deg=120.0,
-            sdf_sample_mm=0.1,
-            spacing_mm=0.1,
-        )
+        _, out, info = thin_egg(inner, anchor, n_waves=300)
         surfaces.append(out)
         volumes.append(info["volume_mm3"])
     here, there = surfaces

@@ -121,8 +121,8 @@ def schema_defaults(schema: dict | None = None, node: dict | None = None) -> dic
 
     Local ``$ref`` nodes are resolved. An object's own ``default`` takes
     precedence over the defaults of its properties, which fill the keys it
-    does not set. An object property is included only if it has a ``default``
-    or one of its own properties has one (one level down).
+    does not set. An object property is included if it or anything below it
+    has a default.
 
     Parameters
     ----------
@@ -143,8 +143,9 @@ def schema_defaults(schema: dict | None = None, node: dict | None = None) -> dic
     for key, sub in node.get("properties", {}).items():
         sub = _resolve(sub, schema)
         if sub.get("type") == "object":
-            if "default" in sub or any("default" in _resolve(s, schema) for s in sub.get("properties", {}).values()):
-                out[key] = _deep_merge(schema_defaults(schema, sub), out.get(key, {}))
+            nested = _deep_merge(schema_defaults(schema, sub), out.get(key, {}))
+            if nested or "default" in sub:
+                out[key] = nested
         elif "default" in sub:
             out.setdefault(key, copy.deepcopy(sub["default"]))
     return out

@@ -69,15 +69,19 @@ def cone_directions(rays: int, cone_deg: float) -> tuple[np.ndarray, np.ndarray]
     return np.stack([s * np.cos(phi), s * np.sin(phi), np.cos(theta)], axis=1), theta
 
 
-def _face_frames(local: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per face: inward unit normal and two tangents, from the face itself (they move with it)."""
+def _inward_normals(local: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per face: the inward unit normal, and twice the area (the cross product's length)."""
     a, b, c = (local[faces[:, k]] for k in range(3))
     normal = np.cross(b - a, c - a)
-    length = np.linalg.norm(normal, axis=1, keepdims=True)
-    inward = -normal / np.where(length > 0, length, 1.0)
-    tangent = b - a
+    length = np.linalg.norm(normal, axis=1)
+    return -normal / np.where(length > 0, length, 1.0)[:, None], length
+
+
+def _tangents(local: np.ndarray, faces: np.ndarray, inward: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two tangents per face, along its first edge and across it (they move with the face)."""
+    tangent = local[faces[:, 1]] - local[faces[:, 0]]
     tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-300)
-    return inward, tangent, np.cross(inward, tangent)
+    return tangent, np.cross(inward, tangent)
 
 
 def _sample_indices(points: np.ndarray, sample_mm: float) -> np.ndarray:
@@ -161,14 +165,15 @@ def shape_diameter(
     cast_from = _sample_indices(centroids, sample_mm) if sample_mm > 0 else np.arange(len(candidates))
     scene = rtcore_scene.EmbreeScene()
     TriangleMesh(scene, local.astype(np.float32)[faces])
-    inward, tangent, bitangent = _face_frames(local, faces)
+    inward, doubled_area = _inward_normals(local, faces)
     weight = 1.0 / theta
 
     def cast(batch: np.ndarray) -> np.ndarray:
         idx = candidates[batch]
+        tangent, bitangent = _tangents(local, faces[idx], inward[idx])
         d = (
-            directions[None, :, 0:1] * tangent[idx, None]
-            + directions[None, :, 1:2] * bitangent[idx, None]
+            directions[None, :, 0:1] * tangent[:, None]
+            + directions[None, :, 1:2] * bitangent[:, None]
             + directions[None, :, 2:3] * inward[idx, None]
         ).reshape(-1, 3)
         o = np.repeat(centroids[batch] + _RAY_START_MM * inward[idx], rays, axis=0)
@@ -193,8 +198,7 @@ def shape_diameter(
         values = values[found][nearest]
     # per vertex: the area-weighted mean of its faces that found a far wall
     f = faces[candidates]
-    area = np.linalg.norm(np.cross(local[f[:, 1]] - local[f[:, 0]], local[f[:, 2]] - local[f[:, 0]]), axis=1)
-    area = np.where(values > 0, area, 0.0)
+    area = np.where(values > 0, doubled_area[candidates], 0.0)  # the factor 2 cancels in the mean
     total = sum(np.bincount(f[:, k], weights=area * values, minlength=n_v) for k in range(3))
     weights = sum(np.bincount(f[:, k], weights=area, minlength=n_v) for k in range(3))
     has = wanted & (weights > 0)

@@ -38,6 +38,9 @@ _MODEL = {
     "validate": (583, 1.77, "voxel", 0.0832, 0.0000, 0.0),
 }
 
+# the stages the model estimates (the others get a fixed mem_mb in the rules)
+MODELLED_STAGES = tuple(_MODEL)
+
 
 # clip's whole Boolean (below its band threshold): 305 MB + 0.67 MB per thousand predicted iso
 # faces; the iso surface has 300-330 faces per mm^3 of TV, so ISO_FACES_PER_MM3 x TV bounds it

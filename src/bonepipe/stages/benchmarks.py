@@ -10,7 +10,7 @@ import pandas as pd
 
 from ..io.files import read_json
 from ..logs import logged_peak_mb
-from ..resources.model import _MODEL, estimate_mem_mb
+from ..resources.model import MODELLED_STAGES, estimate_mem_mb
 
 COLUMNS = ["bone", "rule", "s", "max_rss_mb", "peak_rss_mb", "mem_mb_estimate"]
 
@@ -53,7 +53,7 @@ def benchmark_table(
         bone, rule = p.parent.name, p.stem
         shape_path = Path(results_dir) / bone / "work" / "shape.json"
         estimate = float("nan")
-        if shape_path.exists() and rule in _MODEL:
+        if shape_path.exists() and rule in MODELLED_STAGES:
             estimate = estimate_mem_mb(
                 rule,
                 read_json(shape_path),

@@ -34,5 +34,7 @@ def render_bone(
     closeup_mm : float
         Edge of the thickness-coloured close-up cube (mm).
     """
+    # the trabecular surface is loaded twice rather than held while the marrow loads: render is
+    # the job of largest peak, and one whole surface at a time keeps it down
     render_thickness_closeup(load_trabecular(), thickness_path, box_mm=closeup_mm)
     render_cutaway(cortical, load_trabecular, load_marrow, cutaway_path)
