@@ -14,6 +14,7 @@ dependencies:
   - scikit-image >=0.22
   - matplotlib-base >=3.7
   - pyyaml
+  - jsonschema >=4
   - pip:
       - manifold3d>=3.0,<4
       - pymeshlab>=2023.12
