@@ -113,6 +113,45 @@ properties:
         exclusiveMinimum: 0
         default: 0.1
         description: Grid on which the thinned surface is extracted.
+      max_passes:
+        type: integer
+        minimum: 1
+        default: 1
+        description: >-
+          Most thinning passes; each measures the SDF afresh, and the passes after the first aim
+          the mean SDF at the type's thickness_target_mm (1 = the rule once; a pass that would
+          leave the largest piece under 99 % of the volume is undone).
+      tolerance:
+        type: number
+        minimum: 0
+        default: 0.05
+        description: >-
+          The passes stop once the mean SDF is within this fraction of the target (the mean move a
+          pass would ask for is below tolerance x target / 2).
+  tune:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: Connectivity tuning (between thin and assemble) toward the type's conn_d_target_mm3.
+    properties:
+      tolerance:
+        type: number
+        exclusiveMinimum: 0
+        exclusiveMaximum: 1
+        default: 0.05
+        description: Tuning stops once Conn.D is within this fraction above the target.
+      max_rounds:
+        type: integer
+        minimum: 1
+        default: 6
+        description: Most rounds of cuts (each sized by the genus still above the target).
+      cut_radius_ratio:
+        type: number
+        exclusiveMinimum: 0.5
+        default: 0.8
+        description: >-
+          Radius of the ball that cuts a neck, in units of the neck's shape diameter (the neck must
+          be a single tube within a ball 1/1.1 of it).
   assemble:
     type: object
     additionalProperties: false
@@ -215,6 +254,13 @@ properties:
             maximum: 1
             default: 0.40
             description: Fraction s of each strut's thickness the proportional rule keeps (null = T* / median T).
+          conn_d_target_mm3:
+            type: ["number", "null"]
+            exclusiveMinimum: 0
+            default: null
+            description: >-
+              Conn.D (per TV) the tune stage cuts the thinnest necks down to; null = no tuning (tuning
+              only lowers Conn.D: the field sets how much there is).
       vertebra: {$ref: "#/$defs/bone_type", default: {}, description: "Vertebrae (T1-T12, L1-L5)."}
       rib: {$ref: "#/$defs/bone_type", default: {}, description: Ribs.}
       sternum:
@@ -236,3 +282,4 @@ $defs:
       cone_half_angle_deg: {type: ["number", "null"], exclusiveMinimum: 0, maximum: 90, description: As in bone_types.default.}
       thickness_target_mm: {type: number, exclusiveMinimum: 0, description: As in bone_types.default.}
       keep_fraction: {type: ["number", "null"], exclusiveMinimum: 0, maximum: 1, description: As in bone_types.default.}
+      conn_d_target_mm3: {type: ["number", "null"], exclusiveMinimum: 0, description: As in bone_types.default.}

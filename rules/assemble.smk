@@ -3,7 +3,7 @@ rule assemble:
     input:
         outer="results/{bone}/outer.ply",
         inner="results/{bone}/inner.ply",
-        thinned="results/{bone}/work/thinned.ply",
+        thinned="results/{bone}/work/tuned.ply",
         shape="results/{bone}/work/shape.json",
     output:
         cortical="results/{bone}/cortical.ply",

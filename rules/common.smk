@@ -66,7 +66,8 @@ def optional_flag(flag, key):
 # the surface whose face count picks the Boolean path of clip and assemble (whole or band)
 BOOLEAN_SURFACE = {
     "clip": "results/{bone}/work/iso.ply",
-    "assemble": "results/{bone}/work/thinned.ply",
+    "assemble": "results/{bone}/work/tuned.ply",
+    "tune": "results/{bone}/work/thinned.ply",
 }
 
 

@@ -30,8 +30,10 @@ rule thin:
         cone=config["thin"]["sdf_cone_deg"],
         sample=config["thin"]["sdf_sample_mm"],
         spacing=config["thin"]["spacing_mm"],
+        passes=config["thin"]["max_passes"],
+        tolerance=config["thin"]["tolerance"],
     shell:
         "{params.cli} thin --bone {wildcards.bone} --mesh {input.mesh} --anchor {input.anchor}"
         " --waves {input.waves} --out {output.mesh} --info {output.info} --target-mm {params.target}"
         " --mode {params.mode} {params.keep} --rays {params.rays} --cone-deg {params.cone} --sdf-sample-mm {params.sample}"
-        " --spacing-mm {params.spacing} --threads {threads} --log {log}"
+        " --spacing-mm {params.spacing} --max-passes {params.passes} --tolerance {params.tolerance} --threads {threads} --log {log}"

@@ -62,9 +62,10 @@ def egg_bone():
     return prepare_bone(outer, thickness_mm=0.25, bone="egg")
 
 
-def thin_egg(inner, anchor, **field):
-    """An egg's field through iso, clip, repair and thin (proportional rule, s = 0.45, 0.1 mm grid):
-    the repaired cut surface, the thinned surface and thin's info. ``field`` overrides :data:`FIELD`."""
+def thin_egg(inner, anchor, rule=None, **field):
+    """An egg's field through iso, clip, repair and thin (proportional rule, s = 0.45, 0.1 mm grid,
+    one pass): the repaired cut surface, the thinned surface and thin's info. ``rule`` overrides
+    thin's settings, ``field`` :data:`FIELD`."""
     from bonepipe.stages.clip import clip_to_bone
     from bonepipe.stages.iso import extract_isosurface
     from bonepipe.stages.repair import repair_surface
@@ -82,7 +83,9 @@ def thin_egg(inner, anchor, **field):
         "cone_deg": 120.0,
         "sdf_sample_mm": 0.1,
         "spacing_mm": 0.1,
-    }
+        "max_passes": 1,
+        "tolerance": 0.05,
+    } | (rule or {})
     thinned, info = thin_trabecular(cut, flags, anchor, f["q"], f["theta"], f["level"], **rule)
     return cut, thinned, info
 

@@ -17,7 +17,7 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src"
 PACKAGE = SRC / "bonepipe"
 STAGE_ORDER = tuple(
-    "prepare field iso clip repair thin assemble voxelize validate aggregate validation render figures benchmarks".split()
+    "prepare field iso clip repair thin tune assemble voxelize validate aggregate validation render figures benchmarks".split()
 )
 
 

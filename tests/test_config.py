@@ -108,7 +108,7 @@ def test_the_readme_configuration_reference_is_generated_from_the_schema():
 def test_the_cli_requires_every_parameter_a_rule_passes():
     from bonepipe.cli import build_parser
 
-    optional = {"--bone", "--log", "--help", "--cone-deg", "--keep-fraction", "--full-box"}
+    optional = {"--bone", "--log", "--help", "--cone-deg", "--keep-fraction", "--conn-d-target-mm3", "--full-box"}
     parser = build_parser()
     sub = next(a for a in parser._actions if a.dest == "stage")
     for stage, p in sub.choices.items():

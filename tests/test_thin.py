@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from conftest import egg_field, thin_egg
 from manifold3d import Manifold
+from scipy.spatial import cKDTree
 
 from bonepipe.mesh import repair
 from bonepipe.mesh.convert import from_manifold, to_manifold
@@ -19,8 +20,13 @@ def sphere(r, n=96):
 # ---------------------------------------------------------------- rules
 def test_thinning_rules():
     T = np.array([0.1, 0.2, 0.5])
-    assert np.allclose(thin._thinning_displacement(T, 0.15, "above_target"), [0, 0.025, 0.175])
-    assert np.allclose(thin._thinning_displacement(T, 0.15, "proportional", 0.4), 0.3 * T)
+    d, s = thin._thinning_displacement(T, 0.15, "above_target")
+    assert np.allclose(d, [0, 0.025, 0.175]) and s is None
+    d, s = thin._thinning_displacement(T, 0.15, "proportional", 0.4)
+    assert np.allclose(d, 0.3 * T) and s == 0.4
+    # a later pass aims at the mean: s = T* / mean T
+    d, s = thin._thinning_displacement(T, 0.15, "proportional", mean_target=True)
+    assert np.isclose(s, 0.15 / T.mean()) and np.allclose(d, (1 - s) * T / 2)
     with pytest.raises(ValueError):
         thin._thinning_displacement(T, 0.15, "melt")
 
@@ -74,6 +80,49 @@ def test_shape_diameter_depends_on_position_as_documented():
 
 
 # ---------------------------------------------------------------- stage
+def test_each_pass_moves_the_mean_sdf_toward_the_target(egg_bone):
+    _, inner, anchor, _ = egg_bone
+    target = 0.25
+    _, thinned, info = thin_egg(inner, anchor, rule={"target_mm": target, "keep_fraction": 0.7, "max_passes": 4})
+    passes = [p for p in info["passes"] if not p["undone"]]
+    assert len(passes) >= 2
+    gaps = [passes[0]["sdf_mean_before_mm"] - target] + [p["sdf_mean_mm"] - target for p in passes]
+    # every pass lowers the mean SDF and comes closer to the target, without overshooting far
+    assert all(b < a for a, b in zip(gaps, gaps[1:])), gaps
+    assert abs(gaps[-1]) < 0.1 * target
+    assert info["stopped"].startswith("mean move asked")
+    # each pass's record: BV/TV falls, the network stays in one piece, every surface closed
+    assert all(b["bv_tv_pct"] < a["bv_tv_pct"] for a, b in zip(passes, passes[1:]))
+    assert all(p["largest_piece_fraction"] >= 0.99 and p["closed_oriented"] for p in passes)
+    assert info["genus"] == passes[-1]["genus"] and thinned.is_watertight
+
+
+def test_a_pass_that_breaks_the_network_is_undone(egg_bone):
+    _, inner, anchor, _ = egg_bone
+    # s = 0.45, then a target far below what the struts can bear: the second pass breaks them
+    _, thinned, info = thin_egg(inner, anchor, rule={"target_mm": 0.1, "max_passes": 3})
+    first, second = info["passes"][:2]
+    assert second["undone"] and second["largest_piece_fraction"] < 0.99 and "undone" in info["stopped"]
+    assert info["genus"] == first["genus"] and np.isclose(info["volume_mm3"], thinned.volume)
+    with pytest.raises(ValueError):
+        thin.thin_trabecular(
+            thinned,
+            np.zeros(len(thinned.vertices), bool),
+            anchor,
+            np.zeros((1, 3)),
+            np.zeros(1),
+            0.0,
+            target_mm=0.1,
+            mode="proportional",
+            keep_fraction=0.5,
+            rays=10,
+            cone_deg=120,
+            sdf_sample_mm=0.1,
+            spacing_mm=0.1,
+            max_passes=0,
+        )
+
+
 def test_thinning_reduces_volume_and_stays_manifold(egg_pipeline):
     _, _, anchor, cut, thinned, info = egg_pipeline
     assert thinned.is_watertight and thinned.volume > 0
@@ -106,7 +155,7 @@ def egg_thinning_args(egg_bone):
     f = egg_field(inner, n_waves=200, spectral_width=0.0)
     solid = extract_isosurface(f["G"], f["origin_mm"], f["spacing_mm"], f["level"])
     d = np.full(len(solid.vertices), 0.02)
-    return solid, d, anchor, f["q"], f["theta"], f["level"], 0.1
+    return [(cKDTree(solid.vertices), d, 0.0)], anchor, f["q"], f["theta"], f["level"], 0.1
 
 
 def test_thinned_surface_is_the_same_slab_by_slab(egg_thinning_args):

@@ -145,8 +145,31 @@ def cmd_thin(a: argparse.Namespace) -> None:
         cone_deg=a.cone_deg,
         sdf_sample_mm=a.sdf_sample_mm,
         spacing_mm=a.spacing_mm,
+        max_passes=a.max_passes,
+        tolerance=a.tolerance,
         bone=a.bone,
         progress=progress_reporter("thin"),
+        threads=a.threads,
+    )
+    save_mesh(out, a.out)
+    write_json(info, a.info)
+
+
+def cmd_tune(a: argparse.Namespace) -> None:
+    """The ``tune`` rule: the thinned surface with its thinnest necks cut to the Conn.D target."""
+    from .stages.tune import tune_connectivity
+
+    out, info = tune_connectivity(
+        load_mesh(a.mesh),
+        load_mesh(a.anchor),
+        conn_d_target_mm3=a.conn_d_target_mm3,
+        tolerance=a.tolerance,
+        max_rounds=a.max_rounds,
+        cut_radius_ratio=a.cut_radius_ratio,
+        rays=a.rays,
+        cone_deg=a.cone_deg,
+        sdf_sample_mm=a.sdf_sample_mm,
+        bone=a.bone,
         threads=a.threads,
     )
     save_mesh(out, a.out)
@@ -370,9 +393,27 @@ def build_parser() -> argparse.ArgumentParser:
         num("--cone-deg"),
         num("--sdf-sample-mm"),
         num("--spacing-mm"),
+        num("--max-passes", int),
+        num("--tolerance"),
         num("--threads", int),
     )
     f["thin"].add_argument("--keep-fraction", type=float, default=None, help="s of the proportional rule")
+    add(
+        "tune",
+        cmd_tune,
+        "--mesh",
+        "--anchor",
+        "--out",
+        "--info",
+        num("--tolerance"),
+        num("--max-rounds", int),
+        num("--cut-radius-ratio"),
+        num("--rays", int),
+        num("--cone-deg"),
+        num("--sdf-sample-mm"),
+        num("--threads", int),
+    )
+    f["tune"].add_argument("--conn-d-target-mm3", type=float, default=None, help="Conn.D target (none: no tuning)")
     add(
         "assemble",
         cmd_assemble,

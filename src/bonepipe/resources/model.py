@@ -220,6 +220,8 @@ def estimate_mem_mb(
         For a stage the model does not know, or clip and assemble without
         ``band_min_faces``.
     """
+    if stage == "tune":
+        return tune_mem_mb(shape, thin_spacing_mm=thin_spacing_mm, attempt=attempt, input_faces=input_faces)
     if stage not in _MODEL:
         raise ValueError(f"unknown stage {stage!r}")
     if stage in ("clip", "assemble") and band_min_faces is None:
@@ -243,6 +245,35 @@ def estimate_mem_mb(
             input_faces,
         )
     return int(np.ceil(mb * attempt))
+
+
+def tune_mem_mb(shape: dict, *, thin_spacing_mm: float, attempt: int = 1, input_faces: int | None = None) -> int:
+    """Estimated peak memory (MB) of the tune stage: thin's shape diameter plus a whole Boolean.
+
+    Not fitted on recorded jobs yet: the sum of thin's estimate (the shape
+    diameter on the same surface) and assemble's whole-Boolean estimate on the
+    thinned surface's faces (``input_faces``, or as predicted from TV), an
+    upper bound of either alone.
+
+    Parameters
+    ----------
+    shape : dict
+        The bone's ``shape.json``.
+    thin_spacing_mm : float
+        Grid spacing of the thinned surface (mm).
+    attempt : int
+        Snakemake attempt number.
+    input_faces : int, optional
+        Faces of the thinned surface, when it exists.
+
+    Returns
+    -------
+    int
+        Megabytes, rounded up.
+    """
+    thin = estimate_mem_mb("thin", shape, field_spacing_mm=0.2, thin_spacing_mm=thin_spacing_mm, voxel_size_mm=0.1)
+    faces = max(THIN_FACES_PER_MM3 * stage_tv_mm3("assemble", shape), input_faces or 0)
+    return int(np.ceil((thin + _ASSEMBLE_WHOLE_BASE_MB + _ASSEMBLE_WHOLE_MB_PER_MFACE * faces / 1e6) * attempt))
 
 
 def _two_regimes_mb(

@@ -53,6 +53,15 @@ from ..randomfield import field_and_gradient_block, grid_for_bounds
 
 log = logging.getLogger("bonepipe")
 
+# a later pass's move grows from 0 at the anchor to its full value this deep inside (mm): the
+# first pass's fixed vertices and two rings of smoothing (0.2 mm mesh) span about as much
+_ANCHOR_TAPER_MM = 0.3
+# bounds of the measured gain of a pass (mean SDF drop / twice the mean move) used to scale the
+# next pass's move: measured 0.35-1.1 on the egg; the floor caps a later move at three times the ask
+_GAIN_RANGE = (0.35, 1.0)
+# a later pass must leave the largest piece this share of the trabecular volume, else it is undone
+_MIN_LARGEST_PIECE = 0.99
+
 
 def thin_trabecular(
     mesh: trimesh.Trimesh,
@@ -69,11 +78,25 @@ def thin_trabecular(
     cone_deg: float,
     sdf_sample_mm: float,
     spacing_mm: float,
+    max_passes: int = 1,
+    tolerance: float = 0.05,
     bone: str = "bone",
     progress: Callable[[int, int], None] | None = None,
     threads: int = 1,
 ) -> tuple[trimesh.Trimesh, dict]:
-    """Thin the trabecular surface by the SDF rule; return the new closed surface and a summary.
+    """Thin the trabecular surface by the SDF rule, pass after pass; return the new closed surface and a summary.
+
+    Each pass measures the shape diameter T afresh on the current surface and
+    moves it inward by the rule; the moves add up in one implicit function of
+    the original field (module docstring), so every pass's surface is closed
+    by construction. The first pass follows the rule as configured; each later
+    pass aims the mean SDF at ``target_mm`` (``proportional``: s = T* / mean T;
+    ``above_target``: the same rule on the new T), its move divided by the
+    gain the pass before realized (its mean SDF drop over twice its mean
+    move, within [0.35, 1]). Passes stop when the mean move a pass would ask
+    for is below ``tolerance * target_mm / 2``, after ``max_passes``, or when
+    a pass would leave the largest piece under 99 % of the trabecular volume
+    (that pass is undone: the network stays in one piece).
 
     Parameters
     ----------
@@ -90,12 +113,13 @@ def thin_trabecular(
     level : float
         The iso-level xi of Eq. (2).
     target_mm : float
-        Target thickness T* (mm), > 0.
+        Target thickness T* (mm), > 0: the above_target rule's bound and the
+        mean SDF the later passes aim at.
     mode : {"proportional", "above_target"}
         Thinning rule (module docstring).
     keep_fraction : float or None
-        For ``proportional``: the fraction s of the thickness kept, in
-        (0, 1]; None: T* / median T, capped at 1.
+        For ``proportional``: the fraction s of the thickness the first pass
+        keeps, in (0, 1]; None: T* / median T, capped at 1.
     rays : int
         SDF rays per face (:func:`bonepipe.mesh.sdf.shape_diameter`).
     cone_deg : float
@@ -104,10 +128,15 @@ def thin_trabecular(
         The SDF is cast from one face per cube of this edge (mm; 0: every face).
     spacing_mm : float
         Grid spacing on which the thinned surface is extracted (mm).
+    max_passes : int
+        Most thinning passes, >= 1 (1: the rule once, as the reference paper).
+    tolerance : float
+        Relative distance of the mean SDF from ``target_mm`` (as the mean
+        move asked for) at which the passes stop, >= 0.
     bone : str
         Bone name for messages.
     progress : callable(done, total), optional
-        Called after each slab.
+        Called after each slab of each pass.
     threads : int
         Threads for the SDF and the extraction; the result is the same for
         any number.
@@ -118,37 +147,130 @@ def thin_trabecular(
         Thinned trabecular surface (largest component, clipped by ``anchor``),
         closed and oriented, float32-exact coordinates.
     info : dict
-        The rule, SDF and displacement statistics, volumes before and after,
-        and the surface's measures (:func:`bonepipe.mesh.topology.surface_stats`).
+        The rule, the SDF and displacement statistics of the first pass,
+        volumes before and after, ``passes`` (per pass: the SDF it started
+        from, its keep fraction and mean move, and after it: BV/TV of the
+        anchor's interior, mean and SD of the fresh SDF, genus, components and
+        the largest piece's share of the volume), ``stopped`` (why the passes
+        ended) and the surface's measures (:func:`bonepipe.mesh.topology.surface_stats`).
 
     Raises
     ------
     ValueError
         For a bad rule (``target_mm`` not positive, an unknown ``mode``, a
-        keep fraction outside (0, 1]) or an empty thinned solid.
+        keep fraction outside (0, 1], ``max_passes`` < 1, a negative
+        ``tolerance``) or an empty thinned solid.
 
     References
     ----------
     Surface-based anthropomorphic bone structures for use in high-resolution
     simulated medical imaging (the reference paper): the ``above_target``
-    rule.
+    rule, re-measured after thinning.
     L. Shapira, A. Shamir and D. Cohen-Or, "Consistent mesh partitioning and
     skeletonisation using the shape diameter function", The Visual Computer 24
     (2008) 249-259.
     """
-    T = shape_diameter(mesh, rays, cone_deg, sample_mm=sdf_sample_mm, threads=threads)
-    d = _thinning_displacement(T, target_mm, mode, keep_fraction)
-    d[np.asarray(fixed, bool)] = 0.0
-    d = _smooth_on_mesh(d, mesh, 2)
-    d[np.asarray(fixed, bool)] = 0.0
-    log.info("thin: SDF median %.3f mm; mean inward move %.3f mm (max %.3f)", np.median(T), d.mean(), d.max())
-    surf, closed = _thinned_surface(mesh, d, anchor, q, theta, level, spacing_mm, progress=progress, threads=threads)
-    labels, comp_volume = component_volumes(surf)
-    total_volume, volume_after = float(comp_volume.sum()), float(comp_volume.max())
-    out, _ = keep_faces(surf, labels == int(np.argmax(comp_volume)))
-    n_components = len(comp_volume)
-    del surf, labels
-    valid = T[T > 0]
+    if max_passes < 1 or not tolerance >= 0:
+        raise ValueError(f"{bone}: need max_passes >= 1 and tolerance >= 0, got {max_passes}, {tolerance}")
+    fixed = np.asarray(fixed, bool)
+    tv = mesh_volume(anchor)
+    sdf = dict(rays=rays, cone_deg=cone_deg, sample_mm=sdf_sample_mm, threads=threads)
+    T0 = shape_diameter(mesh, **sdf)
+    T, current, layers, passes, gain = T0, mesh, [], [], 1.0
+    stopped = f"max_passes ({max_passes}) reached"
+    for k in range(max_passes):
+        s = keep_fraction if k == 0 else None
+        d, s_used = _thinning_displacement(T, target_mm, mode, s, mean_target=k > 0)
+        if k > 0:
+            # the level set realizes only part of a move near a strut's core (module docstring):
+            # the gain measured on the pass before (mean SDF drop / twice the mean move) scales
+            # this pass's move up, so the mean converges in few passes instead of halving its gap
+            d = d / gain
+        if k == 0:
+            d[fixed] = 0.0
+            d = _smooth_on_mesh(d, current, 2)
+            d[fixed] = 0.0
+            first_move = d
+        else:
+            d = _smooth_on_mesh(d, current, 2)
+            if d.mean() < 0.5 * tolerance * target_mm:
+                stopped = f"mean move asked {d.mean():.4f} mm < tolerance"
+                break
+        # later passes taper their move to zero at the anchor (their fixed vertices are not
+        # known on the extracted surface), so the struts stay attached to the cortex
+        layers.append((cKDTree(current.vertices), d, 0.0 if k == 0 else _ANCHOR_TAPER_MM))
+        valid = T[T > 0]
+        log.info(
+            "thin pass %d: SDF mean %.3f mm (median %.3f); mean inward move %.3f mm (max %.3f)",
+            k + 1,
+            valid.mean(),
+            np.median(valid),
+            d.mean(),
+            d.max(),
+        )
+        surf, closed = _thinned_surface(layers, anchor, q, theta, level, spacing_mm, progress=progress, threads=threads)
+        labels, comp_volume = component_volumes(surf)
+        total_volume = float(comp_volume.sum())
+        largest, _ = keep_faces(surf, labels == int(np.argmax(comp_volume)))
+        n_components = len(comp_volume)
+        del surf, labels
+        stats = surface_stats(largest, np.zeros(len(largest.faces), np.int64)) if closed else surface_stats(largest)
+        piece = stats["volume_mm3"] / total_volume if total_volume > 0 else 0.0
+        if k > 0 and piece < _MIN_LARGEST_PIECE:
+            # a later pass that breaks the network is undone: the pass before stands
+            stopped = f"pass {k + 1} left the largest piece {piece:.3f} of the volume (< {_MIN_LARGEST_PIECE}); undone"
+            log.info("thin: %s", stopped)
+            layers.pop()
+            passes.append(
+                {
+                    "pass": k + 1,
+                    "sdf_mean_before_mm": float(valid.mean()) if valid.size else 0.0,
+                    "keep_fraction": s_used,
+                    "displacement_mean_mm": float(d.mean()),
+                    "bv_tv_pct": 100.0 * stats["volume_mm3"] / tv if tv > 0 else 0.0,
+                    "genus": stats["genus"],
+                    "components": n_components,
+                    "largest_piece_fraction": piece,
+                    "undone": True,
+                }
+            )
+            break
+        current = largest
+        del largest
+        T = shape_diameter(current, **sdf)
+        after = T[T > 0]
+        drop = (valid.mean() if valid.size else 0.0) - (after.mean() if after.size else 0.0)
+        gain = float(np.clip(drop / (2.0 * d.mean()), _GAIN_RANGE[0], _GAIN_RANGE[1])) if d.mean() > 0 else 1.0
+        passes.append(
+            {
+                "pass": k + 1,
+                "sdf_mean_before_mm": float(valid.mean()) if valid.size else 0.0,
+                "keep_fraction": s_used,
+                "displacement_mean_mm": float(d.mean()),
+                "displacement_max_mm": float(d.max()),
+                "gain": gain,
+                "sdf_mean_mm": float(after.mean()) if after.size else 0.0,
+                "sdf_sd_mm": float(after.std()) if after.size else 0.0,
+                "bv_tv_pct": 100.0 * stats["volume_mm3"] / tv if tv > 0 else 0.0,
+                "genus": stats["genus"],
+                "components": n_components,
+                "largest_piece_fraction": piece,
+                "closed_oriented": closed,
+                "undone": False,
+            }
+        )
+        log.info(
+            "thin pass %d: SDF mean %.3f mm, BV/TV %.1f %%, genus %d, largest piece %.3f",
+            k + 1,
+            passes[-1]["sdf_mean_mm"],
+            passes[-1]["bv_tv_pct"],
+            stats["genus"],
+            passes[-1]["largest_piece_fraction"],
+        )
+    out = current
+    del current
+    valid = T0[T0 > 0]
+    last = [p for p in passes if not p["undone"]][-1]
     info = {
         "mode": mode,
         "target_mm": target_mm,
@@ -157,16 +279,21 @@ def thin_trabecular(
         "sdf_cone_deg": cone_deg,
         "sdf_sample_mm": sdf_sample_mm,
         "grid_spacing_mm": spacing_mm,
+        "max_passes": max_passes,
+        "tolerance": tolerance,
         "sdf_mean_mm": float(valid.mean()) if valid.size else 0.0,
         "sdf_median_mm": float(np.median(valid)) if valid.size else 0.0,
-        "displacement_mean_mm": float(d.mean()),
-        "displacement_max_mm": float(d.max()),
+        "displacement_mean_mm": float(first_move.mean()),
+        "displacement_max_mm": float(first_move.max()),
         "volume_before_mm3": mesh_volume(mesh),
-        "volume_after_mm3": volume_after,
-        "components_after": n_components,
-        "kept_volume_fraction": volume_after / total_volume if total_volume > 0 else 0.0,
+        "volume_after_mm3": mesh_volume(out),
+        "components_after": last["components"],
+        "kept_volume_fraction": last["largest_piece_fraction"],
         # a component of a closed, oriented surface is one too
-        "closed_oriented": closed,
+        "closed_oriented": last["closed_oriented"],
+        "sdf_mean_after_mm": last["sdf_mean_mm"],
+        "passes": passes,
+        "stopped": stopped,
     }
     # float32 coordinates (assemble's Booleans compute in float32 anyway): a quarter less disk,
     # and assemble uses the array as it is instead of rounding a copy
@@ -174,7 +301,7 @@ def thin_trabecular(
     # marching cubes of a padded grid is closed, oriented and free of self-intersections by
     # construction (every triangle lies in its own grid cell), so the repair is run again only
     # if the check finds otherwise (documented fallback, logged)
-    if closed:
+    if last["closed_oriented"]:
         info["repair"] = {"repaired": False, "note": "closed and oriented as extracted"}
         # one connected component (the largest was kept)
         info.update(surface_stats(out, np.zeros(len(out.faces), np.int64)))
@@ -182,7 +309,13 @@ def thin_trabecular(
         log.warning("thin: the extracted surface is not a closed, oriented 2-manifold; repairing it")
         out, _, info["repair"] = repair_mesh(out, None, bone)
         info.update(surface_stats(out))
-    log.info("thin: %d faces, genus %d, %.1f mm3", info["n_faces"], info["genus"], info["volume_mm3"])
+    log.info(
+        "thin: %d pass(es), %d faces, genus %d, %.1f mm3",
+        len(passes),
+        info["n_faces"],
+        info["genus"],
+        info["volume_mm3"],
+    )
     return out, info
 
 
@@ -191,8 +324,9 @@ def _thinning_displacement(
     target_mm: float,
     mode: str,
     keep_fraction: float | None = None,
-) -> np.ndarray:
-    """Inward displacement (mm) per vertex for a thickness map.
+    mean_target: bool = False,
+) -> tuple[np.ndarray, float | None]:
+    """Inward displacement (mm) per vertex for a thickness map, and the keep fraction used.
 
     Parameters
     ----------
@@ -202,19 +336,30 @@ def _thinning_displacement(
         Target thickness T* (mm); for ``proportional`` it sets the default s.
     mode : {"above_target", "proportional"}
     keep_fraction : float, optional
-        For ``proportional``: s; default ``target / median(T)``, capped at 1.
+        For ``proportional``: s; default ``target / median(T)`` (``target /
+        mean(T)`` with ``mean_target``), capped at 1.
+    mean_target : bool
+        Aim the default s at the mean of T instead of its median.
+
+    Returns
+    -------
+    displacement : ndarray
+        Inward move per vertex (mm), >= 0.
+    keep_fraction : float or None
+        The s used (None for ``above_target``).
     """
     if not target_mm > 0:
         raise ValueError(f"target thickness must be positive, got {target_mm}")
     T = np.asarray(thickness_mm, dtype=np.float64)
     if mode == "above_target":
-        return np.clip(T - target_mm, 0.0, None) / 2.0
+        return np.clip(T - target_mm, 0.0, None) / 2.0, None
     if mode == "proportional":
         positive = T[T > 0]
-        s = keep_fraction if keep_fraction is not None else min(1.0, target_mm / float(np.median(positive)))
+        typical = float(positive.mean() if mean_target else np.median(positive)) if positive.size else target_mm
+        s = keep_fraction if keep_fraction is not None else min(1.0, target_mm / typical)
         if not 0 < s <= 1:
             raise ValueError(f"keep fraction must be in (0, 1], got {s}")
-        return (1.0 - s) * T / 2.0
+        return (1.0 - s) * T / 2.0, float(s)
     raise ValueError(f"unknown thinning mode {mode!r} (use 'above_target' or 'proportional')")
 
 
@@ -232,8 +377,7 @@ def _smooth_on_mesh(values: np.ndarray, mesh: trimesh.Trimesh, iterations: int =
 
 
 def _thinned_surface(
-    mesh: trimesh.Trimesh,
-    displacement_mm: np.ndarray,
+    layers: list[tuple[cKDTree, np.ndarray, float]],
     anchor: trimesh.Trimesh,
     q: np.ndarray,
     theta: np.ndarray,
@@ -247,6 +391,10 @@ def _thinned_surface(
 ) -> tuple[trimesh.Trimesh, bool]:
     """Surface of the thinned solid ``H > 0``, ``H = min(phi - d, depth inside the anchor)``.
 
+    ``d`` at a point is the sum over the passes' layers of the displacement of
+    the point's nearest vertex of that pass's surface (a layer with a taper
+    ``t`` > 0 is scaled by ``min(1, depth / t)``).
+
     ``H`` is evaluated on a grid of ``spacing_mm`` over the anchor's bounding
     box, one slab of ``slab`` planes (along z) at a time and, in a slab, only
     in the ``block``-sized boxes that meet the anchor's interior; each slab is
@@ -256,10 +404,9 @@ def _thinned_surface(
 
     Parameters
     ----------
-    mesh : trimesh.Trimesh
-        Trabecular surface the displacements belong to (mm).
-    displacement_mm : ndarray
-        Inward displacement per vertex of ``mesh`` (mm).
+    layers : list of (cKDTree, ndarray, float)
+        Per pass: a tree of its surface's vertices (mm), their inward
+        displacements (mm) and the taper depth (mm; 0: none).
     anchor : trimesh.Trimesh
         Clipping surface; the grid covers its interior.
     q, theta, level : field of Eq. (1) and its iso-level xi.
@@ -285,13 +432,12 @@ def _thinned_surface(
     """
     import edt
 
-    d = np.asarray(displacement_mm, dtype=np.float64)
-    if d.shape != (len(mesh.vertices),):
-        raise ValueError("one displacement per vertex is needed")
+    for tree, d, _ in layers:
+        if d.shape != (tree.n,):
+            raise ValueError("one displacement per vertex is needed")
     origin, shape, spacing = grid_for_bounds(anchor.bounds[0], anchor.bounds[1], 1.0 / spacing_mm, 2 * spacing_mm)
     nx, ny, nz = (int(n) for n in shape)
-    tree = cKDTree(mesh.vertices)
-    d_max = float(d.max()) if d.size else 0.0
+    d_max = sum(float(d.max()) if d.size else 0.0 for _, d, _ in layers)
     # values below -3 cells are floored: the surface is unchanged (H is a distance with slope
     # ~1), but no edge runs from ~0 to a far value, which would put a vertex within float32
     # round-off of a grid point (zero-area triangles). The grid's outer layer is outside the
@@ -330,11 +476,15 @@ def _thinned_surface(
                 phi = (fg[0] - level) / np.maximum(grad, 1e-6)
                 h = phi.copy()
                 band = act & (phi > 0) & (phi < d_max + spacing)
+                box_depth = depth[sl]
                 if band.any():
-                    idx = np.argwhere(band)
-                    _, nearest = tree.query(o + spacing * idx, workers=1)
-                    h[band] = phi[band] - d[nearest]
-                h = np.minimum(h, depth[sl])
+                    at = o + spacing * np.argwhere(band)
+                    move = np.zeros(len(at))
+                    for tree, d, taper in layers:
+                        _, nearest = tree.query(at, workers=1)
+                        move += d[nearest] if taper == 0 else d[nearest] * np.minimum(1.0, box_depth[band] / taper)
+                    h[band] = phi[band] - move
+                h = np.minimum(h, box_depth)
                 h[~act] = floor
                 return np.maximum(h, floor)
 

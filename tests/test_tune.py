@@ -1,0 +1,89 @@
+"""Stage tune (bonepipe.stages.tune): connectivity tuning by cutting the thinnest necks."""
+
+import numpy as np
+import pytest
+from conftest import egg_field
+from manifold3d import Manifold
+
+from bonepipe.mesh.convert import from_manifold
+from bonepipe.mesh.intersect import self_intersecting_faces
+from bonepipe.mesh.measure import mesh_volume
+from bonepipe.stages.tune import tune_connectivity
+
+SETTINGS = {
+    "tolerance": 0.05,
+    "max_rounds": 6,
+    "cut_radius_ratio": 0.8,
+    "rays": 30,
+    "cone_deg": 120.0,
+    "sdf_sample_mm": 0.1,
+}
+
+
+@pytest.fixture(scope="module")
+def cube_thinned():
+    """A 5 mm cube of bone through field, iso, clip, repair and one thinning pass: thinned surface, anchor."""
+    from bonepipe.stages.clip import clip_to_bone
+    from bonepipe.stages.iso import extract_isosurface
+    from bonepipe.stages.prepare import prepare_bone
+    from bonepipe.stages.repair import repair_surface
+    from bonepipe.stages.thin import thin_trabecular
+
+    _, inner, anchor, _ = prepare_bone(
+        from_manifold(Manifold.cube([5, 5, 5], center=True)), thickness_mm=0.25, bone="cube"
+    )
+    f = egg_field(inner, bone="cube", wavelength_mm=0.7)
+    solid = extract_isosurface(f["G"], f["origin_mm"], f["spacing_mm"], f["level"])
+    cut, flags, _ = clip_to_bone(solid, anchor, band_min_faces=12_000_000, bone="cube")
+    cut, flags, _ = repair_surface(cut, flags, bone="cube")
+    thinned, _ = thin_trabecular(
+        cut,
+        flags,
+        anchor,
+        f["q"],
+        f["theta"],
+        f["level"],
+        target_mm=0.15,
+        mode="proportional",
+        keep_fraction=0.45,
+        rays=30,
+        cone_deg=120.0,
+        sdf_sample_mm=0.1,
+        spacing_mm=0.1,
+    )
+    return thinned, anchor
+
+
+@pytest.mark.parametrize("fraction", [0.8, 0.6])
+def test_tune_reaches_the_requested_conn_d(cube_thinned, fraction):
+    thinned, anchor = cube_thinned
+    tv = mesh_volume(anchor)
+    genus = 1 - thinned.euler_number / 2  # one piece, no cavities: 1 - chi of the solid
+    target = fraction * genus / tv
+    tuned, info = tune_connectivity(thinned, anchor, conn_d_target_mm3=target, **SETTINGS)
+    after = info["after"]
+    assert np.isclose(info["before"]["conn_d_mm3"], genus / tv)
+    assert abs(after["conn_d_mm3"] - target) <= 0.1 * target, info["rounds"]
+    # Conn.D from the returned surface itself, as validate measures it
+    assert np.isclose((1 - tuned.euler_number / 2) / tv, after["conn_d_mm3"])
+    assert abs(after["bv_tv_pct"] - info["before"]["bv_tv_pct"]) < 1.0
+    assert tuned.is_watertight and tuned.is_winding_consistent and tuned.volume > 0
+    assert len(self_intersecting_faces(tuned)) == 0
+    assert sum(r["cuts"] for r in info["rounds"]) >= (1 - fraction) * genus * 0.9
+
+
+def test_tune_leaves_the_surface_without_a_target_or_below_it(cube_thinned):
+    thinned, anchor = cube_thinned
+    same, info = tune_connectivity(thinned, anchor, conn_d_target_mm3=None, **SETTINGS)
+    assert same is thinned and info["stopped"] == "no target"
+    same, info = tune_connectivity(thinned, anchor, conn_d_target_mm3=100.0, **SETTINGS)
+    assert same is thinned and "nothing to cut" in info["stopped"] and info["after"] == info["before"]
+
+
+@pytest.mark.parametrize(
+    "bad", [{"conn_d_target_mm3": -1.0}, {"tolerance": 0.0}, {"max_rounds": 0}, {"cut_radius_ratio": 0.5}]
+)
+def test_tune_rejects_bad_settings(cube_thinned, bad):
+    thinned, anchor = cube_thinned
+    with pytest.raises(ValueError, match="cube"):
+        tune_connectivity(thinned, anchor, **({"conn_d_target_mm3": 1.0} | SETTINGS | bad), bone="cube")
