@@ -143,8 +143,8 @@ properties:
       max_rounds:
         type: integer
         minimum: 1
-        default: 6
-        description: Most rounds of cuts (each sized by the genus still above the target).
+        default: 8
+        description: Most rounds of cuts (each half the pro-rata count still above the target).
       cut_radius_ratio:
         type: number
         exclusiveMinimum: 0.5
@@ -152,6 +152,13 @@ properties:
         description: >-
           Radius of the ball that cuts a neck, in units of the neck's shape diameter (the neck must
           be a single tube within a ball 1/1.1 of it).
+      margin_mm:
+        type: number
+        minimum: 0
+        default: 0.5
+        description: >-
+          Depth inside the bone from which Conn.D is measured (the struts cut at the cortex carry
+          no handle there); validate's Conn.D uses the same.
   assemble:
     type: object
     additionalProperties: false

@@ -25,8 +25,10 @@ rule tune:
         rays=config["thin"]["sdf_rays"],
         cone=config["thin"]["sdf_cone_deg"],
         sample=config["thin"]["sdf_sample_mm"],
+        margin=config["tune"]["margin_mm"],
     shell:
         "{params.cli} tune --bone {wildcards.bone} --mesh {input.mesh} --anchor {input.anchor}"
         " --out {output.mesh} --info {output.info} {params.target} --tolerance {params.tolerance}"
         " --max-rounds {params.rounds} --cut-radius-ratio {params.ratio} --rays {params.rays}"
-        " --cone-deg {params.cone} --sdf-sample-mm {params.sample} --threads {threads} --log {log}"
+        " --cone-deg {params.cone} --sdf-sample-mm {params.sample} --margin-mm {params.margin}"
+        " --threads {threads} --log {log}"

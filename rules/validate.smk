@@ -26,13 +26,14 @@ rule validate:
         sub_mm=config["validate"]["subvolume_mm"],
         sub_voxel=config["validate"]["subvolume_voxel_mm"],
         sample=config["validate"]["sample_mm"],
+        margin=config["tune"]["margin_mm"],
         seed=config["seed"],
     shell:
         "{params.cli} validate --bone {wildcards.bone} --bone-type {params.bone_type}"
         " --inner {input.inner} --trabecular {input.trabecular} --marrow {input.marrow}"
         " --voxel-info {input.voxel_info} --labels {input.labels} --sdf-rays {params.rays}"
         " --n-subvolumes {params.n_sub} --subvolume-mm {params.sub_mm} --subvolume-voxel-mm {params.sub_voxel}"
-        " --sample-mm {params.sample}"
+        " --sample-mm {params.sample} --margin-mm {params.margin}"
         " --seed {params.seed} --out {output} --log {log}"
 
 

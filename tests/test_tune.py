@@ -8,6 +8,7 @@ from manifold3d import Manifold
 from bonepipe.mesh.convert import from_manifold
 from bonepipe.mesh.intersect import self_intersecting_faces
 from bonepipe.mesh.measure import mesh_volume
+from bonepipe.morphometry.mesh import interior_connectivity_density
 from bonepipe.stages.tune import tune_connectivity
 
 SETTINGS = {
@@ -17,12 +18,13 @@ SETTINGS = {
     "rays": 30,
     "cone_deg": 120.0,
     "sdf_sample_mm": 0.1,
+    "margin_mm": 0.5,
 }
 
 
 @pytest.fixture(scope="module")
 def cube_thinned():
-    """A 5 mm cube of bone through field, iso, clip, repair and one thinning pass: thinned surface, anchor."""
+    """A 6 mm cube of bone through field, iso, clip, repair and one thinning pass: thinned surface, anchor."""
     from bonepipe.stages.clip import clip_to_bone
     from bonepipe.stages.iso import extract_isosurface
     from bonepipe.stages.prepare import prepare_bone
@@ -30,7 +32,7 @@ def cube_thinned():
     from bonepipe.stages.thin import thin_trabecular
 
     _, inner, anchor, _ = prepare_bone(
-        from_manifold(Manifold.cube([5, 5, 5], center=True)), thickness_mm=0.25, bone="cube"
+        from_manifold(Manifold.cube([6, 6, 6], center=True)), thickness_mm=0.25, bone="cube"
     )
     f = egg_field(inner, bone="cube", wavelength_mm=0.7)
     solid = extract_isosurface(f["G"], f["origin_mm"], f["spacing_mm"], f["level"])
@@ -58,18 +60,18 @@ def cube_thinned():
 def test_tune_reaches_the_requested_conn_d(cube_thinned, fraction):
     thinned, anchor = cube_thinned
     tv = mesh_volume(anchor)
-    genus = 1 - thinned.euler_number / 2  # one piece, no cavities: 1 - chi of the solid
-    target = fraction * genus / tv
+    _, first = tune_connectivity(thinned, anchor, conn_d_target_mm3=1e3, **SETTINGS)
+    target = fraction * first["before"]["conn_d_mm3"]
     tuned, info = tune_connectivity(thinned, anchor, conn_d_target_mm3=target, **SETTINGS)
-    after = info["after"]
-    assert np.isclose(info["before"]["conn_d_mm3"], genus / tv)
+    before, after = info["before"], info["after"]
     assert abs(after["conn_d_mm3"] - target) <= 0.1 * target, info["rounds"]
-    # Conn.D from the returned surface itself, as validate measures it
-    assert np.isclose((1 - tuned.euler_number / 2) / tv, after["conn_d_mm3"])
-    assert abs(after["bv_tv_pct"] - info["before"]["bv_tv_pct"]) < 1.0
+    # measured again on the returned surface, as validate measures it
+    assert np.isclose(interior_connectivity_density(tuned, anchor, 0.5, 0.2)["conn_d_mm3"], after["conn_d_mm3"])
+    assert np.isclose((1 - tuned.euler_number / 2) / tv, after["whole_conn_d_mm3"])
+    assert after["genus"] < before["genus"]
+    assert abs(after["bv_tv_pct"] - before["bv_tv_pct"]) < 1.0
     assert tuned.is_watertight and tuned.is_winding_consistent and tuned.volume > 0
     assert len(self_intersecting_faces(tuned)) == 0
-    assert sum(r["cuts"] for r in info["rounds"]) >= (1 - fraction) * genus * 0.9
 
 
 def test_tune_leaves_the_surface_without_a_target_or_below_it(cube_thinned):

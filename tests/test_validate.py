@@ -126,6 +126,7 @@ def test_measure_bone_reports_every_metric_with_units(egg_assembled):
         subvolume_mm=1.0,
         subvolume_voxel_mm=0.02,
         sample_mm=2.0,
+        margin_mm=0.5,
         seed=4,
     )
     exact = mesh_morphometry(inner, m["trabecular"], m["marrow"])

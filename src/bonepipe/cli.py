@@ -169,6 +169,7 @@ def cmd_tune(a: argparse.Namespace) -> None:
         rays=a.rays,
         cone_deg=a.cone_deg,
         sdf_sample_mm=a.sdf_sample_mm,
+        margin_mm=a.margin_mm,
         bone=a.bone,
         threads=a.threads,
     )
@@ -232,6 +233,7 @@ def cmd_validate(a: argparse.Namespace) -> None:
             "subvolume_mm",
             "subvolume_voxel_mm",
             "sample_mm",
+            "margin_mm",
             "seed",
         ),
     )
@@ -411,6 +413,7 @@ def build_parser() -> argparse.ArgumentParser:
         num("--rays", int),
         num("--cone-deg"),
         num("--sdf-sample-mm"),
+        num("--margin-mm"),
         num("--threads", int),
     )
     f["tune"].add_argument("--conn-d-target-mm3", type=float, default=None, help="Conn.D target (none: no tuning)")
@@ -443,6 +446,7 @@ def build_parser() -> argparse.ArgumentParser:
         num("--subvolume-mm"),
         num("--subvolume-voxel-mm"),
         num("--sample-mm"),
+        num("--margin-mm"),
         num("--seed", int),
     )
     add("aggregate", cmd_aggregate, "--out")

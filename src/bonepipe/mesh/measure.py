@@ -164,3 +164,36 @@ def vertex_normals(mesh: trimesh.Trimesh) -> np.ndarray:
     norm = np.linalg.norm(vn, axis=1, keepdims=True)
     norm[norm == 0] = 1.0
     return vn / norm
+
+
+def vertex_angle_defects(mesh: trimesh.Trimesh, chunk: int = 1_000_000) -> np.ndarray:
+    """Angle defect per vertex: 2 pi minus the sum of its faces' angles there (rad).
+
+    The discrete Gaussian curvature integrated over the vertex's share of the
+    surface; over a closed surface the defects sum to 2 pi chi (Gauss-Bonnet,
+    exact for any triangulation).
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Triangle surface.
+    chunk : int
+        Faces per block (memory).
+
+    Returns
+    -------
+    ndarray (n_vertices,) float64
+        The defects; 2 pi for a vertex no face uses.
+    """
+    faces = np.asarray(mesh.faces)
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    total = np.zeros(len(v))
+    for start in range(0, len(faces), chunk):
+        f = faces[start : start + chunk]
+        p = v[f]
+        for k in range(3):
+            a = p[:, (k + 1) % 3] - p[:, k]
+            b = p[:, (k + 2) % 3] - p[:, k]
+            angle = np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), np.einsum("ij,ij->i", a, b))
+            total += np.bincount(f[:, k], weights=angle, minlength=len(v))
+    return 2.0 * np.pi - total

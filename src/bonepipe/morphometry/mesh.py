@@ -26,7 +26,7 @@ from collections.abc import Sequence
 import numpy as np
 import trimesh
 
-from ..mesh.measure import face_volumes_areas, longest_edge
+from ..mesh.measure import face_volumes_areas, longest_edge, vertex_angle_defects
 from ..mesh.rasterize import column_faces, crop_mesh, mask_from_column, measures_from_columns, mesh_to_mask
 from ..mesh.sdf import shape_diameter
 from ..mesh.topology import surface_stats
@@ -41,6 +41,8 @@ METRIC_UNITS = {
     "BS/BV": "mm^-1",
     "Conn.D": "mm^-3",
     "Conn.D_genus_per_BV": "mm^-3",
+    "Conn.D_interior": "mm^-3",
+    "Conn.D_interior_region_mm3": "mm^3",
     "genus": "1",
     "euler_characteristic": "1",
     "Tb.Th.SDF": "mm",
@@ -437,3 +439,55 @@ def subvolume_morphometry(
         )
         out.append(m)
     return out
+
+
+def interior_connectivity_density(
+    mesh: trimesh.Trimesh, inner: trimesh.Trimesh, margin_mm: float, grid_mm: float = 0.1
+) -> dict:
+    """Connectivity density of a closed trabecular surface away from the bone's wall, from its curvature.
+
+    By Gauss-Bonnet the angle defects of a closed surface sum to 4 pi chi of
+    the solid it bounds, and each handle lowers chi by one: summed over the
+    vertices deeper than ``margin_mm`` inside ``inner``, ``-defects / (4 pi)``
+    per volume of that region is the handle (connectivity) density of the
+    network there, with no edge effect to correct: what Odgaard and
+    Gundersen's Conn.D estimates in a sample, measured over the whole interior
+    at once. Struts cut by the wall (which carry no handle there) stay out.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Closed trabecular surface (mm).
+    inner : trimesh.Trimesh
+        Closed surface of the region (the inner cortical or anchor surface, mm).
+    margin_mm : float
+        Depth inside ``inner`` from which vertices count (mm), >= 0.
+    grid_mm : float
+        Grid of the depth map (mm).
+
+    Returns
+    -------
+    dict
+        ``conn_d_mm3`` (mm^-3), ``region_mm3`` (volume deeper than the margin)
+        and ``n_vertices`` counted; ``conn_d_mm3`` is NaN if no region is left.
+
+    References
+    ----------
+    A. Odgaard and H. J. G. Gundersen, "Quantification of connectivity in
+    cancellous bone, with special emphasis on 3-D reconstructions", Bone 14
+    (1993) 173-182.
+    """
+    from scipy import ndimage
+
+    if margin_mm < 0:
+        raise ValueError(f"margin must be >= 0, got {margin_mm}")
+    lo = inner.bounds[0] - 2 * grid_mm
+    shape = tuple(int(np.ceil((inner.bounds[1][d] - lo[d]) / grid_mm)) + 3 for d in range(3))
+    depth = ndimage.distance_transform_edt(mesh_to_mask(inner, lo, shape, grid_mm)) * grid_mm
+    region = depth > margin_mm
+    idx = np.clip(np.rint((np.asarray(mesh.vertices) - lo) / grid_mm).astype(np.int64), 0, np.array(shape) - 1)
+    counted = region[idx[:, 0], idx[:, 1], idx[:, 2]]
+    volume = float(region.sum()) * grid_mm**3
+    defects = vertex_angle_defects(mesh)[counted]
+    conn_d = float(-defects.sum() / (4.0 * np.pi) / volume) if volume > 0 else float("nan")
+    return {"conn_d_mm3": conn_d, "region_mm3": volume, "n_vertices": int(counted.sum())}

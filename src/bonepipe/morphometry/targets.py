@@ -15,7 +15,10 @@ import pandas as pd
 METRIC_SOURCES = {
     "BV/TV": (["BV/TV"], "mesh, exact"),
     "BS/TV": (["BS/TV"], "mesh, exact"),
-    "Conn.D": (["Conn.D"], "mesh, exact Euler characteristic per TV"),
+    # the ranges' Conn.D (Odgaard and Gundersen 1993) is the network's handle density in samples
+    # away from the wall: the exact interior value; the whole bone's (struts cut at the cortex end
+    # open) and the 0.02 mm cubes' voxel value are listed beside
+    "Conn.D": (["Conn.D_interior", "Conn.D"], "mesh, exact handle density of the interior (Gauss-Bonnet)"),
     "BS/BV": (["BS/BV"], "mesh, exact"),
     "Tb.Th": (["voxel0.02mm:Tb.Th_mm", "voxel0.1mm:Tb.Th_mm"], "voxel sphere fitting (BoneJ)"),
     "Tb.Sp": (["voxel0.02mm:Tb.Sp_mm", "voxel0.1mm:Tb.Sp_mm"], "voxel sphere fitting (BoneJ)"),
@@ -140,10 +143,11 @@ def validation_markdown(table: pd.DataFrame, morphometry: pd.DataFrame | None = 
     table : DataFrame
         :func:`validation_table`'s result.
     morphometry : DataFrame, optional
-        ``results/morphometry.csv``: with its ``Conn.D_genus_per_BV`` column, the
-        reference paper's Table 1 connectivity (genus / BV) is listed under
-        each type's standard Conn.D (per TV, what the ranges use), labelled,
-        and not counted as a cell.
+        ``results/morphometry.csv``: the whole bone's exact Conn.D (``Conn.D``),
+        the 0.02 mm cubes' voxel Conn.D and the reference paper's Table 1
+        connectivity (``Conn.D_genus_per_BV``, genus / BV) are listed under
+        each type's standard Conn.D (per TV in the interior, what the ranges
+        use), labelled, and not counted as cells.
 
     Returns
     -------
@@ -167,20 +171,32 @@ def validation_markdown(table: pd.DataFrame, morphometry: pd.DataFrame | None = 
                 f"| {r['metric']} ({r['units']}) | {r['model_mean']:.3g} | {r['range_low']:g}-{r['range_high']:g} | "
                 f"{'yes' if r['inside'] else 'no'} | {eps} | {r['method']} | {r['source']} |"
             )
-            paper = _paper_connectivity(morphometry, bone_type) if r["metric"] == "Conn.D" else None
-            if paper is not None:
-                lines.append(
-                    f"| Conn.D as the paper's Table 1 (genus / BV) (mm^-3) | {paper:.3g} | not a range | | | "
-                    "mesh, exact genus per BV | reference paper, Table 1 |"
-                )
+            if r["metric"] != "Conn.D":
+                continue
+            for column, label, method in _CONNECTIVITY_BESIDE:
+                value = _type_mean(morphometry, bone_type, column)
+                if value is not None:
+                    lines.append(f"| {label} (mm^-3) | {value:.3g} | not a range | | | {method} | |")
         lines.append("")
     return "\n".join(lines)
 
 
-def _paper_connectivity(morphometry: pd.DataFrame | None, bone_type: str) -> float | None:
-    """Mean genus / BV (mm^-3) of a bone type (``pooled``: every bone), None if not recorded."""
-    if morphometry is None or "Conn.D_genus_per_BV" not in morphometry:
+# listed under each type's Conn.D, labelled and not counted: (column, label, method)
+_CONNECTIVITY_BESIDE = (
+    ("Conn.D", "Conn.D of the whole bone", "mesh, exact (1 - chi) / TV, no edge correction"),
+    ("voxel0.02mm:Conn.D_mm-3", "Conn.D in the 0.02 mm cubes", "voxel, edge-corrected (Odgaard-Gundersen, BoneJ)"),
+    (
+        "Conn.D_genus_per_BV",
+        "Conn.D as the paper's Table 1 (genus / BV)",
+        "mesh, exact genus per BV; reference paper, Table 1",
+    ),
+)
+
+
+def _type_mean(morphometry: pd.DataFrame | None, bone_type: str, column: str) -> float | None:
+    """Mean of a column over a bone type's bones (``pooled``: every bone), None if not recorded."""
+    if morphometry is None or column not in morphometry:
         return None
     rows = morphometry if bone_type == "pooled" else morphometry[morphometry["bone_type"] == bone_type]
-    values = rows["Conn.D_genus_per_BV"].astype(float)
+    values = rows[column].astype(float)
     return float(np.nanmean(values)) if values.notna().any() else None

@@ -7,10 +7,16 @@ Euler characteristic 0 (an annulus). Plates (two discs), nodes (three or more
 boundary loops) and the cut faces at the cortex fail that test. The necks with
 the smallest shape diameter T are cut first, by an exact Boolean difference
 with a ball of radius ``cut_radius_ratio * T`` about the axis point (manifold3d):
-each cut of a strut that closes a loop lowers the genus, and so Conn.D, by one;
-a cut that frees a piece drops it (the largest piece is kept). Cuts are made in
-rounds, each sized by the genus still above the target, until Conn.D is within
-the tolerance or no neck is left. The result is closed, oriented and free of
+each cut of a strut that closes a loop lowers the genus by one; a cut that
+frees a piece drops it (the largest piece is kept).
+
+Conn.D is the network's handle density away from the wall, exact from the
+mesh (:func:`bonepipe.morphometry.mesh.interior_connectivity_density`: Gauss-Bonnet
+over the vertices deeper than a margin inside the anchor), as validate
+measures it; the whole bone's genus sizes the cuts. Each round cuts half the
+whole bone's handles pro rata, ``(1 - chi) (1 - target / Conn.D) / 2``, and
+measures again, so the target is approached from above, until Conn.D is
+within the tolerance or no neck is left. The result is closed, oriented and free of
 self-intersections (manifold3d's Booleans guarantee it). Tuning only lowers
 Conn.D; a type that needs more gets it from the field (``bone_types``).
 """
@@ -30,12 +36,17 @@ from ..mesh.measure import mesh_volume, vertex_normals
 from ..mesh.repair import repair_mesh
 from ..mesh.sdf import shape_diameter
 from ..mesh.topology import component_volumes, keep_faces, surface_stats
+from ..morphometry.mesh import interior_connectivity_density
 
 log = logging.getLogger("bonepipe")
 
 # the cutting ball is this much larger than the ball within which the neck was found to be a
 # tube, so it severs the tube wherever its cross-section reaches in that ball
 _CUT_MARGIN = 1.1
+# grid of the depth map that tells the interior (mm)
+_DEPTH_GRID_MM = 0.2
+# share of the pro-rata cut count made per round
+_DAMPING = 0.5
 # segments of the balls that cut (16: ~0.5 % of a ball's volume short of the sphere's)
 _BALL_SEGMENTS = 16
 
@@ -51,6 +62,7 @@ def tune_connectivity(
     rays: int,
     cone_deg: float,
     sdf_sample_mm: float,
+    margin_mm: float,
     bone: str = "bone",
     threads: int = 1,
 ) -> tuple[trimesh.Trimesh, dict]:
@@ -63,8 +75,8 @@ def tune_connectivity(
     anchor : trimesh.Trimesh
         The clipping surface (mm); its enclosed volume is TV.
     conn_d_target_mm3 : float or None
-        Target Conn.D = (1 - chi) / TV (mm^-3), chi the Euler characteristic of
-        the trabecular solid; None: no tuning (the surface is returned as it is).
+        Target Conn.D (mm^-3) of the interior (``margin_mm`` from the anchor);
+        None: no tuning (the surface is returned as it is).
     tolerance : float
         Relative distance to the target at which tuning stops, in (0, 1).
     max_rounds : int
@@ -74,6 +86,8 @@ def tune_connectivity(
         (0.5 only touches the far wall).
     rays, cone_deg, sdf_sample_mm : shape diameter settings
         (:func:`bonepipe.mesh.sdf.shape_diameter`).
+    margin_mm : float
+        Depth inside the anchor from which Conn.D is measured (mm).
     bone : str
         Bone name for messages.
     threads : int
@@ -84,15 +98,16 @@ def tune_connectivity(
     mesh : trimesh.Trimesh
         The tuned surface (largest piece), closed and oriented.
     info : dict
-        Conn.D, genus, BV/TV (%) before and after, the target, cuts made per
-        round, the volume removed and why tuning stopped.
+        Conn.D (interior), the whole bone's Conn.D, genus and BV/TV (%)
+        before and after, the target, cuts made per round, the volume removed
+        and why tuning stopped.
 
     Raises
     ------
     ValueError
         For a bad setting (target not positive, tolerance outside (0, 1),
         ``max_rounds`` < 1, ``cut_radius_ratio`` <= 0.5) or an anchor
-        enclosing no volume.
+        enclosing no volume (or none deeper than the margin).
 
     References
     ----------
@@ -112,19 +127,29 @@ def tune_connectivity(
     tv = mesh_volume(anchor)
     if not tv > 0:
         raise ValueError(f"{bone}: the anchor surface encloses no volume")
-    before = _connectivity(mesh, tv)
     info = {
         "conn_d_target_mm3": conn_d_target_mm3,
         "tolerance": tolerance,
         "cut_radius_ratio": cut_radius_ratio,
         "tv_mm3": tv,
-        "before": before,
         "rounds": [],
     }
     if conn_d_target_mm3 is None:
-        info.update(after=before, stopped="no target")
+        info.update(before=_connectivity(mesh, tv), stopped="no target")
+        info["after"] = info["before"]
         return mesh, info
-    target_genus_excess = conn_d_target_mm3 * tv  # (1 - chi) at the target
+
+    def measure(surface):
+        state = _connectivity(surface, tv)
+        interior = interior_connectivity_density(surface, anchor, margin_mm, grid_mm=_DEPTH_GRID_MM)
+        state["conn_d_mm3"], state["interior_mm3"] = interior["conn_d_mm3"], interior["region_mm3"]
+        return state
+
+    before = measure(mesh)
+    if not before["interior_mm3"] > 0:
+        raise ValueError(f"{bone}: nothing of the bone lies {margin_mm:g} mm inside the anchor surface")
+    info["margin_mm"] = margin_mm
+    info["before"] = before
     if before["conn_d_mm3"] <= conn_d_target_mm3 * (1 + tolerance):
         stopped = "at or below the target: nothing to cut (raise Conn.D by the field)"
         log.info("tune: Conn.D %.2f mm^-3, target %.2f: %s", before["conn_d_mm3"], conn_d_target_mm3, stopped)
@@ -144,7 +169,11 @@ def tune_connectivity(
     current, state = mesh, before
     stopped = f"max_rounds ({max_rounds}) reached"
     for k in range(max_rounds):
-        excess = int(round(state["one_minus_chi"] - target_genus_excess))
+        # half the pro-rata count per round: the cubes see the cuts unevenly, so the target is
+        # approached from above instead of overshot
+        excess = int(
+            np.ceil(_DAMPING * state["one_minus_chi"] * (1.0 - conn_d_target_mm3 / max(state["conn_d_mm3"], 1e-9)))
+        )
         if state["conn_d_mm3"] <= conn_d_target_mm3 * (1 + tolerance) or excess <= 0:
             stopped = "target reached"
             break
@@ -162,7 +191,7 @@ def tune_connectivity(
         removed = mesh_volume(current) - mesh_volume(kept)
         current = kept
         del cut_mesh, labels
-        state = _connectivity(current, tv)
+        state = measure(current)
         info["rounds"].append(
             {
                 "round": k + 1,
@@ -170,6 +199,7 @@ def tune_connectivity(
                 "pieces_dropped": len(volumes) - 1,
                 "volume_removed_mm3": removed,
                 "conn_d_mm3": state["conn_d_mm3"],
+                "whole_conn_d_mm3": state["whole_conn_d_mm3"],
                 "genus": state["genus"],
             }
         )
@@ -190,7 +220,8 @@ def tune_connectivity(
         radius = cut_radius_ratio * thickness[cuts]
         near = cKDTree(axis[cuts]).query(current.vertices, distance_upper_bound=float(radius.max()) * 1.5)[0]
         current, _, info["repair"] = repair_mesh(current, np.isfinite(near), bone, cut_radius_mm=float(radius.max()))
-        state = _connectivity(current, tv)
+        if info["repair"]["repaired"]:
+            state = measure(current)
     info.update(after=state, stopped=stopped)
     log.info(
         "tune: Conn.D %.2f -> %.2f mm^-3 (target %.2f), BV/TV %.2f -> %.2f %%: %s",
@@ -212,13 +243,13 @@ def _ball(centre: np.ndarray, radius_mm: float):
 
 
 def _connectivity(mesh: trimesh.Trimesh, tv_mm3: float) -> dict:
-    """Genus, 1 - chi of the solid, Conn.D (per TV) and BV/TV (%) of a closed surface."""
+    """Genus, 1 - chi of the solid, the whole bone's Conn.D (per TV) and BV/TV (%) of a closed surface."""
     stats = surface_stats(mesh)
     one_minus_chi = 1.0 - stats["euler_characteristic"] / 2.0
     return {
         "genus": stats["genus"],
         "one_minus_chi": one_minus_chi,
-        "conn_d_mm3": one_minus_chi / tv_mm3,
+        "whole_conn_d_mm3": one_minus_chi / tv_mm3,
         "bv_tv_pct": 100.0 * stats["volume_mm3"] / tv_mm3,
         "n_faces": stats["n_faces"],
         "closed": stats["closed"],

@@ -16,6 +16,7 @@ import trimesh
 from ..morphometry.mesh import (
     METRIC_UNITS,
     cube_boxes,
+    interior_connectivity_density,
     label_cube_morphometry,
     label_morphometry,
     mean_of_cubes,
@@ -43,6 +44,7 @@ def measure_bone(
     subvolume_mm: float,
     subvolume_voxel_mm: float,
     sample_mm: float,
+    margin_mm: float,
     seed: int,
 ) -> dict:
     """Every metric of one bone, with units and methods (the content of ``metrics.json``).
@@ -69,6 +71,9 @@ def measure_bone(
     sample_mm : float
         Edge of the cubes about the same centres where the SDF and the label
         metrics are measured (mm).
+    margin_mm : float
+        Depth inside the inner surface from which the interior Conn.D is
+        measured (mm; :func:`bonepipe.morphometry.mesh.interior_connectivity_density`).
     seed : int
         Seed of the cube positions.
 
@@ -92,7 +97,10 @@ def measure_bone(
     """
     voxel_mm = float(labels_voxel_mm)
     m = mesh_morphometry(inner, trabecular, marrow)
-    log.info("validate: exact mesh metrics done")
+    interior = interior_connectivity_density(trabecular, inner, margin_mm, grid_mm=0.2)
+    m["Conn.D_interior"] = interior["conn_d_mm3"]
+    m["Conn.D_interior_region_mm3"] = interior["region_mm3"]
+    log.info("validate: exact mesh metrics done (interior Conn.D %.2f mm^-3)", interior["conn_d_mm3"])
     # sample cubes, drawn from the seed, wholly inside the inner surface: the SDF and the label
     # metrics are measured there (cost independent of the bone's size); none -> whole bone
     centres = subvolume_centres(inner, subvolume_mm, n_subvolumes, seed=seed) if n_subvolumes > 0 else np.zeros((0, 3))
@@ -142,14 +150,17 @@ def measure_bone(
     m["bone"] = bone
     m["bone_type"] = bone_type
     m["units"] = {k: v for k, v in METRIC_UNITS.items() if k in m}
-    # this text is part of every metrics.json (its old module name too): a change is a result change
+    # this text is part of every metrics.json: a change is a result change
     m["method"] = {
         "TV/BV/BS": "exact mesh volumes and areas (BS = bone-marrow interface)",
-        "Conn.D": "(1 - chi) / TV, chi = Euler characteristic of the trabecular solid (exact, mesh)",
+        "Conn.D": "whole bone: (1 - chi) / TV, chi = Euler characteristic of the trabecular solid (exact, mesh, "
+        "no edge correction)",
+        "Conn.D_interior": f"handle density of the trabecular surface deeper than {margin_mm:g} mm inside the "
+        "inner surface: -(sum of angle defects) / (4 pi) per volume (Gauss-Bonnet; exact, mesh); the validated Conn.D",
         "Conn.D_genus_per_BV": "reference paper Table 1: genus / BV",
         "Tb.Th.SDF/Tb.Sp.SDF": f"area-weighted mean shape diameter function ({sdf_rays} rays, 120 deg) on the "
         f"trabecular / marrow surface, over {where}",
-        "voxel": f"BoneJ-equivalent voxel morphometry (bonepipe.voxel_morphometry): the label volume at its "
+        "voxel": f"BoneJ-equivalent voxel morphometry (bonepipe.morphometry.voxel): the label volume at its "
         f"voxel size over {label_where} (TV = labels 2 and 3 there); cubic sub-volumes of "
         f"{subvolume_mm:g} mm voxelized from the mesh at {subvolume_voxel_mm:g} mm",
         "label_BV/TV_%": "whole bone, label voxel counts",
