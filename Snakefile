@@ -36,6 +36,7 @@ include: "rules/assemble.smk"
 include: "rules/voxelize.smk"
 include: "rules/validate.smk"
 include: "rules/report.smk"
+include: "rules/calibrate.smk"
 
 
 report: "report/workflow.rst"

@@ -203,6 +203,71 @@ properties:
         exclusiveMinimum: 0
         default: 4.0
         description: Edge of the cubes about the same centres where the SDF and the label-volume metrics are measured.
+      check_voxel_mm:
+        type: number
+        minimum: 0
+        default: 0
+        description: >-
+          If > 0, the first cube's centre is measured again in a cube of check_cube_mm at
+          subvolume_voxel_mm and at this voxel size, and the differences reported (0 = no check).
+      check_cube_mm:
+        type: number
+        exclusiveMinimum: 0
+        default: 1.0
+        description: Edge of the resolution check's cube.
+  calibrate:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: >-
+      The calibrate rule (on demand): a grid of structures built on a cube of bone at a reference
+      wavelength; per type, the wavelength nearest the centre of its ranges follows from the scaling.
+    properties:
+      reference_wavelength_mm:
+        type: number
+        exclusiveMinimum: 0
+        default: 0.65
+        description: Wavelength at which every candidate is built.
+      keep_fractions:
+        type: array
+        items: {type: number, exclusiveMinimum: 0, maximum: 1}
+        default: [0.35, 0.4, 0.45, 0.5]
+        description: Keep fractions s of the proportional rule tried.
+      volume_fractions:
+        type: array
+        items: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+        default: [0.4, 0.5, 0.6]
+        description: Volume fractions D0 tried.
+      cone_half_angles_deg:
+        type: array
+        items: {type: ["number", "null"]}
+        default: [null, 45]
+        description: Cones of wave directions tried (null = isotropic).
+      spectral_widths:
+        type: array
+        items: {type: number, minimum: 0}
+        default: [0.15]
+        description: Spectral widths tried.
+      bone_mm:
+        type: number
+        exclusiveMinimum: 0
+        default: 6.0
+        description: Edge of the cube of bone each candidate is built on.
+      measure_mm:
+        type: number
+        exclusiveMinimum: 0
+        default: 2.5
+        description: Edge of the central cube where Tb.Th, Tb.Sp, BV/TV and BS/TV are measured.
+      voxel_mm:
+        type: number
+        exclusiveMinimum: 0
+        default: 0.02
+        description: Voxel size of that cube.
+      refinements:
+        type: integer
+        minimum: 1
+        default: 2
+        description: Builds per type at the chosen wavelength (each corrects it by the measured length ratio).
   report:
     type: object
     additionalProperties: false

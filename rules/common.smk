@@ -5,7 +5,7 @@ from types import SimpleNamespace
 
 import pandas as pd
 
-from bonepipe.config import bone_type_settings, check_bone_sheet
+from bonepipe.config import bone_type_settings, bone_types, check_bone_sheet
 from bonepipe.io.ply import ply_face_count  # NumPy only: cheap to import here
 from bonepipe.resources.model import estimate_mem_mb
 
@@ -105,6 +105,22 @@ def largest_mem_mb(stage):
         return max(estimates + [2000 * attempt])
 
     return estimate
+
+
+CALIBRATED_TYPES = [t for t in bone_types() if t != "default"]
+
+
+def calibration_settings(wildcards=None):
+    """What the calibrate stage needs from the config, as one JSON argument."""
+    keys = ("field", "thin", "calibrate", "seed", "cortical_thickness_mm")
+    return json.dumps(
+        {k: config[k] for k in keys}
+        | {
+            "bone_types": CALIBRATED_TYPES,
+            "margin_mm": config["tune"]["margin_mm"],
+            "thickness_target_mm": config["bone_types"]["default"]["thickness_target_mm"],
+        }
+    )
 
 
 def bone_outputs(bone):

@@ -27,6 +27,8 @@ rule validate:
         sub_voxel=config["validate"]["subvolume_voxel_mm"],
         sample=config["validate"]["sample_mm"],
         margin=config["tune"]["margin_mm"],
+        check=config["validate"]["check_voxel_mm"],
+        check_mm=config["validate"]["check_cube_mm"],
         seed=config["seed"],
     shell:
         "{params.cli} validate --bone {wildcards.bone} --bone-type {params.bone_type}"
@@ -34,6 +36,7 @@ rule validate:
         " --voxel-info {input.voxel_info} --labels {input.labels} --sdf-rays {params.rays}"
         " --n-subvolumes {params.n_sub} --subvolume-mm {params.sub_mm} --subvolume-voxel-mm {params.sub_voxel}"
         " --sample-mm {params.sample} --margin-mm {params.margin}"
+        " --check-voxel-mm {params.check} --check-cube-mm {params.check_mm}"
         " --seed {params.seed} --out {output} --log {log}"
 
 

@@ -1,7 +1,8 @@
 """The package's layout is its architecture: imports flow one way.
 
 - a stage (``bonepipe.stages.*``) imports shared libraries only, never another stage;
-- a library module (everything else but the CLI) never imports a stage or the CLI;
+- a library module (everything else but the CLI and ``bonepipe.pipeline``, which
+  compose stages) never imports a stage or the CLI;
 - the libraries' imports have no cycle;
 - what the Snakefile imports to wire the rules (config, the memory model, the PLY
   header reader) loads no mesh library.
@@ -17,7 +18,8 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src"
 PACKAGE = SRC / "bonepipe"
 STAGE_ORDER = tuple(
-    "prepare field iso clip repair thin tune assemble voxelize validate aggregate validation render figures benchmarks".split()
+    "prepare field iso clip repair thin tune assemble voxelize validate aggregate validation render figures benchmarks"
+    " calibrate".split()
 )
 
 
@@ -83,7 +85,7 @@ def test_no_module_imported_by_a_module_of_an_earlier_stage():
 
 def test_a_library_never_imports_a_stage_or_the_cli():
     for name, imports in MODULES.items():
-        if not is_stage(name) and name not in ("bonepipe.cli", "bonepipe.stages"):
+        if not is_stage(name) and name not in ("bonepipe.cli", "bonepipe.pipeline", "bonepipe.stages"):
             bad = {i for i in imports if i.startswith("bonepipe.stages") or i == "bonepipe.cli"}
             assert not bad, f"library {name} imports {sorted(bad)}"
 
@@ -92,7 +94,7 @@ def test_library_imports_have_no_cycle():
     graph = {
         n: {i for i in imps if i in MODULES and i != n and not is_stage(i)}
         for n, imps in MODULES.items()
-        if not is_stage(n) and n != "bonepipe.cli"
+        if not is_stage(n) and n not in ("bonepipe.cli", "bonepipe.pipeline")
     }
     state = {}
 

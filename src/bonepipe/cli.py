@@ -235,6 +235,8 @@ def cmd_validate(a: argparse.Namespace) -> None:
             "sample_mm",
             "margin_mm",
             "seed",
+            "check_voxel_mm",
+            "check_cube_mm",
         ),
     )
     write_json(metrics, a.out)
@@ -261,6 +263,67 @@ def cmd_validation(a: argparse.Namespace) -> None:
         table.to_csv(tmp, index=False)
     with atomic_write(a.md) as tmp:
         tmp.write_text(markdown + "\n")
+
+
+def cmd_calibrate(a: argparse.Namespace) -> None:
+    """The ``calibrate`` rule: per bone type, the structure nearest the centre of its ranges, as YAML."""
+    import json
+    from functools import partial
+
+    import pandas as pd
+    import yaml
+
+    from .pipeline import cube_bone_metrics
+    from .stages.calibrate import LENGTH_POWER, calibrate_bone_types
+
+    s = json.loads(a.settings)
+    targets = yaml.safe_load(Path(a.targets).read_text())
+    ranges = {t: {k: tuple(v["range"]) for k, v in targets[t].items() if k in LENGTH_POWER} for t in s["bone_types"]}
+    c = s["calibrate"]
+    candidates = [
+        {
+            "spectral_width": w,
+            "cone_half_angle_deg": cone,
+            "volume_fraction": d,
+            "keep_fraction": k,
+            "thickness_target_mm": s["thickness_target_mm"],
+        }
+        for w in c["spectral_widths"]
+        for cone in c["cone_half_angles_deg"]
+        for d in c["volume_fractions"]
+        for k in c["keep_fractions"]
+    ]
+    build = partial(
+        cube_bone_metrics,
+        bone_mm=c["bone_mm"],
+        measure_mm=c["measure_mm"],
+        voxel_mm=c["voxel_mm"],
+        margin_mm=s["margin_mm"],
+        cortical_thickness_mm=s["cortical_thickness_mm"],
+        field=s["field"],
+        thin=s["thin"],
+        seed=s["seed"],
+    )
+    per_type, grid = calibrate_bone_types(
+        ranges,
+        candidates,
+        reference_wavelength_mm=c["reference_wavelength_mm"],
+        refinements=c["refinements"],
+        samples_per_mm=s["field"]["samples_per_mm"],
+        build=build,
+        progress=progress_reporter("calibrate"),
+    )
+    for bone_type, path in zip(s["bone_types"], a.out):
+        record = {
+            "bone_type": bone_type,
+            "seed": s["seed"],
+            "ranges": {k: list(v) for k, v in ranges[bone_type].items()},
+        }
+        with atomic_write(path) as tmp:
+            tmp.write_text(yaml.safe_dump(record | per_type[bone_type], sort_keys=False))
+    rows = [{k: v for k, v in g.items() if k != "metrics"} | g["metrics"] for g in grid]
+    with atomic_write(a.grid) as tmp:
+        pd.DataFrame(rows).to_csv(tmp, index=False)
 
 
 def cmd_render(a: argparse.Namespace) -> None:
@@ -448,7 +511,11 @@ def build_parser() -> argparse.ArgumentParser:
         num("--sample-mm"),
         num("--margin-mm"),
         num("--seed", int),
+        num("--check-voxel-mm"),
+        num("--check-cube-mm"),
     )
+    add("calibrate", cmd_calibrate, "--targets", "--settings", "--grid")
+    f["calibrate"].add_argument("--out", nargs="+", required=True, help="one YAML per bone type, in --settings' order")
     add("aggregate", cmd_aggregate, "--out")
     f["aggregate"].add_argument("metrics", nargs="+")
     add("render", cmd_render, "--cortical", "--trabecular", "--marrow", "--cutaway", "--thickness", num("--closeup-mm"))

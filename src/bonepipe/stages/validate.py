@@ -46,6 +46,8 @@ def measure_bone(
     sample_mm: float,
     margin_mm: float,
     seed: int,
+    check_voxel_mm: float = 0.0,
+    check_cube_mm: float = 1.0,
 ) -> dict:
     """Every metric of one bone, with units and methods (the content of ``metrics.json``).
 
@@ -76,6 +78,11 @@ def measure_bone(
         measured (mm; :func:`bonepipe.morphometry.mesh.interior_connectivity_density`).
     seed : int
         Seed of the cube positions.
+    check_voxel_mm, check_cube_mm : float
+        If ``check_voxel_mm`` > 0: the first sample cube's centre is measured
+        again in a cube of ``check_cube_mm`` at ``subvolume_voxel_mm`` and at
+        ``check_voxel_mm``, and the differences of Tb.Th, Tb.Sp, Conn.D and
+        BV/TV reported (``voxel.resolution_check``, %).
 
     Returns
     -------
@@ -143,6 +150,12 @@ def measure_bone(
             subvolume_voxel_mm,
             time.time() - t,
         )
+    if check_voxel_mm > 0 and len(centres):
+        t = time.time()
+        m["voxel"]["resolution_check"] = _resolution_check(
+            trabecular, centres[0], check_cube_mm, subvolume_voxel_mm, check_voxel_mm
+        )
+        log.info("validate: resolution check at %.3g mm in %.1f s", check_voxel_mm, time.time() - t)
     vols = voxel_info["label_volumes_mm3"]
     if vols["trabecular"] + vols["marrow"] > 0:
         m["label_BV/TV_%"] = 100.0 * vols["trabecular"] / (vols["trabecular"] + vols["marrow"])
@@ -169,3 +182,26 @@ def measure_bone(
         "validate: BV/TV %.1f %%, BS/TV %.2f, BS/BV %.1f, Conn.D %.2f", m["BV/TV"], m["BS/TV"], m["BS/BV"], m["Conn.D"]
     )
     return m
+
+
+# metrics compared between the voxel sizes of the resolution check
+_CHECKED = ("Tb.Th_mm", "Tb.Sp_mm", "Conn.D_mm-3", "BV/TV_%")
+
+
+def _resolution_check(
+    trabecular: trimesh.Trimesh, centre_mm: np.ndarray, cube_mm: float, voxel_mm: float, fine_mm: float
+) -> dict:
+    """One cube measured at two voxel sizes, and the fine value's difference from the coarse (%)."""
+    coarse = subvolume_morphometry(trabecular, centre_mm[None], cube_mm, voxel_mm)
+    fine = subvolume_morphometry(trabecular, centre_mm[None], cube_mm, fine_mm)
+    if not coarse or not fine:
+        return {}
+    c, f = coarse[0], fine[0]
+    return {
+        "centre_mm": np.asarray(centre_mm).tolist(),
+        "cube_mm": cube_mm,
+        "voxel_mm": [voxel_mm, fine_mm],
+        f"{voxel_mm:g}mm": {k: c[k] for k in _CHECKED},
+        f"{fine_mm:g}mm": {k: f[k] for k in _CHECKED},
+        "difference_pct": {k: 100.0 * (c[k] - f[k]) / f[k] if f[k] else float("nan") for k in _CHECKED},
+    }

@@ -1,0 +1,11 @@
+# Full-size validation build (issue 15): ten bones of all five types, every metric sampled in
+# eight 3 mm cubes at 0.02 mm (cube-to-cube standard error reported) plus one 1 mm cube per bone
+# measured again at 0.01 mm. ./run.sh --configfile config/validation.yaml
+include: [T6, T12, L3, rib_L2, rib_R6, rib_L10, sternum, clavicle_L, clavicle_R, scapula_L]
+validate:
+  n_subvolumes: 8
+  subvolume_mm: 3.0
+  subvolume_voxel_mm: 0.02
+  sample_mm: 3.0
+  check_voxel_mm: 0.01
+  check_cube_mm: 1.0

@@ -1,0 +1,116 @@
+"""Stages composed in one process, for what needs a whole structure without the workflow (calibration).
+
+Like the CLI, and unlike every other library module, this module calls the
+stages; no stage and no library imports it.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .mesh.convert import from_manifold
+from .morphometry.mesh import interior_connectivity_density, subvolume_morphometry
+from .stages.clip import clip_to_bone
+from .stages.field import generate_field
+from .stages.iso import extract_isosurface
+from .stages.prepare import prepare_bone
+from .stages.repair import repair_surface
+from .stages.thin import thin_trabecular
+
+
+def cube_bone_metrics(
+    structure: dict,
+    *,
+    bone_mm: float,
+    measure_mm: float,
+    voxel_mm: float,
+    margin_mm: float,
+    cortical_thickness_mm: float,
+    field: dict,
+    thin: dict,
+    seed: int,
+) -> dict:
+    """Build a cube of bone with a structure and measure it as validate would.
+
+    Parameters
+    ----------
+    structure : dict
+        ``wavelength_mm``, ``spectral_width``, ``cone_half_angle_deg``,
+        ``volume_fraction``, ``keep_fraction``, ``thickness_target_mm`` (a
+        bone type's settings).
+    bone_mm : float
+        Edge of the cube of bone (mm).
+    measure_mm, voxel_mm : float
+        Edge of the central cube where the voxel metrics are measured, and
+        its voxel size (mm).
+    margin_mm : float
+        Depth of the interior whose Conn.D is measured (mm).
+    cortical_thickness_mm : float
+        Cortical shell of the cube (mm).
+    field : dict
+        ``samples_per_mm``, ``buffer_mm``, ``n_waves`` (config ``field``).
+    thin : dict
+        ``mode``, ``sdf_rays``, ``sdf_cone_deg``, ``sdf_sample_mm``,
+        ``spacing_mm``, ``max_passes``, ``tolerance`` (config ``thin``).
+    seed : int
+        Seed of the field.
+
+    Returns
+    -------
+    dict
+        ``BV/TV`` (%), ``BS/TV``, ``BS/BV`` (mm^-1), ``Conn.D`` (mm^-3),
+        ``Tb.Th``, ``Tb.Sp`` (mm), and ``seconds``.
+    """
+    from manifold3d import Manifold
+
+    t = time.time()
+    _, inner, anchor, _ = prepare_bone(
+        from_manifold(Manifold.cube([bone_mm] * 3, center=True)), thickness_mm=cortical_thickness_mm, bone="cube"
+    )
+    f = generate_field(
+        inner,
+        global_seed=seed,
+        bone="calibration-cube",
+        n_waves=field["n_waves"],
+        wavelength_mm=structure["wavelength_mm"],
+        spectral_width=structure["spectral_width"],
+        cone_half_angle_deg=structure["cone_half_angle_deg"],
+        samples_per_mm=field["samples_per_mm"],
+        buffer_mm=field["buffer_mm"],
+        volume_fraction=structure["volume_fraction"],
+        restrict_to_bone=True,
+    )
+    solid = extract_isosurface(f["G"], f["origin_mm"], f["spacing_mm"], f["level"])
+    cut, flags, _ = clip_to_bone(solid, anchor, band_min_faces=12_000_000, bone="cube")
+    cut, flags, _ = repair_surface(cut, flags, bone="cube")
+    thinned, _ = thin_trabecular(
+        cut,
+        flags,
+        anchor,
+        f["q"],
+        f["theta"],
+        f["level"],
+        target_mm=structure["thickness_target_mm"],
+        mode=thin["mode"],
+        keep_fraction=structure["keep_fraction"],
+        rays=thin["sdf_rays"],
+        cone_deg=thin["sdf_cone_deg"],
+        sdf_sample_mm=thin["sdf_sample_mm"],
+        spacing_mm=thin["spacing_mm"],
+        max_passes=thin["max_passes"],
+        tolerance=thin["tolerance"],
+        bone="cube",
+    )
+    cube = subvolume_morphometry(thinned, np.zeros((1, 3)), measure_mm, voxel_mm)[0]
+    bv_tv = cube["mesh_BV/TV_%"]
+    return {
+        "BV/TV": bv_tv,
+        "BS/TV": cube["mesh_BS/TV_mm-1"],
+        "BS/BV": 100.0 * cube["mesh_BS/TV_mm-1"] / bv_tv,
+        "Conn.D": interior_connectivity_density(thinned, anchor, margin_mm, grid_mm=0.1)["conn_d_mm3"],
+        "Tb.Th": cube["Tb.Th_mm"],
+        "Tb.Sp": cube["Tb.Sp_mm"],
+        "seconds": time.time() - t,
+    }

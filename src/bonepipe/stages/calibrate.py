@@ -1,0 +1,177 @@
+"""Stage calibrate: structure settings per bone type toward the centre of its ranges (:func:`calibrate_bone_types`).
+
+The structure is built on a cube of bone (:func:`bonepipe.pipeline.cube_bone_metrics`:
+the workflow's own prepare, field, iso, clip, repair and thin stages) and
+measured as validate measures a bone:
+the exact BV/TV and BS/TV of the mesh and the BoneJ-equivalent Tb.Th and Tb.Sp
+in a central cube, and the exact interior Conn.D. Every length of Eq. (1)
+scales with the wavelength L: BV/TV does not change with L, BS/TV, BS/BV go as
+1/L, Tb.Th, Tb.Sp as L and Conn.D as L^-3 (the calibration study). So each
+candidate of the grid (keep fraction, volume fraction D0, cone, spectral
+width) is built once at a reference L, and for each bone type the L that
+brings it closest to the centre of the type's ranges follows from the scaling;
+the best candidate is then built at its L and measured (the grids of the
+field and of thinning do not scale, so L is corrected by the measured length
+ratio and built again). A Conn.D above the centre counts as reached when the
+tune stage can cut it down there (the type then gets that target).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+log = logging.getLogger("bonepipe")
+
+# how each metric scales with the wavelength: metric(L) = metric(L0) (L / L0) ** power
+LENGTH_POWER = {"BV/TV": 0, "BS/TV": -1, "BS/BV": -1, "Conn.D": -3, "Tb.Th": 1, "Tb.Sp": 1}
+# wavelengths searched (mm)
+_WAVELENGTHS_MM = np.linspace(0.4, 1.2, 321)
+
+
+def scaled(metrics: dict, ratio: float) -> dict:
+    """The metrics of the same structure with every length scaled by ``ratio`` (:data:`LENGTH_POWER`)."""
+    return {k: metrics[k] * ratio ** LENGTH_POWER[k] for k in LENGTH_POWER}
+
+
+def distance_to_centre(metrics: dict, ranges: dict, tunable: bool = True) -> float:
+    """Sum over the metrics of ((value - centre) / half-width)^2; a Conn.D above the centre counts as the
+    centre when ``tunable`` (the tune stage cuts it down)."""
+    total = 0.0
+    for k, (lo, hi) in ranges.items():
+        v = metrics[k]
+        centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+        if k == "Conn.D" and tunable:
+            v = min(v, centre)
+        total += ((v - centre) / half) ** 2
+    return total
+
+
+def calibrate_bone_types(
+    ranges: dict[str, dict[str, tuple[float, float]]],
+    candidates: list[dict],
+    *,
+    reference_wavelength_mm: float,
+    refinements: int,
+    samples_per_mm: float,
+    build: Callable[[dict], dict],
+    progress: Callable[[int, int], None] | None = None,
+) -> tuple[dict, list[dict]]:
+    """Pick, per bone type, the candidate structure and wavelength nearest the centre of its ranges.
+
+    Parameters
+    ----------
+    ranges : dict
+        Bone type -> metric -> (low, high) (config ``targets``; metrics of
+        :data:`LENGTH_POWER`).
+    candidates : list of dict
+        Structures without ``wavelength_mm`` (``spectral_width``,
+        ``cone_half_angle_deg``, ``volume_fraction``, ``keep_fraction``,
+        ``thickness_target_mm``).
+    reference_wavelength_mm : float
+        Wavelength at which every candidate is built (mm).
+    refinements : int
+        Builds per type at the chosen wavelength, each correcting it by the
+        measured length ratio (>= 1).
+    samples_per_mm : float
+        Density of the field's grid: a candidate's wavelength stays above
+        ``2 h (1 + 3 w)`` (two samples per wavelength for all but the rarest
+        waves of spectral width w; the field refuses an undersampled wave).
+    build : callable(structure) -> metrics
+        :func:`bonepipe.pipeline.cube_bone_metrics` with its settings bound.
+    progress : callable(done, total), optional
+        Called after each build.
+
+    Returns
+    -------
+    per_type : dict
+        Bone type -> ``settings`` (the structure with ``wavelength_mm`` and
+        ``conn_d_target_mm3``), ``metrics`` (as built and measured),
+        ``predicted``, ``distance`` (to the centre), ``inside`` (per metric)
+        and ``seconds``.
+    grid : list of dict
+        Each candidate with its metrics at the reference wavelength.
+
+    Raises
+    ------
+    ValueError
+        If there is no candidate or ``refinements`` < 1.
+    """
+    if not candidates or refinements < 1:
+        raise ValueError("need at least one candidate and refinements >= 1")
+    total = len(candidates) + refinements * len(ranges)
+    done = 0
+    grid = []
+    for c in candidates:
+        m = build({**c, "wavelength_mm": reference_wavelength_mm})
+        grid.append({**c, "wavelength_mm": reference_wavelength_mm, "metrics": m})
+        done += 1
+        if progress:
+            progress(done, total)
+    per_type = {}
+    for bone_type, r in ranges.items():
+        t = time.time()
+        best = min(
+            (
+                (distance_to_centre(scaled(g["metrics"], L / reference_wavelength_mm), r), L, g)
+                for g in grid
+                for L in _WAVELENGTHS_MM
+                if L >= _shortest_wavelength_mm(samples_per_mm, g["spectral_width"])
+            ),
+            key=lambda x: x[0],
+        )
+        _, L, g = best
+        predicted = scaled(g["metrics"], L / reference_wavelength_mm)
+        structure = {k: g[k] for k in g if k not in ("metrics", "wavelength_mm")}
+        shortest = _shortest_wavelength_mm(samples_per_mm, structure["spectral_width"])
+        for _ in range(refinements):
+            m = _build_sampled(build, {**structure, "wavelength_mm": float(L)})
+            L = m.pop("wavelength_mm")
+            done += 1
+            if progress:
+                progress(done, total)
+            # the lengths came out this much off the prediction: correct L by it (geometric mean)
+            ratio = np.sqrt((predicted["Tb.Th"] / m["Tb.Th"]) * (predicted["Tb.Sp"] / m["Tb.Sp"]))
+            last_L, L = float(L), float(np.clip(L * ratio, shortest, _WAVELENGTHS_MM[-1]))
+        centre = 0.5 * sum(r["Conn.D"])
+        settings = {
+            **structure,
+            "wavelength_mm": round(last_L, 4),
+            "conn_d_target_mm3": round(centre, 3) if m["Conn.D"] > centre else None,
+        }
+        reached = {k: float(v) for k, v in m.items() if k in LENGTH_POWER}
+        per_type[bone_type] = {
+            "settings": settings,
+            "metrics": reached,
+            "predicted": {k: float(v) for k, v in predicted.items()},
+            "distance": distance_to_centre(reached, r),
+            "inside": {
+                k: bool(lo <= (min(reached[k], centre) if k == "Conn.D" else reached[k]) <= hi)
+                for k, (lo, hi) in r.items()
+            },
+            "seconds": time.time() - t,
+        }
+        log.info(
+            "calibrate %s: L %.3f mm, %s; distance %.2f", bone_type, last_L, structure, per_type[bone_type]["distance"]
+        )
+    return per_type, grid
+
+
+def _shortest_wavelength_mm(samples_per_mm: float, spectral_width: float) -> float:
+    """Shortest wavelength (mm) the field's grid samples twice per wave for all but the rarest waves."""
+    return 2.0 / samples_per_mm * (1.0 + 3.0 * spectral_width)
+
+
+def _build_sampled(build: Callable[[dict], dict], structure: dict, tries: int = 5) -> dict:
+    """``build(structure)``, the wavelength raised 3 % at a time while the field refuses it as undersampled."""
+    for _ in range(tries):
+        try:
+            return build(structure) | {"wavelength_mm": structure["wavelength_mm"]}
+        except ValueError as e:
+            if "undersamples" not in str(e):
+                raise
+            structure = structure | {"wavelength_mm": structure["wavelength_mm"] * 1.03}
+    raise ValueError(f"no wavelength up to {structure['wavelength_mm']:.3f} mm is sampled by the field's grid")

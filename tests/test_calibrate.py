@@ -1,0 +1,100 @@
+"""Stage calibrate (bonepipe.stages.calibrate) and the cube of bone it builds (bonepipe.pipeline)."""
+
+from functools import partial
+
+import numpy as np
+import pytest
+
+from bonepipe.pipeline import cube_bone_metrics
+from bonepipe.stages.calibrate import LENGTH_POWER, calibrate_bone_types, distance_to_centre, scaled
+
+FIELD = {"samples_per_mm": 5.0, "buffer_mm": 0.5, "n_waves": 300}
+THIN = {
+    "mode": "proportional",
+    "sdf_rays": 20,
+    "sdf_cone_deg": 120.0,
+    "sdf_sample_mm": 0.1,
+    "spacing_mm": 0.1,
+    "max_passes": 1,
+    "tolerance": 0.05,
+}
+STRUCTURE = {
+    "spectral_width": 0.15,
+    "cone_half_angle_deg": None,
+    "volume_fraction": 0.5,
+    "keep_fraction": 0.45,
+    "thickness_target_mm": 0.15,
+}
+BUILD = partial(
+    cube_bone_metrics,
+    bone_mm=4.0,
+    measure_mm=1.5,
+    voxel_mm=0.04,
+    margin_mm=0.4,
+    cortical_thickness_mm=0.25,
+    field=FIELD,
+    thin=THIN,
+    seed=7,
+)
+RANGES = {
+    "vertebra": {
+        "BV/TV": (8, 27),
+        "BS/TV": (1.6, 4.5),
+        "Conn.D": (2, 5),
+        "BS/BV": (12, 28),
+        "Tb.Th": (0.10, 0.17),
+        "Tb.Sp": (0.66, 1.0),
+    }
+}
+
+
+def test_scaling_follows_the_lengths():
+    m = {"BV/TV": 15.0, "BS/TV": 3.0, "BS/BV": 20.0, "Conn.D": 4.0, "Tb.Th": 0.2, "Tb.Sp": 0.8}
+    s = scaled(m, 2.0)
+    assert s == {"BV/TV": 15.0, "BS/TV": 1.5, "BS/BV": 10.0, "Conn.D": 0.5, "Tb.Th": 0.4, "Tb.Sp": 1.6}
+    assert set(LENGTH_POWER) == set(m)
+
+
+def test_distance_is_zero_at_the_centre_and_a_high_conn_d_counts_as_tunable():
+    centre = {k: 0.5 * (lo + hi) for k, (lo, hi) in RANGES["vertebra"].items()}
+    assert distance_to_centre(centre, RANGES["vertebra"]) == 0
+    assert distance_to_centre(centre | {"Conn.D": 9.0}, RANGES["vertebra"]) == 0
+    assert distance_to_centre(centre | {"Conn.D": 9.0}, RANGES["vertebra"], tunable=False) == pytest.approx(
+        (5.5 / 1.5) ** 2
+    )
+    assert distance_to_centre(centre | {"Tb.Th": 0.17}, RANGES["vertebra"]) == pytest.approx(1.0)
+
+
+@pytest.fixture(scope="module")
+def calibrated():
+    return calibrate_bone_types(
+        RANGES, [STRUCTURE], reference_wavelength_mm=0.7, refinements=1, samples_per_mm=5.0, build=BUILD
+    )
+
+
+def test_calibration_picks_the_wavelength_the_scaling_predicts(calibrated):
+    per_type, grid = calibrated
+    r = per_type["vertebra"]
+    m0 = grid[0]["metrics"]
+    L = r["settings"]["wavelength_mm"]
+    assert r["predicted"] == pytest.approx(scaled(m0, L / 0.7))
+    assert r["distance"] == pytest.approx(distance_to_centre(r["metrics"], RANGES["vertebra"]))
+    assert set(r["inside"]) == set(RANGES["vertebra"])
+    # a structure whose Conn.D came out above the centre gets the centre as its tune target
+    assert r["settings"]["conn_d_target_mm3"] in (None, 3.5)
+    assert (r["settings"]["conn_d_target_mm3"] is not None) == (r["metrics"]["Conn.D"] > 3.5)
+
+
+def test_calibration_reproduces_its_recorded_metrics_from_its_seed(calibrated):
+    per_type, _ = calibrated
+    r = per_type["vertebra"]
+    settings = {k: v for k, v in r["settings"].items() if k != "conn_d_target_mm3"}
+    again = BUILD(settings)
+    assert {k: again[k] for k in LENGTH_POWER} == pytest.approx(r["metrics"], rel=1e-9)
+    other = BUILD(settings | {"wavelength_mm": settings["wavelength_mm"] * 1.2})
+    assert not np.isclose(other["Tb.Sp"], r["metrics"]["Tb.Sp"])
+
+
+def test_calibration_needs_candidates():
+    with pytest.raises(ValueError):
+        calibrate_bone_types(RANGES, [], reference_wavelength_mm=0.7, refinements=1, samples_per_mm=5.0, build=BUILD)
