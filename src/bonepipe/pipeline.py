@@ -61,7 +61,8 @@ def cube_bone_metrics(
     -------
     dict
         ``BV/TV`` (%), ``BS/TV``, ``BS/BV`` (mm^-1), ``Conn.D`` (mm^-3),
-        ``Tb.Th``, ``Tb.Sp`` (mm), and ``seconds``.
+        ``Tb.Th``, ``Tb.Sp`` (mm), ``largest_piece_fraction`` (the share of
+        the trabecular volume in its largest piece) and ``seconds``.
     """
     from manifold3d import Manifold
 
@@ -85,7 +86,7 @@ def cube_bone_metrics(
     solid = extract_isosurface(f["G"], f["origin_mm"], f["spacing_mm"], f["level"])
     cut, flags, _ = clip_to_bone(solid, anchor, band_min_faces=12_000_000, bone="cube")
     cut, flags, _ = repair_surface(cut, flags, bone="cube")
-    thinned, _ = thin_trabecular(
+    thinned, info = thin_trabecular(
         cut,
         flags,
         anchor,
@@ -112,5 +113,6 @@ def cube_bone_metrics(
         "Conn.D": interior_connectivity_density(thinned, anchor, margin_mm, grid_mm=0.1)["conn_d_mm3"],
         "Tb.Th": cube["Tb.Th_mm"],
         "Tb.Sp": cube["Tb.Sp_mm"],
+        "largest_piece_fraction": info["kept_volume_fraction"],
         "seconds": time.time() - t,
     }

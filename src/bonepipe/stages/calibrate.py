@@ -28,6 +28,8 @@ log = logging.getLogger("bonepipe")
 
 # how each metric scales with the wavelength: metric(L) = metric(L0) (L / L0) ** power
 LENGTH_POWER = {"BV/TV": 0, "BS/TV": -1, "BS/BV": -1, "Conn.D": -3, "Tb.Th": 1, "Tb.Sp": 1}
+# a candidate whose network falls apart (largest piece under this share of the volume) is not chosen
+MIN_LARGEST_PIECE = 0.99
 # wavelengths searched (mm)
 _WAVELENGTHS_MM = np.linspace(0.4, 1.2, 321)
 
@@ -98,7 +100,8 @@ def calibrate_bone_types(
     Raises
     ------
     ValueError
-        If there is no candidate or ``refinements`` < 1.
+        If there is no candidate or ``refinements`` < 1, or no candidate
+        keeps its network in one piece (:data:`MIN_LARGEST_PIECE`).
     """
     if not candidates or refinements < 1:
         raise ValueError("need at least one candidate and refinements >= 1")
@@ -111,6 +114,8 @@ def calibrate_bone_types(
         done += 1
         if progress:
             progress(done, total)
+    if not any(g["metrics"]["largest_piece_fraction"] >= MIN_LARGEST_PIECE for g in grid):
+        raise ValueError(f"no candidate keeps {MIN_LARGEST_PIECE:.0%} of its trabecular volume in one piece")
     per_type = {}
     for bone_type, r in ranges.items():
         t = time.time()
@@ -118,6 +123,7 @@ def calibrate_bone_types(
             (
                 (distance_to_centre(scaled(g["metrics"], L / reference_wavelength_mm), r), L, g)
                 for g in grid
+                if g["metrics"]["largest_piece_fraction"] >= MIN_LARGEST_PIECE
                 for L in _WAVELENGTHS_MM
                 if L >= _shortest_wavelength_mm(samples_per_mm, g["spectral_width"])
             ),
@@ -142,7 +148,7 @@ def calibrate_bone_types(
             "wavelength_mm": round(last_L, 4),
             "conn_d_target_mm3": round(centre, 3) if m["Conn.D"] > centre else None,
         }
-        reached = {k: float(v) for k, v in m.items() if k in LENGTH_POWER}
+        reached = {k: float(v) for k, v in m.items() if k in LENGTH_POWER or k == "largest_piece_fraction"}
         per_type[bone_type] = {
             "settings": settings,
             "metrics": reached,
