@@ -6,7 +6,11 @@ baseline commit's code (a temporary git worktree) and with this tree, one
 after the other, and prints wall time and peak memory (``/usr/bin/time``) of
 each and the ratios baseline / this tree.
 
-    python bench/stages.py --baseline COMMIT [--bone rib_L12] [--scale 1.0]
+    python bench/stages.py --baseline COMMIT [--bone rib_L12] [--scale 1.0] [--max-passes 1] [--conn-d-target X]
+
+A tree that has the tune stage runs it between thin and assemble (without a
+target it only measures); the other stage is then absent from the baseline's
+rows.
 
 The inputs are built with this tree's CLI (its clip needs --band-min-faces,
 so a baseline from before that flag still gets its inputs from this tree).
@@ -60,6 +64,8 @@ def main() -> None:
     ap.add_argument("--bone", default="rib_L12")
     ap.add_argument("--scale", type=float, default=1.0)
     ap.add_argument("--work", help="working directory (default: a temporary one)")
+    ap.add_argument("--max-passes", type=int, default=1, help="thin passes (trees that know --max-passes)")
+    ap.add_argument("--conn-d-target", type=float, default=None, help="tune's Conn.D target (none: no tuning)")
     args = ap.parse_args()
 
     work = Path(args.work or tempfile.mkdtemp(prefix="bonepipe-stages-"))
@@ -134,6 +140,9 @@ def main() -> None:
         # flags an older tree's CLI may lack (it then uses its own default)
         band = accepts(src, "assemble", "--band-min-faces")
         sample = accepts(src, "thin", "--sdf-sample-mm")  # the Embree SDF (30 rays), else PyMeshLab's (120)
+        passes = accepts(src, "thin", "--max-passes")
+        tune = accepts(src, "tune", "--margin-mm")
+        thinned = o / ("tuned.ply" if tune else "thinned.ply")
         stages = {
             "repair": flags("repair", b, mesh=d / "clipped.ply", out=o / "repaired.ply", info=o / "repair.json"),
             "thin": flags(
@@ -152,13 +161,14 @@ def main() -> None:
                 spacing_mm=0.1,
                 threads=1,
                 **({"sdf_sample_mm": 0.1} if sample else {}),
+                **({"max_passes": args.max_passes, "tolerance": 0.05} if passes else {}),
             ),
             "assemble": flags(
                 "assemble",
                 b,
                 outer=d / "outer.ply",
                 inner=d / "inner.ply",
-                thinned=o / "thinned.ply",
+                thinned=thinned,
                 cortical=o / "cortical.ply",
                 trabecular=o / "trabecular.ply",
                 marrow=o / "marrow.ply",
@@ -195,6 +205,28 @@ def main() -> None:
         }
         if accepts(src, "validate", "--sample-mm"):
             stages["validate"] += ["--sample-mm", "4"]
+        if accepts(src, "validate", "--margin-mm"):
+            stages["validate"] += ["--margin-mm", "0.5", "--check-voxel-mm", "0", "--check-cube-mm", "1"]
+        if tune:  # between thin and assemble
+            tune_cmd = flags(
+                "tune",
+                b,
+                mesh=o / "thinned.ply",
+                anchor=d / "anchor.ply",
+                out=o / "tuned.ply",
+                info=o / "tune.json",
+                tolerance=0.05,
+                max_rounds=8,
+                cut_radius_ratio=0.8,
+                rays=30,
+                cone_deg=120,
+                sdf_sample_mm=0.1,
+                margin_mm=0.5,
+                threads=1,
+            )
+            if args.conn_d_target is not None:
+                tune_cmd += ["--conn-d-target-mm3", str(args.conn_d_target)]
+            stages = dict(list(stages.items())[:2] + [("tune", tune_cmd)] + list(stages.items())[2:])
         for stage, cmd in stages.items():
             s, mb = timed(cmd, src, o / f"{stage}.log")
             rows.append((name, stage, s, mb))
@@ -203,16 +235,22 @@ def main() -> None:
 
     print(f"\n{'stage':<10}{'baseline s':>11}{'this s':>8}{'ratio':>7}{'baseline MB':>13}{'this MB':>9}{'ratio':>7}")
     tot = {"baseline": 0.0, "this": 0.0}
-    for stage in ("repair", "thin", "assemble", "voxelize", "validate"):
+    for stage in ("repair", "thin", "tune", "assemble", "voxelize", "validate"):
+        # a stage one tree lacks (tune in an older baseline) counts as 0 s there
         (s0, m0), (s1, m1) = [
-            (s, mb) for n in ("baseline", "this") for (nn, st, s, mb) in rows if nn == n and st == stage
+            next(((s, mb) for (nn, st, s, mb) in rows if nn == n and st == stage), (0.0, 0.0))
+            for n in ("baseline", "this")
         ]
+        if s0 == s1 == 0:
+            continue
         tot["baseline"] += s0
         tot["this"] += s1
-        print(f"{stage:<10}{s0:11.1f}{s1:8.1f}{s0 / s1:7.2f}{m0:13.0f}{m1:9.0f}{m0 / m1:7.2f}")
+        ratio = f"{s0 / s1:7.2f}" if s1 else "      -"
+        mratio = f"{m0 / m1:7.2f}" if m1 else "      -"
+        print(f"{stage:<10}{s0:11.1f}{s1:8.1f}{ratio}{m0:13.0f}{m1:9.0f}{mratio}")
     print(f"{'total':<10}{tot['baseline']:11.1f}{tot['this']:8.1f}{tot['baseline'] / tot['this']:7.2f}")
     print("\nmetric       baseline       this")
-    for k in ("BV/TV", "BS/TV", "BS/BV", "Conn.D", "Tb.Th.SDF", "Tb.Sp.SDF"):
+    for k in ("BV/TV", "BS/TV", "BS/BV", "Conn.D", "Conn.D_interior", "Tb.Th.SDF", "Tb.Sp.SDF"):
         print(f"{k:<10}{metrics['baseline'].get(k, float('nan')):11.4f}{metrics['this'].get(k, float('nan')):11.4f}")
     th = [metrics[n]["voxel"].get("0.02mm", {}).get("Tb.Th_mm", float("nan")) for n in ("baseline", "this")]
     print(f"{'Tb.Th 0.02':<10}{th[0]:11.4f}{th[1]:11.4f}")

@@ -231,12 +231,12 @@ properties:
       keep_fractions:
         type: array
         items: {type: number, exclusiveMinimum: 0, maximum: 1}
-        default: [0.35, 0.4, 0.45, 0.5]
+        default: [0.35, 0.4, 0.45]
         description: Keep fractions s of the proportional rule tried.
       volume_fractions:
         type: array
         items: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
-        default: [0.4, 0.5, 0.6]
+        default: [0.5, 0.6, 0.7]
         description: Volume fractions D0 tried.
       cone_half_angles_deg:
         type: array
@@ -246,8 +246,10 @@ properties:
       spectral_widths:
         type: array
         items: {type: number, minimum: 0}
-        default: [0.15]
-        description: Spectral widths tried.
+        default: [0.05, 0.15]
+        description: >-
+          Spectral widths tried (a narrower spectrum allows shorter waves on the same field grid:
+          the shortest is 2 h (1 + 3 w)).
       bone_mm:
         type: number
         exclusiveMinimum: 0

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from bonepipe.pipeline import cube_bone_metrics
-from bonepipe.stages.calibrate import LENGTH_POWER, calibrate_bone_types, distance_to_centre, scaled
+from bonepipe.stages.calibrate import LENGTH_POWER, _distance_to_centre, _scaled, calibrate_bone_types
 
 FIELD = {"samples_per_mm": 5.0, "buffer_mm": 0.5, "n_waves": 300}
 THIN = {
@@ -50,19 +50,19 @@ RANGES = {
 
 def test_scaling_follows_the_lengths():
     m = {"BV/TV": 15.0, "BS/TV": 3.0, "BS/BV": 20.0, "Conn.D": 4.0, "Tb.Th": 0.2, "Tb.Sp": 0.8}
-    s = scaled(m, 2.0)
+    s = _scaled(m, 2.0)
     assert s == {"BV/TV": 15.0, "BS/TV": 1.5, "BS/BV": 10.0, "Conn.D": 0.5, "Tb.Th": 0.4, "Tb.Sp": 1.6}
     assert set(LENGTH_POWER) == set(m)
 
 
 def test_distance_is_zero_at_the_centre_and_a_high_conn_d_counts_as_tunable():
     centre = {k: 0.5 * (lo + hi) for k, (lo, hi) in RANGES["vertebra"].items()}
-    assert distance_to_centre(centre, RANGES["vertebra"]) == 0
-    assert distance_to_centre(centre | {"Conn.D": 9.0}, RANGES["vertebra"]) == 0
-    assert distance_to_centre(centre | {"Conn.D": 9.0}, RANGES["vertebra"], tunable=False) == pytest.approx(
+    assert _distance_to_centre(centre, RANGES["vertebra"]) == 0
+    assert _distance_to_centre(centre | {"Conn.D": 9.0}, RANGES["vertebra"]) == 0
+    assert _distance_to_centre(centre | {"Conn.D": 9.0}, RANGES["vertebra"], tunable=False) == pytest.approx(
         (5.5 / 1.5) ** 2
     )
-    assert distance_to_centre(centre | {"Tb.Th": 0.17}, RANGES["vertebra"]) == pytest.approx(1.0)
+    assert _distance_to_centre(centre | {"Tb.Th": 0.17}, RANGES["vertebra"]) == pytest.approx(1.0)
 
 
 @pytest.fixture(scope="module")
@@ -77,8 +77,8 @@ def test_calibration_picks_the_wavelength_the_scaling_predicts(calibrated):
     r = per_type["vertebra"]
     m0 = grid[0]["metrics"]
     L = r["settings"]["wavelength_mm"]
-    assert r["predicted"] == pytest.approx(scaled(m0, L / 0.7))
-    assert r["distance"] == pytest.approx(distance_to_centre(r["metrics"], RANGES["vertebra"]))
+    assert r["predicted"] == pytest.approx(_scaled(m0, L / 0.7))
+    assert r["distance"] == pytest.approx(_distance_to_centre(r["metrics"], RANGES["vertebra"]))
     assert set(r["inside"]) == set(RANGES["vertebra"])
     # a structure whose Conn.D came out above the centre gets the centre as its tune target
     assert r["settings"]["conn_d_target_mm3"] in (None, 3.5)
@@ -90,7 +90,9 @@ def test_calibration_reproduces_its_recorded_metrics_from_its_seed(calibrated):
     r = per_type["vertebra"]
     settings = {k: v for k, v in r["settings"].items() if k != "conn_d_target_mm3"}
     again = BUILD(settings)
-    assert {k: again[k] for k in LENGTH_POWER} == pytest.approx(r["metrics"], rel=1e-9)
+    recorded = {k: r["metrics"][k] for k in LENGTH_POWER}
+    assert {k: again[k] for k in LENGTH_POWER} == pytest.approx(recorded, rel=1e-9)
+    assert again["largest_piece_fraction"] == r["metrics"]["largest_piece_fraction"]
     other = BUILD(settings | {"wavelength_mm": settings["wavelength_mm"] * 1.2})
     assert not np.isclose(other["Tb.Sp"], r["metrics"]["Tb.Sp"])
 

@@ -34,12 +34,12 @@ MIN_LARGEST_PIECE = 0.99
 _WAVELENGTHS_MM = np.linspace(0.4, 1.2, 321)
 
 
-def scaled(metrics: dict, ratio: float) -> dict:
+def _scaled(metrics: dict, ratio: float) -> dict:
     """The metrics of the same structure with every length scaled by ``ratio`` (:data:`LENGTH_POWER`)."""
     return {k: metrics[k] * ratio ** LENGTH_POWER[k] for k in LENGTH_POWER}
 
 
-def distance_to_centre(metrics: dict, ranges: dict, tunable: bool = True) -> float:
+def _distance_to_centre(metrics: dict, ranges: dict, tunable: bool = True) -> float:
     """Sum over the metrics of ((value - centre) / half-width)^2; a Conn.D above the centre counts as the
     centre when ``tunable`` (the tune stage cuts it down)."""
     total = 0.0
@@ -121,7 +121,7 @@ def calibrate_bone_types(
         t = time.time()
         best = min(
             (
-                (distance_to_centre(scaled(g["metrics"], L / reference_wavelength_mm), r), L, g)
+                (_distance_to_centre(_scaled(g["metrics"], L / reference_wavelength_mm), r), L, g)
                 for g in grid
                 if g["metrics"]["largest_piece_fraction"] >= MIN_LARGEST_PIECE
                 for L in _WAVELENGTHS_MM
@@ -130,7 +130,7 @@ def calibrate_bone_types(
             key=lambda x: x[0],
         )
         _, L, g = best
-        predicted = scaled(g["metrics"], L / reference_wavelength_mm)
+        predicted = _scaled(g["metrics"], L / reference_wavelength_mm)
         structure = {k: g[k] for k in g if k not in ("metrics", "wavelength_mm")}
         shortest = _shortest_wavelength_mm(samples_per_mm, structure["spectral_width"])
         for _ in range(refinements):
@@ -153,7 +153,7 @@ def calibrate_bone_types(
             "settings": settings,
             "metrics": reached,
             "predicted": {k: float(v) for k, v in predicted.items()},
-            "distance": distance_to_centre(reached, r),
+            "distance": _distance_to_centre(reached, r),
             "inside": {
                 k: bool(lo <= (min(reached[k], centre) if k == "Conn.D" else reached[k]) <= hi)
                 for k, (lo, hi) in r.items()

@@ -237,7 +237,11 @@ def thin_trabecular(
             break
         current = largest
         del largest
-        T = shape_diameter(current, **sdf)
+        # after the last pass allowed the SDF is only recorded: a coarser sample halves its cost
+        # (mean within about 1 % on a test cube)
+        last_allowed = k == max_passes - 1
+        record_sample = max(2 * sdf_sample_mm, 0.2) if last_allowed else sdf_sample_mm
+        T = shape_diameter(current, **(sdf | {"sample_mm": record_sample}))
         after = T[T > 0]
         drop = (valid.mean() if valid.size else 0.0) - (after.mean() if after.size else 0.0)
         gain = float(np.clip(drop / (2.0 * d.mean()), _GAIN_RANGE[0], _GAIN_RANGE[1])) if d.mean() > 0 else 1.0
@@ -251,6 +255,7 @@ def thin_trabecular(
                 "gain": gain,
                 "sdf_mean_mm": float(after.mean()) if after.size else 0.0,
                 "sdf_sd_mm": float(after.std()) if after.size else 0.0,
+                "sdf_sample_mm": record_sample,
                 "bv_tv_pct": 100.0 * stats["volume_mm3"] / tv if tv > 0 else 0.0,
                 "genus": stats["genus"],
                 "components": n_components,
