@@ -59,10 +59,13 @@ def test_distance_is_zero_at_the_centre_and_a_high_conn_d_counts_as_tunable():
     centre = {k: 0.5 * (lo + hi) for k, (lo, hi) in RANGES["vertebra"].items()}
     assert _distance_to_centre(centre, RANGES["vertebra"]) == 0
     assert _distance_to_centre(centre | {"Conn.D": 9.0}, RANGES["vertebra"]) == 0
+    z = 5.5 / 1.5
     assert _distance_to_centre(centre | {"Conn.D": 9.0}, RANGES["vertebra"], tunable=False) == pytest.approx(
-        (5.5 / 1.5) ** 2
+        z**2 + 100 * (z - 0.8) ** 2
     )
-    assert _distance_to_centre(centre | {"Tb.Th": 0.17}, RANGES["vertebra"]) == pytest.approx(1.0)
+    # at the edge (z = 1) the penalty beyond 0.8 adds 100 x 0.2^2; halfway (z = 0.5) none
+    assert _distance_to_centre(centre | {"Tb.Th": 0.17}, RANGES["vertebra"]) == pytest.approx(1.0 + 4.0)
+    assert _distance_to_centre(centre | {"Tb.Th": 0.135 + 0.5 * 0.035}, RANGES["vertebra"]) == pytest.approx(0.25)
 
 
 @pytest.fixture(scope="module")

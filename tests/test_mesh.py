@@ -8,7 +8,14 @@ from manifold3d import Manifold
 from bonepipe.errors import BoneError
 from bonepipe.mesh.convert import from_manifold, from_meshset, to_manifold, to_meshset, to_polydata
 from bonepipe.mesh.intersect import self_intersecting_faces
-from bonepipe.mesh.measure import face_volumes_areas, is_float32_exact, longest_edge, mesh_area, mesh_volume
+from bonepipe.mesh.measure import (
+    face_volumes_areas,
+    is_float32_exact,
+    longest_edge,
+    mesh_area,
+    mesh_volume,
+    vertex_angle_defects,
+)
 from bonepipe.mesh.offset import inner_cortical_surface, orient_outward
 from bonepipe.mesh.topology import (
     drop_slivers,
@@ -142,3 +149,40 @@ def test_orient_outward_inverts_and_rejects_holes():
     assert out.volume > 0 and m.volume < 0  # a copy
     with pytest.raises(BoneError, match="ball: outer surface is not closed"):
         orient_outward(trimesh.Trimesh(m.vertices, m.faces[3:], process=False), "ball")
+
+
+def test_angle_defects_sum_to_two_pi_chi():
+    # Gauss-Bonnet holds exactly on any closed triangulation: sphere chi 2, torus 0, two-holed -2
+    ball = from_manifold(Manifold.sphere(1.0, 40))
+    torus = trimesh.creation.torus(2.0, 0.5, major_sections=48, minor_sections=24)
+    a = from_manifold(to_manifold(torus))
+    b = from_manifold(to_manifold(torus).translate((3.0, 0.0, 0.0)))
+    two = from_manifold(to_manifold(a) + to_manifold(b))
+    for mesh, chi in ((ball, 2), (torus, 0), (two, -2)):
+        assert vertex_angle_defects(mesh).sum() == pytest.approx(2 * np.pi * chi, abs=1e-9)
+
+
+def test_interior_connectivity_density_counts_the_handles_inside():
+    from bonepipe.morphometry.mesh import interior_connectivity_density
+
+    # a 10 x 10 x 2 mm plate with 8 holes: one piece, 8 handles, chi = 1 - 8; the estimate is
+    # -chi = handles - pieces per volume (the one piece is negligible in a bone's network)
+    holes = [Manifold.cylinder(4.0, 0.5, 0.5, 24).translate((x, y, -2.0)) for x in (-3, -1, 1, 3) for y in (-2, 2)]
+    plate = Manifold.cube([10, 10, 2], center=True) - Manifold.batch_boolean(holes, manifold3d_add())
+    network = from_manifold(plate)
+    box = from_manifold(Manifold.cube([12, 12, 12], center=True))
+    r = interior_connectivity_density(network, box, margin_mm=0.0, grid_mm=0.1)
+    assert r["region_mm3"] == pytest.approx(12**3, rel=0.02)
+    assert r["n_vertices"] == len(network.vertices)
+    assert r["conn_d_mm3"] * r["region_mm3"] == pytest.approx(7.0, abs=1e-6)
+    # the region deeper than 0.5 mm leaves out no plate vertex (the plate ends 1 mm from the wall)
+    assert interior_connectivity_density(network, box, margin_mm=0.5)["n_vertices"] == len(network.vertices)
+    assert np.isnan(interior_connectivity_density(network, box, margin_mm=7.0)["conn_d_mm3"])
+    with pytest.raises(ValueError):
+        interior_connectivity_density(network, box, margin_mm=-1.0)
+
+
+def manifold3d_add():
+    from manifold3d import OpType
+
+    return OpType.Add

@@ -450,7 +450,8 @@ def interior_connectivity_density(
     the solid it bounds, and each handle lowers chi by one: summed over the
     vertices deeper than ``margin_mm`` inside ``inner``, ``-defects / (4 pi)``
     per volume of that region is the handle (connectivity) density of the
-    network there, with no edge effect to correct: what Odgaard and
+    network there (handles minus pieces, as Conn = 1 - chi counts a network
+    in one piece), with no edge effect to correct: what Odgaard and
     Gundersen's Conn.D estimates in a sample, measured over the whole interior
     at once. Struts cut by the wall (which carry no handle there) stay out.
 

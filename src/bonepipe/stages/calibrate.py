@@ -30,6 +30,9 @@ log = logging.getLogger("bonepipe")
 LENGTH_POWER = {"BV/TV": 0, "BS/TV": -1, "BS/BV": -1, "Conn.D": -3, "Tb.Th": 1, "Tb.Sp": 1}
 # a candidate whose network falls apart (largest piece under this share of the volume) is not chosen
 MIN_LARGEST_PIECE = 0.99
+# beyond this |z| (a fraction of the half-width) a metric costs _EDGE_PENALTY times more
+_EDGE_Z = 0.8
+_EDGE_PENALTY = 100.0
 # wavelengths searched (mm)
 _WAVELENGTHS_MM = np.linspace(0.4, 1.2, 321)
 
@@ -40,15 +43,18 @@ def _scaled(metrics: dict, ratio: float) -> dict:
 
 
 def _distance_to_centre(metrics: dict, ranges: dict, tunable: bool = True) -> float:
-    """Sum over the metrics of ((value - centre) / half-width)^2; a Conn.D above the centre counts as the
-    centre when ``tunable`` (the tune stage cuts it down)."""
+    """Sum over the metrics of z^2, z = (value - centre) / half-width, plus 100 (|z| - 0.8)^2 beyond
+    |z| = 0.8: toward the centre, and a metric near an edge (where a few % of sampling or scaling
+    error would put it outside) costs far more than several near the centre. A Conn.D above the
+    centre counts as the centre when ``tunable`` (the tune stage cuts it down)."""
     total = 0.0
     for k, (lo, hi) in ranges.items():
         v = metrics[k]
         centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
         if k == "Conn.D" and tunable:
             v = min(v, centre)
-        total += ((v - centre) / half) ** 2
+        z = (v - centre) / half
+        total += z**2 + _EDGE_PENALTY * max(0.0, abs(z) - _EDGE_Z) ** 2
     return total
 
 

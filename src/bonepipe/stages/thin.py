@@ -216,51 +216,41 @@ def thin_trabecular(
         del surf, labels
         stats = surface_stats(largest, np.zeros(len(largest.faces), np.int64)) if closed else surface_stats(largest)
         piece = stats["volume_mm3"] / total_volume if total_volume > 0 else 0.0
+        record = {
+            "pass": k + 1,
+            "sdf_mean_before_mm": float(valid.mean()) if valid.size else 0.0,
+            "keep_fraction": s_used,
+            "displacement_mean_mm": float(d.mean()),
+            "displacement_max_mm": float(d.max()),
+            "bv_tv_pct": 100.0 * stats["volume_mm3"] / tv if tv > 0 else 0.0,
+            "genus": stats["genus"],
+            "components": n_components,
+            "largest_piece_fraction": piece,
+            "closed_oriented": closed,
+        }
         if k > 0 and piece < _MIN_LARGEST_PIECE:
             # a later pass that breaks the network is undone: the pass before stands
             stopped = f"pass {k + 1} left the largest piece {piece:.3f} of the volume (< {_MIN_LARGEST_PIECE}); undone"
             log.info("thin: %s", stopped)
             layers.pop()
-            passes.append(
-                {
-                    "pass": k + 1,
-                    "sdf_mean_before_mm": float(valid.mean()) if valid.size else 0.0,
-                    "keep_fraction": s_used,
-                    "displacement_mean_mm": float(d.mean()),
-                    "bv_tv_pct": 100.0 * stats["volume_mm3"] / tv if tv > 0 else 0.0,
-                    "genus": stats["genus"],
-                    "components": n_components,
-                    "largest_piece_fraction": piece,
-                    "undone": True,
-                }
-            )
+            passes.append(record | {"undone": True})
             break
         current = largest
         del largest
         # after the last pass allowed the SDF is only recorded: a coarser sample halves its cost
         # (mean within about 1 % on a test cube)
-        last_allowed = k == max_passes - 1
-        record_sample = max(2 * sdf_sample_mm, 0.2) if last_allowed else sdf_sample_mm
+        record_sample = max(2 * sdf_sample_mm, 0.2) if k == max_passes - 1 else sdf_sample_mm
         T = shape_diameter(current, **(sdf | {"sample_mm": record_sample}))
         after = T[T > 0]
         drop = (valid.mean() if valid.size else 0.0) - (after.mean() if after.size else 0.0)
         gain = float(np.clip(drop / (2.0 * d.mean()), _GAIN_RANGE[0], _GAIN_RANGE[1])) if d.mean() > 0 else 1.0
         passes.append(
-            {
-                "pass": k + 1,
-                "sdf_mean_before_mm": float(valid.mean()) if valid.size else 0.0,
-                "keep_fraction": s_used,
-                "displacement_mean_mm": float(d.mean()),
-                "displacement_max_mm": float(d.max()),
+            record
+            | {
                 "gain": gain,
                 "sdf_mean_mm": float(after.mean()) if after.size else 0.0,
                 "sdf_sd_mm": float(after.std()) if after.size else 0.0,
                 "sdf_sample_mm": record_sample,
-                "bv_tv_pct": 100.0 * stats["volume_mm3"] / tv if tv > 0 else 0.0,
-                "genus": stats["genus"],
-                "components": n_components,
-                "largest_piece_fraction": piece,
-                "closed_oriented": closed,
                 "undone": False,
             }
         )
