@@ -237,10 +237,19 @@ def thin_trabecular(
             break
         current = largest
         del largest
-        # after the last pass allowed the SDF is only recorded: a coarser sample halves its cost
-        # (mean within about 1 % on a test cube)
-        record_sample = max(2 * sdf_sample_mm, 0.2) if k == max_passes - 1 else sdf_sample_mm
-        T = shape_diameter(current, **(sdf | {"sample_mm": record_sample}))
+        if k == max_passes - 1:
+            # after the last pass allowed the SDF would only be recorded; validate measures it
+            # (Tb.Th.SDF), and here it would cost as much time and memory as the pass itself
+            passes.append(record | {"sdf_mean_mm": None, "sdf_sd_mm": None, "undone": False})
+            log.info(
+                "thin pass %d: BV/TV %.1f %%, genus %d, largest piece %.3f",
+                k + 1,
+                record["bv_tv_pct"],
+                stats["genus"],
+                piece,
+            )
+            break
+        T = shape_diameter(current, **sdf)
         after = T[T > 0]
         drop = (valid.mean() if valid.size else 0.0) - (after.mean() if after.size else 0.0)
         gain = float(np.clip(drop / (2.0 * d.mean()), _GAIN_RANGE[0], _GAIN_RANGE[1])) if d.mean() > 0 else 1.0
@@ -250,7 +259,6 @@ def thin_trabecular(
                 "gain": gain,
                 "sdf_mean_mm": float(after.mean()) if after.size else 0.0,
                 "sdf_sd_mm": float(after.std()) if after.size else 0.0,
-                "sdf_sample_mm": record_sample,
                 "undone": False,
             }
         )
