@@ -335,14 +335,28 @@ properties:
             description: >-
               Conn.D (per TV) the tune stage cuts the thinnest necks down to; null = no tuning (tuning
               only lowers Conn.D: the field sets how much there is).
-      vertebra: {$ref: "#/$defs/bone_type", default: {}, description: "Vertebrae (T1-T12, L1-L5)."}
-      rib: {$ref: "#/$defs/bone_type", default: {}, description: Ribs.}
+      # per type from the calibrate rule's grids (2026-12-19, seed 20261214; what each reached on
+      # its cube of bone, and why vertebra and sternum stay short of 6/6: docs/performance.md)
+      vertebra:
+        $ref: "#/$defs/bone_type"
+        default: {wavelength_mm: 0.61, spectral_width: 0.15, cone_half_angle_deg: null, volume_fraction: 0.7, keep_fraction: 0.40}
+        description: "Vertebrae (T1-T12, L1-L5)."
+      rib:
+        $ref: "#/$defs/bone_type"
+        default: {wavelength_mm: 0.63, spectral_width: 0.05, cone_half_angle_deg: 45, volume_fraction: 0.7, keep_fraction: 0.35, conn_d_target_mm3: 3.5}
+        description: Ribs.
       sternum:
         $ref: "#/$defs/bone_type"
-        default: {wavelength_mm: 0.62, cone_half_angle_deg: 45, thickness_target_mm: 0.12, keep_fraction: 0.30}
+        default: {wavelength_mm: 0.59, spectral_width: 0.15, cone_half_angle_deg: null, volume_fraction: 0.6, keep_fraction: 0.40}
         description: The sternum.
-      clavicle: {$ref: "#/$defs/bone_type", default: {}, description: Clavicles.}
-      scapula: {$ref: "#/$defs/bone_type", default: {}, description: Scapulae.}
+      clavicle:
+        $ref: "#/$defs/bone_type"
+        default: {wavelength_mm: 0.63, spectral_width: 0.05, cone_half_angle_deg: 45, volume_fraction: 0.7, keep_fraction: 0.35, conn_d_target_mm3: 3.5}
+        description: Clavicles.
+      scapula:
+        $ref: "#/$defs/bone_type"
+        default: {wavelength_mm: 0.60, spectral_width: 0.15, cone_half_angle_deg: null, volume_fraction: 0.7, keep_fraction: 0.40}
+        description: Scapulae.
 required: [bone_sheet]
 $defs:
   bone_type:

@@ -174,7 +174,8 @@ def calibrate_bone_types(
 
 def _shortest_wavelength_mm(samples_per_mm: float, spectral_width: float) -> float:
     """Shortest wavelength (mm) the field's grid samples twice per wave for all but the rarest waves."""
-    return 2.0 / samples_per_mm * (1.0 + 3.0 * spectral_width)
+    # 1 % above the limit: at the limit itself |q| h = pi rounds either way
+    return 1.01 * 2.0 / samples_per_mm * (1.0 + 3.0 * spectral_width)
 
 
 def _build_sampled(build: Callable[[dict], dict], structure: dict, tries: int = 5) -> dict:
