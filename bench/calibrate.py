@@ -2,7 +2,8 @@
 
 Reads the ``calibrate`` rule's outputs (``results/calibration/{type}.yaml`` and
 ``grid.csv``) and prints, per type, the settings chosen, each metric reached
-against its range (with the distance to the range's centre in half-widths) and
+against its range (with z, the distance to the range's centre in half-widths:
+a Conn.D above the centre counts as the centre, tune cuts it down) and
 the seconds spent; then the grid's builds (each candidate at the reference
 wavelength) with their time.
 
@@ -33,9 +34,7 @@ def main() -> None:
         print(f"\n{r['bone_type']}: {r['settings']}  ({r['seconds']:.0f} s)")
         print(f"  {'metric':8s} {'reached':>9s} {'range':>13s} {'z':>6s}  inside")
         for k, (lo, hi) in r["ranges"].items():
-            v = r["metrics"][k]
-            z = (v - 0.5 * (lo + hi)) / (0.5 * (hi - lo))
-            print(f"  {k:8s} {v:9.3f} {lo:6g}-{hi:<6g} {z:6.2f}  {r['inside'][k]}")
+            print(f"  {k:8s} {r['metrics'][k]:9.3f} {lo:6g}-{hi:<6g} {r['z'][k]:6.2f}  {r['inside'][k]}")
         inside += sum(r["inside"].values())
         cells += len(r["inside"])
         seconds += r["seconds"]

@@ -55,17 +55,18 @@ def test_scaling_follows_the_lengths():
     assert set(LENGTH_POWER) == set(m)
 
 
-def test_distance_is_zero_at_the_centre_and_a_high_conn_d_counts_as_tunable():
-    centre = {k: 0.5 * (lo + hi) for k, (lo, hi) in RANGES["vertebra"].items()}
-    assert _distance_to_centre(centre, RANGES["vertebra"]) == 0
-    assert _distance_to_centre(centre | {"Conn.D": 9.0}, RANGES["vertebra"]) == 0
+def test_distance_counts_misses_then_the_worst_metric_and_a_high_conn_d_is_tunable():
+    r = RANGES["vertebra"]
+    centre = {k: 0.5 * (lo + hi) for k, (lo, hi) in r.items()}
+    assert _distance_to_centre(centre, r) == (0, 0.0, 0.0)
+    assert _distance_to_centre(centre | {"Conn.D": 9.0}, r) == (0, 0.0, 0.0)
     z = 5.5 / 1.5
-    assert _distance_to_centre(centre | {"Conn.D": 9.0}, RANGES["vertebra"], tunable=False) == pytest.approx(
-        z**2 + 100 * (z - 0.8) ** 2
-    )
-    # at the edge (z = 1) the penalty beyond 0.8 adds 100 x 0.2^2; halfway (z = 0.5) none
-    assert _distance_to_centre(centre | {"Tb.Th": 0.17}, RANGES["vertebra"]) == pytest.approx(1.0 + 4.0)
-    assert _distance_to_centre(centre | {"Tb.Th": 0.135 + 0.5 * 0.035}, RANGES["vertebra"]) == pytest.approx(0.25)
+    assert _distance_to_centre(centre | {"Conn.D": 9.0}, r, tunable=False) == pytest.approx((1, z, z**2))
+    # one metric at an edge ranks behind two halfway to theirs
+    at_edge = centre | {"Tb.Th": 0.17}
+    halfway = centre | {"Tb.Th": 0.135 + 0.5 * 0.035, "Tb.Sp": 0.83 + 0.5 * 0.17}
+    assert _distance_to_centre(halfway, r) < _distance_to_centre(at_edge, r)
+    assert _distance_to_centre(halfway, r) == pytest.approx((0, 0.5, 0.5))
 
 
 @pytest.fixture(scope="module")
@@ -81,8 +82,8 @@ def test_calibration_picks_the_wavelength_the_scaling_predicts(calibrated):
     m0 = grid[0]["metrics"]
     L = r["settings"]["wavelength_mm"]
     assert r["predicted"] == pytest.approx(_scaled(m0, L / 0.7))
-    assert r["distance"] == pytest.approx(_distance_to_centre(r["metrics"], RANGES["vertebra"]))
-    assert set(r["inside"]) == set(RANGES["vertebra"])
+    assert set(r["inside"]) == set(r["z"]) == set(RANGES["vertebra"])
+    assert all(r["inside"][k] == (abs(r["z"][k]) <= 1) for k in r["z"])
     # a structure whose Conn.D came out above the centre gets the centre as its tune target
     assert r["settings"]["conn_d_target_mm3"] in (None, 3.5)
     assert (r["settings"]["conn_d_target_mm3"] is not None) == (r["metrics"]["Conn.D"] > 3.5)

@@ -30,9 +30,6 @@ log = logging.getLogger("bonepipe")
 LENGTH_POWER = {"BV/TV": 0, "BS/TV": -1, "BS/BV": -1, "Conn.D": -3, "Tb.Th": 1, "Tb.Sp": 1}
 # a candidate whose network falls apart (largest piece under this share of the volume) is not chosen
 MIN_LARGEST_PIECE = 0.99
-# beyond this |z| (a fraction of the half-width) a metric costs _EDGE_PENALTY times more
-_EDGE_Z = 0.8
-_EDGE_PENALTY = 100.0
 # wavelengths searched (mm)
 _WAVELENGTHS_MM = np.linspace(0.4, 1.2, 321)
 
@@ -42,20 +39,25 @@ def _scaled(metrics: dict, ratio: float) -> dict:
     return {k: metrics[k] * ratio ** LENGTH_POWER[k] for k in LENGTH_POWER}
 
 
-def _distance_to_centre(metrics: dict, ranges: dict, tunable: bool = True) -> float:
-    """Sum over the metrics of z^2, z = (value - centre) / half-width, plus 100 (|z| - 0.8)^2 beyond
-    |z| = 0.8: toward the centre, and a metric near an edge (where a few % of sampling or scaling
-    error would put it outside) costs far more than several near the centre. A Conn.D above the
-    centre counts as the centre when ``tunable`` (the tune stage cuts it down)."""
-    total = 0.0
+def _z(metrics: dict, ranges: dict, tunable: bool = True) -> dict:
+    """Per metric, z = (value - centre) / half-width; a Conn.D above the centre counts as the centre
+    when ``tunable`` (the tune stage cuts it down)."""
+    out = {}
     for k, (lo, hi) in ranges.items():
         v = metrics[k]
         centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
         if k == "Conn.D" and tunable:
             v = min(v, centre)
-        z = (v - centre) / half
-        total += z**2 + _EDGE_PENALTY * max(0.0, abs(z) - _EDGE_Z) ** 2
-    return total
+        out[k] = (v - centre) / half
+    return out
+
+
+def _distance_to_centre(metrics: dict, ranges: dict, tunable: bool = True) -> tuple[int, float, float]:
+    """How far from the centre of the ranges, as a sortable key: the metrics outside their range,
+    then the largest |z| (the metric nearest an edge, where a few % of sampling or scaling error
+    decide), then the sum of z^2 (:func:`_z`)."""
+    z = np.abs(list(_z(metrics, ranges, tunable).values()))
+    return int((z > 1).sum()), float(z.max()), float((z**2).sum())
 
 
 def calibrate_bone_types(
@@ -98,8 +100,8 @@ def calibrate_bone_types(
     per_type : dict
         Bone type -> ``settings`` (the structure with ``wavelength_mm`` and
         ``conn_d_target_mm3``), ``metrics`` (as built and measured),
-        ``predicted``, ``distance`` (to the centre), ``inside`` (per metric)
-        and ``seconds``.
+        ``predicted``, ``z`` (per metric, distance to the centre in
+        half-widths), ``inside`` (per metric) and ``seconds``.
     grid : list of dict
         Each candidate with its metrics at the reference wavelength.
 
@@ -139,36 +141,36 @@ def calibrate_bone_types(
         predicted = _scaled(g["metrics"], L / reference_wavelength_mm)
         structure = {k: g[k] for k in g if k not in ("metrics", "wavelength_mm")}
         shortest = _shortest_wavelength_mm(samples_per_mm, structure["spectral_width"])
+        builds = []  # (distance, wavelength, metrics) of each build at this type's wavelength
         for _ in range(refinements):
             m = _build_sampled(build, {**structure, "wavelength_mm": float(L)})
-            L = m.pop("wavelength_mm")
+            built_L = m.pop("wavelength_mm")
+            builds.append((_distance_to_centre(m, r), built_L, m))
             done += 1
             if progress:
                 progress(done, total)
             # the lengths came out this much off the prediction: correct L by it (geometric mean)
             ratio = np.sqrt((predicted["Tb.Th"] / m["Tb.Th"]) * (predicted["Tb.Sp"] / m["Tb.Sp"]))
-            last_L, L = float(L), float(np.clip(L * ratio, shortest, _WAVELENGTHS_MM[-1]))
+            L = float(np.clip(built_L * ratio, shortest, _WAVELENGTHS_MM[-1]))
+        # the build that came out nearest the centre is kept (a correction can overshoot)
+        _, chosen_L, m = min(builds, key=lambda b: b[0])
         centre = 0.5 * sum(r["Conn.D"])
         settings = {
             **structure,
-            "wavelength_mm": round(last_L, 4),
+            "wavelength_mm": round(chosen_L, 4),
             "conn_d_target_mm3": round(centre, 3) if m["Conn.D"] > centre else None,
         }
         reached = {k: float(v) for k, v in m.items() if k in LENGTH_POWER or k == "largest_piece_fraction"}
+        z = _z(reached, r)
         per_type[bone_type] = {
             "settings": settings,
             "metrics": reached,
             "predicted": {k: float(v) for k, v in predicted.items()},
-            "distance": _distance_to_centre(reached, r),
-            "inside": {
-                k: bool(lo <= (min(reached[k], centre) if k == "Conn.D" else reached[k]) <= hi)
-                for k, (lo, hi) in r.items()
-            },
+            "z": {k: float(v) for k, v in z.items()},
+            "inside": {k: bool(abs(v) <= 1) for k, v in z.items()},
             "seconds": time.time() - t,
         }
-        log.info(
-            "calibrate %s: L %.3f mm, %s; distance %.2f", bone_type, last_L, structure, per_type[bone_type]["distance"]
-        )
+        log.info("calibrate %s: L %.3f mm, %s; z %s", bone_type, chosen_L, structure, per_type[bone_type]["z"])
     return per_type, grid
 
 
