@@ -335,15 +335,15 @@ properties:
             description: >-
               Conn.D (per TV) the tune stage cuts the thinnest necks down to; null = no tuning (tuning
               only lowers Conn.D: the field sets how much there is).
-      # per type from the calibrate rule's grids (2026-12-19, seed 20261214; what each reached on
-      # its cube of bone, and why vertebra and sternum stay short of 6/6: docs/performance.md)
+      # per type from the calibrate rule (2026-12-19, seed 20261214; wavelengths rounded; what each
+      # reached on its cube of bone, and why the sternum is chosen otherwise: docs/performance.md)
       vertebra:
         $ref: "#/$defs/bone_type"
         default: {wavelength_mm: 0.61, spectral_width: 0.15, cone_half_angle_deg: null, volume_fraction: 0.7, keep_fraction: 0.40}
         description: "Vertebrae (T1-T12, L1-L5)."
       rib:
         $ref: "#/$defs/bone_type"
-        default: {wavelength_mm: 0.63, spectral_width: 0.05, cone_half_angle_deg: 45, volume_fraction: 0.7, keep_fraction: 0.35, conn_d_target_mm3: 3.5}
+        default: {wavelength_mm: 0.63, spectral_width: 0.05, cone_half_angle_deg: 45, volume_fraction: 0.7, keep_fraction: 0.35}
         description: Ribs.
       sternum:
         $ref: "#/$defs/bone_type"
@@ -351,7 +351,7 @@ properties:
         description: The sternum.
       clavicle:
         $ref: "#/$defs/bone_type"
-        default: {wavelength_mm: 0.63, spectral_width: 0.05, cone_half_angle_deg: 45, volume_fraction: 0.7, keep_fraction: 0.35, conn_d_target_mm3: 3.5}
+        default: {wavelength_mm: 0.63, spectral_width: 0.05, cone_half_angle_deg: 45, volume_fraction: 0.7, keep_fraction: 0.35}
         description: Clavicles.
       scapula:
         $ref: "#/$defs/bone_type"
