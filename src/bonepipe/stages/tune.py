@@ -169,8 +169,8 @@ def tune_connectivity(
     current, state = mesh, before
     stopped = f"max_rounds ({max_rounds}) reached"
     for k in range(max_rounds):
-        # half the pro-rata count per round: the cubes see the cuts unevenly, so the target is
-        # approached from above instead of overshot
+        # half the pro-rata count per round: the whole bone's genus sizes the cuts but the interior
+        # receives them unevenly, so the target is approached from above instead of overshot
         excess = int(
             np.ceil(_DAMPING * state["one_minus_chi"] * (1.0 - conn_d_target_mm3 / max(state["conn_d_mm3"], 1e-9)))
         )
