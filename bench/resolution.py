@@ -31,50 +31,22 @@ def build(outer, density: float, grid: float, args) -> tuple[dict, float, int]:
     """Metrics, seconds and trabecular faces of one setting."""
     from bonepipe.config import bone_type_settings, schema_defaults
     from bonepipe.morphometry.mesh import mean_of_cubes, mesh_morphometry, subvolume_centres, subvolume_morphometry
+    from bonepipe.pipeline import thinned_structure
     from bonepipe.stages.assemble import assemble_bone
-    from bonepipe.stages.clip import clip_to_bone
-    from bonepipe.stages.field import generate_field
-    from bonepipe.stages.iso import extract_isosurface
-    from bonepipe.stages.prepare import prepare_bone
-    from bonepipe.stages.repair import repair_surface
-    from bonepipe.stages.thin import thin_trabecular
 
     cfg = schema_defaults()
-    bt = bone_type_settings(cfg, args.bone_type)
-    _, inner, anchor, _ = prepare_bone(outer, thickness_mm=cfg["cortical_thickness_mm"], bone="bench")
     t0 = time.perf_counter()
-    f = generate_field(
-        inner,
-        global_seed=args.seed,
+    built = thinned_structure(
+        outer,
+        bone_type_settings(cfg, args.bone_type),
+        field=cfg["field"] | {"samples_per_mm": density},
+        thin=cfg["thin"] | {"spacing_mm": grid},
+        cortical_thickness_mm=cfg["cortical_thickness_mm"],
+        clip_band_min_faces=cfg["clip"]["band_min_faces"],
+        seed=args.seed,
         bone="bench",
-        n_waves=cfg["field"]["n_waves"],
-        wavelength_mm=bt["wavelength_mm"],
-        spectral_width=bt["spectral_width"],
-        cone_half_angle_deg=bt["cone_half_angle_deg"],
-        samples_per_mm=density,
-        buffer_mm=cfg["field"]["buffer_mm"],
-        volume_fraction=bt["volume_fraction"],
-        restrict_to_bone=True,
     )
-    solid = extract_isosurface(f["G"], f["origin_mm"], f["spacing_mm"], f["level"])
-    cut, flags, _ = clip_to_bone(solid, anchor, band_min_faces=cfg["clip"]["band_min_faces"], bone="bench")
-    cut, flags, _ = repair_surface(cut, flags, bone="bench")
-    th = cfg["thin"]
-    thinned, _ = thin_trabecular(
-        cut,
-        flags,
-        anchor,
-        f["q"],
-        f["theta"],
-        f["level"],
-        target_mm=bt["thickness_target_mm"],
-        mode=th["mode"],
-        keep_fraction=bt["keep_fraction"],
-        rays=th["sdf_rays"],
-        cone_deg=th["sdf_cone_deg"],
-        sdf_sample_mm=th["sdf_sample_mm"],
-        spacing_mm=grid,
-    )
+    inner, thinned = built["inner"], built["thinned"]
     meshes, _ = assemble_bone(outer, inner, thinned, band_min_faces=cfg["assemble"]["band_min_faces"], bone="bench")
     seconds = time.perf_counter() - t0
     m = mesh_morphometry(inner, meshes["trabecular"], meshes["marrow"])

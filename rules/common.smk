@@ -112,7 +112,7 @@ CALIBRATED_TYPES = [t for t in bone_types() if t != "default"]
 
 def calibration_settings(wildcards=None):
     """What the calibrate stage needs from the config, as one JSON argument."""
-    keys = ("field", "thin", "calibrate", "seed", "cortical_thickness_mm")
+    keys = ("field", "clip", "thin", "calibrate", "seed", "cortical_thickness_mm")
     return json.dumps(
         {k: config[k] for k in keys}
         | {

@@ -8,7 +8,7 @@ import pytest
 from bonepipe.pipeline import cube_bone_metrics
 from bonepipe.stages.calibrate import LENGTH_POWER, _distance_to_centre, _scaled, calibrate_bone_types
 
-FIELD = {"samples_per_mm": 5.0, "buffer_mm": 0.5, "n_waves": 300}
+FIELD = {"samples_per_mm": 5.0, "buffer_mm": 0.5, "n_waves": 300, "restrict_to_bone": True}
 THIN = {
     "mode": "proportional",
     "sdf_rays": 20,
@@ -25,6 +25,13 @@ STRUCTURE = {
     "keep_fraction": 0.45,
     "thickness_target_mm": 0.15,
 }
+# the grid of one candidate: STRUCTURE
+AXES = {
+    "spectral_widths": [STRUCTURE["spectral_width"]],
+    "cone_half_angles_deg": [STRUCTURE["cone_half_angle_deg"]],
+    "volume_fractions": [STRUCTURE["volume_fraction"]],
+    "keep_fractions": [STRUCTURE["keep_fraction"]],
+}
 BUILD = partial(
     cube_bone_metrics,
     bone_mm=4.0,
@@ -32,6 +39,7 @@ BUILD = partial(
     voxel_mm=0.04,
     margin_mm=0.4,
     cortical_thickness_mm=0.25,
+    clip_band_min_faces=12_000_000,
     field=FIELD,
     thin=THIN,
     seed=7,
@@ -72,7 +80,13 @@ def test_distance_counts_misses_then_the_worst_metric_and_a_high_conn_d_is_tunab
 @pytest.fixture(scope="module")
 def calibrated():
     return calibrate_bone_types(
-        RANGES, [STRUCTURE], reference_wavelength_mm=0.7, refinements=1, samples_per_mm=5.0, build=BUILD
+        RANGES,
+        axes=AXES,
+        thickness_target_mm=0.15,
+        reference_wavelength_mm=0.7,
+        refinements=1,
+        samples_per_mm=5.0,
+        build=BUILD,
     )
 
 
@@ -103,4 +117,12 @@ def test_calibration_reproduces_its_recorded_metrics_from_its_seed(calibrated):
 
 def test_calibration_needs_candidates():
     with pytest.raises(ValueError):
-        calibrate_bone_types(RANGES, [], reference_wavelength_mm=0.7, refinements=1, samples_per_mm=5.0, build=BUILD)
+        calibrate_bone_types(
+            RANGES,
+            axes=AXES | {"keep_fractions": []},
+            thickness_target_mm=0.15,
+            reference_wavelength_mm=0.7,
+            refinements=1,
+            samples_per_mm=5.0,
+            build=BUILD,
+        )

@@ -120,6 +120,7 @@ def test_a_pass_that_breaks_the_network_is_undone(egg_bone):
             sdf_sample_mm=0.1,
             spacing_mm=0.1,
             max_passes=0,
+            tolerance=0.05,
         )
 
 

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from conftest import egg_field
+from conftest import FIELD
 from manifold3d import Manifold
 
 from bonepipe.mesh.convert import from_manifold
@@ -22,38 +22,35 @@ SETTINGS = {
 }
 
 
+# thin's rule for the cube (proportional, s from the structure, one pass)
+THIN = {
+    "mode": "proportional",
+    "sdf_rays": 30,
+    "sdf_cone_deg": 120.0,
+    "sdf_sample_mm": 0.1,
+    "spacing_mm": 0.1,
+    "max_passes": 1,
+    "tolerance": 0.05,
+}
+
+
 @pytest.fixture(scope="module")
 def cube_thinned():
     """A 6 mm cube of bone through field, iso, clip, repair and one thinning pass: thinned surface, anchor."""
-    from bonepipe.stages.clip import clip_to_bone
-    from bonepipe.stages.iso import extract_isosurface
-    from bonepipe.stages.prepare import prepare_bone
-    from bonepipe.stages.repair import repair_surface
-    from bonepipe.stages.thin import thin_trabecular
+    from bonepipe.pipeline import thinned_structure
 
-    _, inner, anchor, _ = prepare_bone(
-        from_manifold(Manifold.cube([6, 6, 6], center=True)), thickness_mm=0.25, bone="cube"
+    structure = {k: FIELD[k] for k in ("spectral_width", "cone_half_angle_deg", "volume_fraction")}
+    built = thinned_structure(
+        from_manifold(Manifold.cube([6, 6, 6], center=True)),
+        structure | {"wavelength_mm": 0.7, "keep_fraction": 0.45, "thickness_target_mm": 0.15},
+        field={k: FIELD[k] for k in ("samples_per_mm", "buffer_mm", "n_waves", "restrict_to_bone")},
+        thin=THIN,
+        cortical_thickness_mm=0.25,
+        clip_band_min_faces=12_000_000,
+        seed=FIELD["global_seed"],
+        bone="cube",
     )
-    f = egg_field(inner, bone="cube", wavelength_mm=0.7)
-    solid = extract_isosurface(f["G"], f["origin_mm"], f["spacing_mm"], f["level"])
-    cut, flags, _ = clip_to_bone(solid, anchor, band_min_faces=12_000_000, bone="cube")
-    cut, flags, _ = repair_surface(cut, flags, bone="cube")
-    thinned, _ = thin_trabecular(
-        cut,
-        flags,
-        anchor,
-        f["q"],
-        f["theta"],
-        f["level"],
-        target_mm=0.15,
-        mode="proportional",
-        keep_fraction=0.45,
-        rays=30,
-        cone_deg=120.0,
-        sdf_sample_mm=0.1,
-        spacing_mm=0.1,
-    )
-    return thinned, anchor
+    return built["thinned"], built["anchor"]
 
 
 @pytest.mark.parametrize("fraction", [0.8, 0.6])

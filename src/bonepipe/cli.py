@@ -280,19 +280,6 @@ def cmd_calibrate(a: argparse.Namespace) -> None:
     targets = yaml.safe_load(Path(a.targets).read_text())
     ranges = {t: {k: tuple(v["range"]) for k, v in targets[t].items() if k in LENGTH_POWER} for t in s["bone_types"]}
     c = s["calibrate"]
-    candidates = [
-        {
-            "spectral_width": w,
-            "cone_half_angle_deg": cone,
-            "volume_fraction": d,
-            "keep_fraction": k,
-            "thickness_target_mm": s["thickness_target_mm"],
-        }
-        for w in c["spectral_widths"]
-        for cone in c["cone_half_angles_deg"]
-        for d in c["volume_fractions"]
-        for k in c["keep_fractions"]
-    ]
     build = partial(
         cube_bone_metrics,
         bone_mm=c["bone_mm"],
@@ -300,13 +287,15 @@ def cmd_calibrate(a: argparse.Namespace) -> None:
         voxel_mm=c["voxel_mm"],
         margin_mm=s["margin_mm"],
         cortical_thickness_mm=s["cortical_thickness_mm"],
+        clip_band_min_faces=s["clip"]["band_min_faces"],
         field=s["field"],
         thin=s["thin"],
         seed=s["seed"],
     )
     per_type, grid = calibrate_bone_types(
         ranges,
-        candidates,
+        axes=c,
+        thickness_target_mm=s["thickness_target_mm"],
         reference_wavelength_mm=c["reference_wavelength_mm"],
         refinements=c["refinements"],
         samples_per_mm=s["field"]["samples_per_mm"],

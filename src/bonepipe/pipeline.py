@@ -9,6 +9,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import trimesh
 
 from .mesh.convert import from_manifold
 from .morphometry.mesh import interior_connectivity_density, subvolume_morphometry
@@ -20,6 +21,96 @@ from .stages.repair import repair_surface
 from .stages.thin import thin_trabecular
 
 
+def thinned_structure(
+    outer: trimesh.Trimesh,
+    structure: dict,
+    *,
+    field: dict,
+    thin: dict,
+    cortical_thickness_mm: float,
+    clip_band_min_faces: int,
+    seed: int,
+    bone: str,
+) -> dict:
+    """A bone's trabecular surface through prepare, field, iso, clip, repair and thin, in one process.
+
+    Parameters
+    ----------
+    outer : trimesh.Trimesh
+        Outer surface of the bone (closed, mm).
+    structure : dict
+        ``wavelength_mm``, ``spectral_width``, ``cone_half_angle_deg``,
+        ``volume_fraction``, ``keep_fraction``, ``thickness_target_mm`` (a
+        bone type's settings).
+    field : dict
+        ``samples_per_mm``, ``buffer_mm``, ``n_waves``, ``restrict_to_bone``
+        (config ``field``).
+    thin : dict
+        ``mode``, ``sdf_rays``, ``sdf_cone_deg``, ``sdf_sample_mm``,
+        ``spacing_mm``, ``max_passes``, ``tolerance`` (config ``thin``).
+    cortical_thickness_mm : float
+        Cortical shell (mm).
+    clip_band_min_faces : int
+        Config ``clip.band_min_faces``.
+    seed : int
+        Global seed of the field.
+    bone : str
+        Bone name: with ``seed`` it draws the field.
+
+    Returns
+    -------
+    dict
+        ``outer``, ``inner``, ``anchor`` (prepare), ``field`` (generate_field's
+        result), ``repaired`` (the repaired cut surface), ``thinned`` and
+        ``thin_info``.
+    """
+    outer, inner, anchor, _ = prepare_bone(outer, thickness_mm=cortical_thickness_mm, bone=bone)
+    f = generate_field(
+        inner,
+        global_seed=seed,
+        bone=bone,
+        n_waves=field["n_waves"],
+        wavelength_mm=structure["wavelength_mm"],
+        spectral_width=structure["spectral_width"],
+        cone_half_angle_deg=structure["cone_half_angle_deg"],
+        samples_per_mm=field["samples_per_mm"],
+        buffer_mm=field["buffer_mm"],
+        volume_fraction=structure["volume_fraction"],
+        restrict_to_bone=field["restrict_to_bone"],
+    )
+    solid = extract_isosurface(f["G"], f["origin_mm"], f["spacing_mm"], f["level"])
+    cut, flags, _ = clip_to_bone(solid, anchor, band_min_faces=clip_band_min_faces, bone=bone)
+    del solid
+    cut, flags, _ = repair_surface(cut, flags, bone=bone)
+    thinned, info = thin_trabecular(
+        cut,
+        flags,
+        anchor,
+        f["q"],
+        f["theta"],
+        f["level"],
+        target_mm=structure["thickness_target_mm"],
+        mode=thin["mode"],
+        keep_fraction=structure["keep_fraction"],
+        rays=thin["sdf_rays"],
+        cone_deg=thin["sdf_cone_deg"],
+        sdf_sample_mm=thin["sdf_sample_mm"],
+        spacing_mm=thin["spacing_mm"],
+        max_passes=thin["max_passes"],
+        tolerance=thin["tolerance"],
+        bone=bone,
+    )
+    return {
+        "outer": outer,
+        "inner": inner,
+        "anchor": anchor,
+        "field": f,
+        "repaired": cut,
+        "thinned": thinned,
+        "thin_info": info,
+    }
+
+
 def cube_bone_metrics(
     structure: dict,
     *,
@@ -28,6 +119,7 @@ def cube_bone_metrics(
     voxel_mm: float,
     margin_mm: float,
     cortical_thickness_mm: float,
+    clip_band_min_faces: int,
     field: dict,
     thin: dict,
     seed: int,
@@ -47,15 +139,8 @@ def cube_bone_metrics(
         its voxel size (mm).
     margin_mm : float
         Depth of the interior whose Conn.D is measured (mm).
-    cortical_thickness_mm : float
-        Cortical shell of the cube (mm).
-    field : dict
-        ``samples_per_mm``, ``buffer_mm``, ``n_waves`` (config ``field``).
-    thin : dict
-        ``mode``, ``sdf_rays``, ``sdf_cone_deg``, ``sdf_sample_mm``,
-        ``spacing_mm``, ``max_passes``, ``tolerance`` (config ``thin``).
-    seed : int
-        Seed of the field.
+    cortical_thickness_mm, clip_band_min_faces, field, thin, seed
+        As :func:`thinned_structure` takes them.
 
     Returns
     -------
@@ -67,43 +152,17 @@ def cube_bone_metrics(
     from manifold3d import Manifold
 
     t = time.time()
-    _, inner, anchor, _ = prepare_bone(
-        from_manifold(Manifold.cube([bone_mm] * 3, center=True)), thickness_mm=cortical_thickness_mm, bone="cube"
-    )
-    f = generate_field(
-        inner,
-        global_seed=seed,
+    built = thinned_structure(
+        from_manifold(Manifold.cube([bone_mm] * 3, center=True)),
+        structure,
+        field=field,
+        thin=thin,
+        cortical_thickness_mm=cortical_thickness_mm,
+        clip_band_min_faces=clip_band_min_faces,
+        seed=seed,
         bone="calibration-cube",
-        n_waves=field["n_waves"],
-        wavelength_mm=structure["wavelength_mm"],
-        spectral_width=structure["spectral_width"],
-        cone_half_angle_deg=structure["cone_half_angle_deg"],
-        samples_per_mm=field["samples_per_mm"],
-        buffer_mm=field["buffer_mm"],
-        volume_fraction=structure["volume_fraction"],
-        restrict_to_bone=True,
     )
-    solid = extract_isosurface(f["G"], f["origin_mm"], f["spacing_mm"], f["level"])
-    cut, flags, _ = clip_to_bone(solid, anchor, band_min_faces=12_000_000, bone="cube")
-    cut, flags, _ = repair_surface(cut, flags, bone="cube")
-    thinned, info = thin_trabecular(
-        cut,
-        flags,
-        anchor,
-        f["q"],
-        f["theta"],
-        f["level"],
-        target_mm=structure["thickness_target_mm"],
-        mode=thin["mode"],
-        keep_fraction=structure["keep_fraction"],
-        rays=thin["sdf_rays"],
-        cone_deg=thin["sdf_cone_deg"],
-        sdf_sample_mm=thin["sdf_sample_mm"],
-        spacing_mm=thin["spacing_mm"],
-        max_passes=thin["max_passes"],
-        tolerance=thin["tolerance"],
-        bone="cube",
-    )
+    thinned, anchor, info = built["thinned"], built["anchor"], built["thin_info"]
     cube = subvolume_morphometry(thinned, np.zeros((1, 3)), measure_mm, voxel_mm)[0]
     bv_tv = cube["mesh_BV/TV_%"]
     return {

@@ -62,8 +62,9 @@ def _distance_to_centre(metrics: dict, ranges: dict, tunable: bool = True) -> tu
 
 def calibrate_bone_types(
     ranges: dict[str, dict[str, tuple[float, float]]],
-    candidates: list[dict],
     *,
+    axes: dict[str, list],
+    thickness_target_mm: float,
     reference_wavelength_mm: float,
     refinements: int,
     samples_per_mm: float,
@@ -77,10 +78,12 @@ def calibrate_bone_types(
     ranges : dict
         Bone type -> metric -> (low, high) (config ``targets``; metrics of
         :data:`LENGTH_POWER`).
-    candidates : list of dict
-        Structures without ``wavelength_mm`` (``spectral_width``,
-        ``cone_half_angle_deg``, ``volume_fraction``, ``keep_fraction``,
-        ``thickness_target_mm``).
+    axes : dict of lists
+        The values tried (config ``calibrate``): ``spectral_widths``,
+        ``cone_half_angles_deg``, ``volume_fractions``, ``keep_fractions``;
+        every combination is a candidate structure.
+    thickness_target_mm : float
+        T* of every candidate (the thinning's target).
     reference_wavelength_mm : float
         Wavelength at which every candidate is built (mm).
     refinements : int
@@ -111,6 +114,19 @@ def calibrate_bone_types(
         If there is no candidate or ``refinements`` < 1, or no candidate
         keeps its network in one piece (:data:`MIN_LARGEST_PIECE`).
     """
+    candidates = [
+        {
+            "spectral_width": w,
+            "cone_half_angle_deg": cone,
+            "volume_fraction": d,
+            "keep_fraction": k,
+            "thickness_target_mm": thickness_target_mm,
+        }
+        for w in axes["spectral_widths"]
+        for cone in axes["cone_half_angles_deg"]
+        for d in axes["volume_fractions"]
+        for k in axes["keep_fractions"]
+    ]
     if not candidates or refinements < 1:
         raise ValueError("need at least one candidate and refinements >= 1")
     total = len(candidates) + refinements * len(ranges)
