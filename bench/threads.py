@@ -37,9 +37,12 @@ def _extract(mesh_path, anchor_path, waves_path, move_mm, threads, queue):
     mesh, anchor = load_mesh(mesh_path), load_mesh(anchor_path)
     with np.load(waves_path) as w:
         q, theta, level = w["q"], w["theta"], float(w["level"])
+    from scipy.spatial import cKDTree
+
     d = np.full(len(mesh.vertices), move_mm)
+    layers = [(cKDTree(mesh.vertices), d, 0.0)]
     t = time.perf_counter()
-    surf, closed = thinned_surface(mesh, d, anchor, q, theta, level, 0.1, threads=threads)
+    surf, closed = thinned_surface(layers, anchor, q, theta, level, 0.1, threads=threads)
     seconds = time.perf_counter() - t
     digest = hashlib.sha256(
         np.ascontiguousarray(surf.vertices).tobytes() + np.ascontiguousarray(surf.faces).tobytes()

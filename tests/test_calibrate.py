@@ -126,3 +126,40 @@ def test_calibration_needs_candidates():
             samples_per_mm=5.0,
             build=BUILD,
         )
+
+
+def test_a_refinement_that_falls_apart_is_not_measured_nor_chosen():
+    # a stand-in build: metrics scale exactly with L; below the reference L the network falls apart
+    base = {"BV/TV": 15.0, "BS/TV": 2.5, "BS/BV": 20.0, "Conn.D": 3.0, "Tb.Th": 0.14, "Tb.Sp": 0.9}
+    built = []
+
+    def build(structure):
+        L = structure["wavelength_mm"]
+        built.append(L)
+        if L < 0.7:
+            nan = float("nan")
+            return dict.fromkeys(base, nan) | {"largest_piece_fraction": 0.5, "seconds": 0.0}
+        return _scaled(base, L / 0.7) | {"largest_piece_fraction": 1.0, "seconds": 0.0}
+
+    per_type, _ = calibrate_bone_types(
+        RANGES,
+        axes=AXES,
+        thickness_target_mm=0.15,
+        reference_wavelength_mm=0.7,
+        refinements=3,
+        samples_per_mm=5.0,
+        build=build,
+    )
+    r = per_type["vertebra"]
+    # Tb.Th and Tb.Sp above their centres ask for a shorter wave, which falls apart: the
+    # refinements stop there and the whole build at the reference wavelength stands
+    assert len(built) == 2 and built[1] < 0.7
+    assert r["settings"]["wavelength_mm"] == 0.7
+    assert r["metrics"]["largest_piece_fraction"] == 1.0
+    assert r["metrics"]["Tb.Sp"] == pytest.approx(0.9)
+
+
+def test_the_cube_of_a_network_in_pieces_is_not_measured():
+    m = BUILD(STRUCTURE | {"wavelength_mm": 0.7}, min_largest_piece=1.01)
+    assert m["largest_piece_fraction"] <= 1.0
+    assert all(np.isnan(m[k]) for k in LENGTH_POWER)

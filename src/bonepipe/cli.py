@@ -274,7 +274,7 @@ def cmd_calibrate(a: argparse.Namespace) -> None:
     import yaml
 
     from .pipeline import cube_bone_metrics
-    from .stages.calibrate import LENGTH_POWER, calibrate_bone_types
+    from .stages.calibrate import LENGTH_POWER, MIN_LARGEST_PIECE, calibrate_bone_types
 
     s = json.loads(a.settings)
     targets = yaml.safe_load(Path(a.targets).read_text())
@@ -291,6 +291,7 @@ def cmd_calibrate(a: argparse.Namespace) -> None:
         field=s["field"],
         thin=s["thin"],
         seed=s["seed"],
+        min_largest_piece=MIN_LARGEST_PIECE,
     )
     per_type, grid = calibrate_bone_types(
         ranges,

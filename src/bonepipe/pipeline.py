@@ -123,6 +123,7 @@ def cube_bone_metrics(
     field: dict,
     thin: dict,
     seed: int,
+    min_largest_piece: float = 0.0,
 ) -> dict:
     """Build a cube of bone with a structure and measure it as validate would.
 
@@ -141,6 +142,11 @@ def cube_bone_metrics(
         Depth of the interior whose Conn.D is measured (mm).
     cortical_thickness_mm, clip_band_min_faces, field, thin, seed
         As :func:`thinned_structure` takes them.
+    min_largest_piece : float
+        A structure whose largest piece holds less of its volume is not
+        measured (its metrics are NaN): a network in fragments has wide
+        spaces, and Tb.Sp's sphere fitting costs their volume per ridge voxel
+        (over 25 minutes for one such cube).
 
     Returns
     -------
@@ -163,6 +169,12 @@ def cube_bone_metrics(
         bone="calibration-cube",
     )
     thinned, anchor, info = built["thinned"], built["anchor"], built["thin_info"]
+    if info["kept_volume_fraction"] < min_largest_piece:
+        nan = float("nan")
+        return dict.fromkeys(("BV/TV", "BS/TV", "BS/BV", "Conn.D", "Tb.Th", "Tb.Sp"), nan) | {
+            "largest_piece_fraction": info["kept_volume_fraction"],
+            "seconds": time.time() - t,
+        }
     cube = subvolume_morphometry(thinned, np.zeros((1, 3)), measure_mm, voxel_mm)[0]
     bv_tv = cube["mesh_BV/TV_%"]
     return {

@@ -94,7 +94,9 @@ def calibrate_bone_types(
         ``2 h (1 + 3 w)`` (two samples per wavelength for all but the rarest
         waves of spectral width w; the field refuses an undersampled wave).
     build : callable(structure) -> metrics
-        :func:`bonepipe.pipeline.cube_bone_metrics` with its settings bound.
+        :func:`bonepipe.pipeline.cube_bone_metrics` with its settings bound
+        (its metrics may be NaN where the largest piece is under
+        :data:`MIN_LARGEST_PIECE`: such a build is never chosen).
     progress : callable(done, total), optional
         Called after each build.
 
@@ -157,14 +159,22 @@ def calibrate_bone_types(
         predicted = _scaled(g["metrics"], L / reference_wavelength_mm)
         structure = {k: g[k] for k in g if k not in ("metrics", "wavelength_mm")}
         shortest = _shortest_wavelength_mm(samples_per_mm, structure["spectral_width"])
-        builds = []  # (distance, wavelength, metrics) of each build at this type's wavelength
+        # (distance, wavelength, metrics) of each build of this structure: its grid build at the
+        # reference wavelength, then those at this type's
+        builds = [(_distance_to_centre(g["metrics"], r), reference_wavelength_mm, dict(g["metrics"]))]
         for _ in range(refinements):
             m = _build_sampled(build, {**structure, "wavelength_mm": float(L)})
             built_L = m.pop("wavelength_mm")
-            builds.append((_distance_to_centre(m, r), built_L, m))
+            apart = m["largest_piece_fraction"] < MIN_LARGEST_PIECE
+            builds.append(((len(r) + 1, np.inf, np.inf) if apart else _distance_to_centre(m, r), built_L, m))
             done += 1
             if progress:
                 progress(done, total)
+            if apart:
+                # fell apart at this wavelength (not measured): no length ratio to correct by
+                log.info("calibrate %s: the network fell apart at L %.3f mm", bone_type, built_L)
+                done += refinements + 1 - len(builds)
+                break
             # the lengths came out this much off the prediction: correct L by it (geometric mean)
             ratio = np.sqrt((predicted["Tb.Th"] / m["Tb.Th"]) * (predicted["Tb.Sp"] / m["Tb.Sp"]))
             L = float(np.clip(built_L * ratio, shortest, _WAVELENGTHS_MM[-1]))
