@@ -44,12 +44,14 @@ BAND_MIN_FACES = {stage: schema_defaults()[stage]["band_min_faces"] for stage in
 
 def features(stage: str, shape: dict, spacing: dict) -> tuple[float, float, float, float]:
     """(million grid points of the stage's grid, TV in mm^3, inner area in mm^2, TV in mm^3 of
-    voxelize's fullest slab) for one bone."""
+    voxelize's fullest slab) for one bone; TV and area of the stages that hold the thinned surface
+    in units of its face density (the coefficients stay those of the fitted thinning grid)."""
     points = resources.stage_grid_points(stage, shape, spacing["field"], spacing["thin"], spacing["voxel"])
+    density = resources.face_density(spacing["thin"]) if stage in resources.THINNED_MESH_STAGES else 1.0
     return (
         points / 1e6,
-        resources.stage_tv_mm3(stage, shape),
-        float(shape["inner_area_mm2"]),
+        density * resources.stage_tv_mm3(stage, shape),
+        density * float(shape["inner_area_mm2"]),
         resources.fullest_slab_tv_mm3(shape),
     )
 

@@ -65,6 +65,7 @@ def main() -> None:
     ap.add_argument("--scale", type=float, default=1.0)
     ap.add_argument("--work", help="working directory (default: a temporary one)")
     ap.add_argument("--max-passes", type=int, default=1, help="thin passes (trees that know --max-passes)")
+    ap.add_argument("--thin-spacing-mm", type=float, default=0.07, help="grid of the thinned surface (mm)")
     ap.add_argument("--conn-d-target", type=float, default=None, help="tune's Conn.D target (none: no tuning)")
     args = ap.parse_args()
 
@@ -158,7 +159,7 @@ def main() -> None:
                 keep_fraction=0.4,
                 rays=30 if sample else 120,
                 cone_deg=120,
-                spacing_mm=0.1,
+                spacing_mm=args.thin_spacing_mm,
                 threads=1,
                 **({"sdf_sample_mm": 0.1} if sample else {}),
                 **({"max_passes": args.max_passes, "tolerance": 0.05} if passes else {}),

@@ -111,8 +111,10 @@ properties:
       spacing_mm:
         type: number
         exclusiveMinimum: 0
-        default: 0.1
-        description: Grid on which the thinned surface is extracted.
+        default: 0.07
+        description: >-
+          Grid on which the thinned surface is extracted (necks thinner than it close: at 0.1 mm a
+          cube's Conn.D read half its 0.05 mm value; 0.07 mm has twice 0.1 mm's faces).
       max_passes:
         type: integer
         minimum: 1
@@ -231,18 +233,18 @@ properties:
       keep_fractions:
         type: array
         items: {type: number, exclusiveMinimum: 0, maximum: 1}
-        default: [0.35, 0.4, 0.45]
+        default: [0.3, 0.35, 0.4]
         description: Keep fractions s of the proportional rule tried.
       volume_fractions:
         type: array
         items: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
-        default: [0.5, 0.6, 0.7]
+        default: [0.6, 0.7]
         description: Volume fractions D0 tried.
       cone_half_angles_deg:
         type: array
         items: {type: ["number", "null"]}
-        default: [null, 45]
-        description: Cones of wave directions tried (null = isotropic).
+        default: [null, 30, 45]
+        description: Cones of wave directions tried (null = isotropic; 30 degrees gives plates).
       spectral_widths:
         type: array
         items: {type: number, minimum: 0}
@@ -270,6 +272,13 @@ properties:
         minimum: 1
         default: 2
         description: Builds per type at the chosen wavelength (each corrects it by the measured length ratio).
+      refined_candidates:
+        type: integer
+        minimum: 1
+        default: 3
+        description: >-
+          Candidates nearest the centre by the scaling built and refined per type; the build nearest
+          as measured is kept (near the field grid's limit the scaling misses BS/BV by up to 10 %).
   report:
     type: object
     additionalProperties: false

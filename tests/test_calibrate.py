@@ -85,6 +85,7 @@ def calibrated():
         thickness_target_mm=0.15,
         reference_wavelength_mm=0.7,
         refinements=1,
+        refined_candidates=1,
         samples_per_mm=5.0,
         build=BUILD,
     )
@@ -123,6 +124,7 @@ def test_calibration_needs_candidates():
             thickness_target_mm=0.15,
             reference_wavelength_mm=0.7,
             refinements=1,
+            refined_candidates=1,
             samples_per_mm=5.0,
             build=BUILD,
         )
@@ -147,6 +149,7 @@ def test_a_refinement_that_falls_apart_is_not_measured_nor_chosen():
         thickness_target_mm=0.15,
         reference_wavelength_mm=0.7,
         refinements=3,
+        refined_candidates=1,
         samples_per_mm=5.0,
         build=build,
     )
@@ -163,3 +166,41 @@ def test_the_cube_of_a_network_in_pieces_is_not_measured():
     m = BUILD(STRUCTURE | {"wavelength_mm": 0.7}, min_largest_piece=1.01)
     assert m["largest_piece_fraction"] <= 1.0
     assert all(np.isnan(m[k]) for k in LENGTH_POWER)
+
+
+def test_the_next_candidates_are_refined_where_the_scaling_misses():
+    r = RANGES["vertebra"]
+    centre = {k: 0.5 * (lo + hi) for k, (lo, hi) in r.items()}
+    # A is the centre itself at L = 0.6, but built anywhere but at the reference its BS/BV is half
+    # again too high; B is the centre with a 5 % thicker Tb.Th at the reference 0.7 mm
+    a_grid = _scaled(centre, 0.7 / 0.6)
+    b_grid = centre | {"Tb.Th": 1.05 * centre["Tb.Th"]}
+
+    def build(structure):
+        L, whole = structure["wavelength_mm"], {"largest_piece_fraction": 1.0, "seconds": 0.0}
+        if structure["keep_fraction"] == 0.3:
+            if L == 0.7:
+                return a_grid | whole
+            m = _scaled(centre, L / 0.6)
+            return m | {"BS/BV": 1.5 * m["BS/BV"]} | whole
+        return _scaled(b_grid, L / 0.7) | whole
+
+    def calibrated(n):
+        per_type, _ = calibrate_bone_types(
+            RANGES,
+            axes=AXES | {"keep_fractions": [0.3, 0.4]},
+            thickness_target_mm=0.15,
+            reference_wavelength_mm=0.7,
+            refinements=1,
+            refined_candidates=n,
+            samples_per_mm=5.0,
+            build=build,
+        )
+        return per_type["vertebra"]
+
+    one, two = calibrated(1), calibrated(2)
+    # the scaling ranks A first; refined alone, its grid build at the reference is the best it has
+    assert one["settings"]["keep_fraction"] == 0.3 and one["settings"]["wavelength_mm"] == 0.7
+    assert two["settings"]["keep_fraction"] == 0.4
+    assert max(abs(z) for z in two["z"].values()) < max(abs(z) for z in one["z"].values())
+    assert all(two["inside"].values())

@@ -29,7 +29,7 @@ def shape_of(scale, **over):
 
 
 def estimate(stage, shape, **kw):
-    return estimate_mem_mb(stage, shape, band_min_faces=BANDS.get(stage), **GRIDS, **kw)
+    return estimate_mem_mb(stage, shape, band_min_faces=BANDS.get(stage), **(GRIDS | kw))
 
 
 @pytest.mark.parametrize("stage", sorted(MODELLED_STAGES))
@@ -95,3 +95,12 @@ def test_bone_shape_measures_the_inner_surface(egg_bone):
     # the egg's inner surface is 6.7 mm tall: one 6.4 mm slab holds all but its top
     assert 0.9 < s["slab_area_fraction"] < 1.0
     assert s["inner_bbox_max_mm"][2] - s["inner_bbox_min_mm"][2] == pytest.approx(6.7, abs=0.05)
+
+
+def test_a_finer_thinning_grid_raises_the_thinned_mesh_stages_with_its_faces():
+    shape = shape_of(2.0)
+    for stage in ("thin", "assemble", "validate"):
+        at = {s: estimate(stage, shape, thin_spacing_mm=s) for s in (0.1, 0.07)}
+        assert at[0.07] > at[0.1]
+    # the stages before thin do not hold its surface
+    assert estimate("repair", shape, thin_spacing_mm=0.07) == estimate("repair", shape, thin_spacing_mm=0.1)

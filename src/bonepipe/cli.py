@@ -299,6 +299,7 @@ def cmd_calibrate(a: argparse.Namespace) -> None:
         thickness_target_mm=s["thickness_target_mm"],
         reference_wavelength_mm=c["reference_wavelength_mm"],
         refinements=c["refinements"],
+        refined_candidates=c["refined_candidates"],
         samples_per_mm=s["field"]["samples_per_mm"],
         build=build,
         progress=progress_reporter("calibrate"),

@@ -41,6 +41,11 @@ _MODEL = {
 # the stages the model estimates (the others get a fixed mem_mb in the rules)
 MODELLED_STAGES = tuple(_MODEL)
 
+# the thinning grid the coefficients were fitted at: the thinned surface's faces go as
+# (this / thin_spacing_mm)^2, and with them the mesh terms of the stages that hold it
+FITTED_THIN_SPACING_MM = 0.1
+THINNED_MESH_STAGES = ("thin", "assemble", "render", "voxelize", "validate")
+
 
 # clip's whole Boolean (below its band threshold): 305 MB + 0.67 MB per thousand predicted iso
 # faces; the iso surface has 300-330 faces per mm^3 of TV, so ISO_FACES_PER_MM3 x TV bounds it
@@ -227,6 +232,8 @@ def estimate_mem_mb(
     if stage in ("clip", "assemble") and band_min_faces is None:
         raise ValueError(f"{stage}: band_min_faces is needed")
     base, per_point, grid, per_tv, per_area, per_slab_tv = _MODEL[stage]
+    if stage in THINNED_MESH_STAGES:
+        per_tv, per_area = (per_tv * face_density(thin_spacing_mm), per_area * face_density(thin_spacing_mm))
     points = stage_grid_points(stage, shape, field_spacing_mm, thin_spacing_mm, voxel_size_mm)
     tv = stage_tv_mm3(stage, shape)
     area = float(shape["inner_area_mm2"])
@@ -237,7 +244,7 @@ def estimate_mem_mb(
         )
     elif stage == "assemble":
         mb = _two_regimes_mb(
-            THIN_FACES_PER_MM3 * tv,
+            THIN_FACES_PER_MM3 * face_density(thin_spacing_mm) * tv,
             band_min_faces,
             mb,
             _ASSEMBLE_WHOLE_BASE_MB,
@@ -245,6 +252,24 @@ def estimate_mem_mb(
             input_faces,
         )
     return int(np.ceil(mb * attempt))
+
+
+def face_density(thin_spacing_mm: float) -> float:
+    """Faces of a thinned surface per mm^3 relative to the grid the model was fitted at.
+
+    Parameters
+    ----------
+    thin_spacing_mm : float
+        Grid spacing of the thinned surface (mm).
+
+    Returns
+    -------
+    float
+        ``(FITTED_THIN_SPACING_MM / thin_spacing_mm) ** 2``: a surface
+        contoured on a grid has faces in proportion to its area over the
+        cell's face.
+    """
+    return (FITTED_THIN_SPACING_MM / thin_spacing_mm) ** 2
 
 
 def tune_mem_mb(shape: dict, *, thin_spacing_mm: float, attempt: int = 1, input_faces: int | None = None) -> int:
@@ -272,7 +297,8 @@ def tune_mem_mb(shape: dict, *, thin_spacing_mm: float, attempt: int = 1, input_
         Megabytes, rounded up.
     """
     thin = estimate_mem_mb("thin", shape, field_spacing_mm=0.2, thin_spacing_mm=thin_spacing_mm, voxel_size_mm=0.1)
-    faces = max(THIN_FACES_PER_MM3 * stage_tv_mm3("assemble", shape), input_faces or 0)
+    predicted = THIN_FACES_PER_MM3 * face_density(thin_spacing_mm) * stage_tv_mm3("assemble", shape)
+    faces = max(predicted, input_faces or 0)
     return int(np.ceil((thin + _ASSEMBLE_WHOLE_BASE_MB + _ASSEMBLE_WHOLE_MB_PER_MFACE * faces / 1e6) * attempt))
 
 

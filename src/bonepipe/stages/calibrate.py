@@ -67,6 +67,7 @@ def calibrate_bone_types(
     thickness_target_mm: float,
     reference_wavelength_mm: float,
     refinements: int,
+    refined_candidates: int,
     samples_per_mm: float,
     build: Callable[[dict], dict],
     progress: Callable[[int, int], None] | None = None,
@@ -89,6 +90,10 @@ def calibrate_bone_types(
     refinements : int
         Builds per type at the chosen wavelength, each correcting it by the
         measured length ratio (>= 1).
+    refined_candidates : int
+        How many of the candidates nearest the centre by the scaling are
+        built and refined per type (>= 1); the build nearest the centre as
+        measured is kept.
     samples_per_mm : float
         Density of the field's grid: a candidate's wavelength stays above
         ``2 h (1 + 3 w)`` (two samples per wavelength for all but the rarest
@@ -129,9 +134,9 @@ def calibrate_bone_types(
         for d in axes["volume_fractions"]
         for k in axes["keep_fractions"]
     ]
-    if not candidates or refinements < 1:
-        raise ValueError("need at least one candidate and refinements >= 1")
-    total = len(candidates) + refinements * len(ranges)
+    if not candidates or refinements < 1 or refined_candidates < 1:
+        raise ValueError("need at least one candidate, refinements >= 1 and refined_candidates >= 1")
+    total = len(candidates) + refinements * refined_candidates * len(ranges)
     done = 0
     grid = []
     for c in candidates:
@@ -145,41 +150,55 @@ def calibrate_bone_types(
     per_type = {}
     for bone_type, r in ranges.items():
         t = time.time()
-        best = min(
+        # per whole candidate its best wavelength by the scaling, the nearest first
+        ranked = sorted(
             (
-                (_distance_to_centre(_scaled(g["metrics"], L / reference_wavelength_mm), r), L, g)
-                for g in grid
+                min(
+                    (_distance_to_centre(_scaled(g["metrics"], L / reference_wavelength_mm), r), float(L), n)
+                    for L in _WAVELENGTHS_MM
+                    if L >= _shortest_wavelength_mm(samples_per_mm, g["spectral_width"])
+                )
+                for n, g in enumerate(grid)
                 if g["metrics"]["largest_piece_fraction"] >= MIN_LARGEST_PIECE
-                for L in _WAVELENGTHS_MM
-                if L >= _shortest_wavelength_mm(samples_per_mm, g["spectral_width"])
             ),
-            key=lambda x: x[0],
         )
-        _, L, g = best
-        predicted = _scaled(g["metrics"], L / reference_wavelength_mm)
-        structure = {k: g[k] for k in g if k not in ("metrics", "wavelength_mm")}
-        shortest = _shortest_wavelength_mm(samples_per_mm, structure["spectral_width"])
-        # (distance, wavelength, metrics) of each build of this structure: its grid build at the
-        # reference wavelength, then those at this type's
-        builds = [(_distance_to_centre(g["metrics"], r), reference_wavelength_mm, dict(g["metrics"]))]
-        for _ in range(refinements):
-            m = _build_sampled(build, {**structure, "wavelength_mm": float(L)})
-            built_L = m.pop("wavelength_mm")
-            apart = m["largest_piece_fraction"] < MIN_LARGEST_PIECE
-            builds.append(((len(r) + 1, np.inf, np.inf) if apart else _distance_to_centre(m, r), built_L, m))
-            done += 1
-            if progress:
-                progress(done, total)
-            if apart:
-                # fell apart at this wavelength (not measured): no length ratio to correct by
-                log.info("calibrate %s: the network fell apart at L %.3f mm", bone_type, built_L)
-                done += refinements + 1 - len(builds)
-                break
-            # the lengths came out this much off the prediction: correct L by it (geometric mean)
-            ratio = np.sqrt((predicted["Tb.Th"] / m["Tb.Th"]) * (predicted["Tb.Sp"] / m["Tb.Sp"]))
-            L = float(np.clip(built_L * ratio, shortest, _WAVELENGTHS_MM[-1]))
-        # the build that came out nearest the centre is kept (a correction can overshoot)
-        _, chosen_L, m = min(builds, key=lambda b: b[0])
+        # (distance, wavelength, metrics, structure, prediction) of each build of the candidates
+        # refined: their grid builds at the reference wavelength, then those at this type's
+        builds = []
+        for _, L, n in ranked[:refined_candidates]:
+            g = grid[n]
+            predicted = _scaled(g["metrics"], L / reference_wavelength_mm)
+            structure = {k: g[k] for k in g if k not in ("metrics", "wavelength_mm")}
+            shortest = _shortest_wavelength_mm(samples_per_mm, structure["spectral_width"])
+            builds.append(
+                (
+                    _distance_to_centre(g["metrics"], r),
+                    reference_wavelength_mm,
+                    dict(g["metrics"]),
+                    structure,
+                    predicted,
+                )
+            )
+            for k in range(refinements):
+                m = _build_sampled(build, {**structure, "wavelength_mm": L})
+                built_L = m.pop("wavelength_mm")
+                apart = m["largest_piece_fraction"] < MIN_LARGEST_PIECE
+                distance = (len(r) + 1, np.inf, np.inf) if apart else _distance_to_centre(m, r)
+                builds.append((distance, built_L, m, structure, predicted))
+                done += 1
+                if progress:
+                    progress(done, total)
+                if apart:
+                    # fell apart at this wavelength (not measured): no length ratio to correct by
+                    log.info("calibrate %s: the network fell apart at L %.3f mm", bone_type, built_L)
+                    done += refinements - 1 - k
+                    break
+                # the lengths came out this much off the prediction: correct L by it (geometric mean)
+                ratio = np.sqrt((predicted["Tb.Th"] / m["Tb.Th"]) * (predicted["Tb.Sp"] / m["Tb.Sp"]))
+                L = float(np.clip(built_L * ratio, shortest, _WAVELENGTHS_MM[-1]))
+        # the build that came out nearest the centre is kept (the scaling's best can miss at short
+        # waves, where the fixed grids matter, and a correction can overshoot)
+        _, chosen_L, m, structure, predicted = min(builds, key=lambda b: b[0])
         centre = 0.5 * sum(r["Conn.D"])
         settings = {
             **structure,

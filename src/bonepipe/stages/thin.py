@@ -26,7 +26,7 @@ evaluated exactly from Eq. (1)) and d the displacement of the nearest surface
 vertex. Towards a strut's core the first-order distance exceeds the true one, so
 the move realized there is smaller than d (struts keep a core; the network
 stays connected): the rule's parameters are calibrated for this realization.
-It is extracted on a finer grid (default 0.1 mm) than the field's, slab by
+It is extracted on a finer grid (config `thin.spacing_mm`, 0.07 mm) than the field's, slab by
 slab and only where the bone is (joined exactly, so memory follows the bone,
 not its bounding box), cut at the anchor surface inside the same implicit
 function (no Boolean) and reduced to its largest component: closed,
