@@ -275,7 +275,7 @@ properties:
       refined_candidates:
         type: integer
         minimum: 1
-        default: 3
+        default: 5
         description: >-
           Candidates nearest the centre by the scaling built and refined per type; the build nearest
           as measured is kept (near the field grid's limit the scaling misses BS/BV by up to 10 %).
@@ -344,27 +344,29 @@ properties:
             description: >-
               Conn.D (per TV) the tune stage cuts the thinnest necks down to; null = no tuning (tuning
               only lowers Conn.D: the field sets how much there is).
-      # per type from the calibrate rule (2026-12-19, seed 20261214; wavelengths rounded; what each
-      # reached on its cube of bone, and why the sternum is chosen otherwise: docs/performance.md)
+      # per type from the calibrate rule (2026-12-21, seed 20261214, 0.07 mm thinning grid; what
+      # each reached on its cube of bone: docs/performance.md). The sternum's is the rule's choice
+      # at 0.57 mm, not its 0.55 (BS/BV 23.12 there, 0.1 % over; all six inside at 0.57), and
+      # without its Conn.D target (4.6 untuned is inside; tune took 4 min a round on a 35 % sternum)
       vertebra:
         $ref: "#/$defs/bone_type"
-        default: {wavelength_mm: 0.61, spectral_width: 0.15, cone_half_angle_deg: null, volume_fraction: 0.7, keep_fraction: 0.40}
+        default: {wavelength_mm: 0.643, spectral_width: 0.05, cone_half_angle_deg: null, volume_fraction: 0.7, keep_fraction: 0.30}
         description: "Vertebrae (T1-T12, L1-L5)."
       rib:
         $ref: "#/$defs/bone_type"
-        default: {wavelength_mm: 0.63, spectral_width: 0.05, cone_half_angle_deg: 45, volume_fraction: 0.7, keep_fraction: 0.35}
+        default: {wavelength_mm: 0.642, spectral_width: 0.05, cone_half_angle_deg: 45, volume_fraction: 0.7, keep_fraction: 0.35}
         description: Ribs.
       sternum:
         $ref: "#/$defs/bone_type"
-        default: {wavelength_mm: 0.59, spectral_width: 0.15, cone_half_angle_deg: null, volume_fraction: 0.6, keep_fraction: 0.40}
+        default: {wavelength_mm: 0.57, spectral_width: 0.05, cone_half_angle_deg: 45, volume_fraction: 0.7, keep_fraction: 0.30}
         description: The sternum.
       clavicle:
         $ref: "#/$defs/bone_type"
-        default: {wavelength_mm: 0.63, spectral_width: 0.05, cone_half_angle_deg: 45, volume_fraction: 0.7, keep_fraction: 0.35}
+        default: {wavelength_mm: 0.642, spectral_width: 0.05, cone_half_angle_deg: 45, volume_fraction: 0.7, keep_fraction: 0.35}
         description: Clavicles.
       scapula:
         $ref: "#/$defs/bone_type"
-        default: {wavelength_mm: 0.60, spectral_width: 0.15, cone_half_angle_deg: null, volume_fraction: 0.7, keep_fraction: 0.40}
+        default: {wavelength_mm: 0.65, spectral_width: 0.05, cone_half_angle_deg: null, volume_fraction: 0.7, keep_fraction: 0.30}
         description: Scapulae.
 required: [bone_sheet]
 $defs:
