@@ -34,11 +34,11 @@ def test_the_default_config_is_the_schema_defaults_and_validates():
     cfg = full_config()
     validate(cfg)
     assert cfg["bone_types"]["sternum"] == {
-        "wavelength_mm": 0.59,
-        "spectral_width": 0.15,
-        "cone_half_angle_deg": None,
-        "volume_fraction": 0.6,
-        "keep_fraction": 0.40,
+        "wavelength_mm": 0.57,
+        "spectral_width": 0.05,
+        "cone_half_angle_deg": 45,
+        "volume_fraction": 0.7,
+        "keep_fraction": 0.30,
     }
     # every type's field stays above the field grid's shortest wavelength, 2 h (1 + 3 w)
     for t in C.bone_types():
@@ -63,11 +63,11 @@ def test_every_key_is_described_and_every_object_is_closed():
 def test_a_user_type_setting_is_merged_over_the_built_in_one():
     cfg = full_config(bone_types={"sternum": {"keep_fraction": 0.25}, "default": {"thickness_target_mm": 0.2}})
     sternum = C.bone_type_settings(cfg, "sternum")
-    assert sternum["keep_fraction"] == 0.25 and sternum["wavelength_mm"] == 0.59
+    assert sternum["keep_fraction"] == 0.25 and sternum["wavelength_mm"] == 0.57
     # a key the type sets itself keeps its value; one it does not comes from the user's default
-    assert sternum["volume_fraction"] == 0.6 and sternum["thickness_target_mm"] == 0.2
+    assert sternum["volume_fraction"] == 0.7 and sternum["thickness_target_mm"] == 0.2
     rib = C.bone_type_settings(cfg, "rib")
-    assert rib["wavelength_mm"] == 0.63 and rib["keep_fraction"] == 0.35 and rib["thickness_target_mm"] == 0.2
+    assert rib["wavelength_mm"] == 0.642 and rib["keep_fraction"] == 0.35 and rib["thickness_target_mm"] == 0.2
     with pytest.raises(ValueError, match="unknown bone type 'femur'"):
         C.bone_type_settings(cfg, "femur")
 
