@@ -346,8 +346,9 @@ properties:
               only lowers Conn.D: the field sets how much there is).
       # per type from the calibrate rule (2026-12-21, seed 20261214, 0.07 mm thinning grid; what
       # each reached on its cube of bone: docs/performance.md). The sternum's is the rule's choice
-      # at 0.57 mm, not its 0.55 (BS/BV 23.12 there, 0.1 % over; all six inside at 0.57), and
-      # without its Conn.D target (4.6 untuned is inside; tune took 4 min a round on a 35 % sternum)
+      # at 0.57 mm, not its 0.55 (BS/BV 23.12 there, 0.1 % over), s 0.27 (the whole bone's BV/TV
+      # reads 2.5 points above its cube's), and without its Conn.D target (4.5 untuned is inside;
+      # tune took 4 min a round on a 35 % sternum)
       vertebra:
         $ref: "#/$defs/bone_type"
         default: {wavelength_mm: 0.643, spectral_width: 0.05, cone_half_angle_deg: null, volume_fraction: 0.7, keep_fraction: 0.30}
@@ -358,7 +359,7 @@ properties:
         description: Ribs.
       sternum:
         $ref: "#/$defs/bone_type"
-        default: {wavelength_mm: 0.57, spectral_width: 0.05, cone_half_angle_deg: 45, volume_fraction: 0.7, keep_fraction: 0.30}
+        default: {wavelength_mm: 0.57, spectral_width: 0.05, cone_half_angle_deg: 45, volume_fraction: 0.7, keep_fraction: 0.27}
         description: The sternum.
       clavicle:
         $ref: "#/$defs/bone_type"

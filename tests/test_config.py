@@ -38,7 +38,7 @@ def test_the_default_config_is_the_schema_defaults_and_validates():
         "spectral_width": 0.05,
         "cone_half_angle_deg": 45,
         "volume_fraction": 0.7,
-        "keep_fraction": 0.30,
+        "keep_fraction": 0.27,
     }
     # every type's field stays above the field grid's shortest wavelength, 2 h (1 + 3 w)
     for t in C.bone_types():
