@@ -32,10 +32,10 @@ _MODEL = {
     "clip": (894, 0.00, "field", 0.0050, 0.1753, 0.0),  # the band path; see clip_mem_mb
     "repair": (249, 0.00, "field", 0.0847, 0.0518, 0.0),
     "thin": (604, 0.00, "thin", 0.0983, 0.1011, 0.0),
-    "assemble": (367, 0.00, "thin", 0.0578, 0.2709, 0.0),  # the band path; see assemble_mem_mb
+    "assemble": (530, 0.00, "thin", 0.0578, 0.2709, 0.0),  # the band path (base +163: 0.07 mm runs)
     "render": (1062, 0.00, "thin", 0.2681, 0.0000, 0.0),  # TV behind the cut-away plane
     "voxelize": (319, 0.71, "voxel", 0.0586, 0.0479, 0.1628),  # + TV of the fullest slab
-    "validate": (583, 1.77, "voxel", 0.0832, 0.0000, 0.0),
+    "validate": (650, 1.77, "voxel", 0.0832, 0.0000, 0.0),  # base +67: 0.07 mm runs peaked 6 % over
 }
 
 # the stages the model estimates (the others get a fixed mem_mb in the rules)
@@ -55,8 +55,10 @@ _CLIP_WHOLE_BASE_MB = 305.0
 # predicted faces above this many times the threshold: surely the band path
 CLIP_SURELY_BAND = 1.25
 
-# assemble's whole Booleans: 300 MB + 0.70 MB per thousand thinned faces (about 780 per mm^3 of TV)
-THIN_FACES_PER_MM3 = 800.0
+# assemble's whole Booleans: 300 MB + 0.70 MB per thousand thinned faces; faces per mm^3 of TV at
+# the fitted 0.1 mm grid: about 780 with the 2026-12-19 types, up to 1,470 (3,003 at 0.07 mm,
+# 35 % rib) with the 0.07 mm grid's calibrated types, which keep more of the network
+THIN_FACES_PER_MM3 = 1500.0
 _ASSEMBLE_WHOLE_BASE_MB = 300.0
 _ASSEMBLE_WHOLE_MB_PER_MFACE = 700.0
 
