@@ -77,18 +77,23 @@ def test_distance_counts_misses_then_the_worst_metric_and_a_high_conn_d_is_tunab
     assert _distance_to_centre(halfway, r) == pytest.approx((0, 0.5, 0.5))
 
 
-@pytest.fixture(scope="module")
-def calibrated():
+def calibrate(build=BUILD, axes=AXES, refinements=1, refined_candidates=1):
+    """calibrate_bone_types on RANGES with the tests' fixed settings."""
     return calibrate_bone_types(
         RANGES,
-        axes=AXES,
+        axes=axes,
         thickness_target_mm=0.15,
         reference_wavelength_mm=0.7,
-        refinements=1,
-        refined_candidates=1,
+        refinements=refinements,
+        refined_candidates=refined_candidates,
         samples_per_mm=5.0,
-        build=BUILD,
+        build=build,
     )
+
+
+@pytest.fixture(scope="module")
+def calibrated():
+    return calibrate()
 
 
 def test_calibration_picks_the_wavelength_the_scaling_predicts(calibrated):
@@ -118,16 +123,7 @@ def test_calibration_reproduces_its_recorded_metrics_from_its_seed(calibrated):
 
 def test_calibration_needs_candidates():
     with pytest.raises(ValueError):
-        calibrate_bone_types(
-            RANGES,
-            axes=AXES | {"keep_fractions": []},
-            thickness_target_mm=0.15,
-            reference_wavelength_mm=0.7,
-            refinements=1,
-            refined_candidates=1,
-            samples_per_mm=5.0,
-            build=BUILD,
-        )
+        calibrate(axes=AXES | {"keep_fractions": []})
 
 
 def test_a_refinement_that_falls_apart_is_not_measured_nor_chosen():
@@ -143,16 +139,7 @@ def test_a_refinement_that_falls_apart_is_not_measured_nor_chosen():
             return dict.fromkeys(base, nan) | {"largest_piece_fraction": 0.5, "seconds": 0.0}
         return _scaled(base, L / 0.7) | {"largest_piece_fraction": 1.0, "seconds": 0.0}
 
-    per_type, _ = calibrate_bone_types(
-        RANGES,
-        axes=AXES,
-        thickness_target_mm=0.15,
-        reference_wavelength_mm=0.7,
-        refinements=3,
-        refined_candidates=1,
-        samples_per_mm=5.0,
-        build=build,
-    )
+    per_type, _ = calibrate(build, refinements=3)
     r = per_type["vertebra"]
     # Tb.Th and Tb.Sp above their centres ask for a shorter wave, which falls apart: the
     # refinements stop there and the whole build at the reference wavelength stands
@@ -186,16 +173,7 @@ def test_the_next_candidates_are_refined_where_the_scaling_misses():
         return _scaled(b_grid, L / 0.7) | whole
 
     def calibrated(n):
-        per_type, _ = calibrate_bone_types(
-            RANGES,
-            axes=AXES | {"keep_fractions": [0.3, 0.4]},
-            thickness_target_mm=0.15,
-            reference_wavelength_mm=0.7,
-            refinements=1,
-            refined_candidates=n,
-            samples_per_mm=5.0,
-            build=build,
-        )
+        per_type, _ = calibrate(build, axes=AXES | {"keep_fractions": [0.3, 0.4]}, refined_candidates=n)
         return per_type["vertebra"]
 
     one, two = calibrated(1), calibrated(2)
