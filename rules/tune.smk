@@ -1,5 +1,5 @@
 rule tune:
-    """Connectivity tuning: the thinnest necks cut until Conn.D is the type's target (none: a copy)."""
+    """Connectivity tuning: the thinnest necks cut until Conn.D is the type's target (none: a hard link)."""
     input:
         mesh="results/{bone}/work/thinned.ply",
         anchor="results/{bone}/work/anchor.ply",
@@ -15,7 +15,7 @@ rule tune:
         "../envs/bonepipe.yaml"
     threads: 1
     resources:
-        mem_mb=mem_mb("tune"),
+        mem_mb=tune_mem_mb,
     params:
         cli=BONEPIPE,
         target=optional_flag("--conn-d-target-mm3", "conn_d_target_mm3"),

@@ -5,6 +5,7 @@ rule validate:
         trabecular="results/{bone}/trabecular.ply",
         marrow="results/{bone}/marrow.ply",
         voxel_info="results/{bone}/work/voxelize.json",
+        assemble_info="results/{bone}/work/assemble.json",
         labels="results/{bone}/labels.nii.gz",
         shape="results/{bone}/work/shape.json",
     output:
@@ -33,7 +34,7 @@ rule validate:
     shell:
         "{params.cli} validate --bone {wildcards.bone} --bone-type {params.bone_type}"
         " --inner {input.inner} --trabecular {input.trabecular} --marrow {input.marrow}"
-        " --voxel-info {input.voxel_info} --labels {input.labels} --sdf-rays {params.rays}"
+        " --voxel-info {input.voxel_info} --assemble-info {input.assemble_info} --labels {input.labels} --sdf-rays {params.rays}"
         " --n-subvolumes {params.n_sub} --subvolume-mm {params.sub_mm} --subvolume-voxel-mm {params.sub_voxel}"
         " --sample-mm {params.sample} --margin-mm {params.margin}"
         " --check-voxel-mm {params.check} --check-cube-mm {params.check_mm}"

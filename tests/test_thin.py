@@ -199,3 +199,16 @@ def test_a_moved_bone_gets_the_same_structure_moved(egg_bone):
     assert len(here.faces) == len(there.faces) and len(here.vertices) == len(there.vertices)
     assert np.abs(there.vertices - shift - here.vertices).max() < 1e-4
     assert volumes[1] == pytest.approx(volumes[0], rel=1e-3)
+
+
+def test_thinned_surface_is_the_same_with_the_depth_capped_near(egg_thinning_args):
+    # the anchor depth capped 4 cells in (the default halo) against 15 cells: H beyond a few cells
+    # of its zero level does not move the surface, except on the rare edges where the first-order
+    # distance jumps (|grad G| near 0: measured 20 of 200 k vertices, by at most 3 um)
+    args = egg_thinning_args
+    near, _ = thin._thinned_surface(*args, halo_cells=4)
+    deep, _ = thin._thinned_surface(*args, halo_cells=15)
+    assert np.array_equal(near.faces, deep.faces)
+    moved = np.abs(near.vertices - deep.vertices).max(axis=1)
+    assert moved.max() < 0.01 and np.count_nonzero(moved) < 1e-3 * len(moved)
+    assert near.volume == pytest.approx(deep.volume, rel=1e-6)

@@ -86,3 +86,22 @@ def test_tune_rejects_bad_settings(cube_thinned, bad):
     thinned, anchor = cube_thinned
     with pytest.raises(ValueError, match="cube"):
         tune_connectivity(thinned, anchor, **({"conn_d_target_mm3": 1.0} | SETTINGS | bad), bone="cube")
+
+
+def test_tune_cli_links_the_surface_without_a_target(tmp_path):
+    # no Conn.D target: the output is the thinned file itself (a hard link: no copy, no load)
+    import json
+    import os
+
+    from bonepipe.cli import main
+    from bonepipe.io.mesh import save_mesh
+
+    thinned = tmp_path / "thinned.ply"
+    save_mesh(from_manifold(Manifold.sphere(1.0, 16)), thinned)
+    out, info = tmp_path / "tuned.ply", tmp_path / "tune.json"
+    args = ["tune", "--mesh", str(thinned), "--anchor", str(thinned), "--out", str(out), "--info", str(info)]
+    for flag, value in SETTINGS.items():
+        args += [f"--{flag.replace('_', '-')}", str(value)]
+    assert main([*args, "--threads", "1"]) == 0
+    assert os.path.samefile(out, thinned) or out.read_bytes() == thinned.read_bytes()
+    assert json.loads(info.read_text())["stopped"] == "no target"

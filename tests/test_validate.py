@@ -35,6 +35,23 @@ def test_mesh_morphometry_analytic():
     assert m["Conn.D_genus_per_BV"] == pytest.approx(1 / 12)
 
 
+def test_mesh_morphometry_takes_known_stats_only_where_they_fit():
+    # assemble's recorded measures stand in for a surface with the same vertex and face counts;
+    # a surface they do not fit (another mesh under that name) is measured
+    from bonepipe.mesh.topology import surface_stats
+
+    inner = from_manifold(Manifold.cube([10, 10, 10], center=True))
+    ring = Manifold.cube([4, 4, 1], center=True) - Manifold.cube([2, 2, 2], center=True)
+    trab, marrow = from_manifold(ring), from_manifold(to_manifold(inner) - ring)
+    measured = mesh_morphometry(inner, trab, marrow)
+    known = {"trabecular": surface_stats(trab), "marrow": surface_stats(marrow)}
+    assert mesh_morphometry(inner, trab, marrow, known) == measured
+    wrong = {"trabecular": dict(known["trabecular"], volume_mm3=99.0), "marrow": known["marrow"]}
+    assert mesh_morphometry(inner, trab, marrow, wrong)["BV"] == 99.0
+    other = {"trabecular": dict(known["trabecular"], n_faces=1, volume_mm3=99.0), "marrow": known["marrow"]}
+    assert mesh_morphometry(inner, trab, marrow, other) == measured
+
+
 def test_bs_excludes_the_fused_interface():
     inner = from_manifold(Manifold.cube([10, 10, 10], center=True))
     slab = Manifold.cube([10, 10, 1], center=True)  # spans the TV wall to wall

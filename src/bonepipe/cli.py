@@ -17,7 +17,7 @@ import time
 import traceback
 from pathlib import Path
 
-from .io.files import atomic_write, load_padded_field, read_json, save_npz, write_json
+from .io.files import atomic_write, link_or_copy, load_padded_field, read_json, save_npz, write_json
 from .io.mesh import load_mesh, load_mesh_with_flags, save_mesh, save_mesh_with_flags
 from .logs import configure_logging, peak_memory_mb, progress_reporter
 
@@ -159,6 +159,13 @@ def cmd_tune(a: argparse.Namespace) -> None:
     """The ``tune`` rule: the thinned surface with its thinnest necks cut to the Conn.D target."""
     from .stages.tune import tune_connectivity
 
+    if a.conn_d_target_mm3 is None:
+        # nothing to tune: the output is the thinned surface itself (a link, not a copy of a large
+        # mesh); validate measures its connectivity
+        link_or_copy(a.mesh, a.out)
+        write_json({"conn_d_target_mm3": None, "rounds": [], "stopped": "no target"}, a.info)
+        return
+
     out, info = tune_connectivity(
         load_mesh(a.mesh),
         load_mesh(a.anchor),
@@ -238,6 +245,7 @@ def cmd_validate(a: argparse.Namespace) -> None:
             "check_voxel_mm",
             "check_cube_mm",
         ),
+        known_stats=read_json(a.assemble_info) if a.assemble_info else None,
     )
     write_json(metrics, a.out)
 
@@ -504,6 +512,9 @@ def build_parser() -> argparse.ArgumentParser:
         num("--seed", int),
         num("--check-voxel-mm"),
         num("--check-cube-mm"),
+    )
+    f["validate"].add_argument(
+        "--assemble-info", default=None, help="assemble's summary: the surfaces' measures, not measured again"
     )
     add("calibrate", cmd_calibrate, "--targets", "--settings", "--grid")
     f["calibrate"].add_argument("--out", nargs="+", required=True, help="one YAML per bone type, in --settings' order")

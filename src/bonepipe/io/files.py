@@ -50,6 +50,28 @@ def atomic_write(path: str | os.PathLike) -> Iterator[Path]:
             tmp.unlink()
 
 
+def link_or_copy(source: str | os.PathLike, path: str | os.PathLike) -> None:
+    """Make ``path`` a hard link to ``source`` (a copy where links are not supported), atomically.
+
+    For an output that is an input unchanged: a link costs no time and no disk,
+    where a copy of a large mesh costs both.
+
+    Parameters
+    ----------
+    source : str or os.PathLike
+        Existing file.
+    path : str or os.PathLike
+        The file to create (replaced if present).
+    """
+    import shutil
+
+    with atomic_write(path) as tmp:
+        try:
+            os.link(source, tmp)
+        except OSError:  # another file system, or one without hard links
+            shutil.copyfile(source, tmp)
+
+
 def _json_default(obj):
     if isinstance(obj, np.generic):
         return obj.item()

@@ -56,6 +56,7 @@ def mesh_morphometry(
     inner: trimesh.Trimesh,
     trabecular: trimesh.Trimesh,
     marrow: trimesh.Trimesh,
+    known_stats: dict | None = None,
 ) -> dict:
     """Exact mesh morphometry of the trabecular compartment.
 
@@ -68,6 +69,12 @@ def mesh_morphometry(
     ----------
     inner, trabecular, marrow : trimesh.Trimesh
         Inner cortical surface, trabecular bone and marrow (closed, mm).
+    known_stats : dict, optional
+        :func:`bonepipe.mesh.topology.surface_stats` of ``trabecular`` and
+        ``marrow`` as computed already (the assemble stage's summary, keys
+        ``"trabecular"`` and ``"marrow"``): used for a surface whose vertex
+        and face counts they match, instead of two passes over tens of
+        millions of faces; a surface they do not match is measured.
 
     Returns
     -------
@@ -93,7 +100,15 @@ def mesh_morphometry(
     cancellous bone, with special emphasis on 3-D reconstructions", Bone 14
     (1993) 173-182 (connectivity).
     """
-    si, st, sm = surface_stats(inner), surface_stats(trabecular), surface_stats(marrow)
+    known = known_stats or {}
+
+    def stats(name, mesh):
+        s = known.get(name)
+        if s and (s.get("n_vertices"), s.get("n_faces")) == (len(mesh.vertices), len(mesh.faces)):
+            return s
+        return surface_stats(mesh)
+
+    si, st, sm = surface_stats(inner), stats("trabecular", trabecular), stats("marrow", marrow)
     tv, bv = si["volume_mm3"], st["volume_mm3"]
     if not tv > 0 or not bv > 0:
         raise ValueError("trabecular compartment has no volume")
@@ -185,7 +200,8 @@ def sdf_length_stats(
             if len(sub.faces) == 0:
                 continue
             core = np.all((sub.vertices >= lo) & (sub.vertices <= hi), axis=1)
-            parts_sdf.append(shape_diameter(sub, rays, cone_deg)[core])
+            # cast from the faces of the box's own vertices only; the margin is there for the rays
+            parts_sdf.append(shape_diameter(sub, rays, cone_deg, vertices=np.flatnonzero(core))[core])
             parts_area.append(_vertex_areas(sub)[core])
         sdf = np.concatenate(parts_sdf) if parts_sdf else np.zeros(0)
         area = np.concatenate(parts_area) if parts_area else np.zeros(0)

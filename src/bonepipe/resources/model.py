@@ -62,11 +62,15 @@ THIN_FACES_PER_MM3 = 1500.0
 _ASSEMBLE_WHOLE_BASE_MB = 300.0
 _ASSEMBLE_WHOLE_MB_PER_MFACE = 700.0
 
+# tune without a Conn.D target links its input to its output: the interpreter and imports only
+# (157 MB logged on T6)
+TUNE_LINK_MB = 200
+
 # voxelize's slab (64 planes, bonepipe.stages.voxelize) at the default 0.1 mm voxels
 VOXELIZE_SLAB_MM = 6.4
 
 # planes of the thinning grid held at once: a slab and its halo (bonepipe.stages.thin defaults)
-THIN_SLAB_PLANES = 48 + 2 * 10
+THIN_SLAB_PLANES = 64 + 2 * 4
 
 
 def grid_points(

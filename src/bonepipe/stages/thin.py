@@ -387,8 +387,8 @@ def _thinned_surface(
     level: float,
     spacing_mm: float = 0.1,
     block: int = 80,
-    slab: int = 48,
-    halo_mm: float = 1.0,
+    slab: int = 64,
+    halo_cells: int = 4,
     progress=None,
     threads: int = 1,
 ) -> tuple[trimesh.Trimesh, bool]:
@@ -417,9 +417,11 @@ def _thinned_surface(
         Grid spacing of the thinned surface (mm).
     block, slab : int
         Box edge and slab thickness in grid points.
-    halo_mm : float
-        Planes beyond the slab seen by the depth transform (mm): the depth is
-        exact up to this, which exceeds any ``phi - d`` that reaches zero.
+    halo_cells : int
+        Planes beyond the slab seen by the depth transform. The depth is
+        exact up to ``halo_cells`` cells and capped there: beyond a few cells
+        of the zero level, H no longer moves the surface (its values are
+        floored at -3 cells for the same reason).
     progress : callable(done, total), optional
         Called after each slab.
     threads : int
@@ -446,7 +448,8 @@ def _thinned_surface(
     # round-off of a grid point (zero-area triangles). The grid's outer layer is outside the
     # anchor (2 cells of margin), so it holds the floor and the surface stays inside the grid.
     floor = np.float32(-3.0 * spacing)
-    halo = int(np.ceil(halo_mm / spacing))
+    halo = int(halo_cells)
+    depth_cap = np.float32(halo * spacing)
     points, faces, seam, n_points = [], [], [], 0
     previous = None  # last plane of the slab before, as contoured
     starts = list(range(0, nz, slab))
@@ -462,7 +465,10 @@ def _thinned_surface(
             # signed distance to the anchor surface inside it (mm); the slab's z ends are not
             # outside, so the transform sees the halo planes and no false border
             depth = edt.edt(inside, anisotropy=(spacing,) * 3, black_border=False, parallel=threads)
-            depth = depth[:, :, z0 - zlo : z1 - zlo].astype(np.float32) - np.float32(0.5 * spacing)
+            # exact up to the halo (a nearer plane of the outside is in the array), so capped there
+            depth = depth[:, :, z0 - zlo : z1 - zlo]
+            np.minimum(depth, depth_cap, out=depth)
+            depth -= np.float32(0.5 * spacing)
             act_slab = inside[:, :, z0 - zlo : z1 - zlo]
             boxes = [
                 (slice(i, min(i + block, nx)), slice(j, min(j + block, ny)), slice(None))

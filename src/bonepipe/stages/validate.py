@@ -48,6 +48,7 @@ def measure_bone(
     seed: int,
     check_voxel_mm: float = 0.0,
     check_cube_mm: float = 1.0,
+    known_stats: dict | None = None,
 ) -> dict:
     """Every metric of one bone, with units and methods (the content of ``metrics.json``).
 
@@ -83,6 +84,9 @@ def measure_bone(
         again in a cube of ``check_cube_mm`` at ``subvolume_voxel_mm`` and at
         ``check_voxel_mm``, and the differences of Tb.Th, Tb.Sp, Conn.D and
         BV/TV reported (``voxel.resolution_check``, %).
+    known_stats : dict, optional
+        The trabecular and marrow surfaces' measures as the assemble stage
+        recorded them (:func:`bonepipe.morphometry.mesh.mesh_morphometry`).
 
     Returns
     -------
@@ -103,7 +107,7 @@ def measure_bone(
     1468-1486 (nomenclature).
     """
     voxel_mm = float(labels_voxel_mm)
-    m = mesh_morphometry(inner, trabecular, marrow)
+    m = mesh_morphometry(inner, trabecular, marrow, known_stats)
     interior = interior_connectivity_density(trabecular, inner, margin_mm, grid_mm=0.2)
     m["Conn.D_interior"] = interior["conn_d_mm3"]
     m["Conn.D_interior_region_mm3"] = interior["region_mm3"]
