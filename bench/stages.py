@@ -8,6 +8,10 @@ each and the ratios baseline / this tree.
 
     python bench/stages.py --baseline COMMIT [--bone rib_L12] [--scale 1.0] [--max-passes 1] [--conn-d-target X]
 
+The bone's structure (field, keep fraction) and every other setting are the
+default config's (config/config.yaml over the schema's defaults), so a stage
+sees the surfaces the default workflow builds.
+
 A tree that has the tune stage runs it between thin and assemble (without a
 target it only measures); the other stage is then absent from the baseline's
 rows.
@@ -29,7 +33,13 @@ import sys
 import tempfile
 from pathlib import Path
 
+import pandas as pd
+import yaml
+
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+from bonepipe.config import bone_type_settings, with_defaults  # noqa: E402
 
 
 def timed(cmd: list[str], src: Path, log: Path) -> tuple[float, float]:
@@ -82,7 +92,12 @@ def main() -> None:
     b, d = args.bone, work / "inputs"
     d.mkdir(exist_ok=True)
     now = trees["this"]
-    seed = 20261214
+    config = with_defaults(yaml.safe_load((ROOT / "config" / "config.yaml").read_text()))
+    sheet = pd.read_csv(ROOT / "config" / "torso.tsv", sep="\t", comment="#").set_index("name")
+    bone_type = sheet.loc[b, "type"]
+    structure = bone_type_settings(config, bone_type)
+    thin_cfg, seed = config["thin"], int(config["seed"])
+    cone = structure["cone_half_angle_deg"]
     print(f"inputs for {b} at scale {args.scale} in {d}", flush=True)
     timed(flags("torso", b, scale=args.scale, out=d / "bone.stl"), now, d / "torso.log")
     timed(
@@ -91,7 +106,7 @@ def main() -> None:
             b,
             mesh=d / "bone.stl",
             units="mm",
-            thickness_mm=0.25,
+            thickness_mm=config["cortical_thickness_mm"],
             outer=d / "outer.ply",
             inner=d / "inner.ply",
             anchor=d / "anchor.ply",
@@ -106,15 +121,16 @@ def main() -> None:
             b,
             inner=d / "inner.ply",
             seed=seed,
-            samples_per_mm=5,
-            buffer_mm=0.5,
-            n_waves=1000,
-            volume_fraction=0.5,
-            wavelength_mm=0.65,
-            spectral_width=0.15,
+            samples_per_mm=config["field"]["samples_per_mm"],
+            buffer_mm=config["field"]["buffer_mm"],
+            n_waves=config["field"]["n_waves"],
+            volume_fraction=structure["volume_fraction"],
+            wavelength_mm=structure["wavelength_mm"],
+            spectral_width=structure["spectral_width"],
             threads=1,
             out=d / "field.npz",
             waves=d / "waves.npz",
+            **({"cone_deg": cone} if cone is not None else {}),
         ),
         now,
         d / "field.log",
@@ -128,7 +144,7 @@ def main() -> None:
             anchor=d / "anchor.ply",
             out=d / "clipped.ply",
             info=d / "clip.json",
-            band_min_faces=12_000_000,
+            band_min_faces=config["clip"]["band_min_faces"],
         ),
         now,
         d / "clip.log",
@@ -154,15 +170,15 @@ def main() -> None:
                 waves=d / "waves.npz",
                 out=o / "thinned.ply",
                 info=o / "thin.json",
-                target_mm=0.15,
-                mode="proportional",
-                keep_fraction=0.4,
-                rays=30 if sample else 120,
-                cone_deg=120,
+                target_mm=structure["thickness_target_mm"],
+                mode=thin_cfg["mode"],
+                **({"keep_fraction": structure["keep_fraction"]} if structure["keep_fraction"] else {}),
+                rays=thin_cfg["sdf_rays"] if sample else 120,
+                cone_deg=thin_cfg["sdf_cone_deg"],
                 spacing_mm=args.thin_spacing_mm,
                 threads=1,
-                **({"sdf_sample_mm": 0.1} if sample else {}),
-                **({"max_passes": args.max_passes, "tolerance": 0.05} if passes else {}),
+                **({"sdf_sample_mm": thin_cfg["sdf_sample_mm"]} if sample else {}),
+                **({"max_passes": args.max_passes, "tolerance": thin_cfg["tolerance"]} if passes else {}),
             ),
             "assemble": flags(
                 "assemble",
@@ -175,7 +191,7 @@ def main() -> None:
                 marrow=o / "marrow.ply",
                 bone_out=o / "bone.ply",
                 info=o / "assemble.json",
-                **({"band_min_faces": 3_000_000} if band else {}),
+                **({"band_min_faces": config["assemble"]["band_min_faces"]} if band else {}),
             ),
             "voxelize": flags(
                 "voxelize",
@@ -183,14 +199,14 @@ def main() -> None:
                 outer=d / "outer.ply",
                 inner=d / "inner.ply",
                 trabecular=o / "trabecular.ply",
-                voxel_size_mm=0.1,
+                voxel_size_mm=config["voxel_size_mm"],
                 out=o / "labels.nii.gz",
                 info=o / "voxelize.json",
             ),
             "validate": flags(
                 "validate",
                 b,
-                bone_type="rib",
+                bone_type=bone_type,
                 inner=d / "inner.ply",
                 trabecular=o / "trabecular.ply",
                 marrow=o / "marrow.ply",
@@ -204,6 +220,8 @@ def main() -> None:
                 out=o / "metrics.json",
             ),
         }
+        if accepts(src, "validate", "--assemble-info"):
+            stages["validate"] += ["--assemble-info", str(o / "assemble.json")]
         if accepts(src, "validate", "--sample-mm"):
             stages["validate"] += ["--sample-mm", "4"]
         if accepts(src, "validate", "--margin-mm"):

@@ -14,6 +14,7 @@ import numpy as np
 import trimesh
 
 from ..mesh.rasterize import mesh_to_mask
+from ..mesh.topology import keep_faces
 
 log = logging.getLogger("bonepipe")
 
@@ -112,9 +113,7 @@ def _slab_of(mesh: trimesh.Trimesh, zrange, z_lo: float, z_hi: float) -> trimesh
     keep = (zmax >= z_lo) & (zmin <= z_hi)
     if not keep.any():
         return None
-    faces = np.asarray(mesh.faces)[keep]
-    used, inverse = np.unique(faces, return_inverse=True)
-    return trimesh.Trimesh(np.asarray(mesh.vertices)[used], inverse.reshape(-1, 3), process=False)
+    return keep_faces(mesh, keep)[0]  # the same sub-mesh a sort of the used vertices gives
 
 
 def _label_volumes_mm3(labels: np.ndarray, voxel_size_mm: float) -> dict:
