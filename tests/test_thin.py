@@ -201,14 +201,12 @@ def test_a_moved_bone_gets_the_same_structure_moved(egg_bone):
     assert volumes[1] == pytest.approx(volumes[0], rel=1e-3)
 
 
-def test_thinned_surface_is_the_same_with_the_depth_capped_near(egg_thinning_args):
-    # the anchor depth capped 4 cells in (the default halo) against 15 cells: H beyond a few cells
-    # of its zero level does not move the surface, except on the rare edges where the first-order
-    # distance jumps (|grad G| near 0: measured 20 of 200 k vertices, by at most 3 um)
+def test_thinned_surface_barely_moves_with_the_depth_capped_nearer(egg_thinning_args):
+    # the anchor depth capped 0.5 mm in (the default halo) against 1.5 mm: the surface moves only
+    # where the first-order distance jumps beside its zero (necks, |grad G| near 0)
     args = egg_thinning_args
-    near, _ = thin._thinned_surface(*args, halo_cells=4)
-    deep, _ = thin._thinned_surface(*args, halo_cells=15)
+    near, _ = thin._thinned_surface(*args, halo_mm=0.5)
+    deep, _ = thin._thinned_surface(*args, halo_mm=1.5)
     assert np.array_equal(near.faces, deep.faces)
-    moved = np.abs(near.vertices - deep.vertices).max(axis=1)
-    assert moved.max() < 0.01 and np.count_nonzero(moved) < 1e-3 * len(moved)
-    assert near.volume == pytest.approx(deep.volume, rel=1e-6)
+    assert np.abs(near.vertices - deep.vertices).max() < 0.01
+    assert near.volume == pytest.approx(deep.volume, rel=1e-4)

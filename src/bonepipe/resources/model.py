@@ -70,7 +70,7 @@ TUNE_LINK_MB = 200
 VOXELIZE_SLAB_MM = 6.4
 
 # planes of the thinning grid held at once: a slab and its halo (bonepipe.stages.thin defaults)
-THIN_SLAB_PLANES = 64 + 2 * 4
+THIN_SLAB_PLANES = 64 + 2 * 8
 
 
 def grid_points(

@@ -388,7 +388,7 @@ def _thinned_surface(
     spacing_mm: float = 0.1,
     block: int = 80,
     slab: int = 64,
-    halo_cells: int = 4,
+    halo_mm: float = 0.5,
     progress=None,
     threads: int = 1,
 ) -> tuple[trimesh.Trimesh, bool]:
@@ -417,11 +417,12 @@ def _thinned_surface(
         Grid spacing of the thinned surface (mm).
     block, slab : int
         Box edge and slab thickness in grid points.
-    halo_cells : int
-        Planes beyond the slab seen by the depth transform. The depth is
-        exact up to ``halo_cells`` cells and capped there: beyond a few cells
-        of the zero level, H no longer moves the surface (its values are
-        floored at -3 cells for the same reason).
+    halo_mm : float
+        Planes beyond the slab seen by the depth transform (mm, rounded up to
+        whole planes): the depth is exact up to the halo and capped there.
+        The cap moves the surface only where the first-order distance jumps
+        beside its zero (|grad G| near 0 at a neck): 0.5 mm against 1 mm
+        changed the egg's thinned volume by 1e-4.
     progress : callable(done, total), optional
         Called after each slab.
     threads : int
@@ -448,7 +449,7 @@ def _thinned_surface(
     # round-off of a grid point (zero-area triangles). The grid's outer layer is outside the
     # anchor (2 cells of margin), so it holds the floor and the surface stays inside the grid.
     floor = np.float32(-3.0 * spacing)
-    halo = int(halo_cells)
+    halo = int(np.ceil(halo_mm / spacing - 1e-9))
     depth_cap = np.float32(halo * spacing)
     points, faces, seam, n_points = [], [], [], 0
     previous = None  # last plane of the slab before, as contoured
