@@ -37,10 +37,10 @@ def _extract(mesh_path, anchor_path, waves_path, move_mm, threads, queue):
     mesh, anchor = load_mesh(mesh_path), load_mesh(anchor_path)
     with np.load(waves_path) as w:
         q, theta, level = w["q"], w["theta"], float(w["level"])
-    from scipy.spatial import cKDTree
+    from bonepipe.mesh.nearest import NearestPoints
 
     d = np.full(len(mesh.vertices), move_mm)
-    layers = [(cKDTree(mesh.vertices), d, 0.0)]
+    layers = [(NearestPoints(mesh.vertices), d, 0.0)]
     t = time.perf_counter()
     surf, closed = thinned_surface(layers, anchor, q, theta, level, 0.1, threads=threads)
     seconds = time.perf_counter() - t

@@ -15,6 +15,7 @@ dependencies:
   - matplotlib-base >=3.7
   - pyyaml
   - jsonschema >=4
+  - pykdtree >=1.3
   - pip:
       - manifold3d>=3.0,<4
       - pymeshlab>=2023.12

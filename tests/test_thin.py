@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 from conftest import egg_field, thin_egg
 from manifold3d import Manifold
-from scipy.spatial import cKDTree
 
 from bonepipe.mesh import repair
 from bonepipe.mesh.convert import from_manifold, to_manifold
+from bonepipe.mesh.nearest import NearestPoints
 from bonepipe.mesh.sdf import pymeshlab_shape_diameter as shape_diameter
 from bonepipe.stages import thin
 from bonepipe.stages.iso import extract_isosurface
@@ -156,7 +156,7 @@ def egg_thinning_args(egg_bone):
     f = egg_field(inner, n_waves=200, spectral_width=0.0)
     solid = extract_isosurface(f["G"], f["origin_mm"], f["spacing_mm"], f["level"])
     d = np.full(len(solid.vertices), 0.02)
-    return [(cKDTree(solid.vertices), d, 0.0)], anchor, f["q"], f["theta"], f["level"], 0.1
+    return [(NearestPoints(solid.vertices), d, 0.0)], anchor, f["q"], f["theta"], f["level"], 0.1
 
 
 def test_thinned_surface_is_the_same_slab_by_slab(egg_thinning_args):

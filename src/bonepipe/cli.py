@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 import time
 import traceback
@@ -568,6 +569,9 @@ def main(argv: list[str] | None = None) -> int:
         0 on success, 1 on a data or file error.
     """
     args = build_parser().parse_args(argv)
+    # the stages parallelize explicitly (--threads): OpenMP libraries (pykdtree's queries) get one
+    # thread unless told otherwise, so that two jobs on two cores do not oversubscribe them
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
     configure_logging(args.log, args.bone)
     t0 = time.time()
     try:

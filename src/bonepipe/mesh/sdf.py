@@ -22,9 +22,9 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import trimesh
-from scipy.spatial import cKDTree
 
 from .convert import to_meshset
+from .nearest import NearestPoints
 
 # the rays start this far inside the surface (mm), so none hits its own face
 _RAY_START_MM = 1e-4
@@ -194,7 +194,7 @@ def shape_diameter(
     if len(cast_from) < len(candidates):
         # a face not cast from takes the value of the nearest face cast from (that found a wall)
         found = values > 0
-        _, nearest = cKDTree(centroids[cast_from[found]]).query(centroids, workers=threads)
+        nearest = NearestPoints(centroids[cast_from[found]]).nearest(centroids)
         values = values[found][nearest]
     # per vertex: the area-weighted mean of its faces that found a far wall
     f = faces[candidates]

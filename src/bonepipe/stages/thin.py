@@ -41,10 +41,10 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import trimesh
-from scipy.spatial import cKDTree
 
 from ..mesh.contour import contour_index
 from ..mesh.measure import mesh_volume
+from ..mesh.nearest import NearestPoints
 from ..mesh.rasterize import mesh_to_mask
 from ..mesh.repair import repair_mesh
 from ..mesh.sdf import shape_diameter
@@ -198,7 +198,7 @@ def thin_trabecular(
                 break
         # later passes taper their move to zero at the anchor (their fixed vertices are not
         # known on the extracted surface), so the struts stay attached to the cortex
-        layers.append((cKDTree(current.vertices), d, 0.0 if k == 0 else _ANCHOR_TAPER_MM))
+        layers.append((NearestPoints(current.vertices), d, 0.0 if k == 0 else _ANCHOR_TAPER_MM))
         valid = T[T > 0]
         log.info(
             "thin pass %d: SDF mean %.3f mm (median %.3f); mean inward move %.3f mm (max %.3f)",
@@ -208,8 +208,16 @@ def thin_trabecular(
             d.mean(),
             d.max(),
         )
-        surf, closed = _thinned_surface(layers, anchor, q, theta, level, spacing_mm, progress=progress, threads=threads)
+        surf, closed = _thinned_surface(
+            layers, anchor, q, theta, level, spacing_mm, progress=progress, threads=threads, orient=False
+        )
+        # float32 coordinates (assemble's Booleans compute in float32 anyway): a quarter less disk,
+        # assemble uses the array as it is, and the measures below are those of the stored surface
+        surf.vertices = surf.vertices.astype(np.float32).astype(np.float64)
         labels, comp_volume = component_volumes(surf)
+        if comp_volume.sum() < 0:  # oriented inward as contoured: every component alike
+            surf.invert()
+            comp_volume = -comp_volume
         total_volume = float(comp_volume.sum())
         largest, _ = keep_faces(surf, labels == int(np.argmax(comp_volume)))
         n_components = len(comp_volume)
@@ -235,7 +243,7 @@ def thin_trabecular(
             layers.pop()
             passes.append(record | {"undone": True})
             break
-        current = largest
+        current, current_stats = largest, stats
         del largest
         if k == max_passes - 1:
             # after the last pass allowed the SDF would only be recorded; validate measures it
@@ -289,7 +297,6 @@ def thin_trabecular(
         "displacement_mean_mm": float(first_move.mean()),
         "displacement_max_mm": float(first_move.max()),
         "volume_before_mm3": mesh_volume(mesh),
-        "volume_after_mm3": mesh_volume(out),
         "components_after": last["components"],
         "kept_volume_fraction": last["largest_piece_fraction"],
         # a component of a closed, oriented surface is one too
@@ -298,20 +305,19 @@ def thin_trabecular(
         "passes": passes,
         "stopped": stopped,
     }
-    # float32 coordinates (assemble's Booleans compute in float32 anyway): a quarter less disk,
-    # and assemble uses the array as it is instead of rounding a copy
-    out.vertices = out.vertices.astype(np.float32).astype(np.float64)
     # marching cubes of a padded grid is closed, oriented and free of self-intersections by
     # construction (every triangle lies in its own grid cell), so the repair is run again only
     # if the check finds otherwise (documented fallback, logged)
     if last["closed_oriented"]:
         info["repair"] = {"repaired": False, "note": "closed and oriented as extracted"}
         # one connected component (the largest was kept)
-        info.update(surface_stats(out, np.zeros(len(out.faces), np.int64)))
+        info.update(current_stats)
     else:
         log.warning("thin: the extracted surface is not a closed, oriented 2-manifold; repairing it")
         out, _, info["repair"] = repair_mesh(out, None, bone)
+        out.vertices = out.vertices.astype(np.float32).astype(np.float64)
         info.update(surface_stats(out))
+    info["volume_after_mm3"] = info["volume_mm3"]
     log.info(
         "thin: %d pass(es), %d faces, genus %d, %.1f mm3",
         len(passes),
@@ -380,7 +386,7 @@ def _smooth_on_mesh(values: np.ndarray, mesh: trimesh.Trimesh, iterations: int =
 
 
 def _thinned_surface(
-    layers: list[tuple[cKDTree, np.ndarray, float]],
+    layers: list[tuple[NearestPoints, np.ndarray, float]],
     anchor: trimesh.Trimesh,
     q: np.ndarray,
     theta: np.ndarray,
@@ -391,6 +397,7 @@ def _thinned_surface(
     halo_mm: float = 0.5,
     progress=None,
     threads: int = 1,
+    orient: bool = True,
 ) -> tuple[trimesh.Trimesh, bool]:
     """Surface of the thinned solid ``H > 0``, ``H = min(phi - d, depth inside the anchor)``.
 
@@ -407,7 +414,7 @@ def _thinned_surface(
 
     Parameters
     ----------
-    layers : list of (cKDTree, ndarray, float)
+    layers : list of (NearestPoints, ndarray, float)
         Per pass: a tree of its surface's vertices (mm), their inward
         displacements (mm) and the taper depth (mm; 0: none).
     anchor : trimesh.Trimesh
@@ -428,11 +435,15 @@ def _thinned_surface(
     threads : int
         Boxes of a slab evaluated at once (and threads of the depth
         transform); the result is the same for any number, bit for bit.
+    orient : bool
+        Turn the surface outward if its volume is negative; False: as
+        contoured, consistently oriented either way (for a caller that
+        measures the components' signed volumes anyway).
 
     Returns
     -------
     mesh : trimesh.Trimesh
-        The surface, outward oriented (all components).
+        The surface, outward oriented with ``orient`` (all components).
     closed : bool
         Whether it is a closed, oriented 2-manifold.
     """
@@ -491,7 +502,7 @@ def _thinned_surface(
                     at = o + spacing * np.argwhere(band)
                     move = np.zeros(len(at))
                     for tree, d, taper in layers:
-                        _, nearest = tree.query(at, workers=1)
+                        nearest = tree.nearest(at)
                         move += d[nearest] if taper == 0 else d[nearest] * np.minimum(1.0, box_depth[band] / taper)
                     h[band] = phi[band] - move
                 h = np.minimum(h, box_depth)
@@ -538,6 +549,6 @@ def _thinned_surface(
         P, F = P[used], renumber[F]
     out = trimesh.Trimesh(origin + spacing * P, F, process=False)
     del P, F
-    if mesh_volume(out) < 0:
+    if orient and mesh_volume(out) < 0:
         out.invert()
     return out, is_closed_oriented(out)
