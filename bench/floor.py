@@ -110,7 +110,10 @@ def main() -> None:
     waves = np.load(results / "work" / "waves.npz")
     thin = json.loads((results / "work" / "thin.json").read_text())
     spacing = a.spacing_mm or float(thin["grid_spacing_mm"])
-    tv_cm3 = mesh_volume(anchor) / 1000.0
+    # TV as validate measures it (inside the inner surface), else the anchor's volume
+    metrics = results / "metrics.json"
+    tv_mm3 = json.loads(metrics.read_text())["TV"] if metrics.exists() else mesh_volume(anchor)
+    tv_cm3 = tv_mm3 / 1000.0
     t_field, t_contour, faces = field_and_contour(anchor, waves["q"], waves["theta"], float(waves["level"]), spacing)
     t_write = write_outputs(results)
     floor = t_field + t_contour + t_write
