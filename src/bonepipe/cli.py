@@ -246,7 +246,7 @@ def cmd_validate(a: argparse.Namespace) -> None:
             "check_voxel_mm",
             "check_cube_mm",
         ),
-        known_stats=read_json(a.assemble_info) if a.assemble_info else None,
+        known_stats=read_json(a.assemble_info),
     )
     write_json(metrics, a.out)
 
@@ -501,6 +501,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--trabecular",
         "--marrow",
         "--voxel-info",
+        "--assemble-info",
         "--labels",
         "--out",
         "--bone-type",
@@ -513,9 +514,6 @@ def build_parser() -> argparse.ArgumentParser:
         num("--seed", int),
         num("--check-voxel-mm"),
         num("--check-cube-mm"),
-    )
-    f["validate"].add_argument(
-        "--assemble-info", default=None, help="assemble's summary: the surfaces' measures, not measured again"
     )
     add("calibrate", cmd_calibrate, "--targets", "--settings", "--grid")
     f["calibrate"].add_argument("--out", nargs="+", required=True, help="one YAML per bone type, in --settings' order")
