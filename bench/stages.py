@@ -7,6 +7,10 @@ after the other, and prints wall time and peak memory (``/usr/bin/time``) of
 each and the ratios baseline / this tree.
 
     python bench/stages.py --baseline COMMIT [--bone rib_L12] [--scale 1.0] [--max-passes 1] [--conn-d-target X]
+                           [--floor-s S]
+
+With ``--floor-s`` (the bone's floor from bench/floor.py) each stage is also
+printed as a multiple of the floor, for both trees.
 
 The bone's structure (field, keep fraction) and every other setting are the
 default config's (config/config.yaml over the schema's defaults), so a stage
@@ -77,6 +81,9 @@ def main() -> None:
     ap.add_argument("--max-passes", type=int, default=1, help="thin passes (trees that know --max-passes)")
     ap.add_argument("--thin-spacing-mm", type=float, default=0.07, help="grid of the thinned surface (mm)")
     ap.add_argument("--conn-d-target", type=float, default=None, help="tune's Conn.D target (none: no tuning)")
+    ap.add_argument(
+        "--floor-s", type=float, default=None, help="the bone's floor (bench/floor.py): print each stage's multiple"
+    )
     args = ap.parse_args()
 
     work = Path(args.work or tempfile.mkdtemp(prefix="bonepipe-stages-"))
@@ -252,7 +259,10 @@ def main() -> None:
             print(f"{name:<9}{stage:<10}{s:8.1f} s {mb:8.0f} MB", flush=True)
         metrics[name] = json.loads((o / "metrics.json").read_text())
 
-    print(f"\n{'stage':<10}{'baseline s':>11}{'this s':>8}{'ratio':>7}{'baseline MB':>13}{'this MB':>9}{'ratio':>7}")
+    head = f"{'x floor':>9}{'x floor':>9}" if args.floor_s else ""
+    print(
+        f"\n{'stage':<10}{'baseline s':>11}{'this s':>8}{'ratio':>7}{'baseline MB':>13}{'this MB':>9}{'ratio':>7}{head}"
+    )
     tot = {"baseline": 0.0, "this": 0.0}
     for stage in ("repair", "thin", "tune", "assemble", "voxelize", "validate"):
         # a stage one tree lacks (tune in an older baseline) counts as 0 s there
@@ -266,8 +276,10 @@ def main() -> None:
         tot["this"] += s1
         ratio = f"{s0 / s1:7.2f}" if s1 else "      -"
         mratio = f"{m0 / m1:7.2f}" if m1 else "      -"
-        print(f"{stage:<10}{s0:11.1f}{s1:8.1f}{ratio}{m0:13.0f}{m1:9.0f}{mratio}")
-    print(f"{'total':<10}{tot['baseline']:11.1f}{tot['this']:8.1f}{tot['baseline'] / tot['this']:7.2f}")
+        floor = f"{s0 / args.floor_s:9.2f}{s1 / args.floor_s:9.2f}" if args.floor_s else ""
+        print(f"{stage:<10}{s0:11.1f}{s1:8.1f}{ratio}{m0:13.0f}{m1:9.0f}{mratio}{floor}")
+    floor = f"{'':29}{tot['baseline'] / args.floor_s:9.2f}{tot['this'] / args.floor_s:9.2f}" if args.floor_s else ""
+    print(f"{'total':<10}{tot['baseline']:11.1f}{tot['this']:8.1f}{tot['baseline'] / tot['this']:7.2f}{floor}")
     print("\nmetric       baseline       this")
     for k in ("BV/TV", "BS/TV", "BS/BV", "Conn.D", "Conn.D_interior", "Tb.Th.SDF", "Tb.Sp.SDF"):
         print(f"{k:<10}{metrics['baseline'].get(k, float('nan')):11.4f}{metrics['this'].get(k, float('nan')):11.4f}")
