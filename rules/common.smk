@@ -7,7 +7,7 @@ import pandas as pd
 
 from bonepipe.config import bone_type_settings, bone_types, check_bone_sheet
 from bonepipe.io.ply import ply_face_count  # NumPy only: cheap to import here
-from bonepipe.resources.model import TUNE_LINK_MB, estimate_mem_mb
+from bonepipe.resources.model import estimate_mem_mb
 
 BONEPIPE = f"PYTHONPATH={SRC}${{PYTHONPATH:+:$PYTHONPATH}} python -m bonepipe.cli"
 
@@ -92,16 +92,10 @@ def mem_mb(stage):
             band_min_faces=config.get(stage, {}).get("band_min_faces"),
             attempt=attempt,
             input_faces=faces,
+            tuning=bone_param("conn_d_target_mm3")(wildcards) is not None,
         )
 
     return estimate
-
-
-def tune_mem_mb(wildcards, attempt):
-    """tune's mem_mb: a hard link without a Conn.D target, else the model's estimate."""
-    if bone_param("conn_d_target_mm3")(wildcards) is None:
-        return TUNE_LINK_MB * attempt
-    return mem_mb("tune")(wildcards, attempt)
 
 
 def largest_mem_mb(stage):

@@ -15,7 +15,7 @@ rule tune:
         "../envs/bonepipe.yaml"
     threads: 1
     resources:
-        mem_mb=tune_mem_mb,
+        mem_mb=mem_mb("tune"),
     params:
         cli=BONEPIPE,
         target=optional_flag("--conn-d-target-mm3", "conn_d_target_mm3"),

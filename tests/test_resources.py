@@ -104,3 +104,12 @@ def test_a_finer_thinning_grid_raises_the_thinned_mesh_stages_with_its_faces():
         assert at[0.07] > at[0.1]
     # the stages before thin do not hold its surface
     assert estimate("repair", shape, thin_spacing_mm=0.07) == estimate("repair", shape, thin_spacing_mm=0.1)
+
+
+def test_tune_without_a_target_is_estimated_as_the_link_it_makes():
+    # no Conn.D target: tune hard-links its input (157 MB logged on full-size T6)
+    from bonepipe.resources.model import TUNE_LINK_MB
+
+    shape = shape_of(1.0)
+    assert estimate("tune", shape, tuning=False, attempt=2) == 2 * TUNE_LINK_MB
+    assert estimate("tune", shape) > 10 * TUNE_LINK_MB

@@ -196,6 +196,7 @@ def estimate_mem_mb(
     band_min_faces: int | None = None,
     attempt: int = 1,
     input_faces: int | None = None,
+    tuning: bool = True,
 ) -> int:
     """Estimated peak memory (MB) of a stage for one bone.
 
@@ -219,6 +220,9 @@ def estimate_mem_mb(
         surface, the thinned surface), when it exists. It decides between the
         whole Booleans and the band, as the stage does; without it the path is
         predicted from TV, and near the threshold the larger of the two is taken.
+    tuning : bool
+        For tune: whether the bone's type has a Conn.D target (without one the
+        stage only links its input to its output).
 
     Returns
     -------
@@ -232,6 +236,8 @@ def estimate_mem_mb(
         ``band_min_faces``.
     """
     if stage == "tune":
+        if not tuning:
+            return TUNE_LINK_MB * attempt
         return tune_mem_mb(shape, thin_spacing_mm=thin_spacing_mm, attempt=attempt, input_faces=input_faces)
     if stage not in _MODEL:
         raise ValueError(f"unknown stage {stage!r}")
