@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from scipy.ndimage import binary_dilation
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
@@ -47,10 +48,7 @@ def field_and_contour(anchor, q, theta, level, spacing_mm):
     counts = -(-n // BLOCK)
     # which boxes meet the bone: the anchor's interior sampled at the box centres' grid (cheap)
     coarse = mesh_to_mask(anchor, origin + 0.5 * BLOCK * spacing, tuple(counts), BLOCK * spacing)
-    near = np.zeros_like(coarse)
-    for axis in range(3):  # a box next to one inside may hold bone too
-        near |= np.roll(coarse, 1, axis) | np.roll(coarse, -1, axis)
-    near |= coarse
+    near = binary_dilation(coarse)  # a box next to one inside may hold bone too
     t_field = t_contour = 0.0
     faces = 0
     for i, j, k in np.argwhere(near):
