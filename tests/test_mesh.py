@@ -86,6 +86,16 @@ def test_closed_oriented_and_components_of_two_balls():
     flipped.faces[0] = flipped.faces[0, ::-1]
     assert not is_closed_oriented(flipped)
     assert not is_closed_oriented(trimesh.Trimesh(big.vertices, big.faces[1:], process=False))
+    # two tetrahedra sharing one edge: every edge used once each way, but that one by four faces
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [0, -1, 0], [0, 0, -1]], float)
+    tet = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    other = np.where(tet == 2, 4, np.where(tet == 3, 5, tet))[:, ::-1]
+    pair = trimesh.Trimesh(v, np.vstack([tet, other]), process=False)
+    assert is_closed_oriented(trimesh.Trimesh(v, tet, process=False))
+    assert not is_closed_oriented(pair)
+    assert surface_stats(trimesh.Trimesh(v, tet, process=False), closed=True) == surface_stats(
+        trimesh.Trimesh(v, tet, process=False)
+    )
     kept, n, vertex_index = largest_component(both)
     assert n == 3 and len(kept.faces) == len(big.faces)
     assert np.array_equal(kept.vertices, both.vertices[vertex_index])

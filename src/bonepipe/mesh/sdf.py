@@ -164,7 +164,8 @@ def shape_diameter(
     centroids = local[faces[candidates]].mean(axis=1)
     cast_from = _sample_indices(centroids, sample_mm) if sample_mm > 0 else np.arange(len(candidates))
     scene = rtcore_scene.EmbreeScene()
-    TriangleMesh(scene, local.astype(np.float32)[faces])
+    # indexed (not a triangle soup): half the build time and a third of the memory
+    TriangleMesh(scene, local.astype(np.float32), faces.astype(np.int32))
     inward, doubled_area = _inward_normals(local, faces)
     weight = 1.0 / theta
 

@@ -51,8 +51,8 @@ def directed_edges(faces: np.ndarray) -> np.ndarray:
     return faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
 
 
-def _edge_keys_sorted(faces: np.ndarray, n_vertices: int, directed: bool) -> np.ndarray:
-    """Sorted keys of the faces' three edges (``a * n + b``; unordered pairs unless ``directed``).
+def _edge_keys_sorted(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """Sorted keys ``min * n + max`` of the faces' three edges (unordered pairs).
 
     Built one edge slot at a time and sorted in place: one int64 per half-edge.
     """
@@ -60,10 +60,7 @@ def _edge_keys_sorted(faces: np.ndarray, n_vertices: int, directed: bool) -> np.
     keys = np.empty(3 * n_f, dtype=np.int64)
     for k in range(3):
         a, b = faces[:, k], faces[:, (k + 1) % 3]
-        if directed:
-            keys[k * n_f : (k + 1) * n_f] = a * n_vertices + b
-        else:
-            keys[k * n_f : (k + 1) * n_f] = np.minimum(a, b) * n_vertices + np.maximum(a, b)
+        keys[k * n_f : (k + 1) * n_f] = np.minimum(a, b) * n_vertices + np.maximum(a, b)
     keys.sort()
     return keys
 
@@ -87,7 +84,7 @@ def unique_edges(faces: np.ndarray, n_vertices: int) -> np.ndarray:
         Each edge once, ``a < b``, sorted by ``(a, b)``.
     """
     faces = np.asarray(faces, dtype=np.int64)
-    keys = _edge_keys_sorted(faces, n_vertices, directed=False)
+    keys = _edge_keys_sorted(faces, n_vertices)
     if len(keys):
         keep = np.ones(len(keys), dtype=bool)
         keep[1:] = keys[1:] != keys[:-1]
@@ -115,18 +112,35 @@ def count_edges(faces: np.ndarray, n_vertices: int) -> tuple[int, bool]:
     faces = np.asarray(faces, dtype=np.int64)
     if len(faces) == 0:
         return 0, True
-    keys = _edge_keys_sorted(faces, n_vertices, directed=False)
+    keys = _edge_keys_sorted(faces, n_vertices)
     # every edge twice: the sorted keys pair up, and no pair repeats the next one
     if np.array_equal(keys[0::2], keys[1::2]) and not np.any(keys[1:-1:2] == keys[2::2]):
         return len(keys) // 2, True
     return int(1 + np.count_nonzero(keys[1:] != keys[:-1])), False
 
 
+def _oriented_edge_keys_sorted(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """Sorted keys ``2 (min * n + max) + (a > b)`` of the faces' half-edges ``(a, b)``: the
+    undirected edge with its direction in the lowest bit, one int64 per half-edge."""
+    n_f = len(faces)
+    keys = np.empty(3 * n_f, dtype=np.int64)
+    for k in range(3):
+        a, b = faces[:, k], faces[:, (k + 1) % 3]
+        part = keys[k * n_f : (k + 1) * n_f]
+        np.minimum(a, b, out=part)
+        part *= np.int64(n_vertices)
+        part += np.maximum(a, b)
+        part *= 2
+        part += a > b
+    keys.sort()
+    return keys
+
+
 def is_closed_oriented(mesh: trimesh.Trimesh) -> bool:
     """True if every edge has exactly two faces, traversed in opposite directions.
 
     This is the condition manifold3d checks (a closed, consistently oriented,
-    edge-manifold surface), computed with two sorts instead of a conversion.
+    edge-manifold surface), computed with one sort instead of a conversion.
 
     Parameters
     ----------
@@ -142,12 +156,10 @@ def is_closed_oriented(mesh: trimesh.Trimesh) -> bool:
     faces = np.asarray(mesh.faces, dtype=np.int64)
     if len(faces) == 0:
         return False
-    n_v = len(mesh.vertices)
-    _, closed = count_edges(faces, n_v)
-    if not closed:
-        return False
-    directed = _edge_keys_sorted(faces, n_v, directed=True)
-    return not bool(np.any(directed[1:] == directed[:-1]))
+    keys = _oriented_edge_keys_sorted(faces, len(mesh.vertices))
+    # sorted, each edge must come as exactly the pair (2 k, 2 k + 1): once each way, no third
+    first, second = keys[0::2], keys[1::2]
+    return bool(np.all(first % 2 == 0) and np.array_equal(second, first + 1))
 
 
 def _vertex_components(faces: np.ndarray, n_vertices: int) -> tuple[int, np.ndarray]:
@@ -338,8 +350,8 @@ def largest_component(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int, np.n
 def drop_slivers(
     mesh: trimesh.Trimesh,
     min_volume_mm3: float = 1e-5,
-    return_labels: bool = False,
-) -> tuple[trimesh.Trimesh, int] | tuple[trimesh.Trimesh, int, np.ndarray]:
+    return_face_data: bool = False,
+) -> tuple[trimesh.Trimesh, int] | tuple[trimesh.Trimesh, int, np.ndarray, tuple[np.ndarray, np.ndarray]]:
     """Remove surface components enclosing less than ``min_volume_mm3`` (Boolean round-off).
 
     A component is removed if the absolute value of its signed volume is below
@@ -352,9 +364,9 @@ def drop_slivers(
         Surface whose components are closed (mm).
     min_volume_mm3 : float
         Least enclosed volume (absolute, mm^3) of a component that is kept.
-    return_labels : bool
-        Also return the face component labels of the result (for
-        :func:`surface_stats`).
+    return_face_data : bool
+        Also return the face component labels and the per-face measures of the
+        result (for :func:`surface_stats`, which then need not compute them again).
 
     Returns
     -------
@@ -363,13 +375,19 @@ def drop_slivers(
     n_removed : int
         Number of components removed.
     labels : ndarray of int64 (m,)
-        Only with ``return_labels``: component of each face of the result,
+        Only with ``return_face_data``: component of each face of the result,
         numbered 0, 1, ... in the order of :func:`face_components`.
+    face_measures : (ndarray (m,), ndarray (m,))
+        Only with ``return_face_data``: the result's faces' signed volumes and
+        areas (:func:`bonepipe.mesh.measure.face_volumes_areas` of the input,
+        whose volumes sum to the same enclosed volume).
     """
     if len(mesh.faces) == 0:
-        return (mesh, 0, np.zeros(0, np.int64)) if return_labels else (mesh, 0)
-    labels, vols = component_volumes(mesh)
-    small = np.abs(vols) < min_volume_mm3
+        empty = np.zeros(0)
+        return (mesh, 0, np.zeros(0, np.int64), (empty, empty)) if return_face_data else (mesh, 0)
+    labels = face_components(mesh.faces, len(mesh.vertices))
+    vol, area = face_volumes_areas(mesh)
+    small = np.abs(np.bincount(labels, weights=vol)) < min_volume_mm3
     out, n = mesh, 0
     if small.any():
         keep = ~small[labels]
@@ -377,11 +395,17 @@ def drop_slivers(
         # the kept components renumbered in order (a running count, not a sort)
         labels = labels[keep]
         np.take(np.cumsum(~small) - 1, labels, out=labels, mode="clip")
+        vol, area = vol[keep], area[keep]
         n = int(small.sum())
-    return (out, n, labels) if return_labels else (out, n)
+    return (out, n, labels, (vol, area)) if return_face_data else (out, n)
 
 
-def surface_stats(mesh: trimesh.Trimesh, face_labels: np.ndarray | None = None) -> dict:
+def surface_stats(
+    mesh: trimesh.Trimesh,
+    face_labels: np.ndarray | None = None,
+    closed: bool | None = None,
+    face_measures: tuple[np.ndarray, np.ndarray] | None = None,
+) -> dict:
     """Exact measures of a closed surface: volume (mm^3), area (mm^2), topology.
 
     Parameters
@@ -391,6 +415,13 @@ def surface_stats(mesh: trimesh.Trimesh, face_labels: np.ndarray | None = None) 
     face_labels : ndarray of int (m,), optional
         The component labels of the faces if known (:func:`face_components`,
         numbered from 0), to save the labelling.
+    closed : bool, optional
+        True if the caller knows every edge has exactly two faces (a component
+        of a surface :func:`is_closed_oriented` accepted): the edges are then
+        ``3 F / 2`` and not counted (a sort of every half-edge saved).
+    face_measures : (ndarray (m,), ndarray (m,)), optional
+        The faces' signed volumes and areas if known
+        (:func:`bonepipe.mesh.measure.face_volumes_areas`).
 
     Returns
     -------
@@ -421,10 +452,13 @@ def surface_stats(mesh: trimesh.Trimesh, face_labels: np.ndarray | None = None) 
             "closed": True,
         }
     n_v = len(mesh.vertices)
-    vol, area = face_volumes_areas(mesh)
+    vol, area = face_volumes_areas(mesh) if face_measures is None else face_measures
     labels = face_components(faces, n_v) if face_labels is None else np.asarray(face_labels)
     comp_vol = np.bincount(labels, weights=vol)
-    n_edges, closed = count_edges(faces, n_v)
+    if closed:
+        n_edges = 3 * len(faces) // 2
+    else:
+        n_edges, closed = count_edges(faces, n_v)
     used = int(np.count_nonzero(np.bincount(faces.ravel(), minlength=n_v)))
     chi = used - n_edges + len(faces)
     n_comp = len(comp_vol)

@@ -91,15 +91,17 @@ def assemble_bone(
     def finish(name, make, empty_error=None):
         # ``make`` builds the mesh, so that this frame holds the only reference to it and the
         # sliver-free copy replaces it (freed at once: see bonepipe.mesh.memory)
-        mesh, dropped, labels = drop_slivers(make(), min_sliver_mm3, return_labels=True)
+        mesh, dropped, labels, measures = drop_slivers(make(), min_sliver_mm3, return_face_data=True)
         free_dropped_meshes()
         if empty_error and len(mesh.faces) == 0:
             raise ValueError(empty_error)
         if dropped:
             log.info("assemble: dropped %d Boolean round-off sliver(s) from %s", dropped, name)
-        info[name] = surface_stats(mesh, labels)
+        # closed by construction: manifold3d returns manifolds, and the band's join is checked
+        # closed (bonepipe.mesh.boolean); whole components of either are closed too
+        info[name] = surface_stats(mesh, labels, closed=True, face_measures=measures)
         info[name]["slivers_dropped"] = dropped
-        del labels
+        del labels, measures
         if sink is None:
             meshes[name] = mesh
         else:

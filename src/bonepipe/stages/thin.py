@@ -222,7 +222,12 @@ def thin_trabecular(
         largest, _ = keep_faces(surf, labels == int(np.argmax(comp_volume)))
         n_components = len(comp_volume)
         del surf, labels
-        stats = surface_stats(largest, np.zeros(len(largest.faces), np.int64)) if closed else surface_stats(largest)
+        # a component of a closed, oriented surface is one too: one piece, 3 F / 2 edges
+        stats = (
+            surface_stats(largest, np.zeros(len(largest.faces), np.int64), closed=True)
+            if closed
+            else surface_stats(largest)
+        )
         piece = stats["volume_mm3"] / total_volume if total_volume > 0 else 0.0
         record = {
             "pass": k + 1,
