@@ -269,18 +269,6 @@ def _result_arrays(solid, small_id: int) -> tuple[np.ndarray, np.ndarray, np.nda
     return verts, faces, from_small
 
 
-def _solids(a, b, ops):
-    """The manifold3d solids of ``ops`` (``a`` the large surface, ``b`` the small one), one at a
-    time; both from one ``split`` when both are wanted (one intersection computation, not two)."""
-    if set(ops) == set(OPS):
-        parts = dict(zip(("intersection", "small_minus_big"), b.split(a)))
-        for op in ops:
-            yield op, parts.pop(op)
-        return
-    for op in ops:
-        yield op, (a ^ b if op == "intersection" else b - a)
-
-
 def whole_booleans(
     big: trimesh.Trimesh, small: trimesh.Trimesh, ops: Sequence[str] = OPS, what: str = "bone"
 ) -> dict[str, tuple[trimesh.Trimesh, np.ndarray]]:
@@ -314,7 +302,8 @@ def whole_booleans(
     b = to_manifold(small, f"{what}: bounding surface").as_original()
     small_id = b.original_id()
     results = {}
-    for op, solid in _solids(a, b, ops):
+    for op in ops:
+        solid = a ^ b if op == "intersection" else b - a
         v, f, from_small = _result_arrays(solid, small_id)
         del solid
         results[op] = (trimesh.Trimesh(v.astype(np.float64), f, process=False), from_small)
@@ -687,7 +676,8 @@ def _band_once(verts, faces, near, big, small, ops, what, distance, fills=None):
     # the join is closed if the caps that came out have the inside loops for boundary
     inside_loop_edges = loop[loop_inside[loop_label]]
     band_parts = {}
-    for op, solid in _solids(a, b, ops):
+    for op in ops:
+        solid = a ^ b if op == "intersection" else b - a
         rv, rf, from_small = _result_arrays(solid, small_id)
         del solid
         # the caps of inside loops must come out (manifold3d may re-triangulate a sliver in one),
