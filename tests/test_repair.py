@@ -8,7 +8,7 @@ from manifold3d import Manifold
 
 from bonepipe.mesh import repair
 from bonepipe.mesh.convert import from_manifold
-from bonepipe.mesh.holes import fill_loop, loops_from_half_edges
+from bonepipe.mesh.holes import fill_loop, fill_loops, loops_from_half_edges
 from bonepipe.mesh.topology import is_closed_oriented
 from bonepipe.stages.repair import repair_surface
 
@@ -115,6 +115,22 @@ def test_fill_loop_least_area_triangulation_of_a_regular_polygon():
     assert fill_loop(p).shape == (n - 2, 3)
     with pytest.raises(ValueError):
         fill_loop(p[:2])
+
+
+def test_fill_loops_gives_each_polygon_what_fill_loop_gives_it():
+    rng = np.random.default_rng(3)
+    polygons = []
+    for n in (3, 5, 5, 8, 8, 8, 20, 70):  # groups of one size, a lone one, one split first
+        t = 2 * np.pi * np.arange(n) / n
+        p = np.column_stack([np.cos(t), 0.7 * np.sin(t), 0.2 * rng.normal(size=n)])
+        polygons.append((p, rng.integers(0, n, size=(n // 3, 2)) if n > 3 else None))
+    square = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
+    polygons.append((square, np.array([[0, 2], [1, 3]])))  # both diagonals forbidden: no fill
+    many = fill_loops(polygons, batch_entries=1000)  # several batches per size
+    for (p, forbidden), tri in zip(polygons, many):
+        one = fill_loop(p, forbidden)
+        assert (one is None and tri is None) or np.array_equal(one, tri)
+    assert many[-1] is None and many[0].shape == (1, 3)
 
 
 def test_fill_loop_splits_a_long_polygon_and_keeps_its_orientation():

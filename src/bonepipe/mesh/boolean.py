@@ -46,7 +46,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from .convert import to_manifold
-from .holes import fill_loop, loops_from_half_edges
+from .holes import fill_loops, loops_from_half_edges
 from .intersect import self_intersecting_faces
 from .measure import is_float32_exact
 from .memory import free_dropped_meshes
@@ -161,7 +161,7 @@ def cap_loops(
 
     Each loop is followed along its half-edges (``loop_edges``, as in the
     faces the caps stand for) and filled with its least-area triangulation
-    (:func:`bonepipe.mesh.holes.fill_loop`), avoiding chords that are already
+    (:func:`bonepipe.mesh.holes.fill_loops`), avoiding chords that are already
     edges of ``surface_faces``; no vertex is added.
 
     ``cache`` (a dict kept by the caller) remembers each loop's triangulation
@@ -210,25 +210,33 @@ def cap_loops(
     e, e_label = e[order], e_label[order]
     bounds = np.searchsorted(e_label, np.arange(int(loop_label.max()) + 2))
     pos = np.full(n_v, -1, np.int64)
-    caps = []
+    rings, polygons, keys = [], [], []
     for ring in loops_from_half_edges(loop_edges):
         label = int(loop_of[ring[0]])
         pos[ring] = np.arange(len(ring))
         forbidden = pos[e[bounds[label] : bounds[label + 1]]]
         pos[ring] = -1
         points = vertices[ring]
-        if cache is None:
-            tri = fill_loop(points, forbidden)
-        else:
-            # the chords as unordered pairs, once each: what fill_loop's result depends on
-            key = (
+        rings.append(ring)
+        polygons.append((points, forbidden))
+        # the chords as unordered pairs, once each: what fill_loop's result depends on
+        keys.append(
+            None
+            if cache is None
+            else (
                 np.ascontiguousarray(points).tobytes(),
                 np.unique(np.sort(forbidden, axis=1), axis=0).tobytes() if len(forbidden) else b"",
             )
-            if key not in cache:
-                cache[key] = fill_loop(points, forbidden)
-            tri = cache[key]
+        )
+    todo = [k for k, key in enumerate(keys) if cache is None or key not in cache]
+    filled = dict(zip(todo, fill_loops([polygons[k] for k in todo])))
+    caps = []
+    for k, ring in enumerate(rings):
+        tri = filled[k] if k in filled else cache[keys[k]]
+        if cache is not None:
+            cache[keys[k]] = tri
         if tri is None:
+            label = int(loop_of[ring[0]])
             raise BandError(f"loop {label} ({len(ring)} edges) cannot be capped without repeating an edge")
         caps.append(ring[tri])
     return np.concatenate(caps) if caps else np.zeros((0, 3), np.int64)

@@ -101,45 +101,117 @@ def _fill(p: np.ndarray, pairs: np.ndarray, max_exact: int) -> np.ndarray | None
         return np.array([[0, 1, 2]], dtype=np.int64)
     if n > max_exact:
         return _split_and_fill(p, pairs, max_exact)
-    allowed = np.ones((n, n), dtype=bool)
-    allowed[pairs[:, 0], pairs[:, 1]] = allowed[pairs[:, 1], pairs[:, 0]] = False
-    allowed[0, n - 1] = True  # the polygon's own closing edge
-    # the cost of every triangle (i, m, j), i < m < j, the only ones the programme reads:
-    # area, near-degenerate ones penalised
+    allowed = np.ones((1, n, n), dtype=bool)
+    allowed[0, pairs[:, 0], pairs[:, 1]] = allowed[0, pairs[:, 1], pairs[:, 0]] = False
+    allowed[0, 0, n - 1] = True  # the polygon's own closing edge
+    return _programme(p[None], allowed)[0]
+
+
+def fill_loops(
+    polygons: list[tuple[np.ndarray, np.ndarray | None]], max_exact: int = 64, batch_entries: int = 1 << 22
+) -> list[np.ndarray | None]:
+    """:func:`fill_loop` of many polygons: the same triangulations, the short ones computed together.
+
+    Polygons of up to ``max_exact`` vertices are grouped by their vertex count
+    and each group runs the dynamic programme at once, so its cost is paid
+    per group, not per polygon (a band about a trabecular surface has
+    thousands of loops); longer ones are split and filled one by one as in
+    :func:`fill_loop`.
+
+    Parameters
+    ----------
+    polygons : list of (ndarray (n, 3), ndarray or None)
+        Per polygon, its vertices in order (mm, n >= 3) and its forbidden
+        chords as in :func:`fill_loop`.
+    max_exact : int
+        Largest polygon triangulated by the programme directly.
+    batch_entries : int
+        Most entries of the triangle-cost table held at once (polygons x n^3).
+
+    Returns
+    -------
+    list of (ndarray of int64 (n - 2, 3) or None)
+        Per polygon, :func:`fill_loop`'s result.
+
+    Raises
+    ------
+    ValueError
+        If a polygon has fewer than 3 vertices.
+    """
+    out: list[np.ndarray | None] = [None] * len(polygons)
+    groups: dict[int, list[int]] = {}
+    pairs_of = []
+    for k, (points, forbidden) in enumerate(polygons):
+        n = len(points)
+        if n < 3:
+            raise ValueError(f"a polygon needs at least 3 vertices, got {n}")
+        pairs = np.zeros((0, 2), np.int64) if forbidden is None else np.asarray(forbidden)
+        if pairs.dtype == bool:
+            pairs = np.argwhere(pairs)
+        pairs_of.append(pairs.astype(np.int64).reshape(-1, 2))
+        if n == 3 or n > max_exact:
+            out[k] = _fill(np.asarray(points, dtype=np.float64), pairs_of[k], max_exact)
+        else:
+            groups.setdefault(n, []).append(k)
+    for n, members in groups.items():
+        step = max(1, batch_entries // n**3)
+        for start in range(0, len(members), step):
+            chunk = members[start : start + step]
+            p = np.stack([np.asarray(polygons[k][0], dtype=np.float64) for k in chunk])
+            allowed = np.ones((len(chunk), n, n), dtype=bool)
+            for row, k in enumerate(chunk):
+                pairs = pairs_of[k]
+                allowed[row, pairs[:, 0], pairs[:, 1]] = allowed[row, pairs[:, 1], pairs[:, 0]] = False
+            allowed[:, 0, n - 1] = True  # the polygon's own closing edge
+            for k, tri in zip(chunk, _programme(p, allowed)):
+                out[k] = tri
+    return out
+
+
+def _programme(p: np.ndarray, allowed: np.ndarray) -> list[np.ndarray | None]:
+    """The least-area dynamic programme of :func:`fill_loop` for polygons ``p`` (L, n, 3) at once,
+    with their allowed chords (L, n, n); per polygon its triangles or None."""
+    n_poly, n = p.shape[:2]
+    # the cost of every triangle (i, m, j), i < m < j: area, near-degenerate ones penalised
     i3, m3, j3 = _ordered_triples(n)
-    a, b, c = p[i3], p[m3], p[j3]
+    a, b, c = p[:, i3], p[:, m3], p[:, j3]
     ab, ac, bc = b - a, c - a, c - b
-    area = 0.5 * np.linalg.norm(np.cross(ab, ac), axis=1)
-    edges2 = np.sum(ab**2, axis=1) + np.sum(ac**2, axis=1) + np.sum(bc**2, axis=1)
+    area = 0.5 * np.linalg.norm(np.cross(ab, ac), axis=-1)
+    edges2 = np.sum(ab**2, axis=-1) + np.sum(ac**2, axis=-1) + np.sum(bc**2, axis=-1)
     del a, b, c, ab, ac, bc
     quality = 4.0 * np.sqrt(3.0) * area / np.maximum(edges2, 1e-300)
-    scale = np.mean(np.linalg.norm(p - np.roll(p, 1, axis=0), axis=1)) ** 2
-    tri_cost = np.zeros((n, n, n))
-    tri_cost[i3, m3, j3] = area + np.where(quality < 0.02, 1e3 * scale, 0.0)
-    cost = np.full((n, n), np.inf)
+    scale = np.mean(np.linalg.norm(p - np.roll(p, 1, axis=1), axis=-1), axis=1) ** 2
+    tri_cost = np.zeros((n_poly, n, n, n))
+    tri_cost[:, i3, m3, j3] = area + np.where(quality < 0.02, 1e3 * scale[:, None], 0.0)
+    del area, edges2, quality
+    cost = np.full((n_poly, n, n), np.inf)
     idx = np.arange(n - 1)
-    cost[idx, idx + 1] = 0.0
-    split = np.zeros((n, n), dtype=np.int64)
+    cost[:, idx, idx + 1] = 0.0
+    split = np.zeros((n_poly, n, n), dtype=np.int64)
     for length in range(2, n):
         i = np.arange(n - length)
         j = i + length
         m = i[:, None] + np.arange(1, length)[None, :]
-        total = cost[i[:, None], m] + cost[m, j[:, None]] + tri_cost[i[:, None], m, j[:, None]]
-        best = np.argmin(total, axis=1)
-        rows = np.arange(len(i))
-        cost[i, j] = np.where(allowed[i, j], total[rows, best], np.inf)
-        split[i, j] = m[rows, best]
-    if not np.isfinite(cost[0, n - 1]):
-        return None
-    out, stack = [], [(0, n - 1)]
-    while stack:
-        i, j = stack.pop()
-        if j - i < 2:
+        total = cost[:, i[:, None], m] + cost[:, m, j[:, None]] + tri_cost[:, i[:, None], m, j[:, None]]
+        best = np.argmin(total, axis=2)
+        picked = np.take_along_axis(total, best[..., None], axis=2)[..., 0]
+        cost[:, i, j] = np.where(allowed[:, i, j], picked, np.inf)
+        split[:, i, j] = m[np.arange(len(i))[None, :], best]
+    result = []
+    for k in range(n_poly):
+        if not np.isfinite(cost[k, 0, n - 1]):
+            result.append(None)
             continue
-        m = split[i, j]
-        out.append((i, m, j))
-        stack += [(i, m), (m, j)]
-    return np.array(out, dtype=np.int64)
+        out, stack, sk = [], [(0, n - 1)], split[k]
+        while stack:
+            i, j = stack.pop()
+            if j - i < 2:
+                continue
+            m = int(sk[i, j])
+            out.append((i, m, j))
+            stack += [(i, m), (m, j)]
+        result.append(np.array(out, dtype=np.int64))
+    return result
 
 
 @functools.lru_cache(maxsize=128)
