@@ -175,6 +175,10 @@ def thin_trabecular(
     fixed = np.asarray(fixed, bool)
     tv = mesh_volume(anchor)
     sdf = dict(rays=rays, cone_deg=cone_deg, sample_mm=sdf_sample_mm, threads=threads)
+    # the first minutes of the stage on a large bone: say what they are spent on
+    log.info(
+        "thin: shape diameter of %d faces, %d rays each (sampled every %g mm)", len(mesh.faces), rays, sdf_sample_mm
+    )
     T0 = shape_diameter(mesh, **sdf)
     T, current, layers, passes, gain = T0, mesh, [], [], 1.0
     stopped = f"max_passes ({max_passes}) reached"
