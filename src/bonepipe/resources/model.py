@@ -31,7 +31,7 @@ _MODEL = {
     "iso": (396, 3.99, "field", 0.0175, 0.0231, 0.0),
     "clip": (894, 0.00, "field", 0.0050, 0.1753, 0.0),  # the band path; see clip_mem_mb
     "repair": (249, 0.00, "field", 0.0847, 0.0518, 0.0),
-    "thin": (604, 0.00, "thin", 0.0767, 0.0789, 0.0),  # mesh terms x 0.78: the indexed Embree scene
+    "thin": (604, 0.00, "thin", 0.0983, 0.1011, 0.0),
     "assemble": (530, 0.00, "thin", 0.0578, 0.2709, 0.0),  # the band path (base +163: 0.07 mm runs)
     "render": (1062, 0.00, "thin", 0.2681, 0.0000, 0.0),  # TV behind the cut-away plane
     "voxelize": (319, 0.71, "voxel", 0.0586, 0.0479, 0.1628),  # + TV of the fullest slab
