@@ -83,15 +83,7 @@ def fill_loop(points_mm: np.ndarray, forbidden: np.ndarray | None = None, max_ex
     P. Liepa, "Filling holes in meshes", Eurographics Symposium on Geometry
     Processing (2003).
     """
-    p = np.asarray(points_mm, dtype=np.float64)
-    n = len(p)
-    if n < 3:
-        raise ValueError(f"a polygon needs at least 3 vertices, got {n}")
-    pairs = np.zeros((0, 2), np.int64) if forbidden is None else np.asarray(forbidden)
-    if pairs.dtype == bool:
-        pairs = np.argwhere(pairs)
-    pairs = pairs.astype(np.int64).reshape(-1, 2)
-    return _fill(p, pairs, max_exact)
+    return fill_loops([(points_mm, forbidden)], max_exact)[0]
 
 
 def _fill(p: np.ndarray, pairs: np.ndarray, max_exact: int) -> np.ndarray | None:
@@ -101,10 +93,17 @@ def _fill(p: np.ndarray, pairs: np.ndarray, max_exact: int) -> np.ndarray | None
         return np.array([[0, 1, 2]], dtype=np.int64)
     if n > max_exact:
         return _split_and_fill(p, pairs, max_exact)
-    allowed = np.ones((1, n, n), dtype=bool)
-    allowed[0, pairs[:, 0], pairs[:, 1]] = allowed[0, pairs[:, 1], pairs[:, 0]] = False
-    allowed[0, 0, n - 1] = True  # the polygon's own closing edge
-    return _programme(p[None], allowed)[0]
+    return _programme(p[None], _allowed_chords(n, [pairs]))[0]
+
+
+def _allowed_chords(n: int, pair_sets: list[np.ndarray]) -> np.ndarray:
+    """(L, n, n) bool: per polygon of ``n`` vertices, the chords not among its forbidden pairs
+    (either orientation); the polygon's own closing edge ``(0, n - 1)`` is always allowed."""
+    allowed = np.ones((len(pair_sets), n, n), dtype=bool)
+    for row, pairs in enumerate(pair_sets):
+        allowed[row, pairs[:, 0], pairs[:, 1]] = allowed[row, pairs[:, 1], pairs[:, 0]] = False
+    allowed[:, 0, n - 1] = True
+    return allowed
 
 
 def fill_loops(
@@ -158,11 +157,7 @@ def fill_loops(
         for start in range(0, len(members), step):
             chunk = members[start : start + step]
             p = np.stack([np.asarray(polygons[k][0], dtype=np.float64) for k in chunk])
-            allowed = np.ones((len(chunk), n, n), dtype=bool)
-            for row, k in enumerate(chunk):
-                pairs = pairs_of[k]
-                allowed[row, pairs[:, 0], pairs[:, 1]] = allowed[row, pairs[:, 1], pairs[:, 0]] = False
-            allowed[:, 0, n - 1] = True  # the polygon's own closing edge
+            allowed = _allowed_chords(n, [pairs_of[k] for k in chunk])
             for k, tri in zip(chunk, _programme(p, allowed)):
                 out[k] = tri
     return out
