@@ -58,6 +58,8 @@ rule centreline:
         mem_mb=1000,
     params:
         cli=BONEPIPE,
+        # the field is drawn up to its buffer beyond the inner surface, on grid points: one step more
+        margin=config["field"]["buffer_mm"] + 1.0 / config["field"]["samples_per_mm"],
     shell:
         "{params.cli} centreline --bone {wildcards.bone} --outer {input.outer} --out {output.centreline}"
-        " --info {output.info} --log {log}"
+        " --margin-mm {params.margin} --info {output.info} --log {log}"

@@ -263,14 +263,35 @@ def test_the_stage_gives_a_frame_that_does_not_fold_over_the_first_rib():
     # the sharpest bend of the real ribs (shipped with the package: no ../shared needed)
     data = Path(__file__).resolve().parents[1] / "src" / "bonepipe" / "phantom" / "bodyparts3d"
     rib = load_mesh(next(data.glob("rib_left_01__*")))
-    points, info = bone_centreline(rib, bone="rib_L1")
+    points, info = bone_centreline(rib, margin_mm=0.7, bone="rib_L1")
     assert info["max_bend"] < 0.8 and info["tries"][-1]["smoothing_mm"] == info["smoothing_mm"]
     frame = CentrelineFrame(points)
     _, J = frame.local(rib.vertices, jacobian=True)
     det = np.linalg.det(J)
     assert 0.95 <= det.min() and det.max() <= 1.05  # the bound, over the whole surface
     with pytest.raises(ValueError, match="max_bend"):
-        bone_centreline(rib, bone="rib_L1", max_bend=1.0)
+        bone_centreline(rib, margin_mm=0.7, bone="rib_L1", max_bend=1.0)
+    with pytest.raises(ValueError, match="margin_mm"):
+        bone_centreline(rib, margin_mm=-1.0, bone="rib_L1")
+
+
+def test_the_frame_holds_on_the_faces_of_a_coarse_real_mesh_not_only_at_its_vertices():
+    from pathlib import Path
+
+    import trimesh
+
+    from bonepipe.frame import CentrelineFrame
+    from bonepipe.io.mesh import load_mesh
+    from bonepipe.stages.centreline import bone_centreline
+
+    # the real clavicle has 30 mm edges: tested at its vertices only, its frame folded at 0.96 on
+    # field grid points half a millimetre off its faces
+    data = Path(__file__).resolve().parents[1] / "src" / "bonepipe" / "phantom" / "bodyparts3d"
+    clavicle = load_mesh(next(data.glob("clavicle_left__*")))
+    points, info = bone_centreline(clavicle, margin_mm=0.7, bone="clavicle_L")
+    samples, faces = trimesh.sample.sample_surface_even(clavicle, 30_000, seed=1)
+    around = np.vstack([samples + t * clavicle.face_normals[faces] for t in (-2.0, 0.0, 0.6)])
+    assert CentrelineFrame(points).bend(around).max() < 0.85
 
 
 def test_the_stage_takes_finer_voxels_for_a_thin_bone():
@@ -278,6 +299,6 @@ def test_the_stage_takes_finer_voxels_for_a_thin_bone():
 
     # a 0.8 mm thick bent rod: at 1 mm voxels the solid holds next to no voxel
     rod = from_manifold(Manifold.cylinder(40.0, 0.4, 0.4, 24).warp(lambda v: [v[0] + 0.004 * v[2] ** 2, v[1], v[2]]))
-    points, info = bone_centreline(rod, bone="thin rod")
+    points, info = bone_centreline(rod, margin_mm=0.1, bone="thin rod")
     assert info["skeleton_voxel_mm"] < 1.0
     assert abs(info["length_mm"] - 40.0) < 4.0 and len(points) > 10

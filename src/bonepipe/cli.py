@@ -104,7 +104,7 @@ def cmd_centreline(a: argparse.Namespace) -> None:
     from .io.files import write_centreline
     from .stages.centreline import bone_centreline
 
-    points, info = bone_centreline(load_mesh(a.outer), bone=a.bone)
+    points, info = bone_centreline(load_mesh(a.outer), margin_mm=a.margin_mm, bone=a.bone)
     write_centreline(points, a.out)
     write_json(info, a.info)
 
@@ -493,7 +493,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--centreline", default=None, help="centreline CSV (x, y, z mm): draw the field in its frame; omit: world"
     )
     f["field"].add_argument("--full-box", action="store_true", help="evaluate the whole bounding box")
-    add("centreline", cmd_centreline, "--outer", "--out", "--info")
+    add("centreline", cmd_centreline, "--outer", "--out", "--info", num("--margin-mm"))
     add(
         "density-scan",
         cmd_density_scan,
