@@ -98,7 +98,9 @@ def bone_centreline(
 def _probe_points(outer: trimesh.Trimesh, margin_mm: float) -> np.ndarray:
     """The outer surface's points where the frame must not fold: its vertices after subdivision to
     :data:`_PROBE_EDGE_MM` edges, each pushed ``margin_mm`` out along its normal."""
-    vertices, faces = trimesh.remesh.subdivide_to_size(outer.vertices, outer.faces, max_edge=_PROBE_EDGE_MM, max_iter=12)
+    vertices, faces = trimesh.remesh.subdivide_to_size(
+        outer.vertices, outer.faces, max_edge=_PROBE_EDGE_MM, max_iter=12
+    )
     fine = trimesh.Trimesh(vertices, faces, process=False)
     return fine.vertices + margin_mm * fine.vertex_normals
 
