@@ -21,6 +21,14 @@ properties:
     type: string
     enum: [mm, m]
     description: Units of the surface's coordinates.
+  axes:
+    type: string
+    pattern: "^$|^(?=.*[LRlr])(?=.*[APap])(?=.*[SIsi])[LRAPSIlrapsi]{3}$"
+    description: >-
+      Optional column: the frame of the surface's coordinates as an orientation code, the
+      directions +x, +y, +z point to (empty: LAS, the built-in torso's: x to the patient's left,
+      y anterior, z superior; e.g. LPS for DICOM-derived meshes). Sets the label volume's NIfTI
+      affine and the torso figure's view; the structure is drawn in the file's own coordinates.
   bv_tv_target_pct:
     type: string
     pattern: "^$|^([1-9]|[1-9][0-9])([.][0-9]+)?$"

@@ -72,6 +72,12 @@ def bone_units(wildcards):
     return "mm" if builtin_name(row) else row["units"]
 
 
+def bone_axes(bone):
+    """The orientation code of a bone's frame: its sheet's `axes` column, else LAS (the built-in torso's)."""
+    row = BONES.loc[bone]
+    return row["axes"].upper() if "axes" in row.index and row["axes"] != "" else "LAS"
+
+
 def bone_param(key):
     """A per-type setting of the bone (bone_types, with the defaults under bone_types.default)."""
     return lambda wildcards: bone_type_settings(config, BONES.loc[wildcards.bone, "type"])[key]

@@ -60,10 +60,11 @@ rule figures:
         mem_mb=largest_mem_mb("validate"),  # one bone's trabecular surface at a time
     params:
         cli=BONEPIPE,
+        axes=" ".join(bone_axes(bone) for bone in BONES.index),
     shell:
         "{params.cli} figures --bone all --targets {input.targets} --benchmarks {input.benchmarks}"
         " --histograms {output.histograms} --torso {output.torso} --benchmark-plot {output.benchmark_plot}"
-        " --metrics {input.metrics} --trabecular {input.trabecular} --log {log}"
+        " --metrics {input.metrics} --trabecular {input.trabecular} --axes {params.axes} --log {log}"
 
 
 rule density_scan:

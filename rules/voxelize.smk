@@ -20,7 +20,8 @@ rule voxelize:
     params:
         cli=BONEPIPE,
         voxel=config["voxel_size_mm"],
+        axes=lambda wildcards: bone_axes(wildcards.bone),
     shell:
         "{params.cli} voxelize --bone {wildcards.bone} --outer {input.outer} --inner {input.inner}"
         " --trabecular {input.trabecular} --out {output.labels} --info {output.info}"
-        " --voxel-size-mm {params.voxel} --log {log}"
+        " --voxel-size-mm {params.voxel} --axes {params.axes} --log {log}"

@@ -171,6 +171,7 @@ def test_a_bad_bone_sheet_is_refused_naming_each_bone():
         {**good, "name": "L3"},
         {**good, "name": "a/b"},
         {"name": "rib_x", "type": "rib", "path": "x.stl"},
+        {**good, "name": "T2", "axes": "LAX"},
     ]
     with pytest.raises(ValueError) as err:
         C.check_bone_sheet(rows, "bones.tsv")
@@ -182,6 +183,7 @@ def test_a_bad_bone_sheet_is_refused_naming_each_bone():
         "L3: duplicate name",
         "a/b: name 'a/b' does not match",
         "rib_x: 'units' is a required property",
+        "T2: axes 'LAX' does not match",
     ):
         assert part in msg, part
 

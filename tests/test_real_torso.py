@@ -15,6 +15,7 @@ from conftest import shared_path, snakemake
 
 from bonepipe.config import check_bone_sheet
 from bonepipe.io.mesh import load_mesh
+from bonepipe.io.nifti import ras_matrix
 from bonepipe.mesh.convert import to_manifold
 from bonepipe.mesh.intersect import self_intersecting_faces
 from bonepipe.mesh.topology import is_closed_oriented
@@ -56,7 +57,7 @@ def test_sheet_lists_the_43_bones_with_their_files_and_types():
     for name, row in sheet.iterrows():
         kind, prefix = expected[name]
         assert row["type"] == kind, name
-        assert row["units"] == "mm", name
+        assert row["units"] == "mm" and row["axes"] == "LPS", name
         # relative to the repository, which the workflow falls back to from any working directory
         path = ROOT / row["path"]
         assert not Path(row["path"]).is_absolute() and path.is_file(), name
@@ -120,8 +121,10 @@ def test_bones_load_closed_in_mm_in_the_stated_frame(meshes):
     for name in left:
         assert centres[name][0] > 20.0, name
         assert centres[name.replace("_L", "_R")][0] < -20.0, name
-    # +y posterior: the spine lies behind the sternum
+    # +y posterior: the spine lies behind the sternum; in RAS+ by the sheet's axes code, in front
     assert min(centres[f"T{i}"][1] for i in range(1, 13)) > centres["sternum_body"][1] + 50.0
+    ras = {name: ras_matrix("LPS") @ centre for name, centre in centres.items()}
+    assert ras["T7"][1] < ras["sternum_body"][1] and ras["clavicle_L"][0] < 0 < ras["clavicle_R"][0]
     # sternum_body: its shell and 9 zero-volume slivers beside it
     assert len(meshes["sternum_body"].split(only_watertight=False)) == 10
 

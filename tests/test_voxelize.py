@@ -43,6 +43,25 @@ def test_labels_agree_with_meshes_and_affine(egg_assembled, tmp_path):
     assert list(tmp_path.iterdir()) == [path]  # written atomically: no partial file left
 
 
+def test_the_affine_follows_the_bone_sheets_frame(tmp_path):
+    import nibabel as nib
+
+    from bonepipe.io.nifti import nifti_affine, ras_matrix
+
+    origin, ijk = np.array([10.0, -20.0, 1200.0]), np.array([3, 4, 5, 1])
+    xyz = origin + 0.1 * ijk[:3]
+    # LPS (the real torso's files): x and y negated; a permuted frame: rows of the permutation
+    assert np.allclose(nifti_affine(origin, 0.1, "LPS") @ ijk, [-xyz[0], -xyz[1], xyz[2], 1])
+    assert np.allclose(nifti_affine(origin, 0.1, "SRA") @ ijk, [xyz[1], xyz[2], xyz[0], 1])
+    assert np.allclose(nifti_affine(origin, 0.1), nifti_affine(origin, 0.1, "las"))
+    path = tmp_path / "lps.nii.gz"
+    save_labels_nifti(np.zeros((2, 3, 4), np.uint8), origin, 0.1, path, axes="LPS")
+    assert nib.aff2axcodes(nib.load(path).affine) == ("L", "P", "S")
+    for bad in ("LAX", "LLS", "LA", "RASR"):
+        with pytest.raises(ValueError, match="axes must be three letters"):
+            ras_matrix(bad)
+
+
 def test_voxelized_sphere_volume():
     ball = sphere(3.0, 128)
     inner = sphere(2.75, 128)
@@ -52,7 +71,7 @@ def test_voxelized_sphere_volume():
     assert vols["trabecular"] == pytest.approx(4 / 3 * np.pi, rel=0.02)
     assert vols["cortical"] == pytest.approx(ball.volume - inner.volume, rel=0.02)
     # the summary describes the grid it returns
-    assert info["shape"] == list(labels.shape) and info["origin_mm_las"] == origin.tolist()
+    assert info["shape"] == list(labels.shape) and info["origin_mm"] == origin.tolist()
     assert info["voxel_size_mm"] == 0.05
     counts = np.bincount(labels.ravel(), minlength=4)
     assert vols["marrow"] == pytest.approx(counts[3] * 0.05**3)

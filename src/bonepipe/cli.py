@@ -31,6 +31,17 @@ def _options(a: argparse.Namespace, *names: str, **renamed: str) -> dict:
     return {**{n: getattr(a, n) for n in names}, **{k: getattr(a, v) for k, v in renamed.items()}}
 
 
+def _axes_code(text: str) -> str:
+    """An orientation code from the command line (``LAS``, ``LPS``, ...), checked, in capitals."""
+    from .io.nifti import ras_matrix
+
+    try:
+        ras_matrix(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+    return text.upper()
+
+
 def cmd_torso(a: argparse.Namespace) -> None:
     """The ``torso`` rule: build one bone of the built-in phantom and write its outer surface."""
     from .mesh.measure import mesh_volume
@@ -236,7 +247,7 @@ def cmd_voxelize(a: argparse.Namespace) -> None:
         voxel_size_mm=a.voxel_size_mm,
         progress=progress_reporter("voxelize"),
     )
-    save_labels_nifti(labels, origin, a.voxel_size_mm, a.out)
+    save_labels_nifti(labels, origin, a.voxel_size_mm, a.out, axes=a.axes)
     write_json(info, a.info)
 
 
@@ -394,6 +405,8 @@ def cmd_figures(a: argparse.Namespace) -> None:
     from .morphometry.targets import load_targets
     from .stages.figures import make_figures
 
+    if len(a.axes) != len(a.trabecular):
+        raise ValueError(f"figures: {len(a.axes)} --axes codes for {len(a.trabecular)} --trabecular surfaces")
     with (
         atomic_write(a.histograms) as histograms,
         atomic_write(a.torso) as torso,
@@ -404,6 +417,7 @@ def cmd_figures(a: argparse.Namespace) -> None:
             load_targets(a.targets),
             {Path(p).parent.name: p for p in a.trabecular},
             pd.read_csv(a.benchmarks),
+            axes=dict(zip((Path(p).parent.name for p in a.trabecular), a.axes)),
             histograms_path=histograms,
             torso_path=torso,
             benchmark_plot_path=benchmark_plot,
@@ -560,7 +574,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--info",
         num("--band-min-faces", int),
     )
-    add("voxelize", cmd_voxelize, "--outer", "--inner", "--trabecular", "--out", "--info", num("--voxel-size-mm"))
+    add(
+        "voxelize",
+        cmd_voxelize,
+        "--outer",
+        "--inner",
+        "--trabecular",
+        "--out",
+        "--info",
+        num("--voxel-size-mm"),
+        ("--axes", {"type": _axes_code}),
+    )
     add(
         "validate",
         cmd_validate,
@@ -601,6 +625,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--benchmark-plot",
         ("--metrics", {"nargs": "+"}),
         ("--trabecular", {"nargs": "+"}),
+        ("--axes", {"nargs": "+", "type": _axes_code}),
     )
     add("validation", cmd_validation, "--morphometry", ("--targets", {"nargs": "+"}), "--csv", "--md")
     add(

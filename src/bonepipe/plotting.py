@@ -224,12 +224,15 @@ def render_torso(
     path: str | os.PathLike,
     max_faces_per_bone: int = 200_000,
     size: tuple[int, int] = (900, 1100),
+    axes: dict[str, str] | None = None,
 ) -> None:
-    """All trabecular models in the torso frame, seen from the front (LAS+: -y).
+    """All trabecular models in one body frame, seen from the front.
 
     Each bone is loaded in turn and reduced by :func:`cluster_vertices` to
     about ``max_faces_per_bone`` faces (the cell from its area), so memory
-    follows the largest bone, not the torso. Like the reference paper's Fig. 5.
+    follows the largest bone, not the torso; it is drawn in LAS+ (taken there
+    from its own frame), with the camera anterior. Like the reference paper's
+    Fig. 5.
 
     Parameters
     ----------
@@ -241,10 +244,21 @@ def render_torso(
         Surfaces with more faces are reduced to about this many.
     size : tuple of 2 int
         Image width and height (pixels).
+    axes : dict of str to str, optional
+        Bone name -> the orientation code of its frame
+        (:func:`bonepipe.io.nifti.ras_matrix`); a bone left out is LAS+.
     """
+    from .io.nifti import ras_matrix
+
+    to_las = np.diag([-1.0, 1.0, 1.0])  # RAS+ -> LAS+
     p = _plotter(size)
-    for bone_path in mesh_paths.values():
+    for name, bone_path in mesh_paths.items():
         mesh = load_mesh(bone_path)
+        code = (axes or {}).get(name, "LAS")
+        if code != "LAS":
+            matrix = to_las @ ras_matrix(code)
+            faces = mesh.faces if np.linalg.det(matrix) > 0 else mesh.faces[:, ::-1]  # keep normals outward
+            mesh = trimesh.Trimesh(mesh.vertices @ matrix.T, faces, process=False)
         if len(mesh.faces) > max_faces_per_bone:
             # about two faces per occupied cell of the surface
             mesh = cluster_vertices(mesh, float(np.sqrt(2.0 * mesh_area(mesh) / max_faces_per_bone)))

@@ -1,8 +1,10 @@
 """Label volumes as compressed NIfTI-1 (uint8, mm), with a RAS+ affine.
 
-The torso frame is LAS+ (x to the patient's left, y anterior, z superior);
-the affine maps voxel indices to RAS+ mm (x negated), so viewers show the
-anatomy the right way round.
+A bone's coordinates are in its sheet's frame, named by an orientation code
+(``axes``: the directions +x, +y, +z point to, as in nibabel and ITK-SNAP): the
+built-in torso is LAS+ (x to the patient's left, y anterior, z superior), the
+shipped real bones LPS+. The affine maps voxel indices to RAS+ mm, so viewers
+show the anatomy the right way round in either.
 """
 
 from __future__ import annotations
@@ -13,29 +15,68 @@ import numpy as np
 
 from .files import atomic_write
 
+# each anatomical direction: its RAS+ axis and sign
+_DIRECTIONS = {"R": (0, 1.0), "L": (0, -1.0), "A": (1, 1.0), "P": (1, -1.0), "S": (2, 1.0), "I": (2, -1.0)}
 
-def nifti_affine(origin_mm: np.ndarray, voxel_size_mm: float) -> np.ndarray:
-    """Voxel index -> RAS+ mm affine for a volume built in the LAS+ torso frame.
+
+def ras_matrix(axes: str) -> np.ndarray:
+    """The rotation or reflection taking coordinates in the ``axes`` frame to RAS+.
+
+    Parameters
+    ----------
+    axes : str
+        Orientation code: three letters, the direction each of +x, +y, +z
+        points to, one of L/R, one of A/P and one of S/I (``"LAS"``: x to the
+        patient's left, y anterior, z superior).
+
+    Returns
+    -------
+    ndarray (3, 3) float64
+        ``M`` with ``ras = M @ xyz``: a signed permutation.
+
+    Raises
+    ------
+    ValueError
+        If ``axes`` is not such a code.
+    """
+    code = str(axes).upper()
+    if len(code) != 3 or any(c not in _DIRECTIONS for c in code) or len({_DIRECTIONS[c][0] for c in code}) != 3:
+        raise ValueError(f"axes must be three letters, one of L/R, A/P and S/I each (e.g. LAS, LPS, RAS), got {axes!r}")
+    matrix = np.zeros((3, 3))
+    for column, letter in enumerate(code):
+        row, sign = _DIRECTIONS[letter]
+        matrix[row, column] = sign
+    return matrix
+
+
+def nifti_affine(origin_mm: np.ndarray, voxel_size_mm: float, axes: str = "LAS") -> np.ndarray:
+    """Voxel index -> RAS+ mm affine for a volume indexed along the bone's own axes.
 
     Parameters
     ----------
     origin_mm : ndarray (3,)
-        Torso-frame (LAS+) position of the centre of voxel (0, 0, 0) (mm).
+        Position of the centre of voxel (0, 0, 0) in the bone's frame (mm).
     voxel_size_mm : float
         Isotropic voxel edge (mm).
+    axes : str
+        The bone's frame as an orientation code (:func:`ras_matrix`).
 
     Returns
     -------
     ndarray (4, 4) float64
-        ``diag(-h, h, h, 1)`` with translation ``(-x0, y0, z0)``: the x axis
-        (patient's left in LAS+) negated, so the affine maps to RAS+ mm.
+        ``[[M h, M x0], [0, 1]]`` with ``M`` from :func:`ras_matrix`: for LAS+,
+        ``diag(-h, h, h, 1)`` with translation ``(-x0, y0, z0)``.
     """
-    affine = np.diag([-voxel_size_mm, voxel_size_mm, voxel_size_mm, 1.0])
-    affine[:3, 3] = [-origin_mm[0], origin_mm[1], origin_mm[2]]
+    matrix = ras_matrix(axes)
+    affine = np.eye(4)
+    affine[:3, :3] = matrix * voxel_size_mm
+    affine[:3, 3] = matrix @ np.asarray(origin_mm, float)
     return affine
 
 
-def save_labels_nifti(labels: np.ndarray, origin_mm: np.ndarray, voxel_size_mm: float, path: str | os.PathLike) -> None:
+def save_labels_nifti(
+    labels: np.ndarray, origin_mm: np.ndarray, voxel_size_mm: float, path: str | os.PathLike, axes: str = "LAS"
+) -> None:
     """Write labels as a compressed NIfTI-1 file (uint8, mm units), atomically.
 
     The qform and sform are both :func:`nifti_affine` (code 1, scanner
@@ -47,15 +88,17 @@ def save_labels_nifti(labels: np.ndarray, origin_mm: np.ndarray, voxel_size_mm: 
     labels : ndarray of uint8, indexed [x, y, z]
         Label volume (stored in its own dtype).
     origin_mm : ndarray (3,)
-        Torso-frame (LAS+) position of the centre of voxel (0, 0, 0), mm.
+        Position of the centre of voxel (0, 0, 0) in the bone's frame (mm).
     voxel_size_mm : float
         Isotropic voxel edge (mm).
     path : str or os.PathLike
         Target ``.nii.gz`` file.
+    axes : str
+        The bone's frame as an orientation code (:func:`ras_matrix`).
     """
     import nibabel as nib
 
-    img = nib.Nifti1Image(labels, nifti_affine(origin_mm, voxel_size_mm))
+    img = nib.Nifti1Image(labels, nifti_affine(origin_mm, voxel_size_mm, axes))
     img.header.set_xyzt_units("mm")
     img.header["descrip"] = b"bonepipe 0 out 1 cort 2 trab 3 marrow"
     img.set_qform(img.affine, code=1)  # scanner anatomical

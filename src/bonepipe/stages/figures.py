@@ -19,6 +19,7 @@ def make_figures(
     histograms_path: str | os.PathLike,
     torso_path: str | os.PathLike,
     benchmark_plot_path: str | os.PathLike,
+    axes: dict[str, str] | None = None,
 ) -> None:
     """Draw the whole build's figures.
 
@@ -34,7 +35,10 @@ def make_figures(
         ``results/benchmarks.csv``.
     histograms_path, torso_path, benchmark_plot_path : path-like
         The PNG files to write.
+    axes : dict of str to str, optional
+        Bone name -> the orientation code of its frame
+        (:func:`bonepipe.io.nifti.ras_matrix`); a bone left out is LAS+.
     """
     plot_length_histograms(metrics, targets, histograms_path)
-    render_torso(trabecular_paths, torso_path)
+    render_torso(trabecular_paths, torso_path, axes=axes)
     plot_benchmarks(benchmarks, benchmark_plot_path)

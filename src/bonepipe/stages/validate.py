@@ -68,7 +68,7 @@ def measure_bone(
     labels_voxel_mm : float
         Its voxel size as stored with it (mm; the NIfTI header's, float32).
     voxel_info : dict
-        The voxelize stage's summary: ``origin_mm_las``, ``label_volumes_mm3``.
+        The voxelize stage's summary: ``origin_mm``, ``label_volumes_mm3``.
     bone, bone_type : str
         Name and type of the bone (recorded in the metrics).
     sdf_rays : int
@@ -148,7 +148,7 @@ def measure_bone(
         )
     t = time.time()
     key = f"{voxel_mm:g}mm"
-    vois = label_cube_morphometry(labels, voxel_info["origin_mm_las"], voxel_mm, centres, sample_mm) if cubes else []
+    vois = label_cube_morphometry(labels, voxel_info["origin_mm"], voxel_mm, centres, sample_mm) if cubes else []
     label_where = where
     if vois:
         m["voxel"] = {key: mean_of_cubes(vois), f"{key}_cubes": vois}

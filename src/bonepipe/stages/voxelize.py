@@ -86,7 +86,7 @@ def voxelize_bone(
     info = {
         "voxel_size_mm": voxel_size_mm,
         "shape": list(labels.shape),
-        "origin_mm_las": origin.tolist(),
+        "origin_mm": origin.tolist(),
         "label_volumes_mm3": volumes,
     }
     log.info("voxelize: %s voxels; volumes %s", labels.shape, {k: round(v, 1) for k, v in volumes.items()})
