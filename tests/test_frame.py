@@ -104,6 +104,45 @@ def test_straight_centreline_frame_is_a_translation():
     assert np.abs(gw - gp).max() < 1e-4
 
 
+def test_the_map_on_a_grid_is_the_exact_map_interpolated_from_its_lattice():
+    # a rib-like bend (radius 22 mm) with a helix's twist
+    frame = CentrelineFrame(arc(radius=22.0, degrees=160.0, z_pitch=2.0))
+    origin, shape, h = np.array([20.0, 1.0, -1.5]), (30, 27, 33), 0.1
+    grid = origin + h * np.stack(np.meshgrid(*[np.arange(n) for n in shape], indexing="ij"), -1).reshape(-1, 3)
+    u, J = frame.local(grid, jacobian=True)
+    ui, Ji = frame.local_on_grid(origin, shape, h, jacobian=True)
+    assert 0 < np.abs(ui - u).max() < 2e-3  # mm: interpolated, within tolerance
+    # the exact J steps slightly where the nearest curve sample changes (up to 0.02): the
+    # interpolated one keeps det J = 1
+    dJ = np.abs(Ji - J).reshape(-1, 9).max(axis=1)
+    assert np.percentile(dJ, 99) < 2e-3 and dJ.max() < 0.02
+    assert np.abs(np.linalg.det(Ji) - 1.0).max() < 1e-3
+    # on the lattice (every 2nd point here: kappa 0.045 / mm allows 0.21 mm) it is the exact map
+    np.testing.assert_allclose(ui.reshape(*shape, 3)[::2, ::2, ::2], u.reshape(*shape, 3)[::2, ::2, ::2], atol=1e-12)
+    where = np.zeros(shape, bool)
+    where[2:9, 5:20, 7:] = True
+    np.testing.assert_array_equal(frame.local_on_grid(origin, shape, h, where=where), ui[where.ravel()])
+    # a lattice no coarser than the grid, or a bend too tight for any (radius 3 mm), maps every point exactly
+    np.testing.assert_array_equal(frame.local_on_grid(origin, shape, h, lattice_mm=0.1), frame.local(grid))
+    tight = CentrelineFrame(arc(radius=3.0, degrees=160.0))
+    o = np.array([2.0, 0.5, -0.5])
+    x = o + h * np.stack(np.meshgrid(*[np.arange(10)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    np.testing.assert_array_equal(tight.local_on_grid(o, (10, 10, 10), h), tight.local(x))
+
+
+def test_the_map_on_a_grid_reaches_past_the_centre_of_curvature_only_where_not_wanted():
+    frame = CentrelineFrame(arc(radius=40.0, degrees=160.0))
+    # a box from the arc across its centre of curvature (the origin)
+    origin, shape, h = np.array([-1.0, -1.0, -1.0]), (440, 12, 12), 0.1
+    i = np.arange(shape[0])[:, None, None]
+    where = np.broadcast_to(i >= 400, shape)  # x >= 39 mm: kappa p <= 0.03
+    u = frame.local_on_grid(origin, shape, h, where=where)
+    x = origin + h * np.column_stack(np.nonzero(where))
+    np.testing.assert_allclose(u, frame.local(x), atol=2e-3)
+    with pytest.raises(ValueError, match="folds"):
+        frame.local_on_grid(origin, shape, h)
+
+
 def test_type3_field_matches_the_direct_sum():
     q, theta = wave_vectors(400, 0.65, 2, 0.1, girdle_half_angle_deg=30)
     x = np.random.default_rng(1).uniform(-40, 40, (3000, 3))

@@ -4,7 +4,12 @@ A rib's trabeculae follow the rib (the reference paper, Fig. 3: the structure is
 generated in a small axis-aligned region and warped along each rib). Here the
 warp is exact and pointwise: Eq. (1) is evaluated at ``u(x)``, the coordinates of
 each point in the bone's own curvilinear frame about its centreline, so the
-structure bends with the bone and no resampling is involved.
+structure bends with the bone and the field itself is never resampled. On a
+grid the map (smooth on the scale of the bend, millimetres) is evaluated
+exactly on a lattice of up to 0.4 mm, finer where the curve bends tightly, and
+interpolated trilinearly between (:meth:`CentrelineFrame.local_on_grid`: aimed
+at 2e-3 mm from the exact map, at most 3.3e-3 mm measured on a real rib, a
+thirtieth of a thinning-grid step, for a quarter of the map's cost there).
 
 The frame (:class:`CentrelineFrame`) is ``u = (a, b, s)``: ``s`` the arc length of
 the point's foot on the centreline, ``(a, b)`` its offset in the cross-section,
@@ -30,6 +35,13 @@ from scipy.interpolate import CubicSpline
 _FLAT = 1e-12
 # Newton steps for the foot point on the local quadratic model of the curve (converges in 2)
 _NEWTON_STEPS = 3
+# largest spacing (mm) of the lattice on which local_on_grid evaluates the map exactly, and the
+# error (mm) it may leave: trilinear interpolation misses by up to about kappa h^2 (measured
+# 0.3-0.5 kappa h^2 on arcs and helices)
+_LATTICE_MM = 0.4
+_LATTICE_TOLERANCE_MM = 2e-3
+# kappa p above which a lattice point is not interpolated from (its cells are mapped exactly)
+_LATTICE_MAX_BEND = 0.9
 
 
 class CentrelineFrame:
@@ -175,12 +187,114 @@ class CentrelineFrame:
             point (the frame folds there).
         """
         x = np.asarray(points_mm, dtype=np.float64).reshape(-1, 3)
-        i, delta, Td, U, V, r2, alpha, rho = self._foot(x)
+        u, J, rho, _ = self._map(x, jacobian)
         if np.any(rho >= 0.95):
             raise ValueError(
                 f"{int(np.sum(rho >= 0.95))} points lie near or beyond their centre of curvature "
                 f"(kappa p up to {rho.max():.2f}): the centreline frame folds there"
             )
+        return (u, J) if jacobian else u
+
+    def local_on_grid(
+        self,
+        origin_mm: np.ndarray,
+        shape: tuple[int, int, int],
+        spacing_mm: float,
+        where: np.ndarray | None = None,
+        jacobian: bool = False,
+        lattice_mm: float = _LATTICE_MM,
+    ):
+        """:meth:`local` at the points of a regular grid, from the exact map on a coarser lattice.
+
+        The map is evaluated exactly at every k-th grid point (the lattice
+        covers the grid) and interpolated trilinearly between, k the largest
+        with ``k spacing <= lattice_mm`` and ``kappa (k spacing)^2 <= 2e-3 mm``
+        at the lattice's foot points (a tight bend gets a finer lattice; k = 1
+        maps every point exactly). Grid cells with a lattice corner near the
+        centre of curvature (``kappa p`` over 0.9, outside the bone) are
+        mapped exactly instead.
+
+        Parameters
+        ----------
+        origin_mm : ndarray (3,)
+            Position of grid point (0, 0, 0) (mm).
+        shape : tuple of 3 int
+            Grid size, indexed [x, y, z].
+        spacing_mm : float
+            Grid spacing (mm), > 0.
+        where : ndarray of bool of ``shape``, optional
+            The points wanted (default: all).
+        jacobian : bool
+            Also return ``du/dx`` (interpolated the same way).
+        lattice_mm : float
+            Spacing of the exact lattice (mm); at most the grid's spacing maps
+            every point exactly.
+
+        Returns
+        -------
+        u : ndarray (P, 3)
+            Frame coordinates of the wanted points in C order of their index (mm).
+        J : ndarray (P, 3, 3), only with ``jacobian``
+
+        Raises
+        ------
+        ValueError
+            If a wanted point lies at or beyond its centre of curvature
+            (:meth:`local`), or the spacing is not positive.
+        """
+        if not spacing_mm > 0:
+            raise ValueError(f"spacing_mm must be positive, got {spacing_mm}")
+        shape = tuple(int(n) for n in shape)
+        origin = np.asarray(origin_mm, dtype=np.float64)
+        flat = np.arange(int(np.prod(shape))) if where is None else np.flatnonzero(np.asarray(where).reshape(-1))
+        stride = int(np.floor(lattice_mm / spacing_mm + 1e-9))
+        while True:
+            if stride < 2 or min(shape) <= stride or len(flat) == 0:
+                x = origin + spacing_mm * np.column_stack(np.unravel_index(flat, shape))
+                return self.local(x, jacobian=jacobian)
+            counts = [(n - 1 + stride - 1) // stride + 1 for n in shape]
+            axes = [origin[d] + stride * spacing_mm * np.arange(counts[d]) for d in range(3)]
+            lattice = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+            u, J, rho, kappa = self._map(lattice, jacobian)
+            # the interpolation's error, up to kappa h^2, within the tolerance at the sharpest bend here
+            allowed_mm = np.sqrt(
+                _LATTICE_TOLERANCE_MM / max(float(kappa[rho < _LATTICE_MAX_BEND].max(initial=0.0)), 1e-12)
+            )
+            if stride * spacing_mm <= allowed_mm:
+                break
+            stride = min(stride - 1, int(np.floor(allowed_mm / spacing_mm + 1e-9)))
+        w_x, w_y, w_z = (_linear_weights(n, stride) for n in shape)
+        columns = [u] if not jacobian else [u, J.reshape(-1, 9)]
+        values = np.concatenate(columns + [(rho > _LATTICE_MAX_BEND).astype(np.float64)[:, None]], axis=1)
+        # channels first, then along z and y on the lattice's x planes (contiguous matrix products)
+        values = np.ascontiguousarray(values.T).reshape(-1, *counts) @ w_z.T
+        values = np.matmul(w_y, values)
+        # and along x a few fine planes at a time: memory follows a chunk, not the block times 13 values
+        picked, chunk, plane = [], 8, shape[1] * shape[2]
+        ix = flat // plane
+        for x0 in range(0, shape[0], chunk):
+            lo, hi = np.searchsorted(ix, [x0, x0 + chunk])
+            if lo == hi:
+                continue
+            v = np.tensordot(w_x[x0 : x0 + chunk], values, axes=([1], [1])).reshape(
+                min(chunk, shape[0] - x0), -1, plane
+            )
+            picked.append(v[ix[lo:hi] - x0, :, flat[lo:hi] % plane])
+        out = np.concatenate(picked)
+        exact = np.flatnonzero(out[:, -1] > 0)  # a cell touching a corner near its centre of curvature
+        if len(exact):
+            x = origin + spacing_mm * np.column_stack(np.unravel_index(flat[exact], shape))
+            mapped = self.local(x, jacobian=jacobian)
+            out[exact, :3] = mapped[0] if jacobian else mapped
+            if jacobian:
+                out[exact, 3:12] = mapped[1].reshape(-1, 9)
+        if not jacobian:
+            return out[:, :3]
+        return out[:, :3], out[:, 3:12].reshape(-1, 3, 3)
+
+    def _map(self, x: np.ndarray, jacobian: bool):
+        """``u``, ``J`` (None without ``jacobian``), ``kappa p`` and the curvature at the foot (1/mm) of points, unchecked."""
+        i, delta, Td, U, V, r2, alpha, rho = self._foot(x)
         k2 = np.einsum("ij,ij->i", alpha, alpha)
         bent = k2 > _FLAT
         scale = np.zeros_like(rho)
@@ -189,7 +303,7 @@ class CentrelineFrame:
         u2 = r2 - (0.5 * scale * rho)[:, None] * alpha
         u = np.column_stack([u2, self.s[i] + delta])
         if not jacobian:
-            return u
+            return u, None, rho, np.sqrt(k2)
         J = np.empty((len(x), 3, 3))
         ds_dx = Td / (1.0 - rho)[:, None]
         # d(r2')/d(r2) = I - (rho / kappa^2) alpha alpha^T, and d(r2)/dx = [U; V] at the foot point
@@ -209,7 +323,7 @@ class CentrelineFrame:
         )
         J[:, :2, :] += d_u2[:, :, None] * ds_dx[:, None, :]
         J[:, 2, :] = ds_dx
-        return u, J
+        return u, J, rho, np.sqrt(k2)
 
     def bend(self, points_mm: np.ndarray) -> np.ndarray:
         """``kappa p`` per point: how far towards its centre of curvature it lies (the frame folds at 1).
@@ -264,6 +378,18 @@ class CentrelineFrame:
 
             self._tree = NearestPoints(self.points)
         return self._tree.nearest(x)
+
+
+def _linear_weights(n: int, stride: int) -> np.ndarray:
+    """(n, m) weights taking values at every ``stride``-th of ``n`` points (m of them, covering all n) to all n."""
+    m = (n - 1 + stride - 1) // stride + 1
+    position = np.arange(n) / stride
+    low = np.minimum(np.floor(position).astype(np.int64), m - 2)
+    t = position - low
+    weights = np.zeros((n, m))
+    weights[np.arange(n), low] = 1.0 - t
+    weights[np.arange(n), low + 1] = t
+    return weights
 
 
 def _reference_normal(points: np.ndarray, tangent0: np.ndarray) -> np.ndarray:

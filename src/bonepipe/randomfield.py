@@ -253,12 +253,6 @@ def field_at_points(
     return out if gradient else out[0]
 
 
-def _block_points(origin_mm, shape, spacing_mm) -> np.ndarray:
-    """The points (P, 3) of a grid block, in C order of its [x, y, z] index."""
-    axes = [origin_mm[d] + spacing_mm * np.arange(shape[d]) for d in range(3)]
-    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-
-
 def _warped_block(origin_mm, shape, spacing_mm, q, theta, eps, frame, gradient=False, where=None):
     """Eq. (1) at the frame coordinates of one block's points (and the gradient in world coordinates).
 
@@ -266,20 +260,18 @@ def _warped_block(origin_mm, shape, spacing_mm, q, theta, eps, frame, gradient=F
     :data:`OUTSIDE_VALUE` and a zero gradient.
     """
     shape = tuple(int(s) for s in shape)
-    x = _block_points(np.asarray(origin_mm, np.float64), shape, spacing_mm)
+    origin_mm = np.asarray(origin_mm, np.float64)
     flat = None if where is None else np.flatnonzero(np.asarray(where).reshape(-1))
-    if flat is not None:
-        x = x[flat]
     out = np.zeros((4 if gradient else 1, int(np.prod(shape))), np.float32)
     out[0] = OUTSIDE_VALUE
-    if len(x):
+    if flat is None or len(flat):
         if gradient:
-            u, J = frame.local(x, jacobian=True)
+            u, J = frame.local_on_grid(origin_mm, shape, spacing_mm, where=where, jacobian=True)
             g = field_at_points(u, q, theta, gradient=True, eps=eps)
             # chain rule: dG/dx_j = sum_i dG/du_i du_i/dx_j
             g = np.concatenate([g[:1], np.einsum("ip,pij->jp", g[1:], J)])
         else:
-            g = field_at_points(frame.local(x), q, theta, eps=eps)[None]
+            g = field_at_points(frame.local_on_grid(origin_mm, shape, spacing_mm, where=where), q, theta, eps=eps)[None]
         if flat is None:
             out[:] = g
         else:
