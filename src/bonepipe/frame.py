@@ -257,15 +257,17 @@ class CentrelineFrame:
             lattice = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
             u, J, rho, kappa = self._map(lattice, jacobian)
             # the interpolation's error, up to kappa h^2, within the tolerance at the sharpest bend here
-            allowed_mm = np.sqrt(
-                _LATTICE_TOLERANCE_MM / max(float(kappa[rho < _LATTICE_MAX_BEND].max(initial=0.0)), 1e-12)
-            )
+            usable = rho <= _LATTICE_MAX_BEND  # False for NaN too
+            allowed_mm = np.sqrt(_LATTICE_TOLERANCE_MM / max(float(kappa[usable].max(initial=0.0)), 1e-12))
             if stride * spacing_mm <= allowed_mm:
                 break
             stride = min(stride - 1, int(np.floor(allowed_mm / spacing_mm + 1e-9)))
         w_x, w_y, w_z = (_linear_weights(n, stride) for n in shape)
-        columns = [u] if not jacobian else [u, J.reshape(-1, 9)]
-        values = np.concatenate(columns + [(rho > _LATTICE_MAX_BEND).astype(np.float64)[:, None]], axis=1)
+        values = np.concatenate([u] if not jacobian else [u, J.reshape(-1, 9)], axis=1)
+        # a lattice point far out (beyond its centre of curvature) may not map at all: never used
+        unusable = ~np.isfinite(values).all(axis=1) | ~(rho <= _LATTICE_MAX_BEND)
+        values[unusable] = 0.0
+        values = np.concatenate([values, unusable.astype(np.float64)[:, None]], axis=1)
         # channels first, then along z and y on the lattice's x planes (contiguous matrix products)
         values = np.ascontiguousarray(values.T).reshape(-1, *counts) @ w_z.T
         values = np.matmul(w_y, values)
