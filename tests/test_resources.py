@@ -61,6 +61,35 @@ def test_the_real_face_count_picks_the_boolean_path_as_the_stage_does(stage):
         assert predicted >= max(near) - 1
 
 
+def test_assemble_on_a_known_thinned_surface_follows_its_face_count():
+    # the full-size real scapula (BodyParts3D): 113.3 M thinned faces; its assemble was killed at
+    # 21.7 GB RSS when the TV model had said 12.8 GB. The real T7 peaked at 8,515 MB with 43.9 M.
+    scapula = {
+        "tv_mm3": 65280.4,
+        "inner_area_mm2": 31485.2,
+        "inner_bbox_min_mm": [57.3, -102.6, 1184.2],
+        "inner_bbox_max_mm": [166.2, 4.8, 1349.6],
+        "outer_bbox_min_mm": [57.1, -102.8, 1184.0],
+        "outer_bbox_max_mm": [166.5, 5.1, 1349.9],
+        "posterior_volume_fraction": 0.408,
+        "slab_area_fraction": 0.091,
+    }
+    thin = {**GRIDS, "thin_spacing_mm": 0.07}
+    assert (
+        estimate_mem_mb("assemble", scapula, band_min_faces=3_000_000, input_faces=113_296_356, **thin) >= 1.1 * 21_700
+    )
+    t7 = {
+        **scapula,
+        "tv_mm3": 25793.9,
+        "inner_area_mm2": 8766.3,
+        "inner_bbox_min_mm": [-37.0, -66.7, 1179.5],
+        "inner_bbox_max_mm": [36.1, -0.9, 1241.6],
+        "outer_bbox_min_mm": [-37.2, -67.0, 1179.3],
+        "outer_bbox_max_mm": [36.3, -0.7, 1241.8],
+    }
+    assert estimate_mem_mb("assemble", t7, band_min_faces=3_000_000, input_faces=43_853_504, **thin) >= 1.1 * 8_515
+
+
 def test_render_follows_the_part_behind_its_cut_and_voxelize_its_fullest_slab():
     quarter, whole = (estimate("render", shape_of(2.0, posterior_volume_fraction=f)) for f in (0.25, 1.0))
     assert quarter < whole

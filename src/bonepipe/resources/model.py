@@ -62,6 +62,11 @@ THIN_FACES_PER_MM3 = 1500.0
 _ASSEMBLE_WHOLE_BASE_MB = 300.0
 _ASSEMBLE_WHOLE_MB_PER_MFACE = 700.0
 
+# assemble's band path on a known thinned surface: at least this many MB per million of its faces
+# (full-size real bones peaked at 194 (T7, 43.9 M faces) and 197 (rib 6, 57.4 M); the TV model
+# had said 12.8 GB for a real scapula of 113 M faces, which the kernel killed at 21.7 GB), x 1.1
+_ASSEMBLE_BAND_MB_PER_MFACE = 217.0
+
 # tune without a Conn.D target links its input to its output: the interpreter and imports only
 # (157 MB logged on T6)
 TUNE_LINK_MB = 200
@@ -255,6 +260,8 @@ def estimate_mem_mb(
             ISO_FACES_PER_MM3 * tv, band_min_faces, mb, _CLIP_WHOLE_BASE_MB, _CLIP_WHOLE_MB_PER_MFACE, input_faces
         )
     elif stage == "assemble":
+        if input_faces is not None:
+            mb = max(mb, _ASSEMBLE_BAND_MB_PER_MFACE * input_faces / 1e6)
         mb = _two_regimes_mb(
             THIN_FACES_PER_MM3 * face_density(thin_spacing_mm) * tv,
             band_min_faces,
