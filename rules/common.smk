@@ -118,11 +118,16 @@ def optional_flag(flag, key):
     return value
 
 
-# the surface whose face count picks the Boolean path of clip and assemble (whole or band)
-BOOLEAN_SURFACE = {
+# each stage's mesh input, whose face count (once it exists) picks the Boolean path of clip and
+# assemble (whole or band) and bounds the estimate from below (resources.model.MB_PER_MFACE_FLOOR)
+MESH_INPUT = {
     "clip": "results/{bone}/work/iso.ply",
-    "assemble": "results/{bone}/work/tuned.ply",
+    "thin": "results/{bone}/work/repaired.ply",
     "tune": "results/{bone}/work/thinned.ply",
+    "assemble": "results/{bone}/work/tuned.ply",
+    "render": "results/{bone}/trabecular.ply",
+    "voxelize": "results/{bone}/trabecular.ply",
+    "validate": "results/{bone}/trabecular.ply",
 }
 
 
@@ -136,7 +141,7 @@ def mem_mb(stage):
             return 2000 * attempt
         with open(shape_path) as fh:
             shape = json.load(fh)
-        surface = BOOLEAN_SURFACE.get(stage, "").format(bone=wildcards.bone)
+        surface = MESH_INPUT.get(stage, "").format(bone=wildcards.bone)
         faces = ply_face_count(surface) if surface and os.path.exists(surface) else None
         return estimate_mem_mb(
             stage,

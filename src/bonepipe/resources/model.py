@@ -62,10 +62,18 @@ THIN_FACES_PER_MM3 = 1500.0
 _ASSEMBLE_WHOLE_BASE_MB = 300.0
 _ASSEMBLE_WHOLE_MB_PER_MFACE = 700.0
 
-# assemble's band path on a known thinned surface: at least this many MB per million of its faces
-# (full-size real bones peaked at 194 (T7, 43.9 M faces) and 197 (rib 6, 57.4 M); the TV model
-# had said 12.8 GB for a real scapula of 113 M faces, which the kernel killed at 21.7 GB), x 1.1
-_ASSEMBLE_BAND_MB_PER_MFACE = 217.0
+# where the stage's mesh input exists (the rules pass its face count): at least this many MB per
+# million of its faces, 1.1 x the most of five full-size real bones (BodyParts3D T7, rib 6,
+# clavicle, manubrium, scapula at the 0.07 mm grid; docs/performance.md). The TV model had been
+# fitted on procedural bones and fell 1.3-2.7 x short on the clavicle and manubrium, and said
+# 12.8 GB for the scapula's assemble, which the kernel killed at 21.7 GB.
+MB_PER_MFACE_FLOOR = {
+    "thin": 972.0,  # per million faces of the repaired surface (710-884 measured)
+    "assemble": 217.0,  # of the thinned surface (178-197)
+    "render": 185.0,  # of the trabecular surface (109-168)
+    "voxelize": 119.0,  # (86-108)
+    "validate": 183.0,  # (93-166)
+}
 
 # tune without a Conn.D target links its input to its output: the interpreter and imports only
 # (157 MB logged on T6)
@@ -221,10 +229,13 @@ def estimate_mem_mb(
     attempt : int
         Snakemake attempt number (retries get proportionally more).
     input_faces : int, optional
-        For clip and assemble: faces of the surface the Booleans run on (the iso
-        surface, the thinned surface), when it exists. It decides between the
-        whole Booleans and the band, as the stage does; without it the path is
-        predicted from TV, and near the threshold the larger of the two is taken.
+        Faces of the stage's mesh input, when it exists. For clip and assemble
+        (the iso and the thinned surface) it decides between the whole
+        Booleans and the band, as the stage does; without it the path is
+        predicted from TV, and near the threshold the larger of the two is
+        taken. For thin (the repaired surface), assemble, render, voxelize and
+        validate (the trabecular surface) the estimate is at least
+        :data:`MB_PER_MFACE_FLOOR` per million of them.
     tuning : bool
         For tune: whether the bone's type has a Conn.D target (without one the
         stage only links its input to its output).
@@ -259,9 +270,9 @@ def estimate_mem_mb(
         mb = _two_regimes_mb(
             ISO_FACES_PER_MM3 * tv, band_min_faces, mb, _CLIP_WHOLE_BASE_MB, _CLIP_WHOLE_MB_PER_MFACE, input_faces
         )
-    elif stage == "assemble":
-        if input_faces is not None:
-            mb = max(mb, _ASSEMBLE_BAND_MB_PER_MFACE * input_faces / 1e6)
+    if input_faces is not None and stage in MB_PER_MFACE_FLOOR:
+        mb = max(mb, MB_PER_MFACE_FLOOR[stage] * input_faces / 1e6)
+    if stage == "assemble":
         mb = _two_regimes_mb(
             THIN_FACES_PER_MM3 * face_density(thin_spacing_mm) * tv,
             band_min_faces,
