@@ -5,8 +5,9 @@ gradient at ``u(x)`` for every grid point inside its anchor; the map ``u`` and
 its Jacobian cost more than the type-3 NUFFT. ``CentrelineFrame.local_on_grid``
 maps a coarse lattice exactly and interpolates between. This runs both on the
 same blocks of a shipped real rib (BodyParts3D; its centreline as the workflow
-extracts it), with the NUFFT beside them, and prints the times, their ratio
-and the largest difference of ``u``.
+extracts it), with the NUFFT beside them, and prints the times, the largest
+difference of ``u`` and a line of ratios. Both run in one process on the
+same points (times only; their memory is a block's).
 
     python bench/frame_map.py [--bone rib_left_06] [--blocks 6] [--spacing-mm 0.1]
 """
@@ -71,9 +72,10 @@ def main() -> None:
         print(f"  {name:28s} {seconds:7.2f} s  ({1e6 * seconds / total:.2f} us a point)")
     exact = timings["exact map"] + timings["NUFFT (value and gradient)"]
     lattice = timings["lattice map"] + timings["NUFFT (value and gradient)"]
-    print(f"  map: lattice / exact = {timings['lattice map'] / timings['exact map']:.3f}")
-    print(f"  map + NUFFT: {lattice / exact:.3f} of the exact map's")
     print(f"  largest |u - u_exact| = {worst:.2e} mm")
+    print(
+        f"ratios: map lattice/exact {timings['lattice map'] / timings['exact map']:.3f}, with the NUFFT {lattice / exact:.3f}"
+    )
 
 
 if __name__ == "__main__":
