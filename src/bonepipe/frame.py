@@ -9,7 +9,7 @@ grid the map (smooth on the scale of the bend, millimetres) is evaluated
 exactly on a lattice of up to 0.4 mm, finer where the curve bends tightly, and
 interpolated trilinearly between (:meth:`CentrelineFrame.local_on_grid`: aimed
 at 2e-3 mm from the exact map, at most 3.3e-3 mm measured on a real rib, a
-thirtieth of a thinning-grid step, for a quarter of the map's cost there).
+thirtieth of a thinning-grid step, for a third of the map's cost there).
 
 The frame (:class:`CentrelineFrame`) is ``u = (a, b, s)``: ``s`` the arc length of
 the point's foot on the centreline, ``(a, b)`` its offset in the cross-section,
