@@ -9,6 +9,7 @@ from bonepipe.errors import BoneError
 from bonepipe.mesh.convert import from_manifold, from_meshset, to_manifold, to_meshset, to_polydata
 from bonepipe.mesh.intersect import self_intersecting_faces
 from bonepipe.mesh.measure import (
+    component_volumes_areas,
     face_volumes_areas,
     is_float32_exact,
     longest_edge,
@@ -107,6 +108,32 @@ def test_closed_oriented_and_components_of_two_balls():
     assert stats["n_components"] == 3 and stats["solid_pieces"] == 3 and stats["cavities"] == 0
     assert stats["genus"] == 0 and stats["euler_characteristic"] == 6 and stats["closed"]
     assert stats["volume_mm3"] == pytest.approx(both.volume, rel=1e-12)
+
+
+def test_slivers_dropped_in_place_as_by_copy():
+    big, small, tiny = sphere(2.0, 48), sphere(0.5, 24), sphere(0.01, 8)
+    small.apply_translation([5.0, 0.0, 0.0])
+    tiny.apply_translation([0.0, 5.0, 0.0])
+    # the sliver between the two kept pieces: compaction must move the second one forward
+    surface = trimesh.util.concatenate([big, tiny, small])
+    copied, n, labels, (vol, area) = drop_slivers(surface, 1e-5, return_components=True)
+    work = trimesh.Trimesh(surface.vertices.copy(), surface.faces.copy(), process=False)
+    packed, n2, labels2, (vol2, area2) = drop_slivers(work, 1e-5, return_components=True, in_place=True)
+    assert n == n2 == 1
+    assert np.array_equal(packed.faces, copied.faces) and np.array_equal(packed.vertices, copied.vertices)
+    assert np.array_equal(labels, labels2) and np.array_equal(vol, vol2) and np.array_equal(area, area2)
+    # the components' sums, block by block, are the per-face measures summed by label
+    fv, fa = face_volumes_areas(packed)
+    assert np.allclose(vol, np.bincount(labels, weights=fv), rtol=1e-12, atol=0)
+    assert np.allclose(area, np.bincount(labels, weights=fa), rtol=1e-12, atol=0)
+    assert np.allclose(component_volumes_areas(packed, labels, chunk=7)[0], vol, rtol=1e-12, atol=0)
+    assert vol == pytest.approx([big.volume, small.volume], rel=1e-12)
+    # (the centre of the measures moved with the dropped sliver: round-off only)
+    assert surface_stats(packed, labels, closed=True, component_measures=(vol, area)) == pytest.approx(
+        surface_stats(packed), rel=1e-12
+    )
+    with pytest.raises(ValueError, match="need the face_labels"):
+        surface_stats(packed, component_measures=(vol, area))
 
 
 # ---------------------------------------------------------------- convert

@@ -38,6 +38,19 @@ def is_float32_exact(values: np.ndarray, block: int = 4_000_000) -> bool:
     return True
 
 
+def _face_blocks(mesh: trimesh.Trimesh, chunk: int):
+    """``(start, volumes, areas)`` of ``chunk`` faces at a time (see :func:`face_volumes_areas`)."""
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces)
+    # about the centroid of the bounding box: less round-off than about the origin
+    centre = 0.5 * (v.min(axis=0) + v.max(axis=0)) if len(v) else np.zeros(3)
+    for start in range(0, len(f), chunk):
+        block = f[start : start + chunk]
+        a, b, c = (v[block[:, k]] - centre for k in range(3))
+        cross = np.cross(b - a, c - a)
+        yield start, np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0, 0.5 * np.sqrt(np.einsum("ij,ij->i", cross, cross))
+
+
 def face_volumes_areas(mesh: trimesh.Trimesh, chunk: int = 1_000_000) -> tuple[np.ndarray, np.ndarray]:
     """Signed volume of the tetrahedron (centre, face) and area of every face.
 
@@ -63,18 +76,50 @@ def face_volumes_areas(mesh: trimesh.Trimesh, chunk: int = 1_000_000) -> tuple[n
     areas : ndarray (m,) float64
         Area of each face (mm^2).
     """
-    v = np.asarray(mesh.vertices, dtype=np.float64)
-    f = np.asarray(mesh.faces, dtype=np.int64)
-    # about the centroid of the bounding box: less round-off than about the origin
-    centre = 0.5 * (v.min(axis=0) + v.max(axis=0)) if len(v) else np.zeros(3)
-    vol = np.empty(len(f))
-    area = np.empty(len(f))
-    for start in range(0, len(f), chunk):
-        block = f[start : start + chunk]
-        a, b, c = (v[block[:, k]] - centre for k in range(3))
-        cross = np.cross(b - a, c - a)
-        area[start : start + chunk] = 0.5 * np.sqrt(np.einsum("ij,ij->i", cross, cross))
-        vol[start : start + chunk] = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
+    n_f = len(mesh.faces)
+    vol, area = np.empty(n_f), np.empty(n_f)
+    for start, v, a in _face_blocks(mesh, chunk):
+        vol[start : start + len(v)], area[start : start + len(a)] = v, a
+    return vol, area
+
+
+def component_volumes_areas(
+    mesh: trimesh.Trimesh, labels: np.ndarray, n_components: int | None = None, chunk: int = 1_000_000
+) -> tuple[np.ndarray, np.ndarray]:
+    """Signed enclosed volume and area of each component, with no per-face arrays.
+
+    The sums of :func:`face_volumes_areas` by ``labels``, block by block: on a
+    surface of tens of millions of faces that saves its two float64 arrays
+    (16 bytes a face).
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Triangle surface (mm) whose components are closed (for the volumes).
+    labels : ndarray of int (m,)
+        Component of each face, 0 to ``n_components - 1``
+        (:func:`bonepipe.mesh.topology.face_components`).
+    n_components : int, optional
+        Number of components (default: ``labels.max() + 1``).
+    chunk : int
+        Faces per block.
+
+    Returns
+    -------
+    volumes : ndarray (n_components,) float64
+        Signed volume enclosed by each component (mm^3).
+    areas : ndarray (n_components,) float64
+        Area of each component (mm^2).
+    """
+    labels = np.asarray(labels)
+    if len(labels) != len(mesh.faces):
+        raise ValueError(f"{len(labels)} labels for {len(mesh.faces)} faces")
+    n = int(labels.max()) + 1 if n_components is None and len(labels) else int(n_components or 0)
+    vol, area = np.zeros(n), np.zeros(n)
+    for start, v, a in _face_blocks(mesh, chunk):
+        block = labels[start : start + len(v)]
+        vol += np.bincount(block, weights=v, minlength=n)
+        area += np.bincount(block, weights=a, minlength=n)
     return vol, area
 
 

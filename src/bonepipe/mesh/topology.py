@@ -11,7 +11,7 @@ import scipy.sparse
 import scipy.sparse.csgraph
 import trimesh
 
-from .measure import face_volumes_areas
+from .measure import component_volumes_areas
 from .memory import LARGE_FACES, free_dropped_meshes
 
 
@@ -312,8 +312,7 @@ def component_volumes(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
         boundary).
     """
     labels = face_components(mesh.faces, len(mesh.vertices))
-    vol, _ = face_volumes_areas(mesh)
-    return labels, np.bincount(labels, weights=vol)
+    return labels, component_volumes_areas(mesh, labels)[0]
 
 
 def largest_component(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int, np.ndarray]:
@@ -350,7 +349,8 @@ def largest_component(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, int, np.n
 def drop_slivers(
     mesh: trimesh.Trimesh,
     min_volume_mm3: float = 1e-5,
-    return_face_data: bool = False,
+    return_components: bool = False,
+    in_place: bool = False,
 ) -> tuple[trimesh.Trimesh, int] | tuple[trimesh.Trimesh, int, np.ndarray, tuple[np.ndarray, np.ndarray]]:
     """Remove surface components enclosing less than ``min_volume_mm3`` (Boolean round-off).
 
@@ -364,9 +364,14 @@ def drop_slivers(
         Surface whose components are closed (mm).
     min_volume_mm3 : float
         Least enclosed volume (absolute, mm^3) of a component that is kept.
-    return_face_data : bool
-        Also return the face component labels and the per-face measures of the
-        result (for :func:`surface_stats`, which then need not compute them again).
+    return_components : bool
+        Also return the face component labels and the components' volumes
+        and areas of the result (for :func:`surface_stats`, which then need not
+        compute them again).
+    in_place : bool
+        Compact ``mesh``'s own arrays rather than copy the kept faces (the
+        caller gives ``mesh`` up: on a surface of tens of millions of faces a
+        copy is gigabytes); the result is a view of them.
 
     Returns
     -------
@@ -375,36 +380,70 @@ def drop_slivers(
     n_removed : int
         Number of components removed.
     labels : ndarray of int64 (m,)
-        Only with ``return_face_data``: component of each face of the result,
+        Only with ``return_components``: component of each face of the result,
         numbered 0, 1, ... in the order of :func:`face_components`.
-    face_measures : (ndarray (m,), ndarray (m,))
-        Only with ``return_face_data``: the result's faces' signed volumes and
-        areas (:func:`bonepipe.mesh.measure.face_volumes_areas` of the input,
-        whose volumes sum to the same enclosed volume).
+    component_measures : (ndarray, ndarray)
+        Only with ``return_components``: each component's signed enclosed
+        volume (mm^3) and area (mm^2)
+        (:func:`bonepipe.mesh.measure.component_volumes_areas`).
     """
     if len(mesh.faces) == 0:
         empty = np.zeros(0)
-        return (mesh, 0, np.zeros(0, np.int64), (empty, empty)) if return_face_data else (mesh, 0)
+        return (mesh, 0, np.zeros(0, np.int64), (empty, empty)) if return_components else (mesh, 0)
     labels = face_components(mesh.faces, len(mesh.vertices))
-    vol, area = face_volumes_areas(mesh)
-    small = np.abs(np.bincount(labels, weights=vol)) < min_volume_mm3
+    n_comp = int(labels.max()) + 1
+    vol, area = component_volumes_areas(mesh, labels, n_comp)
+    small = np.abs(vol) < min_volume_mm3
     out, n = mesh, 0
     if small.any():
         keep = ~small[labels]
-        out, _ = keep_faces(mesh, keep)
+        if in_place:
+            out, labels = _compact_in_place(mesh, keep, labels)
+        else:
+            out, _ = keep_faces(mesh, keep)
+            labels = labels[keep]
+        del keep
         # the kept components renumbered in order (a running count, not a sort)
-        labels = labels[keep]
         np.take(np.cumsum(~small) - 1, labels, out=labels, mode="clip")
-        vol, area = vol[keep], area[keep]
+        vol, area = vol[~small], area[~small]
         n = int(small.sum())
-    return (out, n, labels, (vol, area)) if return_face_data else (out, n)
+    return (out, n, labels, (vol, area)) if return_components else (out, n)
+
+
+def _compact_in_place(
+    mesh: trimesh.Trimesh, keep: np.ndarray, labels: np.ndarray, block: int = 1_000_000
+) -> tuple[trimesh.Trimesh, np.ndarray]:
+    """:func:`keep_faces` without a copy: the kept faces, the vertices they use and the kept
+    labels moved to the front of ``mesh``'s own arrays (rows only move forward), returned as
+    views. The same mesh, vertex order and labels as ``keep_faces`` gives."""
+    faces = np.asarray(mesh.faces)
+    verts = np.asarray(mesh.vertices)
+    used = np.zeros(len(verts), dtype=bool)
+    n_f = 0
+    for start in range(0, len(faces), block):
+        rows = keep[start : start + block]
+        part, lab = faces[start : start + block][rows], labels[start : start + block][rows]
+        faces[n_f : n_f + len(part)], labels[n_f : n_f + len(part)] = part, lab
+        used[part.ravel()] = True
+        n_f += len(part)
+    new_index = np.cumsum(used, dtype=np.int64) - 1
+    n_v = int(new_index[-1]) + 1 if len(new_index) else 0
+    for start in range(0, n_f, block):
+        part = faces[start : min(start + block, n_f)]
+        np.take(new_index, part, out=part, mode="clip")
+    del new_index
+    kept_v = np.flatnonzero(used)
+    del used
+    for start in range(0, n_v, block):
+        verts[start : start + block][: len(kept_v[start : start + block])] = verts[kept_v[start : start + block]]
+    return trimesh.Trimesh(verts[:n_v], faces[:n_f], process=False), labels[:n_f]
 
 
 def surface_stats(
     mesh: trimesh.Trimesh,
     face_labels: np.ndarray | None = None,
     closed: bool | None = None,
-    face_measures: tuple[np.ndarray, np.ndarray] | None = None,
+    component_measures: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> dict:
     """Exact measures of a closed surface: volume (mm^3), area (mm^2), topology.
 
@@ -419,9 +458,9 @@ def surface_stats(
         True if the caller knows every edge has exactly two faces (a component
         of a surface :func:`is_closed_oriented` accepted): the edges are then
         ``3 F / 2`` and not counted (a sort of every half-edge saved).
-    face_measures : (ndarray (m,), ndarray (m,)), optional
-        The faces' signed volumes and areas if known
-        (:func:`bonepipe.mesh.measure.face_volumes_areas`).
+    component_measures : (ndarray, ndarray), optional
+        With ``face_labels``: each component's signed volume and area if known
+        (:func:`bonepipe.mesh.measure.component_volumes_areas`).
 
     Returns
     -------
@@ -452,9 +491,13 @@ def surface_stats(
             "closed": True,
         }
     n_v = len(mesh.vertices)
-    vol, area = face_volumes_areas(mesh) if face_measures is None else face_measures
+    if component_measures is not None and face_labels is None:
+        raise ValueError("component_measures need the face_labels they were summed by")
     labels = face_components(faces, n_v) if face_labels is None else np.asarray(face_labels)
-    comp_vol = np.bincount(labels, weights=vol)
+    if component_measures is None:
+        comp_vol, comp_area = component_volumes_areas(mesh, labels)
+    else:
+        comp_vol, comp_area = (np.asarray(x, dtype=np.float64) for x in component_measures)
     if closed:
         n_edges = 3 * len(faces) // 2
     else:
@@ -463,8 +506,8 @@ def surface_stats(
     chi = used - n_edges + len(faces)
     n_comp = len(comp_vol)
     return {
-        "volume_mm3": float(vol.sum()),
-        "area_mm2": float(area.sum()),
+        "volume_mm3": float(comp_vol.sum()),
+        "area_mm2": float(comp_area.sum()),
         "n_vertices": used,
         "n_faces": int(len(faces)),
         "n_components": n_comp,

@@ -89,9 +89,9 @@ def assemble_bone(
     meshes, info = {}, {}
 
     def finish(name, make, empty_error=None):
-        # ``make`` builds the mesh, so that this frame holds the only reference to it and the
-        # sliver-free copy replaces it (freed at once: see bonepipe.mesh.memory)
-        mesh, dropped, labels, measures = drop_slivers(make(), min_sliver_mm3, return_face_data=True)
+        # ``make`` builds the mesh, so that this frame holds the only reference to it: the slivers
+        # are dropped in its own arrays (no second copy of a surface of tens of millions of faces)
+        mesh, dropped, labels, measures = drop_slivers(make(), min_sliver_mm3, return_components=True, in_place=True)
         free_dropped_meshes()
         if empty_error and len(mesh.faces) == 0:
             raise ValueError(empty_error)
@@ -99,7 +99,7 @@ def assemble_bone(
             log.info("assemble: dropped %d Boolean round-off sliver(s) from %s", dropped, name)
         # closed by construction: manifold3d returns manifolds, and the band's join is checked
         # closed (bonepipe.mesh.boolean); whole components of either are closed too
-        info[name] = surface_stats(mesh, labels, closed=True, face_measures=measures)
+        info[name] = surface_stats(mesh, labels, closed=True, component_measures=measures)
         info[name]["slivers_dropped"] = dropped
         del labels, measures
         if sink is None:
