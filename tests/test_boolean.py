@@ -47,6 +47,16 @@ def test_band_booleans_equal_whole_booleans(ball):
     # the two results partition the ball
     total = band["intersection"][0].volume + band["small_minus_big"][0].volume
     assert total == pytest.approx(ball.volume, rel=1e-6)
+    # a caller that gives the big surface up gets the same results, bit for bit, and it empty
+    # (moved 3 mm: about a frame offset, so the Booleans work on a copy)
+    given = trimesh.Trimesh(big.vertices + 3.0, big.faces.copy(), process=False)
+    ball3 = trimesh.Trimesh(ball.vertices + 3.0, ball.faces, process=False)
+    moved, _ = boolean.banded_booleans(trimesh.Trimesh(given.vertices, given.faces, process=False), ball3, min_faces=0)
+    released, _ = boolean.banded_booleans(given, ball3, min_faces=0, release_big=True)
+    assert len(given.faces) == 0 and len(given.vertices) == 0
+    for op in boolean.OPS:
+        assert np.array_equal(released[op][0].vertices, moved[op][0].vertices)
+        assert np.array_equal(released[op][0].faces, moved[op][0].faces)
 
 
 @pytest.mark.slow

@@ -231,6 +231,7 @@ def cmd_assemble(a: argparse.Namespace) -> None:
         band_min_faces=a.band_min_faces,
         bone=a.bone,
         sink=lambda name, mesh: save_mesh(mesh, paths[name]),
+        release_anchored=True,
     )
     write_json(info, a.info)
 

@@ -326,6 +326,7 @@ def banded_booleans(
     resolution_mm: float = 0.15,
     workers: int = 1,
     min_faces: int = 3_000_000,
+    release_big: bool = False,
 ) -> tuple[dict[str, tuple[trimesh.Trimesh, np.ndarray]] | JoinedResults, dict]:
     """``big`` intersected with ``small`` and ``small`` minus ``big``, computed near ``small``.
 
@@ -349,6 +350,10 @@ def banded_booleans(
     min_faces : int
         Below this many faces of ``big`` the whole Booleans are computed
         directly (they are then cheap, and the band costs its setup).
+    release_big : bool
+        Empty ``big`` (its arrays released) once its copy about the frame
+        offset is made, for a caller that gives it up: the vertices of a
+        surface of tens of millions of faces are not held twice.
 
     Returns
     -------
@@ -374,7 +379,11 @@ def banded_booleans(
     # about a whole-mm point at the small surface's centre: manifold3d's float32 then rounds alike
     # wherever the bone sits (a float32-exact surface stays exact, shifted by whole millimetres)
     offset = np.round(0.5 * (np.asarray(small.bounds[0], float) + np.asarray(small.bounds[1], float)))
-    big, small = _translated(big, -offset), _translated(small, -offset)
+    moved = _translated(big, -offset)
+    if release_big and moved is not big:
+        big.vertices, big.faces = np.zeros((0, 3)), np.zeros((0, 3), np.int64)  # the faces stay in ``moved``
+    big, small = moved, _translated(small, -offset)
+    del moved
     if len(big.faces) < min_faces:
         results, info = whole_booleans(big, small, ops, what), {"path": "whole (small surface)"}
     else:
@@ -395,13 +404,15 @@ def _translated(mesh: trimesh.Trimesh, offset: np.ndarray) -> trimesh.Trimesh:
 
 
 def _moved_results(results, offset: np.ndarray):
-    """Boolean results moved back by ``offset``; a :class:`JoinedResults` stays lazy."""
+    """Boolean results moved back by ``offset``, in place (each is built for its caller alone);
+    a :class:`JoinedResults` stays lazy."""
     if not np.any(offset):
         return results
 
     def moved(pair):
         mesh, from_small = pair
-        return _translated(mesh, offset), from_small
+        mesh.vertices += offset
+        return mesh, from_small
 
     if isinstance(results, JoinedResults):
         return JoinedResults(list(results), lambda op: moved(results[op]))

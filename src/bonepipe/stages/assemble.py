@@ -45,6 +45,7 @@ def assemble_bone(
     bone: str = "bone",
     min_sliver_mm3: float = 1e-5,
     sink: Callable[[str, trimesh.Trimesh], None] | None = None,
+    release_anchored: bool = False,
 ) -> tuple[dict[str, trimesh.Trimesh], dict]:
     """Build the four compartments of one bone from its surfaces.
 
@@ -65,6 +66,9 @@ def assemble_bone(
     sink : callable(name, mesh), optional
         Receives each mesh as soon as it is final, which is then not kept
         (memory: the big meshes are not all held at once).
+    release_anchored : bool
+        Empty ``anchored`` once the Booleans have their copy of it (for a
+        caller that gives it up: its vertices are then not held twice).
 
     Returns
     -------
@@ -111,7 +115,12 @@ def assemble_bone(
     # trabecular = thinned ^ inner and marrow = inner - thinned, computed near the inner surface;
     # each result is built when popped, so one large surface is held at a time
     results, band_info = banded_booleans(
-        anchored, inner, ("intersection", "small_minus_big"), bone, min_faces=band_min_faces
+        anchored,
+        inner,
+        ("intersection", "small_minus_big"),
+        bone,
+        min_faces=band_min_faces,
+        release_big=release_anchored,
     )
     # (ruff's F821 below: the lambdas run inside finish, before the names are deleted)
     finish(
