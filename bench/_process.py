@@ -19,3 +19,23 @@ def in_fresh_process(target, *args):
     out = queue.get()
     proc.join()
     return out
+
+
+def baseline_tree(root, work, commit):
+    """A git worktree of ``commit`` at ``work/baseline`` (made once; reused if it exists)."""
+    import subprocess
+    from pathlib import Path
+
+    tree = Path(work) / "baseline"
+    if not tree.exists():
+        subprocess.run(
+            ["git", "-C", str(root), "worktree", "add", "--detach", str(tree), commit], check=True, capture_output=True
+        )
+    return tree
+
+
+def remove_tree(root, tree) -> None:
+    """Remove a worktree made by :func:`baseline_tree`."""
+    import subprocess
+
+    subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(tree)], capture_output=True)

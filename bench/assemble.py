@@ -24,6 +24,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
+from _process import baseline_tree, remove_tree  # noqa: E402
+
 from bonepipe.io.ply import ply_face_count  # noqa: E402
 
 MESHES = ("cortical", "trabecular", "marrow", "bone")
@@ -58,13 +60,7 @@ def main() -> None:
     if not (args.bone_dir / "work" / "tuned.ply").exists():
         raise SystemExit(f"{args.bone_dir}: no work/tuned.ply (build the bone with --notemp)")
     work = args.work or Path(tempfile.mkdtemp(prefix="bonepipe-assemble-"))
-    base_tree = work / "baseline"
-    if not base_tree.exists():
-        subprocess.run(
-            ["git", "-C", str(ROOT), "worktree", "add", "--detach", str(base_tree), args.baseline],
-            check=True,
-            capture_output=True,
-        )
+    base_tree = baseline_tree(ROOT, work, args.baseline)
     faces = ply_face_count(args.bone_dir / "work" / "tuned.ply") or 0
     rows = {}
     try:
@@ -73,7 +69,7 @@ def main() -> None:
             wall, peak = rows[name]
             print(f"{name}: {wall:.1f} s, peak {peak:.0f} MB ({peak / max(faces, 1) * 1e6:.0f} MB per M faces)")
     finally:
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base_tree)], capture_output=True)
+        remove_tree(ROOT, base_tree)
     identical = all(
         filecmp.cmp(work / "out" / "baseline" / f"{n}.ply", work / "out" / "this" / f"{n}.ply", shallow=False)
         for n in MESHES

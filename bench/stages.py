@@ -43,6 +43,8 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
+from _process import baseline_tree, remove_tree  # noqa: E402
+
 from bonepipe.config import bone_type_settings, with_defaults  # noqa: E402
 
 
@@ -88,13 +90,7 @@ def main() -> None:
 
     work = Path(args.work or tempfile.mkdtemp(prefix="bonepipe-stages-"))
     work.mkdir(parents=True, exist_ok=True)
-    base_tree = work / "baseline"
-    if not base_tree.exists():
-        subprocess.run(
-            ["git", "-C", str(ROOT), "worktree", "add", "--detach", str(base_tree), args.baseline],
-            check=True,
-            capture_output=True,
-        )
+    base_tree = baseline_tree(ROOT, work, args.baseline)
     trees = {"baseline": base_tree / "src", "this": ROOT / "src"}
     b, d = args.bone, work / "inputs"
     d.mkdir(exist_ok=True)
@@ -292,7 +288,7 @@ def main() -> None:
     print(f"{'Tb.Th 0.02':<10}{th[0]:11.4f}{th[1]:11.4f}")
     print(f"time_ratio={tot['baseline'] / tot['this']:.2f}")
     if not args.work:
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base_tree)], check=False)
+        remove_tree(ROOT, base_tree)
 
 
 if __name__ == "__main__":
