@@ -142,3 +142,35 @@ def test_tune_without_a_target_is_estimated_as_the_link_it_makes():
     shape = shape_of(1.0)
     assert estimate("tune", shape, tuning=False, attempt=2) == 2 * TUNE_LINK_MB
     assert estimate("tune", shape) > 10 * TUNE_LINK_MB
+
+
+def test_benchmarks_table_reports_the_estimate_the_rule_reserved(tmp_path):
+    # the rule's mem_mb read the face count of the job's input mesh; the table, made when that
+    # temporary mesh is gone, finds it in the summary of the stage that made it
+    from bonepipe.stages.benchmarks import benchmark_table, recorded_input_faces
+
+    shape, faces = shape_of(1.0), 53_772_800
+    work = tmp_path / "results" / "B" / "work"
+    work.mkdir(parents=True)
+    (work / "shape.json").write_text(json.dumps(shape))
+    (work / "assemble.json").write_text(
+        json.dumps({"boolean": {"input_faces": faces}, "trabecular": {"n_faces": faces - 10}})
+    )
+    (work / "tune.json").write_text(json.dumps({"conn_d_target_mm3": None}))
+    for rule in ("assemble", "render", "thin", "tune"):
+        bench = tmp_path / "benchmarks" / "B" / f"{rule}.tsv"
+        bench.parent.mkdir(parents=True, exist_ok=True)
+        bench.write_text("s\tmax_rss\n12.5\t900\n")
+    logs = tmp_path / "logs" / "B"
+    logs.mkdir(parents=True)
+    (logs / "assemble.log").write_text("12:00:00 INFO [B] assemble done in 12.5 s, peak memory 9609 MB\n")
+    table = benchmark_table(
+        tmp_path / "benchmarks", tmp_path / "results", tmp_path / "logs", **GRIDS, band_min_faces=BANDS
+    ).set_index("rule")
+    reserved = estimate("assemble", shape, input_faces=faces)
+    assert reserved > estimate("assemble", shape)  # the face floor, not the TV model
+    assert table.loc["assemble", "mem_mb_estimate"] == reserved
+    assert table.loc["assemble", "peak_rss_mb"] == 9609
+    assert table.loc["render", "mem_mb_estimate"] == estimate("render", shape, input_faces=faces - 10)
+    assert table.loc["thin", "mem_mb_estimate"] == estimate("thin", shape)  # no repair.json
+    assert recorded_input_faces(work, "thin") is None and recorded_input_faces(work, "field") is None

@@ -14,6 +14,49 @@ from ..resources.model import MODELLED_STAGES, estimate_mem_mb
 
 COLUMNS = ["bone", "rule", "s", "max_rss_mb", "peak_rss_mb", "mem_mb_estimate"]
 
+# each stage's mesh input as the stage summaries record its face count (the temporary meshes are
+# gone when the table is made): the count the rule's mem_mb read from the mesh itself
+# (rules/common.smk, MESH_INPUT)
+INPUT_FACES = {
+    "clip": ("clip.json", ("boolean", "input_faces")),
+    "thin": ("repair.json", ("n_faces",)),
+    "tune": ("thin.json", ("n_faces",)),
+    "assemble": ("assemble.json", ("boolean", "input_faces")),
+    "render": ("assemble.json", ("trabecular", "n_faces")),
+    "voxelize": ("assemble.json", ("trabecular", "n_faces")),
+    "validate": ("assemble.json", ("trabecular", "n_faces")),
+}
+
+
+def recorded_input_faces(work_dir: str | os.PathLike, stage: str) -> int | None:
+    """Faces of ``stage``'s mesh input as recorded in a bone's ``work/`` summaries (None if not).
+
+    Parameters
+    ----------
+    work_dir : path-like
+        The bone's ``results/{bone}/work`` directory.
+    stage : str
+        Rule name.
+
+    Returns
+    -------
+    int or None
+        The face count, or None for a stage without a mesh input or a summary
+        not (yet) written.
+    """
+    if stage not in INPUT_FACES:
+        return None
+    name, keys = INPUT_FACES[stage]
+    path = Path(work_dir) / name
+    if not path.exists():
+        return None
+    value = read_json(path)
+    for key in keys:
+        if not isinstance(value, dict) or key not in value:
+            return None
+        value = value[key]
+    return int(value) if value is not None else None
+
 
 def benchmark_table(
     benchmark_dir: str | os.PathLike,
@@ -45,22 +88,28 @@ def benchmark_table(
     Returns
     -------
     DataFrame
-        The estimate without the face count of the job's input (first attempt).
+        ``mem_mb_estimate`` is what the rule reserved on its first attempt:
+        the model's estimate from ``shape.json`` and, where a summary records
+        it, the face count of the job's mesh input
+        (:func:`recorded_input_faces`).
     """
     rows = []
     for p in sorted(Path(benchmark_dir).glob("*/*.tsv")):
         t = pd.read_csv(p, sep="\t")
         bone, rule = p.parent.name, p.stem
-        shape_path = Path(results_dir) / bone / "work" / "shape.json"
+        work = Path(results_dir) / bone / "work"
         estimate = float("nan")
-        if shape_path.exists() and rule in MODELLED_STAGES:
+        if (work / "shape.json").exists() and rule in MODELLED_STAGES:
+            tune = read_json(work / "tune.json") if (work / "tune.json").exists() else {}
             estimate = estimate_mem_mb(
                 rule,
-                read_json(shape_path),
+                read_json(work / "shape.json"),
                 field_spacing_mm=field_spacing_mm,
                 thin_spacing_mm=thin_spacing_mm,
                 voxel_size_mm=voxel_size_mm,
                 band_min_faces=band_min_faces.get(rule),
+                input_faces=recorded_input_faces(work, rule),
+                tuning=tune.get("conn_d_target_mm3", True) is not None,
             )
         rows.append(
             {
