@@ -1,11 +1,13 @@
 """Record jobs' measured peaks with the bone measures the memory model reads, for its tests.
 
     python bench/recorded_jobs.py --from DIR [DIR ...] [--peaks-gb tests/data/full_size_peaks.csv]
-                                  --out tests/data/recorded_jobs.csv
+                                  --out tests/data/recorded_jobs.csv [--append]
 
 ``--from``: finished workflow directories; every job of a modelled stage gives
-a row with its logged peak (MB), the face count of the surface clip or
-assemble cut (from clip.json / thin.json), and the bone's ``shape.json``.
+a row with its logged peak (MB), the face count of its mesh input as the
+stage summaries record it (:func:`bonepipe.stages.benchmarks.recorded_input_faces`),
+and the bone's ``shape.json``. ``--append``: keep the rows already in
+``--out`` from other sources (a source is the directory's name).
 ``--peaks-gb``: a table of peaks in GB per bone and stage for full-size
 built-in bones (from earlier runs' logs); each bone's shape is computed here
 (prepare and shape stages at scale 1), and the face count is left unknown.
@@ -26,6 +28,7 @@ sys.path.insert(0, str(ROOT / "src"))
 
 from bonepipe.logs import logged_peak_mb  # noqa: E402
 from bonepipe.resources.model import MODELLED_STAGES  # noqa: E402
+from bonepipe.stages.benchmarks import recorded_input_faces  # noqa: E402
 
 
 def from_workflow(d: Path) -> list[dict]:
@@ -37,11 +40,7 @@ def from_workflow(d: Path) -> list[dict]:
             continue
         peak = logged_peak_mb(d / "logs" / bone / f"{stage}.log")
         sampled = float(pd.read_csv(tsv, sep="\t")["max_rss"].iloc[-1])
-        faces = None
-        if stage == "clip" and (work / "clip.json").is_file():
-            faces = json.loads((work / "clip.json").read_text())["boolean"]["input_faces"]
-        if stage == "assemble" and (work / "thin.json").is_file():
-            faces = json.loads((work / "thin.json").read_text())["n_faces"]
+        faces = recorded_input_faces(work, stage)
         rows.append(
             {
                 "source": d.name,
@@ -87,11 +86,15 @@ def main() -> None:
     ap.add_argument("--from", dest="dirs", nargs="*", type=Path, default=[])
     ap.add_argument("--peaks-gb", type=Path)
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--append", action="store_true", help="keep --out's rows of other sources")
     args = ap.parse_args()
     rows = [row for d in args.dirs for row in from_workflow(d)]
     if args.peaks_gb:
         rows += from_peaks_table(args.peaks_gb)
     df = pd.DataFrame(rows)
+    if args.append and args.out.exists():
+        old = pd.read_csv(args.out)
+        df = pd.concat([old[~old["source"].isin(set(df["source"]))], df], ignore_index=True)
     df["input_faces"] = df["input_faces"].astype("Int64")
     df.to_csv(args.out, index=False)
     print(f"{len(df)} jobs -> {args.out}")

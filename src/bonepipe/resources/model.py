@@ -64,15 +64,17 @@ _ASSEMBLE_WHOLE_MB_PER_MFACE = 700.0
 
 # where the stage's mesh input exists (the rules pass its face count): at least this many MB per
 # million of its faces, 1.1 x the most of five full-size real bones (BodyParts3D T7, rib 6,
-# clavicle, manubrium, scapula at the 0.07 mm grid; docs/performance.md). The TV model had been
-# fitted on procedural bones and fell 1.3-2.7 x short on the clavicle and manubrium, and said
-# 12.8 GB for the scapula's assemble, which the kernel killed at 21.7 GB.
+# clavicle, manubrium, scapula at the 0.07 mm grid) and the full-size density scan's four T9
+# (BV/TV 10-25 %; docs/performance.md). The TV model had been fitted on procedural bones and fell
+# 1.3-2.7 x short on the clavicle and manubrium, and said 12.8 GB for the scapula's assemble,
+# which the kernel killed at 21.7 GB. thin's peak follows the thinned faces it makes, which a
+# BV/TV target raises: per repaired face it is a bound, 1.5-1.9 x high for an untargeted T6.
 MB_PER_MFACE_FLOOR = {
-    "thin": 972.0,  # per million faces of the repaired surface (710-884 measured)
-    "assemble": 217.0,  # of the thinned surface (178-197)
-    "render": 185.0,  # of the trabecular surface (109-168)
-    "voxelize": 119.0,  # (86-108)
-    "validate": 183.0,  # (93-166)
+    "thin": 1290.0,  # per million faces of the repaired surface (710-884; the scan 1,047-1,170)
+    "assemble": 217.0,  # of the thinned surface (178-197; the scan 179-191)
+    "render": 185.0,  # of the trabecular surface (109-168; the scan 111-128)
+    "voxelize": 134.0,  # (86-108; the scan 119-122)
+    "validate": 183.0,  # (93-166; the scan 101-108)
 }
 
 # tune without a Conn.D target links its input to its output: the interpreter and imports only
