@@ -23,6 +23,7 @@ from bonepipe.mesh.topology import (
     face_components,
     is_closed_oriented,
     keep_faces,
+    keep_faces_in_place,
     largest_component,
     surface_stats,
     unique_edges,
@@ -134,6 +135,11 @@ def test_slivers_dropped_in_place_as_by_copy():
     )
     with pytest.raises(ValueError, match="need the face_labels"):
         surface_stats(packed, component_measures=(vol, area))
+    # without labels, as thin keeps its largest piece
+    keep = np.arange(len(surface.faces)) % 3 > 0
+    ref, _ = keep_faces(surface, keep)
+    sub, none = keep_faces_in_place(trimesh.Trimesh(surface.vertices.copy(), surface.faces.copy(), process=False), keep)
+    assert none is None and np.array_equal(sub.faces, ref.faces) and np.array_equal(sub.vertices, ref.vertices)
 
 
 # ---------------------------------------------------------------- convert

@@ -398,7 +398,7 @@ def drop_slivers(
     if small.any():
         keep = ~small[labels]
         if in_place:
-            out, labels = _compact_in_place(mesh, keep, labels)
+            out, labels = keep_faces_in_place(mesh, keep, labels)
         else:
             out, _ = keep_faces(mesh, keep)
             labels = labels[keep]
@@ -410,20 +410,45 @@ def drop_slivers(
     return (out, n, labels, (vol, area)) if return_components else (out, n)
 
 
-def _compact_in_place(
-    mesh: trimesh.Trimesh, keep: np.ndarray, labels: np.ndarray, block: int = 1_000_000
-) -> tuple[trimesh.Trimesh, np.ndarray]:
-    """:func:`keep_faces` without a copy: the kept faces, the vertices they use and the kept
-    labels moved to the front of ``mesh``'s own arrays (rows only move forward), returned as
-    views. The same mesh, vertex order and labels as ``keep_faces`` gives."""
+def keep_faces_in_place(
+    mesh: trimesh.Trimesh, keep: np.ndarray, labels: np.ndarray | None = None, block: int = 1_000_000
+) -> tuple[trimesh.Trimesh, np.ndarray | None]:
+    """:func:`keep_faces` without a copy, for a caller that gives ``mesh`` up.
+
+    The kept faces, the vertices they use and the kept ``labels`` are moved to
+    the front of ``mesh``'s own arrays, block by block (rows only move
+    forward), and returned as views: the same surface, vertex order and
+    numbering as :func:`keep_faces` gives, without a second copy of a surface
+    of tens of millions of faces. ``mesh`` itself is left scrambled.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        The surface; its arrays are overwritten.
+    keep : ndarray of bool (m,)
+        Per face: keep it.
+    labels : ndarray (m,), optional
+        A per-face array compacted alike (overwritten too).
+    block : int
+        Faces moved at a time.
+
+    Returns
+    -------
+    sub : trimesh.Trimesh
+        The kept faces and the vertices they use (views of ``mesh``'s arrays).
+    labels : ndarray or None
+        The kept faces' labels (a view), None without ``labels``.
+    """
     faces = np.asarray(mesh.faces)
     verts = np.asarray(mesh.vertices)
     used = np.zeros(len(verts), dtype=bool)
     n_f = 0
     for start in range(0, len(faces), block):
         rows = keep[start : start + block]
-        part, lab = faces[start : start + block][rows], labels[start : start + block][rows]
-        faces[n_f : n_f + len(part)], labels[n_f : n_f + len(part)] = part, lab
+        part = faces[start : start + block][rows]
+        faces[n_f : n_f + len(part)] = part
+        if labels is not None:
+            labels[n_f : n_f + len(part)] = labels[start : start + block][rows]
         used[part.ravel()] = True
         n_f += len(part)
     new_index = np.cumsum(used, dtype=np.int64) - 1
@@ -436,7 +461,7 @@ def _compact_in_place(
     del used
     for start in range(0, n_v, block):
         verts[start : start + block][: len(kept_v[start : start + block])] = verts[kept_v[start : start + block]]
-    return trimesh.Trimesh(verts[:n_v], faces[:n_f], process=False), labels[:n_f]
+    return trimesh.Trimesh(verts[:n_v], faces[:n_f], process=False), None if labels is None else labels[:n_f]
 
 
 def surface_stats(

@@ -49,7 +49,13 @@ from ..mesh.nearest import NearestPoints
 from ..mesh.rasterize import mesh_to_mask
 from ..mesh.repair import repair_mesh
 from ..mesh.sdf import shape_diameter
-from ..mesh.topology import component_volumes, is_closed_oriented, keep_faces, surface_stats, unique_edges
+from ..mesh.topology import (
+    component_volumes,
+    is_closed_oriented,
+    keep_faces_in_place,
+    surface_stats,
+    unique_edges,
+)
 from ..randomfield import field_and_gradient_block, grid_for_bounds
 
 log = logging.getLogger("bonepipe")
@@ -438,7 +444,8 @@ def _extract_largest(layers, anchor, q, theta, level, spacing_mm, progress, thre
     if comp_volume.sum() < 0:  # oriented inward as contoured: every component alike
         surf.invert()
         comp_volume = -comp_volume
-    largest, _ = keep_faces(surf, labels == int(np.argmax(comp_volume)))
+    # the largest piece kept in the surface's own arrays (it is most of them: no second copy)
+    largest, _ = keep_faces_in_place(surf, labels == int(np.argmax(comp_volume)))
     del surf, labels
     # a component of a closed, oriented surface is one too: one piece, 3 F / 2 edges
     stats = (
@@ -650,6 +657,9 @@ def _thinned_surface(
     halo = int(np.ceil(halo_mm / spacing - 1e-9))
     depth_cap = np.float32(halo * spacing)
     points, faces, seam, n_points = [], [], [], 0
+    # int32 faces until the mesh is made (half the memory of the join); any grid of a bone has
+    # fewer points than that (and int64 otherwise)
+    index = np.int32 if 3 * nx * ny * nz < 2**31 else np.int64
     previous = None  # last plane of the slab before, as contoured
     starts = list(range(0, nz, slab))
     for n, z0 in enumerate(starts, 1):
@@ -709,7 +719,7 @@ def _thinned_surface(
             p, f = contour_index(H, 0.0)
             if len(f):
                 p[:, 2] += zc0
-                faces.append(f + n_points)
+                faces.append((f + n_points).astype(index))
                 points.append(p)
                 seam.append((p[:, 2] == zc0) | (p[:, 2] == z1 - 1))
                 n_points += len(p)
@@ -720,20 +730,28 @@ def _thinned_surface(
     if not faces:
         raise ValueError("the thinned solid is empty")
     P = np.vstack(points)
+    del points
     F = np.vstack(faces)
-    del points, faces
+    del faces
     # join the slabs: points on the shared planes came out bit for bit the same in both
     seam_idx = np.flatnonzero(np.concatenate(seam))
     if len(seam_idx):
         _, first, inverse = np.unique(P[seam_idx], axis=0, return_index=True, return_inverse=True)
-        remap = np.arange(len(P))
+        remap = np.arange(len(P), dtype=index)
         remap[seam_idx] = seam_idx[first[inverse.ravel()]]
-        F = remap[F]
+        np.take(remap, F, out=F, mode="clip")  # renumbered in place (indices in range)
+        del remap
         used = np.zeros(len(P), bool)
         used[F.ravel()] = True
-        renumber = np.cumsum(used) - 1
-        P, F = P[used], renumber[F]
-    out = trimesh.Trimesh(origin + spacing * P, F, process=False)
+        renumber = (np.cumsum(used) - 1).astype(index)
+        np.take(renumber, F, out=F, mode="clip")
+        del renumber
+        P = P[used]
+        del used
+    # origin + spacing * P, in place (the same operations, so the same coordinates)
+    P *= spacing
+    P += origin
+    out = trimesh.Trimesh(P, F, process=False)
     del P, F
     if orient and mesh_volume(out) < 0:
         out.invert()
