@@ -5,7 +5,7 @@
 
 ``--from``: finished workflow directories; every job of a modelled stage gives
 a row with its logged peak (MB), the face count of its mesh input as the
-stage summaries record it (:func:`bonepipe.stages.benchmarks.recorded_input_faces`),
+stage summaries record it (:func:`bonepipe.resources.inputs.recorded_input_faces`),
 and the bone's ``shape.json``. ``--append``: keep the rows already in
 ``--out`` from other sources (a source is the directory's name).
 ``--peaks-gb``: a table of peaks in GB per bone and stage for full-size
@@ -27,8 +27,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
 from bonepipe.logs import logged_peak_mb  # noqa: E402
+from bonepipe.resources.inputs import recorded_input_faces  # noqa: E402
 from bonepipe.resources.model import MODELLED_STAGES  # noqa: E402
-from bonepipe.stages.benchmarks import recorded_input_faces  # noqa: E402
 
 
 def from_workflow(d: Path) -> list[dict]:

@@ -120,7 +120,7 @@ def optional_flag(flag, key):
 
 # each stage's mesh input, whose face count (once it exists) picks the Boolean path of clip and
 # assemble (whole or band) and bounds the estimate from below (resources.model.MB_PER_MFACE_FLOOR)
-# (bonepipe.stages.benchmarks.INPUT_FACES finds the same counts in the stages' summaries)
+# (bonepipe.resources.inputs.INPUT_FACES finds the same counts in the stages' summaries)
 MESH_INPUT = {
     "clip": "results/{bone}/work/iso.ply",
     "thin": "results/{bone}/work/repaired.ply",

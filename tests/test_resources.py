@@ -147,7 +147,8 @@ def test_tune_without_a_target_is_estimated_as_the_link_it_makes():
 def test_benchmarks_table_reports_the_estimate_the_rule_reserved(tmp_path):
     # the rule's mem_mb read the face count of the job's input mesh; the table, made when that
     # temporary mesh is gone, finds it in the summary of the stage that made it
-    from bonepipe.stages.benchmarks import benchmark_table, recorded_input_faces
+    from bonepipe.resources.inputs import recorded_input_faces
+    from bonepipe.stages.benchmarks import benchmark_table
 
     shape, faces = shape_of(1.0), 53_772_800
     work = tmp_path / "results" / "B" / "work"

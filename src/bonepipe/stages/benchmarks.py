@@ -10,52 +10,10 @@ import pandas as pd
 
 from ..io.files import read_json
 from ..logs import logged_peak_mb
+from ..resources.inputs import recorded_input_faces
 from ..resources.model import MODELLED_STAGES, estimate_mem_mb
 
 COLUMNS = ["bone", "rule", "s", "max_rss_mb", "peak_rss_mb", "mem_mb_estimate"]
-
-# each stage's mesh input as the stage summaries record its face count (the temporary meshes are
-# gone when the table is made): the count the rule's mem_mb read from the mesh itself
-# (rules/common.smk, MESH_INPUT)
-INPUT_FACES = {
-    "clip": ("clip.json", ("boolean", "input_faces")),
-    "thin": ("repair.json", ("n_faces",)),
-    "tune": ("thin.json", ("n_faces",)),
-    "assemble": ("assemble.json", ("boolean", "input_faces")),
-    "render": ("assemble.json", ("trabecular", "n_faces")),
-    "voxelize": ("assemble.json", ("trabecular", "n_faces")),
-    "validate": ("assemble.json", ("trabecular", "n_faces")),
-}
-
-
-def recorded_input_faces(work_dir: str | os.PathLike, stage: str) -> int | None:
-    """Faces of ``stage``'s mesh input as recorded in a bone's ``work/`` summaries (None if not).
-
-    Parameters
-    ----------
-    work_dir : path-like
-        The bone's ``results/{bone}/work`` directory.
-    stage : str
-        Rule name.
-
-    Returns
-    -------
-    int or None
-        The face count, or None for a stage without a mesh input or a summary
-        not (yet) written.
-    """
-    if stage not in INPUT_FACES:
-        return None
-    name, keys = INPUT_FACES[stage]
-    path = Path(work_dir) / name
-    if not path.exists():
-        return None
-    value = read_json(path)
-    for key in keys:
-        if not isinstance(value, dict) or key not in value:
-            return None
-        value = value[key]
-    return int(value) if value is not None else None
 
 
 def benchmark_table(
@@ -91,7 +49,7 @@ def benchmark_table(
         ``mem_mb_estimate`` is what the rule reserved on its first attempt:
         the model's estimate from ``shape.json`` and, where a summary records
         it, the face count of the job's mesh input
-        (:func:`recorded_input_faces`).
+        (:func:`bonepipe.resources.inputs.recorded_input_faces`).
     """
     rows = []
     for p in sorted(Path(benchmark_dir).glob("*/*.tsv")):
