@@ -8,6 +8,8 @@ given as last argument.
 from __future__ import annotations
 
 import multiprocessing as mp
+import subprocess
+from pathlib import Path
 
 
 def in_fresh_process(target, *args):
@@ -23,9 +25,6 @@ def in_fresh_process(target, *args):
 
 def baseline_tree(root, work, commit):
     """A git worktree of ``commit`` at ``work/baseline`` (made once; reused if it exists)."""
-    import subprocess
-    from pathlib import Path
-
     tree = Path(work) / "baseline"
     if not tree.exists():
         subprocess.run(
@@ -36,6 +35,4 @@ def baseline_tree(root, work, commit):
 
 def remove_tree(root, tree) -> None:
     """Remove a worktree made by :func:`baseline_tree`."""
-    import subprocess
-
     subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(tree)], capture_output=True)

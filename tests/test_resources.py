@@ -157,8 +157,7 @@ def test_benchmarks_table_reports_the_estimate_the_rule_reserved(tmp_path):
     (work / "assemble.json").write_text(
         json.dumps({"boolean": {"input_faces": faces}, "trabecular": {"n_faces": faces - 10}})
     )
-    (work / "tune.json").write_text(json.dumps({"conn_d_target_mm3": None}))
-    for rule in ("assemble", "render", "thin", "tune"):
+    for rule in ("assemble", "render", "thin"):
         bench = tmp_path / "benchmarks" / "B" / f"{rule}.tsv"
         bench.parent.mkdir(parents=True, exist_ok=True)
         bench.write_text("s\tmax_rss\n12.5\t900\n")

@@ -265,7 +265,7 @@ class CentrelineFrame:
         w_x, w_y, w_z = (_linear_weights(n, stride) for n in shape)
         values = np.concatenate([u] if not jacobian else [u, J.reshape(-1, 9)], axis=1)
         # a lattice point far out (beyond its centre of curvature) may not map at all: never used
-        unusable = ~np.isfinite(values).all(axis=1) | ~(rho <= _LATTICE_MAX_BEND)
+        unusable = ~usable | ~np.isfinite(values).all(axis=1)
         values[unusable] = 0.0
         values = np.concatenate([values, unusable.astype(np.float64)[:, None]], axis=1)
         # channels first, then along z and y on the lattice's x planes (contiguous matrix products)

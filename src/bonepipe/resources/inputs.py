@@ -19,7 +19,6 @@ from ..io.files import read_json
 INPUT_FACES = {
     "clip": ("clip.json", ("boolean", "input_faces")),
     "thin": ("repair.json", ("n_faces",)),
-    "tune": ("thin.json", ("n_faces",)),
     "assemble": ("assemble.json", ("boolean", "input_faces")),
     "render": ("assemble.json", ("trabecular", "n_faces")),
     "voxelize": ("assemble.json", ("trabecular", "n_faces")),

@@ -58,7 +58,6 @@ def benchmark_table(
         work = Path(results_dir) / bone / "work"
         estimate = float("nan")
         if (work / "shape.json").exists() and rule in MODELLED_STAGES:
-            tune = read_json(work / "tune.json") if (work / "tune.json").exists() else {}
             estimate = estimate_mem_mb(
                 rule,
                 read_json(work / "shape.json"),
@@ -67,7 +66,6 @@ def benchmark_table(
                 voxel_size_mm=voxel_size_mm,
                 band_min_faces=band_min_faces.get(rule),
                 input_faces=recorded_input_faces(work, rule),
-                tuning=tune.get("conn_d_target_mm3", True) is not None,
             )
         rows.append(
             {
