@@ -163,3 +163,18 @@ def test_load_mesh_reads_gzipped_surfaces(tmp_path):
         load_mesh(tmp_path / "b.xyz.gz")
     with pytest.raises(ValueError, match=r"unsupported mesh format '\.gz'"):
         load_mesh(tmp_path / "b.gz")
+
+
+def test_load_mesh_arrays_is_load_mesh_with_int32_faces(tmp_path):
+    from bonepipe.io.mesh import load_mesh_arrays
+
+    mesh = trimesh.creation.icosphere(subdivisions=2)
+    save_mesh(mesh, tmp_path / "own.ply")  # bonepipe's PLY: read straight into the arrays
+    mesh.export(tmp_path / "other.stl")  # any other file: through load_mesh
+    for name in ("own.ply", "other.stl"):
+        vertices, faces = load_mesh_arrays(tmp_path / name)
+        ref = load_mesh(tmp_path / name)
+        assert faces.dtype == np.int32 and vertices.dtype == np.float64
+        assert np.array_equal(faces, ref.faces) and np.array_equal(vertices, ref.vertices)
+    with pytest.raises(ValueError, match="not found"):
+        load_mesh_arrays(tmp_path / "missing.ply")

@@ -1,6 +1,8 @@
 """Stage validate (bonepipe.stages.validate), the mesh morphometry (bonepipe.morphometry.mesh)
 and the exact box masks and measures it uses (bonepipe.mesh.rasterize)."""
 
+import json
+
 import numpy as np
 import pytest
 from manifold3d import Manifold
@@ -157,6 +159,25 @@ def test_measure_bone_reports_every_metric_with_units(egg_assembled):
     vols = info["label_volumes_mm3"]
     assert got["label_BV/TV_%"] == pytest.approx(100 * vols["trabecular"] / (vols["trabecular"] + vols["marrow"]))
     assert "Tb.Th.SDF" not in got
+    # the surfaces given as loaders (the CLI: one large surface held at a time): the same metrics
+    lazy = measure_bone(
+        inner,
+        lambda: m["trabecular"],
+        lambda: m["marrow"],
+        labels,
+        0.1,
+        info,
+        bone="egg",
+        bone_type="vertebra",
+        sdf_rays=0,
+        n_subvolumes=0,
+        subvolume_mm=1.0,
+        subvolume_voxel_mm=0.02,
+        sample_mm=2.0,
+        margin_mm=0.5,
+        seed=4,
+    )
+    assert json.dumps(lazy) == json.dumps(got)
 
 
 def test_validation_lists_the_papers_connectivity_beside_the_standard_one():

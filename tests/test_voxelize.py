@@ -81,3 +81,28 @@ def test_bad_voxel_size_is_rejected():
     ball = sphere(1.0, 32)
     with pytest.raises(ValueError, match="voxel size must be positive"):
         voxelize_bone(ball, ball, ball, voxel_size_mm=0.0)
+
+
+def test_compact_arrays_give_the_same_labels(egg_assembled, tmp_path):
+    # what the CLI passes: the trabecular surface as float64 vertices and int32 faces from its PLY
+    from bonepipe.io.mesh import load_mesh_arrays, save_mesh
+
+    outer, inner, m, _ = egg_assembled
+    save_mesh(m["trabecular"], tmp_path / "trabecular.ply")
+    vertices, faces = load_mesh_arrays(tmp_path / "trabecular.ply")
+    assert faces.dtype == np.int32 and np.array_equal(faces, m["trabecular"].faces)
+    meshes, o1, i1 = voxelize_bone(outer, inner, m["trabecular"], voxel_size_mm=0.05, slab=9)
+    arrays, o2, i2 = voxelize_bone(outer, inner, (vertices, faces), voxel_size_mm=0.05, slab=9)
+    assert np.array_equal(meshes, arrays) and np.array_equal(o1, o2) and i1 == i2
+
+
+def test_slabs_never_miss_a_face_by_float32_rounding():
+    from bonepipe.stages.voxelize import _ZSlabs
+
+    # z values between float32 numbers: the float32 bounds are rounded outward
+    z = np.array([0.1, 0.30000000000000004, 1.0 / 3.0])
+    vertices = np.column_stack([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], z])
+    slabs = _ZSlabs((vertices, np.array([[0, 1, 2]], np.int32)))
+    assert slabs.zmin[0] <= z.min() and slabs.zmax[0] >= z.max()
+    assert slabs.piece(z.max(), z.max() + 1) is not None and slabs.piece(z.min() - 1, z.min()) is not None
+    assert slabs.piece(z.max() + 1e-6, 2.0) is None

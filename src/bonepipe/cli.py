@@ -19,7 +19,7 @@ import traceback
 from pathlib import Path
 
 from .io.files import atomic_write, link_or_copy, load_padded_field, read_json, save_npz, write_json
-from .io.mesh import load_mesh, load_mesh_with_flags, save_mesh, save_mesh_with_flags
+from .io.mesh import load_mesh, load_mesh_arrays, load_mesh_with_flags, save_mesh, save_mesh_with_flags
 from .logs import configure_logging, peak_memory_mb, progress_reporter
 
 log = logging.getLogger("bonepipe")
@@ -244,7 +244,7 @@ def cmd_voxelize(a: argparse.Namespace) -> None:
     labels, origin, info = voxelize_bone(
         load_mesh(a.outer),
         load_mesh(a.inner),
-        load_mesh(a.trabecular),
+        load_mesh_arrays(a.trabecular),
         voxel_size_mm=a.voxel_size_mm,
         progress=progress_reporter("voxelize"),
     )
@@ -263,10 +263,11 @@ def cmd_validate(a: argparse.Namespace) -> None:
     with np.load(a.waves) as w:
         frame = CentrelineFrame.from_waves(w)
     labels, voxel_mm = load_labels_nifti(a.labels)
+    # the two large surfaces are loaded in turn (one held at a time)
     metrics = measure_bone(
         load_mesh(a.inner),
-        load_mesh(a.trabecular),
-        load_mesh(a.marrow),
+        lambda: load_mesh(a.trabecular),
+        lambda: load_mesh(a.marrow),
         labels,
         voxel_mm,
         read_json(a.voxel_info),

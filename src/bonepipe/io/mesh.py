@@ -134,6 +134,46 @@ def load_mesh(path: str | os.PathLike, units: str = "mm") -> trimesh.Trimesh:
     return mesh
 
 
+def load_mesh_arrays(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """Read a surface as compact arrays: float64 vertices (mm) and int32 faces.
+
+    For the large surfaces that a stage only cuts into pieces (voxelize): a
+    :class:`trimesh.Trimesh` holds int64 faces, twice the memory. A PLY that
+    bonepipe wrote is read straight into these arrays; any other file goes
+    through :func:`load_mesh` (mm) and is converted.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Mesh file (as :func:`load_mesh` reads).
+
+    Returns
+    -------
+    vertices : ndarray float64 (n, 3)
+    faces : ndarray int32 (m, 3)
+
+    Raises
+    ------
+    ValueError
+        As :func:`load_mesh`; also for more vertices than int32 indices hold.
+    """
+    path = Path(path)
+    fmt, gzipped = mesh_format(path)
+    if fmt == ".ply" and not gzipped and path.is_file() and written_by_bonepipe(path):
+        arrays = read_ply_arrays(path, face_dtype=np.int32)
+        if arrays is not None:
+            vertices, faces, _ = arrays
+            if len(faces) == 0:
+                raise ValueError(f"{path}: contains no triangles")
+            if faces.min() < 0 or faces.max() >= len(vertices):
+                raise ValueError(f"{path}: face indices out of range")
+            return vertices, faces
+    mesh = load_mesh(path)
+    if len(mesh.vertices) - 1 > np.iinfo(np.int32).max:
+        raise ValueError(f"{path}: {len(mesh.vertices)} vertices do not fit int32 face indices")
+    return np.asarray(mesh.vertices), np.asarray(mesh.faces, dtype=np.int32)
+
+
 def save_mesh(mesh: trimesh.Trimesh, path: str | os.PathLike) -> None:
     """Write a mesh atomically: binary PLY (:func:`bonepipe.io.ply.write_ply_arrays`) or STL/OBJ by trimesh.
 

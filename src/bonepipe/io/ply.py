@@ -108,7 +108,9 @@ def ply_face_count(path: str | os.PathLike) -> int | None:
     return counts[0] if counts else None
 
 
-def read_ply_arrays(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, dict] | None:
+def read_ply_arrays(
+    path: str | os.PathLike, face_dtype: np.dtype | type = np.int64
+) -> tuple[np.ndarray, np.ndarray, dict] | None:
     """Read a binary little-endian triangle PLY straight into numpy arrays.
 
     Handles the layout bonepipe and most tools write: a ``vertex`` element of
@@ -121,12 +123,15 @@ def read_ply_arrays(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, di
     ----------
     path : str or os.PathLike
         The PLY file to read.
+    face_dtype : numpy dtype
+        Integer type of the returned faces (int32 halves their memory; it
+        must hold every index, else ValueError).
 
     Returns
     -------
     tuple or None
         ``(vertices, faces, extra)``: vertices float64 (n, 3) (mm in bonepipe),
-        faces int64 (m, 3), and the other vertex properties by name (1-D arrays
+        faces (m, 3) of ``face_dtype``, and the other vertex properties by name (1-D arrays
         of n values, in their stored dtype, e.g. ``quality``); None for any
         other layout.
     """
@@ -160,7 +165,9 @@ def read_ply_arrays(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, di
         vertices[:, k] = vdata[name]
     extra = {name: vdata[name].copy() for name in vdtype.names if name not in ("x", "y", "z")}
     del vdata
-    faces = fdata["i"].astype(np.int64)
+    if n_vertices - 1 > np.iinfo(face_dtype).max:
+        raise ValueError(f"{path}: {n_vertices} vertices do not fit {np.dtype(face_dtype)} face indices")
+    faces = fdata["i"].astype(face_dtype)
     del fdata
     return vertices, faces, extra
 

@@ -100,15 +100,55 @@ def mesh_morphometry(
     cancellous bone, with special emphasis on 3-D reconstructions", Bone 14
     (1993) 173-182 (connectivity).
     """
-    known = known_stats or {}
+    return morphometry_from_stats(
+        surface_stats(inner),
+        known_surface_stats("trabecular", trabecular, known_stats),
+        known_surface_stats("marrow", marrow, known_stats),
+    )
 
-    def stats(name, mesh):
-        s = known.get(name)
-        if s and (s.get("n_vertices"), s.get("n_faces")) == (len(mesh.vertices), len(mesh.faces)):
-            return s
-        return surface_stats(mesh)
 
-    si, st, sm = surface_stats(inner), stats("trabecular", trabecular), stats("marrow", marrow)
+def known_surface_stats(name: str, mesh: trimesh.Trimesh, known_stats: dict | None) -> dict:
+    """``known_stats[name]`` if its vertex and face counts match ``mesh``, else the mesh measured.
+
+    Parameters
+    ----------
+    name : str
+        Key of the surface in ``known_stats`` (``"trabecular"``, ``"marrow"``).
+    mesh : trimesh.Trimesh
+        The surface (closed, mm).
+    known_stats : dict or None
+        Stats already computed (the assemble stage's summary).
+
+    Returns
+    -------
+    dict
+        :func:`bonepipe.mesh.topology.surface_stats` of ``mesh``.
+    """
+    s = (known_stats or {}).get(name)
+    if s and (s.get("n_vertices"), s.get("n_faces")) == (len(mesh.vertices), len(mesh.faces)):
+        return s
+    return surface_stats(mesh)
+
+
+def morphometry_from_stats(si: dict, st: dict, sm: dict) -> dict:
+    """:func:`mesh_morphometry` from the inner, trabecular and marrow surfaces' stats.
+
+    Parameters
+    ----------
+    si, st, sm : dict
+        :func:`bonepipe.mesh.topology.surface_stats` of the inner cortical,
+        trabecular and marrow surfaces.
+
+    Returns
+    -------
+    dict
+        As :func:`mesh_morphometry`.
+
+    Raises
+    ------
+    ValueError
+        If the inner surface or the trabecular bone encloses no volume.
+    """
     tv, bv = si["volume_mm3"], st["volume_mm3"]
     if not tv > 0 or not bv > 0:
         raise ValueError("trabecular compartment has no volume")

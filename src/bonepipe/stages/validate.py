@@ -9,21 +9,25 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 
 import numpy as np
 import trimesh
 
 from ..frame import CentrelineFrame
+from ..mesh.memory import free_dropped_meshes
+from ..mesh.topology import surface_stats
 from ..morphometry.mesh import (
     METRIC_UNITS,
     cube_boxes,
     fabric_of_cubes,
     fabric_summary,
     interior_connectivity_density,
+    known_surface_stats,
     label_cube_morphometry,
     label_morphometry,
     mean_of_cubes,
-    mesh_morphometry,
+    morphometry_from_stats,
     sdf_length_stats,
     subvolume_centres,
     subvolume_morphometry,
@@ -34,8 +38,8 @@ log = logging.getLogger("bonepipe")
 
 def measure_bone(
     inner: trimesh.Trimesh,
-    trabecular: trimesh.Trimesh,
-    marrow: trimesh.Trimesh,
+    trabecular: trimesh.Trimesh | Callable[[], trimesh.Trimesh],
+    marrow: trimesh.Trimesh | Callable[[], trimesh.Trimesh],
     labels: np.ndarray,
     labels_voxel_mm: float,
     voxel_info: dict,
@@ -61,8 +65,13 @@ def measure_bone(
 
     Parameters
     ----------
-    inner, trabecular, marrow : trimesh.Trimesh
-        Inner cortical surface, trabecular bone and marrow (closed, mm).
+    inner : trimesh.Trimesh
+        Inner cortical surface (closed, mm).
+    trabecular, marrow : trimesh.Trimesh or callable
+        Trabecular bone and marrow (closed, mm), or functions that load them:
+        each is then loaded in turn, the marrow once every measure of the
+        trabecular surface is done and it is let go, so one of the two large
+        surfaces is held at a time.
     labels : ndarray of uint8 [x, y, z]
         The voxelize stage's label volume.
     labels_voxel_mm : float
@@ -93,7 +102,7 @@ def measure_bone(
         BV/TV reported (``voxel.resolution_check``, %).
     known_stats : dict, optional
         The trabecular and marrow surfaces' measures as the assemble stage
-        recorded them (:func:`bonepipe.morphometry.mesh.mesh_morphometry`).
+        recorded them (:func:`bonepipe.morphometry.mesh.known_surface_stats`).
     n_fabric_cubes, fabric_cube_mm, fabric_voxel_mm : int, float, float
         Cubes drawn (from ``seed + 1``) inside the inner surface where the
         fabric is measured by mean intercept length, their edge and voxel
@@ -122,46 +131,35 @@ def measure_bone(
     1468-1486 (nomenclature).
     """
     voxel_mm = float(labels_voxel_mm)
-    m = mesh_morphometry(inner, trabecular, marrow, known_stats)
+    if callable(trabecular):
+        trabecular = trabecular()
+    st = known_surface_stats("trabecular", trabecular, known_stats)
     interior = interior_connectivity_density(trabecular, inner, margin_mm, grid_mm=0.2)
-    m["Conn.D_interior"] = interior["conn_d_mm3"]
-    m["Conn.D_interior_region_mm3"] = interior["region_mm3"]
-    log.info("validate: exact mesh metrics done (interior Conn.D %.2f mm^-3)", interior["conn_d_mm3"])
+    log.info("validate: interior Conn.D %.2f mm^-3", interior["conn_d_mm3"])
     # sample cubes, drawn from the seed, wholly inside the inner surface: the SDF and the label
     # metrics are measured there (cost independent of the bone's size); none -> whole bone
     centres = subvolume_centres(inner, subvolume_mm, n_subvolumes, seed=seed) if n_subvolumes > 0 else np.zeros((0, 3))
     cubes = cube_boxes(centres, sample_mm) if len(centres) else None
     where = f"{len(centres)} cube(s) of {sample_mm:g} mm" if cubes else "the whole bone"
-    if sdf_rays > 0:
-        t = time.time()
-        th = sdf_length_stats(trabecular, sdf_rays, cubes=cubes)
-        sp = sdf_length_stats(marrow, sdf_rays, cubes=cubes)
-        m.update({"Tb.Th.SDF": th["mean"], "Tb.Th.SDF.SD": th["sd"], "Tb.Sp.SDF": sp["mean"], "Tb.Sp.SDF.SD": sp["sd"]})
-        m["Tb.Th.SDF_hist"] = {"area_mm2": th["hist_area_mm2"], "edges_mm": th["hist_edges_mm"]}
-        m["Tb.Sp.SDF_hist"] = {"area_mm2": sp["hist_area_mm2"], "edges_mm": sp["hist_edges_mm"]}
-        log.info(
-            "validate: SDF on %s (%d + %d vertices) in %.1f s",
-            where,
-            th["n_vertices"],
-            sp["n_vertices"],
-            time.time() - t,
-        )
+    t = time.time()
+    th = sdf_length_stats(trabecular, sdf_rays, cubes=cubes) if sdf_rays > 0 else None
+    t_sdf = time.time() - t
     t = time.time()
     key = f"{voxel_mm:g}mm"
     vois = label_cube_morphometry(labels, voxel_info["origin_mm"], voxel_mm, centres, sample_mm) if cubes else []
     label_where = where
     if vois:
-        m["voxel"] = {key: mean_of_cubes(vois), f"{key}_cubes": vois}
+        voxel = {key: mean_of_cubes(vois), f"{key}_cubes": vois}
     else:  # no sample cube, or none holding both bone and marrow: the whole label volume
         label_where = "the whole bone"
-        m["voxel"] = {key: label_morphometry(labels, voxel_mm)}
+        voxel = {key: label_morphometry(labels, voxel_mm)}
     log.info("validate: voxel morphometry at %.3g mm on %s in %.1f s", voxel_mm, label_where, time.time() - t)
     if len(centres):
         t = time.time()
         subs = subvolume_morphometry(trabecular, centres, subvolume_mm, subvolume_voxel_mm)
-        m["voxel"][f"{subvolume_voxel_mm:g}mm_subvolumes"] = subs
+        voxel[f"{subvolume_voxel_mm:g}mm_subvolumes"] = subs
         if subs:
-            m["voxel"][f"{subvolume_voxel_mm:g}mm"] = mean_of_cubes(subs)
+            voxel[f"{subvolume_voxel_mm:g}mm"] = mean_of_cubes(subs)
         log.info(
             "validate: %d sub-volume(s) of %.2f mm at %.3g mm in %.1f s",
             len(subs),
@@ -171,22 +169,21 @@ def measure_bone(
         )
     if check_voxel_mm > 0 and len(centres):
         t = time.time()
-        m["voxel"]["resolution_check"] = _resolution_check(
+        voxel["resolution_check"] = _resolution_check(
             trabecular, centres[0], check_cube_mm, subvolume_voxel_mm, check_voxel_mm
         )
         log.info("validate: resolution check at %.3g mm in %.1f s", check_voxel_mm, time.time() - t)
+    fabric = None
     if n_fabric_cubes > 0:
         t = time.time()
         where_fabric = subvolume_centres(inner, fabric_cube_mm, n_fabric_cubes, seed=seed + 1)
         axes = frame.tangent_at(where_fabric) if frame is not None else np.tile([0.0, 0.0, 1.0], (len(where_fabric), 1))
         cubes_fabric = fabric_of_cubes(trabecular, where_fabric, fabric_cube_mm, fabric_voxel_mm, axes, seed=seed)
         summary = fabric_summary(cubes_fabric)
-        m["fabric"] = summary | {
+        fabric = summary | {
             "principal_axis": "centreline tangent" if frame is not None else "z",
             "cubes": cubes_fabric,
         }
-        m["DA"] = summary["DA_mean"]
-        m["fabric_aligned_%"] = summary["aligned_pct"]
         log.info(
             "validate: fabric in %d cube(s) of %.2f mm at %.3g mm: DA %.2f, %.0f %% within %g deg of the %s, in %.1f s",
             summary["n_cubes"],
@@ -195,9 +192,38 @@ def measure_bone(
             summary["DA_mean"],
             summary["aligned_pct"],
             summary.get("within_deg", 20.0),
-            m["fabric"]["principal_axis"],
+            fabric["principal_axis"],
             time.time() - t,
         )
+    # every measure of the trabecular surface is done: let it go before the marrow loads
+    del trabecular
+    free_dropped_meshes()
+    if callable(marrow):
+        marrow = marrow()
+    sm = known_surface_stats("marrow", marrow, known_stats)
+    m = morphometry_from_stats(surface_stats(inner), st, sm)
+    m["Conn.D_interior"] = interior["conn_d_mm3"]
+    m["Conn.D_interior_region_mm3"] = interior["region_mm3"]
+    log.info("validate: exact mesh metrics done")
+    if th is not None:
+        t = time.time()
+        sp = sdf_length_stats(marrow, sdf_rays, cubes=cubes)
+        m.update({"Tb.Th.SDF": th["mean"], "Tb.Th.SDF.SD": th["sd"], "Tb.Sp.SDF": sp["mean"], "Tb.Sp.SDF.SD": sp["sd"]})
+        m["Tb.Th.SDF_hist"] = {"area_mm2": th["hist_area_mm2"], "edges_mm": th["hist_edges_mm"]}
+        m["Tb.Sp.SDF_hist"] = {"area_mm2": sp["hist_area_mm2"], "edges_mm": sp["hist_edges_mm"]}
+        log.info(
+            "validate: SDF on %s (%d + %d vertices) in %.1f s",
+            where,
+            th["n_vertices"],
+            sp["n_vertices"],
+            t_sdf + time.time() - t,
+        )
+    del marrow
+    m["voxel"] = voxel
+    if fabric is not None:
+        m["fabric"] = fabric
+        m["DA"] = fabric["DA_mean"]
+        m["fabric_aligned_%"] = fabric["aligned_pct"]
     vols = voxel_info["label_volumes_mm3"]
     if vols["trabecular"] + vols["marrow"] > 0:
         m["label_BV/TV_%"] = 100.0 * vols["trabecular"] / (vols["trabecular"] + vols["marrow"])

@@ -13,39 +13,50 @@ from collections.abc import Callable
 import numpy as np
 import trimesh
 
+from ..mesh.memory import free_dropped_meshes
 from ..mesh.rasterize import mesh_to_mask
-from ..mesh.topology import keep_faces
 
 log = logging.getLogger("bonepipe")
 
 LABELS = {"outside": 0, "cortical": 1, "trabecular": 2, "marrow": 3}
 
 
+Surface = trimesh.Trimesh | tuple[np.ndarray, np.ndarray]
+
+
 def voxelize_bone(
-    outer: trimesh.Trimesh,
-    inner: trimesh.Trimesh,
-    trabecular: trimesh.Trimesh,
+    outer: Surface,
+    inner: Surface,
+    trabecular: Surface,
     *,
     voxel_size_mm: float,
     slab: int = 64,
+    slab_faces: int = 1_000_000,
     progress: Callable[[int, int], None] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """Label volume of one bone: 0 outside, 1 cortical, 2 trabecular, 3 marrow.
 
-    The volume is filled slab by slab (``slab`` voxel planes along z), each
+    The volume is filled slab by slab (at most ``slab`` voxel planes along z,
+    and fewer where the planes would hold more than ``slab_faces`` faces), each
     from the faces that reach into the slab only: VTK's scan conversion cuts
     each plane of voxel centres with the surface, so the result is the same
     as from the whole surfaces, and memory is the label volume (1 byte per
-    voxel) plus one slab.
+    voxel), one slab (VTK takes about 250 bytes a face), and each surface as
+    compact arrays with its faces' z range (about 32 bytes a face given as
+    int32 arrays).
 
     Parameters
     ----------
-    outer, inner, trabecular : trimesh.Trimesh
-        Closed surfaces (mm) in the torso frame.
+    outer, inner, trabecular : trimesh.Trimesh or (vertices, faces)
+        Closed surfaces (mm) in the torso frame; a large one best as float64
+        vertices and int32 faces (:func:`bonepipe.io.mesh.load_mesh_arrays`).
     voxel_size_mm : float
         Isotropic voxel edge (mm).
     slab : int
-        Voxel planes per slab.
+        Most voxel planes per slab.
+    slab_faces : int
+        Most faces (of the three surfaces, counted where they start) per slab,
+        unless one plane holds more.
     progress : callable(done, total), optional
 
     Returns
@@ -63,25 +74,29 @@ def voxelize_bone(
     """
     if not voxel_size_mm > 0:
         raise ValueError(f"voxel size must be positive, got {voxel_size_mm}")
-    origin, shape = _label_grid(outer, voxel_size_mm)
+    surfaces = [
+        (_ZSlabs(outer), LABELS["cortical"]),
+        (_ZSlabs(inner), LABELS["marrow"]),
+        (_ZSlabs(trabecular), LABELS["trabecular"]),
+    ]
+    origin, shape = _label_grid(surfaces[0][0].bounds(), voxel_size_mm)
     n = int(np.prod(shape))
     if n > 4_000_000_000:
         raise ValueError(f"label volume of {shape} voxels is too large; use a larger voxel size")
     labels = np.zeros(shape, dtype=np.uint8)
-    surfaces = [(outer, LABELS["cortical"]), (inner, LABELS["marrow"]), (trabecular, LABELS["trabecular"])]
-    ranges = [_faces_by_z(mesh) for mesh, _ in surfaces]
-    starts = list(range(0, shape[2], slab))
-    for n, k0 in enumerate(starts, 1):
-        k1 = min(k0 + slab, shape[2])
+    bounds = _slab_bounds(surfaces, origin[2], voxel_size_mm, shape[2], slab, slab_faces)
+    for n, (k0, k1) in enumerate(bounds, 1):
         o = origin + voxel_size_mm * np.array([0, 0, k0])
         z_lo, z_hi = o[2] - voxel_size_mm, o[2] + voxel_size_mm * (k1 - k0)
         part = labels[:, :, k0:k1]
-        for (mesh, value), zrange in zip(surfaces, ranges):
-            piece = _slab_of(mesh, zrange, z_lo, z_hi)
+        for slabs, value in surfaces:
+            piece = slabs.piece(z_lo, z_hi)
             if piece is not None:
                 part[mesh_to_mask(piece, o, part.shape, voxel_size_mm)] = value
+            del piece
+            free_dropped_meshes()  # a trimesh is freed by the cycle collector only
         if progress is not None:
-            progress(n, len(starts))
+            progress(n, len(bounds))
     volumes = _label_volumes_mm3(labels, voxel_size_mm)
     info = {
         "voxel_size_mm": voxel_size_mm,
@@ -93,27 +108,72 @@ def voxelize_bone(
     return labels, origin, info
 
 
-def _label_grid(outer: trimesh.Trimesh, voxel_size_mm: float, pad_voxels: int = 1):
-    """Grid (origin of voxel (0,0,0) centre, shape) covering the outer surface."""
-    lo = outer.bounds[0] - pad_voxels * voxel_size_mm
-    hi = outer.bounds[1] + pad_voxels * voxel_size_mm
+def _label_grid(bounds: np.ndarray, voxel_size_mm: float, pad_voxels: int = 1):
+    """Grid (origin of voxel (0,0,0) centre, shape) covering the outer surface's bounds."""
+    lo = bounds[0] - pad_voxels * voxel_size_mm
+    hi = bounds[1] + pad_voxels * voxel_size_mm
     shape = tuple(int(np.ceil((hi[d] - lo[d]) / voxel_size_mm)) + 1 for d in range(3))
     return lo, shape
 
 
-def _faces_by_z(mesh: trimesh.Trimesh):
-    """Lowest and highest z of every face (two arrays in face order), for cutting a mesh into slabs."""
-    z = np.asarray(mesh.vertices)[:, 2][np.asarray(mesh.faces)]
-    return z.min(axis=1), z.max(axis=1)
+def _slab_bounds(surfaces, z0_mm: float, voxel_size_mm: float, nz: int, slab: int, slab_faces: int):
+    """Voxel plane ranges [k0, k1) of the slabs: at most ``slab`` planes and about ``slab_faces`` faces each."""
+    per_plane = np.zeros(nz, np.int64)
+    for slabs, _ in surfaces:
+        for a in range(0, len(slabs.zmin), 1 << 20):  # blocks: no per-face int64 array
+            k = np.floor((slabs.zmin[a : a + (1 << 20)] - z0_mm) / voxel_size_mm).astype(np.int64)
+            per_plane += np.bincount(np.clip(k, 0, nz - 1), minlength=nz)
+    bounds, k0, held = [], 0, 0
+    for k in range(nz):
+        if k > k0 and (k - k0 >= slab or held + per_plane[k] > slab_faces):
+            bounds.append((k0, k))
+            k0, held = k, 0
+        held += per_plane[k]
+    bounds.append((k0, nz))
+    return bounds
 
 
-def _slab_of(mesh: trimesh.Trimesh, zrange, z_lo: float, z_hi: float) -> trimesh.Trimesh | None:
-    """The faces of ``mesh`` that reach into ``[z_lo, z_hi]`` (all a z-slice there cuts)."""
-    zmin, zmax = zrange
-    keep = (zmax >= z_lo) & (zmin <= z_hi)
-    if not keep.any():
-        return None
-    return keep_faces(mesh, keep)[0]  # the same sub-mesh a sort of the used vertices gives
+class _ZSlabs:
+    """A surface as float64 vertices and int32 faces, with each face's z range, cut into z slabs.
+
+    The z range is kept as float32 rounded outward (8 bytes a face), computed
+    block by block, so that no per-face float64 array is held.
+    """
+
+    def __init__(self, mesh: Surface, block: int = 1 << 20):
+        if isinstance(mesh, trimesh.Trimesh):
+            vertices, faces = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+        else:
+            vertices, faces = mesh
+        self.vertices = np.asarray(vertices, dtype=np.float64)
+        self.faces = faces if faces.dtype == np.int32 else np.asarray(faces, dtype=np.int32)
+        n = len(self.faces)
+        self.zmin = np.empty(n, np.float32)
+        self.zmax = np.empty(n, np.float32)
+        z = self.vertices[:, 2]
+        for a in range(0, n, block):
+            zf = z[self.faces[a : a + block]]
+            lo, hi = zf.min(axis=1), zf.max(axis=1)
+            lo32, hi32 = lo.astype(np.float32), hi.astype(np.float32)
+            # a float32 bound never inside the face's range: no face is missed by a slab
+            self.zmin[a : a + block] = np.where(lo32 > lo, np.nextafter(lo32, np.float32(-np.inf)), lo32)
+            self.zmax[a : a + block] = np.where(hi32 < hi, np.nextafter(hi32, np.float32(np.inf)), hi32)
+
+    def bounds(self) -> np.ndarray:
+        """Lowest and highest corner of the vertices the faces use (mm), as trimesh's ``bounds``."""
+        used = np.zeros(len(self.vertices), dtype=bool)
+        used[self.faces.ravel()] = True
+        v = self.vertices[used]
+        return np.array([v.min(axis=0), v.max(axis=0)])
+
+    def piece(self, z_lo: float, z_hi: float) -> trimesh.Trimesh | None:
+        """The faces that reach into ``[z_lo, z_hi]`` (all a z-slice there cuts), vertices in ascending order."""
+        keep = (self.zmax >= z_lo) & (self.zmin <= z_hi)
+        if not keep.any():
+            return None
+        faces = self.faces[keep]
+        used, renumbered = np.unique(faces, return_inverse=True)
+        return trimesh.Trimesh(self.vertices[used], renumbered.reshape(faces.shape), process=False)
 
 
 def _label_volumes_mm3(labels: np.ndarray, voxel_size_mm: float) -> dict:
