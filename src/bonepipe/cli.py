@@ -392,8 +392,8 @@ def cmd_render(a: argparse.Namespace) -> None:
     with atomic_write(a.cutaway) as cutaway, atomic_write(a.thickness) as thickness:
         render_bone(
             load_mesh(a.cortical),
-            lambda: load_mesh(a.trabecular),
-            lambda: load_mesh(a.marrow),
+            lambda: load_mesh_arrays(a.trabecular),
+            lambda: load_mesh_arrays(a.marrow),
             cutaway_path=cutaway,
             thickness_path=thickness,
             closeup_mm=a.closeup_mm,

@@ -17,10 +17,10 @@ import trimesh
 
 from .io.mesh import load_mesh
 from .mesh.convert import to_polydata
-from .mesh.measure import mesh_area
+from .mesh.measure import is_float32_exact, mesh_area
 from .mesh.memory import free_dropped_meshes
 from .mesh.sdf import shape_diameter
-from .mesh.topology import keep_faces
+from .mesh.topology import Surface, keep_face_arrays, keep_faces, surface_arrays
 
 if TYPE_CHECKING:
     import os
@@ -42,7 +42,7 @@ def _plotter(size=(900, 700)):
     return plotter
 
 
-def posterior_part(mesh: trimesh.Trimesh, y_mm: float) -> trimesh.Trimesh:
+def posterior_part(mesh: Surface, y_mm: float) -> tuple[np.ndarray, np.ndarray]:
     """The faces wholly behind the plane y = ``y_mm`` (a cut along face edges, for display).
 
     Picked with numpy: no clipping of surfaces of tens of millions of faces in
@@ -50,24 +50,44 @@ def posterior_part(mesh: trimesh.Trimesh, y_mm: float) -> trimesh.Trimesh:
 
     Parameters
     ----------
-    mesh : trimesh.Trimesh
+    mesh : trimesh.Trimesh or (vertices, faces)
         The surface (mm, LAS+ torso frame: y anterior).
     y_mm : float
         Position of the plane along y (mm).
 
     Returns
     -------
-    trimesh.Trimesh
-        The faces whose three vertices have y <= ``y_mm`` (an open surface).
+    vertices, faces : ndarray
+        The faces whose three vertices have y <= ``y_mm`` (an open surface)
+        and the vertices they use, as :func:`bonepipe.mesh.topology.keep_face_arrays`.
     """
-    behind = np.asarray(mesh.vertices)[:, 1] <= y_mm
-    return keep_faces(mesh, behind[np.asarray(mesh.faces)].all(axis=1))[0]
+    vertices, faces = surface_arrays(mesh)
+    behind = vertices[:, 1] <= y_mm
+    keep = np.ones(len(faces), dtype=bool)
+    for k in range(3):  # per corner: no (m, 3) temporary
+        keep &= behind[faces[:, k]]
+    del behind
+    return keep_face_arrays(vertices, faces, keep)
+
+
+def compact_polydata(vertices: np.ndarray, faces: np.ndarray):
+    """A PyVista ``PolyData`` of triangles in 32-bit storage where lossless (float32 points, int32 cells).
+
+    A surface of tens of millions of faces takes half the memory of
+    :func:`bonepipe.mesh.convert.to_polydata`'s float64 points and int64 cells;
+    a float32-exact surface (every Boolean output) is drawn at the same points.
+    """
+    import pyvista as pv
+
+    points = vertices.astype(np.float32) if is_float32_exact(vertices) else np.asarray(vertices, np.float64)
+    cells = faces if faces.dtype == np.int32 or len(vertices) > np.iinfo(np.int32).max else faces.astype(np.int32)
+    return pv.PolyData.from_regular_faces(points, cells)
 
 
 def render_cutaway(
     cortical: trimesh.Trimesh,
-    trabecular: trimesh.Trimesh | Callable[[], trimesh.Trimesh],
-    marrow: trimesh.Trimesh | Callable[[], trimesh.Trimesh],
+    trabecular: Surface | Callable[[], Surface],
+    marrow: Surface | Callable[[], Surface],
     path: str | os.PathLike,
     size: tuple[int, int] = (900, 700),
 ) -> None:
@@ -82,9 +102,11 @@ def render_cutaway(
     ----------
     cortical : trimesh.Trimesh
         The cortical shell (mm); the cut is through the centre of its box.
-    trabecular, marrow : trimesh.Trimesh or callable
-        The other compartments (mm), or functions that load them: each is
-        then loaded and cut in turn, so only one whole surface is held at once.
+    trabecular, marrow : trimesh.Trimesh, (vertices, faces) or callable
+        The other compartments (mm), or functions that load them (best as
+        compact arrays, :func:`bonepipe.io.mesh.load_mesh_arrays`): each is
+        then loaded and cut in turn, so only one whole surface is held at
+        once, and its back half goes to VTK in 32-bit storage.
     path : str or os.PathLike
         PNG to write.
     size : tuple of 2 int
@@ -94,8 +116,9 @@ def render_cutaway(
     centre = cortical.bounds.mean(axis=0)
     normal = (0.0, 1.0, 0.0)  # cut away the anterior half (+y)
     shell = to_polydata(cortical).clip(normal=normal, origin=centre, invert=True)
-    trab = to_polydata(posterior_part(trabecular() if callable(trabecular) else trabecular, centre[1]))
-    marrow_half = to_polydata(posterior_part(marrow() if callable(marrow) else marrow, centre[1]))
+    trab = compact_polydata(*posterior_part(trabecular() if callable(trabecular) else trabecular, centre[1]))
+    free_dropped_meshes()
+    marrow_half = compact_polydata(*posterior_part(marrow() if callable(marrow) else marrow, centre[1]))
     free_dropped_meshes()  # the whole surfaces and their halves, now in VTK
     p.add_mesh(shell, color=CORTEX_COLOUR, opacity=0.35, smooth_shading=True)
     p.add_mesh(trab, color=BONE_COLOUR, smooth_shading=True)
@@ -109,7 +132,7 @@ def render_cutaway(
 
 
 def render_thickness_closeup(
-    trabecular: trimesh.Trimesh,
+    trabecular: Surface,
     path: str | os.PathLike,
     box_mm: float = 3.0,
     rays: int = 30,
@@ -126,7 +149,7 @@ def render_thickness_closeup(
 
     Parameters
     ----------
-    trabecular : trimesh.Trimesh
+    trabecular : trimesh.Trimesh or (vertices, faces)
         Closed trabecular surface (mm).
     path : str or os.PathLike
         PNG to write.
@@ -143,16 +166,20 @@ def render_thickness_closeup(
         ``sdf_median_mm``: median of the positive SDF values shown (mm; 0 if
         none).
     """
-    v = np.asarray(trabecular.vertices)
-    centre = v[np.argmin(np.linalg.norm(v - trabecular.bounds.mean(0), axis=1))]
+    v, f = surface_arrays(trabecular)
+    used = np.zeros(len(v), dtype=bool)
+    used[f.ravel()] = True  # the bounds of the vertices in use, as trimesh's
+    centre = v[np.argmin(np.linalg.norm(v - 0.5 * (v[used].min(0) + v[used].max(0)), axis=1))]
+    del used
 
-    def faces_within(mesh, half_mm):
-        inside = np.all(np.abs(np.asarray(mesh.vertices) - centre) <= half_mm, axis=1)
-        return inside[np.asarray(mesh.faces)].all(axis=1)
+    def faces_within(vertices, faces, half_mm):
+        inside = np.all(np.abs(np.asarray(vertices) - centre) <= half_mm, axis=1)
+        return inside[np.asarray(faces)].all(axis=1)
 
-    around, _ = keep_faces(trabecular, faces_within(trabecular, box_mm / 2 + 1.0))
+    around = trimesh.Trimesh(*keep_face_arrays(v, f, faces_within(v, f, box_mm / 2 + 1.0)), process=False)
+    del v, f
     sdf_around = shape_diameter(around, rays, 120.0)
-    piece, index = keep_faces(around, faces_within(around, box_mm / 2))
+    piece, index = keep_faces(around, faces_within(around.vertices, around.faces, box_mm / 2))
     sdf = sdf_around[index]
     poly = to_polydata(piece)
     poly.point_data["thickness_mm"] = sdf

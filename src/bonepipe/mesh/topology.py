@@ -294,6 +294,45 @@ def keep_faces(mesh: trimesh.Trimesh, keep: np.ndarray) -> tuple[trimesh.Trimesh
     return sub, vertex_index
 
 
+Surface = trimesh.Trimesh | tuple[np.ndarray, np.ndarray]
+"""A surface as a trimesh, or as compact (float64 vertices, int32 faces) arrays
+(:func:`bonepipe.io.mesh.load_mesh_arrays`: a trimesh holds int64 faces)."""
+
+
+def surface_arrays(mesh: Surface) -> tuple[np.ndarray, np.ndarray]:
+    """The (vertices, faces) arrays of a :data:`Surface`, without a copy where they are given so."""
+    if isinstance(mesh, trimesh.Trimesh):
+        return np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    vertices, faces = mesh
+    return np.asarray(vertices), np.asarray(faces)
+
+
+def keep_face_arrays(vertices: np.ndarray, faces: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`keep_faces` on arrays: the kept faces renumbered (in their dtype) and the vertices they use.
+
+    Parameters
+    ----------
+    vertices : ndarray (n, 3)
+    faces : ndarray of int (m, 3)
+    keep : ndarray of bool (m,)
+
+    Returns
+    -------
+    sub_vertices : ndarray (k, 3)
+        The used vertices, in ascending original order (as :func:`keep_faces`).
+    sub_faces : ndarray (j, 3)
+        The kept faces, indexing ``sub_vertices``, of ``faces``' dtype.
+    """
+    kept = faces[keep]
+    used = np.zeros(len(vertices), dtype=bool)
+    used[kept.ravel()] = True
+    new_index = np.cumsum(used, dtype=kept.dtype) - 1
+    sub_vertices = vertices[used]
+    del used
+    np.take(new_index, kept, out=kept, mode="clip")  # renumbered in place
+    return sub_vertices, kept
+
+
 def component_volumes(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
     """Face component labels and the signed enclosed volume of each component (mm^3).
 

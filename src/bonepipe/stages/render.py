@@ -8,13 +8,14 @@ from collections.abc import Callable
 
 import trimesh
 
+from ..mesh.topology import Surface
 from ..plotting import render_cutaway, render_thickness_closeup
 
 
 def render_bone(
     cortical: trimesh.Trimesh,
-    load_trabecular: Callable[[], trimesh.Trimesh],
-    load_marrow: Callable[[], trimesh.Trimesh],
+    load_trabecular: Callable[[], Surface],
+    load_marrow: Callable[[], Surface],
     *,
     cutaway_path: str | os.PathLike,
     thickness_path: str | os.PathLike,
@@ -27,8 +28,9 @@ def render_bone(
     cortical : trimesh.Trimesh
         The cortical shell (mm).
     load_trabecular, load_marrow : callable
-        Functions that load the trabecular and marrow surfaces: each is loaded
-        when drawn, so one whole surface is held at a time.
+        Functions that load the trabecular and marrow surfaces (best as
+        compact arrays, :func:`bonepipe.io.mesh.load_mesh_arrays`): each is
+        loaded when drawn, so one whole surface is held at a time.
     cutaway_path, thickness_path : path-like
         The PNG files to write.
     closeup_mm : float

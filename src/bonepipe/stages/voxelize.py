@@ -15,13 +15,11 @@ import trimesh
 
 from ..mesh.memory import free_dropped_meshes
 from ..mesh.rasterize import mesh_to_mask
+from ..mesh.topology import Surface, surface_arrays
 
 log = logging.getLogger("bonepipe")
 
 LABELS = {"outside": 0, "cortical": 1, "trabecular": 2, "marrow": 3}
-
-
-Surface = trimesh.Trimesh | tuple[np.ndarray, np.ndarray]
 
 
 def voxelize_bone(
@@ -141,10 +139,7 @@ class _ZSlabs:
     """
 
     def __init__(self, mesh: Surface, block: int = 1 << 20):
-        if isinstance(mesh, trimesh.Trimesh):
-            vertices, faces = np.asarray(mesh.vertices), np.asarray(mesh.faces)
-        else:
-            vertices, faces = mesh
+        vertices, faces = surface_arrays(mesh)
         self.vertices = np.asarray(vertices, dtype=np.float64)
         self.faces = faces if faces.dtype == np.int32 else np.asarray(faces, dtype=np.int32)
         n = len(self.faces)
