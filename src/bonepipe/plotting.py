@@ -26,6 +26,7 @@ if TYPE_CHECKING:
     import os
 
     import pandas as pd
+    import pyvista as pv
 
 BONE_COLOUR = "#e8dcc0"
 MARROW_COLOUR = "#b03a2e"
@@ -70,12 +71,25 @@ def posterior_part(mesh: Surface, y_mm: float) -> tuple[np.ndarray, np.ndarray]:
     return keep_face_arrays(vertices, faces, keep)
 
 
-def compact_polydata(vertices: np.ndarray, faces: np.ndarray):
+def compact_polydata(vertices: np.ndarray, faces: np.ndarray) -> pv.PolyData:
     """A PyVista ``PolyData`` of triangles in 32-bit storage where lossless (float32 points, int32 cells).
 
     A surface of tens of millions of faces takes half the memory of
     :func:`bonepipe.mesh.convert.to_polydata`'s float64 points and int64 cells;
     a float32-exact surface (every Boolean output) is drawn at the same points.
+
+    Parameters
+    ----------
+    vertices : ndarray (n, 3)
+        Points (mm).
+    faces : ndarray of int (m, 3)
+        Triangles as indices into ``vertices``.
+
+    Returns
+    -------
+    pyvista.PolyData
+        The triangles; points float32 if every coordinate is a float32 value
+        (else float64), cells int32 if the indices fit.
     """
     import pyvista as pv
 

@@ -300,7 +300,19 @@ Surface = trimesh.Trimesh | tuple[np.ndarray, np.ndarray]
 
 
 def surface_arrays(mesh: Surface) -> tuple[np.ndarray, np.ndarray]:
-    """The (vertices, faces) arrays of a :data:`Surface`, without a copy where they are given so."""
+    """The (vertices, faces) arrays of a :data:`Surface`, without a copy where they are given so.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh or (vertices, faces)
+        The surface.
+
+    Returns
+    -------
+    vertices : ndarray (n, 3)
+    faces : ndarray of int (m, 3)
+        In their stored dtypes (a trimesh's faces are int64).
+    """
     if isinstance(mesh, trimesh.Trimesh):
         return np.asarray(mesh.vertices), np.asarray(mesh.faces)
     vertices, faces = mesh
