@@ -6,13 +6,13 @@ code (a temporary git worktree) and once with this tree's, the outputs
 redirected to a working directory, one after the other. Prints each run's
 wall time and peak memory (``/usr/bin/time``), the peak per million faces of
 the bone's trabecular surface, and whether the outputs agree: label volumes
-voxel for voxel, metrics byte for byte, figures pixel for pixel (the share of
+voxel for voxel, the thinned surface and metrics byte for byte, figures pixel for pixel (the share of
 pixels that differ).
 
     python bench/stage_memory.py BUILD_DIR BONE STAGE --baseline COMMIT [--work DIR]
 
-BUILD_DIR is the ``--directory`` of a finished build; STAGE is voxelize,
-validate or render. Last line:
+BUILD_DIR is the ``--directory`` of a finished build (thin needs it built
+with ``--notemp``); STAGE is thin, voxelize, validate or render. Last line:
 ``time_ratio=<baseline/this> memory_ratio=<baseline/this> identical=<bool>``.
 """
 
@@ -39,6 +39,7 @@ from bonepipe.io.ply import ply_face_count  # noqa: E402
 
 # per stage: the output file whose recorded command is re-run, and the options naming outputs
 STAGES = {
+    "thin": ("results/{bone}/work/thinned.ply", ("--out", "--info", "--log")),
     "voxelize": ("results/{bone}/labels.nii.gz", ("--out", "--info", "--log")),
     "validate": ("results/{bone}/metrics.json", ("--out", "--log")),
     "render": ("results/{bone}/cutaway.png", ("--cutaway", "--thickness", "--log")),
@@ -84,9 +85,9 @@ def agreement(stage: str, a: dict, b: dict) -> tuple[bool, str]:
         same = np.array_equal(np.asarray(la.dataobj), np.asarray(lb.dataobj)) and np.array_equal(la.affine, lb.affine)
         same_info = json.loads(a["--info"].read_text()) == json.loads(b["--info"].read_text())
         return same and same_info, f"labels equal: {same}, summary equal: {same_info}"
-    if stage == "validate":
+    if stage in ("validate", "thin"):
         same = a["--out"].read_bytes() == b["--out"].read_bytes()
-        return same, f"metrics.json byte-identical: {same}"
+        return same, f"{a['--out'].name} byte-identical: {same}"
     from PIL import Image
 
     notes, same = [], True

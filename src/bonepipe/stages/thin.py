@@ -575,6 +575,19 @@ def _smooth_on_mesh(values: np.ndarray, mesh: trimesh.Trimesh, iterations: int =
     return v
 
 
+def _stack_releasing(pieces: list) -> np.ndarray:
+    """``np.vstack(pieces)``, emptying the list as each piece is copied (memory: one copy at a time)."""
+    out = np.empty((sum(len(p) for p in pieces), pieces[0].shape[1]), dtype=pieces[0].dtype)
+    at = 0
+    pieces.reverse()
+    while pieces:
+        piece = pieces.pop()
+        out[at : at + len(piece)] = piece
+        at += len(piece)
+        del piece
+    return out
+
+
 def _thinned_surface(
     layers: list[tuple[NearestPoints, np.ndarray, float]],
     anchor: trimesh.Trimesh,
@@ -729,10 +742,9 @@ def _thinned_surface(
             progress(n, len(starts))
     if not faces:
         raise ValueError("the thinned solid is empty")
-    P = np.vstack(points)
-    del points
-    F = np.vstack(faces)
-    del faces
+    # stacked piece by piece, each piece let go once copied: the slabs' surface is not held twice
+    P = _stack_releasing(points)
+    F = _stack_releasing(faces)
     # join the slabs: points on the shared planes came out bit for bit the same in both
     seam_idx = np.flatnonzero(np.concatenate(seam))
     if len(seam_idx):
