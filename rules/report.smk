@@ -57,7 +57,8 @@ rule figures:
         "../envs/bonepipe.yaml"
     threads: 1
     resources:
-        mem_mb=largest_mem_mb("validate"),  # one bone's trabecular surface at a time
+        # one bone's trabecular surface at a time, and its clustering (T6: 2,210 MB, 75 MB per M faces)
+        mem_mb=largest_mem_mb("render"),
     params:
         cli=BONEPIPE,
         axes=" ".join(bone_axes(bone) for bone in BONES.index),

@@ -174,3 +174,22 @@ def test_benchmarks_table_reports_the_estimate_the_rule_reserved(tmp_path):
     assert table.loc["render", "mem_mb_estimate"] == estimate("render", shape, input_faces=faces - 10)
     assert table.loc["thin", "mem_mb_estimate"] == estimate("thin", shape)  # no repair.json
     assert recorded_input_faces(work, "thin") is None and recorded_input_faces(work, "field") is None
+
+
+@pytest.mark.parametrize("stage", ["voxelize", "validate", "render"])
+def test_the_mesh_stages_follow_their_faces_and_label_voxels_once_the_surface_exists(stage):
+    from bonepipe.resources.model import MESH_MODEL, grid_points
+
+    base, per_mface, per_mvoxel = MESH_MODEL[stage]
+    small, big = shape_of(1.0), shape_of(1.0, outer_bbox_max_mm=[42.0] * 3)
+    for shape in (small, big):
+        voxels = grid_points(shape["outer_bbox_min_mm"], shape["outer_bbox_max_mm"], GRIDS["voxel_size_mm"])
+        expected = base + per_mface * 20.0 + per_mvoxel * voxels / 1e6
+        assert estimate(stage, shape, input_faces=20_000_000) == int(np.ceil(expected))
+    # twice the faces: the face term twice, whatever the TV model says
+    assert estimate(stage, small, input_faces=40_000_000) - estimate(stage, small, input_faces=20_000_000) == (
+        pytest.approx(20 * per_mface, abs=1)
+    )
+    assert (estimate(stage, big, input_faces=20_000_000) > estimate(stage, small, input_faces=20_000_000)) == (
+        per_mvoxel > 0
+    )

@@ -72,9 +72,17 @@ _ASSEMBLE_WHOLE_MB_PER_MFACE = 700.0
 MB_PER_MFACE_FLOOR = {
     "thin": 1290.0,  # per million faces of the repaired surface (710-884; the scan 1,047-1,170)
     "assemble": 217.0,  # of the thinned surface (178-197; the scan 179-191)
-    "render": 185.0,  # of the trabecular surface (109-168; the scan 111-128)
-    "voxelize": 134.0,  # (86-108; the scan 119-122)
-    "validate": 183.0,  # (93-166; the scan 101-108)
+}
+
+# voxelize, validate and render once the trabecular surface exists: they hold it as compact arrays
+# (validate one large surface at a time, render the back halves in VTK) beside the label volume,
+# so their peak is base + MB per million of its faces + MB per million label voxels (the outer
+# box at the voxel size): (base MB, MB per M faces, MB per M voxels), fitted on full-size bones
+# (docs/performance.md, "Issue 17, fourth round")
+MESH_MODEL = {
+    "voxelize": (550.0, 45.0, 1.0),
+    "validate": (550.0, 60.0, 1.8),
+    "render": (550.0, 95.0, 0.0),
 }
 
 # tune without a Conn.D target links its input to its output: the interpreter and imports only
@@ -235,9 +243,10 @@ def estimate_mem_mb(
         (the iso and the thinned surface) it decides between the whole
         Booleans and the band, as the stage does; without it the path is
         predicted from TV, and near the threshold the larger of the two is
-        taken. For thin (the repaired surface), assemble, render, voxelize and
-        validate (the trabecular surface) the estimate is at least
-        :data:`MB_PER_MFACE_FLOOR` per million of them.
+        taken. For thin (the repaired surface) and assemble (the thinned
+        surface) the estimate is at least :data:`MB_PER_MFACE_FLOOR` per
+        million of them; for voxelize, validate and render (the trabecular
+        surface) it is :data:`MESH_MODEL`'s, from them and the label voxels.
     tuning : bool
         For tune: whether the bone's type has a Conn.D target (without one the
         stage only links its input to its output).
@@ -274,6 +283,10 @@ def estimate_mem_mb(
         )
     if input_faces is not None and stage in MB_PER_MFACE_FLOOR:
         mb = max(mb, MB_PER_MFACE_FLOOR[stage] * input_faces / 1e6)
+    if input_faces is not None and stage in MESH_MODEL:
+        base, per_mface, per_mvoxel = MESH_MODEL[stage]
+        voxels = grid_points(shape["outer_bbox_min_mm"], shape["outer_bbox_max_mm"], voxel_size_mm)
+        mb = base + per_mface * input_faces / 1e6 + per_mvoxel * voxels / 1e6
     if stage == "assemble":
         mb = _two_regimes_mb(
             THIN_FACES_PER_MM3 * face_density(thin_spacing_mm) * tv,
