@@ -4,11 +4,13 @@ Runs the ``assemble`` CLI of the baseline (a temporary git worktree) and of
 this tree on the same inputs of a finished build (``--notemp``: the tuned
 surface is temporary), one after the other, and prints each one's wall time
 and peak memory (``/usr/bin/time``), its peak per million thinned faces, and
-whether the four output meshes are byte-identical.
+whether the four output meshes are byte-identical, or else the same
+triangles in another order (a change that reorders faces, not the surfaces).
 
     python bench/assemble.py results/T9 --baseline COMMIT [--work DIR]
 
-Last line: ``time_ratio=<baseline/this> memory_ratio=<baseline/this> identical=<bool>``.
+Last line: ``time_ratio=<baseline/this> memory_ratio=<baseline/this> identical=<bool>
+same_triangles=<bool>``.
 """
 
 from __future__ import annotations
@@ -21,11 +23,14 @@ import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
 from _process import baseline_tree, remove_tree  # noqa: E402
 
+from bonepipe.io.mesh import load_mesh_arrays  # noqa: E402
 from bonepipe.io.ply import ply_face_count  # noqa: E402
 
 MESHES = ("cortical", "trabecular", "marrow", "bone")
@@ -48,6 +53,24 @@ def run_assemble(src: Path, bone_dir: Path, out: Path, band_min_faces: int) -> t
         raise SystemExit(f"assemble under {src} failed:\n{res.stderr[-2000:]}")
     wall, kb = res.stderr.strip().splitlines()[-1].split()
     return float(wall), float(kb) / 1024.0
+
+
+def same_triangles(a: Path, b: Path) -> bool:
+    """Whether two meshes hold the same oriented triangles (by vertex position), in any order."""
+    (va, fa), (vb, fb) = load_mesh_arrays(a), load_mesh_arrays(b)
+    if len(fa) != len(fb):
+        return False
+    # vertices numbered by position over both meshes, each triangle started at its least vertex
+    keys = np.ascontiguousarray(np.vstack([va, vb]), dtype=np.float32).view(np.dtype((np.void, 12))).ravel()
+    _, rank = np.unique(keys, return_inverse=True)
+    rank = rank.ravel()
+    tris = []
+    for faces, first in ((fa, 0), (fb, len(va))):
+        t = rank[faces.astype(np.int64) + first]
+        shift = np.argmin(t, axis=1)
+        t = np.take_along_axis(t, (shift[:, None] + np.arange(3)) % 3, axis=1)
+        tris.append(t[np.lexsort(t.T[::-1])])
+    return bool(np.array_equal(tris[0], tris[1]))
 
 
 def main() -> None:
@@ -74,9 +97,12 @@ def main() -> None:
         filecmp.cmp(work / "out" / "baseline" / f"{n}.ply", work / "out" / "this" / f"{n}.ply", shallow=False)
         for n in MESHES
     )
-    print(f"{args.bone_dir.name}: {faces} thinned faces; meshes byte-identical: {identical}")
+    same = identical or all(
+        same_triangles(work / "out" / "baseline" / f"{n}.ply", work / "out" / "this" / f"{n}.ply") for n in MESHES
+    )
+    print(f"{args.bone_dir.name}: {faces} thinned faces; meshes byte-identical: {identical}; same triangles: {same}")
     (bw, bp), (tw, tp) = rows["baseline"], rows["this"]
-    print(f"time_ratio={bw / tw:.3f} memory_ratio={bp / tp:.3f} identical={identical}")
+    print(f"time_ratio={bw / tw:.3f} memory_ratio={bp / tp:.3f} identical={identical} same_triangles={same}")
 
 
 if __name__ == "__main__":

@@ -23,3 +23,4 @@ dependencies:
       - edt>=2.3
       - connected-components-3d>=3.12
       - embreex>=4.3
+      - libigl>=2.5

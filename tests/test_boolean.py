@@ -75,15 +75,20 @@ def test_band_falls_back_to_whole_surface_when_a_cap_would_be_cut(ball, caplog):
         assert "computing it on the whole surface" in caplog.text
 
 
-def test_surface_distance_is_a_lower_bound(ball):
+def test_surface_distance_is_exact(ball):
     d = boolean.SurfaceDistance(ball, resolution_mm=0.2)
     rng = np.random.default_rng(0)
     pts = rng.uniform(-6, 6, (2000, 3))
+    # the icosphere lies within 0.01 mm inside r = 4 (its vertices on it)
     true = np.abs(np.linalg.norm(pts, axis=1) - 4.0)
     far = d.farther_than(pts, 0.5)
-    # never claims "far" for a point within reach (the icosphere is within 0.01 mm of r = 4)
     assert not np.any(far & (true < 0.49))
-    assert np.all(far[true > 0.5 + 0.2 + 0.05])
+    assert np.all(far[true > 0.51])
+    # per-point reaches, and the points the KD-tree's bound cannot settle (within 0.2 mm of the reach)
+    reach = rng.uniform(0.1, 1.0, len(pts))
+    far = d.farther_than(pts, reach)
+    assert not np.any(far & (true < reach - 0.01))
+    assert np.all(far[true > reach + 0.01])
 
 
 def test_unknown_boolean_is_a_clear_error(ball):

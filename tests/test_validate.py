@@ -131,13 +131,7 @@ def test_measure_bone_reports_every_metric_with_units(egg_assembled):
     # the exact mesh metrics and the label metrics over the whole bone (0.1 mm labels, as the workflow's)
     outer, inner, m, _ = egg_assembled
     labels, _, info = voxelize_bone(outer, inner, m["trabecular"], voxel_size_mm=0.1)
-    got = measure_bone(
-        inner,
-        m["trabecular"],
-        m["marrow"],
-        labels,
-        0.1,
-        info,
+    options = dict(
         bone="egg",
         bone_type="vertebra",
         sdf_rays=0,
@@ -148,6 +142,7 @@ def test_measure_bone_reports_every_metric_with_units(egg_assembled):
         margin_mm=0.5,
         seed=4,
     )
+    got = measure_bone(inner, m["trabecular"], m["marrow"], labels, 0.1, info, **options)
     exact = mesh_morphometry(inner, m["trabecular"], m["marrow"])
     for key in ("TV", "BV", "BS", "BV/TV", "BS/TV", "BS/BV", "Conn.D", "genus"):
         assert got[key] == exact[key], key
@@ -160,23 +155,7 @@ def test_measure_bone_reports_every_metric_with_units(egg_assembled):
     assert got["label_BV/TV_%"] == pytest.approx(100 * vols["trabecular"] / (vols["trabecular"] + vols["marrow"]))
     assert "Tb.Th.SDF" not in got
     # the surfaces given as loaders (the CLI: one large surface held at a time): the same metrics
-    lazy = measure_bone(
-        inner,
-        lambda: m["trabecular"],
-        lambda: m["marrow"],
-        labels,
-        0.1,
-        info,
-        bone="egg",
-        bone_type="vertebra",
-        sdf_rays=0,
-        n_subvolumes=0,
-        subvolume_mm=1.0,
-        subvolume_voxel_mm=0.02,
-        sample_mm=2.0,
-        margin_mm=0.5,
-        seed=4,
-    )
+    lazy = measure_bone(inner, lambda: m["trabecular"], lambda: m["marrow"], labels, 0.1, info, **options)
     assert json.dumps(lazy) == json.dumps(got)
 
 

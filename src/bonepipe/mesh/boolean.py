@@ -6,10 +6,10 @@ small surface than its own size cannot meet it: the Boolean keeps or drops it
 whole. :func:`banded_booleans` therefore splits the large surface into
 
 * **far** faces, every vertex of which is farther than ``reach`` from the
-  small surface (``reach`` is 0.6 longest edges plus 0.02 mm: every point of a
-  triangle lies within its longest edge / sqrt(3) of one of its corners, so no
-  point of the face is on the small surface), each connected piece wholly
-  inside or wholly outside;
+  small surface (``reach`` is 0.6 longest edges plus 0.07 mm, distances
+  exact: every point of a triangle lies within its longest edge / sqrt(3) of
+  one of its corners, so no point of the face is on the small surface), each
+  connected piece wholly inside or wholly outside;
 * the **band**, every other face.
 
 The band is closed by caps over its boundary loops (least-area triangulations
@@ -50,14 +50,22 @@ from .holes import fill_loops, loops_from_half_edges
 from .intersect import self_intersecting_faces
 from .measure import is_float32_exact
 from .memory import free_dropped_meshes
+from .nearest import NearestPoints
 from .topology import directed_edges, edge_keys, face_components, is_closed_oriented
 
 log = logging.getLogger("bonepipe")
 
 OPS = ("intersection", "small_minus_big")
-# reach of the far faces, in longest edges of the surface (> 1/sqrt(3); 1.25 before: a band 16 %
-# wider on T6 (24.6 against 21.2 % of the faces), the same results)
+# reach of the far faces, in longest edges (> 1/sqrt(3); 1.25 before: a band 16 % wider on T6
+# (24.6 against 21.2 % of the faces), the same results), plus a margin (mm): at 0.02-0.05 mm of
+# exact distance T6's band broke into 3-4 x the loops (27,203-39,721 against 9,248 at 0.07),
+# and manifold3d re-triangulated caps until the band fell back to the whole surface
 BAND_REACH_EDGES = 0.6
+BAND_MARGIN_MM = 0.07
+# caps are replaced by far faces in every result, so their shape only has to pass the checks:
+# loops split to pieces of at most 32 vertices (not 64) cost half the time on T6 (20 against
+# 41 s for 9,248 loops), for 0.1 % more cap area
+CAP_MAX_EXACT = 32
 
 
 class BandError(RuntimeError):
@@ -65,22 +73,24 @@ class BandError(RuntimeError):
 
 
 class SurfaceDistance:
-    """Lower bounds on the distance (mm) from points to a surface.
+    """Which points lie farther than a given distance (mm) from a surface, exactly.
 
-    The surface is subdivided to edges of at most ``resolution_mm``; every
-    point of it is then within ``resolution_mm`` of a subdivision vertex, so
-    the distance to the nearest subdivision vertex minus ``resolution_mm``
-    never exceeds the true distance.
+    A KD-tree over the surface subdivided to edges of at most ``resolution_mm``
+    gives a lower bound on each point's distance (every point of the surface is
+    within ``resolution_mm`` of a subdivision vertex), which settles the points
+    well beyond the reach cheaply; the rest get their exact distance to the
+    triangles (libigl's AABB point-triangle distance).
     """
 
-    def __init__(self, surface: trimesh.Trimesh, resolution_mm: float = 0.15, workers: int = 1):
+    def __init__(self, surface: trimesh.Trimesh, resolution_mm: float = 0.15):
         v, _ = trimesh.remesh.subdivide_to_size(surface.vertices, surface.faces, max_edge=resolution_mm, max_iter=20)
-        self.tree = cKDTree(v)
+        self.tree = NearestPoints(v)
         self.resolution_mm = float(resolution_mm)
-        self.workers = workers
+        self.vertices = np.ascontiguousarray(surface.vertices, dtype=np.float64)
+        self.faces = np.ascontiguousarray(surface.faces, dtype=np.int64)
 
     def farther_than(self, points: np.ndarray, reach_mm: float | np.ndarray) -> np.ndarray:
-        """True where a point is certainly farther than ``reach_mm`` (scalar or per point).
+        """True where a point is farther than ``reach_mm`` (scalar or per point) from the surface.
 
         Parameters
         ----------
@@ -92,13 +102,23 @@ class SurfaceDistance:
         Returns
         -------
         ndarray of bool (n,)
-            True where the lower bound on the distance to the surface exceeds
-            ``reach_mm``; False where the point may be within it.
+            True where the distance to the surface exceeds ``reach_mm``.
         """
+        import igl
+
         reach = np.broadcast_to(np.asarray(reach_mm, float), (len(points),))
-        bound = float(reach.max()) + self.resolution_mm if len(points) else 0.0
-        dist, _ = self.tree.query(points, distance_upper_bound=bound, workers=self.workers)
-        return dist - self.resolution_mm > reach
+        far = np.ones(len(points), bool)
+        block = 2_000_000  # igl copies its query points and returns their closest points too
+        for start in range(0, len(points), block):
+            rows = slice(start, start + block)
+            lower = self.tree.distances(points[rows], float(reach[rows].max()) + self.resolution_mm)
+            unsure = np.flatnonzero(lower - self.resolution_mm <= reach[rows]) + start
+            if len(unsure):
+                sq, _, _ = igl.point_mesh_squared_distance(
+                    np.ascontiguousarray(points[unsure], dtype=np.float64), self.vertices, self.faces
+                )
+                far[unsure] = sq > reach[unsure] ** 2
+        return far
 
 
 def split_band(faces: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -161,7 +181,8 @@ def cap_loops(
 
     Each loop is followed along its half-edges (``loop_edges``, as in the
     faces the caps stand for) and filled with its least-area triangulation
-    (:func:`bonepipe.mesh.holes.fill_loops`), avoiding chords that are already
+    (:func:`bonepipe.mesh.holes.fill_loops`; loops of more than
+    ``CAP_MAX_EXACT`` vertices split first), avoiding chords that are already
     edges of ``surface_faces``; no vertex is added.
 
     ``cache`` (a dict kept by the caller) remembers each loop's triangulation
@@ -229,7 +250,7 @@ def cap_loops(
             )
         )
     todo = [k for k, key in enumerate(keys) if cache is None or key not in cache]
-    filled = dict(zip(todo, fill_loops([polygons[k] for k in todo])))
+    filled = dict(zip(todo, fill_loops([polygons[k] for k in todo], max_exact=CAP_MAX_EXACT)))
     caps = []
     for k, ring in enumerate(rings):
         tri = filled[k] if k in filled else cache[keys[k]]
@@ -324,7 +345,6 @@ def banded_booleans(
     ops: Sequence[str] = OPS,
     what: str = "bone",
     resolution_mm: float = 0.15,
-    workers: int = 1,
     min_faces: int = 3_000_000,
     release_big: bool = False,
 ) -> tuple[dict[str, tuple[trimesh.Trimesh, np.ndarray]] | JoinedResults, dict]:
@@ -345,8 +365,6 @@ def banded_booleans(
         Name for messages (the bone).
     resolution_mm : float
         Subdivision of ``small`` used to find the band (mm).
-    workers : int
-        Threads for the distance queries.
     min_faces : int
         Below this many faces of ``big`` the whole Booleans are computed
         directly (they are then cheap, and the band costs its setup).
@@ -388,7 +406,7 @@ def banded_booleans(
         results, info = whole_booleans(big, small, ops, what), {"path": "whole (small surface)"}
     else:
         try:
-            results, info = _banded(big, small, ops, what, resolution_mm, workers)
+            results, info = _banded(big, small, ops, what, resolution_mm)
         except BandError as exc:
             log.info("%s: band Boolean not exact (%s): computing it on the whole surface", what, exc)
             results, info = whole_booleans(big, small, ops, what), {"path": "whole", "reason": str(exc)}
@@ -427,7 +445,7 @@ class _CapsCut(BandError):
         self.vertices = vertices
 
 
-def _banded(big, small, ops, what, resolution_mm, workers, attempts=4):
+def _banded(big, small, ops, what, resolution_mm, attempts=4):
     """The band path of :func:`banded_booleans`: the band widened at failed loops, up to ``attempts`` tries."""
     faces = np.asarray(big.faces, dtype=np.int64)
     # float32 coordinates throughout: what manifold3d returns for the band, bit for bit (the
@@ -446,8 +464,8 @@ def _banded(big, small, ops, what, resolution_mm, workers, attempts=4):
         longest = max(longest, float(edge_len.max()))
         height = np.linalg.norm(np.cross(edges[:, 0], edges[:, 1]), axis=1) / np.maximum(edge_len, 1e-300)
         needles.append(block[height < 1e-6].ravel())
-    distance = SurfaceDistance(small, resolution_mm, workers)
-    near = ~distance.farther_than(verts, BAND_REACH_EDGES * longest + 0.02)
+    distance = SurfaceDistance(small, resolution_mm)
+    near = ~distance.farther_than(verts, BAND_REACH_EDGES * longest + BAND_MARGIN_MM)
     near[np.concatenate(needles) if needles else np.zeros(0, np.int64)] = True
     del needles
     fills = {}  # loop triangulations, kept across tries: a widened band re-fills the new loops only

@@ -86,16 +86,6 @@ def fill_loop(points_mm: np.ndarray, forbidden: np.ndarray | None = None, max_ex
     return fill_loops([(points_mm, forbidden)], max_exact)[0]
 
 
-def _fill(p: np.ndarray, pairs: np.ndarray, max_exact: int) -> np.ndarray | None:
-    """The least-area triangulation of polygon ``p`` avoiding the chords ``pairs`` (:func:`fill_loop`)."""
-    n = len(p)
-    if n == 3:
-        return np.array([[0, 1, 2]], dtype=np.int64)
-    if n > max_exact:
-        return _split_and_fill(p, pairs, max_exact)
-    return _programme(p[None], _allowed_chords(n, [pairs]))[0]
-
-
 def _allowed_chords(n: int, pair_sets: list[np.ndarray]) -> np.ndarray:
     """(L, n, n) bool: per polygon of ``n`` vertices, the chords not among its forbidden pairs
     (either orientation); the polygon's own closing edge ``(0, n - 1)`` is always allowed."""
@@ -114,8 +104,8 @@ def fill_loops(
     Polygons of up to ``max_exact`` vertices are grouped by their vertex count
     and each group runs the dynamic programme at once, so its cost is paid
     per group, not per polygon (a band about a trabecular surface has
-    thousands of loops); longer ones are split and filled one by one as in
-    :func:`fill_loop`.
+    thousands of loops); longer ones are split as in :func:`fill_loop` first,
+    and their pieces join those groups.
 
     Parameters
     ----------
@@ -138,8 +128,10 @@ def fill_loops(
         If a polygon has fewer than 3 vertices.
     """
     out: list[np.ndarray | None] = [None] * len(polygons)
-    groups: dict[int, list[int]] = {}
-    pairs_of = []
+    # every polygon as its pieces of at most max_exact vertices (long ones split first), the
+    # pieces grouped by size for the programme: split halves cost per group, not per piece
+    groups: dict[int, list[tuple[int, int]]] = {}
+    pieces_of: list[list[tuple[np.ndarray, np.ndarray | None]] | None] = []
     for k, (points, forbidden) in enumerate(polygons):
         n = len(points)
         if n < 3:
@@ -147,19 +139,59 @@ def fill_loops(
         pairs = np.zeros((0, 2), np.int64) if forbidden is None else np.asarray(forbidden)
         if pairs.dtype == bool:
             pairs = np.argwhere(pairs)
-        pairs_of.append(pairs.astype(np.int64).reshape(-1, 2))
-        if n == 3 or n > max_exact:
-            out[k] = _fill(np.asarray(points, dtype=np.float64), pairs_of[k], max_exact)
-        else:
-            groups.setdefault(n, []).append(k)
+        p = np.asarray(points, dtype=np.float64)
+        pieces = _pieces(p, pairs.astype(np.int64).reshape(-1, 2), max_exact)
+        pieces_of.append(pieces)
+        for piece_no, (idx, _) in enumerate(pieces or []):
+            if len(idx) > 3:
+                groups.setdefault(len(idx), []).append((k, piece_no))
+    filled: dict[tuple[int, int], np.ndarray | None] = {}
     for n, members in groups.items():
         step = max(1, batch_entries // n**3)
         for start in range(0, len(members), step):
             chunk = members[start : start + step]
-            p = np.stack([np.asarray(polygons[k][0], dtype=np.float64) for k in chunk])
-            allowed = _allowed_chords(n, [pairs_of[k] for k in chunk])
-            for k, tri in zip(chunk, _programme(p, allowed)):
-                out[k] = tri
+            p = np.stack([np.asarray(polygons[k][0], dtype=np.float64)[pieces_of[k][m][0]] for k, m in chunk])
+            allowed = _allowed_chords(n, [pieces_of[k][m][1] for k, m in chunk])
+            filled.update(zip(chunk, _programme(p, allowed)))
+    for k, pieces in enumerate(pieces_of):
+        if pieces is None:
+            continue
+        tris = []
+        for m, (idx, _) in enumerate(pieces):
+            tri = np.array([[0, 1, 2]], dtype=np.int64) if len(idx) == 3 else filled[(k, m)]
+            if tri is None:
+                tris = None
+                break
+            tris.append(idx[tri])
+        out[k] = None if tris is None else np.concatenate(tris)
+    return out
+
+
+def _pieces(p: np.ndarray, pairs: np.ndarray, max_exact: int) -> list[tuple[np.ndarray, np.ndarray]] | None:
+    """A polygon split for the programme: per piece its vertices (indices into ``p``, in order)
+    and its forbidden chords (piece positions); None if a split finds no allowed chord.
+
+    A piece of more than ``max_exact`` vertices is split at its shortest allowed chord spanning
+    n / 4 to 3 n / 4 of its vertices, recursively; the pieces come in that recursion's order.
+    """
+    out: list[tuple[np.ndarray, np.ndarray]] = []
+    stack = [(np.arange(len(p)), pairs)]
+    while stack:
+        idx, sub = stack.pop()
+        if len(idx) <= max_exact:
+            out.append((idx, sub))
+            continue
+        chord = _split_chord(p[idx], sub)
+        if chord is None:
+            return None
+        i, j = chord
+        halves = []
+        for half in (np.arange(i, j + 1), np.concatenate([np.arange(j, len(idx)), np.arange(0, i + 1)])):
+            pos = np.full(len(idx), -1, np.int64)
+            pos[half] = np.arange(len(half))
+            mapped = pos[sub]
+            halves.append((idx[half], mapped[(mapped >= 0).all(axis=1)]))
+        stack += halves[::-1]  # the first half's pieces first
     return out
 
 
@@ -220,8 +252,9 @@ def _ordered_triples(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return out
 
 
-def _split_and_fill(p: np.ndarray, pairs: np.ndarray, max_exact: int) -> np.ndarray | None:
-    """:func:`fill_loop` of a long polygon: split at its shortest chord spanning n/4 to 3n/4 vertices."""
+def _split_chord(p: np.ndarray, pairs: np.ndarray) -> tuple[int, int] | None:
+    """The shortest allowed chord ``(i, j)``, ``i < j``, of polygon ``p`` spanning n / 4 to 3 n / 4
+    of its vertices (from every vertex up to 511 of them, else from every stride-th); None if none."""
     n = len(p)
     lo, hi = max(2, n // 4), n - max(2, n // 4)
     gap = np.arange(lo, hi + 1)
@@ -231,7 +264,7 @@ def _split_and_fill(p: np.ndarray, pairs: np.ndarray, max_exact: int) -> np.ndar
     keep = (gaps_bad >= 0) & (gaps_bad < len(gap))
     rows_bad, gaps_bad = rows_bad[keep], gaps_bad[keep]
     best, best_ij = np.inf, None
-    stride = max(1, n // 256)  # chords from every stride-th vertex (all of them up to 511)
+    stride = max(1, n // 256)
     for i0 in range(0, n, 256 * stride):
         i = np.arange(i0, min(n, i0 + 256 * stride), stride)
         j = (i[:, None] + gap[None, :]) % n
@@ -244,13 +277,4 @@ def _split_and_fill(p: np.ndarray, pairs: np.ndarray, max_exact: int) -> np.ndar
     if best_ij is None or not np.isfinite(best):
         return None
     i, j = sorted(best_ij)
-    parts = []
-    for idx in (np.arange(i, j + 1), np.concatenate([np.arange(j, n), np.arange(0, i + 1)])):
-        pos = np.full(n, -1, np.int64)
-        pos[idx] = np.arange(len(idx))
-        sub = pos[pairs]
-        tri = _fill(p[idx], sub[(sub >= 0).all(axis=1)], max_exact)
-        if tri is None:
-            return None
-        parts.append(idx[tri])
-    return np.concatenate(parts)
+    return i, j

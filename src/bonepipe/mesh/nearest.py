@@ -43,3 +43,14 @@ class NearestPoints:
             return np.zeros(0, np.int64)
         _, index = self._tree.query(query, k=1)
         return index.astype(np.int64)
+
+    def distances(self, query: np.ndarray, upper_bound_mm: float) -> np.ndarray:
+        """Distance (mm) from each query point (n, 3) to the nearest point, inf beyond ``upper_bound_mm``.
+
+        The bound prunes the search: points far from every point cost little.
+        """
+        query = np.ascontiguousarray(query, dtype=np.float64).reshape(-1, 3)
+        if len(query) == 0:
+            return np.zeros(0)
+        dist, _ = self._tree.query(query, k=1, distance_upper_bound=float(upper_bound_mm))
+        return dist.astype(np.float64)
