@@ -59,6 +59,50 @@ def test_band_booleans_equal_whole_booleans(ball):
         assert np.array_equal(released[op][0].faces, moved[op][0].faces)
 
 
+def test_surface_store_sets_its_arrays_aside_and_reads_them_back(ball, tmp_path, monkeypatch):
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    moved = trimesh.Trimesh(ball.vertices + 0.1, ball.faces, process=False)  # not float32-exact
+    store = boolean._SurfaceStore(moved)
+    assert store["faces"].dtype == np.int32 and store["vertices"].dtype == np.float32
+    store.spill()
+    assert len(list(tmp_path.iterdir())) == 1
+    assert np.array_equal(store["faces"], ball.faces)
+    assert list(tmp_path.iterdir()) == []  # read back and removed
+    # the whole-surface path gets the float64 vertices as given
+    assert np.array_equal(store.mesh().vertices, moved.vertices)
+    store.spill()
+    del store  # never read back: its directory goes with it
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_band_widened_after_the_surface_was_set_aside_leaves_no_files(ball, tmp_path, monkeypatch, caplog):
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    big = gyroid_solid(clip_radius=4.15)
+    whole = boolean.whole_booleans(big, ball)
+    calls = []
+    real = boolean._boundary_mismatch
+
+    def fail_first_check(*args):
+        # the first try's band "re-triangulated as built" at a loop: widened after the spill
+        calls.append(1)
+        return np.array([0]) if len(calls) == 1 else real(*args)
+
+    monkeypatch.setattr(boolean, "_boundary_mismatch", fail_first_check)
+    caplog.set_level("INFO", logger="bonepipe")
+    band, info = boolean.banded_booleans(big, ball, min_faces=0)
+    assert info["path"] == "band" and "band widened" in caplog.text
+    for op in boolean.OPS:
+        mesh = band[op][0]
+        assert is_closed_oriented(mesh)
+        assert mesh.volume == pytest.approx(whole[op][0].volume, rel=1e-6)
+    del band
+    assert list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.slow
 def test_band_falls_back_to_whole_surface_when_a_cap_would_be_cut(ball, caplog):
     # a network that runs out of the ball in every direction: its far outside piece has long

@@ -37,6 +37,10 @@ is computed and the reason logged):
 from __future__ import annotations
 
 import logging
+import os
+import shutil
+import tempfile
+import weakref
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -398,19 +402,27 @@ def banded_booleans(
     # wherever the bone sits (a float32-exact surface stays exact, shifted by whole millimetres)
     offset = np.round(0.5 * (np.asarray(small.bounds[0], float) + np.asarray(small.bounds[1], float)))
     moved = _translated(big, -offset)
+    owned = release_big or moved is not big  # whether this function may empty the arrays of ``moved``
     if release_big and moved is not big:
         big.vertices, big.faces = np.zeros((0, 3)), np.zeros((0, 3), np.int64)  # the faces stay in ``moved``
     big, small = moved, _translated(small, -offset)
     del moved
     if len(big.faces) < min_faces:
         results, info = whole_booleans(big, small, ops, what), {"path": "whole (small surface)"}
+        del big
     else:
+        # the band path works on its own compact copy (the surface it was given let go if owned)
+        store = _SurfaceStore(big)
+        if owned:
+            big.vertices, big.faces = np.zeros((0, 3)), np.zeros((0, 3), np.int64)
+        del big
         try:
-            results, info = _banded(big, small, ops, what, resolution_mm)
+            results, info = _banded(store, small, ops, what, resolution_mm)
         except BandError as exc:
             log.info("%s: band Boolean not exact (%s): computing it on the whole surface", what, exc)
-            results, info = whole_booleans(big, small, ops, what), {"path": "whole", "reason": str(exc)}
-    del big, small
+            results, info = whole_booleans(store.mesh(), small, ops, what), {"path": "whole", "reason": str(exc)}
+        del store
+    del small
     return _moved_results(results, offset), {**info, **n_faces, "frame_offset_mm": offset.tolist()}
 
 
@@ -437,6 +449,53 @@ def _moved_results(results, offset: np.ndarray):
     return {op: moved(pair) for op, pair in results.items()}
 
 
+class _SurfaceStore:
+    """The large surface as compact arrays (float32 vertices, int32 faces), which the band path
+    sets aside in a temporary file while manifold3d computes the Booleans (their peak), and
+    reads back on first use after.
+
+    ``vertices64`` keeps the float64 vertices of a surface that float32 does not hold exactly,
+    for the whole-surface path (the band path works on the rounded ones).
+    """
+
+    def __init__(self, mesh: trimesh.Trimesh):
+        v = np.asarray(mesh.vertices, dtype=np.float64)
+        f = np.asarray(mesh.faces)
+        if len(v) >= 2**31:
+            raise ValueError(f"{len(v)} vertices: too many for int32 faces")
+        self._arrays = {"vertices": v.astype(np.float32), "faces": f.astype(np.int32)}
+        if not is_float32_exact(v):
+            self._arrays["vertices64"] = v
+        self._names = list(self._arrays)
+        self._dir = None
+        self._cleanup = None
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if self._dir is not None:
+            self._restore()
+        return self._arrays[name]
+
+    def mesh(self) -> trimesh.Trimesh:
+        """The surface as a trimesh (float64 vertices, int64 faces), for the whole-surface path."""
+        v = self["vertices64"] if "vertices64" in self._names else self["vertices"].astype(np.float64)
+        return trimesh.Trimesh(v, self["faces"].astype(np.int64), process=False)
+
+    def spill(self) -> None:
+        """Write the arrays to a temporary directory and let them go (the caller holds no reference)."""
+        if self._dir is not None:
+            return
+        self._dir = tempfile.mkdtemp(prefix="bonepipe-band-")
+        self._cleanup = weakref.finalize(self, shutil.rmtree, self._dir, ignore_errors=True)
+        for name in self._names:
+            np.save(os.path.join(self._dir, f"{name}.npy"), self._arrays[name])
+        self._arrays = {}
+
+    def _restore(self) -> None:
+        self._arrays = {name: np.load(os.path.join(self._dir, f"{name}.npy")) for name in self._names}
+        self._cleanup()
+        self._dir = self._cleanup = None
+
+
 class _CapsCut(BandError):
     """A cap check failed near ``vertices`` (loop vertices): the band can be widened there."""
 
@@ -445,42 +504,42 @@ class _CapsCut(BandError):
         self.vertices = vertices
 
 
-def _banded(big, small, ops, what, resolution_mm, attempts=4):
-    """The band path of :func:`banded_booleans`: the band widened at failed loops, up to ``attempts`` tries."""
-    faces = np.asarray(big.faces, dtype=np.int64)
-    # float32 coordinates throughout: what manifold3d returns for the band, bit for bit (the
-    # surface's own array when it is float32-exact already: no copy)
-    verts = np.asarray(big.vertices, dtype=np.float64)
-    if not is_float32_exact(verts):
-        verts = verts.astype(np.float32).astype(np.float64)
+def _banded(store, small, ops, what, resolution_mm, attempts=4):
+    """The band path of :func:`banded_booleans` on a :class:`_SurfaceStore`: the band widened
+    at failed loops, up to ``attempts`` tries."""
+    # float32 coordinates throughout: what manifold3d returns for the band, bit for bit
+    faces, verts = store["faces"], store["vertices"]
     # longest edge, and needles (height < 1e-6 mm), which manifold3d may re-triangulate with a
     # neighbour and which stay in the band with their neighbours, away from the caps; in blocks of
     # faces (the edge vectors of every face at once take 72 bytes per face, twice)
     longest, needles = 0.0, []
     for start in range(0, len(faces), 1_000_000):
-        block = faces[start : start + 1_000_000]
-        edges = verts[block[:, [1, 2, 0]]] - verts[block]
+        corners = verts[faces[start : start + 1_000_000]].astype(np.float64)
+        edges = corners[:, [1, 2, 0]] - corners
         edge_len = np.sqrt((edges**2).sum(axis=2)).max(axis=1)
         longest = max(longest, float(edge_len.max()))
         height = np.linalg.norm(np.cross(edges[:, 0], edges[:, 1]), axis=1) / np.maximum(edge_len, 1e-300)
-        needles.append(block[height < 1e-6].ravel())
+        needles.append(faces[start : start + 1_000_000][height < 1e-6].ravel())
+        del corners, edges
     distance = SurfaceDistance(small, resolution_mm)
     near = ~distance.farther_than(verts, BAND_REACH_EDGES * longest + BAND_MARGIN_MM)
     near[np.concatenate(needles) if needles else np.zeros(0, np.int64)] = True
-    del needles
+    del needles, faces, verts  # the store's arrays only: it sets them aside for the Booleans
     fills = {}  # loop triangulations, kept across tries: a widened band re-fills the new loops only
     for attempt in range(1, attempts + 1):
         try:
             free_dropped_meshes()  # the meshes of a failed try
-            return _band_once(verts, faces, near, big, small, ops, what, distance, fills)
+            return _band_once(store, near, small, ops, what, distance, fills)
         except _CapsCut as exc:
             if attempt == attempts:
                 raise
             # widen the band beyond the loops whose caps failed (2, 6, 18 rings), and try again
-            grow = np.zeros(len(verts), bool)
+            faces = store["faces"]
+            grow = np.zeros(len(near), bool)
             grow[exc.vertices] = True
             for _ in range(2 * 3 ** (attempt - 1)):
                 grow[faces[grow[faces].any(axis=1)].ravel()] = True
+            del faces
             log.info("%s: %s; band widened by %d vertices", what, exc, int((grow & ~near).sum()))
             near |= grow
 
@@ -558,7 +617,7 @@ def winding_numbers(
         return total
     chunk = max(1, pairs_per_block // len(pts))
     for start in range(0, len(faces), chunk):
-        t = vertices[faces[start : start + chunk]]
+        t = np.asarray(vertices[faces[start : start + chunk]], dtype=np.float64)  # float32 vertices too
         e1, e2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
         pvec = np.cross(d, e2)
         det = (e1 * pvec).sum(axis=1)
@@ -625,14 +684,16 @@ def _caps_meeting(vertices, caps, cap_loop, small, distance) -> np.ndarray:
     return np.unique(cap_loop[mine][nearest])
 
 
-def _band_once(verts, faces, near, big, small, ops, what, distance, fills=None):
+def _band_once(store, near, small, ops, what, distance, fills=None):
     """One try of the band Booleans for the band given by ``near``; raises BandError when a check fails."""
+    faces, verts = store["faces"], store["vertices"]
     band, loop, loop_label = split_band(faces, near)
     fraction = float(band.mean()) if len(band) else 1.0
     info = {"path": "band", "band_face_fraction": fraction, "loops": int(loop_label.max() + 1) if len(loop) else 0}
     if band.all() or not band.any():
         info["path"] = "whole (no far faces)" if band.all() else "whole (surfaces apart)"
-        return whole_booleans(big, small, ops, what), info
+        del faces, verts
+        return whole_booleans(store.mesh(), small, ops, what), info
     n_v = len(verts)
     n_loops = int(loop_label.max()) + 1
     loop_of_vertex = np.full(n_v, -1, np.int64)
@@ -643,12 +704,13 @@ def _band_once(verts, faces, near, big, small, ops, what, distance, fills=None):
     local = np.full(n_v, -1, np.int64)
     local[used] = np.arange(len(used))
     band_f = local[faces[band]]
-    caps = cap_loops(verts[used], local[loop], loop_label, band_f, cache=fills)
+    band_v = verts[used].astype(np.float64)
+    caps = cap_loops(band_v, local[loop], loop_label, band_f, cache=fills)
     del local
     cap_loop = loop_of_vertex[used[caps[:, 0]]]
     if np.any(loop_of_vertex[used[caps]] != cap_loop[:, None]):
         raise BandError("a cap joins two loops")
-    met = _caps_meeting(verts[used], caps, cap_loop, small, distance)
+    met = _caps_meeting(band_v, caps, cap_loop, small, distance)
     if len(met):
         raise _CapsCut(
             f"{len(met)} of {n_loops} caps meet the bounding surface", np.unique(loop[np.isin(loop_label, met)])
@@ -682,11 +744,17 @@ def _band_once(verts, faces, near, big, small, ops, what, distance, fills=None):
     kept[np.flatnonzero(~band)[far_inside[far_label]]] = True
     del far_faces, far_label
     far_used = _used_vertices(faces[kept], n_v)
-    table = np.full(n_v, -1, np.int64)
+    table = np.full(n_v, -1, np.int32)
     table[far_used] = np.arange(len(far_used))
+    loop_vertex = np.unique(loop)
+    loop_keys = _positions_key(verts[loop_vertex])
+    # the whole surface is not needed again until the results are joined (or the band widened):
+    # set aside while manifold3d holds the band and computes the Booleans
+    del faces, verts
+    store.spill()
 
-    closed_band = trimesh.Trimesh(verts[used], np.vstack([band_f, caps]), process=False)
-    del band_f
+    closed_band = trimesh.Trimesh(band_v, np.vstack([band_f, caps]), process=False)
+    del band_f, band_v
     if not is_closed_oriented(closed_band):
         raise BandError("the capped band is not closed")
     a = to_manifold(closed_band, f"{what}: band").as_original()
@@ -694,8 +762,6 @@ def _band_once(verts, faces, near, big, small, ops, what, distance, fills=None):
     small_id = b.original_id()
     del closed_band
     free_dropped_meshes()
-    loop_vertex = np.unique(loop)
-    loop_keys = _positions_key(verts[loop_vertex])
     # manifold3d may re-triangulate caps already when it builds the band (on the sternum's clip
     # band it changed 277 of 3.84 M faces, caps among them, none degenerate): the join would
     # then be open there after the Booleans. Checked as built, so that the band is widened at
@@ -752,11 +818,12 @@ def _band_once(verts, faces, near, big, small, ops, what, distance, fills=None):
             f"the capped far faces wind {int(certificate[certificate != 0][0])} time(s) about the small surface"
         )
     log.info(
-        "%s: Booleans on a band of %.1f %% of %d faces (%d loops capped)", what, 100 * fraction, len(faces), n_loops
+        "%s: Booleans on a band of %.1f %% of %d faces (%d loops capped)", what, 100 * fraction, len(band), n_loops
     )
 
     def build(op):
         band_v, band_faces, from_small = band_parts[op]
+        faces, verts = store["faces"], store["vertices"]
         n_kept = int(np.count_nonzero(kept))
         out_faces = np.empty((n_kept + len(band_faces), 3), np.int64)
         # the far faces renumbered block by block (no second whole copy of them)

@@ -202,7 +202,9 @@ def face_components(faces: np.ndarray, n_vertices: int, block: int = 2_000_000) 
     ndarray of int64 (m,)
         Component of each face, 0 to (number of components - 1).
     """
-    faces = np.asarray(faces, dtype=np.int64)
+    faces = np.asarray(faces)
+    if faces.dtype != np.int32:  # int32 faces are used as they are (no int64 copy)
+        faces = faces.astype(np.int64)
     if len(faces) == 0:
         return np.zeros(0, dtype=np.int64)
     if len(faces) <= block:
