@@ -69,11 +69,12 @@ def test_surface_store_sets_its_arrays_aside_and_reads_them_back(ball, tmp_path,
     store.spill()
     assert len(list(tmp_path.iterdir())) == 1
     assert np.array_equal(store["faces"], ball.faces)
-    assert list(tmp_path.iterdir()) == []  # read back and removed
     # the whole-surface path gets the float64 vertices as given
     assert np.array_equal(store.mesh().vertices, moved.vertices)
-    store.spill()
-    del store  # never read back: its directory goes with it
+    store.spill()  # set aside again: the file is still there
+    assert np.array_equal(store["vertices"], moved.vertices.astype(np.float32))
+    assert len(list(tmp_path.iterdir())) == 1
+    del store  # the directory goes with the store
     assert list(tmp_path.iterdir()) == []
 
 

@@ -331,7 +331,9 @@ def whole_booleans(
     ValueError
         If manifold3d rejects either surface (:func:`bonepipe.mesh.convert.to_manifold`).
     """
-    a = to_manifold(big, f"{what}: large surface").as_original()
+    # only the small surface is made an original (its id tags its faces in the results);
+    # as_original copies a solid, which for the large one is its biggest transient
+    a = to_manifold(big, f"{what}: large surface")
     b = to_manifold(small, f"{what}: bounding surface").as_original()
     small_id = b.original_id()
     results = {}
@@ -416,11 +418,14 @@ def banded_booleans(
         if owned:
             big.vertices, big.faces = np.zeros((0, 3)), np.zeros((0, 3), np.int64)
         del big
+        reason = None
         try:
             results, info = _banded(store, small, ops, what, resolution_mm)
         except BandError as exc:
-            log.info("%s: band Boolean not exact (%s): computing it on the whole surface", what, exc)
-            results, info = whole_booleans(store.mesh(), small, ops, what), {"path": "whole", "reason": str(exc)}
+            reason = str(exc)  # out of the except block: its traceback would hold the band's frames
+        if reason is not None:
+            log.info("%s: band Boolean not exact (%s): computing it on the whole surface", what, reason)
+            results, info = whole_booleans(store.mesh(), small, ops, what), {"path": "whole", "reason": reason}
         del store
     del small
     return _moved_results(results, offset), {**info, **n_faces, "frame_offset_mm": offset.tolist()}
@@ -452,7 +457,8 @@ def _moved_results(results, offset: np.ndarray):
 class _SurfaceStore:
     """The large surface as compact arrays (float32 vertices, int32 faces), which the band path
     sets aside in a temporary file while manifold3d computes the Booleans (their peak), and
-    reads back on first use after.
+    reads back on use after; the file is kept until the store goes, so setting the arrays aside
+    again costs nothing.
 
     ``vertices64`` keeps the float64 vertices of a surface that float32 does not hold exactly,
     for the whole-surface path (the band path works on the rounded ones).
@@ -470,30 +476,25 @@ class _SurfaceStore:
         self._dir = None
         self._cleanup = None
 
-    def __getitem__(self, name: str) -> np.ndarray:
-        if self._dir is not None:
-            self._restore()
-        return self._arrays[name]
-
     def mesh(self) -> trimesh.Trimesh:
         """The surface as a trimesh (float64 vertices, int64 faces), for the whole-surface path."""
         v = self["vertices64"] if "vertices64" in self._names else self["vertices"].astype(np.float64)
         return trimesh.Trimesh(v, self["faces"].astype(np.int64), process=False)
 
     def spill(self) -> None:
-        """Write the arrays to a temporary directory and let them go (the caller holds no reference)."""
-        if self._dir is not None:
-            return
-        self._dir = tempfile.mkdtemp(prefix="bonepipe-band-")
-        self._cleanup = weakref.finalize(self, shutil.rmtree, self._dir, ignore_errors=True)
-        for name in self._names:
-            np.save(os.path.join(self._dir, f"{name}.npy"), self._arrays[name])
+        """Let the arrays go (the caller holds no reference), written to a temporary directory
+        the first time."""
+        if self._dir is None:
+            self._dir = tempfile.mkdtemp(prefix="bonepipe-band-")
+            self._cleanup = weakref.finalize(self, shutil.rmtree, self._dir, ignore_errors=True)
+            for name in self._names:
+                np.save(os.path.join(self._dir, f"{name}.npy"), self._arrays[name])
         self._arrays = {}
 
-    def _restore(self) -> None:
-        self._arrays = {name: np.load(os.path.join(self._dir, f"{name}.npy")) for name in self._names}
-        self._cleanup()
-        self._dir = self._cleanup = None
+    def __getitem__(self, name: str) -> np.ndarray:
+        if not self._arrays:
+            self._arrays = {n: np.load(os.path.join(self._dir, f"{n}.npy")) for n in self._names}
+        return self._arrays[name]
 
 
 class _CapsCut(BandError):
@@ -540,7 +541,7 @@ def _banded(store, small, ops, what, resolution_mm, attempts=4):
             for _ in range(2 * 3 ** (attempt - 1)):
                 grow[faces[grow[faces].any(axis=1)].ravel()] = True
             del faces
-            log.info("%s: %s; band widened by %d vertices", what, exc, int((grow & ~near).sum()))
+            log.info("%s: %s; band widened by %d vertices", what, str(exc), int((grow & ~near).sum()))
             near |= grow
 
 
@@ -757,7 +758,7 @@ def _band_once(store, near, small, ops, what, distance, fills=None):
     del band_f, band_v
     if not is_closed_oriented(closed_band):
         raise BandError("the capped band is not closed")
-    a = to_manifold(closed_band, f"{what}: band").as_original()
+    a = to_manifold(closed_band, f"{what}: band")  # not as_original: see whole_booleans
     b = to_manifold(small, f"{what}: bounding surface").as_original()
     small_id = b.original_id()
     del closed_band
@@ -835,6 +836,8 @@ def _band_once(store, near, small, ops, what, distance, fills=None):
         out_faces[n_kept:] = band_faces
         out_v = np.empty((len(far_used) + len(band_v), 3), np.float64)
         out_v[: len(far_used)] = verts[far_used]
+        del faces, verts
+        store.spill()  # while the caller measures and writes this result
         out_v[len(far_used) :] = band_v
         mesh = trimesh.Trimesh(out_v, out_faces, process=False)
         return mesh, np.concatenate([np.zeros(n_kept, bool), from_small])

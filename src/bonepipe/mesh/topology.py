@@ -204,7 +204,7 @@ def face_components(faces: np.ndarray, n_vertices: int, block: int = 2_000_000) 
     """
     faces = np.asarray(faces)
     if faces.dtype != np.int32:  # int32 faces are used as they are (no int64 copy)
-        faces = faces.astype(np.int64)
+        faces = np.asarray(faces, dtype=np.int64)
     if len(faces) == 0:
         return np.zeros(0, dtype=np.int64)
     if len(faces) <= block:
@@ -220,7 +220,7 @@ def face_components(faces: np.ndarray, n_vertices: int, block: int = 2_000_000) 
         join_a, join_b = [], []
         n_nodes = 0
         in_block = np.zeros(n_vertices, bool)
-        local_index = np.empty(n_vertices, np.int64)
+        local_index = np.empty(n_vertices, np.int32 if n_vertices < 2**31 else np.int64)
         for start in range(0, len(faces), block):
             part = faces[start : start + block]
             in_block[part.ravel()] = True
@@ -244,17 +244,20 @@ def face_components(faces: np.ndarray, n_vertices: int, block: int = 2_000_000) 
         _, node_label = scipy.sparse.csgraph.connected_components(joins, directed=False)
         node_label = node_label.astype(np.int64)
         np.take(node_label, node_of_face, out=node_of_face, mode="clip")  # in place (indices in range)
-        vertex_node = np.where(vertex_node >= 0, node_label[np.maximum(vertex_node, 0)], -1)
+        unused = vertex_node < 0
+        np.maximum(vertex_node, 0, out=vertex_node)
+        np.take(node_label, vertex_node, out=vertex_node, mode="clip")
+        vertex_node[unused] = -1
+        del unused
         n_nodes = int(node_label.max()) + 1
     # number the components of the faces by their lowest vertex index (as one graph search would)
     present = np.zeros(n_nodes, bool)
     present[node_of_face] = True
     lowest = np.full(n_nodes, -1, np.int64)
-    used_nodes = vertex_node[vertex_node >= 0]
-    first_vertex = np.flatnonzero(vertex_node >= 0)
-    # vertices in ascending order: the first hit of each node is its lowest vertex
-    order, first_index = np.unique(used_nodes, return_index=True)
-    lowest[order] = first_vertex[first_index]
+    used = np.flatnonzero(vertex_node >= 0)
+    # written from the highest vertex down: the last write to a node, its lowest vertex, stays
+    lowest[vertex_node[used[::-1]]] = used[::-1]
+    del used
     ranked = np.flatnonzero(present)[np.argsort(lowest[present], kind="stable")]
     rank = np.full(n_nodes, -1, np.int64)
     rank[ranked] = np.arange(len(ranked))
