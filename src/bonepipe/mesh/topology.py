@@ -157,9 +157,16 @@ def is_closed_oriented(mesh: trimesh.Trimesh) -> bool:
     if len(faces) == 0:
         return False
     keys = _oriented_edge_keys_sorted(faces, len(mesh.vertices))
-    # sorted, each edge must come as exactly the pair (2 k, 2 k + 1): once each way, no third
+    if len(keys) % 2:
+        return False
+    # sorted, each edge must come as exactly the pair (2 k, 2 k + 1): once each way, no third;
+    # checked in blocks (whole-array temporaries would take as much again as the keys)
     first, second = keys[0::2], keys[1::2]
-    return bool(np.all(first % 2 == 0) and np.array_equal(second, first + 1))
+    for start in range(0, len(first), 4_000_000):
+        f, s = first[start : start + 4_000_000], second[start : start + 4_000_000]
+        if np.any(f & 1) or not np.array_equal(s, f + 1):
+            return False
+    return True
 
 
 def _vertex_components(faces: np.ndarray, n_vertices: int) -> tuple[int, np.ndarray]:
