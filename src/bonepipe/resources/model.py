@@ -38,6 +38,9 @@ _MODEL = {
     "validate": (650, 1.77, "voxel", 0.0832, 0.0000, 0.0),  # base +67: 0.07 mm runs peaked 6 % over
 }
 
+# iso's estimate is at least field's on the same grid times this
+ISO_OVER_FIELD = 1.1
+
 # the stages the model estimates (the others get a fixed mem_mb in the rules)
 MODELLED_STAGES = tuple(_MODEL)
 
@@ -277,6 +280,11 @@ def estimate_mem_mb(
     tv = stage_tv_mm3(stage, shape)
     area = float(shape["inner_area_mm2"])
     mb = base + per_point * points / 1e6 + per_tv * tv + per_area * area + per_slab_tv * fullest_slab_tv_mm3(shape)
+    if stage == "iso":
+        # iso holds the field's grid as field does, and contours it: at least field's estimate
+        # times ISO_OVER_FIELD (the real rib 6's iso peaked 1.08 x its field, over the iso model)
+        field = _MODEL["field"]
+        mb = max(mb, ISO_OVER_FIELD * (field[0] + field[1] * points / 1e6))
     if stage == "clip":
         mb = _two_regimes_mb(
             ISO_FACES_PER_MM3 * tv, band_min_faces, mb, _CLIP_WHOLE_BASE_MB, _CLIP_WHOLE_MB_PER_MFACE, input_faces
