@@ -260,10 +260,9 @@ def face_components(faces: np.ndarray, n_vertices: int, block: int = 2_000_000) 
     # number the components of the faces by their lowest vertex index (as one graph search would)
     present = np.zeros(n_nodes, bool)
     present[node_of_face] = True
-    lowest = np.full(n_nodes, -1, np.int64)
+    lowest = np.full(n_nodes, n_vertices, np.int64)
     used = np.flatnonzero(vertex_node >= 0)
-    # written from the highest vertex down: the last write to a node, its lowest vertex, stays
-    lowest[vertex_node[used[::-1]]] = used[::-1]
+    np.minimum.at(lowest, vertex_node[used], used)  # each node's lowest vertex (no sort)
     del used
     ranked = np.flatnonzero(present)[np.argsort(lowest[present], kind="stable")]
     rank = np.full(n_nodes, -1, np.int64)
