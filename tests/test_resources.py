@@ -62,8 +62,9 @@ def test_the_real_face_count_picks_the_boolean_path_as_the_stage_does(stage):
 
 
 def test_assemble_on_a_known_thinned_surface_follows_its_face_count():
-    # the full-size real scapula (BodyParts3D): 113.3 M thinned faces; its assemble was killed at
-    # 21.7 GB RSS when the TV model had said 12.8 GB. The real T7 peaked at 8,515 MB with 43.9 M.
+    # the full-size real scapula (BodyParts3D): 113.3 M thinned faces; its assemble peaked at
+    # 15,645 MB (the TV model says 12.8 GB), 138 MB per M faces, the most of three bones measured
+    # at this code (T6 112, the real rib 6 107); the real T7 has 43.9 M faces.
     scapula = {
         "tv_mm3": 65280.4,
         "inner_area_mm2": 31485.2,
@@ -76,7 +77,7 @@ def test_assemble_on_a_known_thinned_surface_follows_its_face_count():
     }
     thin = {**GRIDS, "thin_spacing_mm": 0.07}
     assert (
-        estimate_mem_mb("assemble", scapula, band_min_faces=3_000_000, input_faces=113_296_356, **thin) >= 1.1 * 21_700
+        estimate_mem_mb("assemble", scapula, band_min_faces=3_000_000, input_faces=113_296_356, **thin) >= 1.1 * 15_645
     )
     t7 = {
         **scapula,
@@ -87,7 +88,9 @@ def test_assemble_on_a_known_thinned_surface_follows_its_face_count():
         "outer_bbox_min_mm": [-37.2, -67.0, 1179.3],
         "outer_bbox_max_mm": [36.3, -0.7, 1241.8],
     }
-    assert estimate_mem_mb("assemble", t7, band_min_faces=3_000_000, input_faces=43_853_504, **thin) >= 1.1 * 8_515
+    assert (
+        estimate_mem_mb("assemble", t7, band_min_faces=3_000_000, input_faces=43_853_504, **thin) >= 1.1 * 138 * 43.85
+    )
 
 
 def test_render_follows_the_part_behind_its_cut_and_voxelize_its_fullest_slab():

@@ -74,7 +74,7 @@ _ASSEMBLE_WHOLE_MB_PER_MFACE = 700.0
 # BV/TV target raises: per repaired face it is a bound, 1.5-1.9 x high for an untargeted T6.
 MB_PER_MFACE_FLOOR = {
     "thin": 1290.0,  # per million faces of the repaired surface (710-884; the scan 1,047-1,170)
-    "assemble": 217.0,  # of the thinned surface (178-197; the scan 179-191)
+    "assemble": 153.0,  # of the thinned surface (107-138: T6, real rib 6, real scapula)
 }
 
 # voxelize, validate and render once the trabecular surface exists: they hold it as compact arrays
