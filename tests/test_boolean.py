@@ -1,5 +1,7 @@
 """Band Booleans (bonepipe.mesh.boolean) against the whole-surface Booleans they replace."""
 
+import tempfile
+
 import numpy as np
 import pytest
 import trimesh
@@ -60,8 +62,6 @@ def test_band_booleans_equal_whole_booleans(ball):
 
 
 def test_surface_store_sets_its_arrays_aside_and_reads_them_back(ball, tmp_path, monkeypatch):
-    import tempfile
-
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     moved = trimesh.Trimesh(ball.vertices + 0.1, ball.faces, process=False)  # not float32-exact
     store = boolean._SurfaceStore(moved)
@@ -79,8 +79,6 @@ def test_surface_store_sets_its_arrays_aside_and_reads_them_back(ball, tmp_path,
 
 
 def test_band_widened_after_the_surface_was_set_aside_leaves_no_files(ball, tmp_path, monkeypatch, caplog):
-    import tempfile
-
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     big = gyroid_solid(clip_radius=4.15)
     whole = boolean.whole_booleans(big, ball)

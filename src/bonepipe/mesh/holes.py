@@ -132,6 +132,7 @@ def fill_loops(
     # pieces grouped by size for the programme: split halves cost per group, not per piece
     groups: dict[int, list[tuple[int, int]]] = {}
     pieces_of: list[list[tuple[np.ndarray, np.ndarray | None]] | None] = []
+    points_of: list[np.ndarray] = []  # each polygon's float64 points, converted once
     for k, (points, forbidden) in enumerate(polygons):
         n = len(points)
         if n < 3:
@@ -140,6 +141,7 @@ def fill_loops(
         if pairs.dtype == bool:
             pairs = np.argwhere(pairs)
         p = np.asarray(points, dtype=np.float64)
+        points_of.append(p)
         pieces = _pieces(p, pairs.astype(np.int64).reshape(-1, 2), max_exact)
         pieces_of.append(pieces)
         for piece_no, (idx, _) in enumerate(pieces or []):
@@ -150,7 +152,7 @@ def fill_loops(
         step = max(1, batch_entries // n**3)
         for start in range(0, len(members), step):
             chunk = members[start : start + step]
-            p = np.stack([np.asarray(polygons[k][0], dtype=np.float64)[pieces_of[k][m][0]] for k, m in chunk])
+            p = np.stack([points_of[k][pieces_of[k][m][0]] for k, m in chunk])
             allowed = _allowed_chords(n, [pieces_of[k][m][1] for k, m in chunk])
             filled.update(zip(chunk, _programme(p, allowed)))
     for k, pieces in enumerate(pieces_of):
