@@ -22,4 +22,6 @@ if [ ! -f "$stamp" ] || [ "$ROOT/pyproject.toml" -nt "$stamp" ]; then
   "$VENV/bin/python" -m pip install -q -e "$ROOT[test,dev]"
   touch "$stamp"
 fi
+# XCIST (the ct target's CT simulator) needs its build scripts fixed first: not a plain pip dependency
+"$ROOT/scripts/install-xcist.sh" "$VENV/bin/python"
 export PATH="$VENV/bin:$PATH"

@@ -97,12 +97,12 @@ def test_compact_arrays_give_the_same_labels(egg_assembled, tmp_path):
 
 
 def test_slabs_never_miss_a_face_by_float32_rounding():
-    from bonepipe.stages.voxelize import _ZSlabs
+    from bonepipe.mesh.rasterize import ZSlabs
 
     # z values between float32 numbers: the float32 bounds are rounded outward
     z = np.array([0.1, 0.30000000000000004, 1.0 / 3.0])
     vertices = np.column_stack([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], z])
-    slabs = _ZSlabs((vertices, np.array([[0, 1, 2]], np.int32)))
+    slabs = ZSlabs((vertices, np.array([[0, 1, 2]], np.int32)))
     assert slabs.zmin[0] <= z.min() and slabs.zmax[0] >= z.max()
     assert slabs.piece(z.max(), z.max() + 1) is not None and slabs.piece(z.min() - 1, z.min()) is not None
     assert slabs.piece(z.max() + 1e-6, 2.0) is None

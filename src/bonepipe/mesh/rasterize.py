@@ -15,7 +15,7 @@ import trimesh
 
 from .convert import to_polydata
 from .measure import longest_edge
-from .topology import keep_faces
+from .topology import Surface, keep_faces, surface_arrays
 
 
 def mesh_to_mask(
@@ -346,3 +346,95 @@ def mask_from_column(column: tuple[np.ndarray, np.ndarray], lo: np.ndarray, n: i
         # entering (projected normal along -z) adds one to every voxel above the crossing
         np.add.at(winding, (pi, pj, kz), np.where(p_area[t] < 0, 1, -1).astype(np.int32))
     return np.cumsum(winding, axis=2)[:, :, :n] > 0
+
+
+class ZSlabs:
+    """A surface as float64 vertices and int32 faces, with each face's z range, cut into z slabs.
+
+    The z range is kept as float32 rounded outward (8 bytes a face), computed
+    block by block, so that no per-face float64 array is held.
+    """
+
+    def __init__(self, mesh: Surface, block: int = 1 << 20):
+        vertices, faces = surface_arrays(mesh)
+        self.vertices = np.asarray(vertices, dtype=np.float64)
+        self.faces = faces if faces.dtype == np.int32 else np.asarray(faces, dtype=np.int32)
+        n = len(self.faces)
+        self.zmin = np.empty(n, np.float32)
+        self.zmax = np.empty(n, np.float32)
+        z = self.vertices[:, 2]
+        for a in range(0, n, block):
+            zf = z[self.faces[a : a + block]]
+            lo, hi = zf.min(axis=1), zf.max(axis=1)
+            lo32, hi32 = lo.astype(np.float32), hi.astype(np.float32)
+            # a float32 bound never inside the face's range: no face is missed by a slab
+            self.zmin[a : a + block] = np.where(lo32 > lo, np.nextafter(lo32, np.float32(-np.inf)), lo32)
+            self.zmax[a : a + block] = np.where(hi32 < hi, np.nextafter(hi32, np.float32(np.inf)), hi32)
+
+    def bounds(self) -> np.ndarray:
+        """Lowest and highest corner of the vertices the faces use (mm), as trimesh's ``bounds``."""
+        used = np.zeros(len(self.vertices), dtype=bool)
+        used[self.faces.ravel()] = True
+        v = self.vertices[used]
+        return np.array([v.min(axis=0), v.max(axis=0)])
+
+    def piece(self, z_lo: float, z_hi: float) -> trimesh.Trimesh | None:
+        """The faces that reach into ``[z_lo, z_hi]`` (all a z-slice there cuts), vertices in ascending order."""
+        keep = (self.zmax >= z_lo) & (self.zmin <= z_hi)
+        if not keep.any():
+            return None
+        faces = self.faces[keep]
+        used, renumbered = np.unique(faces, return_inverse=True)
+        return trimesh.Trimesh(self.vertices[used], renumbered.reshape(faces.shape), process=False)
+
+
+def slab_volume_mm3(slabs: ZSlabs, z_lo_mm: float, z_hi_mm: float, block: int = 1 << 20) -> float:
+    """Exact volume of a closed solid between two planes across z.
+
+    By the divergence theorem with the field ``(0, 0, clamp(z) - z_lo)``, the
+    volume is the sum over faces of their projected area across z times the
+    clamped height: faces wholly above the slab count its full height, faces
+    inside their centroid's height, and faces crossing a plane are cut there
+    first (the integrand is linear on each piece), so the result is exact.
+
+    Parameters
+    ----------
+    slabs : ZSlabs
+        The closed, outward-oriented surface (mm).
+    z_lo_mm, z_hi_mm : float
+        The two planes (mm), ``z_lo_mm < z_hi_mm``.
+    block : int
+        Faces handled at once.
+
+    Returns
+    -------
+    float
+        Volume of the solid between the planes (mm^3).
+
+    Raises
+    ------
+    ValueError
+        If ``z_hi_mm`` is not above ``z_lo_mm``.
+    """
+    if not z_hi_mm > z_lo_mm:
+        raise ValueError(f"slab planes must satisfy z_lo < z_hi, got {z_lo_mm}, {z_hi_mm}")
+    height = z_hi_mm - z_lo_mm
+    e = np.eye(3)[2]
+    volume = 0.0
+    for a in range(0, len(slabs.faces), block):
+        f = slabs.faces[a : a + block]
+        zmin, zmax = slabs.zmin[a : a + block], slabs.zmax[a : a + block]
+        above = zmin >= z_hi_mm
+        volume += height * _projected_areas((slabs.vertices, f[above]), 2).sum()
+        cut = ~above & (zmax > z_lo_mm)
+        if not cut.any():
+            continue
+        used, inverse = np.unique(f[cut], return_inverse=True)
+        part = (slabs.vertices[used], inverse.reshape(-1, 3))
+        top = _clip(*part, e, (0, 0, z_hi_mm))
+        volume += height * _projected_areas(top, 2).sum()
+        mid = _clip(*_clip(*part, e, (0, 0, z_lo_mm)), -e, (0, 0, z_hi_mm))
+        if len(mid[1]):
+            centre_z = mid[0][mid[1]][:, :, 2].mean(axis=1)
+            volume += float((_projected_areas(mid, 2) * (centre_z - z_lo_mm)).sum())
+    return float(volume)

@@ -11,11 +11,10 @@ import logging
 from collections.abc import Callable
 
 import numpy as np
-import trimesh
 
 from ..mesh.memory import free_dropped_meshes
-from ..mesh.rasterize import mesh_to_mask
-from ..mesh.topology import Surface, surface_arrays
+from ..mesh.rasterize import ZSlabs, mesh_to_mask
+from ..mesh.topology import Surface
 
 log = logging.getLogger("bonepipe")
 
@@ -73,9 +72,9 @@ def voxelize_bone(
     if not voxel_size_mm > 0:
         raise ValueError(f"voxel size must be positive, got {voxel_size_mm}")
     surfaces = [
-        (_ZSlabs(outer), LABELS["cortical"]),
-        (_ZSlabs(inner), LABELS["marrow"]),
-        (_ZSlabs(trabecular), LABELS["trabecular"]),
+        (ZSlabs(outer), LABELS["cortical"]),
+        (ZSlabs(inner), LABELS["marrow"]),
+        (ZSlabs(trabecular), LABELS["trabecular"]),
     ]
     origin, shape = _label_grid(surfaces[0][0].bounds(), voxel_size_mm)
     n = int(np.prod(shape))
@@ -129,46 +128,6 @@ def _slab_bounds(surfaces, z0_mm: float, voxel_size_mm: float, nz: int, slab: in
         held += per_plane[k]
     bounds.append((k0, nz))
     return bounds
-
-
-class _ZSlabs:
-    """A surface as float64 vertices and int32 faces, with each face's z range, cut into z slabs.
-
-    The z range is kept as float32 rounded outward (8 bytes a face), computed
-    block by block, so that no per-face float64 array is held.
-    """
-
-    def __init__(self, mesh: Surface, block: int = 1 << 20):
-        vertices, faces = surface_arrays(mesh)
-        self.vertices = np.asarray(vertices, dtype=np.float64)
-        self.faces = faces if faces.dtype == np.int32 else np.asarray(faces, dtype=np.int32)
-        n = len(self.faces)
-        self.zmin = np.empty(n, np.float32)
-        self.zmax = np.empty(n, np.float32)
-        z = self.vertices[:, 2]
-        for a in range(0, n, block):
-            zf = z[self.faces[a : a + block]]
-            lo, hi = zf.min(axis=1), zf.max(axis=1)
-            lo32, hi32 = lo.astype(np.float32), hi.astype(np.float32)
-            # a float32 bound never inside the face's range: no face is missed by a slab
-            self.zmin[a : a + block] = np.where(lo32 > lo, np.nextafter(lo32, np.float32(-np.inf)), lo32)
-            self.zmax[a : a + block] = np.where(hi32 < hi, np.nextafter(hi32, np.float32(np.inf)), hi32)
-
-    def bounds(self) -> np.ndarray:
-        """Lowest and highest corner of the vertices the faces use (mm), as trimesh's ``bounds``."""
-        used = np.zeros(len(self.vertices), dtype=bool)
-        used[self.faces.ravel()] = True
-        v = self.vertices[used]
-        return np.array([v.min(axis=0), v.max(axis=0)])
-
-    def piece(self, z_lo: float, z_hi: float) -> trimesh.Trimesh | None:
-        """The faces that reach into ``[z_lo, z_hi]`` (all a z-slice there cuts), vertices in ascending order."""
-        keep = (self.zmax >= z_lo) & (self.zmin <= z_hi)
-        if not keep.any():
-            return None
-        faces = self.faces[keep]
-        used, renumbered = np.unique(faces, return_inverse=True)
-        return trimesh.Trimesh(self.vertices[used], renumbered.reshape(faces.shape), process=False)
 
 
 def _label_volumes_mm3(labels: np.ndarray, voxel_size_mm: float) -> dict:

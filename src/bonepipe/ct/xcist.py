@@ -1,0 +1,324 @@
+"""CT scans of voxelized phantoms with XCIST (``gecatsim``): energy-integrating and photon-counting systems.
+
+One axial rotation through a phantom (:mod:`bonepipe.ct.phantom`) on a
+third-generation curved detector, 120 kV tungsten spectrum, then the
+water beam-hardening correction and filtered back-projection of XCIST
+itself, in Hounsfield units against water at ``effective_kev``. A system
+is a detector model and a pixel size at the isocentre:
+
+- ``EID``: XCIST's energy-integrating detector (``Detection_EI``: Lumex
+  scintillator, energy-weighted signal, electronic noise);
+- ``PCD``: XCIST's photon-counting detector (``Detection_PC``: 1.6 mm CZT with
+  its spectral response, counts between energy thresholds, no electronic noise).
+
+Every system gets the same tube, spectrum, bowtie, filtration, focal spot,
+mAs, views and beam width at the isocentre (``collimation_mm``): the same
+incident photons per mm^2 at the isocentre, so the same dose. Detector pixels
+and rows at the detector are the isocentre sizes times the magnification
+``sdd / sid``.
+
+XCIST writes its intermediate files under ``workdir``; the caller owns it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import logging
+import math
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+log = logging.getLogger("bonepipe")
+
+SID_MM = 540.0  # XCIST's default geometry (source to isocentre, source to detector)
+SDD_MM = 950.0
+PCD_RESPONSE = "PC_spectral_response_CZT0.25x0.25x1.6.mat"
+
+
+def water_mu_per_mm(energy_kev: float) -> float:
+    """Linear attenuation of water from XCIST's material table (mm^-1).
+
+    Parameters
+    ----------
+    energy_kev : float
+        Photon energy (keV).
+
+    Returns
+    -------
+    float
+        mu of water at that energy (mm^-1).
+    """
+    return material_mu_per_mm("water", energy_kev)
+
+
+def material_mu_per_mm(material: str, energy_kev: float) -> float:
+    """Linear attenuation of one of XCIST's materials (mm^-1).
+
+    Parameters
+    ----------
+    material : str
+        An XCIST material name (e.g. ``ICRU_skeleton_cortical_bone_adult``).
+    energy_kev : float
+        Photon energy (keV).
+
+    Returns
+    -------
+    float
+        mu at that energy (mm^-1).
+    """
+    from gecatsim.pyfiles.GetMu import GetMu
+
+    return float(GetMu(material, np.array([float(energy_kev)]))[0]) / 10.0
+
+
+@contextlib.contextmanager
+def _quiet():
+    """XCIST prints its progress and tqdm bars; keep them out of the job's output (the log has ours)."""
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        yield
+
+
+def _configure(ct, phantom_json: Path, system: dict, protocol: dict, prefix: Path, threads: int) -> None:
+    """Set an XCIST ``CatSim`` object for one axial scan of ``system`` with ``protocol``."""
+    pixel = float(system["pixel_mm"])
+    mag = SDD_MM / SID_MM
+    rows = max(1, round(protocol["collimation_mm"] / pixel))
+    cols = 2 * math.ceil(protocol["scan_fov_mm"] / pixel / 2)
+    ct.resultsName = str(prefix)
+    ct.phantom.filename = str(phantom_json)
+    ct.phantom.projectorNumThreads = int(threads)
+    ct.phantom.centerOffset = [0.0, 0.0, 0.0]
+    ct.phantom.scale = 1.0
+    p = ct.protocol
+    p.scanTrajectory = "Gantry_Helical"
+    p.tableSpeed = 0
+    p.viewsPerRotation = int(protocol["views"])
+    p.viewCount = p.viewsPerRotation
+    p.startViewId = 0
+    p.stopViewId = p.viewCount - 1
+    p.rotationTime = float(protocol["rotation_s"])
+    p.mA = float(protocol["mA"])
+    p.spectrumFilename = f"tungsten_tar7.0_{int(protocol['kvp'])}_filt.dat"
+    p.maxPrep = -1
+    s = ct.scanner
+    s.sid, s.sdd = SID_MM, SDD_MM
+    s.detectorColsPerMod = 1
+    s.detectorRowsPerMod = rows
+    s.detectorRowCount = rows
+    s.detectorColCount = cols
+    s.detectorColSize = pixel * mag
+    s.detectorRowSize = pixel * mag
+    s.detectorColOffset = 0.25  # quarter-detector offset: the opposite rays interleave
+    s.focalspotShape = "Gaussian"
+    s.focalspotWidth = s.focalspotLength = float(protocol["focal_spot_mm"])
+    ph = ct.physics
+    ph.enableQuantumNoise = int(protocol.get("quantum_noise", True))
+    if system["detector"] == "EID":
+        s.detectionCallback = "Detection_EI"
+        ph.enableElectronicNoise = int(protocol.get("electronic_noise", True))
+    elif system["detector"] == "PCD":
+        s.detectionCallback = "Detection_PC"
+        s.detectorMaterial = "CZT"
+        s.detectorDepth = 1.6
+        s.detectionResponseFilename = PCD_RESPONSE
+        s.detectorBinThreshold = [*system["thresholds_kev"], float(protocol["kvp"])]
+        s.detectorSumBins = 1  # the image of all counts above the lowest threshold
+        s.detectorPrefilter = []
+        ph.enableElectronicNoise = 0
+    else:
+        raise ValueError(f"unknown detector {system['detector']!r} (EID or PCD)")
+    ph.callback_post_log = "Prep_BHC_Accurate"
+    ph.BHC_poly_order = 5
+    ph.BHC_max_length_mm = float(protocol["scan_fov_mm"]) * 1.2
+    ph.BHC_length_step_mm = 10
+    ph.EffectiveMu = 10.0 * water_mu_per_mm(protocol["effective_kev"])  # XCIST takes cm^-1
+    ph.BHC_vec_fname = str(prefix) + "_bhc.npy"
+
+
+def simulate_scan(
+    phantom_json: str | os.PathLike,
+    *,
+    system: dict,
+    protocol: dict,
+    workdir: str | os.PathLike,
+    seed: int,
+    threads: int = 1,
+) -> tuple[np.ndarray, object]:
+    """One axial scan of a voxelized phantom: the beam-hardening-corrected line integrals.
+
+    Parameters
+    ----------
+    phantom_json : path-like
+        XCIST voxelized phantom (:func:`bonepipe.ct.phantom.write_xcist_phantom`),
+        its isocentre at the scanner's.
+    system : dict
+        ``detector`` (``EID`` or ``PCD``), ``pixel_mm`` (detector pixel and row
+        at the isocentre, mm) and, for a PCD, ``thresholds_kev`` (the lower
+        energy thresholds, keV).
+    protocol : dict
+        ``kvp``, ``mA``, ``rotation_s``, ``views``, ``collimation_mm`` (beam
+        width along z at the isocentre), ``scan_fov_mm`` (the detector's
+        coverage at the isocentre), ``focal_spot_mm``, ``effective_kev``
+        (water's mu at this energy is what water reconstructs to) and
+        optionally ``quantum_noise`` and ``electronic_noise`` (default on).
+    workdir : path-like
+        Directory for XCIST's files (created).
+    seed : int
+        Seed of the quantum and electronic noise.
+    threads : int
+        Threads of XCIST's projector.
+
+    Returns
+    -------
+    prep : ndarray float32 [view, row, col]
+        Water-corrected line integrals (mm^-1 x mm).
+    ct : gecatsim.CatSim
+        The configured simulator (its ``recon`` settings are used by :func:`reconstruct`).
+
+    Raises
+    ------
+    ValueError
+        For an unknown detector type.
+    """
+    import gecatsim as xc
+    from gecatsim.pyfiles.CommonTools import load_C_lib
+    from gecatsim.pyfiles.set_rndseed import set_rndseed
+
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    with _quiet():
+        ct = xc.CatSim()
+        _configure(ct, Path(phantom_json).resolve(), system, protocol, workdir.resolve() / "scan", threads)
+        set_rndseed(type("C", (), {"clib": load_C_lib()}), int(seed))
+        np.random.seed(int(seed) % 2**32)  # noqa: NPY002 -- XCIST's electronic noise draws from numpy's global generator
+        ct.run_all()
+    shape = [ct.protocol.viewCount, ct.scanner.detectorRowCount, ct.scanner.detectorColCount]
+    prep = xc.rawread(ct.resultsName + ".prep", shape, "float")
+    return prep, ct
+
+
+def reconstruct(
+    ct: object,
+    *,
+    kernel: str,
+    fov_mm: float,
+    image_size: int,
+    slice_mm: float,
+    slices: int,
+    effective_kev: float,
+) -> np.ndarray:
+    """Filtered back-projection of :func:`simulate_scan`'s line integrals, in HU.
+
+    Parameters
+    ----------
+    ct : gecatsim.CatSim
+        The simulator returned by :func:`simulate_scan`.
+    kernel : str
+        XCIST's kernel: ``bone`` (sharp), ``standard``, ``soft`` (smooth), ``R-L`` or ``S-L``.
+    fov_mm : float
+        Reconstructed field of view about the isocentre (mm).
+    image_size : int
+        Pixels across the field of view.
+    slice_mm : float
+        Slice thickness and interval (mm).
+    slices : int
+        Slices, centred on the isocentre.
+    effective_kev : float
+        The energy whose water mu is 0 HU (the simulation's ``effective_kev``).
+
+    Returns
+    -------
+    ndarray float32 [x, y, z]
+        The image in HU: ``1000 (mu - mu_water) / mu_water``; voxel (0, 0, 0)
+        is the lowest corner pixel (x, y and z increasing with the index).
+    """
+    from gecatsim.reconstruction.pyfiles.recon import recon_direct
+
+    r = ct.recon
+    r.fov = float(fov_mm)
+    r.imageSize = int(image_size)
+    r.sliceCount = int(slices)
+    r.sliceThickness = float(slice_mm)
+    r.centerOffset = [0.0, 0.0, 0.0]
+    r.kernelType = kernel
+    r.unit = "/mm"
+    with _quiet():
+        mu = recon_direct(ct.get_current_cfg())  # [row, col, slice]
+    mu_w = water_mu_per_mm(effective_kev)
+    hu = 1000.0 * (np.asarray(mu, dtype=np.float64) - mu_w) / mu_w
+    return np.ascontiguousarray(hu.transpose(1, 0, 2), dtype=np.float32)  # XCIST's [y, x, z] to [x, y, z]
+
+
+def image_grid(fov_mm: float, image_size: int, slice_mm: float, slices: int) -> tuple[np.ndarray, np.ndarray]:
+    """Voxel size and lowest voxel centre of :func:`reconstruct`'s image, relative to the isocentre.
+
+    Parameters
+    ----------
+    fov_mm : float
+        Field of view (mm).
+    image_size : int
+        Pixels across it.
+    slice_mm : float
+        Slice interval (mm).
+    slices : int
+        Slices.
+
+    Returns
+    -------
+    spacing_mm : ndarray (3,)
+    first_centre_mm : ndarray (3,)
+    """
+    px = fov_mm / image_size
+    spacing = np.array([px, px, slice_mm])
+    first = -0.5 * (np.array([image_size, image_size, slices]) - 1) * spacing
+    return spacing, first
+
+
+def roi_stats(image: np.ndarray, mask: np.ndarray) -> dict:
+    """Mean and standard deviation of an image in a region.
+
+    Parameters
+    ----------
+    image : ndarray
+        The image (HU).
+    mask : ndarray of bool, same shape
+        The region.
+
+    Returns
+    -------
+    dict
+        ``mean``, ``std``, ``n``.
+    """
+    values = np.asarray(image)[np.asarray(mask, dtype=bool)]
+    return {"mean": float(values.mean()), "std": float(values.std()), "n": int(values.size)}
+
+
+def disk_mask(
+    shape: Sequence[int],
+    spacing_mm: Sequence[float],
+    first_mm: Sequence[float],
+    centre_xy_mm: Sequence[float],
+    radius_mm: float,
+) -> np.ndarray:
+    """In-plane disk of an [x, y, z] image grid (every slice).
+
+    Parameters
+    ----------
+    shape : sequence of 3 int
+    spacing_mm, first_mm : sequence of 3 float
+        :func:`image_grid`'s spacing and first voxel centre (mm).
+    centre_xy_mm : sequence of 2 float
+    radius_mm : float
+
+    Returns
+    -------
+    ndarray of bool, ``shape``
+    """
+    x = first_mm[0] + spacing_mm[0] * np.arange(shape[0])
+    y = first_mm[1] + spacing_mm[1] * np.arange(shape[1])
+    disk = (x[:, None] - centre_xy_mm[0]) ** 2 + (y[None, :] - centre_xy_mm[1]) ** 2 <= radius_mm**2
+    return np.repeat(disk[:, :, None], shape[2], axis=2)

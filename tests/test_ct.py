@@ -1,0 +1,196 @@
+"""The CT pilot: phantom export from the exact meshes, and XCIST scans of analytic phantoms."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from bonepipe.ct.phantom import (
+    COMPARTMENTS,
+    body_fractions,
+    compartment_fractions,
+    read_xcist_phantom,
+    write_xcist_phantom,
+)
+from bonepipe.mesh.rasterize import ZSlabs, slab_volume_mm3
+
+BONE = "ICRU_skeleton_cortical_bone_adult"
+
+
+@pytest.fixture(scope="module")
+def nested():
+    """A spherical shell (outer r 5, inner r 4) with an off-centre trabecular ball (r 2) in its marrow."""
+    outer = trimesh.creation.icosphere(5, radius=5.0)
+    inner = trimesh.creation.icosphere(5, radius=4.0)
+    trabecular = trimesh.creation.icosphere(4, radius=2.0)
+    trabecular.apply_translation([0.5, -0.3, 0.2])
+    return outer, inner, trabecular
+
+
+def test_slab_volume_is_exact(nested):
+    outer = nested[0]
+    manifold3d = pytest.importorskip("manifold3d")
+    solid = manifold3d.Manifold(
+        manifold3d.Mesh(
+            vert_properties=np.asarray(outer.vertices, np.float32), tri_verts=np.asarray(outer.faces, np.uint32)
+        )
+    )
+    box = manifold3d.Manifold.cube([20, 20, 7]).translate([-10, -10, -3])
+    assert slab_volume_mm3(ZSlabs(outer), -3.0, 4.0) == pytest.approx((solid ^ box).volume(), rel=1e-6)
+    assert slab_volume_mm3(ZSlabs(outer), -9.0, 9.0) == pytest.approx(outer.volume, rel=1e-12)
+    with pytest.raises(ValueError, match="z_lo < z_hi"):
+        slab_volume_mm3(ZSlabs(outer), 1.0, 1.0)
+
+
+def test_fractions_sum_to_one_and_match_the_mesh_volumes(nested):
+    outer, inner, trabecular = nested
+    voxel, z0, z1 = 0.1, -1.0, 1.0
+    lo = np.array([-5.3, -5.3, z0])
+    fr = compartment_fractions(
+        outer,
+        inner,
+        trabecular,
+        lo_mm=lo,
+        shape=(106, 106, 20),
+        voxel_size_mm=voxel,
+        body_centre_xy_mm=(0.0, 0.0),
+        body_radius_mm=5.2,
+        supersample=4,
+    )
+    assert set(fr) == set(COMPARTMENTS)
+    total = sum(fr.values())
+    assert np.abs(total - 1).max() < 1e-6
+    assert min(f.min() for f in fr.values()) >= 0
+    # partial volume: the shell's wall voxels hold fractions strictly between 0 and 1
+    assert ((fr["cortical"] > 0.05) & (fr["cortical"] < 0.95)).sum() > 1000
+
+    def v(m):
+        return slab_volume_mm3(ZSlabs(m), z0, z1)
+
+    vox = voxel**3
+    assert fr["trabecular"].sum() * vox == pytest.approx(v(trabecular), rel=0.005)
+    assert fr["marrow"].sum() * vox == pytest.approx(v(inner) - v(trabecular), rel=0.005)
+    assert fr["cortical"].sum() * vox == pytest.approx(v(outer) - v(inner), rel=0.005)
+
+
+def test_body_fractions_leave_the_hole_to_the_fine_grid():
+    fr = body_fractions(
+        lo_mm=(-10, -10, 0),
+        shape=(40, 40, 2),
+        voxel_size_mm=0.5,
+        body_centre_xy_mm=(0, 0),
+        body_radius_mm=8.0,
+        hole_lo=(18, 18, 0),
+        hole_hi=(22, 22, 2),
+    )
+    hole = np.zeros((40, 40, 2))
+    hole[18:22, 18:22, :] = 1
+    assert np.abs(fr["soft_tissue"] + fr["air"] + hole - 1).max() < 1e-6
+    assert (fr["soft_tissue"].sum() + 16 * 2) * 0.125 == pytest.approx(np.pi * 64 * 1.0, rel=0.01)
+
+
+def test_xcist_phantom_round_trip(tmp_path):
+    rng = np.random.default_rng(1)
+    a = rng.random((5, 4, 3)).astype(np.float32)
+    b = rng.random((2, 3, 4)).astype(np.float32)
+    vp = write_xcist_phantom(
+        tmp_path / "p.json",
+        [
+            dict(name="a", material="water", fractions=a, lo_mm=(-1.0, -2.0, -0.3), voxel_size_mm=0.5),
+            dict(name="b", material=BONE, fractions=b, lo_mm=(0.0, 0.0, 0.0), voxel_size_mm=(0.1, 0.1, 0.2)),
+        ],
+        isocentre_mm=(0.5, 0.5, 0.0),
+    )
+    # XCIST's convention: the isocentre's 1-based index coordinate
+    assert vp["x_offset"][0] == pytest.approx(1.5 / 0.5 + 0.5)
+    back = read_xcist_phantom(tmp_path / "p.json")
+    assert [v["material"] for v in back] == ["water", BONE]
+    np.testing.assert_array_equal(back[0]["fractions"], a)
+    np.testing.assert_array_equal(back[1]["fractions"], b)
+    np.testing.assert_allclose(back[0]["lo_mm"], [-1.5, -2.5, -0.3])
+    np.testing.assert_allclose(back[1]["voxel_size_mm"], [0.1, 0.1, 0.2])
+    with pytest.raises(ValueError, match="outside"):
+        write_xcist_phantom(
+            tmp_path / "q.json",
+            [dict(name="c", material="water", fractions=a + 1, lo_mm=(0, 0, 0), voxel_size_mm=1)],
+            (0, 0, 0),
+        )
+
+
+# --- XCIST scans (slow): a water cylinder with a cortical-bone insert and a marker at +y
+
+
+def _cylinder_phantom(path, voxel=0.5, n=280, slices=6):
+    c = -n * voxel / 2 + voxel * (np.arange(n) + 0.5)
+    x, y = np.meshgrid(c, c, indexing="ij")
+
+    def disk(cx, cy, r):
+        return ((x - cx) ** 2 + (y - cy) ** 2 <= r * r).astype(np.float32)
+
+    bone = disk(30, 0, 10) + disk(0, 40, 5)
+    water = disk(0, 0, 60) - bone
+    lo = (-n * voxel / 2, -n * voxel / 2, -slices * voxel / 2)
+    vols = [
+        dict(name=name, material=mat, fractions=np.repeat(f[:, :, None], slices, axis=2), lo_mm=lo, voxel_size_mm=voxel)
+        for name, mat, f in (("water", "water", water), ("bone", BONE, bone))
+    ]
+    write_xcist_phantom(path, vols, (0.0, 0.0, 0.0))
+
+
+PROTOCOL = dict(
+    kvp=120,
+    mA=200.0,
+    rotation_s=1.0,
+    views=300,
+    collimation_mm=1.2,
+    scan_fov_mm=180.0,
+    focal_spot_mm=0.5,
+    effective_kev=70.0,
+)
+
+
+@pytest.fixture(scope="module")
+def cylinder(tmp_path_factory):
+    pytest.importorskip("gecatsim")
+    path = tmp_path_factory.mktemp("xcist") / "cylinder.json"
+    _cylinder_phantom(path)
+    return path
+
+
+def _scan(cylinder, tmp, system, **protocol):
+    from bonepipe.ct import xcist
+
+    prep, ct = xcist.simulate_scan(
+        cylinder, system=system, protocol={**PROTOCOL, **protocol}, workdir=tmp, seed=3, threads=2
+    )
+    fov, size = 140.0, 280
+    img = xcist.reconstruct(
+        ct, kernel="standard", fov_mm=fov, image_size=size, slice_mm=0.6, slices=1, effective_kev=70.0
+    )
+    spacing, first = xcist.image_grid(fov, size, 0.6, 1)
+
+    def roi(cx, cy, r):
+        return xcist.roi_stats(img, xcist.disk_mask(img.shape, spacing, first, (cx, cy), r))
+
+    return prep, roi
+
+
+@pytest.mark.slow
+def test_xcist_water_bone_orientation_and_noise(cylinder, tmp_path):
+    from bonepipe.ct import xcist
+
+    eid = dict(detector="EID", pixel_mm=0.6)
+    prep, roi = _scan(cylinder, tmp_path / "a", eid)
+    water = roi(0, -20, 10)
+    assert abs(water["mean"]) < 10  # water at 0 +- 10 HU in the centre
+    bone = roi(30, 0, 6)["mean"]
+    predicted = 1000 * (xcist.material_mu_per_mm(BONE, 70) / xcist.water_mu_per_mm(70) - 1)
+    assert bone == pytest.approx(predicted, rel=0.05)
+    # the marker at +y is found at +y, and nothing at -x or -y
+    assert roi(0, 40, 3)["mean"] > 1000 and abs(roi(0, -40, 3)["mean"]) < 50 and abs(roi(-30, 0, 6)["mean"]) < 50
+    # the same seed gives the same scan
+    again, _ = _scan(cylinder, tmp_path / "b", eid)
+    np.testing.assert_array_equal(prep, again)
+    # noise falls as 1 / sqrt(dose): four times the mAs, half the standard deviation
+    _, roi4 = _scan(cylinder, tmp_path / "c", eid, mA=800.0)
+    ratio = water["std"] / roi4(0, -20, 10)["std"]
+    assert ratio == pytest.approx(2.0, rel=0.10)
