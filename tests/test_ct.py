@@ -4,11 +4,13 @@ import numpy as np
 import pytest
 import trimesh
 
+from bonepipe.ct.image import disk_mask, roi_stats, wire_mtf
 from bonepipe.ct.phantom import (
     COMPARTMENTS,
     body_fractions,
     compartment_fractions,
     read_xcist_phantom,
+    rod_fractions,
     write_xcist_phantom,
 )
 from bonepipe.mesh.rasterize import ZSlabs, slab_volume_mm3
@@ -169,7 +171,7 @@ def _scan(cylinder, tmp, system, **protocol):
     spacing, first = xcist.image_grid(fov, size, 0.6, 1)
 
     def roi(cx, cy, r):
-        return xcist.roi_stats(img, xcist.disk_mask(img.shape, spacing, first, (cx, cy), r))
+        return roi_stats(img, disk_mask(img.shape, spacing, first, (cx, cy), r))
 
     return prep, roi
 
@@ -194,3 +196,72 @@ def test_xcist_water_bone_orientation_and_noise(cylinder, tmp_path):
     _, roi4 = _scan(cylinder, tmp_path / "c", eid, mA=800.0)
     ratio = water["std"] / roi4(0, -20, 10)["std"]
     assert ratio == pytest.approx(2.0, rel=0.10)
+
+
+def _wire_phantom(path, wire_at=(0.0, 0.0), wire_mm=0.05):
+    """A 40 mm water cylinder (0.25 mm grid) with a thin tungsten wire along z on a 0.01 mm grid.
+
+    Both grids centred on the isocentre (XCIST places an off-centre grid mirrored in y).
+    """
+    coarse, n, slices = 0.25, 200, 4
+    lo = np.array([-25.0, -25.0, -0.5])
+    hole_lo = np.array([(wire_at[0] - 0.5 + 25) / coarse, (wire_at[1] - 0.5 + 25) / coarse, 0]).astype(int)
+    hole_hi = hole_lo + [4, 4, slices]
+    body = body_fractions(
+        lo_mm=lo,
+        shape=(n, n, slices),
+        voxel_size_mm=coarse,
+        body_centre_xy_mm=(0, 0),
+        body_radius_mm=20.0,
+        hole_lo=hole_lo,
+        hole_hi=hole_hi,
+    )
+    fine_lo = lo + hole_lo * coarse
+    wire = rod_fractions(
+        lo_mm=fine_lo, shape=(100, 100, 100), voxel_size_mm=0.01, centre_xy_mm=wire_at, diameter_mm=wire_mm
+    )
+    vols = [
+        dict(name="water", material="water", fractions=body["soft_tissue"], lo_mm=lo, voxel_size_mm=coarse),
+        dict(name="water_fine", material="water", fractions=1 - wire, lo_mm=fine_lo, voxel_size_mm=0.01),
+        dict(name="wire", material="W", fractions=wire, lo_mm=fine_lo, voxel_size_mm=0.01),
+    ]
+    write_xcist_phantom(path, vols, (0.0, 0.0, 0.0))
+
+
+@pytest.mark.slow
+def test_pcd_uhr_resolves_finer_than_eid(tmp_path):
+    pytest.importorskip("gecatsim")
+    from bonepipe.ct import xcist
+
+    _wire_phantom(tmp_path / "wire.json")
+    protocol = {
+        **PROTOCOL,
+        "views": 600,
+        "scan_fov_mm": 60.0,
+        "collimation_mm": 0.4,
+        "quantum_noise": False,
+        "electronic_noise": False,
+    }
+    fov, size = 8.0, 200
+    out = {}
+    for name, system in (
+        ("EID", dict(detector="EID", pixel_mm=0.6)),
+        ("PCD_UHR", dict(detector="PCD", pixel_mm=0.2, thresholds_kev=[20, 65])),
+    ):
+        _, ct = xcist.simulate_scan(
+            tmp_path / "wire.json", system=system, protocol=protocol, workdir=tmp_path / name, seed=1
+        )
+        img = xcist.reconstruct(
+            ct,
+            kernel="R-L",
+            fov_mm=fov,
+            image_size=size,
+            slice_mm=0.2,
+            slices=1,
+            effective_kev=70.0,
+        )
+        spacing, first = xcist.image_grid(fov, size, 0.2, 1)
+        out[name] = wire_mtf(img, spacing, first, (0.0, 0.0), half_width_mm=1.5, wire_diameter_mm=0.05)
+    assert out["PCD_UHR"]["mtf10_lp_mm"] > out["EID"]["mtf10_lp_mm"]
+    assert out["PCD_UHR"]["mtf50_lp_mm"] > out["EID"]["mtf50_lp_mm"]
+    print({k: (round(v["mtf50_lp_mm"], 2), round(v["mtf10_lp_mm"], 2)) for k, v in out.items()})

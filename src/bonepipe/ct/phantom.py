@@ -304,3 +304,52 @@ def read_xcist_phantom(path: str | os.PathLike) -> list[dict]:
             }
         )
     return out
+
+
+def rod_fractions(
+    *,
+    lo_mm: Sequence[float],
+    shape: Sequence[int],
+    voxel_size_mm: float,
+    centre_xy_mm: Sequence[float],
+    diameter_mm: float,
+    supersample: int = 8,
+) -> np.ndarray:
+    """Volume fraction of a rod along z (a wire for the MTF) in every voxel of a grid.
+
+    Parameters
+    ----------
+    lo_mm : sequence of 3 float
+        Lowest corner of the grid (mm).
+    shape : sequence of 3 int
+        Voxels along x, y, z.
+    voxel_size_mm : float
+        Isotropic voxel edge (mm).
+    centre_xy_mm : sequence of 2 float
+        The rod's axis (mm).
+    diameter_mm : float
+        The rod's diameter (mm).
+    supersample : int
+        Sub-samples per voxel edge in the plane.
+
+    Returns
+    -------
+    ndarray float32 [x, y, z]
+        Fractions in [0, 1].
+
+    Raises
+    ------
+    ValueError
+        For a non-positive voxel size, diameter or shape, or a bad ``supersample``.
+    """
+    _check_grid(shape, voxel_size_mm, supersample)
+    if not diameter_mm > 0:
+        raise ValueError(f"rod diameter must be positive, got {diameter_mm}")
+    s, h = int(supersample), voxel_size_mm / supersample
+    lo = np.asarray(lo_mm, dtype=np.float64)
+    nx, ny, nz = (int(n) for n in shape)
+    x = lo[0] + h * (np.arange(nx * s) + 0.5)
+    y = lo[1] + h * (np.arange(ny * s) + 0.5)
+    inside = _in_cylinder(x, y, np.asarray(centre_xy_mm, float), diameter_mm / 2)
+    share = inside.reshape(nx, s, ny, s).mean(axis=(1, 3)).astype(np.float32)
+    return np.repeat(share[:, :, None], nz, axis=2)

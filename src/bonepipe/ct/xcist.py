@@ -210,6 +210,7 @@ def reconstruct(
     slice_mm: float,
     slices: int,
     effective_kev: float,
+    centre_mm: Sequence[float] = (0.0, 0.0, 0.0),
 ) -> np.ndarray:
     """Filtered back-projection of :func:`simulate_scan`'s line integrals, in HU.
 
@@ -229,6 +230,8 @@ def reconstruct(
         Slices, centred on the isocentre.
     effective_kev : float
         The energy whose water mu is 0 HU (the simulation's ``effective_kev``).
+    centre_mm : sequence of 3 float
+        Centre of the reconstructed volume relative to the isocentre (mm).
 
     Returns
     -------
@@ -243,7 +246,7 @@ def reconstruct(
     r.imageSize = int(image_size)
     r.sliceCount = int(slices)
     r.sliceThickness = float(slice_mm)
-    r.centerOffset = [0.0, 0.0, 0.0]
+    r.centerOffset = [float(c) for c in centre_mm]
     r.kernelType = kernel
     r.unit = "/mm"
     with _quiet():
@@ -276,49 +279,3 @@ def image_grid(fov_mm: float, image_size: int, slice_mm: float, slices: int) -> 
     spacing = np.array([px, px, slice_mm])
     first = -0.5 * (np.array([image_size, image_size, slices]) - 1) * spacing
     return spacing, first
-
-
-def roi_stats(image: np.ndarray, mask: np.ndarray) -> dict:
-    """Mean and standard deviation of an image in a region.
-
-    Parameters
-    ----------
-    image : ndarray
-        The image (HU).
-    mask : ndarray of bool, same shape
-        The region.
-
-    Returns
-    -------
-    dict
-        ``mean``, ``std``, ``n``.
-    """
-    values = np.asarray(image)[np.asarray(mask, dtype=bool)]
-    return {"mean": float(values.mean()), "std": float(values.std()), "n": int(values.size)}
-
-
-def disk_mask(
-    shape: Sequence[int],
-    spacing_mm: Sequence[float],
-    first_mm: Sequence[float],
-    centre_xy_mm: Sequence[float],
-    radius_mm: float,
-) -> np.ndarray:
-    """In-plane disk of an [x, y, z] image grid (every slice).
-
-    Parameters
-    ----------
-    shape : sequence of 3 int
-    spacing_mm, first_mm : sequence of 3 float
-        :func:`image_grid`'s spacing and first voxel centre (mm).
-    centre_xy_mm : sequence of 2 float
-    radius_mm : float
-
-    Returns
-    -------
-    ndarray of bool, ``shape``
-    """
-    x = first_mm[0] + spacing_mm[0] * np.arange(shape[0])
-    y = first_mm[1] + spacing_mm[1] * np.arange(shape[1])
-    disk = (x[:, None] - centre_xy_mm[0]) ** 2 + (y[None, :] - centre_xy_mm[1]) ** 2 <= radius_mm**2
-    return np.repeat(disk[:, :, None], shape[2], axis=2)
