@@ -37,6 +37,7 @@ include: "rules/voxelize.smk"
 include: "rules/validate.smk"
 include: "rules/report.smk"
 include: "rules/calibrate.smk"
+include: "rules/ct.smk"
 
 
 report: "report/workflow.rst"

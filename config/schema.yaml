@@ -323,6 +323,107 @@ properties:
         description: >-
           Candidates nearest the centre by the scaling built and refined per type; the build nearest
           as measured is kept (near the field grid's limit the scaling misses BS/BV by up to 10 %).
+  ct:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: >-
+      The imaging pilot (target `ct`, not part of the default build): each bone of `bones` in a body
+      section, scanned by each system with XCIST and reconstructed as each of `recons` asks.
+    properties:
+      bones:
+        type: array
+        items: {type: string}
+        default: [T9]
+        description: Bones to image (names in the bone sheet).
+      slab_mm:
+        type: number
+        exclusiveMinimum: 0
+        default: 2.0
+        description: Thickness of the phantom along z, centred on the bone's mid-height (mm).
+      voxel_size_mm:
+        type: number
+        exclusiveMinimum: 0
+        default: 0.1
+        description: Voxel edge of the bone's grid in the phantom (mm).
+      supersample:
+        type: integer
+        minimum: 1
+        default: 4
+        description: Sub-samples per voxel edge of the partial-volume fractions.
+      body_diameter_mm:
+        type: number
+        exclusiveMinimum: 0
+        default: 200.0
+        description: Diameter of the soft-tissue cylinder about the bone (mm).
+      body_voxel_mm:
+        type: number
+        exclusiveMinimum: 0
+        default: 0.5
+        description: Voxel edge of the body's grid (a whole multiple of voxel_size_mm).
+      scan_fov_factor:
+        type: number
+        exclusiveMinimum: 1
+        default: 1.5
+        description: Detector coverage at the isocentre as a multiple of the body diameter (air beside the body keeps water at 0 HU).
+      protocol:
+        type: object
+        additionalProperties: false
+        default: {}
+        description: The scan, the same for every system (so the same dose).
+        properties:
+          kvp: {type: number, enum: [70, 80, 90, 100, 110, 120, 130, 140], default: 120, description: Tube voltage (kV; XCIST's tungsten spectra).}
+          mA: {type: number, exclusiveMinimum: 0, default: 300.0, description: Tube current (mA).}
+          rotation_s: {type: number, exclusiveMinimum: 0, default: 0.5, description: Rotation time (s).}
+          views: {type: integer, minimum: 16, default: 1000, description: Views per rotation (one axial rotation).}
+          collimation_mm: {type: number, exclusiveMinimum: 0, default: 1.2, description: Beam width along z at the isocentre (mm).}
+          focal_spot_mm: {type: number, exclusiveMinimum: 0, default: 0.5, description: Focal spot width and length (mm; Gaussian).}
+          effective_kev: {type: number, exclusiveMinimum: 0, default: 70.0, description: "The energy whose water mu is 0 HU after XCIST's water beam-hardening correction (keV)."}
+      systems:
+        type: object
+        additionalProperties: false
+        default: {}
+        description: >-
+          The CT systems: detector (EID energy-integrating, PCD photon-counting), pixel and row size at the
+          isocentre (mm), and a PCD's energy thresholds (keV; the image counts all photons above the lowest).
+        properties:
+          EID: &ct_system
+            type: object
+            additionalProperties: false
+            default: {detector: EID, pixel_mm: 0.6}
+            description: Energy-integrating CT, 0.6 mm class.
+            properties:
+              detector: {type: string, enum: [EID, PCD], description: Detector model.}
+              pixel_mm: {type: number, exclusiveMinimum: 0, description: Detector pixel and row at the isocentre (mm).}
+              thresholds_kev: {type: array, items: {type: number}, description: "A PCD's lower energy thresholds (keV)."}
+          PCD_UHR:
+            <<: *ct_system
+            default: {detector: PCD, pixel_mm: 0.2, thresholds_kev: [20, 65]}
+            description: Photon-counting CT, ultra-high resolution (0.2 mm).
+          PCD_HR:
+            <<: *ct_system
+            default: {detector: PCD, pixel_mm: 0.4, thresholds_kev: [20, 65]}
+            description: Photon-counting CT, high resolution (0.4 mm).
+      recons:
+        type: object
+        additionalProperties: false
+        default: {}
+        description: Reconstructions of every scan.
+        properties:
+          bone: &ct_recon
+            type: object
+            additionalProperties: false
+            default: {kernel: bone, fov_mm: 80.0, image_size: 1024, slice_mm: 0}
+            description: Sharp bone kernel, thin slices.
+            properties:
+              kernel: {type: string, enum: [bone, standard, soft, R-L, S-L], description: "XCIST's reconstruction kernel."}
+              fov_mm: {type: number, exclusiveMinimum: 0, description: Field of view about the bone (mm).}
+              image_size: {type: integer, minimum: 16, description: Pixels across the field of view.}
+              slice_mm: {type: number, minimum: 0, description: "Slice thickness (mm; 0 = the system's pixel, its thinnest slice)."}
+          chest:
+            <<: *ct_recon
+            default: {kernel: soft, fov_mm: 200.0, image_size: 512, slice_mm: 1.0}
+            description: Smooth chest kernel, 1 mm slices.
   report:
     type: object
     additionalProperties: false

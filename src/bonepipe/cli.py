@@ -443,6 +443,71 @@ def cmd_benchmarks(a: argparse.Namespace) -> None:
         table.to_csv(tmp, index=False)
 
 
+def cmd_ctphantom(a: argparse.Namespace) -> None:
+    """The ``ctphantom`` rule: the bone in a body section as an XCIST voxelized phantom, and its summary."""
+    from .stages.ctphantom import export_ct_phantom
+
+    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    info = export_ct_phantom(
+        load_mesh(a.outer),
+        load_mesh(a.inner),
+        load_mesh_arrays(a.trabecular),
+        out_json=a.out,
+        progress=progress_reporter("ctphantom"),
+        **_options(a, "slab_mm", "voxel_size_mm", "supersample", "body_diameter_mm", "body_voxel_mm"),
+    )
+    write_json(info, a.info)
+
+
+def cmd_ctsim(a: argparse.Namespace) -> None:
+    """The ``ctsim`` rule: one system's scan of a phantom, each reconstruction as NIfTI in HU."""
+    import json
+    import shutil
+    import tempfile
+
+    import numpy as np
+
+    from .io.nifti import save_image_nifti
+    from .stages.ctsim import simulate_ct
+
+    ct = json.loads(a.ct_config)
+    system = ct["systems"][a.system]
+    protocol = {**ct["protocol"], "scan_fov_mm": ct["scan_fov_factor"] * ct["body_diameter_mm"]}
+    info = read_json(a.phantom_info)
+    work = Path(tempfile.mkdtemp(prefix=f"ctsim-{a.bone}-{a.system}-"))
+    try:
+        out = simulate_ct(
+            a.phantom,
+            np.asarray(info["isocentre_mm"]),
+            system=system,
+            protocol=protocol,
+            recons=ct["recons"],
+            workdir=work,
+            seed=a.seed,
+            threads=a.threads,
+        )
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    summary = {"system": a.system, **system, "protocol": protocol, "scan_s": out["scan_s"], "images": {}}
+    for name in ct["recons"]:
+        r = out[name]
+        path = Path(a.out_dir) / f"{a.system}_{name}.nii.gz"
+        save_image_nifti(
+            r["image"],
+            r["origin_mm"],
+            r["spacing_mm"],
+            path,
+            axes=a.axes,
+            description=f"bonepipe CT {a.system} {name} HU",
+        )
+        summary["images"][name] = {
+            "path": str(path),
+            "shape": list(r["image"].shape),
+            "spacing_mm": r["spacing_mm"].tolist(),
+        }
+    write_json(summary, a.info)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``bonepipe`` argument parser: one subcommand per rule, every parameter required.
 
@@ -642,6 +707,33 @@ def build_parser() -> argparse.ArgumentParser:
         num("--voxel-size-mm"),
         num("--clip-band-min-faces", int),
         num("--assemble-band-min-faces", int),
+    )
+    add(
+        "ctphantom",
+        cmd_ctphantom,
+        "--outer",
+        "--inner",
+        "--trabecular",
+        "--out",
+        "--info",
+        num("--slab-mm"),
+        num("--voxel-size-mm"),
+        num("--supersample", int),
+        num("--body-diameter-mm"),
+        num("--body-voxel-mm"),
+    )
+    add(
+        "ctsim",
+        cmd_ctsim,
+        "--phantom",
+        "--phantom-info",
+        "--system",
+        "--ct-config",
+        "--out-dir",
+        "--info",
+        num("--seed", int),
+        num("--threads", int),
+        ("--axes", {"type": _axes_code}),
     )
     return p
 

@@ -49,15 +49,15 @@ def ras_matrix(axes: str) -> np.ndarray:
     return matrix
 
 
-def nifti_affine(origin_mm: np.ndarray, voxel_size_mm: float, axes: str = "LAS") -> np.ndarray:
+def nifti_affine(origin_mm: np.ndarray, voxel_size_mm: float | np.ndarray, axes: str = "LAS") -> np.ndarray:
     """Voxel index -> RAS+ mm affine for a volume indexed along the bone's own axes.
 
     Parameters
     ----------
     origin_mm : ndarray (3,)
         Position of the centre of voxel (0, 0, 0) in the bone's frame (mm).
-    voxel_size_mm : float
-        Isotropic voxel edge (mm).
+    voxel_size_mm : float or ndarray (3,)
+        Voxel edge (mm), or the voxel size along x, y, z.
     axes : str
         The bone's frame as an orientation code (:func:`ras_matrix`).
 
@@ -102,6 +102,42 @@ def save_labels_nifti(
     img.header.set_xyzt_units("mm")
     img.header["descrip"] = b"bonepipe 0 out 1 cort 2 trab 3 marrow"
     img.set_qform(img.affine, code=1)  # scanner anatomical
+    img.set_sform(img.affine, code=1)
+    with atomic_write(path) as tmp:
+        nib.save(img, tmp)
+
+
+def save_image_nifti(
+    image: np.ndarray,
+    origin_mm: np.ndarray,
+    spacing_mm: np.ndarray,
+    path: str | os.PathLike,
+    axes: str = "LAS",
+    description: str = "",
+) -> None:
+    """Write a float image (e.g. a CT reconstruction in HU) as a compressed NIfTI-1 file, atomically.
+
+    Parameters
+    ----------
+    image : ndarray, indexed [x, y, z]
+        The image (stored as float32).
+    origin_mm : ndarray (3,)
+        Position of the centre of voxel (0, 0, 0) in the bone's frame (mm).
+    spacing_mm : ndarray (3,)
+        Voxel size along x, y, z (mm).
+    path : str or os.PathLike
+        Target ``.nii.gz`` file.
+    axes : str
+        The bone's frame as an orientation code (:func:`ras_matrix`).
+    description : str
+        The header's description (at most 80 characters are kept).
+    """
+    import nibabel as nib
+
+    img = nib.Nifti1Image(np.asarray(image, dtype=np.float32), nifti_affine(origin_mm, np.asarray(spacing_mm), axes))
+    img.header.set_xyzt_units("mm")
+    img.header["descrip"] = description.encode()[:80]
+    img.set_qform(img.affine, code=1)
     img.set_sform(img.affine, code=1)
     with atomic_write(path) as tmp:
         nib.save(img, tmp)

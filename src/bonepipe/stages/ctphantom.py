@@ -1,0 +1,165 @@
+"""Stage ctphantom: a bone in a body section as an XCIST voxelized phantom (:func:`export_ct_phantom`).
+
+The phantom is a slab across z through the bone's mid-height: the bone's box
+on a fine grid (cortical, trabecular and marrow fractions from the exact
+meshes, soft tissue and air around them) inside a water-equivalent body
+cylinder on a coarse grid with a hole where the fine grid lies. Both grids
+are centred on the isocentre, the centre of the bone's box (XCIST mirrors an
+off-centre grid's position in y), so the fine grid's half-widths are whole
+coarse voxels.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from collections.abc import Callable
+
+import numpy as np
+
+from ..ct.phantom import body_fractions, compartment_fractions, write_xcist_phantom
+from ..mesh.rasterize import ZSlabs, slab_volume_mm3
+from ..mesh.topology import Surface
+
+log = logging.getLogger("bonepipe")
+
+MATERIALS = {
+    "soft_tissue": "ICRU_muscle_adult",
+    "cortical": "ICRU_skeleton_cortical_bone_adult",
+    "trabecular": "ICRU_skeleton_cortical_bone_adult",  # the trabeculae are bone tissue; the marrow fills between
+    "marrow": "ncat_red_marrow",
+    "air": "air",
+}
+
+
+def export_ct_phantom(
+    outer: Surface,
+    inner: Surface,
+    trabecular: Surface,
+    *,
+    out_json: str | os.PathLike,
+    slab_mm: float,
+    voxel_size_mm: float,
+    supersample: int,
+    body_diameter_mm: float,
+    body_voxel_mm: float,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict:
+    """Write one bone's CT phantom (XCIST format) and return its summary.
+
+    Parameters
+    ----------
+    outer, inner, trabecular : trimesh.Trimesh or (vertices, faces)
+        The bone's closed surfaces (mm).
+    out_json : path-like
+        The phantom's JSON file; its raw volumes are written beside it.
+    slab_mm : float
+        Thickness of the phantom along z, centred on the bone's mid-height (mm).
+    voxel_size_mm : float
+        Voxel edge of the bone's grid (mm).
+    supersample : int
+        Sub-samples per voxel edge of the partial-volume fractions.
+    body_diameter_mm : float
+        Diameter of the soft-tissue cylinder about the bone (mm).
+    body_voxel_mm : float
+        Voxel edge of the body's grid (mm), a whole multiple of ``voxel_size_mm``.
+    progress : callable(done, total), optional
+
+    Returns
+    -------
+    dict
+        ``isocentre_mm`` (bone frame), the grids, each compartment's volume
+        from its fractions and, for the trabecular bone, the exact mesh volume
+        in the slab and their relative difference, and the largest deviation
+        of a voxel's fractions from a sum of 1.
+
+    Raises
+    ------
+    ValueError
+        For non-positive sizes, a body voxel that is not a whole number of bone
+        voxels, or a body that does not contain the bone's box.
+    """
+    for name, value in (("slab", slab_mm), ("voxel size", voxel_size_mm), ("body voxel", body_voxel_mm)):
+        if not value > 0:
+            raise ValueError(f"ct phantom: {name} must be positive, got {value}")
+    ratio = body_voxel_mm / voxel_size_mm
+    if abs(ratio - round(ratio)) > 1e-9:
+        raise ValueError(
+            f"ct phantom: body voxel {body_voxel_mm} mm is not a whole number of {voxel_size_mm} mm voxels"
+        )
+    ratio = round(ratio)
+    slabs = ZSlabs(outer)
+    lo, hi = slabs.bounds()
+    del slabs
+    iso = (lo + hi) / 2
+    half_xy = [math.ceil((hi[d] - lo[d]) / 2 / body_voxel_mm + 1) * body_voxel_mm for d in range(2)]
+    half_z = math.ceil(slab_mm / 2 / body_voxel_mm) * body_voxel_mm
+    half = np.array([*half_xy, half_z])
+    body_r = body_diameter_mm / 2
+    if np.hypot(*half_xy) > body_r:
+        raise ValueError(
+            f"ct phantom: the body ({body_diameter_mm} mm) does not contain the bone's box {2 * half[:2]} mm"
+        )
+    fine_lo = iso - half
+    fine_shape = tuple(int(round(2 * h / voxel_size_mm)) for h in half)
+    log.info("ctphantom: bone grid %s voxels of %.3f mm about %s", fine_shape, voxel_size_mm, np.round(iso, 2))
+    fr = compartment_fractions(
+        outer,
+        inner,
+        trabecular,
+        lo_mm=fine_lo,
+        shape=fine_shape,
+        voxel_size_mm=voxel_size_mm,
+        body_centre_xy_mm=iso[:2],
+        body_radius_mm=body_r,
+        supersample=supersample,
+        progress=progress,
+    )
+    n_body = math.ceil(body_r / body_voxel_mm + 1)
+    coarse_half = np.array([n_body * body_voxel_mm, n_body * body_voxel_mm, half_z])
+    coarse_lo = iso - coarse_half
+    coarse_shape = (2 * n_body, 2 * n_body, int(round(2 * half_z / body_voxel_mm)))
+    hole_lo = np.round((fine_lo - coarse_lo) / body_voxel_mm).astype(int)
+    hole_hi = hole_lo + np.array(fine_shape) // ratio
+    body = body_fractions(
+        lo_mm=coarse_lo,
+        shape=coarse_shape,
+        voxel_size_mm=body_voxel_mm,
+        body_centre_xy_mm=iso[:2],
+        body_radius_mm=body_r,
+        hole_lo=hole_lo,
+        hole_hi=hole_hi,
+        supersample=supersample,
+    )
+    volumes = [
+        dict(name=f"body_{k}", material=MATERIALS[k], fractions=body[k], lo_mm=coarse_lo, voxel_size_mm=body_voxel_mm)
+        for k in ("soft_tissue", "air")
+    ] + [
+        dict(name=k, material=MATERIALS[k], fractions=f, lo_mm=fine_lo, voxel_size_mm=voxel_size_mm)
+        for k, f in fr.items()
+    ]
+    write_xcist_phantom(out_json, volumes, iso)
+    voxel_mm3 = voxel_size_mm**3
+    z0, z1 = fine_lo[2], fine_lo[2] + fine_shape[2] * voxel_size_mm
+    mesh_mm3 = slab_volume_mm3(ZSlabs(trabecular), z0, z1)
+    trab_mm3 = float(fr["trabecular"].sum(dtype=np.float64) * voxel_mm3)
+    info = {
+        "isocentre_mm": iso.tolist(),
+        "bone_grid": {"lo_mm": fine_lo.tolist(), "shape": list(fine_shape), "voxel_size_mm": voxel_size_mm},
+        "body_grid": {"lo_mm": coarse_lo.tolist(), "shape": list(coarse_shape), "voxel_size_mm": body_voxel_mm},
+        "body_diameter_mm": body_diameter_mm,
+        "supersample": supersample,
+        "materials": MATERIALS,
+        "volumes_mm3": {k: float(f.sum(dtype=np.float64) * voxel_mm3) for k, f in fr.items()},
+        "trabecular_mesh_mm3": mesh_mm3,
+        "trabecular_volume_error_pct": 100 * (trab_mm3 - mesh_mm3) / mesh_mm3 if mesh_mm3 > 0 else 0.0,
+        "max_fraction_sum_error": float(np.abs(sum(fr.values()) - 1).max()),
+    }
+    log.info(
+        "ctphantom: trabecular %.2f mm^3 from fractions, %.2f exact (%+.3f %%)",
+        trab_mm3,
+        mesh_mm3,
+        info["trabecular_volume_error_pct"],
+    )
+    return info
