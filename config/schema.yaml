@@ -339,7 +339,7 @@ properties:
       slab_mm:
         type: number
         exclusiveMinimum: 0
-        default: 2.0
+        default: 6.0
         description: Thickness of the phantom along z, centred on the bone's mid-height (mm).
       voxel_size_mm:
         type: number
@@ -354,7 +354,7 @@ properties:
       body_diameter_mm:
         type: number
         exclusiveMinimum: 0
-        default: 200.0
+        default: 160.0
         description: Diameter of the soft-tissue cylinder about the bone (mm).
       body_voxel_mm:
         type: number
@@ -375,10 +375,31 @@ properties:
           kvp: {type: number, enum: [70, 80, 90, 100, 110, 120, 130, 140], default: 120, description: Tube voltage (kV; XCIST's tungsten spectra).}
           mA: {type: number, exclusiveMinimum: 0, default: 300.0, description: Tube current (mA).}
           rotation_s: {type: number, exclusiveMinimum: 0, default: 0.5, description: Rotation time (s).}
-          views: {type: integer, minimum: 16, default: 1000, description: Views per rotation (one axial rotation).}
-          collimation_mm: {type: number, exclusiveMinimum: 0, default: 1.2, description: Beam width along z at the isocentre (mm).}
+          views: {type: integer, minimum: 16, default: 800, description: Views per rotation (one axial rotation).}
+          collimation_mm: {type: number, exclusiveMinimum: 0, default: 4.0, description: Beam width along z at the isocentre (mm; the images' slab).}
           focal_spot_mm: {type: number, exclusiveMinimum: 0, default: 0.5, description: Focal spot width and length (mm; Gaussian).}
           effective_kev: {type: number, exclusiveMinimum: 0, default: 70.0, description: "The energy whose water mu is 0 HU after XCIST's water beam-hardening correction (keV)."}
+      threshold_hu:
+        type: [number, string]
+        default: auto
+        description: >-
+          Bone threshold of the image morphometry (HU); auto = midway between red marrow's and cortical bone's
+          HU in XCIST's attenuation table at effective_kev.
+      analysis_voxel_mm:
+        type: number
+        exclusiveMinimum: 0
+        default: 0.05
+        description: Isotropic grid on which the truth and each image (interpolated) are measured alike (mm).
+      roi_mm:
+        type: number
+        exclusiveMinimum: 0
+        default: 8.0
+        description: In-plane edge of the measured region, about the deepest point of the marrow space (mm).
+      roi_margin_mm:
+        type: number
+        minimum: 0
+        default: 0.5
+        description: Least distance of the measured region from the inner cortical surface (mm).
       systems:
         type: object
         additionalProperties: false

@@ -210,3 +210,29 @@ def all_outputs():
             else []
         )
     )
+
+
+CT = config["ct"]
+
+
+def ct_bone_images(bone):
+    """One bone's CT images, every system and recon."""
+    return expand(
+        "results/ct/{bone}/{system}_{recon}.nii.gz",
+        bone=bone,
+        system=list(CT["systems"]),
+        recon=list(CT["recons"]),
+    )
+
+
+def ct_images(wildcards):
+    """The pilot's images; checked only when the target is asked for (the bones must be in the sheet)."""
+    unknown = sorted(set(CT["bones"]) - set(BONES.index))
+    if unknown:
+        raise ValueError(f"config ct.bones: not in the bone sheet: {unknown}")
+    return expand(
+        "results/ct/{bone}/{system}_{recon}.nii.gz",
+        bone=CT["bones"],
+        system=list(CT["systems"]),
+        recon=list(CT["recons"]),
+    )

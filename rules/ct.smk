@@ -1,25 +1,10 @@
 # The imaging pilot (target `ct`): each bone of config ct.bones in a body section, scanned by each
 # CT system with XCIST (envs/ct.yaml; ./run.sh installs it) and reconstructed as config ct.recons asks.
-CT = config["ct"]
-
-
-def ct_images(wildcards):
-    """The pilot's images; checked only when the target is asked for (the bones must be in the sheet)."""
-    unknown = sorted(set(CT["bones"]) - set(BONES.index))
-    if unknown:
-        raise ValueError(f"config ct.bones: not in the bone sheet: {unknown}")
-    return expand(
-        "results/ct/{bone}/{system}_{recon}.nii.gz",
-        bone=CT["bones"],
-        system=list(CT["systems"]),
-        recon=list(CT["recons"]),
-    )
-
-
 rule ct:
-    """Every CT image of the pilot: results/ct/{bone}/{system}_{recon}.nii.gz in HU."""
+    """The imaging pilot: every CT image (results/ct/{bone}/{system}_{recon}.nii.gz, HU), the table and figures."""
     input:
         ct_images,
+        "results/ct/image_vs_truth.csv",
 
 
 rule ctphantom:
@@ -30,7 +15,7 @@ rule ctphantom:
         trabecular="results/{bone}/trabecular.ply",
     output:
         phantom=directory("results/ct/{bone}/phantom"),
-        info="results/ct/{bone}/phantom.json",
+        info="results/ct/{bone}/phantom_info.json",
     log:
         "logs/{bone}/ctphantom.log",
     benchmark:
@@ -55,7 +40,7 @@ rule ctsim:
     """One CT system's scan of the phantom (XCIST), each reconstruction in HU."""
     input:
         phantom="results/ct/{bone}/phantom",
-        info="results/ct/{bone}/phantom.json",
+        info="results/ct/{bone}/phantom_info.json",
     output:
         images=[f"results/ct/{{bone}}/{{system}}_{recon}.nii.gz" for recon in CT["recons"]],
         info="results/ct/{bone}/{system}.json",
@@ -80,3 +65,60 @@ rule ctsim:
         " --phantom-info {input.info} --system {wildcards.system} --ct-config {params.ct:q}"
         " --out-dir results/ct/{wildcards.bone} --info {output.info} --seed {params.seed}"
         " --threads {threads} --axes {params.axes} --log {log}"
+
+
+rule ctmorph:
+    """BV/TV, Tb.Th, Tb.Sp and Conn.D of each CT image of a bone against the truth in the same region."""
+    input:
+        inner="results/{bone}/inner.ply",
+        trabecular="results/{bone}/trabecular.ply",
+        images=lambda wildcards: ct_bone_images(wildcards.bone),
+    output:
+        table="results/ct/{bone}/image_vs_truth.csv",
+        panels="results/ct/{bone}/panels.npz",
+        info="results/ct/{bone}/ctmorph.json",
+    log:
+        "logs/{bone}/ctmorph.log",
+    benchmark:
+        "benchmarks/{bone}/ctmorph.tsv"
+    conda:
+        "../envs/ct.yaml"
+    threads: 1
+    resources:
+        mem_mb=lambda wildcards, attempt: 4000 * attempt,
+    params:
+        cli=BONEPIPE,
+        ct=CT,
+        axes=lambda wildcards: bone_axes(wildcards.bone),
+    shell:
+        "{params.cli} ctmorph --bone {wildcards.bone} --inner {input.inner} --trabecular {input.trabecular}"
+        " --images {input.images} --out {output.table} --panels {output.panels} --info {output.info}"
+        " --threshold-hu {params.ct[threshold_hu]} --effective-kev {params.ct[protocol][effective_kev]}"
+        " --analysis-voxel-mm {params.ct[analysis_voxel_mm]} --roi-mm {params.ct[roi_mm]}"
+        " --roi-margin-mm {params.ct[roi_margin_mm]} --axes {params.axes} --log {log}"
+
+
+rule ctreport:
+    """The pilot's table (image against truth, bias %, MTF50/MTF10) and figures (as the paper's Fig. 8)."""
+    input:
+        tables=expand("results/ct/{bone}/image_vs_truth.csv", bone=CT["bones"]),
+        scans=expand("results/ct/{bone}/{system}.json", bone=CT["bones"], system=list(CT["systems"])),
+        panels=expand("results/ct/{bone}/panels.npz", bone=CT["bones"]),
+    output:
+        table="results/ct/image_vs_truth.csv",
+        panel="results/ct/panels.png",
+        mtf="results/ct/mtf.png",
+    log:
+        "logs/ctreport.log",
+    benchmark:
+        "benchmarks/ctreport.tsv"
+    conda:
+        "../envs/ct.yaml"
+    threads: 1
+    resources:
+        mem_mb=2000,
+    params:
+        cli=BONEPIPE,
+    shell:
+        "{params.cli} ctreport --morphometry {input.tables} --scans {input.scans} --panels {input.panels}"
+        " --out {output.table} --panel-png {output.panel} --mtf-png {output.mtf} --log {log}"

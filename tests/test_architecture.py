@@ -19,7 +19,7 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 PACKAGE = SRC / "bonepipe"
 STAGE_ORDER = tuple(
     "prepare centreline field iso clip repair thin tune assemble voxelize validate aggregate validation render figures benchmarks"
-    " density_scan calibrate ctphantom ctsim".split()
+    " density_scan calibrate ctphantom ctsim ctmorph ctreport".split()
 )
 
 

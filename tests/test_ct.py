@@ -81,8 +81,7 @@ def test_body_fractions_leave_the_hole_to_the_fine_grid():
         voxel_size_mm=0.5,
         body_centre_xy_mm=(0, 0),
         body_radius_mm=8.0,
-        hole_lo=(18, 18, 0),
-        hole_hi=(22, 22, 2),
+        holes=[((18, 18, 0), (22, 22, 2))],
     )
     hole = np.zeros((40, 40, 2))
     hole[18:22, 18:22, :] = 1
@@ -198,10 +197,10 @@ def test_xcist_water_bone_orientation_and_noise(cylinder, tmp_path):
     assert ratio == pytest.approx(2.0, rel=0.10)
 
 
-def _wire_phantom(path, wire_at=(0.0, 0.0), wire_mm=0.05):
+def _wire_phantom(path, wire_at=(3.0, 0.0), wire_mm=0.05):
     """A 40 mm water cylinder (0.25 mm grid) with a thin tungsten wire along z on a 0.01 mm grid.
 
-    Both grids centred on the isocentre (XCIST places an off-centre grid mirrored in y).
+    The wire's grid is off the isocentre in x only (XCIST places a grid off-centre in y mirrored).
     """
     coarse, n, slices = 0.25, 200, 4
     lo = np.array([-25.0, -25.0, -0.5])
@@ -213,8 +212,7 @@ def _wire_phantom(path, wire_at=(0.0, 0.0), wire_mm=0.05):
         voxel_size_mm=coarse,
         body_centre_xy_mm=(0, 0),
         body_radius_mm=20.0,
-        hole_lo=hole_lo,
-        hole_hi=hole_hi,
+        holes=[(hole_lo, hole_hi)],
     )
     fine_lo = lo + hole_lo * coarse
     wire = rod_fractions(
@@ -259,8 +257,11 @@ def test_pcd_uhr_resolves_finer_than_eid(tmp_path):
             slice_mm=0.2,
             slices=1,
             effective_kev=70.0,
+            centre_mm=(3.0, 0.0, 0.0),
         )
         spacing, first = xcist.image_grid(fov, size, 0.2, 1)
+        peak = np.unravel_index(np.argmax(img[:, :, 0]), img.shape[:2])
+        assert np.allclose(first[:2] + spacing[:2] * peak, 0.0, atol=0.05)  # the wire at the image's centre
         out[name] = wire_mtf(img, spacing, first, (0.0, 0.0), half_width_mm=1.5, wire_diameter_mm=0.05)
     assert out["PCD_UHR"]["mtf10_lp_mm"] > out["EID"]["mtf10_lp_mm"]
     assert out["PCD_UHR"]["mtf50_lp_mm"] > out["EID"]["mtf50_lp_mm"]

@@ -482,6 +482,7 @@ def cmd_ctsim(a: argparse.Namespace) -> None:
             system=system,
             protocol=protocol,
             recons=ct["recons"],
+            wire=info.get("wire"),
             workdir=work,
             seed=a.seed,
             threads=a.threads,
@@ -506,6 +507,60 @@ def cmd_ctsim(a: argparse.Namespace) -> None:
             "spacing_mm": r["spacing_mm"].tolist(),
         }
     write_json(summary, a.info)
+
+
+def cmd_ctmorph(a: argparse.Namespace) -> None:
+    """The ``ctmorph`` rule: each CT image's morphometry against the truth in the same region."""
+    import pandas as pd
+
+    from .ct.xcist import midpoint_threshold_hu
+    from .io.nifti import load_image_nifti
+    from .stages.ctmorph import ct_morphometry
+
+    images = {}
+    for path in a.images:
+        system, recon = Path(path).name.removesuffix(".nii.gz").rsplit("_", 1)
+        images[(system, recon)] = load_image_nifti(path, axes=a.axes)
+    threshold = midpoint_threshold_hu(a.effective_kev) if a.threshold_hu == "auto" else float(a.threshold_hu)
+    rows, region, panels = ct_morphometry(
+        load_mesh(a.inner),
+        load_mesh_arrays(a.trabecular),
+        images,
+        threshold_hu=threshold,
+        **_options(a, "analysis_voxel_mm", "roi_mm", "roi_margin_mm"),
+    )
+    table = pd.DataFrame(rows)
+    table.insert(0, "bone", a.bone)
+    with atomic_write(a.out) as tmp:
+        table.to_csv(tmp, index=False)
+    save_npz(a.panels, **panels)
+    write_json({**region, "threshold_hu": threshold}, a.info)
+
+
+def cmd_ctreport(a: argparse.Namespace) -> None:
+    """The ``ctreport`` rule: the pilot's table (``image_vs_truth.csv``) and figures."""
+    import numpy as np
+    import pandas as pd
+
+    from .stages.ctreport import ct_report
+
+    scans = []
+    for path in a.scans:
+        scan = read_json(path)
+        scan["bone"] = Path(path).parent.name
+        scans.append(scan)
+    panels = {}
+    for path in a.panels:
+        with np.load(path) as npz:
+            panels[Path(path).parent.name] = {k: npz[k] for k in npz.files}
+    ct_report(
+        [pd.read_csv(p) for p in a.morphometry],
+        scans,
+        panels,
+        table_path=a.out,
+        panel_png=a.panel_png,
+        mtf_png=a.mtf_png,
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -734,6 +789,32 @@ def build_parser() -> argparse.ArgumentParser:
         num("--seed", int),
         num("--threads", int),
         ("--axes", {"type": _axes_code}),
+    )
+    add(
+        "ctmorph",
+        cmd_ctmorph,
+        "--inner",
+        "--trabecular",
+        ("--images", {"nargs": "+"}),
+        "--out",
+        "--panels",
+        "--info",
+        "--threshold-hu",
+        num("--effective-kev"),
+        num("--analysis-voxel-mm"),
+        num("--roi-mm"),
+        num("--roi-margin-mm"),
+        ("--axes", {"type": _axes_code}),
+    )
+    add(
+        "ctreport",
+        cmd_ctreport,
+        ("--morphometry", {"nargs": "+"}),
+        ("--scans", {"nargs": "+"}),
+        ("--panels", {"nargs": "+"}),
+        "--out",
+        "--panel-png",
+        "--mtf-png",
     )
     return p
 

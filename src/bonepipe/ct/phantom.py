@@ -147,15 +147,14 @@ def body_fractions(
     voxel_size_mm: float,
     body_centre_xy_mm: Sequence[float],
     body_radius_mm: float,
-    hole_lo: Sequence[int],
-    hole_hi: Sequence[int],
+    holes: Sequence[tuple[Sequence[int], Sequence[int]]] = (),
     supersample: int = 4,
 ) -> dict[str, np.ndarray]:
-    """Soft tissue and air fractions of the body section on a coarse grid, zero in a hole.
+    """Soft tissue and air fractions of the body section on a coarse grid, zero in holes.
 
-    The hole (voxels ``hole_lo`` to ``hole_hi - 1`` on each axis) is where a
-    finer grid carries the bone (:func:`compartment_fractions`), so each
-    point of space is described by one grid only.
+    A hole (voxels ``lo`` to ``hi - 1`` on each axis) is where a finer grid
+    carries the bone (:func:`compartment_fractions`) or a wire
+    (:func:`rod_fractions`), so each point of space is described by one grid only.
 
     Parameters
     ----------
@@ -169,15 +168,15 @@ def body_fractions(
         Axis of the body cylinder (x, y, mm).
     body_radius_mm : float
         Radius of the body cylinder (mm).
-    hole_lo, hole_hi : sequence of 3 int
-        Voxel index range of the hole, ``hi`` exclusive.
+    holes : sequence of (lo, hi)
+        Voxel index ranges of the holes (3 ints each), ``hi`` exclusive.
     supersample : int
         Sub-samples per voxel edge across the cylinder's wall (z needs none).
 
     Returns
     -------
     dict of str to ndarray float32 [x, y, z]
-        ``soft_tissue`` and ``air``; with the hole's indicator they sum to 1.
+        ``soft_tissue`` and ``air``; with the holes' indicator they sum to 1.
 
     Raises
     ------
@@ -196,9 +195,10 @@ def body_fractions(
     share = inside.reshape(nx, s, ny, s).mean(axis=(1, 3)).astype(np.float32)
     soft = np.repeat(share[:, :, None], nz, axis=2)
     air = 1.0 - soft
-    hole = tuple(slice(int(a), int(b)) for a, b in zip(hole_lo, hole_hi))
-    soft[hole] = 0.0
-    air[hole] = 0.0
+    for lo_i, hi_i in holes:
+        hole = tuple(slice(int(a), int(b)) for a, b in zip(lo_i, hi_i))
+        soft[hole] = 0.0
+        air[hole] = 0.0
     return {"soft_tissue": soft, "air": air.astype(np.float32)}
 
 

@@ -75,6 +75,27 @@ def material_mu_per_mm(material: str, energy_kev: float) -> float:
     return float(GetMu(material, np.array([float(energy_kev)]))[0]) / 10.0
 
 
+def midpoint_threshold_hu(effective_kev: float) -> float:
+    """The segmentation threshold: midway between red marrow's and cortical bone's HU at an energy.
+
+    Parameters
+    ----------
+    effective_kev : float
+        The energy whose water mu is 0 HU (keV).
+
+    Returns
+    -------
+    float
+        The threshold (HU).
+    """
+    mu_w = water_mu_per_mm(effective_kev)
+    hu = [
+        1000 * (material_mu_per_mm(m, effective_kev) / mu_w - 1)
+        for m in ("ncat_red_marrow", "ICRU_skeleton_cortical_bone_adult")
+    ]
+    return float(np.mean(hu))
+
+
 @contextlib.contextmanager
 def _quiet():
     """XCIST prints its progress and tqdm bars; keep them out of the job's output (the log has ours)."""
@@ -231,7 +252,9 @@ def reconstruct(
     effective_kev : float
         The energy whose water mu is 0 HU (the simulation's ``effective_kev``).
     centre_mm : sequence of 3 float
-        Centre of the reconstructed volume relative to the isocentre (mm).
+        Centre of the reconstructed volume relative to the isocentre (mm);
+        checked along x (a grid off the isocentre in y is placed mirrored by
+        XCIST's projector, so phantoms keep their grids centred in y).
 
     Returns
     -------
@@ -246,7 +269,8 @@ def reconstruct(
     r.imageSize = int(image_size)
     r.sliceCount = int(slices)
     r.sliceThickness = float(slice_mm)
-    r.centerOffset = [float(c) for c in centre_mm]
+    # XCIST's recon offset runs against the phantom's x (measured: a wire at x = 3 mm is centred by -3)
+    r.centerOffset = [-float(centre_mm[0]), float(centre_mm[1]), float(centre_mm[2])]
     r.kernelType = kernel
     r.unit = "/mm"
     with _quiet():

@@ -163,3 +163,31 @@ def load_labels_nifti(path: str | os.PathLike) -> tuple[np.ndarray, float]:
 
     img = nib.load(path)
     return np.asarray(img.dataobj), float(img.header.get_zooms()[0])
+
+
+def load_image_nifti(path: str | os.PathLike, axes: str = "LAS") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Read an image written by :func:`save_image_nifti`, back in the bone's frame.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The ``.nii.gz`` file.
+    axes : str
+        The bone's frame it was written in (:func:`ras_matrix`).
+
+    Returns
+    -------
+    image : ndarray float32 [x, y, z]
+    origin_mm : ndarray (3,)
+        Centre of voxel (0, 0, 0) in the bone's frame (mm).
+    spacing_mm : ndarray (3,)
+        Voxel size along x, y, z (mm).
+    """
+    import nibabel as nib
+
+    img = nib.load(str(path))
+    matrix = ras_matrix(axes)
+    affine = img.affine
+    origin = matrix.T @ affine[:3, 3]
+    spacing = np.diag(matrix.T @ affine[:3, :3])
+    return np.asarray(img.dataobj, dtype=np.float32), origin, spacing

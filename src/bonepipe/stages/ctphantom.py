@@ -3,10 +3,12 @@
 The phantom is a slab across z through the bone's mid-height: the bone's box
 on a fine grid (cortical, trabecular and marrow fractions from the exact
 meshes, soft tissue and air around them) inside a water-equivalent body
-cylinder on a coarse grid with a hole where the fine grid lies. Both grids
-are centred on the isocentre, the centre of the bone's box (XCIST mirrors an
-off-centre grid's position in y), so the fine grid's half-widths are whole
-coarse voxels.
+cylinder on a coarse grid with a hole where the fine grid lies, and a thin
+tungsten wire along z beside the bone in +x for the MTF (on its own grid,
+in its own hole). The bone's grid is centred on the isocentre, the centre of
+the bone's box, and the wire's lies on the x axis through it (XCIST mirrors
+a grid's position off the isocentre in y), so every grid edge falls on the
+coarse grid.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..ct.phantom import body_fractions, compartment_fractions, write_xcist_phantom
+from ..ct.phantom import body_fractions, compartment_fractions, rod_fractions, write_xcist_phantom
 from ..mesh.rasterize import ZSlabs, slab_volume_mm3
 from ..mesh.topology import Surface
 
@@ -30,7 +32,11 @@ MATERIALS = {
     "trabecular": "ICRU_skeleton_cortical_bone_adult",  # the trabeculae are bone tissue; the marrow fills between
     "marrow": "ncat_red_marrow",
     "air": "air",
+    "wire": "W",
 }
+WIRE_DIAMETER_MM = 0.05  # a tungsten wire for the MTF: far below every system's resolution
+WIRE_VOXEL_MM = 0.01
+WIRE_GAP_MM = 5.0  # from the bone's box, in +x (XCIST places a grid off the isocentre in y mirrored)
 
 
 def export_ct_phantom(
@@ -69,7 +75,8 @@ def export_ct_phantom(
     Returns
     -------
     dict
-        ``isocentre_mm`` (bone frame), the grids, each compartment's volume
+        ``isocentre_mm`` (bone frame), the grids, the wire (its centre relative
+        to the isocentre), each compartment's volume
         from its fractions and, for the trabecular bone, the exact mesh volume
         in the slab and their relative difference, and the largest deviation
         of a voxel's fractions from a sum of 1.
@@ -97,9 +104,12 @@ def export_ct_phantom(
     half_z = math.ceil(slab_mm / 2 / body_voxel_mm) * body_voxel_mm
     half = np.array([*half_xy, half_z])
     body_r = body_diameter_mm / 2
-    if np.hypot(*half_xy) > body_r:
+    wire_half = body_voxel_mm
+    wire_x = half[0] + math.ceil(WIRE_GAP_MM / body_voxel_mm) * body_voxel_mm + wire_half  # from the isocentre
+    if np.hypot(*half_xy) > body_r or wire_x + wire_half > body_r:
         raise ValueError(
             f"ct phantom: the body ({body_diameter_mm} mm) does not contain the bone's box {2 * half[:2]} mm"
+            f" and the wire {WIRE_GAP_MM} mm beside it"
         )
     fine_lo = iso - half
     fine_shape = tuple(int(round(2 * h / voxel_size_mm)) for h in half)
@@ -122,14 +132,24 @@ def export_ct_phantom(
     coarse_shape = (2 * n_body, 2 * n_body, int(round(2 * half_z / body_voxel_mm)))
     hole_lo = np.round((fine_lo - coarse_lo) / body_voxel_mm).astype(int)
     hole_hi = hole_lo + np.array(fine_shape) // ratio
+    wire_lo = iso + np.array([wire_x - wire_half, -wire_half, -half_z])
+    wire_shape = (round(2 * wire_half / WIRE_VOXEL_MM),) * 2 + (round(2 * half_z / WIRE_VOXEL_MM),)
+    wire = rod_fractions(
+        lo_mm=wire_lo,
+        shape=wire_shape,
+        voxel_size_mm=WIRE_VOXEL_MM,
+        centre_xy_mm=iso[:2] + [wire_x, 0.0],
+        diameter_mm=WIRE_DIAMETER_MM,
+    )
+    wire_hole_lo = np.round((wire_lo - coarse_lo) / body_voxel_mm).astype(int)
+    wire_hole = (wire_hole_lo, wire_hole_lo + [2, 2, coarse_shape[2]])
     body = body_fractions(
         lo_mm=coarse_lo,
         shape=coarse_shape,
         voxel_size_mm=body_voxel_mm,
         body_centre_xy_mm=iso[:2],
         body_radius_mm=body_r,
-        hole_lo=hole_lo,
-        hole_hi=hole_hi,
+        holes=[(hole_lo, hole_hi), wire_hole],
         supersample=supersample,
     )
     volumes = [
@@ -138,6 +158,16 @@ def export_ct_phantom(
     ] + [
         dict(name=k, material=MATERIALS[k], fractions=f, lo_mm=fine_lo, voxel_size_mm=voxel_size_mm)
         for k, f in fr.items()
+    ]
+    volumes += [
+        dict(
+            name="wire_soft_tissue",
+            material=MATERIALS["soft_tissue"],
+            fractions=1 - wire,
+            lo_mm=wire_lo,
+            voxel_size_mm=WIRE_VOXEL_MM,
+        ),
+        dict(name="wire", material=MATERIALS["wire"], fractions=wire, lo_mm=wire_lo, voxel_size_mm=WIRE_VOXEL_MM),
     ]
     write_xcist_phantom(out_json, volumes, iso)
     voxel_mm3 = voxel_size_mm**3
@@ -149,6 +179,7 @@ def export_ct_phantom(
         "bone_grid": {"lo_mm": fine_lo.tolist(), "shape": list(fine_shape), "voxel_size_mm": voxel_size_mm},
         "body_grid": {"lo_mm": coarse_lo.tolist(), "shape": list(coarse_shape), "voxel_size_mm": body_voxel_mm},
         "body_diameter_mm": body_diameter_mm,
+        "wire": {"centre_mm": [wire_x, 0.0, 0.0], "diameter_mm": WIRE_DIAMETER_MM, "material": MATERIALS["wire"]},
         "supersample": supersample,
         "materials": MATERIALS,
         "volumes_mm3": {k: float(f.sum(dtype=np.float64) * voxel_mm3) for k, f in fr.items()},

@@ -9,6 +9,7 @@ import time
 import numpy as np
 
 from ..ct import xcist
+from ..ct.image import wire_mtf
 
 log = logging.getLogger("bonepipe")
 
@@ -20,6 +21,7 @@ def simulate_ct(
     system: dict,
     protocol: dict,
     recons: dict,
+    wire: dict | None = None,
     workdir: str | os.PathLike,
     seed: int,
     threads: int = 1,
@@ -39,6 +41,10 @@ def simulate_ct(
     recons : dict
         Name to ``kernel``, ``fov_mm``, ``image_size`` and ``slice_mm`` (0: the
         system's pixel, the thinnest slice it has).
+    wire : dict, optional
+        The phantom's MTF wire: ``centre_mm`` (relative to the isocentre) and
+        ``diameter_mm``. Each recon's kernel is then also applied to a 4 mm
+        field about it on 0.02 mm pixels, and its MTF measured.
     workdir : path-like
         XCIST's working directory.
     seed : int
@@ -50,7 +56,8 @@ def simulate_ct(
     -------
     dict
         Name to ``image`` (HU, float32 [x, y, z]), ``origin_mm`` (bone frame,
-        centre of voxel 0) and ``spacing_mm``; and ``scan_s``, the scan's time.
+        centre of voxel 0), ``spacing_mm`` and, with a wire, ``mtf`` (see
+        :func:`bonepipe.ct.image.wire_mtf`); and ``scan_s``, the scan's time.
 
     Raises
     ------
@@ -81,5 +88,30 @@ def simulate_ct(
         )
         spacing, first = xcist.image_grid(r["fov_mm"], r["image_size"], slice_mm, slices)
         out[name] = {"image": image, "origin_mm": np.asarray(isocentre_mm) + first, "spacing_mm": spacing}
+        if wire is not None:
+            out[name]["mtf"] = _wire_mtf(ct, r["kernel"], slice_mm, slices, protocol["effective_kev"], wire)
+            log.info(
+                "ctsim: %s MTF50 %.2f, MTF10 %.2f lp/mm",
+                name,
+                out[name]["mtf"]["mtf50_lp_mm"],
+                out[name]["mtf"]["mtf10_lp_mm"],
+            )
         log.info("ctsim: %s recon %s, %d slices of %.2f mm", name, image.shape, slices, slice_mm)
     return out
+
+
+def _wire_mtf(ct, kernel: str, slice_mm: float, slices: int, effective_kev: float, wire: dict) -> dict:
+    """A recon's MTF from the wire: its kernel on a 4 mm field of 0.02 mm pixels about the wire."""
+    fov, size = 4.0, 200
+    image = xcist.reconstruct(
+        ct,
+        kernel=kernel,
+        fov_mm=fov,
+        image_size=size,
+        slice_mm=slice_mm,
+        slices=slices,
+        effective_kev=effective_kev,
+        centre_mm=wire["centre_mm"],
+    )
+    spacing, first = xcist.image_grid(fov, size, slice_mm, slices)
+    return wire_mtf(image, spacing, first, (0.0, 0.0), half_width_mm=1.5, wire_diameter_mm=wire["diameter_mm"])

@@ -1,0 +1,154 @@
+"""Stage ctmorph: morphometry of each CT image against the ground truth in the same region (:func:`ct_morphometry`).
+
+The region: an in-plane box about the deepest point of the marrow space
+(inside the inner cortical surface, eroded by ``roi_margin_mm``) across the
+image's slices, on an isotropic analysis grid. The truth is the trabecular
+mesh voxelized on that grid (voxel centres inside); the image is
+interpolated onto it (trilinear) and segmented at ``threshold_hu``: by
+default the midpoint between red marrow's and cortical bone's HU from
+XCIST's attenuation table at the images' effective energy. Both are measured
+alike (BoneJ-equivalent, :func:`bonepipe.morphometry.voxel.voxel_morphometry`),
+so the bias is the imaging's alone.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from ..mesh.rasterize import ZSlabs, mesh_to_mask
+from ..mesh.topology import Surface
+from ..morphometry.voxel import voxel_morphometry
+
+log = logging.getLogger("bonepipe")
+
+METRICS = {"BV/TV_%": "BV/TV (%)", "Tb.Th_mm": "Tb.Th (mm)", "Tb.Sp_mm": "Tb.Sp (mm)", "Conn.D_mm-3": "Conn.D (mm^-3)"}
+
+
+def _interpolate(image: np.ndarray, origin_mm: np.ndarray, spacing_mm: np.ndarray, points_axes) -> np.ndarray:
+    """Trilinear interpolation of an [x, y, z] image at the grid spanned by three coordinate axes."""
+    from scipy.ndimage import map_coordinates
+
+    idx = [(np.asarray(a) - origin_mm[d]) / spacing_mm[d] for d, a in enumerate(points_axes)]
+    grid = np.meshgrid(*idx, indexing="ij")
+    return map_coordinates(image, grid, order=1, mode="nearest")
+
+
+def ct_morphometry(
+    inner: Surface,
+    trabecular: Surface,
+    images: dict,
+    *,
+    threshold_hu: float,
+    analysis_voxel_mm: float,
+    roi_mm: float,
+    roi_margin_mm: float,
+    display_mm: float = 16.0,
+) -> tuple[list[dict], dict, dict]:
+    """BV/TV, Tb.Th, Tb.Sp and Conn.D of each CT image and of the truth, in the same region.
+
+    Parameters
+    ----------
+    inner, trabecular : trimesh.Trimesh or (vertices, faces)
+        The inner cortical surface and the trabecular bone (mm, bone frame).
+    images : dict
+        ``(system, recon)`` to ``(image, origin_mm, spacing_mm)``: HU images
+        [x, y, z] in the bone frame (centre of voxel 0 at ``origin_mm``), all
+        over the same slab along z.
+    threshold_hu : float
+        Bone is above this (HU).
+    analysis_voxel_mm : float
+        Voxel edge of the analysis grid (mm).
+    roi_mm : float
+        In-plane edge of the region (mm).
+    roi_margin_mm : float
+        Least distance of the region's voxels from the inner cortical surface (mm).
+    display_mm : float
+        Edge of the square shown in the report's panel (mm), about the region's centre.
+
+    Returns
+    -------
+    rows : list of dict
+        ``system``, ``recon``, ``metric``, ``image``, ``truth``, ``bias_pct``.
+    region : dict
+        The region's box (``lo_mm``, ``hi_mm``), its voxel count and the truth's metrics.
+    panels : dict of str to ndarray
+        The report's panel, the mid-slice on the analysis grid over ``display_mm``:
+        ``truth`` (labels 0 outside the inner surface, 2 trabecular, 3 marrow)
+        and ``{system}/{recon}`` (HU), with ``extent_mm`` (x0, x1, y0, y1).
+
+    Raises
+    ------
+    ValueError
+        If there are no images, or no voxel of the slab lies ``roi_margin_mm`` inside the inner surface.
+    """
+    import edt
+
+    if not images:
+        raise ValueError("ct morphometry: no images")
+    h = float(analysis_voxel_mm)
+    # the slab every image covers (voxel centres), and the inner surface's extent in it
+    z_lo = max(o[2] for _, o, _ in images.values())
+    z_hi = min(o[2] + s[2] * (im.shape[2] - 1) for im, o, s in images.values())
+    inner_slabs, trabecular_slabs = ZSlabs(inner), ZSlabs(trabecular)
+    lo_b, hi_b = inner_slabs.bounds()
+    nz = max(1, int(np.floor((z_hi - z_lo) / h)) + 1)
+    coarse = 4 * h  # find the region's centre on a coarser grid first
+    cx = np.arange(lo_b[0], hi_b[0], coarse)
+    cy = np.arange(lo_b[1], hi_b[1], coarse)
+    zc = (z_lo + z_hi) / 2
+    plane = _mask(inner_slabs, np.array([cx[0], cy[0], zc]), (len(cx), len(cy), 1), coarse)[:, :, 0]
+    depth = edt.edt(plane.astype(np.uint8), black_border=True) * coarse
+    if depth.max() <= roi_margin_mm:
+        raise ValueError(f"ct morphometry: no point of the slab lies {roi_margin_mm} mm inside the inner surface")
+    i, j = np.unravel_index(np.argmax(depth), depth.shape)
+    centre = np.array([cx[i], cy[j]])
+    lo = np.array([*(centre - roi_mm / 2), z_lo])
+    n_xy = int(round(roi_mm / h))
+    shape = (n_xy, n_xy, nz)
+    axes = [lo[d] + h * np.arange(shape[d]) for d in range(3)]
+    inside = _mask(inner_slabs, lo, shape, h)
+    roi = edt.edt(inside.astype(np.uint8), black_border=False) * h > roi_margin_mm
+    truth_bone = _mask(trabecular_slabs, lo, shape, h) & roi
+    truth = voxel_morphometry(truth_bone, roi, h)
+    region = {"lo_mm": lo.tolist(), "hi_mm": (lo + h * (np.array(shape) - 1)).tolist(), "voxels": int(roi.sum())}
+    region["truth"] = {k: truth[k] for k in METRICS}
+    log.info("ctmorph: region %s voxels of %.3f mm about %s; truth %s", shape, h, np.round(centre, 2), region["truth"])
+    rows = []
+    for (system, recon), (image, origin, spacing) in images.items():
+        hu = _interpolate(image, np.asarray(origin), np.asarray(spacing), axes)
+        measured = voxel_morphometry((hu > threshold_hu) & roi, roi, h)
+        for key in METRICS:
+            t, m = float(truth[key]), float(measured[key])
+            rows.append(
+                {
+                    "system": system,
+                    "recon": recon,
+                    "metric": key,
+                    "image": m,
+                    "truth": t,
+                    "bias_pct": 100 * (m - t) / t if t else float("nan"),
+                }
+            )
+        log.info("ctmorph: %s %s: %s", system, recon, {k: round(float(measured[k]), 4) for k in METRICS})
+    n_d = int(round(display_mm / h))
+    d_lo = np.array([*(centre - display_mm / 2), (z_lo + z_hi) / 2])
+    d_axes = [d_lo[d] + h * np.arange(n) for d, n in enumerate((n_d, n_d, 1))]
+    labels = 3 * _mask(inner_slabs, d_lo, (n_d, n_d, 1), h).astype(np.uint8)
+    labels[_mask(trabecular_slabs, d_lo, (n_d, n_d, 1), h)] = 2
+    panels = {
+        "truth": labels[:, :, 0],
+        "extent_mm": np.array([d_axes[0][0], d_axes[0][-1], d_axes[1][0], d_axes[1][-1]]),
+    }
+    for (system, recon), (image, origin, spacing) in images.items():
+        panels[f"{system}/{recon}"] = _interpolate(image, np.asarray(origin), np.asarray(spacing), d_axes)[:, :, 0]
+    return rows, region, panels
+
+
+def _mask(slabs: ZSlabs, lo: np.ndarray, shape: tuple, h: float) -> np.ndarray:
+    """Grid points inside a closed surface, from the faces that reach into the grid's z range only."""
+    piece = slabs.piece(lo[2] - h, lo[2] + h * shape[2])
+    if piece is None:
+        return np.zeros(shape, dtype=bool)
+    return mesh_to_mask(piece, lo, shape, h)
