@@ -266,3 +266,82 @@ def test_pcd_uhr_resolves_finer_than_eid(tmp_path):
     assert out["PCD_UHR"]["mtf10_lp_mm"] > out["EID"]["mtf10_lp_mm"]
     assert out["PCD_UHR"]["mtf50_lp_mm"] > out["EID"]["mtf50_lp_mm"]
     print({k: (round(v["mtf50_lp_mm"], 2), round(v["mtf10_lp_mm"], 2)) for k, v in out.items()})
+
+
+def test_ct_phantom_stage_on_a_nested_bone(nested, tmp_path):
+    from bonepipe.stages.ctphantom import export_ct_phantom
+
+    outer, inner, trabecular = nested
+    info = export_ct_phantom(
+        outer,
+        inner,
+        trabecular,
+        out_json=tmp_path / "phantom.json",
+        slab_mm=2.0,
+        voxel_size_mm=0.1,
+        supersample=4,
+        body_diameter_mm=40.0,
+        body_voxel_mm=0.5,
+    )
+    assert abs(info["trabecular_volume_error_pct"]) < 0.5
+    assert info["max_fraction_sum_error"] < 1e-6
+    vols = read_xcist_phantom(tmp_path / "phantom.json")
+    by_name = {v["material"]: v for v in vols}
+    assert "W" in by_name and "ncat_red_marrow" in by_name
+    # the bone's grid is centred on the isocentre; the wire's lies on the x axis through it
+    bone_grid = next(v for v in vols if v["material"] == "ncat_red_marrow")
+    centre = bone_grid["lo_mm"] + bone_grid["voxel_size_mm"] * np.array(bone_grid["fractions"].shape) / 2
+    np.testing.assert_allclose(centre, 0, atol=1e-9)
+    wire = by_name["W"]
+    wire_centre = wire["lo_mm"] + wire["voxel_size_mm"] * np.array(wire["fractions"].shape) / 2
+    assert wire_centre[0] > 5.0 and abs(wire_centre[1]) < 1e-9
+    assert wire["fractions"].sum() * 0.01**3 == pytest.approx(np.pi * 0.025**2 * 2.0, rel=0.02)
+    with pytest.raises(ValueError, match="does not contain"):
+        export_ct_phantom(
+            outer,
+            inner,
+            trabecular,
+            out_json=tmp_path / "q.json",
+            slab_mm=2.0,
+            voxel_size_mm=0.1,
+            supersample=2,
+            body_diameter_mm=12.0,
+            body_voxel_mm=0.5,
+        )
+
+
+def test_ct_morphometry_of_a_perfect_image_has_no_bias(tmp_path):
+    """An 'image' that is the truth itself (bone 1500 HU, marrow 0) on a fine grid measures as the truth."""
+    from bonepipe.stages.ctmorph import ct_morphometry
+
+    inner = trimesh.creation.icosphere(4, radius=6.0)
+    # a lattice of rods along x and y through the ball: a structure with thickness, separation and handles
+    rods = []
+    for c in np.arange(-4.03, 4.6, 2.0):
+        for d in (-0.77, 0.81):
+            rods.append(trimesh.creation.box([11.0, 0.8, 0.8], trimesh.transformations.translation_matrix([0, c, d])))
+            rods.append(trimesh.creation.box([0.8, 11.0, 0.8], trimesh.transformations.translation_matrix([c, 0, -d])))
+    trabecular = trimesh.boolean.union(rods, engine="manifold")
+    trabecular = trimesh.boolean.intersection(
+        [trabecular, trimesh.creation.icosphere(4, radius=5.5)], engine="manifold"
+    )
+    h = 0.025
+    lo = np.array([-6.0, -6.0, -1.5])
+    shape = (480, 480, 120)
+    from bonepipe.mesh.rasterize import mesh_to_mask
+
+    truth = mesh_to_mask(trabecular, lo + h / 2, shape, h)
+    image = np.where(truth, 1500.0, 0.0).astype(np.float32)
+    rows, region, panels = ct_morphometry(
+        inner,
+        trabecular,
+        {("PERFECT", "bone"): (image, lo + h / 2, np.array([h, h, h]))},
+        threshold_hu=750.0,
+        analysis_voxel_mm=0.05,
+        roi_mm=6.0,
+        roi_margin_mm=0.5,
+    )
+    bias = {r["metric"]: r["bias_pct"] for r in rows}
+    assert max(abs(b) for b in bias.values()) < 1.0
+    assert region["truth"]["Tb.Th_mm"] == pytest.approx(0.8, rel=0.2)
+    assert panels["truth"].shape == panels["PERFECT/bone"].shape
