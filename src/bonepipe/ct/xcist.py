@@ -27,6 +27,7 @@ import io
 import logging
 import math
 import os
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -96,10 +97,25 @@ def midpoint_threshold_hu(effective_kev: float) -> float:
     return float(np.mean(hu))
 
 
+class _ProgressLog(io.TextIOBase):
+    """Takes XCIST's tqdm bar (stderr) and logs its latest state at most every ``every_s`` seconds."""
+
+    def __init__(self, label: str, every_s: float = 30.0):
+        self.label, self.every_s, self.last = label, every_s, time.time()
+
+    def write(self, text: str) -> int:
+        if time.time() - self.last >= self.every_s and "%" in text:
+            state = text.strip("\r\n ").split("\r")[-1].strip()
+            if state:
+                log.info("%s: %s", self.label, state)
+                self.last = time.time()
+        return len(text)
+
+
 @contextlib.contextmanager
-def _quiet():
-    """XCIST prints its progress and tqdm bars; keep them out of the job's output (the log has ours)."""
-    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+def _quiet(label: str = "xcist"):
+    """XCIST prints its progress and tqdm bars: keep them out of the job's output, log the bar every 30 s."""
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(_ProgressLog(label)):
         yield
 
 
@@ -211,7 +227,7 @@ def simulate_scan(
 
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
-    with _quiet():
+    with _quiet(f"xcist {system['detector']} {system['pixel_mm']} mm"):
         ct = xc.CatSim()
         _configure(ct, Path(phantom_json).resolve(), system, protocol, workdir.resolve() / "scan", threads)
         set_rndseed(type("C", (), {"clib": load_C_lib()}), int(seed))
