@@ -157,11 +157,11 @@ def cylinder(tmp_path_factory):
     return path
 
 
-def _scan(cylinder, tmp, system, **protocol):
+def _scan(cylinder, tmp, system, seed=3, **protocol):
     from bonepipe.ct import xcist
 
     prep, ct = xcist.simulate_scan(
-        cylinder, system=system, protocol={**PROTOCOL, **protocol}, workdir=tmp, seed=3, threads=2
+        cylinder, system=system, protocol={**PROTOCOL, **protocol}, workdir=tmp, seed=seed, threads=2
     )
     fov, size = 140.0, 280
     img = xcist.reconstruct(
@@ -169,9 +169,11 @@ def _scan(cylinder, tmp, system, **protocol):
     )
     spacing, first = xcist.image_grid(fov, size, 0.6, 1)
 
-    def roi(cx, cy, r):
-        return roi_stats(img, disk_mask(img.shape, spacing, first, (cx, cy), r))
+    def roi(cx, cy, r, minus=None):
+        mask = disk_mask(img.shape, spacing, first, (cx, cy), r)
+        return roi_stats(img if minus is None else img - minus.image, mask)
 
+    roi.image = img
     return prep, roi
 
 
@@ -191,9 +193,12 @@ def test_xcist_water_bone_orientation_and_noise(cylinder, tmp_path):
     # the same seed gives the same scan
     again, _ = _scan(cylinder, tmp_path / "b", eid)
     np.testing.assert_array_equal(prep, again)
-    # noise falls as 1 / sqrt(dose): four times the mAs, half the standard deviation
-    _, roi4 = _scan(cylinder, tmp_path / "c", eid, mA=800.0)
-    ratio = water["std"] / roi4(0, -20, 10)["std"]
+    # noise falls as 1 / sqrt(dose): four times the mAs, half the standard deviation; the noise is
+    # measured on the difference of two seeds' images (the view-sampling streaks, the same in both, cancel)
+    _, other = _scan(cylinder, tmp_path / "c", eid, seed=4)
+    _, roi4 = _scan(cylinder, tmp_path / "d", eid, mA=800.0)
+    _, other4 = _scan(cylinder, tmp_path / "e", eid, seed=4, mA=800.0)
+    ratio = roi(0, -20, 10, minus=other)["std"] / roi4(0, -20, 10, minus=other4)["std"]
     assert ratio == pytest.approx(2.0, rel=0.10)
 
 
@@ -295,7 +300,7 @@ def test_ct_phantom_stage_on_a_nested_bone(nested, tmp_path):
     wire = by_name["W"]
     wire_centre = wire["lo_mm"] + wire["voxel_size_mm"] * np.array(wire["fractions"].shape) / 2
     assert wire_centre[0] > 5.0 and abs(wire_centre[1]) < 1e-9
-    assert wire["fractions"].sum() * 0.01**3 == pytest.approx(np.pi * 0.025**2 * 2.0, rel=0.02)
+    assert wire["fractions"].sum() * np.prod(wire["voxel_size_mm"]) == pytest.approx(np.pi * 0.025**2 * 2.0, rel=0.02)
     with pytest.raises(ValueError, match="does not contain"):
         export_ct_phantom(
             outer,

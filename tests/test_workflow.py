@@ -166,3 +166,43 @@ def test_rendered_images_are_not_blank(built):
     for path in [work / "results" / "torso.png"] + [work / "results" / b / "cutaway.png" for b in bones]:
         img = np.asarray(Image.open(path).convert("L"), dtype=float)
         assert img.std() > 5, path  # something was drawn on the white background
+
+
+CT_SMALL = {
+    "bones": None,  # the test build's first bone
+    "slab_mm": 2.0,
+    "body_diameter_mm": 60.0,
+    "protocol": {"views": 200, "collimation_mm": 1.2},
+    "recons": {
+        "bone": {"kernel": "bone", "fov_mm": 30.0, "image_size": 256, "slice_mm": 0},
+        "chest": {"kernel": "soft", "fov_mm": 60.0, "image_size": 128, "slice_mm": 1.0},
+    },
+    "roi_mm": 3.0,
+}
+
+
+def test_ct_pilot_on_a_small_bone(built):
+    """The ct target: phantom, three systems' scans, image morphometry and the report, on a 35 % bone."""
+    work, bones = built
+    config = yaml.safe_load(TEST_CONFIG.read_text())
+    config["ct"] = {**CT_SMALL, "bones": [bones[0]]}
+    path = work / "ct.yaml"
+    path.write_text(yaml.safe_dump(config))
+    res = run_snakemake(work, "--configfile", path, "--cores", 2, "--resources", "mem_mb=20000", "ct", cwd=work)
+    assert res.returncode == 0, res.stderr[-5000:]
+    ct = work / "results" / "ct"
+    info = json.loads((ct / bones[0] / "phantom_info.json").read_text())
+    assert abs(info["trabecular_volume_error_pct"]) < 0.5 and info["max_fraction_sum_error"] < 1e-6
+    for system in ("EID", "PCD_UHR", "PCD_HR"):
+        img = nib.load(ct / bones[0] / f"{system}_chest.nii.gz")
+        hu = np.asarray(img.dataobj)
+        # soft tissue (ICRU muscle, about +40 HU at 70 keV) fills the body around the bone
+        assert -60 < np.median(hu) < 140, system
+        assert hu.max() > 700, system  # the cortical shell and the wire
+    table = pd.read_csv(ct / "image_vs_truth.csv")
+    assert list(table.columns) == "bone system recon metric image truth bias_pct".split()
+    assert len(table[table["metric"] == "Tb.Th_mm"]) == 6
+    mtf = table[table["metric"] == "MTF10_lp_mm"].set_index(["system", "recon"])["image"]
+    assert mtf[("PCD_UHR", "bone")] > mtf[("EID", "bone")]
+    for name in ("panels.png", "mtf.png"):
+        assert (ct / name).stat().st_size > 10_000

@@ -153,6 +153,10 @@ def _configure(ct, phantom_json: Path, system: dict, protocol: dict, prefix: Pat
     s.focalspotShape = "Gaussian"
     s.focalspotWidth = s.focalspotLength = float(protocol["focal_spot_mm"])
     ph = ct.physics
+    # rays per cell: 2 across the pixel, 2 across the focal spot, 2 over each view's arc (in-plane blur);
+    # one along z (XCIST's default 2 x 2 there would make the scan 4 x slower for the thin slices' blur)
+    ph.colSampleCount, ph.srcXSampleCount, ph.viewSampleCount = 2, 2, 2
+    ph.rowSampleCount, ph.srcYSampleCount = 1, 1
     ph.enableQuantumNoise = int(protocol.get("quantum_noise", True))
     if system["detector"] == "EID":
         s.detectionCallback = "Detection_EI"

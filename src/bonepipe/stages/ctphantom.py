@@ -133,14 +133,15 @@ def export_ct_phantom(
     hole_lo = np.round((fine_lo - coarse_lo) / body_voxel_mm).astype(int)
     hole_hi = hole_lo + np.array(fine_shape) // ratio
     wire_lo = iso + np.array([wire_x - wire_half, -wire_half, -half_z])
-    wire_shape = (round(2 * wire_half / WIRE_VOXEL_MM),) * 2 + (round(2 * half_z / WIRE_VOXEL_MM),)
+    wire_shape = (round(2 * wire_half / WIRE_VOXEL_MM),) * 2 + (coarse_shape[2],)  # uniform along z: coarse there
     wire = rod_fractions(
         lo_mm=wire_lo,
         shape=wire_shape,
-        voxel_size_mm=WIRE_VOXEL_MM,
+        voxel_size_mm=WIRE_VOXEL_MM,  # in-plane; along the rod the grid takes the body's voxels
         centre_xy_mm=iso[:2] + [wire_x, 0.0],
         diameter_mm=WIRE_DIAMETER_MM,
     )
+    wire_voxel = (WIRE_VOXEL_MM, WIRE_VOXEL_MM, body_voxel_mm)
     wire_hole_lo = np.round((wire_lo - coarse_lo) / body_voxel_mm).astype(int)
     wire_hole = (wire_hole_lo, wire_hole_lo + [2, 2, coarse_shape[2]])
     body = body_fractions(
@@ -165,9 +166,9 @@ def export_ct_phantom(
             material=MATERIALS["soft_tissue"],
             fractions=1 - wire,
             lo_mm=wire_lo,
-            voxel_size_mm=WIRE_VOXEL_MM,
+            voxel_size_mm=wire_voxel,
         ),
-        dict(name="wire", material=MATERIALS["wire"], fractions=wire, lo_mm=wire_lo, voxel_size_mm=WIRE_VOXEL_MM),
+        dict(name="wire", material=MATERIALS["wire"], fractions=wire, lo_mm=wire_lo, voxel_size_mm=wire_voxel),
     ]
     write_xcist_phantom(out_json, volumes, iso)
     voxel_mm3 = voxel_size_mm**3
