@@ -277,17 +277,8 @@ def test_ct_phantom_stage_on_a_nested_bone(nested, tmp_path):
     from bonepipe.stages.ctphantom import export_ct_phantom
 
     outer, inner, trabecular = nested
-    info = export_ct_phantom(
-        outer,
-        inner,
-        trabecular,
-        out_json=tmp_path / "phantom.json",
-        slab_mm=2.0,
-        voxel_size_mm=0.1,
-        supersample=4,
-        body_diameter_mm=40.0,
-        body_voxel_mm=0.5,
-    )
+    settings = dict(slab_mm=2.0, voxel_size_mm=0.1, supersample=4, body_diameter_mm=40.0, body_voxel_mm=0.5)
+    info = export_ct_phantom(outer, inner, trabecular, out_json=tmp_path / "phantom.json", **settings)
     assert abs(info["trabecular_volume_error_pct"]) < 0.5
     assert info["max_fraction_sum_error"] < 1e-6
     vols = read_xcist_phantom(tmp_path / "phantom.json")
@@ -303,15 +294,7 @@ def test_ct_phantom_stage_on_a_nested_bone(nested, tmp_path):
     assert wire["fractions"].sum() * np.prod(wire["voxel_size_mm"]) == pytest.approx(np.pi * 0.025**2 * 2.0, rel=0.02)
     with pytest.raises(ValueError, match="does not contain"):
         export_ct_phantom(
-            outer,
-            inner,
-            trabecular,
-            out_json=tmp_path / "q.json",
-            slab_mm=2.0,
-            voxel_size_mm=0.1,
-            supersample=2,
-            body_diameter_mm=12.0,
-            body_voxel_mm=0.5,
+            outer, inner, trabecular, out_json=tmp_path / "q.json", **{**settings, "body_diameter_mm": 12.0}
         )
 
 

@@ -53,6 +53,21 @@ def _in_cylinder(x_mm: np.ndarray, y_mm: np.ndarray, centre_xy_mm, radius_mm: fl
     return (x_mm[:, None] - centre_xy_mm[0]) ** 2 + (y_mm[None, :] - centre_xy_mm[1]) ** 2 <= radius_mm**2
 
 
+def _disk_share(lo_mm, shape, voxel_size_mm, supersample, centre_xy_mm, radius_mm, what) -> np.ndarray:
+    """Share of each voxel's in-plane sub-samples inside a disk (a cylinder along z), as [x, y, z]."""
+    _check_grid(shape, voxel_size_mm, supersample)
+    if not radius_mm > 0:
+        raise ValueError(f"{what} must be positive, got {radius_mm}")
+    s, h = int(supersample), voxel_size_mm / supersample
+    lo = np.asarray(lo_mm, dtype=np.float64)
+    nx, ny, nz = (int(n) for n in shape)
+    x = lo[0] + h * (np.arange(nx * s) + 0.5)
+    y = lo[1] + h * (np.arange(ny * s) + 0.5)
+    inside = _in_cylinder(x, y, np.asarray(centre_xy_mm, float), radius_mm)
+    share = inside.reshape(nx, s, ny, s).mean(axis=(1, 3)).astype(np.float32)
+    return np.repeat(share[:, :, None], nz, axis=2)
+
+
 def _block_mean(mask: np.ndarray, s: int) -> np.ndarray:
     """Share of True sub-samples in each s^3 block of an [x, y, z] mask."""
     nx, ny, nz = (n // s for n in mask.shape)
@@ -183,17 +198,7 @@ def body_fractions(
     ValueError
         For a non-positive voxel size, radius or shape, or a bad ``supersample``.
     """
-    _check_grid(shape, voxel_size_mm, supersample)
-    if not body_radius_mm > 0:
-        raise ValueError(f"body radius must be positive, got {body_radius_mm}")
-    s, h = int(supersample), voxel_size_mm / supersample
-    lo = np.asarray(lo_mm, dtype=np.float64)
-    nx, ny, nz = (int(n) for n in shape)
-    x = lo[0] + h * (np.arange(nx * s) + 0.5)
-    y = lo[1] + h * (np.arange(ny * s) + 0.5)
-    inside = _in_cylinder(x, y, np.asarray(body_centre_xy_mm, float), body_radius_mm)
-    share = inside.reshape(nx, s, ny, s).mean(axis=(1, 3)).astype(np.float32)
-    soft = np.repeat(share[:, :, None], nz, axis=2)
+    soft = _disk_share(lo_mm, shape, voxel_size_mm, supersample, body_centre_xy_mm, body_radius_mm, "body radius")
     air = 1.0 - soft
     for lo_i, hi_i in holes:
         hole = tuple(slice(int(a), int(b)) for a, b in zip(lo_i, hi_i))
@@ -342,14 +347,4 @@ def rod_fractions(
     ValueError
         For a non-positive voxel size, diameter or shape, or a bad ``supersample``.
     """
-    _check_grid(shape, voxel_size_mm, supersample)
-    if not diameter_mm > 0:
-        raise ValueError(f"rod diameter must be positive, got {diameter_mm}")
-    s, h = int(supersample), voxel_size_mm / supersample
-    lo = np.asarray(lo_mm, dtype=np.float64)
-    nx, ny, nz = (int(n) for n in shape)
-    x = lo[0] + h * (np.arange(nx * s) + 0.5)
-    y = lo[1] + h * (np.arange(ny * s) + 0.5)
-    inside = _in_cylinder(x, y, np.asarray(centre_xy_mm, float), diameter_mm / 2)
-    share = inside.reshape(nx, s, ny, s).mean(axis=(1, 3)).astype(np.float32)
-    return np.repeat(share[:, :, None], nz, axis=2)
+    return _disk_share(lo_mm, shape, voxel_size_mm, supersample, centre_xy_mm, diameter_mm / 2, "rod diameter")
