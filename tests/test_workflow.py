@@ -188,7 +188,7 @@ def test_ct_pilot_on_a_small_bone(built):
     config["ct"] = {**CT_SMALL, "bones": [bones[0]]}
     path = work / "ct.yaml"
     path.write_text(yaml.safe_dump(config))
-    res = run_snakemake(work, "--configfile", path, "--cores", 2, "--resources", "mem_mb=20000", "ct", cwd=work)
+    res = run_snakemake(work, "ct", "--configfile", path, "--cores", 2, "--resources", "mem_mb=20000", cwd=work)
     assert res.returncode == 0, res.stderr[-5000:]
     ct = work / "results" / "ct"
     info = json.loads((ct / bones[0] / "phantom_info.json").read_text())
