@@ -172,7 +172,7 @@ CT_SMALL = {
     "bones": None,  # the test build's first bone
     "slab_mm": 2.0,
     "body_diameter_mm": 60.0,
-    "protocol": {"views": 200, "collimation_mm": 1.2},
+    "protocol": {"views": 200, "collimation_mm": 2.4},
     "recons": {
         "bone": {"kernel": "bone", "fov_mm": 30.0, "image_size": 256, "slice_mm": 0},
         "chest": {"kernel": "soft", "fov_mm": 60.0, "image_size": 128, "slice_mm": 1.0},

@@ -93,7 +93,12 @@ def ct_morphometry(
     z_hi = min(o[2] + s[2] * (im.shape[2] - 1) for im, o, s in images.values())
     inner_slabs, trabecular_slabs = ZSlabs(inner), ZSlabs(trabecular)
     lo_b, hi_b = inner_slabs.bounds()
-    nz = max(1, int(np.floor((z_hi - z_lo) / h)) + 1)
+    nz = int(np.floor((z_hi - z_lo) / h + 1e-9)) + 1 if z_hi >= z_lo else 0
+    if nz < 5:
+        raise ValueError(
+            f"ct morphometry: the images share {max(z_hi - z_lo, 0):.2f} mm along z, too thin for 3-D morphometry"
+            " (widen ct.protocol.collimation_mm or thin the slices)"
+        )
     coarse = 4 * h  # find the region's centre on a coarser grid first
     cx = np.arange(lo_b[0], hi_b[0], coarse)
     cy = np.arange(lo_b[1], hi_b[1], coarse)
@@ -118,7 +123,11 @@ def ct_morphometry(
     rows = []
     for (system, recon), (image, origin, spacing) in images.items():
         hu = _interpolate(image, np.asarray(origin), np.asarray(spacing), axes)
-        measured = voxel_morphometry((hu > threshold_hu) & roi, roi, h)
+        try:
+            measured = voxel_morphometry((hu > threshold_hu) & roi, roi, h)
+        except ValueError as error:  # an image that segments no bone (or only bone) in the region
+            log.warning("ctmorph: %s %s not measured: %s", system, recon, error)
+            measured = {key: float("nan") for key in METRICS}
         for key in METRICS:
             t, m = float(truth[key]), float(measured[key])
             rows.append(
