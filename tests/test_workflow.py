@@ -196,8 +196,9 @@ def test_ct_pilot_on_a_small_bone(built):
     for system in ("EID", "PCD_UHR", "PCD_HR"):
         img = nib.load(ct / bones[0] / f"{system}_chest.nii.gz")
         hu = np.asarray(img.dataobj)
-        # soft tissue (ICRU muscle, about +40 HU at 70 keV) fills the body around the bone
-        assert -60 < np.median(hu) < 140, system
+        # soft tissue (ICRU muscle, about +40 HU at 70 keV) fills the body around the bone; air outside it
+        assert -60 < np.median(hu[hu > -500]) < 140, system
+        assert np.median(hu[hu < -500]) < -900, system
         assert hu.max() > 700, system  # the cortical shell and the wire
     table = pd.read_csv(ct / "image_vs_truth.csv")
     assert list(table.columns) == "bone system recon metric image truth bias_pct".split()
