@@ -375,8 +375,8 @@ properties:
           kvp: {type: number, enum: [70, 80, 90, 100, 110, 120, 130, 140], default: 120, description: Tube voltage (kV; XCIST's tungsten spectra).}
           mA: {type: number, exclusiveMinimum: 0, default: 300.0, description: Tube current (mA).}
           rotation_s: {type: number, exclusiveMinimum: 0, default: 0.5, description: Rotation time (s).}
-          views: {type: integer, minimum: 16, default: 800, description: Views per rotation (one axial rotation).}
-          collimation_mm: {type: number, exclusiveMinimum: 0, default: 4.0, description: Beam width along z at the isocentre (mm; the images' slab).}
+          views: {type: integer, minimum: 16, default: 600, description: Views per rotation (one axial rotation).}
+          collimation_mm: {type: number, exclusiveMinimum: 0, default: 3.0, description: Beam width along z at the isocentre (mm).}
           focal_spot_mm: {type: number, exclusiveMinimum: 0, default: 0.5, description: Focal spot width and length (mm; Gaussian).}
           effective_kev: {type: number, exclusiveMinimum: 0, default: 70.0, description: "The energy whose water mu is 0 HU after XCIST's water beam-hardening correction (keV)."}
       threshold_hu:
@@ -434,16 +434,17 @@ properties:
           bone: &ct_recon
             type: object
             additionalProperties: false
-            default: {kernel: bone, fov_mm: 80.0, image_size: 1024, slice_mm: 0}
+            default: {kernel: bone, fov_mm: 80.0, image_size: 1024, slice_mm: 0, slab_mm: 2.0}
             description: Sharp bone kernel, thin slices.
             properties:
               kernel: {type: string, enum: [bone, standard, soft, R-L, S-L], description: "XCIST's reconstruction kernel."}
               fov_mm: {type: number, exclusiveMinimum: 0, description: Field of view about the bone (mm).}
               image_size: {type: integer, minimum: 16, description: Pixels across the field of view.}
               slice_mm: {type: number, minimum: 0, description: "Slice thickness (mm; 0 = the system's pixel, its thinnest slice)."}
+              slab_mm: {type: number, exclusiveMinimum: 0, description: "The slices cover this much about the isocentre (mm; within the beam: its edge slices lack data)."}
           chest:
             <<: *ct_recon
-            default: {kernel: soft, fov_mm: 200.0, image_size: 512, slice_mm: 1.0}
+            default: {kernel: soft, fov_mm: 200.0, image_size: 512, slice_mm: 1.0, slab_mm: 2.0}
             description: Smooth chest kernel, 1 mm slices.
   report:
     type: object

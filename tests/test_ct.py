@@ -331,5 +331,36 @@ def test_ct_morphometry_of_a_perfect_image_has_no_bias(tmp_path):
     )
     bias = {r["metric"]: r["bias_pct"] for r in rows}
     assert max(abs(b) for b in bias.values()) < 1.0
-    assert region["truth"]["Tb.Th_mm"] == pytest.approx(0.8, rel=0.2)
+    assert region["bone"]["truth"]["Tb.Th_mm"] == pytest.approx(0.8, rel=0.2)
     assert panels["truth"].shape == panels["PERFECT/bone"].shape
+
+
+@pytest.mark.slow
+def test_xcist_slices_run_with_z(tmp_path):
+    """A bone marker only above z = 0 of the phantom is in the slices above z = 0 of the image."""
+    pytest.importorskip("gecatsim")
+    from bonepipe.ct import xcist
+
+    voxel, n, slices = 0.5, 200, 8
+    c = -n * voxel / 2 + voxel * (np.arange(n) + 0.5)
+    x, y = np.meshgrid(c, c, indexing="ij")
+    bone = np.zeros((n, n, slices), np.float32)
+    bone[:, :, slices // 2 :] = ((x - 20) ** 2 + y**2 <= 36)[:, :, None]
+    water = np.repeat((x**2 + y**2 <= 1600).astype(np.float32)[:, :, None], slices, axis=2) - bone
+    lo = (-n * voxel / 2, -n * voxel / 2, -slices * voxel / 2)
+    vols = [
+        dict(name="water", material="water", fractions=water, lo_mm=lo, voxel_size_mm=voxel),
+        dict(name="bone", material=BONE, fractions=bone, lo_mm=lo, voxel_size_mm=voxel),
+    ]
+    write_xcist_phantom(tmp_path / "z.json", vols, (0.0, 0.0, 0.0))
+    protocol = {**PROTOCOL, "views": 200, "collimation_mm": 3.6, "scan_fov_mm": 120.0, "quantum_noise": False}
+    _, ct = xcist.simulate_scan(
+        tmp_path / "z.json", system=dict(detector="EID", pixel_mm=0.6), protocol=protocol, workdir=tmp_path, seed=1
+    )
+    img = xcist.reconstruct(
+        ct, kernel="standard", fov_mm=100.0, image_size=200, slice_mm=0.6, slices=4, effective_kev=70.0
+    )
+    spacing, first = xcist.image_grid(100.0, 200, 0.6, 4)
+    column = img[int(round((20 - first[0]) / spacing[0])), int(round(-first[1] / spacing[1]))]
+    z = first[2] + spacing[2] * np.arange(4)
+    assert (column[z > 0] > 1000).all() and (column[z < 0] < 300).all(), (z, column)

@@ -297,7 +297,9 @@ def reconstruct(
         mu = recon_direct(ct.get_current_cfg())  # [row, col, slice]
     mu_w = water_mu_per_mm(effective_kev)
     hu = 1000.0 * (np.asarray(mu, dtype=np.float64) - mu_w) / mu_w
-    return np.ascontiguousarray(hu.transpose(1, 0, 2), dtype=np.float32)  # XCIST's [y, x, z] to [x, y, z]
+    # XCIST's [y, x, z] to [x, y, z]; its slices come out from +z down (measured: a marker at z > 0 of the
+    # phantom is in the first half of its slices), ours run with z
+    return np.ascontiguousarray(hu.transpose(1, 0, 2)[:, :, ::-1], dtype=np.float32)
 
 
 def image_grid(fov_mm: float, image_size: int, slice_mm: float, slices: int) -> tuple[np.ndarray, np.ndarray]:

@@ -2,7 +2,7 @@
 
 The region: an in-plane box about the deepest point of the marrow space
 (inside the inner cortical surface, eroded by ``roi_margin_mm``) across the
-image's slices, on an isotropic analysis grid. The truth is the trabecular
+slices all images of one reconstruction share, on an isotropic analysis grid. The truth is the trabecular
 mesh voxelized on that grid (voxel centres inside); the image is
 interpolated onto it (trilinear) and segmented at ``threshold_hu``: by
 default the midpoint between red marrow's and cortical bone's HU from
@@ -72,7 +72,8 @@ def ct_morphometry(
     rows : list of dict
         ``system``, ``recon``, ``metric``, ``image``, ``truth``, ``bias_pct``.
     region : dict
-        The region's box (``lo_mm``, ``hi_mm``), its voxel count and the truth's metrics.
+        ``centre_mm`` (in-plane) and, per recon (its images share their slices),
+        the region's box (``lo_mm``, ``hi_mm``), its voxel count and the truth's metrics.
     panels : dict of str to ndarray
         The report's panel, the mid-slice on the analysis grid over ``display_mm``:
         ``truth`` (labels 0 outside the inner surface, 2 trabecular, 3 marrow)
@@ -88,61 +89,66 @@ def ct_morphometry(
     if not images:
         raise ValueError("ct morphometry: no images")
     h = float(analysis_voxel_mm)
-    # the slab every image covers (voxel centres), and the inner surface's extent in it
-    z_lo = max(o[2] for _, o, _ in images.values())
-    z_hi = min(o[2] + s[2] * (im.shape[2] - 1) for im, o, s in images.values())
     inner_slabs, trabecular_slabs = ZSlabs(inner), ZSlabs(trabecular)
     lo_b, hi_b = inner_slabs.bounds()
-    nz = int(np.floor((z_hi - z_lo) / h + 1e-9)) + 1 if z_hi >= z_lo else 0
-    if nz < 5:
-        raise ValueError(
-            f"ct morphometry: the images share {max(z_hi - z_lo, 0):.2f} mm along z, too thin for 3-D morphometry"
-            " (widen ct.protocol.collimation_mm or thin the slices)"
-        )
+    z_mid = float(np.mean([o[2] + s[2] * (im.shape[2] - 1) / 2 for im, o, s in images.values()]))
     coarse = 4 * h  # find the region's centre on a coarser grid first
     cx = np.arange(lo_b[0], hi_b[0], coarse)
     cy = np.arange(lo_b[1], hi_b[1], coarse)
-    zc = (z_lo + z_hi) / 2
-    plane = _mask(inner_slabs, np.array([cx[0], cy[0], zc]), (len(cx), len(cy), 1), coarse)[:, :, 0]
+    plane = _mask(inner_slabs, np.array([cx[0], cy[0], z_mid]), (len(cx), len(cy), 1), coarse)[:, :, 0]
     depth = edt.edt(plane.astype(np.uint8), black_border=True) * coarse
     if depth.max() <= roi_margin_mm:
         raise ValueError(f"ct morphometry: no point of the slab lies {roi_margin_mm} mm inside the inner surface")
     i, j = np.unravel_index(np.argmax(depth), depth.shape)
     centre = np.array([cx[i], cy[j]])
-    lo = np.array([*(centre - roi_mm / 2), z_lo])
-    n_xy = int(round(roi_mm / h))
-    shape = (n_xy, n_xy, nz)
-    axes = [lo[d] + h * np.arange(shape[d]) for d in range(3)]
-    inside = _mask(inner_slabs, lo, shape, h)
-    roi = edt.edt(inside.astype(np.uint8), black_border=False) * h > roi_margin_mm
-    truth_bone = _mask(trabecular_slabs, lo, shape, h) & roi
-    truth = voxel_morphometry(truth_bone, roi, h)
-    region = {"lo_mm": lo.tolist(), "hi_mm": (lo + h * (np.array(shape) - 1)).tolist(), "voxels": int(roi.sum())}
-    region["truth"] = {k: truth[k] for k in METRICS}
-    log.info("ctmorph: region %s voxels of %.3f mm about %s; truth %s", shape, h, np.round(centre, 2), region["truth"])
-    rows = []
-    for (system, recon), (image, origin, spacing) in images.items():
-        hu = _interpolate(image, np.asarray(origin), np.asarray(spacing), axes)
-        try:
-            measured = voxel_morphometry((hu > threshold_hu) & roi, roi, h)
-        except ValueError as error:  # an image that segments no bone (or only bone) in the region
-            log.warning("ctmorph: %s %s not measured: %s", system, recon, error)
-            measured = {key: float("nan") for key in METRICS}
-        for key in METRICS:
-            t, m = float(truth[key]), float(measured[key])
-            rows.append(
-                {
-                    "system": system,
-                    "recon": recon,
-                    "metric": key,
-                    "image": m,
-                    "truth": t,
-                    "bias_pct": 100 * (m - t) / t if t else float("nan"),
-                }
+    rows, region = [], {"centre_mm": centre.tolist()}
+    for recon in sorted({r for _, r in images}):
+        group = {k: v for k, v in images.items() if k[1] == recon}
+        # the slices every image of this recon covers (voxel centres)
+        z_lo = max(o[2] for _, o, _ in group.values())
+        z_hi = min(o[2] + s[2] * (im.shape[2] - 1) for im, o, s in group.values())
+        nz = int(np.floor((z_hi - z_lo) / h + 1e-9)) + 1 if z_hi >= z_lo else 0
+        if nz < 5:
+            raise ValueError(
+                f"ct morphometry: the {recon} images share {max(z_hi - z_lo, 0):.2f} mm along z, too thin for"
+                " 3-D morphometry (widen the recon's slab_mm or thin its slices)"
             )
-        log.info("ctmorph: %s %s: %s", system, recon, {k: round(float(measured[k]), 4) for k in METRICS})
+        lo = np.array([*(centre - roi_mm / 2), z_lo])
+        n_xy = int(round(roi_mm / h))
+        shape = (n_xy, n_xy, nz)
+        axes = [lo[d] + h * np.arange(shape[d]) for d in range(3)]
+        inside = _mask(inner_slabs, lo, shape, h)
+        roi = edt.edt(inside.astype(np.uint8), black_border=False) * h > roi_margin_mm
+        truth = voxel_morphometry(_mask(trabecular_slabs, lo, shape, h) & roi, roi, h)
+        region[recon] = {
+            "lo_mm": lo.tolist(),
+            "hi_mm": (lo + h * (np.array(shape) - 1)).tolist(),
+            "voxels": int(roi.sum()),
+            "truth": {k: truth[k] for k in METRICS},
+        }
+        log.info("ctmorph: %s region %s voxels of %.3f mm; truth %s", recon, shape, h, region[recon]["truth"])
+        for (system, _), (image, origin, spacing) in group.items():
+            hu = _interpolate(image, np.asarray(origin), np.asarray(spacing), axes)
+            try:
+                measured = voxel_morphometry((hu > threshold_hu) & roi, roi, h)
+            except ValueError as error:  # an image that segments no bone (or only bone) in the region
+                log.warning("ctmorph: %s %s not measured: %s", system, recon, error)
+                measured = {key: float("nan") for key in METRICS}
+            for key in METRICS:
+                t, m = float(truth[key]), float(measured[key])
+                rows.append(
+                    {
+                        "system": system,
+                        "recon": recon,
+                        "metric": key,
+                        "image": m,
+                        "truth": t,
+                        "bias_pct": 100 * (m - t) / t if t else float("nan"),
+                    }
+                )
+            log.info("ctmorph: %s %s: %s", system, recon, {k: round(float(measured[k]), 4) for k in METRICS})
     n_d = int(round(display_mm / h))
-    d_lo = np.array([*(centre - display_mm / 2), (z_lo + z_hi) / 2])
+    d_lo = np.array([*(centre - display_mm / 2), z_mid])
     d_axes = [d_lo[d] + h * np.arange(n) for d, n in enumerate((n_d, n_d, 1))]
     labels = 3 * _mask(inner_slabs, d_lo, (n_d, n_d, 1), h).astype(np.uint8)
     labels[_mask(trabecular_slabs, d_lo, (n_d, n_d, 1), h)] = 2

@@ -39,8 +39,10 @@ def simulate_ct(
     protocol : dict
         The scan protocol (:func:`bonepipe.ct.xcist.simulate_scan`).
     recons : dict
-        Name to ``kernel``, ``fov_mm``, ``image_size`` and ``slice_mm`` (0: the
-        system's pixel, the thinnest slice it has).
+        Name to ``kernel``, ``fov_mm``, ``image_size``, ``slice_mm`` (0: the
+        system's pixel, the thinnest slice it has) and ``slab_mm`` (the slices
+        cover this much about the isocentre, within the beam: the beam's edge
+        slices of a cone-beam FBP lack data).
     wire : dict, optional
         The phantom's MTF wire: ``centre_mm`` (relative to the isocentre) and
         ``diameter_mm``. Each recon's kernel is then also applied to a 4 mm
@@ -74,7 +76,7 @@ def simulate_ct(
     width = rows * system["pixel_mm"]
     for name, r in recons.items():
         slice_mm = float(r["slice_mm"]) or float(system["pixel_mm"])
-        slices = int(width / slice_mm + 1e-9)
+        slices = int(min(float(r["slab_mm"]), width) / slice_mm + 1e-9)
         if slices < 1:
             raise ValueError(f"ct recon {name}: slice {slice_mm} mm is thicker than the beam ({width:.2f} mm)")
         image = xcist.reconstruct(
