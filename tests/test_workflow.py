@@ -170,7 +170,7 @@ def test_rendered_images_are_not_blank(built):
 
 CT_SMALL = {
     "bones": None,  # the test build's first bone
-    "slab_mm": 2.0,
+    "slab_mm": 4.0,
     "body_diameter_mm": 60.0,
     "protocol": {"views": 200, "collimation_mm": 2.4},
     "recons": {

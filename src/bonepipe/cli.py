@@ -465,8 +465,6 @@ def cmd_ctsim(a: argparse.Namespace) -> None:
     import shutil
     import tempfile
 
-    import numpy as np
-
     from .io.nifti import save_image_nifti
     from .stages.ctsim import simulate_ct
 
@@ -478,11 +476,10 @@ def cmd_ctsim(a: argparse.Namespace) -> None:
     try:
         out = simulate_ct(
             a.phantom,
-            np.asarray(info["isocentre_mm"]),
+            info,
             system=system,
             protocol=protocol,
             recons=ct["recons"],
-            wire=info.get("wire"),
             workdir=work,
             seed=a.seed,
             threads=a.threads,

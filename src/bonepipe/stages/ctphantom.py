@@ -180,6 +180,7 @@ def export_ct_phantom(
         "bone_grid": {"lo_mm": fine_lo.tolist(), "shape": list(fine_shape), "voxel_size_mm": voxel_size_mm},
         "body_grid": {"lo_mm": coarse_lo.tolist(), "shape": list(coarse_shape), "voxel_size_mm": body_voxel_mm},
         "body_diameter_mm": body_diameter_mm,
+        "slab_mm": 2 * half_z,
         "wire": {"centre_mm": [wire_x, 0.0, 0.0], "diameter_mm": WIRE_DIAMETER_MM, "material": MATERIALS["wire"]},
         "supersample": supersample,
         "materials": MATERIALS,

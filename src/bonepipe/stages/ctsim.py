@@ -16,12 +16,11 @@ log = logging.getLogger("bonepipe")
 
 def simulate_ct(
     phantom_json: str | os.PathLike,
-    isocentre_mm: np.ndarray,
+    phantom_info: dict,
     *,
     system: dict,
     protocol: dict,
     recons: dict,
-    wire: dict | None = None,
     workdir: str | os.PathLike,
     seed: int,
     threads: int = 1,
@@ -32,8 +31,11 @@ def simulate_ct(
     ----------
     phantom_json : path-like
         The phantom (stage ctphantom).
-    isocentre_mm : ndarray (3,)
-        Where the phantom's isocentre lies in the bone's frame (mm).
+    phantom_info : dict
+        Stage ctphantom's summary: ``isocentre_mm`` (bone frame), ``slab_mm``,
+        ``body_diameter_mm`` and optionally ``wire`` (``centre_mm`` relative to
+        the isocentre, ``diameter_mm``): each recon's kernel is then also
+        applied to a 4 mm field about the wire on 0.02 mm pixels, and its MTF measured.
     system : dict
         The system (:func:`bonepipe.ct.xcist.simulate_scan`).
     protocol : dict
@@ -43,10 +45,6 @@ def simulate_ct(
         system's pixel, the thinnest slice it has) and ``slab_mm`` (the slices
         cover this much about the isocentre, within the beam: the beam's edge
         slices of a cone-beam FBP lack data).
-    wire : dict, optional
-        The phantom's MTF wire: ``centre_mm`` (relative to the isocentre) and
-        ``diameter_mm``. Each recon's kernel is then also applied to a 4 mm
-        field about it on 0.02 mm pixels, and its MTF measured.
     workdir : path-like
         XCIST's working directory.
     seed : int
@@ -64,8 +62,17 @@ def simulate_ct(
     Raises
     ------
     ValueError
-        If a slice is thicker than the beam's width at the isocentre.
+        If the beam leaves the phantom's slab within the body, or a slice is
+        thicker than the beam's width at the isocentre.
     """
+    # the beam, collimation_mm wide at the isocentre, widens toward the source: it must stay in the slab
+    reach = protocol["collimation_mm"] * (xcist.SID_MM + phantom_info["body_diameter_mm"] / 2) / xcist.SID_MM
+    if reach > phantom_info["slab_mm"]:
+        raise ValueError(
+            f"the phantom's slab ({phantom_info['slab_mm']:.2f} mm) is thinner than the beam across the body"
+            f" ({reach:.2f} mm): raise ct.slab_mm or lower ct.protocol.collimation_mm"
+        )
+    isocentre_mm, wire = np.asarray(phantom_info["isocentre_mm"]), phantom_info.get("wire")
     t0 = time.time()
     _, ct = xcist.simulate_scan(
         phantom_json, system=system, protocol=protocol, workdir=workdir, seed=seed, threads=threads
