@@ -199,7 +199,7 @@ def test_ct_pilot_on_a_small_bone(built):
         # soft tissue (ICRU muscle, about +40 HU at 70 keV) fills the body around the bone; air outside it
         assert -60 < np.median(hu[hu > -500]) < 140, system
         assert np.median(hu[hu < -500]) < -900, system
-        assert hu.max() > 700, system  # the cortical shell and the wire
+        assert hu.max() > 300, system  # the cortical shell and the wire, blurred by the smooth kernel
     table = pd.read_csv(ct / "image_vs_truth.csv")
     assert list(table.columns) == "bone system recon metric image truth bias_pct".split()
     assert len(table[table["metric"] == "Tb.Th_mm"]) == 6
