@@ -380,11 +380,12 @@ properties:
           focal_spot_mm: {type: number, exclusiveMinimum: 0, default: 0.5, description: Focal spot width and length (mm; Gaussian).}
           effective_kev: {type: number, exclusiveMinimum: 0, default: 70.0, description: "The energy whose water mu is 0 HU after XCIST's water beam-hardening correction (keV)."}
       threshold_hu:
-        type: [number, string]
-        default: auto
+        anyOf: [{type: number}, {enum: [otsu, midpoint]}]
+        default: otsu
         description: >-
-          Bone threshold of the image morphometry (HU); auto = midway between red marrow's and cortical bone's
-          HU in XCIST's attenuation table at effective_kev.
+          Bone threshold of the image morphometry (HU); otsu = each image's Otsu threshold in the region
+          (adaptive); midpoint = midway between red marrow's and cortical bone's HU in XCIST's table at
+          effective_kev (786 HU at 70 keV: trabeculae finer than the resolution never reach it).
       analysis_voxel_mm:
         type: number
         exclusiveMinimum: 0

@@ -518,7 +518,8 @@ def cmd_ctmorph(a: argparse.Namespace) -> None:
     for path in a.images:
         system, recon = Path(path).name.removesuffix(".nii.gz").rsplit("_", 1)
         images[(system, recon)] = load_image_nifti(path, axes=a.axes)
-    threshold = midpoint_threshold_hu(a.effective_kev) if a.threshold_hu == "auto" else float(a.threshold_hu)
+    rule = {"midpoint": lambda: midpoint_threshold_hu(a.effective_kev), "otsu": lambda: "otsu"}
+    threshold = rule[a.threshold_hu]() if a.threshold_hu in rule else float(a.threshold_hu)
     rows, region, panels = ct_morphometry(
         load_mesh(a.inner),
         load_mesh_arrays(a.trabecular),

@@ -5,8 +5,8 @@ The region: an in-plane box about the deepest point of the marrow space
 slices all images of one reconstruction share, on an isotropic analysis grid. The truth is the trabecular
 mesh voxelized on that grid (voxel centres inside); the image is
 interpolated onto it (trilinear) and segmented at ``threshold_hu``: by
-default the midpoint between red marrow's and cortical bone's HU from
-XCIST's attenuation table at the images' effective energy. Both are measured
+default each image's Otsu threshold in the region, or a fixed HU such as the
+midpoint between red marrow's and cortical bone's HU in XCIST's table. Both are measured
 alike (BoneJ-equivalent, :func:`bonepipe.morphometry.voxel.voxel_morphometry`),
 so the bias is the imaging's alone.
 """
@@ -40,7 +40,7 @@ def ct_morphometry(
     trabecular: Surface,
     images: dict,
     *,
-    threshold_hu: float,
+    threshold_hu: float | str,
     analysis_voxel_mm: float,
     roi_mm: float,
     roi_margin_mm: float,
@@ -56,8 +56,10 @@ def ct_morphometry(
         ``(system, recon)`` to ``(image, origin_mm, spacing_mm)``: HU images
         [x, y, z] in the bone frame (centre of voxel 0 at ``origin_mm``), all
         over the same slab along z.
-    threshold_hu : float
-        Bone is above this (HU).
+    threshold_hu : float or "otsu"
+        Bone is above this (HU); ``"otsu"``: each image's own Otsu threshold
+        of its HU values in the region (adaptive: a structure finer than the
+        resolution never reaches a fixed threshold between the tissues' HU).
     analysis_voxel_mm : float
         Voxel edge of the analysis grid (mm).
     roi_mm : float
@@ -85,6 +87,7 @@ def ct_morphometry(
         If there are no images, or no voxel of the slab lies ``roi_margin_mm`` inside the inner surface.
     """
     import edt
+    from skimage.filters import threshold_otsu
 
     if not images:
         raise ValueError("ct morphometry: no images")
@@ -129,8 +132,10 @@ def ct_morphometry(
         log.info("ctmorph: %s region %s voxels of %.3f mm; truth %s", recon, shape, h, region[recon]["truth"])
         for (system, _), (image, origin, spacing) in group.items():
             hu = _interpolate(image, np.asarray(origin), np.asarray(spacing), axes)
+            level = float(threshold_otsu(hu[roi])) if threshold_hu == "otsu" else float(threshold_hu)
+            region[recon].setdefault("threshold_hu", {})[system] = level
             try:
-                measured = voxel_morphometry((hu > threshold_hu) & roi, roi, h)
+                measured = voxel_morphometry((hu > level) & roi, roi, h)
             except ValueError as error:  # an image that segments no bone (or only bone) in the region
                 log.warning("ctmorph: %s %s not measured: %s", system, recon, error)
                 measured = {key: float("nan") for key in METRICS}
