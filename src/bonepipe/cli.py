@@ -502,6 +502,7 @@ def cmd_ctsim(a: argparse.Namespace) -> None:
             "path": str(path),
             "shape": list(r["image"].shape),
             "spacing_mm": r["spacing_mm"].tolist(),
+            **({"mtf": r["mtf"]} if "mtf" in r else {}),
         }
     write_json(summary, a.info)
 
