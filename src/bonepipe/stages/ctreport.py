@@ -115,8 +115,9 @@ def _panel_figure(panels: dict[str, dict], scans: list[dict], path) -> None:
         ext = (extent[0], extent[1], extent[2], extent[3])
         for r, recon in enumerate(recons):
             row = axes[b * len(recons) + r]
-            row[0].imshow(p["truth"].T, origin="lower", extent=ext, cmap="gray", vmin=0, vmax=3)
-            row[0].set_title(f"{bone}: truth (trabecular bone white)", fontsize=8)
+            shade = np.choose(np.asarray(p["truth"]) // 2 + (np.asarray(p["truth"]) == 3), [0.0, 1.0, 0.35])
+            row[0].imshow(shade.T, origin="lower", extent=ext, cmap="gray", vmin=0, vmax=1)
+            row[0].set_title(f"{bone}: truth (trabecular bone white, marrow grey)", fontsize=8)
             for c, system in enumerate(systems, 1):
                 key = f"{system}/{recon}"
                 scan = next(s for s in scans if s["system"] == system and s["bone"] == bone)
