@@ -8,6 +8,14 @@ VERSION=1.6.9
 if "$PY" -c "import gecatsim, importlib.metadata as m; assert m.version('gecatsim') == '$VERSION'" 2>/dev/null; then
   exit 0
 fi
+# its C library is compiled at install: a C compiler and make (Debian: build-essential)
+if ! command -v make >/dev/null || ! command -v gcc >/dev/null; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    apt-get update -qq && apt-get install -y -qq build-essential >/dev/null
+  else
+    echo "error: XCIST needs gcc and make to build; install build-essential" >&2; exit 1
+  fi
+fi
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
 echo "installing XCIST (gecatsim $VERSION)" >&2

@@ -76,9 +76,9 @@ def _block_mean(mask: np.ndarray, s: int) -> np.ndarray:
 
 
 def compartment_fractions(
-    outer: Surface,
-    inner: Surface,
-    trabecular: Surface,
+    outer: Surface | ZSlabs,
+    inner: Surface | ZSlabs,
+    trabecular: Surface | ZSlabs,
     *,
     lo_mm: Sequence[float],
     shape: Sequence[int],
@@ -93,7 +93,7 @@ def compartment_fractions(
 
     Parameters
     ----------
-    outer, inner, trabecular : trimesh.Trimesh or (vertices, faces)
+    outer, inner, trabecular : trimesh.Trimesh, (vertices, faces) or ZSlabs
         Closed surfaces (mm): the outer and inner cortical surfaces and the
         trabecular bone, nested (trabecular inside inner inside outer).
     lo_mm : sequence of 3 float
@@ -134,7 +134,9 @@ def compartment_fractions(
     centres = [lo[d] + h * (np.arange(n * s) + 0.5) for d, n in enumerate((nx, ny, nz))]
     body = _in_cylinder(centres[0], centres[1], np.asarray(body_centre_xy_mm, float), body_radius_mm)
     out = {name: np.zeros((nx, ny, nz), np.float32) for name in COMPARTMENTS}
-    surfaces = [(ZSlabs(outer), 2), (ZSlabs(inner), 4), (ZSlabs(trabecular), 3)]  # cortical, marrow, trabecular
+    surfaces = [  # cortical, marrow, trabecular; a caller's ZSlabs is used as it is
+        (m if isinstance(m, ZSlabs) else ZSlabs(m), value) for m, value in ((outer, 2), (inner, 4), (trabecular, 3))
+    ]
     steps = list(range(0, nz, slab_planes))
     for n, k0 in enumerate(steps, 1):
         k1 = min(k0 + slab_planes, nz)

@@ -96,9 +96,8 @@ def export_ct_phantom(
             f"ct phantom: body voxel {body_voxel_mm} mm is not a whole number of {voxel_size_mm} mm voxels"
         )
     ratio = round(ratio)
-    slabs = ZSlabs(outer)
-    lo, hi = slabs.bounds()
-    del slabs
+    outer, trabecular = ZSlabs(outer), ZSlabs(trabecular)  # built once: the bounds, the fractions, the volume
+    lo, hi = outer.bounds()
     iso = (lo + hi) / 2
     half_xy = [math.ceil((hi[d] - lo[d]) / 2 / body_voxel_mm + 1) * body_voxel_mm for d in range(2)]
     half_z = math.ceil(slab_mm / 2 / body_voxel_mm) * body_voxel_mm
@@ -173,7 +172,7 @@ def export_ct_phantom(
     write_xcist_phantom(out_json, volumes, iso)
     voxel_mm3 = voxel_size_mm**3
     z0, z1 = fine_lo[2], fine_lo[2] + fine_shape[2] * voxel_size_mm
-    mesh_mm3 = slab_volume_mm3(ZSlabs(trabecular), z0, z1)
+    mesh_mm3 = slab_volume_mm3(trabecular, z0, z1)
     trab_mm3 = float(fr["trabecular"].sum(dtype=np.float64) * voxel_mm3)
     info = {
         "isocentre_mm": iso.tolist(),
