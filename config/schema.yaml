@@ -339,8 +339,10 @@ properties:
       slab_mm:
         type: number
         exclusiveMinimum: 0
-        default: 6.0
-        description: Thickness of the phantom along z, centred on the bone's mid-height (mm).
+        default: 4.0
+        description: >-
+          Thickness of the phantom along z (mm), centred on the deepest point of the bone's marrow
+          space; at least the beam's width across the body (ctsim checks).
       voxel_size_mm:
         type: number
         exclusiveMinimum: 0
@@ -538,6 +540,15 @@ properties:
             description: >-
               Conn.D (per TV) the tune stage cuts the thinnest necks down to; null = no tuning (tuning
               only lowers Conn.D: the field sets how much there is).
+          extent_range_mm:
+            type: array
+            items: {type: number, exclusiveMinimum: 0}
+            minItems: 2
+            maxItems: 2
+            default: [3.0, 1000.0]
+            description: >-
+              Plausible largest extent of a bone of the type (mm, the longest edge of its box): prepare
+              refuses a bone outside it, naming the likely cause (metres read as mm are 1000 x too small).
       # per type from the calibrate rule (2026-12-21, seed 20261214, 0.07 mm thinning grid; what
       # each reached on its cube of bone: docs/performance.md). The sternum's is the rule's choice
       # at 0.57 mm, not its 0.55 (BS/BV 23.12 there, 0.1 % over), s 0.27 (the whole bone's BV/TV
@@ -584,4 +595,5 @@ $defs:
       thickness_target_mm: {type: number, exclusiveMinimum: 0, description: As in bone_types.default.}
       keep_fraction: {type: ["number", "null"], exclusiveMinimum: 0, maximum: 1, description: As in bone_types.default.}
       conn_d_target_mm3: {type: ["number", "null"], exclusiveMinimum: 0, description: As in bone_types.default.}
+      extent_range_mm: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 2, maxItems: 2, description: As in bone_types.default.}
       bv_tv_target_pct: {type: ["number", "null"], exclusiveMinimum: 0, exclusiveMaximum: 100, description: As in bone_types.default.}

@@ -20,6 +20,7 @@ rule assemble:
     threads: 1
     resources:
         mem_mb=mem_mb("assemble"),
+        runtime=runtime_min("assemble"),
     params:
         cli=BONEPIPE,
         band_min_faces=config["assemble"]["band_min_faces"],

@@ -14,7 +14,7 @@ rule calibrate:
         "../envs/bonepipe.yaml"
     threads: 1
     resources:
-        mem_mb=4000,
+        mem_mb=job_mem_mb(4000),
     params:
         cli=BONEPIPE,
         settings=calibration_settings,

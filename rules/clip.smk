@@ -16,6 +16,7 @@ rule clip:
     threads: 1
     resources:
         mem_mb=mem_mb("clip"),
+        runtime=runtime_min("clip"),
     params:
         cli=BONEPIPE,
         band_min_faces=config["clip"]["band_min_faces"],

@@ -8,7 +8,8 @@ import pandas as pd
 from bonepipe.config import bone_type_settings, bone_types, check_bone_sheet
 from bonepipe.io.ply import ply_face_count  # NumPy only: cheap to import here
 from bonepipe.phantom.names import BONE_NAMES
-from bonepipe.resources.model import estimate_mem_mb
+from bonepipe.resources.model import JOB_OVERHEAD_MB, estimate_mem_mb
+from bonepipe.resources.runtime import estimate_runtime_min
 
 BONEPIPE = f"PYTHONPATH={SRC}${{PYTHONPATH:+:$PYTHONPATH}} python -m bonepipe.cli"
 
@@ -139,12 +140,12 @@ def mem_mb(stage):
     def estimate(wildcards, attempt):
         shape_path = f"results/{wildcards.bone}/work/shape.json"
         if stage in ("prepare", "shape") or not os.path.exists(shape_path):
-            return 2000 * attempt
+            return (2000 + JOB_OVERHEAD_MB) * attempt
         with open(shape_path) as fh:
             shape = json.load(fh)
         surface = MESH_INPUT.get(stage, "").format(bone=wildcards.bone)
         faces = ply_face_count(surface) if surface and os.path.exists(surface) else None
-        return estimate_mem_mb(
+        return JOB_OVERHEAD_MB * attempt + estimate_mem_mb(
             stage,
             shape,
             field_spacing_mm=1.0 / config["field"]["samples_per_mm"],
@@ -159,12 +160,35 @@ def mem_mb(stage):
     return estimate
 
 
+def runtime_min(stage):
+    """runtime (minutes) from the bone's shape.json, grown on each retry (a cluster's wall-time request)."""
+
+    def estimate(wildcards, attempt):
+        shape_path = f"results/{wildcards.bone}/work/shape.json"
+        shape = None
+        if os.path.exists(shape_path):
+            with open(shape_path) as fh:
+                shape = json.load(fh)
+        return estimate_runtime_min(stage, shape, attempt=attempt)
+
+    return estimate
+
+
+def job_mem_mb(mb):
+    """mem_mb where the need does not grow with the bone (``mb``), plus the job's own, grown on each retry."""
+
+    def estimate(wildcards, attempt):
+        return (mb + JOB_OVERHEAD_MB) * attempt
+
+    return estimate
+
+
 def largest_mem_mb(stage):
     """mem_mb for a job over every bone in turn: the largest bone's estimate for ``stage``."""
 
     def estimate(wildcards, attempt):
         estimates = [mem_mb(stage)(SimpleNamespace(bone=b), attempt) for b in BONES.index]
-        return max(estimates + [2000 * attempt])
+        return max(estimates + [(2000 + JOB_OVERHEAD_MB) * attempt])
 
     return estimate
 

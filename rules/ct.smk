@@ -24,7 +24,8 @@ rule ctphantom:
         "../envs/ct.yaml"
     threads: 1
     resources:
-        mem_mb=lambda wildcards, attempt: 6000 * attempt,
+        mem_mb=job_mem_mb(6000),
+        runtime=lambda wildcards, attempt: 30 * attempt,
     params:
         cli=BONEPIPE,
         ct=CT,
@@ -54,7 +55,8 @@ rule ctsim:
         "../envs/ct.yaml"
     threads: 2
     resources:
-        mem_mb=lambda wildcards, attempt: 4000 * attempt,
+        mem_mb=job_mem_mb(4000),
+        runtime=lambda wildcards, attempt: 180 * attempt,  # PCD_UHR full-size T9: 30 min here
     params:
         cli=BONEPIPE,
         ct=lambda wildcards: json.dumps(CT),
@@ -85,7 +87,8 @@ rule ctmorph:
         "../envs/ct.yaml"
     threads: 1
     resources:
-        mem_mb=lambda wildcards, attempt: 4000 * attempt,
+        mem_mb=job_mem_mb(4000),
+        runtime=lambda wildcards, attempt: 60 * attempt,
     params:
         cli=BONEPIPE,
         ct=CT,
@@ -116,7 +119,7 @@ rule ctreport:
         "../envs/ct.yaml"
     threads: 1
     resources:
-        mem_mb=2000,
+        mem_mb=job_mem_mb(2000),
     params:
         cli=BONEPIPE,
     shell:

@@ -11,6 +11,9 @@ rule field:
         "logs/{bone}/field.log",
     benchmark:
         "benchmarks/{bone}/field.tsv"
+    # a cluster job with iso: each takes seconds, less than a job's own cost
+    group:
+        "surface"
     conda:
         "../envs/bonepipe.yaml"
     # one thread: the field takes seconds, and a 2-thread job on a 2-core machine waits until
@@ -19,6 +22,7 @@ rule field:
     threads: 1
     resources:
         mem_mb=mem_mb("field"),
+        runtime=runtime_min("field"),
     params:
         cli=BONEPIPE,
         seed=config["seed"],
@@ -55,7 +59,7 @@ rule centreline:
         "../envs/bonepipe.yaml"
     threads: 1
     resources:
-        mem_mb=1000,
+        mem_mb=job_mem_mb(1000),
     params:
         cli=BONEPIPE,
         # the field is drawn up to its buffer beyond the inner surface, on grid points: one step more

@@ -9,11 +9,14 @@ rule iso:
         "logs/{bone}/iso.log",
     benchmark:
         "benchmarks/{bone}/iso.tsv"
+    group:
+        "surface"
     conda:
         "../envs/bonepipe.yaml"
     threads: 1
     resources:
         mem_mb=mem_mb("iso"),
+        runtime=runtime_min("iso"),
     params:
         cli=BONEPIPE,
     shell:

@@ -15,6 +15,7 @@ rule repair:
     threads: 1
     resources:
         mem_mb=mem_mb("repair"),
+        runtime=runtime_min("repair"),
     params:
         cli=BONEPIPE,
     shell:

@@ -29,6 +29,7 @@ rule render:
     resources:
         # a whole trabecular surface, then VTK copies of the back halves of it and of the marrow
         mem_mb=mem_mb("render"),
+        runtime=runtime_min("render"),
     params:
         cli=BONEPIPE,
         closeup=config["report"]["closeup_mm"],
@@ -86,7 +87,7 @@ rule density_scan:
         "../envs/bonepipe.yaml"
     threads: 1
     resources:
-        mem_mb=500,
+        mem_mb=job_mem_mb(500),
     params:
         cli=BONEPIPE,
         targets=",".join(bv_tv_target_text(b) for b in BONES.index),

@@ -9,11 +9,14 @@ rule shape:
         "logs/{bone}/shape.log",
     benchmark:
         "benchmarks/{bone}/shape.tsv"
+    group:
+        "setup"
     conda:
         "../envs/bonepipe.yaml"
     threads: 1
     resources:
         mem_mb=mem_mb("shape"),
+        runtime=runtime_min("shape"),
     params:
         cli=BONEPIPE,
     shell:

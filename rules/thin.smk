@@ -22,6 +22,7 @@ rule thin:
     threads: 1
     resources:
         mem_mb=mem_mb("thin"),
+        runtime=runtime_min("thin"),
     params:
         cli=BONEPIPE,
         target=bone_param("thickness_target_mm"),

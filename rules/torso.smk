@@ -14,7 +14,7 @@ rule torso:
         "../envs/bonepipe.yaml"
     threads: 1
     resources:
-        mem_mb=1000,
+        mem_mb=job_mem_mb(1000),
     params:
         cli=BONEPIPE,
         scale=config["torso_scale"],

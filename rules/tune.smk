@@ -16,6 +16,7 @@ rule tune:
     threads: 1
     resources:
         mem_mb=mem_mb("tune"),
+        runtime=runtime_min("tune"),
     params:
         cli=BONEPIPE,
         target=optional_flag("--conn-d-target-mm3", "conn_d_target_mm3"),

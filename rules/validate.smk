@@ -20,6 +20,7 @@ rule validate:
     threads: 1
     resources:
         mem_mb=mem_mb("validate"),
+        runtime=runtime_min("validate"),
     params:
         cli=BONEPIPE,
         bone_type=lambda wildcards: BONES.loc[wildcards.bone, "type"],
@@ -61,7 +62,7 @@ rule aggregate:
         "../envs/bonepipe.yaml"
     threads: 1
     resources:
-        mem_mb=500,
+        mem_mb=job_mem_mb(500),
     params:
         cli=BONEPIPE,
     shell:
@@ -84,7 +85,7 @@ rule validation:
         "../envs/bonepipe.yaml"
     threads: 1
     resources:
-        mem_mb=500,
+        mem_mb=job_mem_mb(500),
     params:
         cli=BONEPIPE,
     shell:
@@ -106,7 +107,7 @@ rule benchmarks:
         "../envs/bonepipe.yaml"
     threads: 1
     resources:
-        mem_mb=500,
+        mem_mb=job_mem_mb(500),
     params:
         cli=BONEPIPE,
         field_spacing=1.0 / config["field"]["samples_per_mm"],

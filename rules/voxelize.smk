@@ -17,6 +17,7 @@ rule voxelize:
     threads: 1
     resources:
         mem_mb=mem_mb("voxelize"),
+        runtime=runtime_min("voxelize"),
     params:
         cli=BONEPIPE,
         voxel=config["voxel_size_mm"],

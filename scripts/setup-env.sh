@@ -19,7 +19,7 @@ fi
 stamp="$VENV/.bonepipe-installed"
 if [ ! -f "$stamp" ] || [ "$ROOT/pyproject.toml" -nt "$stamp" ]; then
   "$VENV/bin/python" -m pip install -q --upgrade pip >/dev/null
-  "$VENV/bin/python" -m pip install -q -e "$ROOT[test,dev]"
+  "$VENV/bin/python" -m pip install -q -e "$ROOT[test,dev,cluster]"
   touch "$stamp"
 fi
 # XCIST (the ct target's CT simulator) needs its build scripts fixed first: not a plain pip dependency

@@ -18,6 +18,19 @@ def snakemake(workdir, *args, **kw):
     return subprocess.run([*cmd, *map(str, args)], capture_output=True, text=True, env=env, **kw)
 
 
+@pytest.fixture(scope="session")
+def built_test_torso(tmp_path_factory):
+    """config/test.yaml built with ``--cores 2`` (the workflow tests' and the cluster test's local run):
+    its directory and its bones."""
+    import yaml
+
+    work = tmp_path_factory.mktemp("torso_test")
+    config = ROOT / "config" / "test.yaml"
+    res = snakemake(work, "--configfile", config, "--cores", 2, "--resources", "mem_mb=20000", cwd=work)
+    assert res.returncode == 0, res.stderr[-5000:]
+    return work, yaml.safe_load(config.read_text())["include"]
+
+
 # the test field: Eq. (1) over the egg with the paper's grid (tests override what they vary)
 FIELD = {
     "global_seed": 1,

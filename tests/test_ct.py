@@ -284,10 +284,15 @@ def test_ct_phantom_stage_on_a_nested_bone(nested, tmp_path):
     vols = read_xcist_phantom(tmp_path / "phantom.json")
     by_name = {v["material"]: v for v in vols}
     assert "W" in by_name and "ncat_red_marrow" in by_name
-    # the bone's grid is centred on the isocentre; the wire's lies on the x axis through it
+    # one map per material on each grid, none empty: cortical and trabecular bone share theirs
+    fine = [v for v in vols if np.all(v["voxel_size_mm"] == 0.1)]
+    assert sorted(v["material"] for v in fine) == sorted([BONE, "ncat_red_marrow", "ICRU_muscle_adult"])
+    assert all(v["fractions"].any() for v in vols)
+    # the bone's grid is centred on the isocentre, here the marrow's centre; the wire's lies on the x axis through it
+    np.testing.assert_allclose(info["isocentre_mm"], 0, atol=0.5 + 1e-9)
     bone_grid = next(v for v in vols if v["material"] == "ncat_red_marrow")
     centre = bone_grid["lo_mm"] + bone_grid["voxel_size_mm"] * np.array(bone_grid["fractions"].shape) / 2
-    np.testing.assert_allclose(centre, 0, atol=1e-9)
+    np.testing.assert_allclose(centre, info["isocentre_mm"], atol=1e-9)
     wire = by_name["W"]
     wire_centre = wire["lo_mm"] + wire["voxel_size_mm"] * np.array(wire["fractions"].shape) / 2
     assert wire_centre[0] > 5.0 and abs(wire_centre[1]) < 1e-9
@@ -296,6 +301,36 @@ def test_ct_phantom_stage_on_a_nested_bone(nested, tmp_path):
         export_ct_phantom(
             outer, inner, trabecular, out_json=tmp_path / "q.json", **{**settings, "body_diameter_mm": 12.0}
         )
+
+
+def test_ct_phantom_slab_passes_through_the_deepest_marrow(tmp_path):
+    """A column whose marrow is a large ball high up and a small one low down: the slab cuts the large ball,
+    and its grid spans the bone's section there, not the column's box."""
+    import manifold3d as m3d
+
+    from bonepipe.ct.phantom import deepest_point
+    from bonepipe.stages.ctphantom import export_ct_phantom
+
+    def solid(man):
+        mesh = man.to_mesh()
+        return trimesh.Trimesh(mesh.vert_properties[:, :3], mesh.tri_verts, process=False)
+
+    outer = solid(
+        m3d.Manifold.cube([12.0, 12.0, 16.0], center=True).translate([0, 0, 6.0])
+        + m3d.Manifold.cube([30.0, 4.0, 4.0], center=True).translate([0, 0, -6.0])  # a wide bar at the bottom
+    )
+    inner = solid(
+        m3d.Manifold.sphere(4.0, 96).translate([1.0, 0.5, 8.0]) + m3d.Manifold.sphere(1.5, 48).translate([0, 0, -6.0])
+    )
+    trabecular = solid(m3d.Manifold.sphere(2.0, 64).translate([1.0, 0.5, 8.0]))
+    np.testing.assert_allclose(deepest_point(inner, 0.25), [1.0, 0.5, 8.0], atol=0.25)
+    settings = dict(slab_mm=2.0, voxel_size_mm=0.1, supersample=2, body_diameter_mm=40.0, body_voxel_mm=0.5)
+    info = export_ct_phantom(outer, inner, trabecular, out_json=tmp_path / "phantom.json", **settings)
+    assert abs(info["isocentre_mm"][2] - 8.0) <= 0.5
+    assert info["bone_grid"]["shape"][0] * 0.1 < 16.0  # the box's section, not the 30 mm bar below the slab
+    assert abs(info["trabecular_volume_error_pct"]) < 0.5
+    with pytest.raises(ValueError, match="misses the bone"):
+        export_ct_phantom(outer, inner, trabecular, out_json=tmp_path / "q.json", slab_centre_z_mm=40.0, **settings)
 
 
 def test_ct_morphometry_of_a_perfect_image_has_no_bias(tmp_path):

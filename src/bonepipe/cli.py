@@ -56,7 +56,9 @@ def cmd_prepare(a: argparse.Namespace) -> None:
     """The ``prepare`` rule: outer, inner and anchor surfaces of a bone from its mesh, and their summary."""
     from .stages.prepare import prepare_bone
 
-    outer, inner, anchor, info = prepare_bone(load_mesh(a.mesh, a.units), thickness_mm=a.thickness_mm, bone=a.bone)
+    outer, inner, anchor, info = prepare_bone(
+        load_mesh(a.mesh, a.units), thickness_mm=a.thickness_mm, bone=a.bone, extent_range_mm=a.extent_range_mm
+    )
     save_mesh(outer, a.outer)
     save_mesh(inner, a.inner)
     save_mesh(anchor, a.anchor)
@@ -602,6 +604,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--anchor",
         "--info",
         num("--thickness-mm"),
+        num("--extent-range-mm", nargs=2),
     )
     add("shape", cmd_shape, "--outer", "--inner", "--out")
     f = sub.choices

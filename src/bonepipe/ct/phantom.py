@@ -30,11 +30,12 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
 from ..io.files import atomic_write
 from ..mesh.memory import free_dropped_meshes
 from ..mesh.rasterize import ZSlabs, mesh_to_mask
-from ..mesh.topology import Surface
+from ..mesh.topology import Surface, surface_arrays
 
 COMPARTMENTS = ("air", "soft_tissue", "cortical", "trabecular", "marrow")
 
@@ -350,3 +351,35 @@ def rod_fractions(
         For a non-positive voxel size, diameter or shape, or a bad ``supersample``.
     """
     return _disk_share(lo_mm, shape, voxel_size_mm, supersample, centre_xy_mm, diameter_mm / 2, "rod diameter")
+
+
+def deepest_point(inner: Surface, spacing_mm: float) -> np.ndarray:
+    """The grid point farthest inside a closed surface (mm): the centre of the bone's largest marrow space.
+
+    Parameters
+    ----------
+    inner : trimesh.Trimesh or (vertices, faces)
+        The inner cortical surface (mm).
+    spacing_mm : float
+        Spacing of the grid searched (mm); the point is exact to it.
+
+    Returns
+    -------
+    ndarray (3,)
+        The point (mm).
+
+    Raises
+    ------
+    ValueError
+        If no grid point lies inside the surface.
+    """
+    import edt
+
+    vertices, faces = surface_arrays(inner)
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    lo, hi = mesh.bounds
+    shape = tuple(int(n) for n in np.ceil((hi - lo) / spacing_mm) + 1)
+    depth = edt.edt(mesh_to_mask(mesh, lo, shape, spacing_mm).astype(np.uint8), black_border=True)
+    if depth.max() == 0:
+        raise ValueError(f"ct phantom: no point of a {spacing_mm} mm grid lies inside the inner surface")
+    return lo + spacing_mm * np.array(np.unravel_index(np.argmax(depth), shape))

@@ -45,6 +45,23 @@ def mesh_format(path: str | os.PathLike) -> tuple[str, bool]:
     return (Path(path.stem).suffix if gzipped else path.suffix).lower(), gzipped
 
 
+def _check_binary_stl_size(path: Path) -> None:
+    """Refuse a binary STL shorter or longer than its header's triangle count says (truncated, or not STL)."""
+    size = path.stat().st_size
+    with open(path, "rb") as fh:
+        head = fh.read(84)
+    if head[:5].lower() == b"solid" and size != 84 + 50 * int.from_bytes(head[80:84], "little"):
+        return  # ASCII STL ("solid name ..."): trimesh reads it
+    if len(head) < 84:
+        raise ValueError(f"{path}: truncated binary STL ({size} bytes, under its 84-byte header)")
+    n = int.from_bytes(head[80:84], "little")
+    if size != 84 + 50 * n:
+        raise ValueError(
+            f"{path}: truncated or corrupt binary STL: its header declares {n} triangles ({84 + 50 * n} bytes),"
+            f" the file has {size} bytes"
+        )
+
+
 def load_mesh(path: str | os.PathLike, units: str = "mm") -> trimesh.Trimesh:
     """Read an STL, PLY or OBJ surface, optionally gzipped, and return it in millimetres.
 
@@ -77,8 +94,8 @@ def load_mesh(path: str | os.PathLike, units: str = "mm") -> trimesh.Trimesh:
     Raises
     ------
     ValueError
-        If the suffix or the units are not supported, the file does not exist,
-        cannot be read as a mesh, holds no triangles, or has face indices out of
+        If the suffix or the units are not supported, the file does not exist or is empty,
+        cannot be read as a mesh (a binary STL whose size does not match its triangle count), holds no triangles, or has face indices out of
         range.
     """
     path = Path(path)
@@ -90,6 +107,10 @@ def load_mesh(path: str | os.PathLike, units: str = "mm") -> trimesh.Trimesh:
         raise ValueError(f"{path}: unknown units {units!r} (use one of {sorted(UNIT_SCALE_TO_MM)})")
     if not path.is_file():
         raise ValueError(f"{path}: file not found")
+    if path.stat().st_size == 0:
+        raise ValueError(f"{path}: empty file (0 bytes)")
+    if fmt == ".stl" and not gzipped:
+        _check_binary_stl_size(path)
     if path.stat().st_size > 24 * LARGE_FACES:  # a PLY takes about 20 bytes per face
         free_dropped_meshes()
     arrays = None

@@ -38,6 +38,10 @@ _MODEL = {
     "validate": (650, 1.77, "voxel", 0.0832, 0.0000, 0.0),  # base +67: 0.07 mm runs peaked 6 % over
 }
 
+# what a job needs beside its stage: the snakemake process that runs it (two on a cluster, the batch
+# job's and its step's, 133 MB each measured), added to every rule's mem_mb (rules/common.smk)
+JOB_OVERHEAD_MB = 300
+
 # iso's estimate is at least field's on the same grid times this
 ISO_OVER_FIELD = 1.1
 

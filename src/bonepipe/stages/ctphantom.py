@@ -1,14 +1,16 @@
 """Stage ctphantom: a bone in a body section as an XCIST voxelized phantom (:func:`export_ct_phantom`).
 
-The phantom is a slab across z through the bone's mid-height: the bone's box
-on a fine grid (cortical, trabecular and marrow fractions from the exact
-meshes, soft tissue and air around them) inside a water-equivalent body
-cylinder on a coarse grid with a hole where the fine grid lies, and a thin
-tungsten wire along z beside the bone in +x for the MTF (on its own grid,
-in its own hole). The bone's grid is centred on the isocentre, the centre of
-the bone's box, and the wire's lies on the x axis through it (XCIST mirrors
-a grid's position off the isocentre in y), so every grid edge falls on the
-coarse grid.
+The phantom is a slab across z through the deepest point of the bone's
+marrow space (a vertebra's body, not the spinous process that its box's
+mid-height may cut): the bone's box within the slab on a fine grid (bone and
+marrow fractions from the exact meshes, soft tissue around them) inside a
+water-equivalent body cylinder on a coarse grid with a hole where the fine
+grid lies, and a thin tungsten wire along z beside the bone in +x for the
+MTF (on its own grid, in its own hole). The bone's grid is centred on the
+isocentre, and the wire's lies on the x axis through it (XCIST mirrors a
+grid's position off the isocentre in y), so every grid edge falls on the
+coarse grid. Compartments of one material share one map (the projector's
+time grows with the voxels of all maps), and maps that are empty are left out.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..ct.phantom import body_fractions, compartment_fractions, rod_fractions, write_xcist_phantom
+from ..ct.phantom import body_fractions, compartment_fractions, deepest_point, rod_fractions, write_xcist_phantom
 from ..mesh.rasterize import ZSlabs, slab_volume_mm3
 from ..mesh.topology import Surface
 
@@ -50,6 +52,7 @@ def export_ct_phantom(
     supersample: int,
     body_diameter_mm: float,
     body_voxel_mm: float,
+    slab_centre_z_mm: float | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> dict:
     """Write one bone's CT phantom (XCIST format) and return its summary.
@@ -61,7 +64,7 @@ def export_ct_phantom(
     out_json : path-like
         The phantom's JSON file; its raw volumes are written beside it.
     slab_mm : float
-        Thickness of the phantom along z, centred on the bone's mid-height (mm).
+        Thickness of the phantom along z (mm).
     voxel_size_mm : float
         Voxel edge of the bone's grid (mm).
     supersample : int
@@ -70,6 +73,9 @@ def export_ct_phantom(
         Diameter of the soft-tissue cylinder about the bone (mm).
     body_voxel_mm : float
         Voxel edge of the body's grid (mm), a whole multiple of ``voxel_size_mm``.
+    slab_centre_z_mm : float, optional
+        Height of the slab's centre (mm, bone frame); default: the deepest
+        point inside the inner cortical surface (on a ``body_voxel_mm`` grid).
     progress : callable(done, total), optional
 
     Returns
@@ -85,7 +91,8 @@ def export_ct_phantom(
     ------
     ValueError
         For non-positive sizes, a body voxel that is not a whole number of bone
-        voxels, or a body that does not contain the bone's box.
+        voxels, a slab that misses the bone, or a body that does not contain
+        the bone's box.
     """
     for name, value in (("slab", slab_mm), ("voxel size", voxel_size_mm), ("body voxel", body_voxel_mm)):
         if not value > 0:
@@ -97,10 +104,17 @@ def export_ct_phantom(
         )
     ratio = round(ratio)
     outer, trabecular = ZSlabs(outer), ZSlabs(trabecular)  # built once: the bounds, the fractions, the volume
-    lo, hi = outer.bounds()
-    iso = (lo + hi) / 2
-    half_xy = [math.ceil((hi[d] - lo[d]) / 2 / body_voxel_mm + 1) * body_voxel_mm for d in range(2)]
     half_z = math.ceil(slab_mm / 2 / body_voxel_mm) * body_voxel_mm
+    z_centre = deepest_point(inner, body_voxel_mm)[2] if slab_centre_z_mm is None else float(slab_centre_z_mm)
+    piece = outer.piece(z_centre - half_z, z_centre + half_z)
+    if piece is None:
+        lo, hi = outer.bounds()
+        raise ValueError(
+            f"ct phantom: the slab about z = {z_centre:.2f} mm misses the bone (z {lo[2]:.2f} to {hi[2]:.2f} mm)"
+        )
+    lo, hi = piece.bounds  # the faces reaching into the slab: they cover the bone's section there
+    iso = np.array([*(lo[:2] + hi[:2]) / 2, z_centre])
+    half_xy = [math.ceil((hi[d] - lo[d]) / 2 / body_voxel_mm + 1) * body_voxel_mm for d in range(2)]
     half = np.array([*half_xy, half_z])
     body_r = body_diameter_mm / 2
     wire_half = body_voxel_mm
@@ -152,13 +166,8 @@ def export_ct_phantom(
         holes=[(hole_lo, hole_hi), wire_hole],
         supersample=supersample,
     )
-    volumes = [
-        dict(name=f"body_{k}", material=MATERIALS[k], fractions=body[k], lo_mm=coarse_lo, voxel_size_mm=body_voxel_mm)
-        for k in ("soft_tissue", "air")
-    ] + [
-        dict(name=k, material=MATERIALS[k], fractions=f, lo_mm=fine_lo, voxel_size_mm=voxel_size_mm)
-        for k, f in fr.items()
-    ]
+    volumes = _material_maps({f"body_{k}": v for k, v in body.items()}, coarse_lo, body_voxel_mm)
+    volumes += _material_maps(fr, fine_lo, voxel_size_mm)
     volumes += [
         dict(
             name="wire_soft_tissue",
@@ -195,3 +204,21 @@ def export_ct_phantom(
         info["trabecular_volume_error_pct"],
     )
     return info
+
+
+def _material_maps(fractions: dict, lo_mm: np.ndarray, voxel_size_mm: float) -> list[dict]:
+    """One XCIST volume per material of a grid (its compartments' fractions summed), empty ones left out."""
+    by_material: dict[str, tuple[list[str], np.ndarray]] = {}
+    for key, f in fractions.items():
+        material = MATERIALS[key.removeprefix("body_")]
+        if not f.any():
+            continue
+        if material in by_material:
+            names, total = by_material[material]
+            by_material[material] = (names + [key], np.minimum(total + f, 1.0))  # rounding: a sum of 1 stays 1
+        else:
+            by_material[material] = ([key], f)
+    return [
+        dict(name="-".join(names), material=m, fractions=f, lo_mm=lo_mm, voxel_size_mm=voxel_size_mm)
+        for m, (names, f) in by_material.items()
+    ]

@@ -10,17 +10,26 @@ import trimesh
 from ..errors import BoneError
 from ..mesh.convert import to_manifold
 from ..mesh.offset import drop_sliver_components, inner_cortical_surface, isotropic_remesh, orient_outward
+from ..mesh.surface_check import check_outer_surface, drop_stray_fragments
 from ..mesh.topology import surface_stats
 
 log = logging.getLogger("bonepipe")
 
 
 def prepare_bone(
-    mesh: trimesh.Trimesh, *, thickness_mm: float, bone: str = "bone"
+    mesh: trimesh.Trimesh,
+    *,
+    thickness_mm: float,
+    bone: str = "bone",
+    extent_range_mm: tuple[float, float] | None = None,
 ) -> tuple[trimesh.Trimesh, trimesh.Trimesh, trimesh.Trimesh, dict]:
     """Outer, inner and mid-cortical (anchor) surfaces of one bone, with a summary.
 
-    The outer surface is checked (closed 2-manifold) and oriented outward;
+    The surface is first checked and, where a repair is documented, repaired
+    (:func:`bonepipe.mesh.surface_check.check_outer_surface`: non-finite
+    coordinates, degenerate and duplicate triangles, non-manifold vertices,
+    holes, overlapping pieces, stray fragments, an implausible size), then
+    checked as a closed 2-manifold and oriented outward;
     components beside the largest that enclose less than a ball of radius the
     cortical thickness (zero-volume slivers, e.g. two coincident triangles)
     are removed (:func:`bonepipe.mesh.offset.drop_sliver_components`, logged).
@@ -39,6 +48,9 @@ def prepare_bone(
         Cortical thickness (mm).
     bone : str
         Bone name, used in messages.
+    extent_range_mm : (float, float), optional
+        Plausible largest extent of the bone for its type (mm); outside it the
+        bone is refused (likely wrong units). None: not checked.
 
     Returns
     -------
@@ -65,9 +77,11 @@ def prepare_bone(
     Surface-based anthropomorphic bone structures for use in high-resolution
     simulated medical imaging (the reference paper), Sec. 2.1.
     """
+    mesh = check_outer_surface(mesh, bone=bone, extent_range_mm=extent_range_mm)
     outer = orient_outward(mesh, bone)
     # slivers beside the shell have zero normals and come out of the remesher open
     outer, n_slivers = drop_sliver_components(outer, thickness_mm)
+    outer = drop_stray_fragments(outer, bone)
     remeshed_faces = None
     try:
         to_manifold(outer, f"{bone}: outer surface")
