@@ -143,6 +143,17 @@ def test_a_piece_through_itself_is_refused(tmp_path, capsys):
     refused(tmp_path, capsys, "folded", tmp_path / "b.ply", "intersects itself")
 
 
+def test_a_few_self_intersecting_faces_are_re_patched(tmp_path):
+    """One vertex of a ball pulled through to the far side: its fan crosses the surface there."""
+    m = ball()
+    v = m.vertices.copy()
+    i = int(np.argmax(v[:, 0]))
+    v[i] *= -1.2
+    raw(v, m.faces).export(tmp_path / "b.ply")
+    outer = repaired(tmp_path, "dent", tmp_path / "b.ply", "self-intersecting faces re-patched locally")
+    assert outer.volume == pytest.approx(ball().volume, rel=0.01)
+
+
 def test_duplicate_and_degenerate_triangles_are_removed(tmp_path):
     m = ball()
     raw(m.vertices, np.vstack([m.faces, m.faces[:10], [[0, 0, 1], [2, 3, 3]]])).export(tmp_path / "b.ply")

@@ -168,7 +168,8 @@ def test_real_bone_prepares(name, meshes):
     mesh = meshes[name]
     outer, inner, anchor, info = prepare_bone(mesh, thickness_mm=0.25, bone=name)
     check_prepared(name, mesh, outer, inner, anchor, info)
-    assert info["sliver_components_removed"] == (9 if name == "sternum_body" else 0)
+    # sternum_body: 9 zero-volume slivers, 2 of them at its 23 self-crossing faces (re-patched with those)
+    assert info["sliver_components_removed"] == (7 if name == "sternum_body" else 0)
     assert info["outer"]["n_components"] == 1
     assert (info["remeshed_faces"] is not None) == (name in REMESHED)
     # the vertebral foramen; sternum_body's crossings close all but one of its shell's 8 handles in the inner surface

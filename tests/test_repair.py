@@ -52,7 +52,7 @@ def test_repair_keeps_closed_manifold_when_only_round_off_remains(monkeypatch):
         return (r, np.array([0, 1])) if return_faces else r
 
     monkeypatch.setattr(repair, "check_mesh", fake_check)
-    monkeypatch.setattr(repair, "_local_repair", lambda *a, **k: None)  # the local patch fails too
+    monkeypatch.setattr(repair, "repair_locally", lambda *a, **k: None)  # the local patch fails too
     out, _, report = repair.repair_mesh(m, None, "ball")
     assert out is m and report["residual_self_intersecting_faces"] == 2
     assert out.is_watertight
@@ -85,7 +85,7 @@ def test_repair_patches_a_local_defect_locally():
 def test_local_repair_refills_holes_without_new_vertices():
     m = sphere(3.0)
     bad = np.array([0, 10, 11, 500])
-    out, _ = repair._local_repair(m, None, bad)
+    out, _ = repair.repair_locally(m, None, bad)
     assert is_closed_oriented(out) and len(out.vertices) <= len(m.vertices)
     assert repair.is_clean(repair.check_mesh(out))
     assert out.volume == pytest.approx(m.volume, rel=0.01)

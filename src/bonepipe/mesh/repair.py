@@ -159,7 +159,7 @@ def _hole_loops(faces: np.ndarray, removed: np.ndarray, n_vertices: int) -> tupl
     return loops_from_half_edges(border), pinched
 
 
-def _local_repair(
+def repair_locally(
     mesh: trimesh.Trimesh,
     flags: np.ndarray | None,
     bad: np.ndarray,
@@ -329,13 +329,13 @@ def repair_mesh(
         return mesh, flags, report
     report["repaired"] = True
     if _only_round_off(before, len(mesh.faces), max_round_off_fraction) and is_closed_oriented(mesh):
-        fixed = _local_repair(mesh, flags, bad)
+        fixed = repair_locally(mesh, flags, bad)
         if fixed is not None:
             out, out_flags = fixed
             out, n_comp, vidx = largest_component(out)
             if out_flags is not None:
                 out_flags = out_flags[vidx]
-            # closed and oriented (checked by _local_repair): what manifold3d needs
+            # closed and oriented (checked by repair_locally): what manifold3d needs
             report.update(
                 {
                     "method": "local: flagged faces removed and patched, the surface re-checked near the patches",

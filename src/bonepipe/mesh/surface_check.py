@@ -9,8 +9,11 @@ naming the bone and the problem, before any structure is built:
 - holes and non-manifold edges: refused with their counts;
 - non-manifold vertices (pieces touching at a point): split, the copies moved
   apart by 0.1 % of the local edge length so no two vertices coincide (logged);
-- overlapping closed pieces (self-intersections between components): merged
-  into their union (logged); a piece that intersects itself: refused;
+- a piece that intersects itself: the crossing faces re-patched locally
+  (:func:`bonepipe.mesh.repair.repair_locally`, logged) where they are at most
+  :data:`LOCAL_REPATCH_FRACTION` of the faces, else refused;
+  overlapping closed pieces (self-intersections between components): merged
+  into their union (logged);
 - stray fragments (pieces below :data:`FRAGMENT_FRACTION` of the largest
   piece's volume): removed (logged) by :func:`drop_stray_fragments`, which
   prepare calls once the surface is oriented and its zero-volume slivers are
@@ -33,11 +36,15 @@ import trimesh
 from ..errors import BoneError
 from .convert import from_manifold, from_meshset, to_manifold, to_meshset
 from .intersect import self_intersecting_faces
+from .repair import repair_locally
 from .topology import component_volumes, keep_faces
 
 log = logging.getLogger("bonepipe")
 
 FRAGMENT_FRACTION = 0.01  # a piece below this share of the largest piece's volume is a stray fragment
+# a piece crossing itself in at most this share of its faces is re-patched locally (a real sternum: 0.5 %);
+# more is a fold the surface's author must mend
+LOCAL_REPATCH_FRACTION = 0.01
 UNITS_FACTOR = 1000.0  # metres read as mm (or mm as metres) scale a bone by this
 
 
@@ -66,7 +73,7 @@ def check_outer_surface(
     ------
     BoneError
         For non-finite coordinates, holes, non-manifold edges, a piece that
-        intersects itself, or an implausible size.
+        intersects itself beyond a local re-patch, or an implausible size.
     ValueError
         If ``extent_range_mm`` is not an increasing pair of positive numbers.
     """
@@ -82,7 +89,7 @@ def check_outer_surface(
         _check_extent(mesh, bone, lo_mm, hi_mm)
     _check_closed(mesh, bone)
     mesh = _split_non_manifold_vertices(mesh, bone)
-    return _merge_overlapping_pieces(mesh, bone)
+    return _resolve_self_intersections(mesh, bone)
 
 
 def _drop_degenerate_and_duplicate_faces(mesh: trimesh.Trimesh, bone: str) -> trimesh.Trimesh:
@@ -158,7 +165,7 @@ def _check_closed(mesh: trimesh.Trimesh, bone: str) -> None:
         raise BoneError(f"{bone}: outer surface is not closed: {', '.join(problems)}")
 
 
-def _merge_overlapping_pieces(mesh: trimesh.Trimesh, bone: str) -> trimesh.Trimesh:
+def _resolve_self_intersections(mesh: trimesh.Trimesh, bone: str) -> trimesh.Trimesh:
     labels, volumes = component_volumes(mesh)
     # zero-volume slivers (coincident, oppositely wound triangles) touch themselves: left to prepare's
     # drop_sliver_components
@@ -166,14 +173,29 @@ def _merge_overlapping_pieces(mesh: trimesh.Trimesh, bone: str) -> trimesh.Trime
     crossing = self_intersecting_faces(mesh, np.flatnonzero(solid[labels]))
     if len(crossing) == 0:
         return mesh
-    # a face crossing only faces of its own piece means that piece folds through itself: not repairable here
-    for piece in np.unique(labels[crossing]):
-        own = np.flatnonzero(labels == piece)
-        if len(self_intersecting_faces(mesh, own)):
+    own = [self_intersecting_faces(mesh, np.flatnonzero(labels == p)) for p in np.unique(labels[crossing])]
+    own = np.concatenate(own)
+    if len(own):  # a piece through itself (a real sternum: 23 of 4,646 faces): re-patched locally
+        oriented = mesh.copy()
+        trimesh.repair.fix_winding(oriented)
+        if oriented.volume < 0:
+            oriented.invert()
+        few = len(own) <= LOCAL_REPATCH_FRACTION * len(mesh.faces)
+        fixed = repair_locally(oriented, None, own) if few else None
+        if fixed is None:
+            why = "a local re-patch did not resolve it" if few else "too many to re-patch locally"
             raise BoneError(
-                f"{bone}: outer surface intersects itself ({len(crossing)} faces cross others; repair it, e.g."
-                " in MeshLab: Remove Faces from Non Manifold Edges, then Close Holes)"
+                f"{bone}: outer surface intersects itself ({len(own)} of {len(mesh.faces)} faces; {why}): repair"
+                " the surface (e.g. MeshLab: Select Self Intersecting Faces, delete them, Close Holes)"
             )
+        log.info(
+            "%s: %d self-intersecting faces re-patched locally: %d -> %d faces",
+            bone,
+            len(own),
+            len(mesh.faces),
+            len(fixed[0].faces),
+        )
+        return _resolve_self_intersections(fixed[0], bone)
     pieces = []
     for piece in np.flatnonzero(solid):
         part, _ = keep_faces(mesh, labels == piece)
