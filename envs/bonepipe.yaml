@@ -17,7 +17,7 @@ dependencies:
   - jsonschema >=4
   - pykdtree >=1.3
   - pip:
-      - manifold3d>=3.0,<4
+      - manifold3d>=3.0
       - pymeshlab>=2023.12
       - finufft>=2.2
       - edt>=2.3

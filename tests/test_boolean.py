@@ -41,11 +41,13 @@ def test_band_booleans_equal_whole_booleans(ball):
     for op in boolean.OPS:
         mesh, on_small = band[op]
         ref, ref_on_small = whole[op]
+        # what must hold, not the triangulation (manifold3d 4 triangulates the band's cut differently)
         assert is_closed_oriented(mesh)
-        assert len(mesh.faces) == len(ref.faces)
-        assert on_small.sum() == ref_on_small.sum()
         assert mesh.volume == pytest.approx(ref.volume, rel=1e-6)
         assert mesh.area == pytest.approx(ref.area, rel=1e-6)
+        assert mesh.area_faces[on_small].sum() == pytest.approx(ref.area_faces[ref_on_small].sum(), rel=1e-6)
+        assert mesh.euler_number == ref.euler_number
+        assert len(mesh.split(only_watertight=False)) == len(ref.split(only_watertight=False))
     # the two results partition the ball
     total = band["intersection"][0].volume + band["small_minus_big"][0].volume
     assert total == pytest.approx(ball.volume, rel=1e-6)

@@ -56,8 +56,12 @@ def load_real(name: str) -> trimesh.Trimesh:
 @pytest.fixture(scope="module")
 def torus_segment() -> trimesh.Trimesh:
     """A tube of radius 4 mm swept along a 60 mm circular arc of 150 degrees in the xy plane, flat ends."""
+    from importlib.metadata import version
+
     disc = CrossSection.circle(TUBE_R, 48).translate((ARC_R, 0.0))
-    return from_manifold(Manifold.revolve(disc, 150, ARC_DEG))
+    # rings 1 degree apart: manifold3d 4 counts revolve's segments over a full turn, 3.x over the arc
+    segments = 360 if int(version("manifold3d").split(".")[0]) >= 4 else 150
+    return from_manifold(Manifold.revolve(disc, segments, ARC_DEG))
 
 
 @pytest.fixture(scope="module")

@@ -45,12 +45,14 @@ def to_manifold(mesh: trimesh.Trimesh, what: str = "mesh") -> manifold3d.Manifol
     """
     from manifold3d import Manifold, Mesh64
 
-    m = Manifold(
-        Mesh64(
-            vert_properties=np.array(mesh.vertices, dtype=np.float64, order="C").view(np.ndarray),
-            tri_verts=np.array(mesh.faces, dtype=np.uint64, order="C").view(np.ndarray),
-        )
+    solid = Mesh64(
+        vert_properties=np.array(mesh.vertices, dtype=np.float64, order="C").view(np.ndarray),
+        tri_verts=np.array(mesh.faces, dtype=np.uint64, order="C").view(np.ndarray),
     )
+    try:
+        m = Manifold(solid)
+    except Exception as exc:  # manifold3d >= 4 raises ManifoldError where 3.x returned a status
+        raise ValueError(f"{what} is not a closed 2-manifold ({exc})") from exc
     status = m.status()
     if status.name != "NoError":
         raise ValueError(f"{what} is not a closed 2-manifold ({status.name})")

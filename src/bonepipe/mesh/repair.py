@@ -176,9 +176,27 @@ def repair_locally(
     wider and filled again, for up to ``max_rounds`` rounds (a real rib's 180
     flagged faces took 13, a few seconds each, against 20 minutes for the
     full procedure). Every step touches only the faces near the defects, so
-    the cost follows the defects, not the surface. Returns None when this
-    does not give a closed surface without intersections; the caller then
-    runs the full procedure.
+    the cost follows the defects, not the surface.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Closed, consistently oriented surface (mm).
+    flags : ndarray of bool or None
+        Per-vertex flags carried through (None: none).
+    bad : ndarray of int
+        The self-intersecting faces.
+    max_rounds : int
+        Rounds of widening and refilling.
+    radius_mm : float
+        Reach of the self-intersection test about the fills (mm).
+
+    Returns
+    -------
+    (trimesh.Trimesh, ndarray of bool or None) or None
+        The repaired surface and the kept vertices' flags; None when this does
+        not give a closed surface without intersections (the caller then runs
+        the full procedure or refuses).
     """
     from scipy.spatial import cKDTree
 
