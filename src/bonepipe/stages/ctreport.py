@@ -17,6 +17,9 @@ import pandas as pd
 
 log = logging.getLogger("bonepipe")
 
+# the display window: struts finer than the resolution read a few hundred HU, cortex-like bone ~1,600
+WINDOW_HU = (-200, 1000)
+
 
 def ct_report(
     morphometry: list[pd.DataFrame],
@@ -122,12 +125,12 @@ def _panel_figure(panels: dict[str, dict], scans: list[dict], path) -> None:
                 key = f"{system}/{recon}"
                 scan = next(s for s in scans if s["system"] == system and s["bone"] == bone)
                 if key in p:
-                    row[c].imshow(p[key].T, origin="lower", extent=ext, cmap="gray", vmin=-200, vmax=1800)
+                    row[c].imshow(p[key].T, origin="lower", extent=ext, cmap="gray", vmin=WINDOW_HU[0], vmax=WINDOW_HU[1])
                 row[c].set_title(_label(scan, recon), fontsize=7)
             for ax in row:
                 ax.set_xticks([])
                 ax.set_yticks([])
-    fig.suptitle("CT of the generated bone (window -200 to 1800 HU), same slice", fontsize=10)
+    fig.suptitle(f"CT of the generated bone (window {WINDOW_HU[0]} to {WINDOW_HU[1]} HU), same slice", fontsize=10)
     fig.tight_layout()
     with atomic_write(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
