@@ -20,7 +20,7 @@ from pathlib import Path
 
 from .io.files import atomic_write, link_or_copy, load_padded_field, read_json, save_npz, write_json
 from .io.mesh import load_mesh, load_mesh_arrays, load_mesh_with_flags, save_mesh, save_mesh_with_flags
-from .logs import configure_logging, peak_memory_mb, progress_reporter
+from .logs import configure_logging, peak_memory_mb, progress_reporter, start_heartbeat
 
 log = logging.getLogger("bonepipe")
 
@@ -845,6 +845,7 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     configure_logging(args.log, args.bone)
     t0 = time.time()
+    heartbeat = start_heartbeat(args.stage)
     try:
         args.func(args)
     except (ValueError, OSError) as exc:
@@ -855,6 +856,8 @@ def main(argv: list[str] | None = None) -> int:
         log.error("%s failed: %s", args.stage, msg)
         print(f"bonepipe {args.stage}: {msg}", file=sys.stderr)
         return 1
+    finally:
+        heartbeat.set()
     log.info("%s done in %.1f s, peak memory %.0f MB", args.stage, time.time() - t0, peak_memory_mb())
     return 0
 

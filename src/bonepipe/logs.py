@@ -7,6 +7,7 @@ import logging
 import os
 import re
 import resource
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -64,15 +65,24 @@ def progress_reporter(label: str, every_s: float = 10.0) -> Callable[[int, int],
     Returns
     -------
     Callable[[int, int], None]
-        ``report(done, total)``, logging ``label: done/total blocks (percent)``.
+        ``report(done, total)``, logging ``label: done/total blocks (percent),
+        about N s left`` (the time left from the rate so far).
     """
-    state = {"t": 0.0}
+    state = {"t": 0.0, "start": time.time()}
 
     def report(done: int, total: int) -> None:
         now = time.time()
         if done == total or now - state["t"] > every_s:
             state["t"] = now
-            log.info("%s: %d/%d blocks (%.0f %%)", label, done, total, 100.0 * done / max(total, 1))
+            left = (now - state["start"]) * (total - done) / done if done else float("nan")
+            log.info(
+                "%s: %d/%d blocks (%.0f %%), about %.0f s left",
+                label,
+                done,
+                total,
+                100.0 * done / max(total, 1),
+                left,
+            )
 
     return report
 
@@ -115,3 +125,32 @@ def logged_peak_mb(log_path: str | os.PathLike) -> float:
         return float("nan")
     found = re.findall(PEAK_PATTERN, path.read_text(errors="replace"))
     return float(found[-1]) if found else float("nan")
+
+
+def start_heartbeat(label: str, every_s: float = 30.0) -> threading.Event:
+    """Log ``label: running for N s (peak memory M MB)`` every ``every_s`` seconds until the event is set.
+
+    A stage without its own progress lines still shows in its log that it is
+    alive and how much memory it holds.
+
+    Parameters
+    ----------
+    label : str
+        Name of the work (the stage).
+    every_s : float
+        Time between two lines (s).
+
+    Returns
+    -------
+    threading.Event
+        Set it to stop the heartbeat (a daemon thread: it never keeps the process alive).
+    """
+    stop = threading.Event()
+    start = time.time()
+
+    def beat() -> None:
+        while not stop.wait(every_s):
+            log.info("%s: running for %.0f s (peak memory %.0f MB)", label, time.time() - start, peak_memory_mb())
+
+    threading.Thread(target=beat, name=f"{label}-heartbeat", daemon=True).start()
+    return stop

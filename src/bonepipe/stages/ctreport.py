@@ -125,7 +125,9 @@ def _panel_figure(panels: dict[str, dict], scans: list[dict], path) -> None:
                 key = f"{system}/{recon}"
                 scan = next(s for s in scans if s["system"] == system and s["bone"] == bone)
                 if key in p:
-                    row[c].imshow(p[key].T, origin="lower", extent=ext, cmap="gray", vmin=WINDOW_HU[0], vmax=WINDOW_HU[1])
+                    row[c].imshow(
+                        p[key].T, origin="lower", extent=ext, cmap="gray", vmin=WINDOW_HU[0], vmax=WINDOW_HU[1]
+                    )
                 row[c].set_title(_label(scan, recon), fontsize=7)
             for ax in row:
                 ax.set_xticks([])
