@@ -64,7 +64,9 @@ def test_sigkill_mid_run_then_rerun_incomplete_on_one_core(built_test_torso, tmp
     assert res.returncode == 0, res.stderr[-3000:]
     out = res.stdout + res.stderr
     assert "rule prepare:" not in out and "rule repair:" not in out and "rule thin:" in out  # only what was unfinished
-    assert all(p.stat().st_mtime_ns == t for p, t in finished.items()), "finished work was redone"
+    kept = {p: t for p, t in finished.items() if p.exists()}  # intermediates marked temp() are gone by now
+    assert work / "results" / BONE / "outer.ply" in kept
+    assert all(p.stat().st_mtime_ns == t for p, t in kept.items()), "finished work was redone"
     # the same bytes as the uninterrupted two-core build of the same config and seed
     for rel in ("trabecular.ply", "bone.ply", "marrow.ply", "cortical.ply", "labels.nii.gz", "metrics.json"):
         assert (work / "results" / BONE / rel).read_bytes() == (local / "results" / BONE / rel).read_bytes(), rel
