@@ -229,3 +229,25 @@ def manifold3d_add():
     from manifold3d import OpType
 
     return OpType.Add
+
+
+def test_coincident_vertices_of_touching_pieces_are_moved_apart():
+    """Two cubes touching at a corner through two distinct vertices: moved apart, each into its own cube,
+    so trimesh's default (merging) reading stays closed and manifold."""
+    from bonepipe.mesh.topology import separate_coincident_vertices
+
+    a = trimesh.creation.box([1.0, 1.0, 1.0])
+    b = trimesh.creation.box([1.0, 1.0, 1.0])
+    b.apply_translation([1.0, 1.0, 1.0])  # a's corner (0.5, 0.5, 0.5) is b's corner
+    m = trimesh.Trimesh(np.vstack([a.vertices, b.vertices]), np.vstack([a.faces, b.faces + 8]), process=False)
+    merged = trimesh.Trimesh(m.vertices.copy(), m.faces.copy())  # what the default loader makes of it
+    assert not merged.is_winding_consistent or len(merged.vertices) == 15
+    volume = m.volume
+    assert separate_coincident_vertices(m) == 2
+    assert len(np.unique(m.vertices, axis=0)) == 16
+    assert m.volume == pytest.approx(volume, rel=1e-3)
+    moved = np.linalg.norm(m.vertices - np.vstack([a.vertices, b.vertices]), axis=1)
+    assert np.count_nonzero(moved) == 2 and moved.max() < 2e-3
+    again = trimesh.Trimesh(m.vertices.copy(), m.faces.copy())  # merging finds nothing to merge now
+    assert len(again.vertices) == 16 and again.is_watertight
+    assert separate_coincident_vertices(m) == 0

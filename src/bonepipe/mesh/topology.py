@@ -605,3 +605,65 @@ def surface_stats(
         "genus": int(n_comp - chi // 2),
         "closed": closed,
     }
+
+
+def separate_coincident_vertices(mesh: trimesh.Trimesh, fraction: float = 1e-3) -> int:
+    """Move apart, in place, distinct vertices that share coordinates (pinch points), and return how many moved.
+
+    A Boolean's result may touch itself at a point: two sheets of a closed
+    2-manifold meet at one position through two distinct vertices. A reader
+    that merges coincident vertices (trimesh's default loader) then sees a
+    non-manifold vertex and an open surface. As in the reference paper, each
+    copy is moved toward the centroid of its own faces' other corners by
+    ``fraction`` of their mean distance, so the sheets part without changing
+    the topology or any measure beyond round-off.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Closed surface (mm); its vertex array is changed in place.
+    fraction : float
+        Share of the mean distance to the neighbouring corners each copy moves.
+
+    Returns
+    -------
+    int
+        The number of vertices moved (0: none coincided).
+
+    Raises
+    ------
+    ValueError
+        If ``fraction`` is not in (0, 0.5).
+    """
+    if not 0 < fraction < 0.5:
+        raise ValueError(f"fraction must lie in (0, 0.5), got {fraction}")
+    v = np.asarray(mesh.vertices)
+    if len(v) < 2:
+        return 0
+    # candidates by a linear key (equal rows give equal keys), then an exact comparison of neighbours
+    key = v @ np.array([1.0, 1.4142135623730951, 1.7320508075688772])
+    order = np.argsort(key, kind="stable")
+    same = np.flatnonzero(key[order[1:]] == key[order[:-1]])
+    same = same[(v[order[same]] == v[order[same + 1]]).all(axis=1)]
+    if len(same) == 0:
+        return 0
+    ids = np.unique(np.concatenate([order[same], order[same + 1]]))
+    faces = np.asarray(mesh.faces)
+    at = np.isin(faces, ids)
+    rows, cols = np.nonzero(at)
+    vertex = faces[rows, cols]
+    others = (faces[rows, (cols + 1) % 3], faces[rows, (cols + 2) % 3])  # the face's other two corners
+    target = np.zeros((len(v), 3))
+    reach = np.zeros(len(v))
+    count = np.zeros(len(v))
+    for o in others:
+        np.add.at(target, vertex, v[o])
+        np.add.at(reach, vertex, np.linalg.norm(v[o] - v[vertex], axis=1))
+        np.add.at(count, vertex, 1.0)
+    centroid = target[ids] / count[ids, None]
+    step = centroid - v[ids]
+    length = np.linalg.norm(step, axis=1, keepdims=True)
+    moved = np.array(v, dtype=np.float64)
+    moved[ids] = v[ids] + fraction * (reach[ids] / count[ids])[:, None] * step / np.where(length > 0, length, 1.0)
+    mesh.vertices = moved
+    return len(ids)

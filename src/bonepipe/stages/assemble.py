@@ -31,7 +31,7 @@ import trimesh
 from ..mesh.boolean import banded_booleans
 from ..mesh.convert import from_manifold, to_manifold
 from ..mesh.memory import free_dropped_meshes
-from ..mesh.topology import drop_slivers, surface_stats
+from ..mesh.topology import drop_slivers, separate_coincident_vertices, surface_stats
 
 log = logging.getLogger("bonepipe")
 
@@ -101,6 +101,9 @@ def assemble_bone(
             raise ValueError(empty_error)
         if dropped:
             log.info("assemble: dropped %d Boolean round-off sliver(s) from %s", dropped, name)
+        pinched = separate_coincident_vertices(mesh)
+        if pinched:
+            log.info("assemble: %s touched itself at %d coincident vertices: moved apart", name, pinched)
         # closed by construction: manifold3d returns manifolds, and the band's join is checked
         # closed (bonepipe.mesh.boolean); whole components of either are closed too
         info[name] = surface_stats(mesh, labels, closed=True, component_measures=measures)
