@@ -251,3 +251,15 @@ def test_coincident_vertices_of_touching_pieces_are_moved_apart():
     again = trimesh.Trimesh(m.vertices.copy(), m.faces.copy())  # merging finds nothing to merge now
     assert len(again.vertices) == 16 and again.is_watertight
     assert separate_coincident_vertices(m) == 0
+
+
+def test_vertices_closer_than_the_merge_tolerance_are_moved_apart():
+    from bonepipe.mesh.topology import separate_coincident_vertices
+
+    a = trimesh.creation.box([1.0, 1.0, 1.0])
+    b = trimesh.creation.box([1.0, 1.0, 1.0])
+    b.apply_translation([1.0, 1.0, 1.0 + 3e-10])  # 3e-10 mm apart: one vertex to a merging reader
+    m = trimesh.Trimesh(np.vstack([a.vertices, b.vertices]), np.vstack([a.faces, b.faces + 8]), process=False)
+    assert separate_coincident_vertices(m) == 2
+    again = trimesh.Trimesh(m.vertices.copy(), m.faces.copy())
+    assert len(again.vertices) == 16 and again.is_watertight

@@ -607,8 +607,14 @@ def surface_stats(
     }
 
 
+MERGE_DIGITS = 8  # trimesh's merge tolerance (tol.merge = 1e-8): vertices this close are one to its loader
+
+
 def separate_coincident_vertices(mesh: trimesh.Trimesh, fraction: float = 1e-3) -> int:
-    """Move apart, in place, distinct vertices that share coordinates (pinch points), and return how many moved.
+    """Move apart, in place, distinct vertices at one position (pinch points), and return how many moved.
+
+    One position: equal after rounding to :data:`MERGE_DIGITS` decimals, as
+    trimesh's merging loader rounds.
 
     A Boolean's result may touch itself at a point: two sheets of a closed
     2-manifold meet at one position through two distinct vertices. A reader
@@ -640,11 +646,12 @@ def separate_coincident_vertices(mesh: trimesh.Trimesh, fraction: float = 1e-3) 
     v = np.asarray(mesh.vertices)
     if len(v) < 2:
         return 0
-    # candidates by a linear key (equal rows give equal keys), then an exact comparison of neighbours
-    key = v @ np.array([1.0, 1.4142135623730951, 1.7320508075688772])
+    # coincident as a merging reader sees them: trimesh rounds to MERGE_DIGITS decimals (1e-8 mm)
+    q = np.round(v * 10.0**MERGE_DIGITS).astype(np.int64)
+    key = q @ np.array([1, 1_000_003, 998_244_353], dtype=np.int64)  # equal rows give equal keys (wrapping is fine)
     order = np.argsort(key, kind="stable")
     same = np.flatnonzero(key[order[1:]] == key[order[:-1]])
-    same = same[(v[order[same]] == v[order[same + 1]]).all(axis=1)]
+    same = same[(q[order[same]] == q[order[same + 1]]).all(axis=1)]
     if len(same) == 0:
         return 0
     ids = np.unique(np.concatenate([order[same], order[same + 1]]))
