@@ -247,7 +247,7 @@ def test_coincident_vertices_of_touching_pieces_are_moved_apart():
     assert len(np.unique(m.vertices, axis=0)) == 16
     assert m.volume == pytest.approx(volume, rel=1e-3)
     moved = np.linalg.norm(m.vertices - np.vstack([a.vertices, b.vertices]), axis=1)
-    assert np.count_nonzero(moved) == 2 and moved.max() < 2e-3
+    assert np.count_nonzero(moved) == 2 and moved.max() < 4e-3
     again = trimesh.Trimesh(m.vertices.copy(), m.faces.copy())  # merging finds nothing to merge now
     assert len(again.vertices) == 16 and again.is_watertight
     assert separate_coincident_vertices(m) == 0
@@ -263,3 +263,19 @@ def test_vertices_closer_than_the_merge_tolerance_are_moved_apart():
     assert separate_coincident_vertices(m) == 2
     again = trimesh.Trimesh(m.vertices.copy(), m.faces.copy())
     assert len(again.vertices) == 16 and again.is_watertight
+
+
+def test_copies_whose_faces_point_the_same_way_still_part():
+    """Two identical fans stacked on one apex (the copies' centroids coincide): they still end apart."""
+    from bonepipe.mesh.topology import separate_coincident_vertices
+
+    a = trimesh.creation.cone(1.0, 1.0, sections=8)
+    b = a.copy()
+    b.apply_translation([0.0, 0.0, 0.0])
+    m = trimesh.Trimesh(
+        np.vstack([a.vertices, b.vertices]), np.vstack([a.faces, b.faces + len(a.vertices)]), process=False
+    )
+    assert separate_coincident_vertices(m) > 0
+    q = np.round(m.vertices * 1e8)
+    apex = np.flatnonzero(np.isclose(m.vertices[:, 2], m.vertices[:, 2].max(), atol=1e-2))
+    assert len(np.unique(q[apex], axis=0)) == len(apex)

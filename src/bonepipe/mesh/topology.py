@@ -621,8 +621,9 @@ def separate_coincident_vertices(mesh: trimesh.Trimesh, fraction: float = 1e-3) 
     that merges coincident vertices (trimesh's default loader) then sees a
     non-manifold vertex and an open surface. As in the reference paper, each
     copy is moved toward the centroid of its own faces' other corners by
-    ``fraction`` of their mean distance, so the sheets part without changing
-    the topology or any measure beyond round-off.
+    ``fraction`` of their mean distance (the k-th copy of a position k + 1
+    times that, so copies whose faces point the same way part too), without
+    changing the topology or any measure beyond round-off.
 
     Parameters
     ----------
@@ -654,6 +655,12 @@ def separate_coincident_vertices(mesh: trimesh.Trimesh, fraction: float = 1e-3) 
     same = same[(q[order[same]] == q[order[same + 1]]).all(axis=1)]
     if len(same) == 0:
         return 0
+    # each copy of a position gets its rank there: copies whose faces point the same way still part
+    rank = np.zeros(len(v))
+    run = np.zeros(len(order), dtype=np.int64)
+    for i in same:  # a few pinch points per surface
+        run[i + 1] = run[i] + 1
+    rank[order] = run
     ids = np.unique(np.concatenate([order[same], order[same + 1]]))
     faces = np.asarray(mesh.faces)
     at = np.isin(faces, ids)
@@ -671,6 +678,7 @@ def separate_coincident_vertices(mesh: trimesh.Trimesh, fraction: float = 1e-3) 
     step = centroid - v[ids]
     length = np.linalg.norm(step, axis=1, keepdims=True)
     moved = np.array(v, dtype=np.float64)
-    moved[ids] = v[ids] + fraction * (reach[ids] / count[ids])[:, None] * step / np.where(length > 0, length, 1.0)
+    scale = fraction * (1.0 + rank[ids]) * reach[ids] / count[ids]
+    moved[ids] = v[ids] + scale[:, None] * step / np.where(length > 0, length, 1.0)
     mesh.vertices = moved
     return len(ids)
