@@ -243,11 +243,11 @@ def test_coincident_vertices_of_touching_pieces_are_moved_apart():
     merged = trimesh.Trimesh(m.vertices.copy(), m.faces.copy())  # what the default loader makes of it
     assert not merged.is_winding_consistent or len(merged.vertices) == 15
     volume = m.volume
-    assert separate_coincident_vertices(m) == 2
+    assert separate_coincident_vertices(m) == 1  # one copy moves, the other stays
     assert len(np.unique(m.vertices, axis=0)) == 16
     assert m.volume == pytest.approx(volume, rel=1e-3)
     moved = np.linalg.norm(m.vertices - np.vstack([a.vertices, b.vertices]), axis=1)
-    assert np.count_nonzero(moved) == 2 and moved.max() < 4e-3
+    assert np.count_nonzero(moved) == 1 and moved.max() < 2e-3
     again = trimesh.Trimesh(m.vertices.copy(), m.faces.copy())  # merging finds nothing to merge now
     assert len(again.vertices) == 16 and again.is_watertight
     assert separate_coincident_vertices(m) == 0
@@ -260,7 +260,7 @@ def test_vertices_closer_than_the_merge_tolerance_are_moved_apart():
     b = trimesh.creation.box([1.0, 1.0, 1.0])
     b.apply_translation([1.0, 1.0, 1.0 + 3e-10])  # 3e-10 mm apart: one vertex to a merging reader
     m = trimesh.Trimesh(np.vstack([a.vertices, b.vertices]), np.vstack([a.faces, b.faces + 8]), process=False)
-    assert separate_coincident_vertices(m) == 2
+    assert separate_coincident_vertices(m) == 1
     again = trimesh.Trimesh(m.vertices.copy(), m.faces.copy())
     assert len(again.vertices) == 16 and again.is_watertight
 

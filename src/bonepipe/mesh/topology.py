@@ -620,9 +620,9 @@ def separate_coincident_vertices(mesh: trimesh.Trimesh, fraction: float = 1e-3) 
     2-manifold meet at one position through two distinct vertices. A reader
     that merges coincident vertices (trimesh's default loader) then sees a
     non-manifold vertex and an open surface. As in the reference paper, each
-    copy is moved toward the centroid of its own faces' other corners by
-    ``fraction`` of their mean distance (the k-th copy of a position k + 1
-    times that, so copies whose faces point the same way part too), without
+    copy but the first is moved toward the centroid of its own faces' other
+    corners, the k-th by k times ``fraction`` of their mean distance (so
+    copies whose faces point the same way part too), without
     changing the topology or any measure beyond round-off.
 
     Parameters
@@ -644,6 +644,16 @@ def separate_coincident_vertices(mesh: trimesh.Trimesh, fraction: float = 1e-3) 
     """
     if not 0 < fraction < 0.5:
         raise ValueError(f"fraction must lie in (0, 0.5), got {fraction}")
+    total = 0
+    for _ in range(5):  # three or more copies may meet again by chance (steps along one line): again
+        n = _separate_once(mesh, fraction)
+        total += n
+        if n == 0:
+            break
+    return total
+
+
+def _separate_once(mesh: trimesh.Trimesh, fraction: float) -> int:
     v = np.asarray(mesh.vertices)
     if len(v) < 2:
         return 0
@@ -678,7 +688,7 @@ def separate_coincident_vertices(mesh: trimesh.Trimesh, fraction: float = 1e-3) 
     step = centroid - v[ids]
     length = np.linalg.norm(step, axis=1, keepdims=True)
     moved = np.array(v, dtype=np.float64)
-    scale = fraction * (1.0 + rank[ids]) * reach[ids] / count[ids]
+    scale = fraction * rank[ids] * reach[ids] / count[ids]  # the first copy stays: two copies always part
     moved[ids] = v[ids] + scale[:, None] * step / np.where(length > 0, length, 1.0)
     mesh.vertices = moved
-    return len(ids)
+    return int(np.count_nonzero(rank[ids]))
