@@ -133,16 +133,23 @@ MESH_INPUT = {
 }
 
 
+def bone_shape_json(bone):
+    """The bone's shape.json (the shape rule's measures), or None before it exists."""
+    path = f"results/{bone}/work/shape.json"
+    if not os.path.exists(path):
+        return None
+    with open(path) as fh:
+        return json.load(fh)
+
+
 def mem_mb(stage):
     """mem_mb from the bone's shape.json (for clip and assemble also the face count of the
     surface they cut, once it exists), grown on each retry."""
 
     def estimate(wildcards, attempt):
-        shape_path = f"results/{wildcards.bone}/work/shape.json"
-        if stage in ("prepare", "shape") or not os.path.exists(shape_path):
+        shape = bone_shape_json(wildcards.bone)
+        if stage in ("prepare", "shape") or shape is None:
             return (2000 + JOB_OVERHEAD_MB) * attempt
-        with open(shape_path) as fh:
-            shape = json.load(fh)
         surface = MESH_INPUT.get(stage, "").format(bone=wildcards.bone)
         faces = ply_face_count(surface) if surface and os.path.exists(surface) else None
         return JOB_OVERHEAD_MB * attempt + estimate_mem_mb(
@@ -164,12 +171,7 @@ def runtime_min(stage):
     """runtime (minutes) from the bone's shape.json, grown on each retry (a cluster's wall-time request)."""
 
     def estimate(wildcards, attempt):
-        shape_path = f"results/{wildcards.bone}/work/shape.json"
-        shape = None
-        if os.path.exists(shape_path):
-            with open(shape_path) as fh:
-                shape = json.load(fh)
-        return estimate_runtime_min(stage, shape, attempt=attempt)
+        return estimate_runtime_min(stage, bone_shape_json(wildcards.bone), attempt=attempt)
 
     return estimate
 
