@@ -265,6 +265,23 @@ def test_vertices_closer_than_the_merge_tolerance_are_moved_apart():
     assert len(again.vertices) == 16 and again.is_watertight
 
 
+def test_copies_among_needle_faces_part_by_more_than_the_merge_tolerance():
+    """Copies whose faces' other corners lie ~1e-6 mm away (a Boolean's round-off needles, as in a 35 %
+    rib's marrow): 0.1 % of that is under trimesh's 1e-8 mm merge tolerance, so the move has a floor."""
+    from bonepipe.mesh.topology import MIN_SEPARATION_MM, separate_coincident_vertices
+
+    a = trimesh.creation.box([1e-6, 1e-6, 1e-6])
+    b = a.copy()
+    b.apply_translation([1e-6, 1e-6, 1e-6])
+    m = trimesh.Trimesh(np.vstack([a.vertices, b.vertices]), np.vstack([a.faces, b.faces + 8]), process=False)
+    before = m.vertices.copy()
+    assert separate_coincident_vertices(m) == 1
+    moved = np.linalg.norm(m.vertices - before, axis=1).max()
+    assert MIN_SEPARATION_MM <= moved < 2 * MIN_SEPARATION_MM
+    again = trimesh.Trimesh(m.vertices.copy(), m.faces.copy())
+    assert len(again.vertices) == 16 and again.is_watertight
+
+
 def test_copies_whose_faces_point_the_same_way_still_part():
     """Two identical fans stacked on one apex (the copies' centroids coincide): they still end apart."""
     from bonepipe.mesh.topology import separate_coincident_vertices

@@ -55,6 +55,31 @@ def test_meshes_watertight_manifold_positive(built):
             assert mesh.volume > 0, (bone, name)
 
 
+def test_meshes_load_closed_in_every_reader(built):
+    """trimesh's default loader (it merges vertices within 1e-8 mm), PyMeshLab and VTK read each output mesh
+    as a closed, consistently oriented surface: no two vertices at one position (no pinch points)."""
+    import pymeshlab
+    import pyvista as pv
+    import trimesh
+
+    work, bones = built
+    for bone in bones:
+        for name in ("trabecular", "bone", "cortical", "marrow"):
+            path = work / "results" / bone / f"{name}.ply"
+            raw = trimesh.load(path, process=False)
+            rounded = np.round(raw.vertices, 8)  # trimesh's merge tolerance
+            assert len(np.unique(rounded, axis=0)) == len(raw.vertices), (bone, name, "coincident vertices")
+            merged = trimesh.load(path)
+            assert merged.is_watertight and merged.is_winding_consistent, (bone, name, "trimesh")
+            ms = pymeshlab.MeshSet()
+            ms.load_new_mesh(str(path))
+            topo = ms.get_topological_measures()
+            assert topo["boundary_edges"] == 0 and topo["non_two_manifold_edges"] == 0, (bone, name, topo)
+            assert topo["non_two_manifold_vertices"] == 0, (bone, name, topo)
+            surf = pv.read(path)
+            assert surf.n_open_edges == 0 and surf.is_manifold, (bone, name, "VTK")
+
+
 def test_trabeculae_inside_inner_surface_and_fused(built):
     work, bones = built
     for bone in bones:

@@ -608,6 +608,7 @@ def surface_stats(
 
 
 MERGE_DIGITS = 8  # trimesh's merge tolerance (tol.merge = 1e-8): vertices this close are one to its loader
+MIN_SEPARATION_MM = 5.0 * 10.0**-MERGE_DIGITS  # a move this long changes the rounded position
 
 
 def separate_coincident_vertices(mesh: trimesh.Trimesh, fraction: float = 1e-3) -> int:
@@ -622,7 +623,8 @@ def separate_coincident_vertices(mesh: trimesh.Trimesh, fraction: float = 1e-3) 
     non-manifold vertex and an open surface. As in the reference paper, each
     copy but the first is moved toward the centroid of its own faces' other
     corners, the k-th by k times ``fraction`` of their mean distance (so
-    copies whose faces point the same way part too), without
+    copies whose faces point the same way part too), and at least k times
+    :data:`MIN_SEPARATION_MM` (needle faces of a Boolean's round-off), without
     changing the topology or any measure beyond round-off.
 
     Parameters
@@ -688,7 +690,9 @@ def _separate_once(mesh: trimesh.Trimesh, fraction: float) -> int:
     step = centroid - v[ids]
     length = np.linalg.norm(step, axis=1, keepdims=True)
     moved = np.array(v, dtype=np.float64)
-    scale = fraction * rank[ids] * reach[ids] / count[ids]  # the first copy stays: two copies always part
+    # the first copy stays; each other moves at least MIN_SEPARATION_MM per rank, or needle faces of
+    # ~1e-6 mm edges (a Boolean's round-off) would move copies under the merge tolerance and leave them one
+    scale = rank[ids] * np.maximum(fraction * reach[ids] / count[ids], MIN_SEPARATION_MM)
     moved[ids] = v[ids] + scale[:, None] * step / np.where(length > 0, length, 1.0)
     mesh.vertices = moved
     return int(np.count_nonzero(rank[ids]))
