@@ -1,6 +1,7 @@
 # bonepipe: trabecular bone models for virtual imaging trials.
 # Stages per bone: torso (built-in bones) -> prepare -> shape -> field -> iso -> clip ->
 # repair -> thin -> assemble -> voxelize -> validate; then aggregate and report.
+# A config with a `cohort` builds each of its phantoms by this same workflow under cohort/NAME/.
 import os
 import sys
 
@@ -22,28 +23,38 @@ config.update(with_defaults(config))
 validate(config, schema="config/schema.yaml")
 
 
-include: "rules/common.smk"
-include: "rules/torso.smk"
-include: "rules/prepare.smk"
-include: "rules/shape.smk"
-include: "rules/field.smk"
-include: "rules/iso.smk"
-include: "rules/clip.smk"
-include: "rules/repair.smk"
-include: "rules/thin.smk"
-include: "rules/tune.smk"
-include: "rules/assemble.smk"
-include: "rules/voxelize.smk"
-include: "rules/validate.smk"
-include: "rules/report.smk"
-include: "rules/calibrate.smk"
-include: "rules/ct.smk"
+if config["cohort"]:
 
+    include: "rules/cohort.smk"
 
-report: "report/workflow.rst"
+    rule all:
+        default_target: True
+        input:
+            cohort_outputs(),
 
+else:
 
-rule all:
-    default_target: True
-    input:
-        all_outputs(),
+    include: "rules/common.smk"
+    include: "rules/torso.smk"
+    include: "rules/prepare.smk"
+    include: "rules/shape.smk"
+    include: "rules/field.smk"
+    include: "rules/iso.smk"
+    include: "rules/clip.smk"
+    include: "rules/repair.smk"
+    include: "rules/thin.smk"
+    include: "rules/tune.smk"
+    include: "rules/assemble.smk"
+    include: "rules/voxelize.smk"
+    include: "rules/validate.smk"
+    include: "rules/report.smk"
+    include: "rules/calibrate.smk"
+    include: "rules/ct.smk"
+
+    report: "report/workflow.rst"
+
+    rule all:
+        # a cohort's phantom (a module, its tree set) leaves the default target to the cohort's own
+        default_target: not config["tree"]
+        input:
+            all_outputs(),

@@ -23,10 +23,34 @@ properties:
     default: []
     description: Names of the bones to build from the sheet (empty = all).
   torso_scale:
-    type: number
-    exclusiveMinimum: 0
+    oneOf:
+      - type: number
+        exclusiveMinimum: 0
+      - type: array
+        items: {type: number, exclusiveMinimum: 0}
+        minItems: 3
+        maxItems: 3
     default: 1.0
-    description: Scale of the built-in torso about its origin (1 = adult male, 50th percentile).
+    description: >-
+      Scale of the built-in torso about its origin (1 = adult male, 50th percentile): one number, or
+      three for the torso frame's x (left-right), y (anterior-posterior) and z (height) apart, so
+      girth and height vary independently (min^2/max of the three at least 0.2).
+  cohort:
+    type: object
+    default: {}
+    propertyNames: {pattern: "^[A-Za-z][A-Za-z0-9_]*$"}
+    additionalProperties: {type: object}
+    description: >-
+      Several phantoms in one run: NAME -> the config keys this phantom sets over the rest of the
+      config (e.g. `torso_scale`, `bone_sheet`, `include`, `seed`), each built under its own tree
+      cohort/NAME/ (results/, logs/, benchmarks/, resources/); empty: one phantom in the working
+      directory.
+  tree:
+    type: string
+    default: ""
+    description: >-
+      Directory the phantom's files go under, relative to the working directory (set by `cohort` for
+      each of its phantoms; leave it empty).
   seed:
     type: integer
     minimum: 0

@@ -15,10 +15,17 @@ BONEPIPE = f"PYTHONPATH={SRC}${{PYTHONPATH:+:$PYTHONPATH}} python -m bonepipe.cl
 
 
 def workflow_path(path):
-    """A relative path from the config: the working directory first, then the workflow's."""
+    """A path from the config, absolute: the working directory first, then the workflow's (so a
+    cohort's prefix, which only relative paths take, never moves a user's file)."""
     if os.path.isabs(path) or os.path.exists(path):
-        return path
+        return os.path.abspath(path)
     return os.path.join(workflow.basedir, path)
+
+
+def tree_path(path):
+    """Where a path of this phantom's tree is on disk (a cohort's phantom: under cohort/NAME), for
+    the functions that read files while the DAG is built."""
+    return os.path.join(config["tree"], path)
 
 
 def load_bone_sheet():
@@ -60,6 +67,12 @@ def builtin_name(row):
     if path == "builtin":
         return row["name"]
     return path.split(":", 1)[1] if path.startswith("builtin:") else None
+
+
+def torso_scale_text():
+    """The config's torso_scale for the command line: one factor, or x,y,z."""
+    scale = config["torso_scale"]
+    return ",".join(str(s) for s in scale) if isinstance(scale, list) else str(scale)
 
 
 def bone_source(wildcards):
@@ -135,7 +148,7 @@ MESH_INPUT = {
 
 def bone_shape_json(bone):
     """The bone's shape.json (the shape rule's measures), or None before it exists."""
-    path = f"results/{bone}/work/shape.json"
+    path = tree_path(f"results/{bone}/work/shape.json")
     if not os.path.exists(path):
         return None
     with open(path) as fh:
@@ -150,7 +163,7 @@ def mem_mb(stage):
         shape = bone_shape_json(wildcards.bone)
         if stage in ("prepare", "shape") or shape is None:
             return (2000 + JOB_OVERHEAD_MB) * attempt
-        surface = MESH_INPUT.get(stage, "").format(bone=wildcards.bone)
+        surface = tree_path(MESH_INPUT[stage].format(bone=wildcards.bone)) if stage in MESH_INPUT else ""
         faces = ply_face_count(surface) if surface and os.path.exists(surface) else None
         return JOB_OVERHEAD_MB * attempt + estimate_mem_mb(
             stage,

@@ -65,7 +65,7 @@ rule ctsim:
     shell:
         "{params.cli} ctsim --bone {wildcards.bone} --phantom {input.phantom}/phantom.json"
         " --phantom-info {input.info} --system {wildcards.system} --ct-config {params.ct:q}"
-        " --out-dir results/ct/{wildcards.bone} --info {output.info} --seed {params.seed}"
+        " --out-dir $(dirname {output.info}) --info {output.info} --seed {params.seed}"
         " --threads {threads} --axes {params.axes} --log {log}"
 
 

@@ -17,6 +17,6 @@ rule torso:
         mem_mb=job_mem_mb(1000),
     params:
         cli=BONEPIPE,
-        scale=config["torso_scale"],
+        scale=torso_scale_text(),
     shell:
         "{params.cli} torso --bone {wildcards.builtin} --scale {params.scale} --out {output} --log {log}"

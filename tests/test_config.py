@@ -51,7 +51,8 @@ def test_the_default_config_is_the_schema_defaults_and_validates():
 def test_every_key_is_described_and_every_object_is_closed():
     schema = C.load_schema()
     for path, node in objects(schema, schema):
-        if C._resolve(node, schema).get("type") == "object":
+        if C._resolve(node, schema).get("type") == "object" and path != "config.cohort":
+            # (a cohort's keys are phantom names; each phantom's settings are checked whole: phantom_configs)
             assert C._resolve(node, schema).get("additionalProperties") is False, path
         if path not in ("config", "$defs.bone_type"):
             assert node.get("description"), f"{path} has no description"
@@ -90,6 +91,43 @@ def test_a_user_type_setting_is_merged_over_the_built_in_one():
 def test_a_bad_config_is_refused(over, message):
     with pytest.raises(jsonschema.ValidationError, match=re.escape(message)):
         validate(full_config(**over))
+
+
+def test_a_cohort_gives_each_phantom_the_config_with_its_own_settings_over_it():
+    cfg = full_config(
+        torso_scale=0.5,
+        include=["T1"],
+        cohort={"small": {}, "tall": {"torso_scale": [1.0, 1.0, 1.2], "seed": 7, "thin": {"max_passes": 2}}},
+    )
+    validate(cfg)
+    phantoms = C.phantom_configs(cfg)
+    assert list(phantoms) == ["small", "tall"]
+    small, tall = phantoms["small"], phantoms["tall"]
+    assert small["tree"] == "cohort/small" and tall["tree"] == "cohort/tall"
+    assert small["cohort"] == {} and tall["cohort"] == {}
+    assert small == cfg | {"cohort": {}, "tree": "cohort/small"}  # no settings of its own: the config itself
+    assert tall["torso_scale"] == [1.0, 1.0, 1.2] and tall["seed"] == 7 and tall["include"] == ["T1"]
+    assert tall["thin"]["max_passes"] == 2 and tall["thin"]["mode"] == cfg["thin"]["mode"]  # deep-merged
+
+
+@pytest.mark.parametrize(
+    "phantom, message",
+    [
+        ({"torso_scale": [1.0, 1.0]}, "cohort tall: torso_scale:"),
+        ({"seed": "one"}, "cohort tall: seed: 'one' is not of type 'integer'"),
+        ({"thin": {"sdf_ray": 3}}, "cohort tall: thin: Additional properties"),
+        ({"cohort": {"x": {}}}, "cohort tall: a phantom cannot set cohort"),
+        ({"tree": "elsewhere"}, "cohort tall: a phantom cannot set tree"),
+    ],
+)
+def test_a_bad_phantom_is_refused_naming_it(phantom, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        C.phantom_configs(full_config(cohort={"small": {}, "tall": phantom}))
+
+
+def test_a_cohort_phantom_name_must_be_an_identifier():
+    with pytest.raises(jsonschema.ValidationError, match="does not match"):
+        validate(full_config(cohort={"2 tall": {}}))
 
 
 def test_the_bone_types_are_the_bone_sheet_schemas():

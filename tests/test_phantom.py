@@ -127,6 +127,37 @@ def test_scale_quarter(torso, torso_quarter, name):
         assert 0 < m.volume - mo.volume < m.area * 0.25
 
 
+@pytest.mark.parametrize("name", BONE_NAMES)
+def test_scale_per_axis(torso, name):
+    """Height and girth apart: x, y, z scaled each by its own factor, and the 0.25 mm offset still valid
+    at the most uneven scale the budget allows at this size (min^2/max = 0.225)."""
+    scale = (0.3, 0.3, 0.4)
+    m1, m = torso[name], build_bone(name, scale=scale)
+    assert np.allclose(m.vertices, m1.vertices * np.array(scale))
+    assert m.is_watertight and m.is_winding_consistent and m.volume == pytest.approx(m1.volume * 0.036)
+    assert self_intersecting_faces(m.vertices, m.faces) == 0
+    if bone_type(name) in OFFSET_TYPES:
+        mo = inward_offset(m, 0.25)
+        assert self_intersecting_faces(mo.vertices, mo.faces) == 0
+        assert 0 < m.volume - mo.volume < m.area * 0.25
+
+
+@pytest.mark.parametrize(
+    "scale, message",
+    [
+        ((1.0, 1.0), "a number or three numbers"),
+        ((1.0, -1.0, 1.0), "must be positive"),
+        (float("nan"), "must be positive"),
+        ("tall", "a number or three numbers"),
+        (0.15, "too small or too uneven"),
+        ((0.3, 0.3, 1.0), "too small or too uneven"),
+    ],
+)
+def test_a_bad_scale_is_refused(scale, message):
+    with pytest.raises(ValueError, match=message):
+        build_bone("T1", scale=scale)
+
+
 def test_scale_multiplies_about_origin():
     a = build_bone("rib_L5")
     b = build_bone("rib_L5", scale=2.0)

@@ -42,6 +42,17 @@ def _axes_code(text: str) -> str:
     return text.upper()
 
 
+def scale_factors(text: str) -> list[float]:
+    """A torso scale from the command line: ``0.35`` or ``x,y,z`` (``0.35,0.35,0.4``), checked."""
+    from .phantom import torso_scale_factors
+
+    try:
+        values = [float(t) for t in text.split(",")]
+        return torso_scale_factors(values[0] if len(values) == 1 else values).tolist()
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
 def cmd_torso(a: argparse.Namespace) -> None:
     """The ``torso`` rule: build one bone of the built-in phantom and write its outer surface."""
     from .mesh.measure import mesh_volume
@@ -593,7 +604,7 @@ def build_parser() -> argparse.ArgumentParser:
     def num(flag, kind=float, **kw):
         return (flag, {"type": kind, **kw})
 
-    add("torso", cmd_torso, "--out", num("--scale"))
+    add("torso", cmd_torso, "--out", ("--scale", {"type": scale_factors, "help": "one factor, or x,y,z"}))
     add(
         "prepare",
         cmd_prepare,

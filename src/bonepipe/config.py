@@ -169,6 +169,53 @@ def with_defaults(config: dict, schema: dict | None = None) -> dict:
     return _deep_merge(schema_defaults(schema), config or {})
 
 
+COHORT_DIR = "cohort"
+
+
+def phantom_configs(config: dict, schema: dict | None = None) -> dict[str, dict]:
+    """The full configuration of every phantom of a cohort, checked.
+
+    Each phantom's settings are deep-merged over the rest of ``config``; its
+    files go under ``cohort/NAME`` (its ``tree``).
+
+    Parameters
+    ----------
+    config : dict
+        The full configuration (:func:`with_defaults`), with ``cohort``.
+    schema : dict, optional
+        The schema (default: ``config/schema.yaml``).
+
+    Returns
+    -------
+    dict of str to dict
+        NAME -> that phantom's configuration (``cohort`` empty, ``tree`` set),
+        in the cohort's order.
+
+    Raises
+    ------
+    ValueError
+        Naming the phantom, for settings the schema refuses or a phantom that
+        sets ``cohort`` or ``tree`` itself.
+    """
+    import jsonschema
+
+    schema = load_schema() if schema is None else schema
+    base = {k: v for k, v in config.items() if k not in ("cohort", "tree")}
+    phantoms = {}
+    for name, settings in (config.get("cohort") or {}).items():
+        own = sorted({"cohort", "tree"} & set(settings))
+        if own:
+            raise ValueError(f"cohort {name}: a phantom cannot set {', '.join(own)}")
+        merged = _deep_merge(base, settings) | {"cohort": {}, "tree": f"{COHORT_DIR}/{name}"}
+        try:
+            jsonschema.validate(merged, schema)
+        except jsonschema.ValidationError as error:
+            where = "/".join(str(p) for p in error.absolute_path) or "(top level)"
+            raise ValueError(f"cohort {name}: {where}: {error.message}") from None
+        phantoms[name] = merged
+    return phantoms
+
+
 def bone_type_settings(config: dict, bone_type: str) -> dict:
     """The structure settings of one bone type: ``bone_types.default`` with the type's own over it.
 

@@ -7,12 +7,12 @@ are described in :mod:`bonepipe.phantom.anatomy`.
 
 from .names import BONE_NAMES, BONE_TYPES
 
-__all__ = ["BONE_NAMES", "BONE_TYPES", "bone_type", "build_bone", "build_torso"]
+__all__ = ["BONE_NAMES", "BONE_TYPES", "bone_type", "build_bone", "build_torso", "torso_scale_factors"]
 
 
 def __getattr__(name: str):
     # the anatomy (trimesh, scipy) loads on first use: the Snakefile reads only the names
-    if name in ("bone_type", "build_bone", "build_torso", "anatomy"):
+    if name in ("bone_type", "build_bone", "build_torso", "torso_scale_factors", "anatomy"):
         import importlib
 
         anatomy = importlib.import_module(f"{__name__}.anatomy")

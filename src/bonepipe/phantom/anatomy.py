@@ -52,7 +52,11 @@ the 1.25 mm test, down to scale 0.2.  Below scale 0.2 the 0.25 mm offset is
 not guaranteed.
 
 ``scale`` multiplies every length about the torso origin (the unscaled
-meshes are built once and cached; scaling is exact).
+meshes are built once and cached; scaling is exact). Three factors scale the
+torso frame's x (left-right), y (anterior-posterior) and z (height) apart,
+so girth and height vary independently; a convex radius r then becomes at
+least r * min(s)^2 / max(s), so the 0.25 mm offset stays valid while
+min(s)^2 / max(s) >= 0.2 (:func:`torso_scale_factors` refuses less).
 
 Main dimensions (scale 1) and sources
 -------------------------------------
@@ -1137,7 +1141,46 @@ def _build_unscaled(name):
     return v, f
 
 
-def build_bone(name: str, scale: float = 1.0) -> trimesh.Trimesh:
+MIN_SCALE_BUDGET = 0.2  # min(s)^2 / max(s): the 1.25 mm offset budget at scale 1 then covers 0.25 mm
+
+
+def torso_scale_factors(scale) -> np.ndarray:
+    """The three per-axis factors (x, y, z of the torso frame) of a torso scale.
+
+    Parameters
+    ----------
+    scale : float or sequence of 3 floats
+        One factor for every axis, or x (left-right), y (anterior-posterior)
+        and z (height) apart.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (3,), float64.
+
+    Raises
+    ------
+    ValueError
+        For a scale that is not one or three positive finite numbers, or one
+        that would leave the built-in surfaces too sharp or thin for the
+        0.25 mm cortical offset (``min(s)^2 / max(s) < 0.2``).
+    """
+    try:
+        factors = np.broadcast_to(np.asarray(scale, dtype=np.float64), (3,)).copy()
+    except (TypeError, ValueError):
+        raise ValueError(f"torso scale must be a number or three numbers (x, y, z), got {scale!r}") from None
+    if not np.all(np.isfinite(factors)) or np.any(factors <= 0):
+        raise ValueError(f"torso scale must be positive, got {scale!r}")
+    budget = factors.min() ** 2 / factors.max()
+    if budget < MIN_SCALE_BUDGET:
+        raise ValueError(
+            f"torso scale {scale!r} is too small or too uneven: min^2/max = {budget:.3g} < {MIN_SCALE_BUDGET} "
+            "(the built-in surfaces would be too thin or sharp for the 0.25 mm cortical offset)"
+        )
+    return factors
+
+
+def build_bone(name: str, scale=1.0) -> trimesh.Trimesh:
     """Outer cortical surface of one bone, mm, LAS+ torso frame.
 
     The unscaled surface is built once per bone and cached (read-only arrays);
@@ -1147,8 +1190,9 @@ def build_bone(name: str, scale: float = 1.0) -> trimesh.Trimesh:
     ----------
     name : str
         A name of :data:`BONE_NAMES`.
-    scale : float
-        Multiplies every length about the torso origin (exact), > 0.
+    scale : float or sequence of 3 floats
+        Multiplies every length about the torso origin (exact), or x, y and z
+        apart (:func:`torso_scale_factors`).
 
     Returns
     -------
@@ -1158,23 +1202,22 @@ def build_bone(name: str, scale: float = 1.0) -> trimesh.Trimesh:
     Raises
     ------
     ValueError
-        For an unknown bone name or a scale that is not positive and finite.
+        For an unknown bone name or a scale :func:`torso_scale_factors` refuses.
     """
     bone_type(name)  # raises ValueError for unknown names
-    scale = float(scale)
-    if not np.isfinite(scale) or scale <= 0:
-        raise ValueError(f"scale must be positive, got {scale!r}")
+    factors = torso_scale_factors(scale)
     v, f = _build_unscaled(name)
-    return trimesh.Trimesh(v * scale, f.copy(), process=False, validate=False)
+    return trimesh.Trimesh(v * factors, f.copy(), process=False, validate=False)
 
 
-def build_torso(scale: float = 1.0) -> dict[str, trimesh.Trimesh]:
+def build_torso(scale=1.0) -> dict[str, trimesh.Trimesh]:
     """All 46 bones {name: mesh} in BONE_NAMES order.
 
     Parameters
     ----------
-    scale : float
-        Multiplies every length about the torso origin, > 0.
+    scale : float or sequence of 3 floats
+        Multiplies every length about the torso origin, or x, y and z apart
+        (:func:`torso_scale_factors`).
 
     Returns
     -------
@@ -1184,6 +1227,6 @@ def build_torso(scale: float = 1.0) -> dict[str, trimesh.Trimesh]:
     Raises
     ------
     ValueError
-        For a scale that is not positive and finite.
+        For a scale :func:`torso_scale_factors` refuses.
     """
     return {n: build_bone(n, scale) for n in BONE_NAMES}
