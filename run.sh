@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # Build the default workflow (the built-in 46-bone torso) on this machine.
 # Extra arguments go to snakemake, e.g.  ./run.sh --configfile config/test.yaml
+# Snakemake's output passes through bonepipe.runprogress, which adds the run's progress in bones
+# and steps after each finished job and names the failed bones at the end.
 set -euo pipefail
 cd "$(dirname "$0")"
 source scripts/setup-env.sh
 CORES="${CORES:-$(nproc)}"
 MEM_MB="${MEM_MB:-$(awk '/MemAvailable/ {print int($2 / 1024 * 0.9)}' /proc/meminfo)}"
-exec snakemake --cores "$CORES" --resources mem_mb="$MEM_MB" "$@"
+snakemake --cores "$CORES" --resources mem_mb="$MEM_MB" "$@" 2>&1 | python -m bonepipe.runprogress

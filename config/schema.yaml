@@ -51,6 +51,15 @@ properties:
     description: >-
       Directory the phantom's files go under, relative to the working directory (set by `cohort` for
       each of its phantoms; leave it empty).
+  mem_budget_mb:
+    type: [integer, "null"]
+    exclusiveMinimum: 0
+    default: null
+    description: >-
+      The most memory one job may ask for (MB). A bone whose largest job estimate is over it is
+      refused at its field stage, before any large allocation, with the estimate and what to change
+      (the other bones carry on). Empty: snakemake's `--resources mem_mb` where given, else this
+      machine's memory; set it on a cluster (its largest node's memory) to have the check there.
   seed:
     type: integer
     minimum: 0

@@ -189,6 +189,28 @@ def runtime_min(stage):
     return estimate
 
 
+PER_BONE_STAGES = ("field", "iso", "clip", "repair", "thin", "tune", "assemble", "render", "voxelize", "validate")
+
+
+def largest_job_mb(wildcards):
+    """The largest first-attempt mem_mb of the bone's stages (its field job checks it against the budget)."""
+    return max(mem_mb(stage)(wildcards, 1) for stage in PER_BONE_STAGES)
+
+
+def mem_budget_mb(wildcards):
+    """The most one job may ask for (MB): config mem_budget_mb, else --resources mem_mb, else this
+    machine's memory where jobs run here; 0 (no check) for a cluster without mem_budget_mb."""
+    if config["mem_budget_mb"]:
+        return config["mem_budget_mb"]
+    given = workflow.global_resources.get("mem_mb")
+    given = getattr(given, "value", given)
+    if isinstance(given, int) and given > 0:
+        return given
+    if workflow.local_exec:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") // 2**20
+    return 0
+
+
 def job_mem_mb(mb):
     """mem_mb where the need does not grow with the bone (``mb``), plus the job's own, grown on each retry."""
 

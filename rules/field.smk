@@ -23,6 +23,9 @@ rule field:
     resources:
         mem_mb=mem_mb("field"),
         runtime=runtime_min("field"),
+        # resources, not params: a new budget never reruns a bone
+        largest_job_mb=largest_job_mb,
+        mem_budget_mb=mem_budget_mb,
     params:
         cli=BONEPIPE,
         seed=config["seed"],
@@ -41,7 +44,8 @@ rule field:
         " --waves {output.waves} --seed {params.seed} --n-waves {params.n_waves}"
         " --wavelength-mm {params.wavelength} --spectral-width {params.width} {params.cone} {params.girdle}"
         " --samples-per-mm {params.samples} --buffer-mm {params.buffer} {params.full_box}"
-        " --volume-fraction {params.fraction} {params.centreline} --threads {threads} --log {log}"
+        " --volume-fraction {params.fraction} {params.centreline} --threads {threads}"
+        " --largest-job-mb {resources.largest_job_mb} --mem-budget-mb {resources.mem_budget_mb} --log {log}"
 
 
 rule centreline:

@@ -11,6 +11,7 @@ from bonepipe.cli import main
 from bonepipe.io.mesh import load_mesh
 
 THICKNESS_MM = 0.8
+BUDGET_MB = 1500  # over a 3 mm ball's largest job estimate, under a 25 mm ball's
 
 
 def ball(radius=10.0, centre=(0.0, 0.0, 0.0), subdivisions=4):
@@ -197,4 +198,35 @@ def test_a_broken_bone_fails_alone_in_the_workflow(tmp_path):
     assert not (tmp_path / "results/holed").exists() or not any((tmp_path / "results/holed").rglob("*.ply"))
     line = "holed: outer surface is not closed: 21 boundary edges (holes)"
     assert line in (tmp_path / "logs/holed/prepare.log").read_text()
+    assert line in res.stdout + res.stderr
+
+
+def test_a_bone_over_the_memory_budget_is_refused_naming_what_to_change():
+    from bonepipe.resources.model import check_mem_budget
+
+    check_mem_budget("T9", 9000, 12000)
+    check_mem_budget("T9", 90000, 0)  # no budget known: no check
+    with pytest.raises(ValueError, match=r"^scapula_L: its largest job needs an estimated 15,200 MB, over the memory"):
+        check_mem_budget("scapula_L", 15200, 12000)
+
+
+@pytest.mark.workflow
+def test_a_bone_over_the_memory_budget_fails_alone_before_its_field(tmp_path):
+    """mem_budget_mb between a small and a large bone's largest estimate: the large one stops at its field
+    job with the estimate and the budget in its log and the run's output; the small one goes on."""
+    ball(3.0).export(tmp_path / "small.ply")
+    ball(25.0).export(tmp_path / "large.ply")
+    (tmp_path / "bones.tsv").write_text(
+        f"name\ttype\tpath\tunits\nsmall\tvertebra\t{tmp_path / 'small.ply'}\tmm\n"
+        f"large\tvertebra\t{tmp_path / 'large.ply'}\tmm\n"
+    )
+    (tmp_path / "c.yaml").write_text(f"bone_sheet: {tmp_path / 'bones.tsv'}\nmem_budget_mb: {BUDGET_MB}\n")
+    targets = [f"results/{b}/work/iso.ply" for b in ("small", "large")]
+    res = snakemake(tmp_path, *targets, "--configfile", tmp_path / "c.yaml", "--cores", 2, cwd=tmp_path)
+    assert res.returncode != 0
+    assert (tmp_path / "results/small/work/iso.ply").exists()
+    assert not (tmp_path / "results/large/work/field.npz").exists()
+    line = "large: its largest job needs an estimated"
+    log = (tmp_path / "logs/large/field.log").read_text()
+    assert line in log and f"over the memory budget of {BUDGET_MB:,} MB" in log, log
     assert line in res.stdout + res.stderr

@@ -27,6 +27,7 @@ def cohort(tmp_path_factory):
     (work / "cohort.yaml").write_text(yaml.safe_dump(COHORT))
     res = snakemake(work, "--configfile", ROOT / "config" / "test.yaml", work / "cohort.yaml", "--cores", 2)
     assert res.returncode == 0, res.stderr[-5000:]
+    (work / "run.log").write_text(res.stdout + res.stderr)
     return work
 
 
@@ -73,3 +74,15 @@ def test_a_bad_phantom_is_refused_before_any_job(tmp_path):
     assert res.returncode != 0
     assert "cohort wide: torso_scale:" in res.stdout + res.stderr
     assert not (tmp_path / "cohort").exists()
+
+
+def test_run_progress_reads_snakemake_s_own_output(cohort):
+    """./run.sh's progress lines from this run's real output: two bones (one per phantom), every step."""
+    from bonepipe.runprogress import follow
+
+    lines = []
+    progress = follow((cohort / "run.log").read_text().splitlines(keepends=True), lines.append)
+    done, total = progress.steps
+    assert progress.bones_total == 2 and progress.bones_done == 2 and done == total > 20
+    assert progress.failed == {}
+    assert lines[-1].startswith("[bonepipe] 2 of 2 bones built in ")

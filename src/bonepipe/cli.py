@@ -20,7 +20,7 @@ from pathlib import Path
 
 from .io.files import atomic_write, link_or_copy, load_padded_field, read_json, save_npz, write_json
 from .io.mesh import load_mesh, load_mesh_arrays, load_mesh_with_flags, save_mesh, save_mesh_with_flags
-from .logs import configure_logging, peak_memory_mb, progress_reporter, start_heartbeat
+from .logs import configure_logging, peak_memory_mb, progress_reporter, stage_steps, start_heartbeat
 
 log = logging.getLogger("bonepipe")
 
@@ -43,7 +43,13 @@ def _axes_code(text: str) -> str:
 
 
 def scale_factors(text: str) -> list[float]:
-    """A torso scale from the command line: ``0.35`` or ``x,y,z`` (``0.35,0.35,0.4``), checked."""
+    """A torso scale from the command line: ``0.35`` or ``x,y,z`` (``0.35,0.35,0.4``), checked.
+
+    Returns
+    -------
+    list of float
+        The three per-axis factors (:func:`bonepipe.phantom.torso_scale_factors`).
+    """
     from .phantom import torso_scale_factors
 
     try:
@@ -87,8 +93,10 @@ def cmd_field(a: argparse.Namespace) -> None:
     """The ``field`` rule: the bone's field of Eq. (1) on its grid, and its waves and level."""
     from .frame import CentrelineFrame
     from .io.files import read_centreline
+    from .resources.model import check_mem_budget
     from .stages.field import generate_field
 
+    check_mem_budget(a.bone, a.largest_job_mb, a.mem_budget_mb)
     frame = None if a.centreline is None else CentrelineFrame(read_centreline(a.centreline))
     f = generate_field(
         load_mesh(a.inner),
@@ -137,9 +145,13 @@ def cmd_iso(a: argparse.Namespace) -> None:
     """The ``iso`` rule: the closed iso-surface of the field at its level (Eq. 2)."""
     from .stages.iso import extract_isosurface
 
+    step = stage_steps("iso", {"read": 0.15, "contour": 0.6, "write": 0.25})
+    step("read")
     G, origin, spacing, level = load_padded_field(a.field)
+    step("contour")
     mesh = extract_isosurface(G, origin, spacing, level, pad=False)
     del G
+    step("write")
     save_mesh(mesh, a.out)
 
 
@@ -147,9 +159,13 @@ def cmd_clip(a: argparse.Namespace) -> None:
     """The ``clip`` rule: the iso-surface solid intersected with the anchor surface, with vertex flags."""
     from .stages.clip import clip_to_bone
 
-    mesh, flags, info = clip_to_bone(
-        load_mesh(a.iso), load_mesh(a.anchor), band_min_faces=a.band_min_faces, bone=a.bone
-    )
+    step = stage_steps("clip", {"read": 0.12, "Booleans": 0.76, "write": 0.12})
+    step("read")
+    iso, anchor = load_mesh(a.iso), load_mesh(a.anchor)
+    step("Booleans")
+    mesh, flags, info = clip_to_bone(iso, anchor, band_min_faces=a.band_min_faces, bone=a.bone)
+    del iso
+    step("write")
     save_mesh_with_flags(mesh, flags, a.out)
     write_json(info, a.info)
 
@@ -158,7 +174,13 @@ def cmd_repair(a: argparse.Namespace) -> None:
     """The ``repair`` rule: the clipped surface made a closed 2-manifold without self-intersections."""
     from .stages.repair import repair_surface
 
-    mesh, flags, report = repair_surface(*load_mesh_with_flags(a.mesh), bone=a.bone)
+    step = stage_steps("repair", {"read": 0.1, "repair": 0.8, "write": 0.1})
+    step("read")
+    clipped, flags = load_mesh_with_flags(a.mesh)
+    step("repair")
+    mesh, flags, report = repair_surface(clipped, flags, bone=a.bone)
+    del clipped
+    step("write")
     save_mesh_with_flags(mesh, flags, a.out)
     write_json(report, a.info)
 
@@ -224,6 +246,7 @@ def cmd_tune(a: argparse.Namespace) -> None:
         sdf_sample_mm=a.sdf_sample_mm,
         margin_mm=a.margin_mm,
         bone=a.bone,
+        progress=progress_reporter("tune", every_s=0.0, unit="rounds at most"),
         threads=a.threads,
     )
     save_mesh(out, a.out)
@@ -232,11 +255,13 @@ def cmd_tune(a: argparse.Namespace) -> None:
 
 def cmd_assemble(a: argparse.Namespace) -> None:
     """The ``assemble`` rule: cortical, trabecular, bone and marrow surfaces (Eq. 3), each written when final."""
-    from .stages.assemble import assemble_bone
+    from .stages.assemble import ASSEMBLE_STEPS, assemble_bone
 
     paths = {"cortical": a.cortical, "trabecular": a.trabecular, "marrow": a.marrow, "bone": a.bone_mesh}
     # each mesh is written as soon as it is final (not all held at once); the info file last, so
     # a crash leaves the job incomplete for snakemake
+    step = stage_steps("assemble", ASSEMBLE_STEPS)
+    step("read")
     _, info = assemble_bone(
         load_mesh(a.outer),
         load_mesh(a.inner),
@@ -245,6 +270,7 @@ def cmd_assemble(a: argparse.Namespace) -> None:
         bone=a.bone,
         sink=lambda name, mesh: save_mesh(mesh, paths[name]),
         release_anchored=True,
+        step=step,
     )
     write_json(info, a.info)
 
@@ -271,7 +297,7 @@ def cmd_validate(a: argparse.Namespace) -> None:
 
     from .frame import CentrelineFrame
     from .io.nifti import load_labels_nifti
-    from .stages.validate import measure_bone
+    from .stages.validate import VALIDATE_STEPS, measure_bone
 
     with np.load(a.waves) as w:
         frame = CentrelineFrame.from_waves(w)
@@ -303,6 +329,7 @@ def cmd_validate(a: argparse.Namespace) -> None:
         ),
         known_stats=read_json(a.assemble_info),
         frame=frame,
+        step=stage_steps("validate", VALIDATE_STEPS),
     )
     write_json(metrics, a.out)
 
@@ -402,10 +429,18 @@ def cmd_render(a: argparse.Namespace) -> None:
     """The ``render`` rule: the bone's cut-away and thickness close-up figures."""
     from .stages.render import render_bone
 
+    # each figure loads the trabecular surface once (the close-up first, then the cut-away with the marrow)
+    step = stage_steps("render", {"thickness close-up": 0.35, "cut-away": 0.65})
+    loads = iter(["thickness close-up", "cut-away"])
+
+    def trabecular():
+        step(next(loads, "cut-away"))
+        return load_mesh_arrays(a.trabecular)
+
     with atomic_write(a.cutaway) as cutaway, atomic_write(a.thickness) as thickness:
         render_bone(
             load_mesh(a.cortical),
-            lambda: load_mesh_arrays(a.trabecular),
+            trabecular,
             lambda: load_mesh_arrays(a.marrow),
             cutaway_path=cutaway,
             thickness_path=thickness,
@@ -633,6 +668,8 @@ def build_parser() -> argparse.ArgumentParser:
         num("--buffer-mm"),
         num("--volume-fraction"),
         num("--threads", int),
+        num("--largest-job-mb", int, help="the bone's largest job estimate (MB), checked first"),
+        num("--mem-budget-mb", int, help="the most one job may ask for (MB); 0: no budget"),
     )
     f["field"].add_argument("--cone-deg", type=float, default=None, help="plate-like cone (deg); omit: isotropic")
     f["field"].add_argument(
@@ -642,6 +679,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--centreline", default=None, help="centreline CSV (x, y, z mm): draw the field in its frame; omit: world"
     )
     f["field"].add_argument("--full-box", action="store_true", help="evaluate the whole bounding box")
+
     add("centreline", cmd_centreline, "--outer", "--out", "--info", num("--margin-mm"))
     add(
         "density-scan",

@@ -51,7 +51,75 @@ def configure_logging(log_path: str | os.PathLike | None, bone: str | None = Non
     return root
 
 
-def progress_reporter(label: str, every_s: float = 10.0) -> Callable[[int, int], None]:
+# the running stage's progress as the heartbeat reads it: a function returning (fraction, note) or None
+_current: dict[str, Callable[[], tuple[float, str] | None]] = {}
+
+
+def _time_left(elapsed_s: float, fraction: float) -> str:
+    if not 0 < fraction < 1:
+        return "time left not yet known"
+    return f"about {elapsed_s * (1 - fraction) / fraction:.0f} s left"
+
+
+def stage_steps(label: str, weights: dict[str, float]) -> Callable[[str], None]:
+    """A ``step(name)`` callback for a stage made of a few steps of known shares of its time.
+
+    Each call marks the start of step ``name`` and logs the fraction done and the
+    time left; between calls the heartbeat (:func:`start_heartbeat`) reports the
+    fraction within the step from the rate of the steps done so far (capped
+    below the step's end, so a step that runs long never reads as finished).
+
+    Parameters
+    ----------
+    label : str
+        The stage (the lines' first word).
+    weights : dict of str to float
+        Every step's expected share of the stage's time, in the order they run
+        (any positive numbers; normalised). The first step's end gives the rate.
+
+    Returns
+    -------
+    Callable[[str], None]
+        ``step(name)``; a name not in ``weights`` raises ``ValueError``.
+    """
+    names = list(weights)
+    total = float(sum(weights.values()))
+    if total <= 0 or any(w < 0 for w in weights.values()):
+        raise ValueError(f"{label}: step weights must be non-negative with a positive sum, got {weights}")
+    start = time.time()
+    state = {"k": -1, "t": start}
+
+    def fraction_now() -> tuple[float, str] | None:
+        k = state["k"]
+        if k < 0:
+            return None
+        before = sum(weights[n] for n in names[:k]) / total
+        share = weights[names[k]] / total
+        if before > 0 and share > 0:  # the rate so far predicts this step's length
+            expected = (state["t"] - start) / before * share
+            before += share * min((time.time() - state["t"]) / expected, 0.9) if expected > 0 else 0.0
+        return before, names[k]
+
+    def step(name: str) -> None:
+        if name not in weights:
+            raise ValueError(f"{label}: unknown step {name!r} (steps: {', '.join(names)})")
+        state["k"], state["t"] = names.index(name), time.time()
+        fraction, _ = fraction_now()
+        log.info(
+            "%s: %s (step %d/%d, %.0f %% done, %s)",
+            label,
+            name,
+            state["k"] + 1,
+            len(names),
+            100 * fraction,
+            _time_left(time.time() - start, fraction),
+        )
+
+    _current["progress"] = fraction_now
+    return step
+
+
+def progress_reporter(label: str, every_s: float = 10.0, unit: str = "blocks") -> Callable[[int, int], None]:
     """A ``progress(done, total)`` callback that logs at most every ``every_s`` seconds and at the end.
 
     Parameters
@@ -61,25 +129,30 @@ def progress_reporter(label: str, every_s: float = 10.0) -> Callable[[int, int],
     every_s : float
         Least time between two lines (s); the call with ``done == total`` is
         always logged.
+    unit : str
+        What ``done`` and ``total`` count.
 
     Returns
     -------
     Callable[[int, int], None]
-        ``report(done, total)``, logging ``label: done/total blocks (percent),
+        ``report(done, total)``, logging ``label: done/total unit (percent),
         about N s left`` (the time left from the rate so far).
     """
-    state = {"t": 0.0, "start": time.time()}
+    state = {"t": 0.0, "start": time.time(), "fraction": None}
+    _current["progress"] = lambda: None if state["fraction"] is None else (state["fraction"], unit)
 
     def report(done: int, total: int) -> None:
         now = time.time()
+        state["fraction"] = done / max(total, 1)
         if done == total or now - state["t"] > every_s:
             state["t"] = now
             left = (now - state["start"]) * (total - done) / done if done else float("nan")
             log.info(
-                "%s: %d/%d blocks (%.0f %%), about %.0f s left",
+                "%s: %d/%d %s (%.0f %%), about %.0f s left",
                 label,
                 done,
                 total,
+                unit,
                 100.0 * done / max(total, 1),
                 left,
             )
@@ -130,8 +203,10 @@ def logged_peak_mb(log_path: str | os.PathLike) -> float:
 def start_heartbeat(label: str, every_s: float = 30.0) -> threading.Event:
     """Log ``label: running for N s (peak memory M MB)`` every ``every_s`` seconds until the event is set.
 
-    A stage without its own progress lines still shows in its log that it is
-    alive and how much memory it holds.
+    Where the stage reports its progress (:func:`stage_steps`,
+    :func:`progress_reporter`) the line also gives the fraction done and the
+    time left, so a long job's log shows how far it is at least every
+    ``every_s`` seconds.
 
     Parameters
     ----------
@@ -147,10 +222,16 @@ def start_heartbeat(label: str, every_s: float = 30.0) -> threading.Event:
     """
     stop = threading.Event()
     start = time.time()
+    _current.clear()  # a new stage: the last one's progress is not this one's
 
     def beat() -> None:
         while not stop.wait(every_s):
-            log.info("%s: running for %.0f s (peak memory %.0f MB)", label, time.time() - start, peak_memory_mb())
+            elapsed = time.time() - start
+            known = _current["progress"]() if "progress" in _current else None
+            done = (
+                "" if known is None else f"{100 * known[0]:.0f} % done ({known[1]}), {_time_left(elapsed, known[0])}; "
+            )
+            log.info("%s: %srunning for %.0f s (peak memory %.0f MB)", label, done, elapsed, peak_memory_mb())
 
     threading.Thread(target=beat, name=f"{label}-heartbeat", daemon=True).start()
     return stop

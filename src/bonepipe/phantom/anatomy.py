@@ -100,6 +100,7 @@ Where a robustness rule required it, thin structures were thickened
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from functools import cache
 
 import numpy as np
@@ -1144,7 +1145,7 @@ def _build_unscaled(name):
 MIN_SCALE_BUDGET = 0.2  # min(s)^2 / max(s): the 1.25 mm offset budget at scale 1 then covers 0.25 mm
 
 
-def torso_scale_factors(scale) -> np.ndarray:
+def torso_scale_factors(scale: float | Sequence[float]) -> np.ndarray:
     """The three per-axis factors (x, y, z of the torso frame) of a torso scale.
 
     Parameters
@@ -1180,7 +1181,7 @@ def torso_scale_factors(scale) -> np.ndarray:
     return factors
 
 
-def build_bone(name: str, scale=1.0) -> trimesh.Trimesh:
+def build_bone(name: str, scale: float | Sequence[float] = 1.0) -> trimesh.Trimesh:
     """Outer cortical surface of one bone, mm, LAS+ torso frame.
 
     The unscaled surface is built once per bone and cached (read-only arrays);
@@ -1210,7 +1211,7 @@ def build_bone(name: str, scale=1.0) -> trimesh.Trimesh:
     return trimesh.Trimesh(v * factors, f.copy(), process=False, validate=False)
 
 
-def build_torso(scale=1.0) -> dict[str, trimesh.Trimesh]:
+def build_torso(scale: float | Sequence[float] = 1.0) -> dict[str, trimesh.Trimesh]:
     """All 46 bones {name: mesh} in BONE_NAMES order.
 
     Parameters

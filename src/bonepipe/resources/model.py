@@ -386,3 +386,34 @@ def _two_regimes_mb(
     if predicted_faces > CLIP_SURELY_BAND * threshold:
         return band_mb
     return max(band_mb, whole_mb)
+
+
+def check_mem_budget(bone: str, largest_job_mb: int, budget_mb: int) -> None:
+    """Refuse a bone whose largest job would ask for more memory than any job may have.
+
+    Snakemake lowers a local job's ``mem_mb`` to what ``--resources`` allows
+    without a word, and a scheduler leaves a too-large job pending: either way
+    the bone would run out of memory hours later, so its first large stage
+    (field) calls this before it allocates anything.
+
+    Parameters
+    ----------
+    bone : str
+        The bone's name (for the message).
+    largest_job_mb : int
+        The largest of the bone's per-stage estimates (MB; ``mem_mb``, first attempt).
+    budget_mb : int
+        The most one job may ask for (MB); 0 or less: no budget known, no check.
+
+    Raises
+    ------
+    ValueError
+        One line naming the bone, the estimate, the budget and what to change.
+    """
+    if budget_mb <= 0 or largest_job_mb <= budget_mb:
+        return
+    raise ValueError(
+        f"{bone}: its largest job needs an estimated {largest_job_mb:,} MB, over the memory budget of "
+        f"{budget_mb:,} MB: build it where more is free (config mem_budget_mb, or snakemake --resources mem_mb) "
+        "or make it cheaper (a smaller torso_scale or bone, a larger thin.spacing_mm)"
+    )

@@ -36,6 +36,10 @@ from ..mesh.topology import drop_slivers, separate_coincident_vertices, surface_
 log = logging.getLogger("bonepipe")
 
 
+# assemble's steps and their shares of its time (full-size T9: 227 s; read: the caller's)
+ASSEMBLE_STEPS = {"read": 0.05, "Booleans": 0.75, "trabecular": 0.08, "marrow": 0.05, "bone and cortical": 0.07}
+
+
 def assemble_bone(
     outer: trimesh.Trimesh,
     inner: trimesh.Trimesh,
@@ -46,6 +50,7 @@ def assemble_bone(
     min_sliver_mm3: float = 1e-5,
     sink: Callable[[str, trimesh.Trimesh], None] | None = None,
     release_anchored: bool = False,
+    step: Callable[[str], None] | None = None,
 ) -> tuple[dict[str, trimesh.Trimesh], dict]:
     """Build the four compartments of one bone from its surfaces.
 
@@ -69,6 +74,10 @@ def assemble_bone(
     release_anchored : bool
         Empty ``anchored`` once the Booleans have their copy of it (for a
         caller that gives it up: its vertices are then not held twice).
+    step : callable, optional
+        ``step(name)`` at the start of each of :data:`ASSEMBLE_STEPS` but the
+        caller's ``read`` (:func:`bonepipe.logs.stage_steps`); None: no
+        progress lines.
 
     Returns
     -------
@@ -91,6 +100,7 @@ def assemble_bone(
     simulated medical imaging (the reference paper), Eq. (3).
     """
     meshes, info = {}, {}
+    step = step or (lambda name: None)
 
     def finish(name, make, empty_error=None):
         # ``make`` builds the mesh, so that this frame holds the only reference to it: the slivers
@@ -117,6 +127,7 @@ def assemble_bone(
 
     # trabecular = thinned ^ inner and marrow = inner - thinned, computed near the inner surface;
     # each result is built when popped, so one large surface is held at a time
+    step("Booleans")
     results, band_info = banded_booleans(
         anchored,
         inner,
@@ -126,12 +137,14 @@ def assemble_bone(
         release_big=release_anchored,
     )
     # (ruff's F821 below: the lambdas run inside finish, before the names are deleted)
+    step("trabecular")
     finish(
         "trabecular",
         lambda: results.pop("intersection")[0],  # noqa: F821
         f"{bone}: no trabecular bone inside the inner cortical surface",
     )
     free_dropped_meshes()
+    step("marrow")
     marrow = finish("marrow", lambda: results.pop("small_minus_big")[0])  # noqa: F821
     del results
     # the two Booleans partition the inner solid (a check on the band decomposition)
@@ -143,6 +156,7 @@ def assemble_bone(
     # bone = cortical U thinned = outer \ marrow; the marrow lies strictly inside the outer
     # surface (inside the inner one), so that difference is the outer surface plus the
     # marrow's surface turned inside out: no Boolean, and it shares the marrow's vertices
+    step("bone and cortical")
     total = trimesh.Trimesh(
         np.vstack([outer.vertices, marrow.vertices]),
         np.vstack([outer.faces, marrow.faces[:, ::-1] + len(outer.vertices)]),

@@ -24,6 +24,7 @@ Conn.D; a type that needs more gets it from the field (``bone_types``).
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 
 import numpy as np
 import trimesh
@@ -65,6 +66,7 @@ def tune_connectivity(
     margin_mm: float,
     bone: str = "bone",
     threads: int = 1,
+    progress: Callable[[int, int], None] | None = None,
 ) -> tuple[trimesh.Trimesh, dict]:
     """Lower the connectivity density of the trabecular surface to a target by cutting its thinnest necks.
 
@@ -92,6 +94,8 @@ def tune_connectivity(
         Bone name for messages.
     threads : int
         Threads of the shape diameter.
+    progress : callable(done, total), optional
+        Called after each round with the rounds done and ``max_rounds``.
 
     Returns
     -------
@@ -203,6 +207,8 @@ def tune_connectivity(
                 "genus": state["genus"],
             }
         )
+        if progress is not None:
+            progress(k + 1, max_rounds)  # an upper bound: most bones stop early, at their target
         log.info(
             "tune round %d: %d cuts, Conn.D %.2f mm^-3 (target %.2f), genus %d",
             k + 1,

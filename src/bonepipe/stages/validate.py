@@ -36,6 +36,16 @@ from ..morphometry.mesh import (
 log = logging.getLogger("bonepipe")
 
 
+# the steps of measure_bone and their shares of its time (full-size T9: 130 s)
+VALIDATE_STEPS = {
+    "trabecular surface": 0.2,
+    "Tb.Th": 0.1,
+    "voxel morphometry": 0.25,
+    "fabric": 0.4,
+    "marrow surface": 0.05,
+}
+
+
 def measure_bone(
     inner: trimesh.Trimesh,
     trabecular: trimesh.Trimesh | Callable[[], trimesh.Trimesh],
@@ -60,6 +70,7 @@ def measure_bone(
     fabric_cube_mm: float = 1.5,
     fabric_voxel_mm: float = 0.03,
     frame: CentrelineFrame | None = None,
+    step: Callable[[str], None] | None = None,
 ) -> dict:
     """Every metric of one bone, with units and methods (the content of ``metrics.json``).
 
@@ -112,6 +123,10 @@ def measure_bone(
         centreline's tangent at each cube; None: with the z axis (a bone
         drawn in the world frame).
 
+    step : callable, optional
+        ``step(name)`` at the start of each of :data:`VALIDATE_STEPS`
+        (:func:`bonepipe.logs.stage_steps`); None: no progress lines.
+
     Returns
     -------
     dict
@@ -131,6 +146,8 @@ def measure_bone(
     1468-1486 (nomenclature).
     """
     voxel_mm = float(labels_voxel_mm)
+    step = step or (lambda name: None)
+    step("trabecular surface")
     if callable(trabecular):
         trabecular = trabecular()
     st = known_surface_stats("trabecular", trabecular, known_stats)
@@ -141,9 +158,11 @@ def measure_bone(
     centres = subvolume_centres(inner, subvolume_mm, n_subvolumes, seed=seed) if n_subvolumes > 0 else np.zeros((0, 3))
     cubes = cube_boxes(centres, sample_mm) if len(centres) else None
     where = f"{len(centres)} cube(s) of {sample_mm:g} mm" if cubes else "the whole bone"
+    step("Tb.Th")
     t = time.time()
     th = sdf_length_stats(trabecular, sdf_rays, cubes=cubes) if sdf_rays > 0 else None
     t_sdf = time.time() - t
+    step("voxel morphometry")
     t = time.time()
     key = f"{voxel_mm:g}mm"
     vois = label_cube_morphometry(labels, voxel_info["origin_mm"], voxel_mm, centres, sample_mm) if cubes else []
@@ -174,6 +193,7 @@ def measure_bone(
         )
         log.info("validate: resolution check at %.3g mm in %.1f s", check_voxel_mm, time.time() - t)
     fabric = None
+    step("fabric")
     if n_fabric_cubes > 0:
         t = time.time()
         where_fabric = subvolume_centres(inner, fabric_cube_mm, n_fabric_cubes, seed=seed + 1)
@@ -198,6 +218,7 @@ def measure_bone(
     # every measure of the trabecular surface is done: let it go before the marrow loads
     del trabecular
     free_dropped_meshes()
+    step("marrow surface")
     if callable(marrow):
         marrow = marrow()
     sm = known_surface_stats("marrow", marrow, known_stats)
