@@ -83,3 +83,20 @@ def test_the_heartbeat_gives_the_fraction_done_where_the_stage_reports_it(caplog
         re.fullmatch(r"clip: \d+ % done \(Booleans\), about \d+ s left; running for \d+ s \(peak memory \d+ MB\)", b)
         for b in late
     ), late
+
+
+def test_a_step_that_counts_its_own_blocks_reports_the_fraction_from_them(caplog, monkeypatch):
+    import bonepipe.logs
+    from bonepipe.logs import stage_steps
+
+    now = {"t": 0.0}
+    monkeypatch.setattr(bonepipe.logs, "time", SimpleNamespace(time=lambda: now["t"]))
+    step = stage_steps("thin", {"shape diameter": 0.5, "extraction": 0.5})
+    with caplog.at_level(logging.INFO, logger="bonepipe"):
+        step("shape diameter")
+        now["t"] = 100.0
+        step("extraction")
+        now["t"] = 125.0
+        step.within(1, 4)  # a quarter of the extraction's blocks in 25 s
+    assert bonepipe.logs._current["progress"]() == (0.625, "extraction")
+    assert caplog.records[-1].getMessage() == "thin: extraction 1/4 (62 % done, about 75 s left)"

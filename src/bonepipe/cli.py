@@ -192,6 +192,9 @@ def cmd_thin(a: argparse.Namespace) -> None:
     from .frame import CentrelineFrame
     from .stages.thin import thin_trabecular
 
+    # shares of a full-size T6's thin (282 s): the shape diameter and the extraction about equal
+    step = stage_steps("thin", {"read": 0.03, "shape diameter": 0.42, "extraction": 0.45, "write": 0.1})
+    step("read")
     mesh, flags = load_mesh_with_flags(a.mesh)
     with np.load(a.waves) as w:
         q, theta, level = w["q"], w["theta"], float(w["level"])
@@ -213,12 +216,14 @@ def cmd_thin(a: argparse.Namespace) -> None:
         max_passes=a.max_passes,
         tolerance=a.tolerance,
         bone=a.bone,
-        progress=progress_reporter("thin"),
+        progress=step.within,
+        step=step,
         threads=a.threads,
         frame=frame,
         bv_tv_target_pct=a.bv_tv_target_pct,
         inner=load_mesh(a.inner) if a.bv_tv_target_pct is not None else None,
     )
+    step("write")
     save_mesh(out, a.out)
     write_json(info, a.info)
 

@@ -80,14 +80,17 @@ def stage_steps(label: str, weights: dict[str, float]) -> Callable[[str], None]:
     Returns
     -------
     Callable[[str], None]
-        ``step(name)``; a name not in ``weights`` raises ``ValueError``.
+        ``step(name)``; a name not in ``weights`` raises ``ValueError``. Its
+        attribute ``within(done, total)`` is a progress callback for the
+        current step's own blocks (the fraction within the step then comes
+        from them).
     """
     names = list(weights)
     total = float(sum(weights.values()))
     if total <= 0 or any(w < 0 for w in weights.values()):
         raise ValueError(f"{label}: step weights must be non-negative with a positive sum, got {weights}")
     start = time.time()
-    state = {"k": -1, "t": start}
+    state = {"k": -1, "t": start, "within": None, "logged": 0.0}
 
     def fraction_now() -> tuple[float, str] | None:
         k = state["k"]
@@ -95,7 +98,9 @@ def stage_steps(label: str, weights: dict[str, float]) -> Callable[[str], None]:
             return None
         before = sum(weights[n] for n in names[:k]) / total
         share = weights[names[k]] / total
-        if before > 0 and share > 0:  # the rate so far predicts this step's length
+        if state["within"] is not None:  # the step counts its own work
+            before += share * state["within"]
+        elif before > 0 and share > 0:  # the rate so far predicts this step's length
             expected = (state["t"] - start) / before * share
             before += share * min((time.time() - state["t"]) / expected, 0.9) if expected > 0 else 0.0
         return before, names[k]
@@ -103,7 +108,7 @@ def stage_steps(label: str, weights: dict[str, float]) -> Callable[[str], None]:
     def step(name: str) -> None:
         if name not in weights:
             raise ValueError(f"{label}: unknown step {name!r} (steps: {', '.join(names)})")
-        state["k"], state["t"] = names.index(name), time.time()
+        state["k"], state["t"], state["within"] = names.index(name), time.time(), None
         fraction, _ = fraction_now()
         log.info(
             "%s: %s (step %d/%d, %.0f %% done, %s)",
@@ -115,6 +120,24 @@ def stage_steps(label: str, weights: dict[str, float]) -> Callable[[str], None]:
             _time_left(time.time() - start, fraction),
         )
 
+    def within(done: int, total_work: int) -> None:
+        # a progress(done, total) callback for the current step's own blocks, logged every 10 s
+        state["within"] = done / max(total_work, 1)
+        now = time.time()
+        if done == total_work or now - state["logged"] > 10.0:
+            state["logged"] = now
+            fraction, name = fraction_now()
+            log.info(
+                "%s: %s %d/%d (%.0f %% done, %s)",
+                label,
+                name,
+                done,
+                total_work,
+                100 * fraction,
+                _time_left(now - start, fraction),
+            )
+
+    step.within = within
     _current["progress"] = fraction_now
     return step
 

@@ -89,6 +89,7 @@ def thin_trabecular(
     tolerance: float,
     bone: str = "bone",
     progress: Callable[[int, int], None] | None = None,
+    step: Callable[[str], None] | None = None,
     threads: int = 1,
     frame: CentrelineFrame | None = None,
     bv_tv_target_pct: float | None = None,
@@ -147,6 +148,9 @@ def thin_trabecular(
         Bone name for messages.
     progress : callable(done, total), optional
         Called after each slab of each pass.
+    step : callable(name), optional
+        ``step(name)`` at the start of ``"shape diameter"`` and ``"extraction"``
+        (:func:`bonepipe.logs.stage_steps`); None: no step lines.
     threads : int
         Threads for the SDF and the extraction; the result is the same for
         any number.
@@ -207,6 +211,8 @@ def thin_trabecular(
     log.info(
         "thin: shape diameter of %d faces, %d rays each (sampled every %g mm)", len(mesh.faces), rays, sdf_sample_mm
     )
+    step = step or (lambda name: None)
+    step("shape diameter")
     T0 = shape_diameter(mesh, **sdf)
     T, current, layers, passes, gain = T0, mesh, [], [], 1.0
     bv_tv_scaling = None
@@ -254,6 +260,8 @@ def thin_trabecular(
             d.mean(),
             d.max(),
         )
+        if k == 0:
+            step("extraction")
         largest, stats, n_components, total_volume, closed = _extract_largest(
             layers, anchor, q, theta, level, spacing_mm, progress, threads, frame
         )
