@@ -127,3 +127,34 @@ def test_rerun_submits_only_the_deleted_bone(on_slurm, built_test_torso):
     assert ("voxelize", victim) in ran
     assert {bone for _, bone in ran} == {victim}
     assert all(p.stat().st_mtime_ns == t for p, t in kept.items())
+
+
+def test_a_cohort_is_one_submission_with_each_phantom_under_its_own_tree(cluster, built_test_torso, tmp_path):
+    """Two phantoms through the profile in one run: every per-bone job of both a completed SLURM job
+    named for its phantom, the phantom without settings of its own byte-identical to the local build."""
+    import yaml
+
+    local, _ = built_test_torso
+    cohort = {"include": ["T1"], "cohort": {"base": {}, "wide": {"torso_scale": [0.4, 0.4, 0.35]}}}
+    (tmp_path / "cohort.yaml").write_text(yaml.safe_dump(cohort))
+    res = snakemake(
+        tmp_path,
+        "--configfile",
+        TEST_CONFIG,
+        tmp_path / "cohort.yaml",
+        "--profile",
+        ROOT / "profiles" / "slurm",
+        "--slurm-no-account",
+        cwd=tmp_path,
+    )
+    assert res.returncode == 0, (res.stdout + res.stderr)[-5000:]
+    records = job_records()
+    ran = {job for job_id, jobs in submitted(res, tmp_path).items() for job in jobs}
+    states = {records[job_id]["state"] for job_id in submitted(res, tmp_path)}
+    assert states == {"COMPLETED"}, states
+    for phantom in cohort["cohort"]:
+        for rule in ("torso", "prepare", "field", "thin", "assemble", "voxelize", "validate"):
+            assert (f"{phantom}_{rule}", "T1") in ran, (phantom, rule)
+    for name in ("trabecular.ply", "bone.ply", "marrow.ply", "cortical.ply", "labels.nii.gz", "metrics.json"):
+        assert filecmp.cmp(tmp_path / "cohort/base/results/T1" / name, local / "results/T1" / name, shallow=False)
+    assert (tmp_path / "cohort/wide/results/T1/metrics.json").exists()
