@@ -35,9 +35,13 @@ def ball():
 def test_band_booleans_equal_whole_booleans(ball):
     # like the thinned trabecular solid: cut just outside the surface it is intersected with
     big = gyroid_solid(clip_radius=4.15)
-    band, info = boolean.banded_booleans(big, ball, min_faces=0)
+    calls = []
+    band, info = boolean.banded_booleans(
+        big, ball, min_faces=0, progress=lambda done, total: calls.append((done, total))
+    )
     whole = boolean.whole_booleans(big, ball)
     assert info["path"] == "band" and 0 < info["band_face_fraction"] < 0.7
+    assert calls == [(k, 7) for k in range(1, 8)]  # the band's steps, in order, each once (no widening here)
     for op in boolean.OPS:
         mesh, on_small = band[op]
         ref, ref_on_small = whole[op]

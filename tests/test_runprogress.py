@@ -38,7 +38,8 @@ def test_progress_lines_count_bones_and_steps_and_name_the_failed_bones():
     text = "".join(written)
     ours = [line for line in text.splitlines() if line.startswith("[bonepipe]")]
     assert ours[0] == "[bonepipe] bones 0/2 built, steps 1/7 (14 %), 0:01 elapsed, about 0:06 left"
-    assert ours[3] == "[bonepipe] bones 1/2 built, steps 4/7 (57 %), 0:04 elapsed, about 0:03 left"
+    # once a bone is built, the bones pace the time left (1 of 2 in 4 min: 4 min more)
+    assert ours[3] == "[bonepipe] bones 1/2 built, steps 4/7 (57 %), 0:04 elapsed, about 0:04 left"
     assert progress.failed == {"T2": "thin"}
     assert ours[-1].startswith("[bonepipe] 1 of 2 bones built in 0:05; failed: T2 (thin)")
     assert "".join(line for line in text.splitlines(keepends=True) if not line.startswith("[bonepipe]")) == OUTPUT

@@ -145,7 +145,7 @@ def cmd_iso(a: argparse.Namespace) -> None:
     """The ``iso`` rule: the closed iso-surface of the field at its level (Eq. 2)."""
     from .stages.iso import extract_isosurface
 
-    step = stage_steps("iso", {"read": 0.15, "contour": 0.6, "write": 0.25})
+    step = stage_steps("iso", {"read": 0.2, "contour": 0.75, "write": 0.05})  # full-size T6: 4 s
     step("read")
     G, origin, spacing, level = load_padded_field(a.field)
     step("contour")
@@ -159,11 +159,11 @@ def cmd_clip(a: argparse.Namespace) -> None:
     """The ``clip`` rule: the iso-surface solid intersected with the anchor surface, with vertex flags."""
     from .stages.clip import clip_to_bone
 
-    step = stage_steps("clip", {"read": 0.12, "Booleans": 0.76, "write": 0.12})
+    step = stage_steps("clip", {"read": 0.04, "Booleans": 0.92, "write": 0.04})  # full-size T6: 14 s
     step("read")
     iso, anchor = load_mesh(a.iso), load_mesh(a.anchor)
     step("Booleans")
-    mesh, flags, info = clip_to_bone(iso, anchor, band_min_faces=a.band_min_faces, bone=a.bone)
+    mesh, flags, info = clip_to_bone(iso, anchor, band_min_faces=a.band_min_faces, bone=a.bone, progress=step.within)
     del iso
     step("write")
     save_mesh_with_flags(mesh, flags, a.out)
@@ -174,7 +174,7 @@ def cmd_repair(a: argparse.Namespace) -> None:
     """The ``repair`` rule: the clipped surface made a closed 2-manifold without self-intersections."""
     from .stages.repair import repair_surface
 
-    step = stage_steps("repair", {"read": 0.1, "repair": 0.8, "write": 0.1})
+    step = stage_steps("repair", {"read": 0.02, "repair": 0.96, "write": 0.02})  # full-size T6: 26 s
     step("read")
     clipped, flags = load_mesh_with_flags(a.mesh)
     step("repair")
@@ -192,8 +192,8 @@ def cmd_thin(a: argparse.Namespace) -> None:
     from .frame import CentrelineFrame
     from .stages.thin import thin_trabecular
 
-    # shares of a full-size T6's thin (282 s): the shape diameter and the extraction about equal
-    step = stage_steps("thin", {"read": 0.03, "shape diameter": 0.42, "extraction": 0.45, "write": 0.1})
+    # shares of a full-size T6's thin (222 s): the shape diameter and the extraction about equal
+    step = stage_steps("thin", {"read": 0.01, "shape diameter": 0.46, "extraction": 0.52, "write": 0.01})
     step("read")
     mesh, flags = load_mesh_with_flags(a.mesh)
     with np.load(a.waves) as w:
@@ -435,7 +435,7 @@ def cmd_render(a: argparse.Namespace) -> None:
     from .stages.render import render_bone
 
     # each figure loads the trabecular surface once (the close-up first, then the cut-away with the marrow)
-    step = stage_steps("render", {"thickness close-up": 0.35, "cut-away": 0.65})
+    step = stage_steps("render", {"thickness close-up": 0.3, "cut-away": 0.7})  # full-size T6: 28 s
     loads = iter(["thickness close-up", "cut-away"])
 
     def trabecular():

@@ -87,10 +87,17 @@ class RunProgress:
         return None
 
     def line(self) -> str:
-        """The run's progress: bones built, steps done, time elapsed and an estimate of the time left."""
+        """The run's progress: bones built, steps done, time elapsed and an estimate of the time left
+        (from the bones built once there are some, else from the steps)."""
         done, total = self.steps
         elapsed = self.clock() - self.start
-        left = f", about {_clock(elapsed * (total - done) / done)} left" if 0 < done < total else ""
+        # steps differ in length by 1000 x (tune against thin): once a bone is built, bones pace the run
+        if 0 < self.bones_done < self.bones_total:
+            left = f", about {_clock(elapsed * (self.bones_total - self.bones_done) / self.bones_done)} left"
+        elif 0 < done < total and self.bones_done < max(self.bones_total, 1):
+            left = f", about {_clock(elapsed * (total - done) / done)} left"
+        else:
+            left = ""
         bones = f"bones {self.bones_done}/{self.bones_total} built, " if self.bones_total else ""
         failed = f", {len(self.failed)} failed" if self.failed else ""
         pct = 100 * done // max(total, 1)

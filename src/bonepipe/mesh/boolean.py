@@ -41,7 +41,7 @@ import os
 import shutil
 import tempfile
 import weakref
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 import scipy.sparse
@@ -353,6 +353,7 @@ def banded_booleans(
     resolution_mm: float = 0.15,
     min_faces: int = 3_000_000,
     release_big: bool = False,
+    progress: Callable[[int, int], None] | None = None,
 ) -> tuple[dict[str, tuple[trimesh.Trimesh, np.ndarray]] | JoinedResults, dict]:
     """``big`` intersected with ``small`` and ``small`` minus ``big``, computed near ``small``.
 
@@ -378,6 +379,10 @@ def banded_booleans(
         Empty ``big`` (its arrays released) once its copy about the frame
         offset is made, for a caller that gives it up: the vertices of a
         surface of tens of millions of faces are not held twice.
+    progress : callable(done, total), optional
+        On the band path, called after each of its steps (the distance bound,
+        the split, the caps, the far pieces, the manifolds, each Boolean); a
+        widened band starts again after the distance bound.
 
     Returns
     -------
@@ -420,7 +425,7 @@ def banded_booleans(
         del big
         reason = None
         try:
-            results, info = _banded(store, small, ops, what, resolution_mm)
+            results, info = _banded(store, small, ops, what, resolution_mm, progress=progress)
         except BandError as exc:
             reason = str(exc)  # out of the except block: its traceback would hold the band's frames
         if reason is not None:
@@ -505,7 +510,7 @@ class _CapsCut(BandError):
         self.vertices = vertices
 
 
-def _banded(store, small, ops, what, resolution_mm, attempts=4):
+def _banded(store, small, ops, what, resolution_mm, attempts=4, progress=None):
     """The band path of :func:`banded_booleans` on a :class:`_SurfaceStore`: the band widened
     at failed loops, up to ``attempts`` tries."""
     # float32 coordinates throughout: what manifold3d returns for the band, bit for bit
@@ -526,11 +531,14 @@ def _banded(store, small, ops, what, resolution_mm, attempts=4):
     near = ~distance.farther_than(verts, BAND_REACH_EDGES * longest + BAND_MARGIN_MM)
     near[np.concatenate(needles) if needles else np.zeros(0, np.int64)] = True
     del needles, faces, verts  # the store's arrays only: it sets them aside for the Booleans
+    n_steps = 5 + len(ops)
+    report = (lambda done: progress(done, n_steps)) if progress is not None else (lambda done: None)
+    report(1)
     fills = {}  # loop triangulations, kept across tries: a widened band re-fills the new loops only
     for attempt in range(1, attempts + 1):
         try:
             free_dropped_meshes()  # the meshes of a failed try
-            return _band_once(store, near, small, ops, what, distance, fills)
+            return _band_once(store, near, small, ops, what, distance, fills, report)
         except _CapsCut as exc:
             if attempt == attempts:
                 raise
@@ -685,10 +693,11 @@ def _caps_meeting(vertices, caps, cap_loop, small, distance) -> np.ndarray:
     return np.unique(cap_loop[mine][nearest])
 
 
-def _band_once(store, near, small, ops, what, distance, fills=None):
+def _band_once(store, near, small, ops, what, distance, fills=None, report=lambda done: None):
     """One try of the band Booleans for the band given by ``near``; raises BandError when a check fails."""
     faces, verts = store["faces"], store["vertices"]
     band, loop, loop_label = split_band(faces, near)
+    report(2)
     fraction = float(band.mean()) if len(band) else 1.0
     info = {"path": "band", "band_face_fraction": fraction, "loops": int(loop_label.max() + 1) if len(loop) else 0}
     if band.all() or not band.any():
@@ -707,6 +716,7 @@ def _band_once(store, near, small, ops, what, distance, fills=None):
     band_f = local[faces[band]]
     band_v = verts[used].astype(np.float64)
     caps = cap_loops(band_v, local[loop], loop_label, band_f, cache=fills)
+    report(3)
     del local
     cap_loop = loop_of_vertex[used[caps[:, 0]]]
     if np.any(loop_of_vertex[used[caps]] != cap_loop[:, None]):
@@ -740,6 +750,7 @@ def _band_once(store, near, small, ops, what, distance, fills=None):
         [small_v[small_f[np.argmax(small_pieces == piece)]].mean(axis=0) for piece in np.unique(small_pieces)]
     )
     certificate = winding_numbers(points, verts, far_faces) + winding_numbers(points, verts, used[caps][:, ::-1])
+    report(4)
     # the far faces every result keeps (those inside), and their vertices' places in the results
     kept = np.zeros(len(faces), bool)
     kept[np.flatnonzero(~band)[far_inside[far_label]]] = True
@@ -771,6 +782,7 @@ def _band_once(store, near, small, ops, what, distance, fills=None):
     built_index, built_cap = _loop_vertices_and_caps(built_v, built_f, loop_keys)
     changed = _boundary_mismatch(built_index[built_f[built_cap]], np.searchsorted(loop_vertex, loop), len(loop_vertex))
     del built_v, built_f, built_index, built_cap
+    report(5)
     if len(changed):
         bad_loops = np.unique(loop_of_vertex[loop_vertex[changed]])
         raise _CapsCut(
@@ -813,6 +825,7 @@ def _band_once(store, near, small, ops, what, distance, fills=None):
             rv_to_out[on_loop] = target
         band_parts[op] = (rv[~on_loop], rv_to_out[rf[~cap_face]], from_small[~cap_face])
         del rv, rf, rv_index, on_loop, rv_to_out
+        report(6 + len(band_parts) - 1)
     del a, b
     if np.any(certificate != 0):
         raise BandError(

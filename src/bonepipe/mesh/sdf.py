@@ -18,7 +18,9 @@ value depends on where the surface sits (``docs/design.md``).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import nullcontext
 
 import numpy as np
 import trimesh
@@ -100,6 +102,7 @@ def shape_diameter(
     sample_mm: float = 0.0,
     vertices: np.ndarray | None = None,
     threads: int = 1,
+    progress: Callable[[int, int], None] | None = None,
 ) -> np.ndarray:
     """Per-vertex shape diameter (mm) of a closed, outward-oriented surface.
 
@@ -127,6 +130,9 @@ def shape_diameter(
     threads : int
         Threads casting batches of rays at once (Embree releases the GIL); the
         result does not depend on it.
+    progress : callable(done, total), optional
+        Called after each batch of faces cast from, with the batches done and
+        their number.
 
     Returns
     -------
@@ -187,11 +193,13 @@ def shape_diameter(
         return _trimmed_weighted_mean(length.reshape(-1, rays), weight)
 
     batches = [cast_from[s : s + _BATCH_FACES] for s in range(0, len(cast_from), _BATCH_FACES)]
-    if threads > 1:
-        with ThreadPoolExecutor(max_workers=threads) as pool:
-            values = np.concatenate(list(pool.map(cast, batches)))
-    else:
-        values = np.concatenate([cast(b) for b in batches])
+    done = []
+    with ThreadPoolExecutor(max_workers=threads) if threads > 1 else nullcontext() as pool:
+        for value in pool.map(cast, batches) if pool is not None else map(cast, batches):  # in order
+            done.append(value)
+            if progress is not None:
+                progress(len(done), len(batches))
+    values = np.concatenate(done) if done else np.zeros(0)
     if len(cast_from) < len(candidates):
         # a face not cast from takes the value of the nearest face cast from (that found a wall)
         found = values > 0

@@ -36,8 +36,8 @@ from ..mesh.topology import drop_slivers, separate_coincident_vertices, surface_
 log = logging.getLogger("bonepipe")
 
 
-# assemble's steps and their shares of its time (full-size T9: 227 s; read: the caller's)
-ASSEMBLE_STEPS = {"read": 0.05, "Booleans": 0.75, "trabecular": 0.08, "marrow": 0.05, "bone and cortical": 0.07}
+# assemble's steps and their shares of its time (full-size T6: 195 s; read: the caller's)
+ASSEMBLE_STEPS = {"read": 0.01, "Booleans": 0.77, "trabecular": 0.1, "marrow": 0.1, "bone and cortical": 0.02}
 
 
 def assemble_bone(
@@ -135,6 +135,7 @@ def assemble_bone(
         bone,
         min_faces=band_min_faces,
         release_big=release_anchored,
+        progress=getattr(step, "within", None),  # a stage_steps step counts the band's own steps
     )
     # (ruff's F821 below: the lambdas run inside finish, before the names are deleted)
     step("trabecular")

@@ -12,6 +12,7 @@ are flagged, so the thinning stage leaves the anchorage in place.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 
 import numpy as np
 import trimesh
@@ -23,7 +24,12 @@ log = logging.getLogger("bonepipe")
 
 
 def clip_to_bone(
-    solid: trimesh.Trimesh, anchor: trimesh.Trimesh, *, band_min_faces: int, bone: str = "bone"
+    solid: trimesh.Trimesh,
+    anchor: trimesh.Trimesh,
+    *,
+    band_min_faces: int,
+    bone: str = "bone",
+    progress: Callable[[int, int], None] | None = None,
 ) -> tuple[trimesh.Trimesh, np.ndarray, dict]:
     """Intersect a closed solid with a closed bone surface; keep the largest piece.
 
@@ -40,6 +46,8 @@ def clip_to_bone(
         is high).
     bone : str
         Bone name for messages.
+    progress : callable(done, total), optional
+        The band path's steps (:func:`bonepipe.mesh.boolean.banded_booleans`).
 
     Returns
     -------
@@ -58,7 +66,9 @@ def clip_to_bone(
         If the solid does not meet the bone interior, or manifold3d rejects
         a surface.
     """
-    results, band_info = banded_booleans(solid, anchor, ("intersection",), bone, min_faces=band_min_faces)
+    results, band_info = banded_booleans(
+        solid, anchor, ("intersection",), bone, min_faces=band_min_faces, progress=progress
+    )
     cut, face_from_anchor = results["intersection"]
     if len(cut.faces) == 0:
         raise ValueError(f"{bone}: the trabecular solid does not meet the bone interior")

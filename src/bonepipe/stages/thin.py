@@ -147,7 +147,8 @@ def thin_trabecular(
     bone : str
         Bone name for messages.
     progress : callable(done, total), optional
-        Called after each slab of each pass.
+        Called after each batch of the first shape diameter's rays and each
+        slab of each pass's extraction (the counts of the current step).
     step : callable(name), optional
         ``step(name)`` at the start of ``"shape diameter"`` and ``"extraction"``
         (:func:`bonepipe.logs.stage_steps`); None: no step lines.
@@ -213,7 +214,7 @@ def thin_trabecular(
     )
     step = step or (lambda name: None)
     step("shape diameter")
-    T0 = shape_diameter(mesh, **sdf)
+    T0 = shape_diameter(mesh, **sdf, progress=progress)
     T, current, layers, passes, gain = T0, mesh, [], [], 1.0
     bv_tv_scaling = None
     stopped = f"max_passes ({max_passes}) reached"

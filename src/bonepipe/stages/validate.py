@@ -36,13 +36,13 @@ from ..morphometry.mesh import (
 log = logging.getLogger("bonepipe")
 
 
-# the steps of measure_bone and their shares of its time (full-size T9: 130 s)
+# the steps of measure_bone and their shares of its time (full-size T6: 100 s)
 VALIDATE_STEPS = {
-    "trabecular surface": 0.2,
-    "Tb.Th": 0.1,
+    "trabecular surface": 0.17,
+    "Tb.Th": 0.07,
     "voxel morphometry": 0.25,
-    "fabric": 0.4,
-    "marrow surface": 0.05,
+    "fabric": 0.44,
+    "marrow surface": 0.07,
 }
 
 
