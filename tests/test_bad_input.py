@@ -179,20 +179,26 @@ def test_a_bone_too_thin_for_its_cortex(tmp_path, capsys):
     refused(tmp_path, capsys, "plate", tmp_path / "b.ply", "cannot offset the outer surface inward by 0.8 mm")
 
 
+def run_two_bones(tmp_path, bones, target, config=""):
+    """A bone sheet of two vertebrae ``{name: mesh}`` through snakemake to each one's ``target`` (a path
+    under results/BONE/); the completed process."""
+    rows = []
+    for name, mesh in bones.items():
+        mesh.export(tmp_path / f"{name}.ply")
+        rows.append(f"{name}\tvertebra\t{tmp_path / f'{name}.ply'}\tmm\n")
+    (tmp_path / "bones.tsv").write_text("name\ttype\tpath\tunits\n" + "".join(rows))
+    (tmp_path / "c.yaml").write_text(f"bone_sheet: {tmp_path / 'bones.tsv'}\n{config}")
+    targets = [f"results/{b}/{target}" for b in bones]
+    return snakemake(tmp_path, *targets, "--configfile", tmp_path / "c.yaml", "--cores", 2, cwd=tmp_path)
+
+
 @pytest.mark.workflow
 def test_a_broken_bone_fails_alone_in_the_workflow(tmp_path):
     """A bone sheet with a good and a holed bone: the good one is prepared, the broken one's log and the
     run's output give the one-line reason, and nothing of it is left behind."""
     good, holed = ball(6.0), ball(6.0)
     holed.update_faces(np.arange(len(holed.faces)) > 20)
-    good.export(tmp_path / "good.ply")
-    holed.export(tmp_path / "holed.ply")
-    (tmp_path / "bones.tsv").write_text(
-        f"name\ttype\tpath\tunits\ngood\tvertebra\t{tmp_path / 'good.ply'}\tmm\nholed\tvertebra\t{tmp_path / 'holed.ply'}\tmm\n"
-    )
-    (tmp_path / "c.yaml").write_text(f"bone_sheet: {tmp_path / 'bones.tsv'}\n")
-    targets = [f"results/{b}/work/shape.json" for b in ("good", "holed")]
-    res = snakemake(tmp_path, *targets, "--configfile", tmp_path / "c.yaml", "--cores", 2, cwd=tmp_path)
+    res = run_two_bones(tmp_path, {"good": good, "holed": holed}, "work/shape.json")
     assert res.returncode != 0
     assert (tmp_path / "results/good/work/shape.json").exists()
     assert not (tmp_path / "results/holed").exists() or not any((tmp_path / "results/holed").rglob("*.ply"))
@@ -214,15 +220,8 @@ def test_a_bone_over_the_memory_budget_is_refused_naming_what_to_change():
 def test_a_bone_over_the_memory_budget_fails_alone_before_its_field(tmp_path):
     """mem_budget_mb between a small and a large bone's largest estimate: the large one stops at its field
     job with the estimate and the budget in its log and the run's output; the small one goes on."""
-    ball(3.0).export(tmp_path / "small.ply")
-    ball(25.0).export(tmp_path / "large.ply")
-    (tmp_path / "bones.tsv").write_text(
-        f"name\ttype\tpath\tunits\nsmall\tvertebra\t{tmp_path / 'small.ply'}\tmm\n"
-        f"large\tvertebra\t{tmp_path / 'large.ply'}\tmm\n"
-    )
-    (tmp_path / "c.yaml").write_text(f"bone_sheet: {tmp_path / 'bones.tsv'}\nmem_budget_mb: {BUDGET_MB}\n")
-    targets = [f"results/{b}/work/iso.ply" for b in ("small", "large")]
-    res = snakemake(tmp_path, *targets, "--configfile", tmp_path / "c.yaml", "--cores", 2, cwd=tmp_path)
+    bones = {"small": ball(3.0), "large": ball(25.0)}
+    res = run_two_bones(tmp_path, bones, "work/iso.ply", f"mem_budget_mb: {BUDGET_MB}\n")
     assert res.returncode != 0
     assert (tmp_path / "results/small/work/iso.ply").exists()
     assert not (tmp_path / "results/large/work/field.npz").exists()

@@ -434,22 +434,15 @@ def cmd_render(a: argparse.Namespace) -> None:
     """The ``render`` rule: the bone's cut-away and thickness close-up figures."""
     from .stages.render import render_bone
 
-    # each figure loads the trabecular surface once (the close-up first, then the cut-away with the marrow)
-    step = stage_steps("render", {"thickness close-up": 0.3, "cut-away": 0.7})  # full-size T6: 28 s
-    loads = iter(["thickness close-up", "cut-away"])
-
-    def trabecular():
-        step(next(loads, "cut-away"))
-        return load_mesh_arrays(a.trabecular)
-
     with atomic_write(a.cutaway) as cutaway, atomic_write(a.thickness) as thickness:
         render_bone(
             load_mesh(a.cortical),
-            trabecular,
+            lambda: load_mesh_arrays(a.trabecular),
             lambda: load_mesh_arrays(a.marrow),
             cutaway_path=cutaway,
             thickness_path=thickness,
             closeup_mm=a.closeup_mm,
+            step=stage_steps("render", {"thickness close-up": 0.3, "cut-away": 0.7}),  # full-size T6: 28 s
         )
 
 

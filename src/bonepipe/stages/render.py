@@ -20,6 +20,7 @@ def render_bone(
     cutaway_path: str | os.PathLike,
     thickness_path: str | os.PathLike,
     closeup_mm: float,
+    step: Callable[[str], None] | None = None,
 ) -> None:
     """Render one bone's two report figures, offscreen.
 
@@ -35,8 +36,14 @@ def render_bone(
         The PNG files to write.
     closeup_mm : float
         Edge of the thickness-coloured close-up cube (mm).
+    step : callable, optional
+        ``step(name)`` before each figure, ``"thickness close-up"`` then
+        ``"cut-away"`` (:func:`bonepipe.logs.stage_steps`); None: no progress lines.
     """
     # the trabecular surface is loaded twice rather than held while the marrow loads: render is
     # the job of largest peak, and one whole surface at a time keeps it down
+    step = step or (lambda name: None)
+    step("thickness close-up")
     render_thickness_closeup(load_trabecular(), thickness_path, box_mm=closeup_mm)
+    step("cut-away")
     render_cutaway(cortical, load_trabecular, load_marrow, cutaway_path)
