@@ -5,7 +5,8 @@ this tree on the same inputs of a finished build (``--notemp``: the tuned
 surface is temporary), one after the other, and prints each one's wall time
 and peak memory (``/usr/bin/time``), its peak per million thinned faces, and
 whether the four output meshes are byte-identical, or else the same
-triangles in another order (a change that reorders faces, not the surfaces).
+triangles in another order (a change that reorders faces, not the surfaces);
+if neither, each mesh's volume, area, faces, genus and pieces side by side.
 
     python bench/assemble.py results/T9 --baseline COMMIT [--work DIR]
 
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import filecmp
+import json
 import os
 import subprocess
 import sys
@@ -34,6 +36,7 @@ from bonepipe.io.mesh import load_mesh_arrays  # noqa: E402
 from bonepipe.io.ply import ply_face_count  # noqa: E402
 
 MESHES = ("cortical", "trabecular", "marrow", "bone")
+MEASURES = ("volume_mm3", "area_mm2", "n_faces", "genus", "n_components")
 
 
 def run_assemble(src: Path, bone_dir: Path, out: Path, band_min_faces: int) -> tuple[float, float]:
@@ -101,6 +104,13 @@ def main() -> None:
         same_triangles(work / "out" / "baseline" / f"{n}.ply", work / "out" / "this" / f"{n}.ply") for n in MESHES
     )
     print(f"{args.bone_dir.name}: {faces} thinned faces; meshes byte-identical: {identical}; same triangles: {same}")
+    if not same:  # what changed, then: the surfaces' measures side by side
+        infos = {name: json.loads((work / "out" / name / "assemble.json").read_text()) for name in rows}
+        for n in MESHES:
+            for key in MEASURES:
+                a, b = infos["baseline"][n][key], infos["this"][n][key]
+                print(f"  {n} {key}: {a} -> {b} ({(b - a) / a * 100 if a else 0.0:+.4f} %)")
+        print(f"  band: {infos['baseline']['boolean'].get('path')} -> {infos['this']['boolean'].get('path')}")
     (bw, bp), (tw, tp) = rows["baseline"], rows["this"]
     print(f"time_ratio={bw / tw:.3f} memory_ratio={bp / tp:.3f} identical={identical} same_triangles={same}")
 

@@ -9,7 +9,7 @@ from manifold3d import Manifold
 
 from bonepipe.mesh import boolean
 from bonepipe.mesh.contour import contour_surface
-from bonepipe.mesh.convert import from_manifold
+from bonepipe.mesh.convert import from_manifold, to_manifold
 from bonepipe.mesh.topology import is_closed_oriented
 
 
@@ -25,6 +25,9 @@ def gyroid_solid(clip_radius=None, half=5.6, h=0.1):
     mesh, closed = contour_surface(np.asfortranarray(G, dtype=np.float32), np.full(3, -6.0), h, 0.0)
     assert closed
     return mesh
+
+
+CUBE_TOP = [(0, 0, 1), (1, 0, 1), (1, 1, 1), (0, 1, 1)]  # counter-clockwise seen from above
 
 
 @pytest.fixture(scope="module")
@@ -65,6 +68,45 @@ def test_band_booleans_equal_whole_booleans(ball):
     for op in boolean.OPS:
         assert np.array_equal(released[op][0].vertices, moved[op][0].vertices)
         assert np.array_equal(released[op][0].faces, moved[op][0].faces)
+
+
+def test_to_manifold_keep_vertices_keeps_a_vertex_of_coplanar_faces():
+    # a unit cube whose top face is four triangles about its centre: manifold3d merges them into
+    # one face and a Boolean drops the centre as redundant, though the cut is 0.4 mm away
+    box = trimesh.creation.box(bounds=[[0, 0, 0], [1, 1, 1]])
+    top = np.isclose(box.triangles_center[:, 2], 1)
+    corners = [int(np.flatnonzero(np.all(np.isclose(box.vertices, p), axis=1))[0]) for p in CUBE_TOP]
+    centre = len(box.vertices)
+    fan = [[a, b, centre] for a, b in zip(corners, corners[1:] + corners[:1])]
+    cube = trimesh.Trimesh(
+        np.vstack([box.vertices, [[0.5, 0.5, 1.0]]]), np.vstack([box.faces[~top], fan]), process=False
+    )
+    assert is_closed_oriented(cube)
+    cut = Manifold.cube((0.7, 2, 2)).translate((-0.1, -0.5, -0.5))
+
+    def keeps_centre(solid):
+        points = np.asarray((solid ^ cut).to_mesh().vert_properties)[:, :3]
+        return bool(np.all(points == [0.5, 0.5, 1.0], axis=1).any())
+
+    assert not keeps_centre(to_manifold(cube))
+    assert keeps_centre(to_manifold(cube, keep_vertices=True))
+
+
+def test_band_on_flat_walls_needs_no_widening(caplog):
+    # a box-clipped network has exactly coplanar marching-cubes faces on its walls, where the
+    # band's loops cross them: no loop vertex may be collapsed by the Booleans (the join would
+    # open and the band be widened and computed again)
+    big = gyroid_solid(half=3.0)
+    small = trimesh.creation.icosphere(4, radius=3.2)
+    calls = []
+    with caplog.at_level("INFO", logger="bonepipe"):
+        band, info = boolean.banded_booleans(big, small, min_faces=0, progress=lambda done, total: calls.append(done))
+    assert info["path"] == "band" and calls == list(range(1, 8))
+    assert "widened" not in caplog.text
+    whole = boolean.whole_booleans(big, small)
+    for op in boolean.OPS:
+        assert is_closed_oriented(band[op][0])
+        assert band[op][0].volume == pytest.approx(whole[op][0].volume, rel=1e-6)
 
 
 def test_surface_store_sets_its_arrays_aside_and_reads_them_back(ball, tmp_path, monkeypatch):

@@ -8,7 +8,8 @@ import pytest
 from manifold3d import Manifold
 
 from bonepipe.mesh.convert import from_manifold, to_manifold
-from bonepipe.mesh.rasterize import box_mask, box_measures
+from bonepipe.mesh.measure import longest_edge
+from bonepipe.mesh.rasterize import box_mask, box_measures, column_faces, crop_mesh, crop_to_boxes, faces_over_columns
 from bonepipe.morphometry.mesh import (
     label_morphometry,
     mesh_morphometry,
@@ -95,6 +96,25 @@ def test_box_mask_is_exact_point_in_polyhedron():
     inside = np.all(g.reshape(-1, 3) @ normals.T < offsets, axis=1).reshape(n, n, n)
     assert mask.any() and (~mask).any()
     assert np.array_equal(mask, inside)
+
+
+def test_one_pass_for_many_boxes_gives_each_box_what_the_whole_surface_gives():
+    # validate's cubes take their faces from one sub-surface of the trabecular surface, cut once
+    mesh = from_manifold(Manifold.sphere(1.0, 48) - Manifold.sphere(0.6, 32))
+    rng = np.random.default_rng(5)
+    los = rng.uniform(-1.2, 0.6, (5, 3))
+    his = los + 0.5
+    margin = longest_edge(mesh)
+    for axes in ((0, 1, 2), (2,)):
+        near = faces_over_columns(mesh, los, his, axes, margin)
+        assert 0 < len(near.faces) < len(mesh.faces)
+        for lo, hi in zip(los, his):
+            for got, want in zip(column_faces(near, lo, hi, axes, margin), column_faces(mesh, lo, hi, axes, margin)):
+                assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+    near, _ = crop_to_boxes(mesh, los, his)
+    for lo, hi in zip(los, his):
+        got, want = crop_mesh(near, lo, hi)[0], crop_mesh(mesh, lo, hi)[0]
+        assert np.array_equal(got.vertices, want.vertices) and np.array_equal(got.faces, want.faces)
 
 
 # ---------------------------------------------------------------- on the egg

@@ -333,7 +333,7 @@ def whole_booleans(
     """
     # only the small surface is made an original (its id tags its faces in the results);
     # as_original copies a solid, which for the large one is its biggest transient
-    a = to_manifold(big, f"{what}: large surface")
+    a = to_manifold(big, f"{what}: large surface", keep_vertices=True)  # as the band's (see _band_once)
     b = to_manifold(small, f"{what}: bounding surface").as_original()
     small_id = b.original_id()
     results = {}
@@ -769,7 +769,10 @@ def _band_once(store, near, small, ops, what, distance, fills=None, report=lambd
     del band_f, band_v
     if not is_closed_oriented(closed_band):
         raise BandError("the capped band is not closed")
-    a = to_manifold(closed_band, f"{what}: band")  # not as_original: see whole_booleans
+    # not as_original (see whole_booleans); every triangle its own face, so that no Boolean
+    # collapses a loop vertex whose faces and caps are coplanar (MC grids make exactly coplanar
+    # quads: on a full-size T6 one such vertex opened the join, and the widened retry cost 73 s)
+    a = to_manifold(closed_band, f"{what}: band", keep_vertices=True)
     b = to_manifold(small, f"{what}: bounding surface").as_original()
     small_id = b.original_id()
     del closed_band

@@ -20,7 +20,7 @@ if TYPE_CHECKING:
     import pyvista
 
 
-def to_manifold(mesh: trimesh.Trimesh, what: str = "mesh") -> manifold3d.Manifold:
+def to_manifold(mesh: trimesh.Trimesh, what: str = "mesh", *, keep_vertices: bool = False) -> manifold3d.Manifold:
     """Convert a closed, oriented triangle mesh to a manifold3d solid.
 
     The vertices go in as float64 (``Mesh64``); manifold3d checks the mesh as
@@ -32,6 +32,13 @@ def to_manifold(mesh: trimesh.Trimesh, what: str = "mesh") -> manifold3d.Manifol
         Closed, consistently oriented surface (mm).
     what : str
         Name of the surface in the error message.
+    keep_vertices : bool
+        Give every triangle its own face (manifold3d's ``face_id``). By
+        default manifold3d merges coplanar neighbours into one face, and a
+        Boolean then removes a vertex inside such a face, or on a straight
+        edge between two, as redundant, even far from the cut; with its own
+        face per triangle every vertex the result keeps is kept bit for bit
+        (what the band Booleans' join needs).
 
     Returns
     -------
@@ -48,6 +55,7 @@ def to_manifold(mesh: trimesh.Trimesh, what: str = "mesh") -> manifold3d.Manifol
     solid = Mesh64(
         vert_properties=np.array(mesh.vertices, dtype=np.float64, order="C").view(np.ndarray),
         tri_verts=np.array(mesh.faces, dtype=np.uint64, order="C").view(np.ndarray),
+        face_id=np.arange(len(mesh.faces), dtype=np.uint64) if keep_vertices else None,
     )
     try:
         m = Manifold(solid)

@@ -73,8 +73,34 @@ def crop_mesh(
     vertex_index : ndarray of int
         For each vertex of ``sub``, its index in ``mesh``.
     """
+    return crop_to_boxes(mesh, np.asarray(lo_mm, float)[None], np.asarray(hi_mm, float)[None])
+
+
+def crop_to_boxes(mesh: trimesh.Trimesh, los: np.ndarray, his: np.ndarray) -> tuple[trimesh.Trimesh, np.ndarray]:
+    """The faces of ``mesh`` with a vertex inside any of several boxes: :func:`crop_mesh` of their union.
+
+    One pass over the surface for all the boxes; :func:`crop_mesh` of the
+    result by one of the boxes gives that box's faces as it would from
+    ``mesh`` (the same faces and vertices, in the same order).
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        The surface (mm).
+    los, his : array-like (k, 3)
+        Lowest and highest corners of the boxes (mm), inclusive.
+
+    Returns
+    -------
+    sub : trimesh.Trimesh
+        The faces with at least one vertex in a box (whole faces, not cut).
+    vertex_index : ndarray of int
+        For each vertex of ``sub``, its index in ``mesh``.
+    """
     v = np.asarray(mesh.vertices)
-    inside = np.all((v >= np.asarray(lo_mm)) & (v <= np.asarray(hi_mm)), axis=1)
+    inside = np.zeros(len(v), bool)
+    for lo, hi in zip(np.asarray(los, float).reshape(-1, 3), np.asarray(his, float).reshape(-1, 3)):
+        inside |= np.all((v >= lo) & (v <= hi), axis=1)
     return keep_faces(mesh, inside[mesh.faces].any(axis=1))
 
 
@@ -126,6 +152,56 @@ def column_faces(
         used, inverse = np.unique(faces, return_inverse=True)
         out.append((v[used], inverse.reshape(-1, 3)))
     return out
+
+
+def faces_over_columns(
+    mesh: trimesh.Trimesh,
+    los: np.ndarray,
+    his: np.ndarray,
+    axes: Sequence[int] = (0, 1, 2),
+    margin_mm: float | None = None,
+) -> trimesh.Trimesh:
+    """The faces that :func:`column_faces` may take for any of several boxes, as one sub-surface.
+
+    A face is kept if a vertex lies within ``margin_mm`` of one of the boxes'
+    columns along one of ``axes`` (the preselection of :func:`column_faces`,
+    with the same comparisons), so :func:`column_faces` on the result gives
+    each box the same arrays as on ``mesh``: one pass over a surface of tens
+    of millions of faces for all the boxes, not one each.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        The surface (mm).
+    los, his : array-like (k, 3)
+        Lowest and highest corners of the boxes (mm).
+    axes : sequence of int
+        Axes (0 = x, 1 = y, 2 = z) of the columns that will be asked for.
+    margin_mm : float, optional
+        The margin that will be given to :func:`column_faces` (at least the
+        longest edge of ``mesh``, mm); None measures it.
+
+    Returns
+    -------
+    trimesh.Trimesh
+        The kept faces (whole, in their order) and the vertices they use (in
+        theirs).
+    """
+    if margin_mm is None:
+        margin_mm = longest_edge(mesh)
+    v = np.asarray(mesh.vertices)
+    coords = [np.ascontiguousarray(v[:, d]) for d in range(3)]  # contiguous: each test streams one array
+    keep = np.zeros(len(v), bool)
+    for lo, hi in zip(np.asarray(los, float).reshape(-1, 3), np.asarray(his, float).reshape(-1, 3)):
+        for axis in axes:
+            near = np.ones(len(v), bool)
+            for d in range(3):
+                if d != axis:
+                    near &= coords[d] > lo[d] - margin_mm
+                    near &= coords[d] < hi[d] + margin_mm
+            keep |= near
+    del coords
+    return keep_faces(mesh, keep[np.asarray(mesh.faces)].any(axis=1))[0]
 
 
 def _clip(vertices: np.ndarray, faces: np.ndarray, normal, origin) -> tuple[np.ndarray, np.ndarray]:

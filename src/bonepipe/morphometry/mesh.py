@@ -27,7 +27,15 @@ import numpy as np
 import trimesh
 
 from ..mesh.measure import face_volumes_areas, longest_edge, vertex_angle_defects
-from ..mesh.rasterize import column_faces, crop_mesh, mask_from_column, measures_from_columns, mesh_to_mask
+from ..mesh.rasterize import (
+    column_faces,
+    crop_mesh,
+    crop_to_boxes,
+    faces_over_columns,
+    mask_from_column,
+    measures_from_columns,
+    mesh_to_mask,
+)
 from ..mesh.sdf import shape_diameter
 from ..mesh.topology import surface_stats
 from .voxel import voxel_morphometry
@@ -234,9 +242,11 @@ def sdf_length_stats(
         sdf, area = shape_diameter(mesh, rays, cone_deg), _vertex_areas(mesh)
     else:
         parts_sdf, parts_area = [], []
-        for lo, hi in cubes:
-            lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-            sub, _ = crop_mesh(mesh, lo - margin_mm, hi + margin_mm)
+        boxes = [(np.asarray(lo, float), np.asarray(hi, float)) for lo, hi in cubes]
+        # one pass over the whole surface for all the cubes, then each cube from that
+        near, _ = crop_to_boxes(mesh, [lo - margin_mm for lo, _ in boxes], [hi + margin_mm for _, hi in boxes])
+        for lo, hi in boxes:
+            sub, _ = crop_mesh(near, lo - margin_mm, hi + margin_mm)
             if len(sub.faces) == 0:
                 continue
             core = np.all((sub.vertices >= lo) & (sub.vertices <= hi), axis=1)
@@ -439,6 +449,7 @@ def subvolume_morphometry(
     centres_mm: np.ndarray,
     cube_mm: float,
     voxel_size_mm: float,
+    margin_mm: float | None = None,
 ) -> list[dict]:
     """Voxel morphometry of the trabecular mesh in cubes voxelized at a fine voxel size.
 
@@ -459,6 +470,9 @@ def subvolume_morphometry(
         Cube edge (mm), rounded to a whole number of voxels.
     voxel_size_mm : float
         Voxel edge of the cubes (mm).
+    margin_mm : float, optional
+        At least the longest edge of ``trabecular`` (mm), if the caller knows
+        it; None measures it.
 
     Returns
     -------
@@ -472,11 +486,13 @@ def subvolume_morphometry(
     n = int(round(cube_mm / voxel_size_mm))
     edge = n * voxel_size_mm
     tv = edge**3
-    margin = longest_edge(trabecular)
+    centres = np.asarray(centres_mm, float).reshape(-1, 3)
+    margin = longest_edge(trabecular) if margin_mm is None else float(margin_mm)
+    near = faces_over_columns(trabecular, centres - 0.5 * edge, centres - 0.5 * edge + edge, margin_mm=margin)
     out = []
-    for c in np.asarray(centres_mm).reshape(-1, 3):
+    for c in centres:
         lo = c - 0.5 * edge
-        columns = column_faces(trabecular, lo, lo + edge, margin_mm=margin)
+        columns = column_faces(near, lo, lo + edge, margin_mm=margin)
         mask = mask_from_column(columns[2], lo, n, voxel_size_mm)
         if not mask.any():
             continue
@@ -560,6 +576,7 @@ def fabric_of_cubes(
     principal_axes: np.ndarray,
     seed: int = 0,
     min_intercepts: int = 50,
+    margin_mm: float | None = None,
 ) -> list[dict]:
     """The fabric (MIL) of the trabecular mesh in cubes voxelized from it, and its angle to the bone's axis.
 
@@ -585,6 +602,9 @@ def fabric_of_cubes(
         A cube whose lines cross the bone's surface fewer times than this in
         its median direction is left out: its intercept lengths would be
         those of the cube, not of the bone (a sparse bone in a small cube).
+    margin_mm : float, optional
+        At least the longest edge of ``trabecular`` (mm), if the caller knows
+        it; None measures it.
 
     Returns
     -------
@@ -597,11 +617,13 @@ def fabric_of_cubes(
 
     n = int(round(cube_mm / voxel_size_mm))
     edge = n * voxel_size_mm
-    margin = longest_edge(trabecular)
+    centres = np.asarray(centres_mm, float).reshape(-1, 3)
+    margin = longest_edge(trabecular) if margin_mm is None else float(margin_mm)
+    near = faces_over_columns(trabecular, centres - 0.5 * edge, centres - 0.5 * edge + edge, (2,), margin)
     out = []
-    for c, axis in zip(np.asarray(centres_mm, float).reshape(-1, 3), np.asarray(principal_axes, float).reshape(-1, 3)):
+    for c, axis in zip(centres, np.asarray(principal_axes, float).reshape(-1, 3)):
         lo = c - 0.5 * edge
-        mask = mask_from_column(column_faces(trabecular, lo, lo + edge, margin_mm=margin)[2], lo, n, voxel_size_mm)
+        mask = mask_from_column(column_faces(near, lo, lo + edge, axes=(2,), margin_mm=margin)[0], lo, n, voxel_size_mm)
         if not mask.any() or mask.all():
             continue
         f = fabric_tensor(mask, voxel_size_mm, seed=seed)  # the mask is indexed [x, y, z]

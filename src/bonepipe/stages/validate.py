@@ -15,6 +15,7 @@ import numpy as np
 import trimesh
 
 from ..frame import CentrelineFrame
+from ..mesh.measure import longest_edge
 from ..mesh.memory import free_dropped_meshes
 from ..mesh.topology import surface_stats
 from ..morphometry.mesh import (
@@ -157,6 +158,8 @@ def measure_bone(
     # metrics are measured there (cost independent of the bone's size); none -> whole bone
     centres = subvolume_centres(inner, subvolume_mm, n_subvolumes, seed=seed) if n_subvolumes > 0 else np.zeros((0, 3))
     cubes = cube_boxes(centres, sample_mm) if len(centres) else None
+    # the longest edge bounds the faces each cube's columns take: measured once for every cube
+    margin = longest_edge(trabecular) if len(centres) or n_fabric_cubes > 0 else 0.0
     where = f"{len(centres)} cube(s) of {sample_mm:g} mm" if cubes else "the whole bone"
     step("Tb.Th")
     t = time.time()
@@ -175,7 +178,7 @@ def measure_bone(
     log.info("validate: voxel morphometry at %.3g mm on %s in %.1f s", voxel_mm, label_where, time.time() - t)
     if len(centres):
         t = time.time()
-        subs = subvolume_morphometry(trabecular, centres, subvolume_mm, subvolume_voxel_mm)
+        subs = subvolume_morphometry(trabecular, centres, subvolume_mm, subvolume_voxel_mm, margin_mm=margin)
         voxel[f"{subvolume_voxel_mm:g}mm_subvolumes"] = subs
         if subs:
             voxel[f"{subvolume_voxel_mm:g}mm"] = mean_of_cubes(subs)
@@ -189,7 +192,7 @@ def measure_bone(
     if check_voxel_mm > 0 and len(centres):
         t = time.time()
         voxel["resolution_check"] = _resolution_check(
-            trabecular, centres[0], check_cube_mm, subvolume_voxel_mm, check_voxel_mm
+            trabecular, centres[0], check_cube_mm, subvolume_voxel_mm, check_voxel_mm, margin
         )
         log.info("validate: resolution check at %.3g mm in %.1f s", check_voxel_mm, time.time() - t)
     fabric = None
@@ -198,7 +201,9 @@ def measure_bone(
         t = time.time()
         where_fabric = subvolume_centres(inner, fabric_cube_mm, n_fabric_cubes, seed=seed + 1)
         axes = frame.tangent_at(where_fabric) if frame is not None else np.tile([0.0, 0.0, 1.0], (len(where_fabric), 1))
-        cubes_fabric = fabric_of_cubes(trabecular, where_fabric, fabric_cube_mm, fabric_voxel_mm, axes, seed=seed)
+        cubes_fabric = fabric_of_cubes(
+            trabecular, where_fabric, fabric_cube_mm, fabric_voxel_mm, axes, seed=seed, margin_mm=margin
+        )
         summary = fabric_summary(cubes_fabric)
         fabric = summary | {
             "principal_axis": "centreline tangent" if frame is not None else "z",
@@ -281,11 +286,16 @@ _CHECKED = ("Tb.Th_mm", "Tb.Sp_mm", "Conn.D_mm-3", "BV/TV_%")
 
 
 def _resolution_check(
-    trabecular: trimesh.Trimesh, centre_mm: np.ndarray, cube_mm: float, voxel_mm: float, fine_mm: float
+    trabecular: trimesh.Trimesh,
+    centre_mm: np.ndarray,
+    cube_mm: float,
+    voxel_mm: float,
+    fine_mm: float,
+    margin_mm: float,
 ) -> dict:
     """One cube measured at two voxel sizes, and the fine value's difference from the coarse (%)."""
-    coarse = subvolume_morphometry(trabecular, centre_mm[None], cube_mm, voxel_mm)
-    fine = subvolume_morphometry(trabecular, centre_mm[None], cube_mm, fine_mm)
+    coarse = subvolume_morphometry(trabecular, centre_mm[None], cube_mm, voxel_mm, margin_mm)
+    fine = subvolume_morphometry(trabecular, centre_mm[None], cube_mm, fine_mm, margin_mm)
     if not coarse or not fine:
         return {}
     c, f = coarse[0], fine[0]
