@@ -135,7 +135,9 @@ def render_cutaway(
     marrow_half = compact_polydata(*posterior_part(marrow() if callable(marrow) else marrow, centre[1]))
     free_dropped_meshes()  # the whole surfaces and their halves, now in VTK
     p.add_mesh(shell, color=CORTEX_COLOUR, opacity=0.35, smooth_shading=True)
-    p.add_mesh(trab, color=BONE_COLOUR, smooth_shading=True)
+    # flat: its faces are about a pixel across, and VTK's smoothed normals of millions of them took
+    # a third of the stage
+    p.add_mesh(trab, color=BONE_COLOUR)
     p.add_mesh(marrow_half, color=MARROW_COLOUR, opacity=0.25)
     p.view_vector((0.35, 1.0, 0.45), viewup=(0, 0, 1))
     p.reset_camera()

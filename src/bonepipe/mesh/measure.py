@@ -236,9 +236,10 @@ def vertex_angle_defects(mesh: trimesh.Trimesh, chunk: int = 1_000_000) -> np.nd
     for start in range(0, len(faces), chunk):
         f = faces[start : start + chunk]
         p = v[f]
+        edge = p[:, [1, 2, 0]] - p  # edge k runs from corner k to corner k + 1
+        # |a x b| is twice the area at every corner: one cross product a face, not three
+        twice_area = np.linalg.norm(np.cross(edge[:, 0], -edge[:, 2]), axis=1)
         for k in range(3):
-            a = p[:, (k + 1) % 3] - p[:, k]
-            b = p[:, (k + 2) % 3] - p[:, k]
-            angle = np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), np.einsum("ij,ij->i", a, b))
-            total += np.bincount(f[:, k], weights=angle, minlength=len(v))
+            dot = -np.einsum("ij,ij->i", edge[:, k], edge[:, (k + 2) % 3])
+            total += np.bincount(f[:, k], weights=np.arctan2(twice_area, dot), minlength=len(v))
     return 2.0 * np.pi - total
