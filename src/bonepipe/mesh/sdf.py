@@ -90,7 +90,13 @@ def _sample_indices(points: np.ndarray, sample_mm: float) -> np.ndarray:
     """One point per occupied cube of ``sample_mm`` (cells from the points' own box corner, so
     the choice moves with the mesh), as sorted indices into ``points``."""
     cell = np.floor((points - points.min(axis=0)) / sample_mm).astype(np.int64)
-    _, first = np.unique(cell, axis=0, return_index=True)
+    # one integer per cell (np.unique over rows sorts them as bytes, several times slower)
+    size = cell.max(axis=0) + 1 if len(cell) else np.ones(3, np.int64)
+    if np.prod(size.astype(float)) < 2**62:
+        cell = (cell[:, 0] * size[1] + cell[:, 1]) * size[2] + cell[:, 2]
+        _, first = np.unique(cell, return_index=True)
+    else:
+        _, first = np.unique(cell, axis=0, return_index=True)
     return np.sort(first)
 
 
@@ -223,7 +229,13 @@ def _trimmed_weighted_mean(length: np.ndarray, weight: np.ndarray) -> np.ndarray
     if not rows.any():
         return out
     L = length[rows]
-    med = np.nanmedian(L, axis=1, keepdims=True)
+    # the median of each row's valid lengths (NaN sorts last): np.nanmedian's values, 6 x faster
+    count = np.isfinite(L).sum(axis=1)
+    ordered = np.sort(L, axis=1)
+    r = np.arange(len(L))
+    low, high = ordered[r, (count - 1) // 2], ordered[r, count // 2]
+    med = np.where(count % 2 == 1, low, (low + high) / 2)[:, None]
+    del ordered
     sd = np.nanstd(L, axis=1, keepdims=True)
     keep = np.isfinite(L) & (np.abs(L - med) <= sd * (1 + 1e-9) + 1e-12)
     w = np.where(keep, weight[None, :], 0.0)
