@@ -7,7 +7,10 @@ after the other, and prints wall time and peak memory (``/usr/bin/time``) of
 each and the ratios baseline / this tree.
 
     python bench/stages.py --baseline COMMIT [--bone rib_L12] [--scale 1.0] [--max-passes 1] [--conn-d-target X]
-                           [--floor-s S]
+                           [--floor-s S] [--inputs results/T6]
+
+With ``--inputs`` the clip inputs are those of a finished ``--notemp``
+build (``results/{bone}``), not built again.
 
 With ``--floor-s`` (the bone's floor from bench/floor.py) each stage is also
 printed as a multiple of the floor, for both trees.
@@ -74,33 +77,27 @@ def accepts(src: Path, stage: str, flag: str) -> bool:
     return flag in subprocess.run(cmd, capture_output=True, text=True, env=env).stdout
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--baseline", required=True, help="git commit of the baseline code")
-    ap.add_argument("--bone", default="rib_L12")
-    ap.add_argument("--scale", type=float, default=1.0)
-    ap.add_argument("--work", help="working directory (default: a temporary one)")
-    ap.add_argument("--max-passes", type=int, default=1, help="thin passes (trees that know --max-passes)")
-    ap.add_argument("--thin-spacing-mm", type=float, default=0.07, help="grid of the thinned surface (mm)")
-    ap.add_argument("--conn-d-target", type=float, default=None, help="tune's Conn.D target (none: no tuning)")
-    ap.add_argument(
-        "--floor-s", type=float, default=None, help="the bone's floor (bench/floor.py): print each stage's multiple"
-    )
-    args = ap.parse_args()
+def link_inputs(bone_dir: Path, d: Path) -> None:
+    """The stage inputs from a finished ``--notemp`` build's ``results/{bone}`` (symbolic links)."""
+    wanted = {
+        "outer.ply": "outer.ply",
+        "inner.ply": "inner.ply",
+        "anchor.ply": "work/anchor.ply",
+        "waves.npz": "work/waves.npz",
+        "clipped.ply": "work/clipped.ply",
+    }
+    for name, rel in wanted.items():
+        src = (bone_dir / rel).resolve()
+        if not src.exists():
+            raise SystemExit(f"{bone_dir}: no {rel} (build the bone with --notemp)")
+        (d / name).unlink(missing_ok=True)
+        (d / name).symlink_to(src)
+    print(f"inputs from {bone_dir}", flush=True)
 
-    work = Path(args.work or tempfile.mkdtemp(prefix="bonepipe-stages-"))
-    work.mkdir(parents=True, exist_ok=True)
-    base_tree = baseline_tree(ROOT, work, args.baseline)
-    trees = {"baseline": base_tree / "src", "this": ROOT / "src"}
-    b, d = args.bone, work / "inputs"
-    d.mkdir(exist_ok=True)
-    now = trees["this"]
-    config = with_defaults(yaml.safe_load((ROOT / "config" / "config.yaml").read_text()))
-    sheet = pd.read_csv(ROOT / "config" / "torso.tsv", sep="\t", comment="#").set_index("name")
-    bone_type = sheet.loc[b, "type"]
-    structure = bone_type_settings(config, bone_type)
-    thin_cfg, seed = config["thin"], int(config["seed"])
-    cone = structure["cone_half_angle_deg"]
+
+def build_inputs(args, config: dict, sheet: pd.DataFrame, structure: dict, d: Path, now: Path) -> None:
+    """prepare, field, iso and clip of the bone with this tree's CLI, into ``d``."""
+    b, seed, cone = args.bone, int(config["seed"]), structure["cone_half_angle_deg"]
     print(f"inputs for {b} at scale {args.scale} in {d}", flush=True)
     timed(flags("torso", b, scale=args.scale, out=d / "bone.stl"), now, d / "torso.log")
     timed(
@@ -114,7 +111,8 @@ def main() -> None:
             inner=d / "inner.ply",
             anchor=d / "anchor.ply",
             info=d / "prepare.json",
-        ),
+        )
+        + ["--extent-range-mm", *(str(x) for x in structure["extent_range_mm"])],
         now,
         d / "prepare.log",
     )
@@ -153,6 +151,40 @@ def main() -> None:
         d / "clip.log",
     )
 
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--baseline", required=True, help="git commit of the baseline code")
+    ap.add_argument("--bone", default="rib_L12")
+    ap.add_argument("--scale", type=float, default=1.0)
+    ap.add_argument("--work", help="working directory (default: a temporary one)")
+    ap.add_argument("--max-passes", type=int, default=1, help="thin passes (trees that know --max-passes)")
+    ap.add_argument("--thin-spacing-mm", type=float, default=0.07, help="grid of the thinned surface (mm)")
+    ap.add_argument("--conn-d-target", type=float, default=None, help="tune's Conn.D target (none: no tuning)")
+    ap.add_argument(
+        "--floor-s", type=float, default=None, help="the bone's floor (bench/floor.py): print each stage's multiple"
+    )
+    ap.add_argument(
+        "--inputs", type=Path, default=None, help="results/{bone} of a --notemp build: its clip inputs, not built again"
+    )
+    args = ap.parse_args()
+
+    work = Path(args.work or tempfile.mkdtemp(prefix="bonepipe-stages-"))
+    work.mkdir(parents=True, exist_ok=True)
+    base_tree = baseline_tree(ROOT, work, args.baseline)
+    trees = {"baseline": base_tree / "src", "this": ROOT / "src"}
+    b, d = args.bone, work / "inputs"
+    d.mkdir(exist_ok=True)
+    now = trees["this"]
+    config = with_defaults(yaml.safe_load((ROOT / "config" / "config.yaml").read_text()))
+    sheet = pd.read_csv(ROOT / "config" / "torso.tsv", sep="\t", comment="#").set_index("name")
+    bone_type = sheet.loc[b, "type"]
+    structure = bone_type_settings(config, bone_type)
+    thin_cfg, seed = config["thin"], int(config["seed"])
+    if args.inputs is not None:
+        link_inputs(args.inputs, d)
+    else:
+        build_inputs(args, config, sheet, structure, d, now)
     rows, metrics = [], {}
     for name, src in trees.items():
         o = work / name
@@ -223,6 +255,8 @@ def main() -> None:
                 out=o / "metrics.json",
             ),
         }
+        if accepts(src, "voxelize", "--axes"):  # the built-in torso's frame
+            stages["voxelize"] += ["--axes", "LAS"]
         if accepts(src, "validate", "--assemble-info"):
             stages["validate"] += ["--assemble-info", str(o / "assemble.json")]
         if accepts(src, "validate", "--sample-mm"):
