@@ -129,6 +129,8 @@ def build_inputs(args, config: dict, sheet: pd.DataFrame, structure: dict, d: Pa
             wavelength_mm=structure["wavelength_mm"],
             spectral_width=structure["spectral_width"],
             threads=1,
+            largest_job_mb=0,  # no memory budget check here
+            mem_budget_mb=0,
             out=d / "field.npz",
             waves=d / "waves.npz",
             **({"cone_deg": cone} if cone is not None else {}),

@@ -1,9 +1,11 @@
 """Stage assemble (bonepipe.stages.assemble): cortical, trabecular, bone and marrow (Eq. 3)."""
 
+import numpy as np
 import pytest
 
 from bonepipe.mesh.convert import to_manifold
-from bonepipe.mesh.topology import is_closed_oriented, surface_stats
+from bonepipe.mesh.measure import component_volumes_areas
+from bonepipe.mesh.topology import face_components, is_closed_oriented, surface_stats
 from bonepipe.stages.assemble import assemble_bone
 
 
@@ -53,3 +55,22 @@ def test_sink_receives_every_mesh_and_nothing_is_kept(egg_pipeline, egg_assemble
         assert len(mesh.faces) == len(whole[name].faces), name
         assert mesh.volume == pytest.approx(whole[name].volume, rel=1e-12), name
     assert info["bone"] == whole_info["bone"]
+
+
+def test_dropped_slivers_are_counted_in_the_partition_check(egg_pipeline, egg_assembled):
+    # pieces under min_sliver_mm3 are dropped; the check that trabecular + marrow = inner adds
+    # their volume back (at a small scale a bone's many slivers sum to more than its tolerance)
+    outer, inner, _, _, thinned, _ = egg_pipeline
+    _, _, whole, whole_info = egg_assembled
+    labels = face_components(whole["trabecular"].faces, len(whole["trabecular"].vertices))
+    volumes, _ = component_volumes_areas(whole["trabecular"], labels, int(labels.max()) + 1)
+    assert len(volumes) >= 2
+    limit = float(np.sort(np.abs(volumes))[-2]) * 1.01  # all but the largest piece go
+    _, info = assemble_bone(outer, inner, thinned, band_min_faces=3_000_000, bone="egg", min_sliver_mm3=limit)
+    # the pieces of the default build but its largest, and the round-off slivers that build dropped
+    assert info["trabecular"]["slivers_dropped"] == len(volumes) - 1 + whole_info["trabecular"]["slivers_dropped"]
+    dropped = info["trabecular"]["slivers_volume_mm3"]
+    removed = whole["trabecular"].volume - info["trabecular"]["volume_mm3"]
+    assert dropped == pytest.approx(removed + whole_info["trabecular"]["slivers_volume_mm3"], rel=1e-9)
+    assert dropped > 1e-6 * inner.volume  # more than the check's tolerance: it passes only with them
+    assert abs(info["boolean"]["partition_error_mm3"]) < 1e-6 * inner.volume

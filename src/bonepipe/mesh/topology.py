@@ -413,6 +413,7 @@ def drop_slivers(
     min_volume_mm3: float = 1e-5,
     return_components: bool = False,
     in_place: bool = False,
+    dropped_volume: list[float] | None = None,
 ) -> tuple[trimesh.Trimesh, int] | tuple[trimesh.Trimesh, int, np.ndarray, tuple[np.ndarray, np.ndarray]]:
     """Remove surface components enclosing less than ``min_volume_mm3`` (Boolean round-off).
 
@@ -434,6 +435,9 @@ def drop_slivers(
         Compact ``mesh``'s own arrays rather than copy the kept faces (the
         caller gives ``mesh`` up: on a surface of tens of millions of faces a
         copy is gigabytes); the result is a view of them.
+    dropped_volume : list, optional
+        The signed volume (mm^3) of the removed components, summed, is
+        appended to it (a caller that checks a volume balance adds it back).
 
     Returns
     -------
@@ -456,6 +460,8 @@ def drop_slivers(
     n_comp = int(labels.max()) + 1
     vol, area = component_volumes_areas(mesh, labels, n_comp)
     small = np.abs(vol) < min_volume_mm3
+    if dropped_volume is not None:
+        dropped_volume.append(float(vol[small].sum()))
     out, n = mesh, 0
     if small.any():
         keep = ~small[labels]

@@ -105,7 +105,10 @@ def assemble_bone(
     def finish(name, make, empty_error=None):
         # ``make`` builds the mesh, so that this frame holds the only reference to it: the slivers
         # are dropped in its own arrays (no second copy of a surface of tens of millions of faces)
-        mesh, dropped, labels, measures = drop_slivers(make(), min_sliver_mm3, return_components=True, in_place=True)
+        sliver_volume = []
+        mesh, dropped, labels, measures = drop_slivers(
+            make(), min_sliver_mm3, return_components=True, in_place=True, dropped_volume=sliver_volume
+        )
         free_dropped_meshes()
         if empty_error and len(mesh.faces) == 0:
             raise ValueError(empty_error)
@@ -118,6 +121,7 @@ def assemble_bone(
         # closed (bonepipe.mesh.boolean); whole components of either are closed too
         info[name] = surface_stats(mesh, labels, closed=True, component_measures=measures)
         info[name]["slivers_dropped"] = dropped
+        info[name]["slivers_volume_mm3"] = sliver_volume[0]
         del labels, measures
         if sink is None:
             meshes[name] = mesh
@@ -148,9 +152,11 @@ def assemble_bone(
     step("marrow")
     marrow = finish("marrow", lambda: results.pop("small_minus_big")[0])  # noqa: F821
     del results
-    # the two Booleans partition the inner solid (a check on the band decomposition)
+    # the two Booleans partition the inner solid (a check on the band decomposition), with the
+    # slivers dropped from either (each under min_sliver_mm3; at a small scale their sum is over
+    # the tolerance: 137 from a quarter-size T6's trabecular surface, 3.1e-4 mm3)
     inner_volume = float(surface_stats(inner)["volume_mm3"])
-    closure = info["trabecular"]["volume_mm3"] + info["marrow"]["volume_mm3"] - inner_volume
+    closure = sum(info[n]["volume_mm3"] + info[n]["slivers_volume_mm3"] for n in ("trabecular", "marrow")) - inner_volume
     info["boolean"] = dict(band_info, partition_error_mm3=closure)
     if abs(closure) > 1e-6 * inner_volume + 1e-6:
         raise ValueError(f"{bone}: trabecular + marrow differ from the inner volume by {closure:.3g} mm3")
