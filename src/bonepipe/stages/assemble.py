@@ -156,7 +156,9 @@ def assemble_bone(
     # slivers dropped from either (each under min_sliver_mm3; at a small scale their sum is over
     # the tolerance: 137 from a quarter-size T6's trabecular surface, 3.1e-4 mm3)
     inner_volume = float(surface_stats(inner)["volume_mm3"])
-    closure = sum(info[n]["volume_mm3"] + info[n]["slivers_volume_mm3"] for n in ("trabecular", "marrow")) - inner_volume
+    closure = (
+        sum(info[n]["volume_mm3"] + info[n]["slivers_volume_mm3"] for n in ("trabecular", "marrow")) - inner_volume
+    )
     info["boolean"] = dict(band_info, partition_error_mm3=closure)
     if abs(closure) > 1e-6 * inner_volume + 1e-6:
         raise ValueError(f"{bone}: trabecular + marrow differ from the inner volume by {closure:.3g} mm3")
