@@ -95,7 +95,7 @@ def link_inputs(bone_dir: Path, d: Path) -> None:
     print(f"inputs from {bone_dir}", flush=True)
 
 
-def build_inputs(args, config: dict, sheet: pd.DataFrame, structure: dict, d: Path, now: Path) -> None:
+def build_inputs(args, config: dict, structure: dict, d: Path, now: Path) -> None:
     """prepare, field, iso and clip of the bone with this tree's CLI, into ``d``."""
     b, seed, cone = args.bone, int(config["seed"]), structure["cone_half_angle_deg"]
     print(f"inputs for {b} at scale {args.scale} in {d}", flush=True)
@@ -186,7 +186,7 @@ def main() -> None:
     if args.inputs is not None:
         link_inputs(args.inputs, d)
     else:
-        build_inputs(args, config, sheet, structure, d, now)
+        build_inputs(args, config, structure, d, now)
     rows, metrics = [], {}
     for name, src in trees.items():
         o = work / name

@@ -141,11 +141,10 @@ def column_faces(
     f = np.asarray(mesh.faces)
     if margin_mm is None:
         margin_mm = longest_edge(mesh)
-    near = (v > lo - margin_mm) & (v < hi + margin_mm)  # (n, 3) per axis
     out = []
     for axis in axes:
         others = [d for d in range(3) if d != axis]
-        cand = np.flatnonzero(near[:, others].all(axis=1)[f].any(axis=1))
+        cand = np.flatnonzero(_near_column(v, lo, hi, axis, margin_mm)[f].any(axis=1))
         tri = v[f[cand]]
         meets = (tri.max(axis=1) > lo) & (tri.min(axis=1) < hi)
         faces = f[cand[meets[:, others].all(axis=1)]]
@@ -194,14 +193,21 @@ def faces_over_columns(
     keep = np.zeros(len(v), bool)
     for lo, hi in zip(np.asarray(los, float).reshape(-1, 3), np.asarray(his, float).reshape(-1, 3)):
         for axis in axes:
-            near = np.ones(len(v), bool)
-            for d in range(3):
-                if d != axis:
-                    near &= coords[d] > lo[d] - margin_mm
-                    near &= coords[d] < hi[d] + margin_mm
-            keep |= near
+            keep |= _near_column(coords, lo, hi, axis, margin_mm)
     del coords
     return keep_faces(mesh, keep[np.asarray(mesh.faces)].any(axis=1))[0]
+
+
+def _near_column(coords, lo: np.ndarray, hi: np.ndarray, axis: int, margin_mm: float) -> np.ndarray:
+    """Per vertex: within ``margin_mm`` of the box's column along ``axis`` (strictly, on the two
+    other axes); ``coords`` is the (n, 3) vertices or their three coordinate arrays."""
+    near = None
+    for d in range(3):
+        if d != axis:
+            x = coords[:, d] if isinstance(coords, np.ndarray) else coords[d]
+            test = (x > lo[d] - margin_mm) & (x < hi[d] + margin_mm)
+            near = test if near is None else near & test
+    return near
 
 
 def _clip(vertices: np.ndarray, faces: np.ndarray, normal, origin) -> tuple[np.ndarray, np.ndarray]:

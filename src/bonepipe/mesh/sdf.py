@@ -89,14 +89,11 @@ def _tangents(local: np.ndarray, faces: np.ndarray, inward: np.ndarray) -> tuple
 def _sample_indices(points: np.ndarray, sample_mm: float) -> np.ndarray:
     """One point per occupied cube of ``sample_mm`` (cells from the points' own box corner, so
     the choice moves with the mesh), as sorted indices into ``points``."""
+    if len(points) == 0:
+        return np.zeros(0, np.int64)
     cell = np.floor((points - points.min(axis=0)) / sample_mm).astype(np.int64)
     # one integer per cell (np.unique over rows sorts them as bytes, several times slower)
-    size = cell.max(axis=0) + 1 if len(cell) else np.ones(3, np.int64)
-    if np.prod(size.astype(float)) < 2**62:
-        cell = (cell[:, 0] * size[1] + cell[:, 1]) * size[2] + cell[:, 2]
-        _, first = np.unique(cell, return_index=True)
-    else:
-        _, first = np.unique(cell, axis=0, return_index=True)
+    _, first = np.unique(np.ravel_multi_index(cell.T, tuple(cell.max(axis=0) + 1)), return_index=True)
     return np.sort(first)
 
 
@@ -235,7 +232,6 @@ def _trimmed_weighted_mean(length: np.ndarray, weight: np.ndarray) -> np.ndarray
     r = np.arange(len(L))
     low, high = ordered[r, (count - 1) // 2], ordered[r, count // 2]
     med = np.where(count % 2 == 1, low, (low + high) / 2)[:, None]
-    del ordered
     sd = np.nanstd(L, axis=1, keepdims=True)
     keep = np.isfinite(L) & (np.abs(L - med) <= sd * (1 + 1e-9) + 1e-12)
     w = np.where(keep, weight[None, :], 0.0)

@@ -444,6 +444,15 @@ def subvolume_centres(inner: trimesh.Trimesh, cube_mm: float, n_cubes: int, seed
     return np.array(centres)
 
 
+def _cube_columns(trabecular, centres_mm, edge_mm: float, axes, margin_mm: float | None):
+    """The cubes' centres as an (n, 3) array, the faces over their columns (one pass over the whole
+    surface, :func:`bonepipe.mesh.rasterize.faces_over_columns`) and the margin they were taken with."""
+    centres = np.asarray(centres_mm, float).reshape(-1, 3)
+    margin = longest_edge(trabecular) if margin_mm is None else float(margin_mm)
+    lo = centres - 0.5 * edge_mm  # as each cube computes its own corners, bit for bit
+    return centres, faces_over_columns(trabecular, lo, lo + edge_mm, axes, margin), margin
+
+
 def subvolume_morphometry(
     trabecular: trimesh.Trimesh,
     centres_mm: np.ndarray,
@@ -486,9 +495,7 @@ def subvolume_morphometry(
     n = int(round(cube_mm / voxel_size_mm))
     edge = n * voxel_size_mm
     tv = edge**3
-    centres = np.asarray(centres_mm, float).reshape(-1, 3)
-    margin = longest_edge(trabecular) if margin_mm is None else float(margin_mm)
-    near = faces_over_columns(trabecular, centres - 0.5 * edge, centres - 0.5 * edge + edge, margin_mm=margin)
+    centres, near, margin = _cube_columns(trabecular, centres_mm, edge, (0, 1, 2), margin_mm)
     out = []
     for c in centres:
         lo = c - 0.5 * edge
@@ -617,9 +624,7 @@ def fabric_of_cubes(
 
     n = int(round(cube_mm / voxel_size_mm))
     edge = n * voxel_size_mm
-    centres = np.asarray(centres_mm, float).reshape(-1, 3)
-    margin = longest_edge(trabecular) if margin_mm is None else float(margin_mm)
-    near = faces_over_columns(trabecular, centres - 0.5 * edge, centres - 0.5 * edge + edge, (2,), margin)
+    centres, near, margin = _cube_columns(trabecular, centres_mm, edge, (2,), margin_mm)
     out = []
     for c, axis in zip(centres, np.asarray(principal_axes, float).reshape(-1, 3)):
         lo = c - 0.5 * edge
