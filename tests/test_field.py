@@ -75,6 +75,22 @@ def test_gradient_matches_finite_difference(waves):
     assert fg[1, 6, 5, 5] == pytest.approx(fd, rel=2e-3, abs=2e-3)
 
 
+def test_block_and_gradient_match_the_direct_sums_at_the_thinning_grid(waves):
+    # the blocks' NUFFT (upsampling 1.25) against Eq. (1) and its analytic gradient, summed
+    # directly: within float32 round-off of the values (|G| up to about 4, |grad G| about 40)
+    q, theta = waves
+    origin, shape, h = np.array([4.1, -2.3, 7.7]), (21, 17, 13), 0.07
+    fg = randomfield.field_and_gradient_block(origin, shape, h, q, theta)
+    axes = [origin[d] + h * np.arange(shape[d]) for d in range(3)]
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    phase = pts @ q.T + theta
+    scale = np.sqrt(2.0 / len(q))
+    G = scale * np.cos(phase).sum(axis=1)
+    grad = -scale * np.sin(phase) @ q
+    assert np.max(np.abs(fg[0].ravel() - G)) < 1e-6
+    assert np.max(np.abs(fg[1:].reshape(3, -1).T - grad)) < 1e-5
+
+
 def test_restricted_evaluation_is_identical_where_active(waves):
     q, theta = waves
     shape = (60, 50, 40)

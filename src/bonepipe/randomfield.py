@@ -27,6 +27,9 @@ from scipy.special import erfinv
 from .frame import CentrelineFrame
 
 OUTSIDE_VALUE = -20.0  # field value written where the field is not evaluated
+# finufft's upsampling factor for the grid blocks (type 1; the type-3 points keep its default 2,
+# where spreading the many points costs more than the FFT)
+_TYPE1_UPSAMPFAC = 1.25
 
 # a point in mm (a grid's origin, a box's corner), as an array or a sequence of three numbers
 Point = np.ndarray | Sequence[float]
@@ -327,7 +330,11 @@ def _nufft_block(origin_mm, shape, spacing_mm, q, theta, eps, gradient=False):
         np.ascontiguousarray(qh[:, 2]),
         np.ascontiguousarray(strengths, dtype=np.complex128),
         shape,
-        eps=eps,
+        # with ~1000 waves the FFT of the upsampled grid is the cost: upsampling 1.25 (not 2)
+        # makes it 4 x smaller; its error is twice sigma 2's at one eps, so a tenth of eps keeps
+        # it below (measured 1.4e-8 against 1.6e-7 at eps 1e-7), at a sixth of the time
+        eps=eps / 10,
+        upsampfac=_TYPE1_UPSAMPFAC,
         isign=1,
         nthreads=1,  # one thread per block: results bit-identical run to run
         modeord=0,
