@@ -171,6 +171,47 @@ def test_thinned_surface_is_the_same_slab_by_slab(egg_thinning_args):
     assert many.area == pytest.approx(one.area, rel=1e-6)
 
 
+def test_a_sloped_bone_is_joined_exactly_from_slabs_of_other_boxes():
+    # a rod at 50 degrees to z: each slab of 4 planes holds another box of the grid's columns,
+    # and the joined surface is the one slab's, closed (the shared planes' points bit for bit)
+    import trimesh
+
+    from bonepipe import randomfield
+
+    rod = trimesh.creation.cylinder(radius=1.2, height=10.0, sections=48)
+    rod.apply_transform(trimesh.transformations.rotation_matrix(np.radians(50), [0, 1, 0]))
+    rod.apply_translation([3.0, -2.0, 5.0])
+    q, theta = randomfield.wave_vectors(200, 0.75, seed=randomfield.bone_seed(3, "rod"))
+    layers = [(NearestPoints(rod.vertices), np.full(len(rod.vertices), 0.02), 0.0)]
+    args = (layers, rod, q, theta, randomfield.iso_level(0.3), 0.1)
+    one, closed_one = thin._thinned_surface(*args, block=8, slab=10_000)
+    many, closed_many = thin._thinned_surface(*args, block=8, slab=4)
+    assert closed_one and closed_many
+    assert len(many.faces) == len(one.faces) and len(many.vertices) == len(one.vertices)
+    assert many.volume == pytest.approx(one.volume, rel=1e-6)
+    # the slabs' boxes are narrower than the rod's whole box
+    assert np.ptp(one.vertices[:, 0]) > 6.0
+
+
+def test_in_plane_points_are_the_same_from_two_boxes():
+    # one plane's contour points from two boxes at other offsets: VTK's own coordinates differ
+    # in the last bits, the recomputed ones are equal
+    from bonepipe.mesh.contour import contour_index
+
+    rng = np.random.default_rng(4)
+    H = np.full((60, 50, 2), -1.0, np.float32, order="F")
+    H[10:50, 8:44, :] = rng.uniform(-1, 1, (40, 36, 2)).astype(np.float32)
+    found = []
+    for xa, ya in ((0, 0), (7, 5)):
+        part = np.asfortranarray(H[xa:, ya:].copy())
+        p, _ = contour_index(part, 0.0)
+        rows = p[:, 2] == 0
+        pts = thin._in_plane_points(p[rows], part, 0.0, (xa, ya))
+        found.append(pts[np.lexsort(pts.T[::-1])])
+    assert len(found[0]) == len(found[1]) > 100
+    assert np.array_equal(found[0], found[1])
+
+
 def test_thinned_surface_is_the_same_on_more_threads(egg_thinning_args):
     # the boxes of a slab evaluated on three threads: the same surface, bit for bit
     args = egg_thinning_args

@@ -44,13 +44,13 @@ import trimesh
 
 from ..frame import CentrelineFrame
 from ..mesh.contour import contour_index
-from ..mesh.measure import mesh_volume
+from ..mesh.measure import component_volumes_areas, mesh_volume
 from ..mesh.nearest import NearestPoints
 from ..mesh.rasterize import mesh_to_mask
 from ..mesh.repair import repair_mesh
 from ..mesh.sdf import shape_diameter
 from ..mesh.topology import (
-    component_volumes,
+    face_components,
     is_closed_oriented,
     keep_faces_in_place,
     surface_stats,
@@ -449,16 +449,24 @@ def _extract_largest(layers, anchor, q, theta, level, spacing_mm, progress, thre
     # float32 coordinates (assemble's Booleans compute in float32 anyway): a quarter less disk,
     # assemble uses the array as it is, and the measures below are those of the stored surface
     surf.vertices = surf.vertices.astype(np.float32).astype(np.float64)
-    labels, comp_volume = component_volumes(surf)
+    labels = face_components(surf.faces, len(surf.vertices))
+    comp_volume, comp_area = component_volumes_areas(surf, labels)
     if comp_volume.sum() < 0:  # oriented inward as contoured: every component alike
         surf.invert()
         comp_volume = -comp_volume
     # the largest piece kept in the surface's own arrays (it is most of them: no second copy)
-    largest, _ = keep_faces_in_place(surf, labels == int(np.argmax(comp_volume)))
+    big = int(np.argmax(comp_volume))
+    largest, _ = keep_faces_in_place(surf, labels == big)
     del surf, labels
-    # a component of a closed, oriented surface is one too: one piece, 3 F / 2 edges
+    # a component of a closed, oriented surface is one too: one piece, 3 F / 2 edges, and its
+    # volume and area as summed above (not a second pass over tens of millions of faces)
     stats = (
-        surface_stats(largest, np.zeros(len(largest.faces), np.int64), closed=True)
+        surface_stats(
+            largest,
+            np.zeros(len(largest.faces), np.int64),
+            closed=True,
+            component_measures=(comp_volume[[big]], comp_area[[big]]),
+        )
         if closed
         else surface_stats(largest)
     )
@@ -597,6 +605,48 @@ def _stack_releasing(pieces: list) -> np.ndarray:
     return out
 
 
+def _slab_box(columns: np.ndarray, previous: tuple | None, nx: int, ny: int, block: int, margin: int = 2):
+    """``(xa, xb, ya, yb)``: the grid columns a slab needs, those of the anchor's interior
+    (``columns``, bool (nx, ny)) with ``margin`` cells of outside around them, widened to whole
+    ``block``-sized boxes of the grid (the field's boxes stay those of the whole planes, so the
+    values do not depend on the crop), and the box of the plane before (``previous``); None if
+    neither has any."""
+    if not columns.any():
+        return previous
+    xs, ys = np.flatnonzero(columns.any(axis=1)), np.flatnonzero(columns.any(axis=0))
+    lo = [max(0, a[0] - margin) // block * block for a in (xs, ys)]
+    hi = [min(n, -(-(a[-1] + 1 + margin) // block) * block) for a, n in ((xs, nx), (ys, ny))]
+    box = (lo[0], hi[0], lo[1], hi[1])
+    if previous is not None:
+        box = (min(box[0], previous[0]), max(box[1], previous[1]), min(box[2], previous[2]), max(box[3], previous[3]))
+    return tuple(int(b) for b in box)
+
+
+def _in_plane_points(points: np.ndarray, H: np.ndarray, level: float, offset: tuple[int, int]) -> np.ndarray:
+    """Contour points on grid planes of ``H`` (z integral), each recomputed in float64 from the
+    two samples of its edge, with ``offset`` added to x and y: ``(i + xa + t, j + ya, k)`` or
+    ``(i + xa, j + ya + t, k)``, ``t = (level - v0) / (v1 - v0)`` (one rounding, so the same
+    point in two boxes of one plane comes out bit for bit the same)."""
+    out = np.array(points, dtype=np.float64)
+    if len(out) == 0:
+        return out
+    ix, iy = np.floor(out[:, 0]), np.floor(out[:, 1])
+    along_x, along_y = out[:, 0] != ix, out[:, 1] != iy
+    if np.any(along_x == along_y):
+        # the margin push keeps t in [1e-4, 1 - 1e-4] / the value range, which float32 resolves
+        # at grid coordinates under 4096
+        raise RuntimeError("a contour point on a slab's plane lies on no single edge of it")
+    i, j, k = ix.astype(np.int64), iy.astype(np.int64), out[:, 2].astype(np.int64)
+    v0 = H[i, j, k].astype(np.float64)
+    v1 = np.where(along_x, H[np.minimum(i + 1, H.shape[0] - 1), j, k], H[i, np.minimum(j + 1, H.shape[1] - 1), k])
+    t = (level - v0) / (v1.astype(np.float64) - v0)
+    out[:, 0] = i + offset[0]
+    out[:, 1] = j + offset[1]
+    out[along_x, 0] += t[along_x]
+    out[along_y, 1] += t[along_y]
+    return out
+
+
 def _thinned_surface(
     layers: list[tuple[NearestPoints, np.ndarray, float]],
     anchor: trimesh.Trimesh,
@@ -682,35 +732,48 @@ def _thinned_surface(
     # int32 faces until the mesh is made (half the memory of the join); any grid of a bone has
     # fewer points than that (and int64 otherwise)
     index = np.int32 if 3 * nx * ny * nz < 2**31 else np.int64
-    previous = None  # last plane of the slab before, as contoured
+    previous = None  # last plane of the slab before, as contoured, and its box (xa, xb, ya, yb)
     starts = list(range(0, nz, slab))
     for n, z0 in enumerate(starts, 1):
         z1 = min(z0 + slab, nz)
         zlo, zhi = max(0, z0 - halo), min(nz, z1 + halo)
         inside = mesh_to_mask(anchor, origin + spacing * np.array([0, 0, zlo]), (nx, ny, zhi - zlo), spacing)
-        H = np.full((nx, ny, z1 - z0 + (previous is not None)), floor, dtype=np.float32, order="F")
+        # the slab is held, transformed and contoured only over the box of the anchor's interior
+        # in it (and the plane before): a rib's or scapula's planes are mostly empty
+        box = _slab_box(inside.any(axis=2), None if previous is None else previous[1], nx, ny, block)
+        if box is None:
+            previous = None
+            if progress is not None:
+                progress(n, len(starts))
+            continue
+        xa, xb, ya, yb = box
+        inside = np.asfortranarray(inside[xa:xb, ya:yb])
+        H = np.full((xb - xa, yb - ya, z1 - z0 + (previous is not None)), floor, dtype=np.float32, order="F")
         if previous is not None:
-            H[:, :, 0] = previous
+            plane, (pa, pb, qa, qb) = previous
+            H[pa - xa : pb - xa, qa - ya : qb - ya, 0] = plane
         core = H[:, :, (previous is not None) :]
         if inside[:, :, z0 - zlo : z1 - zlo].any():
             # signed distance to the anchor surface inside it (mm); the slab's z ends are not
-            # outside, so the transform sees the halo planes and no false border
+            # outside, so the transform sees the halo planes and no false border (and the box's
+            # ring of outside cells is as near as any outside cell beyond it)
             depth = edt.edt(inside, anisotropy=(spacing,) * 3, black_border=False, parallel=threads)
             # exact up to the halo (a nearer plane of the outside is in the array), so capped there
             depth = depth[:, :, z0 - zlo : z1 - zlo]
             np.minimum(depth, depth_cap, out=depth)
             depth -= np.float32(0.5 * spacing)
             act_slab = inside[:, :, z0 - zlo : z1 - zlo]
+            bx, by = act_slab.shape[:2]
             boxes = [
-                (slice(i, min(i + block, nx)), slice(j, min(j + block, ny)), slice(None))
-                for i in range(0, nx, block)
-                for j in range(0, ny, block)
+                (slice(i, min(i + block, bx)), slice(j, min(j + block, by)), slice(None))
+                for i in range(0, bx, block)
+                for j in range(0, by, block)
             ]
             boxes = [sl for sl in boxes if act_slab[sl].any()]
 
-            def box_values(sl, z0=z0, depth=depth, act_slab=act_slab):
+            def box_values(sl, z0=z0, depth=depth, act_slab=act_slab, xa=xa, ya=ya):
                 act = act_slab[sl]
-                o = origin + spacing * np.array([sl[0].start, sl[1].start, z0])
+                o = origin + spacing * np.array([xa + sl[0].start, ya + sl[1].start, z0])
                 fg = field_and_gradient_block(o, act.shape, spacing, q, theta, frame=frame, where=act)
                 phi = _first_order_distance(fg, level)
                 h = phi.copy()
@@ -740,12 +803,19 @@ def _thinned_surface(
         if np.any(H > floor):
             p, f = contour_index(H, 0.0)
             if len(f):
+                seam_rows = (p[:, 2] == 0) | (p[:, 2] == H.shape[2] - 1)
+                # the shared planes' points from their own two samples, so that both slabs give
+                # them bit for bit whatever their boxes (VTK rounds in the box's coordinates)
+                plane_points = _in_plane_points(p[seam_rows], H, 0.0, (xa, ya))
+                p[:, 0] += xa
+                p[:, 1] += ya
+                p[seam_rows] = plane_points
                 p[:, 2] += zc0
                 faces.append((f + n_points).astype(index))
                 points.append(p)
-                seam.append((p[:, 2] == zc0) | (p[:, 2] == z1 - 1))
+                seam.append(seam_rows)
                 n_points += len(p)
-        previous = H[:, :, -1].copy()
+        previous = (H[:, :, -1].copy(), box)
         del H, core
         if progress is not None:
             progress(n, len(starts))
