@@ -11,6 +11,7 @@ never a half-written output.
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 import os
 import sys
@@ -891,6 +892,9 @@ def main(argv: list[str] | None = None) -> int:
     # thread unless told otherwise, so that two jobs on two cores do not oversubscribe them
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     configure_logging(args.log, args.bone)
+    # what the imports made is never garbage: set aside, the cycle collections that free dropped
+    # meshes (bonepipe.mesh.memory) scan only what the stage makes (voxelize ran 40 of 0.1 s)
+    gc.freeze()
     t0 = time.time()
     heartbeat = start_heartbeat(args.stage)
     try:

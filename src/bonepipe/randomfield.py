@@ -30,6 +30,8 @@ OUTSIDE_VALUE = -20.0  # field value written where the field is not evaluated
 # finufft's upsampling factor for the grid blocks (type 1; the type-3 points keep its default 2,
 # where spreading the many points costs more than the FFT)
 _TYPE1_UPSAMPFAC = 1.25
+# the least NUFFT tolerance of the field in a curvilinear frame (see _warped_block)
+_WARPED_EPS = 1e-5
 
 # a point in mm (a grid's origin, a box's corner), as an array or a sequence of three numbers
 Point = np.ndarray | Sequence[float]
@@ -264,6 +266,10 @@ def _warped_block(origin_mm, shape, spacing_mm, q, theta, eps, frame, gradient=F
     """
     shape = tuple(int(s) for s in shape)
     origin_mm = np.asarray(origin_mm, np.float64)
+    # the frame map is interpolated on a lattice to 2e-3 mm (CentrelineFrame.local_on_grid): a
+    # tolerance under 1e-5 (about 1e-5 mm of surface at |grad G| ~ 10 / mm) buys nothing there
+    # and costs 1.55 x the type-3 transforms' time
+    eps = max(eps, _WARPED_EPS)
     flat = None if where is None else np.flatnonzero(np.asarray(where).reshape(-1))
     out = np.zeros((4 if gradient else 1, int(np.prod(shape))), np.float32)
     out[0] = OUTSIDE_VALUE
@@ -368,7 +374,8 @@ def field_and_gradient_block(
         Grid spacing (mm), wave vectors (rad/mm) and phases (rad), as in
         :func:`field_grid_direct`.
     eps : float
-        NUFFT relative tolerance.
+        NUFFT relative tolerance (in a ``frame``, at least 1e-5: the frame's map is itself
+        interpolated to 2e-3 mm).
     frame : bonepipe.frame.CentrelineFrame, optional
         Evaluate Eq. (1) at ``frame.local(x)`` (the bone's curvilinear frame);
         None: at the world points.
@@ -421,7 +428,8 @@ def field_grid(
     block : int
         Block edge in grid points (memory ~ 8 x 16 bytes x block^3).
     eps : float
-        NUFFT relative tolerance.
+        NUFFT relative tolerance (with a ``frame``, at least 1e-5, as in
+        :func:`field_and_gradient_block`).
     threads : int
         Blocks evaluated in parallel (each NUFFT on one thread, so the result
         is the same for any number).

@@ -157,8 +157,9 @@ def split_band(faces: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndar
         # a loop edge joins two far vertices of a band face, and is an edge of a far face
         band_edges = directed_edges(faces[band])
         band_edges = band_edges[~near[band_edges].any(axis=1)]
-        far_faces = faces[~band]
-        far_faces = far_faces[touched[far_faces].sum(axis=1) >= 2]
+        # far faces with two touched vertices or three (a loop edge needs two), picked from all
+        # faces at once: no copy of every far face (three quarters of tens of millions)
+        far_faces = faces[~band & (np.count_nonzero(touched[faces], axis=1) >= 2)]
         far_edges = directed_edges(far_faces)
         far_edges = far_edges[touched[far_edges].all(axis=1)]
         loop = far_edges[np.isin(edge_keys(far_edges, n_v), edge_keys(band_edges[:, ::-1], n_v))]
@@ -510,6 +511,11 @@ class _CapsCut(BandError):
         self.vertices = vertices
 
 
+def _dot(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Row-wise dot products of two (n, 3) arrays."""
+    return np.einsum("ij,ij->i", u, v)
+
+
 def _banded(store, small, ops, what, resolution_mm, attempts=4, progress=None):
     """The band path of :func:`banded_booleans` on a :class:`_SurfaceStore`: the band widened
     at failed loops, up to ``attempts`` tries."""
@@ -520,13 +526,15 @@ def _banded(store, small, ops, what, resolution_mm, attempts=4, progress=None):
     # faces (the edge vectors of every face at once take 72 bytes per face, twice)
     longest, needles = 0.0, []
     for start in range(0, len(faces), 1_000_000):
-        corners = verts[faces[start : start + 1_000_000]].astype(np.float64)
-        edges = corners[:, [1, 2, 0]] - corners
-        edge_len = np.sqrt((edges**2).sum(axis=2)).max(axis=1)
-        longest = max(longest, float(edge_len.max()))
-        height = np.linalg.norm(np.cross(edges[:, 0], edges[:, 1]), axis=1) / np.maximum(edge_len, 1e-300)
-        needles.append(faces[start : start + 1_000_000][height < 1e-6].ravel())
-        del corners, edges
+        block = faces[start : start + 1_000_000]
+        a, b, c = (verts[block[:, k]].astype(np.float64) for k in range(3))
+        e0, e1, e2 = b - a, c - b, a - c
+        # squared lengths and heights: no square root per face
+        longest_sq = np.maximum(np.maximum(_dot(e0, e0), _dot(e1, e1)), _dot(e2, e2))
+        longest = max(longest, float(np.sqrt(longest_sq.max())))
+        cross = np.cross(e0, e1)
+        needles.append(block[_dot(cross, cross) <= 1e-12 * longest_sq].ravel())  # height <= 1e-6 mm
+        del block, a, b, c, e0, e1, e2, cross  # (a view of the store's faces: it must let them go)
     distance = SurfaceDistance(small, resolution_mm)
     near = ~distance.farther_than(verts, BAND_REACH_EDGES * longest + BAND_MARGIN_MM)
     near[np.concatenate(needles) if needles else np.zeros(0, np.int64)] = True

@@ -681,8 +681,9 @@ def _separate_once(mesh: trimesh.Trimesh, fraction: float) -> int:
     rank[order] = run
     ids = np.unique(np.concatenate([order[same], order[same + 1]]))
     faces = np.asarray(mesh.faces)
-    at = np.isin(faces, ids)
-    rows, cols = np.nonzero(at)
+    marked = np.zeros(len(v), bool)
+    marked[ids] = True
+    rows, cols = np.nonzero(marked[faces])  # one gather (np.isin makes a pass per id here)
     vertex = faces[rows, cols]
     others = (faces[rows, (cols + 1) % 3], faces[rows, (cols + 2) % 3])  # the face's other two corners
     target = np.zeros((len(v), 3))
