@@ -893,7 +893,8 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     configure_logging(args.log, args.bone)
     # what the imports made is never garbage: set aside, the cycle collections that free dropped
-    # meshes (bonepipe.mesh.memory) scan only what the stage makes (voxelize ran 40 of 0.1 s)
+    # meshes (bonepipe.mesh.memory) scan only what the stage makes (voxelize ran 40 of 0.1 s);
+    # given back to the collector at the end, for a caller that runs stages in its own process
     gc.freeze()
     t0 = time.time()
     heartbeat = start_heartbeat(args.stage)
@@ -909,6 +910,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     finally:
         heartbeat.set()
+        gc.unfreeze()
     log.info("%s done in %.1f s, peak memory %.0f MB", args.stage, time.time() - t0, peak_memory_mb())
     return 0
 
