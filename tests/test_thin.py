@@ -189,7 +189,7 @@ def test_a_sloped_bone_is_joined_exactly_from_slabs_of_other_boxes():
     assert closed_one and closed_many
     assert len(many.faces) == len(one.faces) and len(many.vertices) == len(one.vertices)
     assert many.volume == pytest.approx(one.volume, rel=1e-6)
-    # the slabs' boxes are narrower than the rod's whole box
+    # the rod spans over seven boxes of 8 cells in x, so slabs of 4 planes hold other boxes
     assert np.ptp(one.vertices[:, 0]) > 6.0
 
 
