@@ -16,6 +16,7 @@ dependencies:
   - pyyaml
   - jsonschema >=4
   - pykdtree >=1.3
+  - numba >=0.59
   - pip:
       - manifold3d>=3.0
       - pymeshlab>=2023.12

@@ -20,6 +20,7 @@ dependencies:
   - cxx-compiler
   - jsonschema >=4
   - pykdtree >=1.3
+  - numba >=0.59
   - pip:
       - manifold3d>=3.0
       - pymeshlab>=2023.12

@@ -123,6 +123,21 @@ def test_what_the_snakefile_imports_loads_no_mesh_library():
     assert res.returncode == 0, res.stdout + res.stderr
 
 
+def test_numba_is_imported_by_a_kernels_first_call_only():
+    # the stages import modules holding kernels; numba's import is paid where one runs
+    code = (
+        f"import sys; sys.path.insert(0, {str(SRC)!r}); "
+        "import numpy as np, bonepipe.cli, bonepipe.stages.thin, bonepipe.stages.validate; "
+        "before = 'numba' in sys.modules; "
+        "from bonepipe.mesh.topology import face_components; "
+        "labels = face_components(np.array([[0, 1, 2], [3, 4, 5], [2, 6, 7]]), 8); "
+        "print(before, 'numba' in sys.modules, labels.tolist()); "
+        "sys.exit(0 if (not before and 'numba' in sys.modules and labels.tolist() == [0, 1, 0]) else 1)"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert res.returncode == 0, res.stdout + res.stderr
+
+
 def test_every_public_function_has_a_numpy_docstring_and_type_hints():
     problems = []
     for path in PACKAGE.rglob("*.py"):

@@ -55,25 +55,25 @@ def test_measures_in_blocks_equal_one_block():
 
 
 # ---------------------------------------------------------------- topology
-def test_face_components_in_blocks_equal_one_graph_search():
+def test_face_components_equal_one_graph_search():
     import scipy.sparse
     import scipy.sparse.csgraph
 
     rng = np.random.default_rng(3)
-    # random faces share vertices across every block: the joins are exercised hardest
-    for n_vertices, n_faces, block in ((1000, 300, 37), (100_000, 40_000, 5_000), (50, 2_000, 100)):
+    # random faces: long chains of joins in the forest, numbered as scipy's search numbers them
+    for n_vertices, n_faces in ((1000, 300), (100_000, 40_000), (50, 2_000)):
         faces = rng.integers(0, n_vertices, (n_faces, 3))
         rows = np.concatenate([faces[:, 0], faces[:, 1]])
         cols = np.concatenate([faces[:, 1], faces[:, 2]])
         graph = scipy.sparse.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n_vertices, n_vertices))
         _, vertex_labels = scipy.sparse.csgraph.connected_components(graph, directed=False)
         _, expected = np.unique(vertex_labels[faces[:, 0]], return_inverse=True)
-        assert np.array_equal(face_components(faces, n_vertices, block=block), expected)
         assert np.array_equal(face_components(faces, n_vertices), expected)
-    # two spheres, faces interleaved across blocks
+        assert np.array_equal(face_components(faces.astype(np.int32), n_vertices), expected)
+    # two spheres, faces interleaved
     a, b = sphere(1.0, 24), sphere(1.0, 24)
     faces = np.vstack([a.faces, b.faces + len(a.vertices)])[rng.permutation(len(a.faces) * 2)]
-    labels = face_components(faces, 2 * len(a.vertices), block=50)
+    labels = face_components(faces, 2 * len(a.vertices))
     assert np.array_equal(labels, (faces[:, 0] >= len(a.vertices)).astype(int))
 
 

@@ -181,9 +181,10 @@ def test_benchmarks_table_reports_the_estimate_the_rule_reserved(tmp_path):
 
 @pytest.mark.parametrize("stage", ["voxelize", "validate", "render"])
 def test_the_mesh_stages_follow_their_faces_and_label_voxels_once_the_surface_exists(stage):
-    from bonepipe.resources.model import MESH_MODEL, grid_points
+    from bonepipe.resources.model import KERNEL_STAGES, KERNELS_MB, MESH_MODEL, grid_points
 
     base, per_mface, per_mvoxel = MESH_MODEL[stage]
+    base += KERNELS_MB if stage in KERNEL_STAGES else 0  # numba's resident memory, where a kernel runs
     small, big = shape_of(1.0), shape_of(1.0, outer_bbox_max_mm=[42.0] * 3)
     for shape in (small, big):
         voxels = grid_points(shape["outer_bbox_min_mm"], shape["outer_bbox_max_mm"], GRIDS["voxel_size_mm"])

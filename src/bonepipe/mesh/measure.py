@@ -6,9 +6,12 @@ need little more memory than their arrays. Lengths in mm.
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
+
+from ..jit import lazy_njit
 
 if TYPE_CHECKING:
     import trimesh
@@ -42,8 +45,7 @@ def _face_blocks(mesh: trimesh.Trimesh, chunk: int):
     """``(start, volumes, areas)`` of ``chunk`` faces at a time (see :func:`face_volumes_areas`)."""
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces)
-    # about the centroid of the bounding box: less round-off than about the origin
-    centre = 0.5 * (v.min(axis=0) + v.max(axis=0)) if len(v) else np.zeros(3)
+    centre = _centre(v)
     for start in range(0, len(f), chunk):
         block = f[start : start + chunk]
         a, b, c = (v[block[:, k]] - centre for k in range(3))
@@ -116,11 +118,50 @@ def component_volumes_areas(
         raise ValueError(f"{len(labels)} labels for {len(mesh.faces)} faces")
     n = int(labels.max()) + 1 if n_components is None and len(labels) else int(n_components or 0)
     vol, area = np.zeros(n), np.zeros(n)
-    for start, v, a in _face_blocks(mesh, chunk):
-        block = labels[start : start + len(v)]
-        vol += np.bincount(block, weights=v, minlength=n)
-        area += np.bincount(block, weights=a, minlength=n)
+    if len(labels):
+        v = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
+        _component_sums(
+            v, kernel_faces(mesh.faces), np.ascontiguousarray(labels, dtype=np.int64), _centre(v), vol, area
+        )
     return vol, area
+
+
+def kernel_faces(faces: np.ndarray) -> np.ndarray:
+    """Faces as a compiled kernel takes them: C-contiguous int32 (kept, no copy) or int64.
+
+    Parameters
+    ----------
+    faces : array-like of int (m, 3)
+        Triangles as vertex indices.
+
+    Returns
+    -------
+    ndarray (m, 3) of int32 or int64
+    """
+    faces = np.ascontiguousarray(faces)
+    return faces if faces.dtype in (np.int32, np.int64) else faces.astype(np.int64)
+
+
+def _centre(v: np.ndarray) -> np.ndarray:
+    """The centre of the bounding box of ``v`` (less round-off about it than about the origin)."""
+    return 0.5 * (v.min(axis=0) + v.max(axis=0)) if len(v) else np.zeros(3)
+
+
+def _component_sums_py(v, f, labels, centre, vol, area):
+    """Each face's signed tetrahedron volume (with ``centre``) and area added to its label's sums."""
+    for i in range(len(f)):
+        a, b, c = f[i, 0], f[i, 1], f[i, 2]
+        ax, ay, az = v[a, 0] - centre[0], v[a, 1] - centre[1], v[a, 2] - centre[2]
+        bx, by, bz = v[b, 0] - centre[0], v[b, 1] - centre[1], v[b, 2] - centre[2]
+        cx, cy, cz = v[c, 0] - centre[0], v[c, 1] - centre[1], v[c, 2] - centre[2]
+        vol[labels[i]] += (ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)) / 6.0
+        ux, uy, uz = bx - ax, by - ay, bz - az
+        wx, wy, wz = cx - ax, cy - ay, cz - az
+        nx, ny, nz = uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
+        area[labels[i]] += 0.5 * math.sqrt(nx * nx + ny * ny + nz * nz)
+
+
+_component_sums = lazy_njit(_component_sums_py)
 
 
 def longest_edge(mesh: trimesh.Trimesh, chunk: int = 1_000_000) -> float:
@@ -211,35 +252,47 @@ def vertex_normals(mesh: trimesh.Trimesh) -> np.ndarray:
     return vn / norm
 
 
-def vertex_angle_defects(mesh: trimesh.Trimesh, chunk: int = 1_000_000) -> np.ndarray:
+def vertex_angle_defects(mesh: trimesh.Trimesh) -> np.ndarray:
     """Angle defect per vertex: 2 pi minus the sum of its faces' angles there (rad).
 
     The discrete Gaussian curvature integrated over the vertex's share of the
     surface; over a closed surface the defects sum to 2 pi chi (Gauss-Bonnet,
-    exact for any triangulation).
+    exact for any triangulation). One compiled pass over the faces.
 
     Parameters
     ----------
     mesh : trimesh.Trimesh
         Triangle surface.
-    chunk : int
-        Faces per block (memory).
 
     Returns
     -------
     ndarray (n_vertices,) float64
         The defects; 2 pi for a vertex no face uses.
     """
-    faces = np.asarray(mesh.faces)
-    v = np.asarray(mesh.vertices, dtype=np.float64)
+    faces = kernel_faces(mesh.faces)
+    v = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
     total = np.zeros(len(v))
-    for start in range(0, len(faces), chunk):
-        f = faces[start : start + chunk]
-        p = v[f]
-        edge = p[:, [1, 2, 0]] - p  # edge k runs from corner k to corner k + 1
-        # |a x b| is twice the area at every corner: one cross product a face, not three
-        twice_area = np.linalg.norm(np.cross(edge[:, 0], -edge[:, 2]), axis=1)
-        for k in range(3):
-            dot = -np.einsum("ij,ij->i", edge[:, k], edge[:, (k + 2) % 3])
-            total += np.bincount(f[:, k], weights=np.arctan2(twice_area, dot), minlength=len(v))
+    if len(faces):
+        _corner_angles(v, faces, total)
     return 2.0 * np.pi - total
+
+
+def _corner_angles_py(v, faces, total):
+    """Each face's three corner angles added to its vertices' sums (atan2 of |a x b| and a . b)."""
+    for i in range(len(faces)):
+        p0, p1, p2 = faces[i, 0], faces[i, 1], faces[i, 2]
+        # edge k runs from corner k to corner k + 1
+        e0 = (v[p1, 0] - v[p0, 0], v[p1, 1] - v[p0, 1], v[p1, 2] - v[p0, 2])
+        e1 = (v[p2, 0] - v[p1, 0], v[p2, 1] - v[p1, 1], v[p2, 2] - v[p1, 2])
+        e2 = (v[p0, 0] - v[p2, 0], v[p0, 1] - v[p2, 1], v[p0, 2] - v[p2, 2])
+        # |a x b| is twice the area at every corner
+        nx = e0[1] * e2[2] - e0[2] * e2[1]
+        ny = e0[2] * e2[0] - e0[0] * e2[2]
+        nz = e0[0] * e2[1] - e0[1] * e2[0]
+        twice_area = math.sqrt(nx * nx + ny * ny + nz * nz)
+        total[p0] += math.atan2(twice_area, -(e0[0] * e2[0] + e0[1] * e2[1] + e0[2] * e2[2]))
+        total[p1] += math.atan2(twice_area, -(e1[0] * e0[0] + e1[1] * e0[1] + e1[2] * e0[2]))
+        total[p2] += math.atan2(twice_area, -(e2[0] * e1[0] + e2[1] * e1[1] + e2[2] * e1[2]))
+
+
+_corner_angles = lazy_njit(_corner_angles_py)

@@ -7,11 +7,10 @@ memory of trimesh's edge tables on surfaces of tens of millions of faces.
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse
-import scipy.sparse.csgraph
 import trimesh
 
-from .measure import component_volumes_areas
+from ..jit import lazy_njit, root_of
+from .measure import component_volumes_areas, kernel_faces
 from .memory import LARGE_FACES, free_dropped_meshes
 
 
@@ -169,106 +168,60 @@ def is_closed_oriented(mesh: trimesh.Trimesh) -> bool:
     return True
 
 
-def _vertex_components(faces: np.ndarray, n_vertices: int) -> tuple[int, np.ndarray]:
-    """scipy's vertex components of a face set: count and label per vertex (unused ones alone)."""
-    index = np.int32 if n_vertices < 2**31 else np.int64  # half the memory on large surfaces
-    # two edges per face join its three vertices
-    rows = np.empty(2 * len(faces), index)
-    cols = np.empty(2 * len(faces), index)
-    rows[: len(faces)], rows[len(faces) :] = faces[:, 0], faces[:, 1]
-    cols[: len(faces)], cols[len(faces) :] = faces[:, 1], faces[:, 2]
-    graph = scipy.sparse.csr_matrix(
-        (np.ones(rows.size, dtype=np.float64), (rows, cols)), shape=(n_vertices, n_vertices)
-    )
-    del rows, cols
-    return scipy.sparse.csgraph.connected_components(graph, directed=False)
-
-
-def face_components(faces: np.ndarray, n_vertices: int, block: int = 2_000_000) -> np.ndarray:
+def face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     """Label of the vertex-connected component of every face (0-based).
 
     Faces sharing a vertex are in one component. Components are numbered in the
-    order of their lowest vertex index. Large face sets are labelled ``block``
-    faces at a time, over each block's own vertices, and the blocks'
-    components joined where they share a vertex: the graph search then needs
-    memory for one block, not for all faces (scipy's takes about 80 bytes per
-    face), and a surface whose faces come in spatial order (marching cubes,
-    Booleans) shares few vertices across blocks. The labels are the same
-    either way.
+    order of their lowest vertex index. One compiled pass over the faces joins
+    their vertices in a disjoint-set forest whose roots are the lowest vertex
+    of each set (path halving), so memory is one index a vertex beside the
+    labels (scipy's graph search took about 80 bytes a face).
 
     Parameters
     ----------
     faces, n_vertices : ndarray of int (m, 3), int
         As in :func:`count_edges`: triangles as vertex indices, and the
         number of vertices (greater than every index).
-    block : int
-        Faces labelled at a time.
 
     Returns
     -------
     ndarray of int64 (m,)
         Component of each face, 0 to (number of components - 1).
     """
-    faces = np.asarray(faces)
-    if faces.dtype != np.int32:  # int32 faces are used as they are (no int64 copy)
-        faces = np.asarray(faces, dtype=np.int64)
+    faces = kernel_faces(faces)
     if len(faces) == 0:
         return np.zeros(0, dtype=np.int64)
-    if len(faces) <= block:
-        _, vertex_labels = _vertex_components(faces, n_vertices)
-        vertex_labels = vertex_labels.astype(np.int64)
-        node_of_face = vertex_labels[faces[:, 0]]
-        n_nodes = int(vertex_labels.max()) + 1
-        vertex_node = vertex_labels
-    else:
-        # per block: components over its own vertices, as nodes numbered across blocks
-        vertex_node = np.full(n_vertices, -1, np.int64)  # the first node that reached each vertex
-        node_of_face = np.empty(len(faces), np.int64)
-        join_a, join_b = [], []
-        n_nodes = 0
-        in_block = np.zeros(n_vertices, bool)
-        local_index = np.empty(n_vertices, np.int32 if n_vertices < 2**31 else np.int64)
-        for start in range(0, len(faces), block):
-            part = faces[start : start + block]
-            in_block[part.ravel()] = True
-            used = np.flatnonzero(in_block)
-            in_block[used] = False
-            local_index[used] = np.arange(len(used))
-            local = local_index[part]
-            k, labels = _vertex_components(local, len(used))
-            nodes = labels.astype(np.int64) + n_nodes
-            node_of_face[start : start + len(part)] = nodes[local[:, 0]]
-            seen = vertex_node[used]
-            shared = seen >= 0
-            join_a.append(seen[shared])
-            join_b.append(nodes[shared])
-            vertex_node[used[~shared]] = nodes[~shared]
-            n_nodes += int(k)
-            del part, used, local, labels, nodes, seen, shared
-        del in_block, local_index
-        a, b = np.concatenate(join_a), np.concatenate(join_b)
-        joins = scipy.sparse.csr_matrix((np.ones(len(a)), (a, b)), shape=(n_nodes, n_nodes))
-        _, node_label = scipy.sparse.csgraph.connected_components(joins, directed=False)
-        node_label = node_label.astype(np.int64)
-        np.take(node_label, node_of_face, out=node_of_face, mode="clip")  # in place (indices in range)
-        unused = vertex_node < 0
-        np.maximum(vertex_node, 0, out=vertex_node)
-        np.take(node_label, vertex_node, out=vertex_node, mode="clip")
-        vertex_node[unused] = -1
-        del unused
-        n_nodes = int(node_label.max()) + 1
-    # number the components of the faces by their lowest vertex index (as one graph search would)
-    present = np.zeros(n_nodes, bool)
-    present[node_of_face] = True
-    lowest = np.full(n_nodes, n_vertices, np.int64)
-    used = np.flatnonzero(vertex_node >= 0)
-    np.minimum.at(lowest, vertex_node[used], used)  # each node's lowest vertex (no sort)
-    del used
-    ranked = np.flatnonzero(present)[np.argsort(lowest[present], kind="stable")]
-    rank = np.full(n_nodes, -1, np.int64)
-    rank[ranked] = np.arange(len(ranked))
-    np.take(rank, node_of_face, out=node_of_face, mode="clip")
-    return node_of_face
+    root = np.arange(n_vertices, dtype=np.int32 if n_vertices < 2**31 else np.int64)
+    labels = np.empty(len(faces), np.int64)
+    _label_faces(faces, root, labels)
+    return labels
+
+
+def _label_faces_py(faces, root, labels):
+    """Join each face's vertices under the lowest root, then number the roots in vertex order."""
+    for f in range(len(faces)):
+        a = root_of(root, faces[f, 0])
+        b = root_of(root, faces[f, 1])
+        c = root_of(root, faces[f, 2])
+        low = min(a, min(b, c))
+        root[a] = low
+        root[b] = low
+        root[c] = low
+    # a root is the lowest vertex of its set, so ranking the faces' roots by index numbers the
+    # components in the order of their lowest vertex
+    rank = np.full(len(root), -1, np.int64)
+    for f in range(len(faces)):
+        rank[root_of(root, faces[f, 0])] = 0
+    n = 0
+    for v in range(len(root)):
+        if rank[v] == 0:
+            rank[v] = n
+            n += 1
+    for f in range(len(faces)):
+        labels[f] = rank[root_of(root, faces[f, 0])]
+
+
+_label_faces = lazy_njit(_label_faces_py, helpers=(root_of,))
 
 
 def keep_faces(mesh: trimesh.Trimesh, keep: np.ndarray) -> tuple[trimesh.Trimesh, np.ndarray]:

@@ -42,6 +42,12 @@ _MODEL = {
 # job's and its step's, 133 MB each measured), added to every rule's mem_mb (rules/common.smk)
 JOB_OVERHEAD_MB = 300
 
+# the compiled kernels (bonepipe.jit): numba and LLVM with the kernels loaded, 99 MB of resident
+# memory measured, held by the stages whose jobs run one (face components, component volumes,
+# angle defects, local thickness), beside the peaks the coefficients were fitted on
+KERNELS_MB = 100
+KERNEL_STAGES = ("clip", "repair", "thin", "assemble", "validate")  # tune: through thin's estimate
+
 # iso's estimate is at least field's on the same grid times this
 ISO_OVER_FIELD = 1.1
 
@@ -308,6 +314,8 @@ def estimate_mem_mb(
             _ASSEMBLE_WHOLE_MB_PER_MFACE,
             input_faces,
         )
+    if stage in KERNEL_STAGES:
+        mb += KERNELS_MB
     return int(np.ceil(mb * attempt))
 
 
