@@ -110,6 +110,20 @@ def test_thickness_stats_conventions_on_oracle_shape():
 # ---------------------------------------------------------------------------
 # local thickness: properties on small hand-checkable volumes
 # ---------------------------------------------------------------------------
+def test_painting_keeps_the_largest_ball_over_every_voxel():
+    # the compiled painter (largest ball first, each voxel once) against every ball painted by max
+    rng = np.random.default_rng(7)
+    shape = (23, 17, 29)
+    centres = np.stack([rng.integers(0, n, 300) for n in shape], axis=1)
+    rsq = rng.integers(0, 60, 300).astype(np.int32)
+    grid = np.stack(np.meshgrid(*[np.arange(n) for n in shape], indexing="ij"), axis=-1)
+    want = np.zeros(shape, np.int32)
+    for c, r2 in zip(centres, rsq):
+        inside = ((grid - c) ** 2).sum(axis=-1) <= r2
+        want[inside] = np.maximum(want[inside], r2)
+    assert np.array_equal(vm._paint_spheres(shape, centres, rsq), want)
+
+
 def test_single_voxel_map():
     a = np.zeros((5, 5, 5), bool)
     a[2, 2, 2] = True

@@ -38,6 +38,8 @@ import numbers
 
 import numpy as np
 
+from ..jit import lazy_njit, root_of
+
 __all__ = [
     "local_thickness",
     "thickness_stats",
@@ -48,10 +50,6 @@ __all__ = [
     "surface_area",
     "voxel_morphometry",
 ]
-
-# Working-memory budget (number of int64 indices) for one chunk of the
-# vectorised sphere painting.
-_PAINT_CHUNK = 1 << 22
 
 
 # ---------------------------------------------------------------------------
@@ -179,40 +177,70 @@ def _distance_ridge(fg: np.ndarray, r: np.ndarray, rsq: np.ndarray) -> np.ndarra
 
 
 def _paint_spheres(shape, centres: np.ndarray, rsq: np.ndarray) -> np.ndarray:
-    """Fiji ``Local_Thickness_Parallel`` core, vectorised.
+    """Fiji ``Local_Thickness_Parallel`` core, compiled.
 
     Every centre paints its discrete ball {o : |o|^2 <= rsq} (clipped to the
     image); each voxel keeps the largest rsq that covers it.  Returns the
     int32 map of the kept rsq (0 where no ball reaches).
+
+    The balls are painted largest first and each voxel only once: a voxel's
+    first ball is its largest, so the result is the max of every ball, as
+    Fiji paints it. Each row of voxels (along the last axis) keeps a
+    "next unpainted voxel" link (a disjoint-set forest with path halving),
+    so a ball costs one lookup per row it spans rather than one per voxel
+    (a marrow ball of radius 23 voxels spans 1,660 rows and 51,000 voxels).
     """
-    if len(rsq) == 0:
-        return np.zeros(shape, dtype=np.int32)
-    rmax = math.isqrt(int(rsq.max())) + 1
-    pshape = tuple(n + 2 * rmax for n in shape)
-    work = np.zeros(pshape, dtype=np.int32)
-    flat = work.reshape(-1)
-    strides = np.array([pshape[1] * pshape[2], pshape[2], 1], dtype=np.int64)
-    centre_idx = (centres.astype(np.int64) + rmax) @ strides
-    order = np.argsort(rsq, kind="stable")  # ascending: later (larger) balls overwrite
-    rsq_sorted = rsq[order]
-    centre_sorted = centre_idx[order]
-    bounds = np.flatnonzero(np.diff(rsq_sorted)) + 1
-    starts = np.concatenate(([0], bounds))
-    stops = np.concatenate((bounds, [len(rsq_sorted)]))
-    for a, b in zip(starts, stops):
-        R = int(rsq_sorted[a])
-        ri = math.isqrt(R)
-        g = np.arange(-ri, ri + 1, dtype=np.int64)
-        gz, gy, gx = np.meshgrid(g, g, g, indexing="ij")
-        inside = gz * gz + gy * gy + gx * gx <= R
-        offs = gz[inside] * strides[0] + gy[inside] * strides[1] + gx[inside]
-        per_chunk = max(1, _PAINT_CHUNK // len(offs))
-        cs = centre_sorted[a:b]
-        for c in range(0, len(cs), per_chunk):
-            idx = cs[c : c + per_chunk, None] + offs[None, :]
-            flat[idx.ravel()] = R
-    sl = tuple(slice(rmax, rmax + n) for n in shape)
-    return work[sl]
+    best = np.zeros(shape, dtype=np.int32)
+    if len(rsq):
+        n_links = int(np.prod(shape[:2])) * (shape[2] + 1)
+        links = np.arange(n_links, dtype=np.int32 if n_links < 2**31 else np.int64)
+        order = np.argsort(-np.asarray(rsq, np.int64), kind="stable")
+        _paint_balls(
+            best.reshape(-1),
+            links,
+            np.asarray(shape, np.int64),
+            np.ascontiguousarray(centres, np.int64),
+            np.ascontiguousarray(rsq, np.int32),
+            order,
+        )
+    return best
+
+
+def _isqrt(n):
+    """floor(sqrt(n)) of an int >= 0, exact (a float root corrected by one step either way)."""
+    h = int(math.sqrt(n))
+    while h * h > n:
+        h -= 1
+    while (h + 1) * (h + 1) <= n:
+        h += 1
+    return h
+
+
+def _paint_balls_py(flat, links, shape, centres, rsq, order):
+    """Paint the balls in ``order`` (largest first) into the flat C-order image, each voxel once."""
+    ny, nx = shape[1], shape[2]
+    nz = shape[0]
+    for k in range(len(order)):
+        i = order[k]
+        r2 = rsq[i]
+        cz, cy, cx = centres[i, 0], centres[i, 1], centres[i, 2]
+        rz = _isqrt(r2)
+        for z in range(max(cz - rz, 0), min(cz + rz + 1, nz)):
+            rem_z = r2 - (z - cz) * (z - cz)
+            ry = _isqrt(rem_z)
+            for y in range(max(cy - ry, 0), min(cy + ry + 1, ny)):
+                hx = _isqrt(rem_z - (y - cy) * (y - cy))
+                row = z * ny + y
+                link0 = row * (nx + 1)  # each row has a sentinel link at nx, never painted
+                last = min(cx + hx, nx - 1)
+                x = root_of(links, link0 + max(cx - hx, 0)) - link0
+                while x <= last:
+                    flat[row * nx + x] = r2
+                    links[link0 + x] = link0 + x + 1
+                    x = root_of(links, link0 + x + 1) - link0
+
+
+_paint_balls = lazy_njit(_paint_balls_py, helpers=(_isqrt, root_of))
 
 
 def _clean_up(thick: np.ndarray) -> np.ndarray:
