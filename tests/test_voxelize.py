@@ -106,3 +106,22 @@ def test_slabs_never_miss_a_face_by_float32_rounding():
     assert slabs.zmin[0] <= z.min() and slabs.zmax[0] >= z.max()
     assert slabs.piece(z.max(), z.max() + 1) is not None and slabs.piece(z.min() - 1, z.min()) is not None
     assert slabs.piece(z.max() + 1e-6, 2.0) is None
+
+
+def test_a_curved_bone_is_rasterized_over_its_pieces_columns_only():
+    from bonepipe.mesh.rasterize import mesh_to_mask
+
+    # a bent tube (a quarter torus): each slab's pieces fill little of the bone's x-y box, and the
+    # labels are those of each surface rasterized over the whole box
+    ring = Manifold.cylinder(4.0, 20.0, 20.0, 64) - Manifold.cylinder(4.2, 14.0, 14.0, 64).translate([0, 0, -0.1])
+    quarter = ring ^ Manifold.cube([30, 30, 4.0]).translate([0, 0, 0])
+    outer = from_manifold(quarter.rotate([30, 0, 0]))
+    inner = from_manifold((ring.scale([0.97, 0.97, 0.8]).translate([0, 0, 0.4]) ^ quarter).rotate([30, 0, 0]))
+    trabecular = from_manifold(Manifold.sphere(1.0, 32).translate([12.0, 12.0, 2.0]).rotate([30, 0, 0]))
+    labels, origin, info = voxelize_bone(outer, inner, trabecular, voxel_size_mm=0.25, slab=5)
+    assert labels.flags.f_contiguous  # as NIfTI stores it
+    want = np.zeros(labels.shape, np.uint8)
+    for mesh, value in ((outer, 1), (inner, 3), (trabecular, 2)):
+        want[mesh_to_mask(mesh, origin, labels.shape, 0.25)] = value
+    assert np.array_equal(labels, want)
+    assert info["label_volumes_mm3"]["trabecular"] == pytest.approx(4 / 3 * np.pi, rel=0.1)

@@ -54,6 +54,48 @@ def mesh_to_mask(
     return np.asarray(out.point_data["mask"], dtype=bool).reshape(tuple(shape), order="F")
 
 
+def piece_mask(
+    slabs: ZSlabs, origin_mm: np.ndarray, shape: tuple[int, int, int], spacing_mm: float
+) -> tuple[np.ndarray, int, int] | None:
+    """:func:`mesh_to_mask` of a closed surface over its own columns in a run of grid planes.
+
+    Only the faces that reach into the planes are rasterized, and only over the
+    x-y box of their vertices: a grid point outside that box is outside the
+    surface (a slice through it cuts only those faces), so the mask of the
+    whole grid is False there. A long curved bone fills little of its box.
+
+    Parameters
+    ----------
+    slabs : ZSlabs
+        The closed surface (mm).
+    origin_mm : ndarray (3,)
+        Position of grid point (0, 0, 0), the first plane (mm).
+    shape : tuple of 3 int
+        Grid points along x, y, z.
+    spacing_mm : float
+        Isotropic grid spacing (mm).
+
+    Returns
+    -------
+    (mask, i0, j0) or None
+        The mask of the grid points ``[i0:i0 + mask.shape[0], j0:j0 +
+        mask.shape[1], :]`` (Fortran order); None if no face reaches the planes.
+    """
+    origin_mm = np.asarray(origin_mm, float)
+    piece = slabs.piece(origin_mm[2] - spacing_mm, origin_mm[2] + spacing_mm * shape[2])
+    if piece is None:
+        return None
+    v = piece.vertices[:, :2]
+    # one point of slack on each side: round-off at the box's edge
+    lo = np.clip(np.ceil((v.min(axis=0) - origin_mm[:2]) / spacing_mm).astype(int) - 1, 0, shape[:2])
+    hi = np.clip(np.floor((v.max(axis=0) - origin_mm[:2]) / spacing_mm).astype(int) + 2, 0, shape[:2])
+    if np.any(hi <= lo):
+        return None
+    corner = origin_mm + spacing_mm * np.array([lo[0], lo[1], 0])
+    mask = mesh_to_mask(piece, corner, (int(hi[0] - lo[0]), int(hi[1] - lo[1]), int(shape[2])), spacing_mm)
+    return mask, int(lo[0]), int(lo[1])
+
+
 def crop_mesh(
     mesh: trimesh.Trimesh, lo_mm: np.ndarray | Sequence[float], hi_mm: np.ndarray | Sequence[float]
 ) -> tuple[trimesh.Trimesh, np.ndarray]:

@@ -46,7 +46,7 @@ from ..frame import CentrelineFrame
 from ..mesh.contour import contour_index
 from ..mesh.measure import component_volumes_areas, mesh_volume
 from ..mesh.nearest import NearestPoints
-from ..mesh.rasterize import mesh_to_mask
+from ..mesh.rasterize import ZSlabs, mesh_to_mask, piece_mask
 from ..mesh.repair import repair_mesh
 from ..mesh.sdf import shape_diameter
 from ..mesh.topology import (
@@ -733,21 +733,35 @@ def _thinned_surface(
     # fewer points than that (and int64 otherwise)
     index = np.int32 if 3 * nx * ny * nz < 2**31 else np.int64
     previous = None  # last plane of the slab before, as contoured, and its box (xa, xb, ya, yb)
+    anchor_slabs = ZSlabs(anchor)
     starts = list(range(0, nz, slab))
     for n, z0 in enumerate(starts, 1):
         z1 = min(z0 + slab, nz)
         zlo, zhi = max(0, z0 - halo), min(nz, z1 + halo)
-        inside = mesh_to_mask(anchor, origin + spacing * np.array([0, 0, zlo]), (nx, ny, zhi - zlo), spacing)
-        # the slab is held, transformed and contoured only over the box of the anchor's interior
-        # in it (and the plane before): a rib's or scapula's planes are mostly empty
-        box = _slab_box(inside.any(axis=2), None if previous is None else previous[1], nx, ny, block)
+        # the anchor rasterized over its own columns in the slab, and the slab then held,
+        # transformed and contoured only over the box of its interior (and the plane before): a
+        # rib's or scapula's planes are mostly empty
+        found = piece_mask(anchor_slabs, origin + spacing * np.array([0, 0, zlo]), (nx, ny, zhi - zlo), spacing)
+        columns = np.zeros((nx, ny), bool)
+        if found is not None:
+            sub, i0, j0 = found
+            columns[i0 : i0 + sub.shape[0], j0 : j0 + sub.shape[1]] = sub.any(axis=2)
+        box = _slab_box(columns, None if previous is None else previous[1], nx, ny, block)
+        del columns
         if box is None:
             previous = None
             if progress is not None:
                 progress(n, len(starts))
             continue
         xa, xb, ya, yb = box
-        inside = np.asfortranarray(inside[xa:xb, ya:yb])
+        inside = np.zeros((xb - xa, yb - ya, zhi - zlo), bool, order="F")
+        if found is not None:  # the mask is False beyond its columns
+            ia, ib = max(xa, i0), min(xb, i0 + sub.shape[0])
+            ja, jb = max(ya, j0), min(yb, j0 + sub.shape[1])
+            if ia < ib and ja < jb:
+                inside[ia - xa : ib - xa, ja - ya : jb - ya] = sub[ia - i0 : ib - i0, ja - j0 : jb - j0]
+            del sub
+        del found
         H = np.full((xb - xa, yb - ya, z1 - z0 + (previous is not None)), floor, dtype=np.float32, order="F")
         if previous is not None:
             plane, (pa, pb, qa, qb) = previous

@@ -13,7 +13,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ..mesh.memory import free_dropped_meshes
-from ..mesh.rasterize import ZSlabs, mesh_to_mask
+from ..mesh.rasterize import ZSlabs, piece_mask
 from ..mesh.topology import Surface
 
 log = logging.getLogger("bonepipe")
@@ -58,7 +58,7 @@ def voxelize_bone(
 
     Returns
     -------
-    labels : ndarray uint8 [x, y, z]
+    labels : ndarray uint8 [x, y, z], Fortran order (x fastest, as NIfTI stores it)
     origin_mm : ndarray (3,)
         Torso-frame position of the centre of voxel (0, 0, 0).
     info : dict
@@ -80,17 +80,21 @@ def voxelize_bone(
     n = int(np.prod(shape))
     if n > 4_000_000_000:
         raise ValueError(f"label volume of {shape} voxels is too large; use a larger voxel size")
-    labels = np.zeros(shape, dtype=np.uint8)
+    # x fastest (Fortran order), as NIfTI stores it: each slab is one block of memory, and the
+    # file is written without a transposed copy (a rib's 1.1 G voxels: 13.9 -> 2.6 s)
+    labels = np.zeros(shape, dtype=np.uint8, order="F")
     bounds = _slab_bounds(surfaces, origin[2], voxel_size_mm, shape[2], slab, slab_faces)
     for n, (k0, k1) in enumerate(bounds, 1):
         o = origin + voxel_size_mm * np.array([0, 0, k0])
-        z_lo, z_hi = o[2] - voxel_size_mm, o[2] + voxel_size_mm * (k1 - k0)
         part = labels[:, :, k0:k1]
         for slabs, value in surfaces:
-            piece = slabs.piece(z_lo, z_hi)
-            if piece is not None:
-                part[mesh_to_mask(piece, o, part.shape, voxel_size_mm)] = value
-            del piece
+            # each surface over its own columns only (a curved bone fills little of its box)
+            found = piece_mask(slabs, o, part.shape, voxel_size_mm)
+            if found is not None:
+                mask, i0, j0 = found
+                sub = part[i0 : i0 + mask.shape[0], j0 : j0 + mask.shape[1]]
+                np.copyto(sub, value, where=mask)
+                del mask, sub
             free_dropped_meshes()  # a trimesh is freed by the cycle collector only
         if progress is not None:
             progress(n, len(bounds))
@@ -135,5 +139,5 @@ def _label_volumes_mm3(labels: np.ndarray, voxel_size_mm: float) -> dict:
     # slab by slab: a bincount of the whole volume would hold it as int64 (8 bytes per voxel)
     counts = np.zeros(4, np.int64)
     for k in range(0, labels.shape[-1], 16):
-        counts += np.bincount(labels[..., k : k + 16].ravel(), minlength=4)[:4]
+        counts += np.bincount(labels[..., k : k + 16].ravel(order="K"), minlength=4)[:4]
     return {name: float(counts[v]) * voxel_size_mm**3 for name, v in LABELS.items() if v}
