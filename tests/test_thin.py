@@ -193,6 +193,34 @@ def test_a_sloped_bone_is_joined_exactly_from_slabs_of_other_boxes():
     assert np.ptp(one.vertices[:, 0]) > 6.0
 
 
+def test_depth_per_field_box_equals_the_whole_box_after_the_cap():
+    # a curved tube's slab: each box's depth transformed over the box and a halo equals the
+    # whole box's transform once both are capped at the halo (to float32 round-off: the
+    # transform's sums run in another order on another array)
+    spacing, halo, block = 0.07, 8, 16
+    x, y, z = np.meshgrid(np.arange(120), np.arange(90), np.arange(30), indexing="ij")
+    # a ring of radius 50 cells about (10, 45) in x-y, 9 cells thick, crossing z at a slope
+    r = np.hypot(x - 10.0, y - 45.0)
+    inside = np.asfortranarray((np.abs(r - 50.0 - 0.2 * z) < 9.0) & (x > 2) & (x < 117))
+    cap = np.float32(halo * spacing)
+    whole = thin._depth(inside, spacing, cap, halo, 30 - halo, 1)
+    boxes = [
+        (slice(i, min(i + block, 120)), slice(j, min(j + block, 90)))
+        for i in range(0, 120, block)
+        for j in range(0, 90, block)
+    ]
+    checked = 0
+    for sl in boxes:
+        if not inside[sl].any():
+            continue
+        c = thin._halo_crop(sl, halo, 120, 90)
+        d = thin._depth(inside[c[0], c[1]], spacing, cap, halo, 30 - halo, 1)
+        part = d[sl[0].start - c[0].start : sl[0].stop - c[0].start, sl[1].start - c[1].start : sl[1].stop - c[1].start]
+        np.testing.assert_allclose(part, whole[sl], rtol=0, atol=2e-7)
+        checked += 1
+    assert checked > 10 and (whole == cap - np.float32(0.5 * spacing)).any()  # some depths were capped
+
+
 def test_in_plane_points_are_the_same_from_two_boxes():
     # one plane's contour points from two boxes at other offsets: VTK's own coordinates differ
     # in the last bits, the recomputed ones are equal

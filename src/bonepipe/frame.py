@@ -31,6 +31,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from .jit import lazy_njit
+
 # below this squared curvature (mm^-2) the bend correction is dropped (its limit is 0)
 _FLAT = 1e-12
 # Newton steps for the foot point on the local quadratic model of the curve (converges in 2)
@@ -262,27 +264,14 @@ class CentrelineFrame:
             if stride * spacing_mm <= allowed_mm:
                 break
             stride = min(stride - 1, int(np.floor(allowed_mm / spacing_mm + 1e-9)))
-        w_x, w_y, w_z = (_linear_weights(n, stride) for n in shape)
         values = np.concatenate([u] if not jacobian else [u, J.reshape(-1, 9)], axis=1)
         # a lattice point far out (beyond its centre of curvature) may not map at all: never used
         unusable = ~usable | ~np.isfinite(values).all(axis=1)
         values[unusable] = 0.0
         values = np.concatenate([values, unusable.astype(np.float64)[:, None]], axis=1)
-        # channels first, then along z and y on the lattice's x planes (contiguous matrix products)
-        values = np.ascontiguousarray(values.T).reshape(-1, *counts) @ w_z.T
-        values = np.matmul(w_y, values)
-        # and along x a few fine planes at a time: memory follows a chunk, not the block times 13 values
-        picked, chunk, plane = [], 8, shape[1] * shape[2]
-        ix = flat // plane
-        for x0 in range(0, shape[0], chunk):
-            lo, hi = np.searchsorted(ix, [x0, x0 + chunk])
-            if lo == hi:
-                continue
-            v = np.tensordot(w_x[x0 : x0 + chunk], values, axes=([1], [1])).reshape(
-                min(chunk, shape[0] - x0), -1, plane
-            )
-            picked.append(v[ix[lo:hi] - x0, :, flat[lo:hi] % plane])
-        out = np.concatenate(picked)
+        # trilinear at the wanted points only (a rib's boxes are mostly outside it)
+        out = np.empty((len(flat), values.shape[1]))
+        _interpolate_lattice(values.reshape(*counts, -1), flat.astype(np.int64), shape[1], shape[2], stride, out)
         exact = np.flatnonzero(out[:, -1] > 0)  # a cell touching a corner near its centre of curvature
         if len(exact):
             x = origin + spacing_mm * np.column_stack(np.unravel_index(flat[exact], shape))
@@ -382,16 +371,33 @@ class CentrelineFrame:
         return self._tree.nearest(x)
 
 
-def _linear_weights(n: int, stride: int) -> np.ndarray:
-    """(n, m) weights taking values at every ``stride``-th of ``n`` points (m of them, covering all n) to all n."""
-    m = (n - 1 + stride - 1) // stride + 1
-    position = np.arange(n) / stride
-    low = np.minimum(np.floor(position).astype(np.int64), m - 2)
-    t = position - low
-    weights = np.zeros((n, m))
-    weights[np.arange(n), low] = 1.0 - t
-    weights[np.arange(n), low + 1] = t
-    return weights
+def _interpolate_lattice_py(values, flat, ny, nz, stride, out):
+    """Trilinear interpolation from a lattice at every ``stride``-th grid point to grid points.
+
+    ``values`` (cx, cy, cz, C) on the lattice, ``flat`` the points' C-order indices in the
+    (nx, ny, nz) grid, ``out`` (P, C) their values. A point's cell is the lattice cell below it
+    (the last cell for points past the last lattice plane); interpolated along z, y, then x.
+    """
+    cx, cy, cz, channels = values.shape
+    for p in range(len(flat)):
+        f = flat[p]
+        ix = f // (ny * nz)
+        iy = (f // nz) % ny
+        iz = f % nz
+        px, py, pz = ix / stride, iy / stride, iz / stride
+        lx, ly, lz = min(int(np.floor(px)), cx - 2), min(int(np.floor(py)), cy - 2), min(int(np.floor(pz)), cz - 2)
+        tx, ty, tz = px - lx, py - ly, pz - lz
+        for c in range(channels):
+            v00 = (1.0 - tz) * values[lx, ly, lz, c] + tz * values[lx, ly, lz + 1, c]
+            v01 = (1.0 - tz) * values[lx, ly + 1, lz, c] + tz * values[lx, ly + 1, lz + 1, c]
+            v10 = (1.0 - tz) * values[lx + 1, ly, lz, c] + tz * values[lx + 1, ly, lz + 1, c]
+            v11 = (1.0 - tz) * values[lx + 1, ly + 1, lz, c] + tz * values[lx + 1, ly + 1, lz + 1, c]
+            v0 = (1.0 - ty) * v00 + ty * v01
+            v1 = (1.0 - ty) * v10 + ty * v11
+            out[p, c] = (1.0 - tx) * v0 + tx * v1
+
+
+_interpolate_lattice = lazy_njit(_interpolate_lattice_py)
 
 
 def _reference_normal(points: np.ndarray, tangent0: np.ndarray) -> np.ndarray:

@@ -647,6 +647,27 @@ def _in_plane_points(points: np.ndarray, H: np.ndarray, level: float, offset: tu
     return out
 
 
+def _halo_crop(sl: tuple, halo: int, nx: int, ny: int) -> tuple[slice, slice]:
+    """A field box's x and y slices widened by ``halo`` cells each way, within ``(nx, ny)``."""
+    return slice(max(0, sl[0].start - halo), min(nx, sl[0].stop + halo)), slice(
+        max(0, sl[1].start - halo), min(ny, sl[1].stop + halo)
+    )
+
+
+def _depth(inside: np.ndarray, spacing: float, cap: np.float32, z0: int, z1: int, threads: int) -> np.ndarray:
+    """Distance (mm) inside ``inside`` to its outside, planes ``z0:z1``, capped at ``cap``, less half a cell.
+
+    The array's edges are not outside (``black_border=False``): what lies beyond them is either
+    outside the anchor in the array already (a slab box's margin) or farther than the cap.
+    """
+    import edt
+
+    depth = edt.edt(inside, anisotropy=(spacing,) * 3, black_border=False, parallel=threads)[:, :, z0:z1]
+    np.minimum(depth, cap, out=depth)
+    depth -= np.float32(0.5 * spacing)
+    return depth
+
+
 def _thinned_surface(
     layers: list[tuple[NearestPoints, np.ndarray, float]],
     anchor: trimesh.Trimesh,
@@ -713,8 +734,6 @@ def _thinned_surface(
     closed : bool
         Whether it is a closed, oriented 2-manifold.
     """
-    import edt
-
     for tree, d, _ in layers:
         if d.shape != (tree.n,):
             raise ValueError("one displacement per vertex is needed")
@@ -768,14 +787,6 @@ def _thinned_surface(
             H[pa - xa : pb - xa, qa - ya : qb - ya, 0] = plane
         core = H[:, :, (previous is not None) :]
         if inside[:, :, z0 - zlo : z1 - zlo].any():
-            # signed distance to the anchor surface inside it (mm); the slab's z ends are not
-            # outside, so the transform sees the halo planes and no false border (and the box's
-            # ring of outside cells is as near as any outside cell beyond it)
-            depth = edt.edt(inside, anisotropy=(spacing,) * 3, black_border=False, parallel=threads)
-            # exact up to the halo (a nearer plane of the outside is in the array), so capped there
-            depth = depth[:, :, z0 - zlo : z1 - zlo]
-            np.minimum(depth, depth_cap, out=depth)
-            depth -= np.float32(0.5 * spacing)
             act_slab = inside[:, :, z0 - zlo : z1 - zlo]
             bx, by = act_slab.shape[:2]
             boxes = [
@@ -784,15 +795,28 @@ def _thinned_surface(
                 for j in range(0, by, block)
             ]
             boxes = [sl for sl in boxes if act_slab[sl].any()]
+            # the depth over the slab's whole box, or per field box with the halo in x and y as in
+            # z (the same values after the cap): whichever transforms fewer voxels (a rib's boxes
+            # are few in its slab's box, a vertebra's fill it)
+            crops = [_halo_crop(sl, halo, bx, by) for sl in boxes]
+            per_box = sum((c[0].stop - c[0].start) * (c[1].stop - c[1].start) for c in crops) < bx * by
+            whole = None if per_box else _depth(inside, spacing, depth_cap, z0 - zlo, z1 - zlo, threads)
 
-            def box_values(sl, z0=z0, depth=depth, act_slab=act_slab, xa=xa, ya=ya):
+            def box_values(sl, c, z0=z0, act_slab=act_slab, xa=xa, ya=ya, inside=inside, whole=whole, zs=z0 - zlo):
+                if whole is None:
+                    box_depth = _depth(inside[c[0], c[1]], spacing, depth_cap, zs, zs + act_slab.shape[2], 1)
+                    box_depth = box_depth[
+                        sl[0].start - c[0].start : sl[0].stop - c[0].start,
+                        sl[1].start - c[1].start : sl[1].stop - c[1].start,
+                    ]
+                else:
+                    box_depth = whole[sl]
                 act = act_slab[sl]
                 o = origin + spacing * np.array([xa + sl[0].start, ya + sl[1].start, z0])
                 fg = field_and_gradient_block(o, act.shape, spacing, q, theta, frame=frame, where=act)
                 phi = _first_order_distance(fg, level)
                 h = phi.copy()
                 band = act & (phi > 0) & (phi < d_max + spacing)
-                box_depth = depth[sl]
                 if band.any():
                     at = o + spacing * np.argwhere(band)
                     move = np.zeros(len(at))
@@ -806,12 +830,12 @@ def _thinned_surface(
 
             if threads > 1:  # the NUFFT, numpy and the tree search release the GIL
                 with ThreadPoolExecutor(max_workers=threads) as pool:
-                    for sl, values in zip(boxes, pool.map(box_values, boxes)):
+                    for sl, values in zip(boxes, pool.map(box_values, boxes, crops)):
                         core[sl] = values
             else:
-                for sl in boxes:
-                    core[sl] = box_values(sl)
-            del depth, act_slab
+                for sl, c in zip(boxes, crops):
+                    core[sl] = box_values(sl, c)
+            del whole, act_slab
         del inside
         zc0 = z0 - (previous is not None)
         if np.any(H > floor):
