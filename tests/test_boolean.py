@@ -213,5 +213,5 @@ def test_winding_numbers_of_many_points_at_once():
     pts = np.array([[0.0, 0.0, 0.0], [0.3, -1.2, 0.5], [3.0, 0.0, 0.0], [0.0, 2.5, -2.5]])
     v, f = np.asarray(ball.vertices), np.asarray(ball.faces)
     assert boolean.winding_numbers(pts, v, f).tolist() == [1, 1, 0, 0]
-    assert boolean.winding_numbers(pts, v, f[:, ::-1], pairs_per_block=7).tolist() == [-1, -1, 0, 0]
+    assert boolean.winding_numbers(pts, v, f[:, ::-1]).tolist() == [-1, -1, 0, 0]
     assert boolean.winding_numbers(pts[1], v, f).tolist() == [1]  # one point, as a 3-vector

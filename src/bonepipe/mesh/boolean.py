@@ -49,6 +49,7 @@ import scipy.sparse.csgraph
 import trimesh
 from scipy.spatial import cKDTree
 
+from ..jit import lazy_njit
 from .convert import to_manifold
 from .holes import fill_loops, loops_from_half_edges
 from .intersect import self_intersecting_faces
@@ -151,15 +152,15 @@ def split_band(faces: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndar
     n_v = int(faces.max()) + 1 if len(faces) else 0
     near = near.copy()
     while True:
-        band = near[faces].any(axis=1)
-        touched = np.zeros(n_v, bool)
-        touched[faces[band].ravel()] = True
+        # band faces, the vertices they touch, and the far faces with two touched vertices or
+        # three (a loop edge needs two): one compiled pass each, no copy of every far face
+        band, candidate, touched = np.empty(len(faces), bool), np.empty(len(faces), bool), np.zeros(n_v, bool)
+        _band_masks(faces, near, band, candidate, touched)
         # a loop edge joins two far vertices of a band face, and is an edge of a far face
         band_edges = directed_edges(faces[band])
         band_edges = band_edges[~near[band_edges].any(axis=1)]
-        # far faces with two touched vertices or three (a loop edge needs two), picked from all
-        # faces at once: no copy of every far face (three quarters of tens of millions)
-        far_faces = faces[~band & (np.count_nonzero(touched[faces], axis=1) >= 2)]
+        far_faces = faces[candidate]
+        del candidate
         far_edges = directed_edges(far_faces)
         far_edges = far_edges[touched[far_edges].all(axis=1)]
         loop = far_edges[np.isin(edge_keys(far_edges, n_v), edge_keys(band_edges[:, ::-1], n_v))]
@@ -597,15 +598,14 @@ def winding_numbers(
     vertices: np.ndarray,
     faces: np.ndarray,
     direction: Sequence[float] = (0.5773, 0.5774, 0.5775),
-    pairs_per_block: int = 1_000_000,
 ) -> np.ndarray:
     """Signed crossings of a ray from each point with triangles: a closed surface's winding numbers.
 
     Triangles are counter-clockwise seen from outside (+1 for a point inside).
     The count is additive over sets of triangles. A ray through an edge or a
     vertex is ambiguous; callers use points away from the surface and a
-    direction off the grid axes. Points and faces are crossed in blocks of
-    about ``pairs_per_block`` point-triangle pairs.
+    direction off the grid axes. Every point-triangle pair is tested, in a
+    compiled loop.
 
     Parameters
     ----------
@@ -617,8 +617,6 @@ def winding_numbers(
         Triangles as indices into ``vertices``.
     direction : sequence of 3 floats
         Direction of the rays (normalised here).
-    pairs_per_block : int
-        Point-triangle pairs tested at a time (memory).
 
     Returns
     -------
@@ -632,23 +630,55 @@ def winding_numbers(
     total = np.zeros(len(pts), dtype=np.int64)
     if len(pts) == 0 or len(faces) == 0:
         return total
-    chunk = max(1, pairs_per_block // len(pts))
-    for start in range(0, len(faces), chunk):
-        t = np.asarray(vertices[faces[start : start + chunk]], dtype=np.float64)  # float32 vertices too
-        e1, e2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
-        pvec = np.cross(d, e2)
-        det = (e1 * pvec).sum(axis=1)
-        ok = np.abs(det) > 1e-300
-        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-        tvec = pts[:, None, :] - t[None, :, 0]  # (points, faces, 3)
-        u = (tvec * pvec).sum(axis=2) * inv
-        qvec = np.cross(tvec, e1)
-        v = (qvec @ d) * inv
-        dist = (qvec * e2).sum(axis=2) * inv
-        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (dist > 0)
-        # det < 0: the ray leaves through an outward-facing triangle
-        total -= (np.sign(det) * hit).sum(axis=1).astype(np.int64)
+    _crossings(pts, np.asarray(vertices), np.asarray(faces, np.int64).reshape(-1, 3), d, total)
     return total
+
+
+def _crossings_py(points, vertices, faces, d, total):
+    """``total[p] -=`` the sign of each triangle's determinant that the ray from ``p`` along ``d`` crosses
+    (Moeller-Trumbore in float64; a triangle whose determinant is 0 is parallel to the ray)."""
+    for f in range(len(faces)):
+        a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+        ax, ay, az = np.float64(vertices[a, 0]), np.float64(vertices[a, 1]), np.float64(vertices[a, 2])
+        e1x, e1y, e1z = vertices[b, 0] - ax, vertices[b, 1] - ay, vertices[b, 2] - az
+        e2x, e2y, e2z = vertices[c, 0] - ax, vertices[c, 1] - ay, vertices[c, 2] - az
+        px, py, pz = d[1] * e2z - d[2] * e2y, d[2] * e2x - d[0] * e2z, d[0] * e2y - d[1] * e2x
+        det = e1x * px + e1y * py + e1z * pz
+        if abs(det) <= 1e-300:
+            continue
+        inv = 1.0 / det
+        sign = 1 if det > 0 else -1
+        for p in range(len(points)):
+            tx, ty, tz = points[p, 0] - ax, points[p, 1] - ay, points[p, 2] - az
+            u = (tx * px + ty * py + tz * pz) * inv
+            if u < 0 or u > 1:
+                continue
+            qx, qy, qz = ty * e1z - tz * e1y, tz * e1x - tx * e1z, tx * e1y - ty * e1x
+            v = (qx * d[0] + qy * d[1] + qz * d[2]) * inv
+            if v < 0 or u + v > 1:
+                continue
+            if (qx * e2x + qy * e2y + qz * e2z) * inv > 0:
+                # det < 0: the ray leaves through an outward-facing triangle
+                total[p] -= sign
+
+
+_crossings = lazy_njit(_crossings_py)
+
+
+def _band_masks_py(faces, near, band, candidate, touched):
+    """Per face: in the band (a vertex ``near``), and far with at least two vertices of band faces;
+    ``touched`` (all False on entry) marks the band faces' vertices."""
+    for f in range(len(faces)):
+        a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+        band[f] = near[a] or near[b] or near[c]
+        if band[f]:
+            touched[a] = touched[b] = touched[c] = True
+    for f in range(len(faces)):
+        n = int(touched[faces[f, 0]]) + int(touched[faces[f, 1]]) + int(touched[faces[f, 2]])
+        candidate[f] = not band[f] and n >= 2
+
+
+_band_masks = lazy_njit(_band_masks_py)
 
 
 def _used_vertices(faces: np.ndarray, n_vertices: int) -> np.ndarray:

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
+
+from ..jit import lazy_njit
 
 
 def loops_from_half_edges(edges: np.ndarray) -> list[np.ndarray]:
@@ -202,17 +202,9 @@ def _programme(p: np.ndarray, allowed: np.ndarray) -> list[np.ndarray | None]:
     with their allowed chords (L, n, n); per polygon its triangles or None."""
     n_poly, n = p.shape[:2]
     # the cost of every triangle (i, m, j), i < m < j: area, near-degenerate ones penalised
-    i3, m3, j3 = _ordered_triples(n)
-    a, b, c = p[:, i3], p[:, m3], p[:, j3]
-    ab, ac, bc = b - a, c - a, c - b
-    area = 0.5 * np.linalg.norm(np.cross(ab, ac), axis=-1)
-    edges2 = np.sum(ab**2, axis=-1) + np.sum(ac**2, axis=-1) + np.sum(bc**2, axis=-1)
-    del a, b, c, ab, ac, bc
-    quality = 4.0 * np.sqrt(3.0) * area / np.maximum(edges2, 1e-300)
     scale = np.mean(np.linalg.norm(p - np.roll(p, 1, axis=1), axis=-1), axis=1) ** 2
     tri_cost = np.zeros((n_poly, n, n, n))
-    tri_cost[:, i3, m3, j3] = area + np.where(quality < 0.02, 1e3 * scale[:, None], 0.0)
-    del area, edges2, quality
+    _triangle_costs(np.ascontiguousarray(p, dtype=np.float64), 1e3 * scale, tri_cost)
     cost = np.full((n_poly, n, n), np.inf)
     idx = np.arange(n - 1)
     cost[:, idx, idx + 1] = 0.0
@@ -243,15 +235,28 @@ def _programme(p: np.ndarray, allowed: np.ndarray) -> list[np.ndarray | None]:
     return result
 
 
-@functools.lru_cache(maxsize=128)
-def _ordered_triples(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Index arrays of every (i, m, j) with 0 <= i < m < j < n."""
-    i, m, j = np.meshgrid(np.arange(n), np.arange(n), np.arange(n), indexing="ij")
-    keep = (i < m) & (m < j)
-    out = (i[keep], m[keep], j[keep])
-    for arr in out:
-        arr.flags.writeable = False
-    return out
+def _triangle_costs_py(p, penalty, out):
+    """``out[k, i, m, j]`` (i < m < j) = the area of triangle (i, m, j) of polygon k, plus
+    ``penalty[k]`` if its quality ``4 sqrt(3) area / sum of squared edges`` is under 0.02; the
+    operations in numpy's order (cross product, norm, sums), so the values are the same."""
+    q = 4.0 * np.sqrt(3.0)
+    n_poly, n = p.shape[0], p.shape[1]
+    for k in range(n_poly):
+        for i in range(n):
+            for m in range(i + 1, n):
+                abx, aby, abz = p[k, m, 0] - p[k, i, 0], p[k, m, 1] - p[k, i, 1], p[k, m, 2] - p[k, i, 2]
+                ab2 = abx * abx + aby * aby + abz * abz
+                for j in range(m + 1, n):
+                    acx, acy, acz = p[k, j, 0] - p[k, i, 0], p[k, j, 1] - p[k, i, 1], p[k, j, 2] - p[k, i, 2]
+                    bcx, bcy, bcz = p[k, j, 0] - p[k, m, 0], p[k, j, 1] - p[k, m, 1], p[k, j, 2] - p[k, m, 2]
+                    cx, cy, cz = aby * acz - abz * acy, abz * acx - abx * acz, abx * acy - aby * acx
+                    area = 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz)
+                    edges2 = ab2 + (acx * acx + acy * acy + acz * acz) + (bcx * bcx + bcy * bcy + bcz * bcz)
+                    quality = q * area / max(edges2, 1e-300)
+                    out[k, i, m, j] = area + (penalty[k] if quality < 0.02 else 0.0)
+
+
+_triangle_costs = lazy_njit(_triangle_costs_py)
 
 
 def _split_chord(p: np.ndarray, pairs: np.ndarray) -> tuple[int, int] | None:
