@@ -127,7 +127,7 @@ def test_slivers_dropped_in_place_as_by_copy():
     fv, fa = face_volumes_areas(packed)
     assert np.allclose(vol, np.bincount(labels, weights=fv), rtol=1e-12, atol=0)
     assert np.allclose(area, np.bincount(labels, weights=fa), rtol=1e-12, atol=0)
-    assert np.allclose(component_volumes_areas(packed, labels, chunk=7)[0], vol, rtol=1e-12, atol=0)
+    assert np.allclose(component_volumes_areas(packed, labels)[0], vol, rtol=1e-12, atol=0)
     assert vol == pytest.approx([big.volume, small.volume], rel=1e-12)
     # (the centre of the measures moved with the dropped sliver: round-off only)
     assert surface_stats(packed, labels, closed=True, component_measures=(vol, area)) == pytest.approx(

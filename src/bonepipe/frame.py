@@ -271,7 +271,7 @@ class CentrelineFrame:
         values = np.concatenate([values, unusable.astype(np.float64)[:, None]], axis=1)
         # trilinear at the wanted points only (a rib's boxes are mostly outside it)
         out = np.empty((len(flat), values.shape[1]))
-        _interpolate_lattice(values.reshape(*counts, -1), flat.astype(np.int64), shape[1], shape[2], stride, out)
+        _interpolate_lattice(values.reshape(*counts, -1), np.asarray(flat, np.int64), shape[1], shape[2], stride, out)
         exact = np.flatnonzero(out[:, -1] > 0)  # a cell touching a corner near its centre of curvature
         if len(exact):
             x = origin + spacing_mm * np.column_stack(np.unravel_index(flat[exact], shape))

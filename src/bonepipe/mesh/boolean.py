@@ -53,7 +53,7 @@ from ..jit import lazy_njit
 from .convert import to_manifold
 from .holes import fill_loops, loops_from_half_edges
 from .intersect import self_intersecting_faces
-from .measure import is_float32_exact
+from .measure import is_float32_exact, kernel_faces
 from .memory import free_dropped_meshes
 from .nearest import NearestPoints
 from .topology import directed_edges, edge_keys, face_components, is_closed_oriented
@@ -155,7 +155,7 @@ def split_band(faces: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndar
         # band faces, the vertices they touch, and the far faces with two touched vertices or
         # three (a loop edge needs two): one compiled pass each, no copy of every far face
         band, candidate, touched = np.empty(len(faces), bool), np.empty(len(faces), bool), np.zeros(n_v, bool)
-        _band_masks(faces, near, band, candidate, touched)
+        _band_masks(kernel_faces(faces), near, band, candidate, touched)
         # a loop edge joins two far vertices of a band face, and is an edge of a far face
         band_edges = directed_edges(faces[band])
         band_edges = band_edges[~near[band_edges].any(axis=1)]
@@ -630,7 +630,7 @@ def winding_numbers(
     total = np.zeros(len(pts), dtype=np.int64)
     if len(pts) == 0 or len(faces) == 0:
         return total
-    _crossings(pts, np.asarray(vertices), np.asarray(faces, np.int64).reshape(-1, 3), d, total)
+    _crossings(pts, np.asarray(vertices), kernel_faces(np.asarray(faces).reshape(-1, 3)), d, total)
     return total
 
 

@@ -86,13 +86,13 @@ def face_volumes_areas(mesh: trimesh.Trimesh, chunk: int = 1_000_000) -> tuple[n
 
 
 def component_volumes_areas(
-    mesh: trimesh.Trimesh, labels: np.ndarray, n_components: int | None = None, chunk: int = 1_000_000
+    mesh: trimesh.Trimesh, labels: np.ndarray, n_components: int | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """Signed enclosed volume and area of each component, with no per-face arrays.
 
-    The sums of :func:`face_volumes_areas` by ``labels``, block by block: on a
-    surface of tens of millions of faces that saves its two float64 arrays
-    (16 bytes a face).
+    The sums of :func:`face_volumes_areas` by ``labels``, in one compiled pass:
+    on a surface of tens of millions of faces that saves its two float64
+    arrays (16 bytes a face).
 
     Parameters
     ----------
@@ -103,8 +103,6 @@ def component_volumes_areas(
         (:func:`bonepipe.mesh.topology.face_components`).
     n_components : int, optional
         Number of components (default: ``labels.max() + 1``).
-    chunk : int
-        Faces per block.
 
     Returns
     -------
