@@ -297,3 +297,25 @@ def test_a_bv_tv_target_is_met_within_one_point(egg_bone):
     assert scales[0] > 1 > scales[1]  # the rule's move (s = 0.45) gives between the two
     with pytest.raises(ValueError, match="BV/TV target"):
         thin_egg(inner, anchor, {"bv_tv_target_pct": 20.0, "inner": None})
+
+
+@pytest.mark.parametrize("preset", ["osteopenic", "osteoporotic"])
+def test_each_preset_lands_its_own_bv_tv_within_one_point(egg_bone, preset):
+    import yaml
+    from conftest import ROOT
+    from manifold3d import OpType
+
+    vertebra = yaml.safe_load((ROOT / "config" / "presets" / f"{preset}.yaml").read_text())["bone_types"]["vertebra"]
+    _, inner, anchor, _ = egg_bone
+    target_pct = vertebra["bv_tv_target_pct"]
+    # the preset's own field (its wavelength), its target, the default thinning grid
+    _, thinned, info = thin_egg(
+        inner,
+        anchor,
+        {"bv_tv_target_pct": target_pct, "inner": inner, "spacing_mm": 0.07},
+        wavelength_mm=vertebra["wavelength_mm"],
+    )
+    inside = Manifold.batch_boolean([to_manifold(thinned), to_manifold(inner)], OpType.Intersect)
+    bv_tv = 100.0 * inside.volume() / to_manifold(inner).volume()
+    assert abs(bv_tv - target_pct) < 1.0, (preset, target_pct, bv_tv)
+    assert thinned.is_watertight and info["closed_oriented"]
