@@ -93,3 +93,61 @@ def test_only_the_vertices_asked_for_are_measured():
     part = shape_diameter(m, vertices=some)
     assert np.all(part[np.setdiff1d(np.arange(len(m.vertices)), some)] == 0)
     assert np.allclose(part[some], shape_diameter(m)[some])
+
+
+# ---------------------------------------------------------------- the ray scene (Embree's C API)
+def test_ray_scene_first_hits_on_a_box_are_exact():
+    from bonepipe.mesh.raycast import RayScene
+
+    box = trimesh.creation.box(extents=(2.0, 4.0, 6.0))
+    axes = np.vstack([np.eye(3), -np.eye(3)])
+    with RayScene(box.vertices, box.faces) as scene:
+        distance, face = scene.first_hits(np.zeros((6, 3)), axes)
+        assert np.allclose(distance, [1, 2, 3, 1, 2, 3], atol=1e-6)
+        # each hit face is on the side the ray points to (its outward normal along the ray)
+        assert np.allclose(box.face_normals[face], axes)
+        # a ray from outside pointing away misses
+        distance, face = scene.first_hits([[0.0, 0.0, 10.0]], [[0.0, 0.0, 1.0]])
+        assert np.isinf(distance[0]) and face[0] == -1
+    with pytest.raises(ValueError, match="closed"):
+        scene.first_hits(np.zeros((1, 3)), axes[:1])
+
+
+def test_ray_scene_agrees_with_embreex_on_a_trabecular_surface(egg_bone):
+    from embreex import rtcore_scene
+    from embreex.mesh_construction import TriangleMesh
+
+    from bonepipe.mesh.raycast import RayScene
+
+    _, inner, _, _ = egg_bone
+    f = egg_field(inner, n_waves=300)
+    surface = extract_isosurface(f["G"], f["origin_mm"], f["spacing_mm"], f["level"])
+    rng = np.random.default_rng(3)
+    start = rng.integers(0, len(surface.faces), 20_000)
+    o = (surface.triangles_center[start] - 1e-4 * surface.face_normals[start]).astype(np.float32)
+    d = rng.normal(size=(len(o), 3))
+    d = (d / np.linalg.norm(d, axis=1, keepdims=True)).astype(np.float32)
+    reference = rtcore_scene.EmbreeScene()
+    TriangleMesh(reference, surface.vertices.astype(np.float32), surface.faces.astype(np.int32))
+    hit = reference.run(o, d, output=1)
+    with RayScene(surface.vertices, surface.faces) as scene:
+        distance, face = scene.first_hits(o, d)
+    same = face == hit["primID"]
+    assert same.mean() > 0.999
+    both = same & (face >= 0)
+    assert both.sum() > 10_000
+    # embreex's scene is Embree's robust mode: the same hits, distances equal to float32 round-off
+    # (grazing rays: up to 2e-6 mm measured)
+    assert np.allclose(distance[both], hit["tfar"][both], rtol=1e-5, atol=1e-5)
+
+
+def test_ray_scene_rejects_bad_arrays():
+    from bonepipe.mesh.raycast import RayScene
+
+    with pytest.raises(ValueError, match=r"\(n, 3\)"):
+        RayScene(np.zeros((4, 2)), np.zeros((1, 3), int))
+    with pytest.raises(ValueError, match="outside"):
+        RayScene(np.zeros((3, 3)), [[0, 1, 5]])
+    box = trimesh.creation.box()
+    with RayScene(box.vertices, box.faces) as scene, pytest.raises(ValueError, match="alike"):
+        scene.first_hits(np.zeros((2, 3)), np.zeros((3, 3)))

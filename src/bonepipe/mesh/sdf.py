@@ -2,7 +2,7 @@
 
 :func:`shape_diameter` follows the definition (``../shared/reference/shape-diameter.md``):
 from each face's centroid, a cone of rays about the inward normal, cast against
-the surface itself with Embree (embreex); a ray counts if its first hit is a
+the surface itself with Embree (:class:`bonepipe.mesh.raycast.RayScene`); a ray counts if its first hit is a
 far wall (a face seen from inside); the lengths farther than one standard
 deviation from their median are dropped; the rest are averaged with weights
 1 / (angle to the axis). Nothing refers to the world frame, so the value moves
@@ -27,6 +27,7 @@ import trimesh
 
 from .convert import to_meshset
 from .nearest import NearestPoints
+from .raycast import RayScene
 
 # the rays start this far inside the surface (mm), so none hits its own face
 _RAY_START_MM = 1e-4
@@ -131,8 +132,8 @@ def shape_diameter(
         Only these vertices are wanted (only their faces cast); the others
         get 0. The rays still see the whole surface.
     threads : int
-        Threads casting batches of rays at once (Embree releases the GIL); the
-        result does not depend on it.
+        Threads building Embree's BVH and casting batches of rays at once (the
+        compiled loop releases the GIL); the result does not depend on it.
     progress : callable(done, total), optional
         Called after each batch of faces cast from, with the batches done and
         their number.
@@ -153,9 +154,6 @@ def shape_diameter(
     skeletonisation using the shape diameter function", The Visual Computer 24
     (2008) 249-259.
     """
-    from embreex import rtcore_scene
-    from embreex.mesh_construction import TriangleMesh
-
     directions, theta = cone_directions(rays, cone_deg)
     if sample_mm < 0:
         raise ValueError(f"sample spacing must be >= 0, got {sample_mm}")
@@ -172,9 +170,6 @@ def shape_diameter(
     candidates = np.flatnonzero(wanted[faces].any(axis=1))
     centroids = local[faces[candidates]].mean(axis=1)
     cast_from = _sample_indices(centroids, sample_mm) if sample_mm > 0 else np.arange(len(candidates))
-    scene = rtcore_scene.EmbreeScene()
-    # indexed (not a triangle soup): half the build time and a third of the memory
-    TriangleMesh(scene, local.astype(np.float32), faces.astype(np.int32))
     inward, doubled_area = _inward_normals(local, faces)
     weight = 1.0 / theta
 
@@ -187,17 +182,19 @@ def shape_diameter(
             + directions[None, :, 2:3] * inward[idx, None]
         ).reshape(-1, 3)
         o = np.repeat(centroids[batch] + _RAY_START_MM * inward[idx], rays, axis=0)
-        hit = scene.run(o.astype(np.float32), d.astype(np.float32), output=1)
-        face = hit["primID"]
+        distance, face = scene.first_hits(o, d)
         far = face >= 0
         # a far wall: the hit face is seen from inside (its outward normal along the ray)
         far[far] = np.einsum("ij,ij->i", inward[face[far]], d[far]) < 0
-        length = np.where(far, hit["tfar"].astype(np.float64) + _RAY_START_MM, np.nan)
+        length = np.where(far, distance.astype(np.float64) + _RAY_START_MM, np.nan)
         return _trimmed_weighted_mean(length.reshape(-1, rays), weight)
 
     batches = [cast_from[s : s + _BATCH_FACES] for s in range(0, len(cast_from), _BATCH_FACES)]
     done = []
-    with ThreadPoolExecutor(max_workers=threads) if threads > 1 else nullcontext() as pool:
+    with (
+        RayScene(local, faces, threads=threads) as scene,
+        ThreadPoolExecutor(max_workers=threads) if threads > 1 else nullcontext() as pool,
+    ):
         for value in pool.map(cast, batches) if pool is not None else map(cast, batches):  # in order
             done.append(value)
             if progress is not None:

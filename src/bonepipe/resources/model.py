@@ -44,10 +44,11 @@ JOB_OVERHEAD_MB = 300
 
 # the compiled kernels (bonepipe.jit): numba and LLVM with the kernels loaded, 99 MB of resident
 # memory measured, held by the stages whose jobs run one (face components, component volumes,
-# angle defects, local thickness, the band's winding numbers and caps, a curved bone's frame map),
+# angle defects, local thickness, the band's winding numbers and caps, a curved bone's frame map, the
+# shape diameter's ray loop),
 # beside the peaks the coefficients were fitted on
 KERNELS_MB = 100
-KERNEL_STAGES = ("field", "clip", "repair", "thin", "assemble", "validate")  # tune: through thin's estimate
+KERNEL_STAGES = ("field", "clip", "repair", "thin", "assemble", "render", "validate")  # tune: through thin's estimate
 
 # iso's estimate is at least field's on the same grid times this
 ISO_OVER_FIELD = 1.1

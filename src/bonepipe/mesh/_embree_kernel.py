@@ -1,0 +1,60 @@
+"""The compiled ray loop of :class:`bonepipe.mesh.raycast.RayScene` (imported on its first cast).
+
+Embree's ``rtcIntersect1`` is linked by name from the library embreex ships
+(which :func:`bonepipe.mesh.raycast._kernel` loads into LLVM's symbol table
+before this module is imported), so numba can cache the loop on disk.
+One ``RTCRayHit`` (Embree 4, ``rtcore_ray.h``) is filled per ray: the ray's
+12 words (origin, tnear, direction, time, tfar, mask, id, flags) and the
+hit's (normal, u, v, primID, geomID, instID, ...), 16-byte aligned.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numba import types
+
+# void rtcIntersect1(RTCScene, RTCRayHit*, RTCIntersectArguments*): pointers passed as 64-bit ints
+_rtc_intersect1 = types.ExternalFunction("rtcIntersect1", types.void(types.uintp, types.uintp, types.uintp))
+
+_INVALID = 0xFFFFFFFF
+_TFAR, _MASK, _ID, _FLAGS = 8, 9, 10, 11
+_PRIM_ID, _GEOM_ID, _INST_ID = 17, 18, 19
+# words of the buffer: RTCRayHit is 80 bytes (96 with instance arrays), and 16 more to align it
+_WORDS = 32
+
+
+def _cast_first_hits(scene, origins, directions, distance, face):
+    raw = np.zeros(_WORDS + 4, np.float32)
+    start = ((16 - raw.ctypes.data % 16) % 16) // 4
+    ray = raw[start : start + _WORDS]
+    word = ray.view(np.uint32)
+    address = ray.ctypes.data
+    for i in range(len(origins)):
+        ray[0] = origins[i, 0]
+        ray[1] = origins[i, 1]
+        ray[2] = origins[i, 2]
+        ray[3] = 0.0
+        ray[4] = directions[i, 0]
+        ray[5] = directions[i, 1]
+        ray[6] = directions[i, 2]
+        ray[7] = 0.0
+        ray[_TFAR] = np.inf
+        word[_MASK] = _INVALID
+        word[_ID] = 0
+        word[_FLAGS] = 0
+        word[_GEOM_ID] = _INVALID
+        word[_INST_ID] = _INVALID
+        _rtc_intersect1(scene, address, 0)
+        if word[_GEOM_ID] != _INVALID:
+            distance[i] = ray[_TFAR]
+            face[i] = word[_PRIM_ID]
+        else:
+            distance[i] = np.inf
+            face[i] = -1
+
+
+try:
+    cast_first_hits = numba.njit(cache=True, nogil=True)(_cast_first_hits)
+except RuntimeError:  # no writable cache beside the source or in the home: compile each run
+    cast_first_hits = numba.njit(nogil=True)(_cast_first_hits)
