@@ -6,7 +6,7 @@
 ``--from``: finished workflow directories; every job of a modelled stage gives
 a row with its logged peak (MB), the face count of its mesh input as the
 stage summaries record it (:func:`bonepipe.resources.inputs.recorded_input_faces`),
-and the bone's ``shape.json``. ``--append``: keep the rows already in
+the BV/TV target thin was given (thin.json) and the bone's ``shape.json``. ``--append``: keep the rows already in
 ``--out`` from other sources (a source is the directory's name).
 ``--peaks-gb``: a table of peaks in GB per bone and stage for full-size
 built-in bones (from earlier runs' logs); each bone's shape is computed here
@@ -41,6 +41,7 @@ def from_workflow(d: Path) -> list[dict]:
         peak = logged_peak_mb(d / "logs" / bone / f"{stage}.log")
         sampled = float(pd.read_csv(tsv, sep="\t")["max_rss"].iloc[-1])
         faces = recorded_input_faces(work, stage)
+        thin = json.loads((work / "thin.json").read_text()) if (work / "thin.json").is_file() else {}
         rows.append(
             {
                 "source": d.name,
@@ -48,6 +49,7 @@ def from_workflow(d: Path) -> list[dict]:
                 "stage": stage,
                 "peak_mb": max(peak, sampled),
                 "input_faces": faces,
+                "bv_tv_target_pct": (thin.get("bv_tv_target") or {}).get("target_pct"),
                 "shape": (work / "shape.json").read_text().replace("\n", " "),
             }
         )
@@ -75,6 +77,7 @@ def from_peaks_table(path: Path) -> list[dict]:
                     "stage": stage,
                     "peak_mb": 1000.0 * float(r[stage]),
                     "input_faces": None,
+                    "bv_tv_target_pct": None,
                     "shape": shapes[r["bone"]],
                 }
             )

@@ -133,7 +133,7 @@ def optional_flag(flag, key):
 
 
 # each stage's mesh input, whose face count (once it exists) picks the Boolean path of clip and
-# assemble (whole or band) and bounds the estimate from below (resources.model.MB_PER_MFACE_FLOOR)
+# assemble (whole or band) and sets the estimate of the stages that hold it (resources.model)
 # (bonepipe.resources.inputs.INPUT_FACES finds the same counts in the stages' summaries)
 MESH_INPUT = {
     "clip": "results/{bone}/work/iso.ply",
@@ -175,6 +175,7 @@ def mem_mb(stage):
             attempt=attempt,
             input_faces=faces,
             tuning=bone_param("conn_d_target_mm3")(wildcards) is not None,
+            bv_tv_target_pct=bone_setting(wildcards, "bv_tv_target_pct"),
         )
 
     return estimate

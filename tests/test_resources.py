@@ -63,8 +63,8 @@ def test_the_real_face_count_picks_the_boolean_path_as_the_stage_does(stage):
 
 def test_assemble_on_a_known_thinned_surface_follows_its_face_count():
     # the full-size real scapula (BodyParts3D): 113.3 M thinned faces; its assemble peaked at
-    # 15,645 MB (the TV model says 12.8 GB), 138 MB per M faces, the most of three bones measured
-    # at this code (T6 112, the real rib 6 107); the real T7 has 43.9 M faces.
+    # 15,203 MB at 948b3d0, 134 MB per M faces, the most of the bones measured (T6 112, the real
+    # clavicle 100: more of a flat bone's faces lie in the band); the real T7, 43.9 M faces, 4,649 MB.
     scapula = {
         "tv_mm3": 65280.4,
         "inner_area_mm2": 31485.2,
@@ -77,7 +77,7 @@ def test_assemble_on_a_known_thinned_surface_follows_its_face_count():
     }
     thin = {**GRIDS, "thin_spacing_mm": 0.07}
     assert (
-        estimate_mem_mb("assemble", scapula, band_min_faces=3_000_000, input_faces=113_296_356, **thin) >= 1.1 * 15_645
+        estimate_mem_mb("assemble", scapula, band_min_faces=3_000_000, input_faces=113_296_356, **thin) >= 1.1 * 15_203
     )
     t7 = {
         **scapula,
@@ -88,9 +88,7 @@ def test_assemble_on_a_known_thinned_surface_follows_its_face_count():
         "outer_bbox_min_mm": [-37.2, -67.0, 1179.3],
         "outer_bbox_max_mm": [36.3, -0.7, 1241.8],
     }
-    assert (
-        estimate_mem_mb("assemble", t7, band_min_faces=3_000_000, input_faces=43_853_504, **thin) >= 1.1 * 138 * 43.85
-    )
+    assert estimate_mem_mb("assemble", t7, band_min_faces=3_000_000, input_faces=43_853_504, **thin) >= 1.1 * 4_649
 
 
 def test_render_follows_the_part_behind_its_cut_and_voxelize_its_fullest_slab():
@@ -106,7 +104,8 @@ def test_no_estimate_is_below_the_peak_of_a_recorded_job():
     low = []
     for _, job in jobs.iterrows():
         faces = None if pd.isna(job["input_faces"]) else int(job["input_faces"])
-        mb = estimate(job["stage"], json.loads(job["shape"]), input_faces=faces)
+        target = None if pd.isna(job["bv_tv_target_pct"]) else float(job["bv_tv_target_pct"])
+        mb = estimate(job["stage"], json.loads(job["shape"]), input_faces=faces, bv_tv_target_pct=target)
         if mb < job["peak_mb"]:
             low.append(f"{job['source']} {job['bone']} {job['stage']}: {mb} MB < peak {job['peak_mb']:.0f} MB")
     assert not low, "\n".join(low)
@@ -186,13 +185,15 @@ def test_the_mesh_stages_follow_their_faces_and_label_voxels_once_the_surface_ex
     base, per_mface, per_mvoxel = MESH_MODEL[stage]
     base += KERNELS_MB if stage in KERNEL_STAGES else 0  # numba's resident memory, where a kernel runs
     small, big = shape_of(1.0), shape_of(1.0, outer_bbox_max_mm=[42.0] * 3)
+    # render holds the faces behind its cut-away plane
+    share = small["posterior_volume_fraction"] if stage == "render" else 1.0
     for shape in (small, big):
         voxels = grid_points(shape["outer_bbox_min_mm"], shape["outer_bbox_max_mm"], GRIDS["voxel_size_mm"])
-        expected = base + per_mface * 20.0 + per_mvoxel * voxels / 1e6
+        expected = base + per_mface * 20.0 * share + per_mvoxel * voxels / 1e6
         assert estimate(stage, shape, input_faces=20_000_000) == int(np.ceil(expected))
     # twice the faces: the face term twice, whatever the TV model says
     assert estimate(stage, small, input_faces=40_000_000) - estimate(stage, small, input_faces=20_000_000) == (
-        pytest.approx(20 * per_mface, abs=1)
+        pytest.approx(20 * per_mface * share, abs=1)
     )
     assert (estimate(stage, big, input_faces=20_000_000) > estimate(stage, small, input_faces=20_000_000)) == (
         per_mvoxel > 0

@@ -26,7 +26,7 @@ import numpy as np
 # surface, MB per mm^3 of TV in voxelize's fullest slab), fitted by bench/memory_model.py --fit to
 # logged peaks (every estimate >= 1.1 x its peak; fits and ratios: docs/performance.md)
 _MODEL = {
-    "prepare": (235, 0.00, "field", 0.0000, 0.0013, 0.0),
+    "prepare": (410, 0.00, "field", 0.0000, 0.0013, 0.0),  # base +175: 355-371 MB at 948b3d0
     "field": (332, 7.23, "field", 0.0000, 0.0000, 0.0),
     "iso": (396, 3.99, "field", 0.0175, 0.0231, 0.0),
     "clip": (894, 0.00, "field", 0.0050, 0.1753, 0.0),  # the band path; see clip_mem_mb
@@ -77,27 +77,58 @@ THIN_FACES_PER_MM3 = 1500.0
 _ASSEMBLE_WHOLE_BASE_MB = 300.0
 _ASSEMBLE_WHOLE_MB_PER_MFACE = 700.0
 
-# where the stage's mesh input exists (the rules pass its face count): at least this many MB per
-# million of its faces, 1.1 x the most of five full-size real bones (BodyParts3D T7, rib 6,
-# clavicle, manubrium, scapula at the 0.07 mm grid) and the full-size density scan's four T9
-# (BV/TV 10-25 %; docs/performance.md). The TV model had been fitted on procedural bones and fell
-# 1.3-2.7 x short on the clavicle and manubrium, and said 12.8 GB for the scapula's assemble,
-# which the kernel killed at 21.7 GB. thin's peak follows the thinned faces it makes, which a
-# BV/TV target raises: per repaired face it is a bound, 1.5-1.9 x high for an untargeted T6.
-MB_PER_MFACE_FLOOR = {
-    "thin": 1290.0,  # per million faces of the repaired surface (710-884; the scan 1,047-1,170)
-    "assemble": 153.0,  # of the thinned surface (107-138: T6, real rib 6, real scapula)
-}
+# thin and assemble once their mesh input exists (the rules pass its face count), measured on four
+# full-size bones at 948b3d0 (T6, BodyParts3D rib_L6, clavicle_L and scapula_L; docs/performance.md):
+# thin's peak follows the thinned faces it makes, 85-99 MB per million, 6.11-6.23 of them per
+# repaired face it reads; assemble's band 100-134 MB per million thinned faces, more where more of
+# them lie in the band about the inner surface, as on a flat bone with more inner area per TV
+# (0.33-0.48 mm^-1; a 35 % bone's is 1 / 0.35 of its full size's). The coefficients hold 1.1 x each
+# measured peak (and the 35 % bones' of the types run, 1.0 x).
+THIN_MB_PER_MFACE_MADE = 110.0
+THINNED_PER_REPAIRED_FACE = 6.3
+# a BV/TV target keeps more surface: 5.72, 6.88, 7.67 and 8.29 thinned faces per repaired face at
+# 10, 15, 20 and 25 % (the full-size density scan, T9), under the line through 15 and 20 %; and it
+# holds more per face (T9 at 25 %: 111 MB per million made, 917 per million repaired, at
+# 948b3d0), so a targeted bone keeps the floor per repaired face the scan set at 8ccfd64
+# (1,047-1,170 MB, over 1.1; 1.41 x the 25 % bone's peak at 948b3d0)
+THINNED_PER_REPAIRED_FACE_AT_15_PCT = 6.88
+THINNED_PER_REPAIRED_FACE_PER_TARGET_PCT = 0.158
+TARGETED_THIN_MB_PER_MFACE_REPAIRED = 1290.0
+# assemble's band: base MB, then MB per million thinned faces a + b x inner area / TV (mm^-1)
+ASSEMBLE_BAND_MODEL = (600.0, 55.0, 182.0)
+
+
+def thinned_faces_per_repaired_face(bv_tv_target_pct: float | None = None) -> float:
+    """Faces thin makes per face of the repaired surface it reads (an upper bound).
+
+    Parameters
+    ----------
+    bv_tv_target_pct : float, optional
+        The bone's BV/TV target (%), if it has one.
+
+    Returns
+    -------
+    float
+        :data:`THINNED_PER_REPAIRED_FACE` without a target; with one, that or
+        the line over the density scan's four, whichever is larger.
+    """
+    if bv_tv_target_pct is None:
+        return THINNED_PER_REPAIRED_FACE
+    per_pct = THINNED_PER_REPAIRED_FACE_PER_TARGET_PCT
+    return max(THINNED_PER_REPAIRED_FACE, THINNED_PER_REPAIRED_FACE_AT_15_PCT + per_pct * (bv_tv_target_pct - 15.0))
+
 
 # voxelize, validate and render once the trabecular surface exists: they hold it as compact arrays
 # (validate one large surface at a time, render the back halves in VTK) beside the label volume,
 # so their peak is base + MB per million of its faces + MB per million label voxels (the outer
 # box at the voxel size): (base MB, MB per M faces, MB per M voxels), fitted on full-size bones
-# (docs/performance.md, "Issue 17, fourth round")
+# (docs/performance.md, "Issue 17, fourth round"). render's faces are those behind its cut-away
+# plane (faces x posterior_volume_fraction): 2,336-6,196 MB for 9.6-46 M of them on T6, the real
+# T7, clavicle and scapula at 1a2031c, which 95 MB per M of all faces put 2 % under on T7
 MESH_MODEL = {
     "voxelize": (550.0, 45.0, 1.0),
     "validate": (550.0, 60.0, 1.8),
-    "render": (550.0, 95.0, 0.0),
+    "render": (1500.0, 149.0, 0.0),
 }
 
 # tune without a Conn.D target links its input to its output: the interpreter and imports only
@@ -235,6 +266,7 @@ def estimate_mem_mb(
     attempt: int = 1,
     input_faces: int | None = None,
     tuning: bool = True,
+    bv_tv_target_pct: float | None = None,
 ) -> int:
     """Estimated peak memory (MB) of a stage for one bone.
 
@@ -258,13 +290,17 @@ def estimate_mem_mb(
         (the iso and the thinned surface) it decides between the whole
         Booleans and the band, as the stage does; without it the path is
         predicted from TV, and near the threshold the larger of the two is
-        taken. For thin (the repaired surface) and assemble (the thinned
-        surface) the estimate is at least :data:`MB_PER_MFACE_FLOOR` per
-        million of them; for voxelize, validate and render (the trabecular
-        surface) it is :data:`MESH_MODEL`'s, from them and the label voxels.
+        taken. For thin (the repaired surface) the estimate is then
+        :data:`THIN_MB_PER_MFACE_MADE` per million faces it will make
+        (:func:`thinned_faces_per_repaired_face`), for assemble's band (the
+        thinned surface) :data:`ASSEMBLE_BAND_MODEL`'s, from their count, and
+        for voxelize, validate and render (the trabecular surface)
+        :data:`MESH_MODEL`'s, from them and the label voxels.
     tuning : bool
         For tune: whether the bone's type has a Conn.D target (without one the
         stage only links its input to its output).
+    bv_tv_target_pct : float, optional
+        For thin: the bone's BV/TV target (%), which raises the faces it makes.
 
     Returns
     -------
@@ -301,13 +337,20 @@ def estimate_mem_mb(
         mb = _two_regimes_mb(
             ISO_FACES_PER_MM3 * tv, band_min_faces, mb, _CLIP_WHOLE_BASE_MB, _CLIP_WHOLE_MB_PER_MFACE, input_faces
         )
-    if input_faces is not None and stage in MB_PER_MFACE_FLOOR:
-        mb = max(mb, MB_PER_MFACE_FLOOR[stage] * input_faces / 1e6)
+    if input_faces is not None and stage == "thin":
+        made = thinned_faces_per_repaired_face(bv_tv_target_pct) * input_faces
+        mb = THIN_MB_PER_MFACE_MADE * made / 1e6
+        if bv_tv_target_pct is not None:
+            mb = max(mb, TARGETED_THIN_MB_PER_MFACE_REPAIRED * input_faces / 1e6)
     if input_faces is not None and stage in MESH_MODEL:
         base, per_mface, per_mvoxel = MESH_MODEL[stage]
         voxels = grid_points(shape["outer_bbox_min_mm"], shape["outer_bbox_max_mm"], voxel_size_mm)
-        mb = base + per_mface * input_faces / 1e6 + per_mvoxel * voxels / 1e6
+        faces = input_faces * (float(shape["posterior_volume_fraction"]) if stage == "render" else 1.0)
+        mb = base + per_mface * faces / 1e6 + per_mvoxel * voxels / 1e6
     if stage == "assemble":
+        if input_faces is not None:
+            base, a, b = ASSEMBLE_BAND_MODEL
+            mb = base + (a + b * area / float(shape["tv_mm3"])) * input_faces / 1e6
         mb = _two_regimes_mb(
             THIN_FACES_PER_MM3 * face_density(thin_spacing_mm) * tv,
             band_min_faces,
