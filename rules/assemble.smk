@@ -15,6 +15,7 @@ rule assemble:
         "logs/{bone}/assemble.log",
     benchmark:
         "benchmarks/{bone}/assemble.tsv"
+    priority: bone_priority
     conda:
         "../envs/bonepipe.yaml"
     threads: 1

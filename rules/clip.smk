@@ -11,6 +11,7 @@ rule clip:
         "logs/{bone}/clip.log",
     benchmark:
         "benchmarks/{bone}/clip.tsv"
+    priority: bone_priority
     conda:
         "../envs/bonepipe.yaml"
     threads: 1

@@ -155,6 +155,13 @@ def bone_shape_json(bone):
         return json.load(fh)
 
 
+def bone_priority(wildcards):
+    """A bone's jobs go before a smaller bone's: its TV (cm^3) once shape.json exists, else 0.
+    The largest bone's chain of stages is a run's longest, so starting it first shortens the run's tail."""
+    shape = bone_shape_json(wildcards.bone)
+    return 0 if shape is None else round(shape["tv_mm3"] / 1000.0, 3)
+
+
 def mem_mb(stage):
     """mem_mb from the bone's shape.json (for clip and assemble also the face count of the
     surface they cut, once it exists), grown on each retry."""

@@ -11,6 +11,7 @@ rule field:
         "logs/{bone}/field.log",
     benchmark:
         "benchmarks/{bone}/field.tsv"
+    priority: bone_priority
     # a cluster job with iso: each takes seconds, less than a job's own cost
     group:
         "surface"
@@ -59,6 +60,7 @@ rule centreline:
         "logs/{bone}/centreline.log",
     benchmark:
         "benchmarks/{bone}/centreline.tsv"
+    priority: bone_priority
     conda:
         "../envs/bonepipe.yaml"
     threads: 1

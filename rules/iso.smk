@@ -9,6 +9,7 @@ rule iso:
         "logs/{bone}/iso.log",
     benchmark:
         "benchmarks/{bone}/iso.tsv"
+    priority: bone_priority
     group:
         "surface"
     conda:

@@ -10,6 +10,7 @@ rule repair:
         "logs/{bone}/repair.log",
     benchmark:
         "benchmarks/{bone}/repair.tsv"
+    priority: bone_priority
     conda:
         "../envs/bonepipe.yaml"
     threads: 1

@@ -23,6 +23,7 @@ rule render:
         "logs/{bone}/render.log",
     benchmark:
         "benchmarks/{bone}/render.tsv"
+    priority: bone_priority
     conda:
         "../envs/bonepipe.yaml"
     threads: 1

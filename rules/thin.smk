@@ -14,6 +14,7 @@ rule thin:
         "logs/{bone}/thin.log",
     benchmark:
         "benchmarks/{bone}/thin.tsv"
+    priority: bone_priority
     conda:
         "../envs/bonepipe.yaml"
     # one thread: the SDF (most of the stage) casts on one, so on a 2-core machine a 2-thread

@@ -11,6 +11,7 @@ rule tune:
         "logs/{bone}/tune.log",
     benchmark:
         "benchmarks/{bone}/tune.tsv"
+    priority: bone_priority
     conda:
         "../envs/bonepipe.yaml"
     threads: 1

@@ -15,6 +15,7 @@ rule validate:
         "logs/{bone}/validate.log",
     benchmark:
         "benchmarks/{bone}/validate.tsv"
+    priority: bone_priority
     conda:
         "../envs/bonepipe.yaml"
     threads: 1

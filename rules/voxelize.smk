@@ -12,6 +12,7 @@ rule voxelize:
         "logs/{bone}/voxelize.log",
     benchmark:
         "benchmarks/{bone}/voxelize.tsv"
+    priority: bone_priority
     conda:
         "../envs/bonepipe.yaml"
     threads: 1

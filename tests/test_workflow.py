@@ -135,6 +135,30 @@ def test_metrics_and_table(built):
     assert (stages["peak_rss_mb"] >= 0.8 * stages["max_rss_mb"]).all()
 
 
+def test_larger_bones_jobs_go_first_once_their_shapes_exist(tmp_path):
+    # run.sh's first phase (prepare and shape), then the plan of the rest: every job from field on
+    # carries its bone's TV (cm^3) as its priority, so the largest bone's chain starts first
+    res = snakemake(tmp_path, "--until", "shape")
+    assert res.returncode == 0, res.stderr[-3000:]
+    plan = snakemake(tmp_path, "--dry-run")
+    assert plan.returncode == 0, plan.stderr[-3000:]
+    blocks = re.split(r"^\s*(?:local)?rule ", plan.stdout + plan.stderr, flags=re.M)[1:]
+    priorities = {}
+    for block in blocks:
+        rule, bone = block.split(":", 1)[0], re.search(r"wildcards: bone=(\w+)", block)
+        if bone:
+            found = re.search(r"priority: ([\d.]+)", block)
+            priorities[rule, bone.group(1)] = float(found.group(1)) if found else 0.0
+    tv_cm3 = {
+        b: json.loads((tmp_path / "results" / b / "work" / "shape.json").read_text())["tv_mm3"] / 1000
+        for b in {b for _, b in priorities}
+    }
+    assert len(tv_cm3) == 3 and len(set(np.round(list(tv_cm3.values()), 3))) == 3
+    assert {r for r, _ in priorities} >= {"field", "iso", "clip", "thin", "assemble", "voxelize", "validate"}
+    for (rule, bone), priority in priorities.items():
+        assert priority == pytest.approx(tv_cm3[bone], abs=1e-3), (rule, bone)
+
+
 def test_second_run_does_nothing(built):
     work, _ = built
     res = snakemake(work, "--dry-run")
