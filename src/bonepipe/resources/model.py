@@ -123,13 +123,13 @@ def thinned_faces_per_repaired_face(bv_tv_target_pct: float | None = None) -> fl
 # so their peak is base + MB per million of its faces + MB per million label voxels (the outer
 # box at the voxel size): (base MB, MB per M faces, MB per M voxels), fitted on full-size bones
 # (docs/performance.md, "Issue 17, fourth round"). render's faces are those behind its cut-away
-# plane (faces x posterior_volume_fraction): 2,527-4,625 MB for 8.8-20 M of them on ten full-size
+# plane (faces x posterior_volume_fraction): 2,527-4,568 MB for 8.8-20 M of them on ten full-size
 # bones at 948b3d0 (the validation build's and the real rib 6's), 6,196 MB for the real scapula's
-# 46 M; mostly a base (VTK's scene and image), which 95 MB per M of all faces put 2 % under on T7
+# 46 M (1.10-1.48 x with the overhead); 95 MB per M of all faces had put T7 2 % under
 MESH_MODEL = {
     "voxelize": (550.0, 45.0, 1.0),
     "validate": (550.0, 60.0, 1.8),
-    "render": (3000.0, 90.0, 0.0),
+    "render": (2150.0, 135.0, 0.0),
 }
 
 # tune without a Conn.D target links its input to its output: the interpreter and imports only
