@@ -84,7 +84,10 @@ _ASSEMBLE_WHOLE_MB_PER_MFACE = 700.0
 # them lie in the band about the inner surface, as on a flat bone with more inner area per TV
 # (0.33-0.48 mm^-1; a 35 % bone's is 1 / 0.35 of its full size's). The coefficients hold 1.1 x each
 # measured peak (and the 35 % bones' of the types run, 1.0 x).
-THIN_MB_PER_MFACE_MADE = 110.0
+THIN_MB_PER_MFACE_MADE = 100.0
+# the interpreter, the field's waves and the grids of a slab, whatever the bone's size (35 % bones
+# peaked at 469-956 MB; without it their SLURM jobs ran out of memory once)
+THIN_BASE_MB = 600.0
 THINNED_PER_REPAIRED_FACE = 6.3
 # a BV/TV target keeps more surface: 5.72, 6.88, 7.67 and 8.29 thinned faces per repaired face at
 # 10, 15, 20 and 25 % (the full-size density scan, T9), under the line through 15 and 20 %; and it
@@ -340,7 +343,7 @@ def estimate_mem_mb(
         )
     if input_faces is not None and stage == "thin":
         made = thinned_faces_per_repaired_face(bv_tv_target_pct) * input_faces
-        mb = THIN_MB_PER_MFACE_MADE * made / 1e6
+        mb = THIN_BASE_MB + THIN_MB_PER_MFACE_MADE * made / 1e6
         if bv_tv_target_pct is not None:
             mb = max(mb, TARGETED_THIN_MB_PER_MFACE_REPAIRED * input_faces / 1e6)
     if input_faces is not None and stage in MESH_MODEL:
