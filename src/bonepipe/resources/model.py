@@ -79,7 +79,7 @@ _ASSEMBLE_WHOLE_MB_PER_MFACE = 700.0
 
 # thin and assemble once their mesh input exists (the rules pass its face count), measured on four
 # full-size bones at 948b3d0 (T6, BodyParts3D rib_L6, clavicle_L and scapula_L; docs/performance.md):
-# thin's peak follows the thinned faces it makes, 85-99 MB per million, 6.11-6.23 of them per
+# thin's peak follows the thinned faces it makes, 85-99 MB per million (over a base), 6.11-6.23 of them per
 # repaired face it reads; assemble's band 100-134 MB per million thinned faces, more where more of
 # them lie in the band about the inner surface, as on a flat bone with more inner area per TV
 # (0.33-0.48 mm^-1; a 35 % bone's is 1 / 0.35 of its full size's). The coefficients hold 1.1 x each
