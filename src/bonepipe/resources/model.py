@@ -295,7 +295,7 @@ def estimate_mem_mb(
         Booleans and the band, as the stage does; without it the path is
         predicted from TV, and near the threshold the larger of the two is
         taken. For thin (the repaired surface) the estimate is then
-        :data:`THIN_MB_PER_MFACE_MADE` per million faces it will make
+        :data:`THIN_BASE_MB` plus :data:`THIN_MB_PER_MFACE_MADE` per million faces it will make
         (:func:`thinned_faces_per_repaired_face`), for assemble's band (the
         thinned surface) :data:`ASSEMBLE_BAND_MODEL`'s, from their count, and
         for voxelize, validate and render (the trabecular surface)
