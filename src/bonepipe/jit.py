@@ -44,8 +44,10 @@ def lazy_njit(func: Callable, helpers: Sequence[Callable] = ()) -> Callable:
                     return numba.njit(nogil=True)(f)
 
             for helper in helpers:
-                compiled_helper = jit(getattr(helper, "py_func", helper))
-                helper.__globals__[helper.__name__] = func.__globals__[helper.__name__] = compiled_helper
+                # a module imported after another kernel compiled the helper holds the compiled one
+                py_helper = getattr(helper, "py_func", helper)
+                compiled_helper = jit(py_helper)
+                py_helper.__globals__[py_helper.__name__] = func.__globals__[py_helper.__name__] = compiled_helper
             compiled.append(jit(func))
         return compiled[0](*args)
 

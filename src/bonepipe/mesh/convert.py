@@ -14,6 +14,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 import trimesh
 
+from .topology import Surface, surface_arrays
+
 if TYPE_CHECKING:
     import manifold3d
     import pymeshlab
@@ -141,12 +143,12 @@ def from_meshset(ms: pymeshlab.MeshSet) -> trimesh.Trimesh:
     return trimesh.Trimesh(m.vertex_matrix(), m.face_matrix(), process=False)
 
 
-def to_polydata(mesh: trimesh.Trimesh) -> pyvista.PolyData:
+def to_polydata(mesh: Surface) -> pyvista.PolyData:
     """A PyVista ``PolyData`` of the triangles (float64 points).
 
     Parameters
     ----------
-    mesh : trimesh.Trimesh
+    mesh : trimesh.Trimesh or (vertices, faces)
         The surface (mm).
 
     Returns
@@ -156,5 +158,6 @@ def to_polydata(mesh: trimesh.Trimesh) -> pyvista.PolyData:
     """
     import pyvista as pv
 
-    faces = np.hstack([np.full((len(mesh.faces), 1), 3), mesh.faces]).astype(np.int64)
-    return pv.PolyData(np.asarray(mesh.vertices, dtype=np.float64), faces.ravel())
+    vertices, faces = surface_arrays(mesh)
+    # offsets and connectivity straight from the (m, 3) array: no legacy [3, a, b, c] copy to parse
+    return pv.PolyData.from_regular_faces(np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64))

@@ -19,7 +19,7 @@ from .topology import Surface, keep_faces, surface_arrays
 
 
 def mesh_to_mask(
-    mesh: trimesh.Trimesh,
+    mesh: Surface,
     origin_mm: np.ndarray,
     shape: tuple[int, int, int],
     spacing_mm: float,
@@ -32,7 +32,7 @@ def mesh_to_mask(
 
     Parameters
     ----------
-    mesh : trimesh.Trimesh
+    mesh : trimesh.Trimesh or (vertices, faces)
         Closed surface (mm).
     origin_mm : ndarray (3,)
         Position of grid point (0, 0, 0) (mm).
@@ -82,10 +82,10 @@ def piece_mask(
         mask.shape[1], :]`` (Fortran order); None if no face reaches the planes.
     """
     origin_mm = np.asarray(origin_mm, float)
-    piece = slabs.piece(origin_mm[2] - spacing_mm, origin_mm[2] + spacing_mm * shape[2])
+    piece = slabs.piece_arrays(origin_mm[2] - spacing_mm, origin_mm[2] + spacing_mm * shape[2])
     if piece is None:
         return None
-    v = piece.vertices[:, :2]
+    v = piece[0][:, :2]
     # one point of slack on each side: round-off at the box's edge
     lo = np.clip(np.ceil((v.min(axis=0) - origin_mm[:2]) / spacing_mm).astype(int) - 1, 0, shape[:2])
     hi = np.clip(np.floor((v.max(axis=0) - origin_mm[:2]) / spacing_mm).astype(int) + 2, 0, shape[:2])
@@ -479,6 +479,8 @@ class ZSlabs:
     block by block, so that no per-face float64 array is held.
     """
 
+    RUN = 1 << 14  # faces per run of :meth:`piece_arrays`' coarse test
+
     def __init__(self, mesh: Surface, block: int = 1 << 20):
         vertices, faces = surface_arrays(mesh)
         self.vertices = np.asarray(vertices, dtype=np.float64)
@@ -494,6 +496,11 @@ class ZSlabs:
             # a float32 bound never inside the face's range: no face is missed by a slab
             self.zmin[a : a + block] = np.where(lo32 > lo, np.nextafter(lo32, np.float32(-np.inf)), lo32)
             self.zmax[a : a + block] = np.where(hi32 < hi, np.nextafter(hi32, np.float32(np.inf)), hi32)
+        # z range and vertex index range of each run of faces: a slab tests only the runs that reach
+        # it, and renumbers over their vertex range (surfaces contoured along z are ordered along z)
+        starts = np.arange(0, n, self.RUN)
+        self._run_zmin = np.minimum.reduceat(self.zmin, starts) if n else np.zeros(0, np.float32)
+        self._run_zmax = np.maximum.reduceat(self.zmax, starts) if n else np.zeros(0, np.float32)
 
     def bounds(self) -> np.ndarray:
         """Lowest and highest corner of the vertices the faces use (mm), as trimesh's ``bounds``."""
@@ -502,14 +509,39 @@ class ZSlabs:
         v = self.vertices[used]
         return np.array([v.min(axis=0), v.max(axis=0)])
 
-    def piece(self, z_lo: float, z_hi: float) -> trimesh.Trimesh | None:
-        """The faces that reach into ``[z_lo, z_hi]`` (all a z-slice there cuts), vertices in ascending order."""
-        keep = (self.zmax >= z_lo) & (self.zmin <= z_hi)
-        if not keep.any():
+    def piece_arrays(self, z_lo: float, z_hi: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """(vertices, int32 faces) of the faces that reach into ``[z_lo, z_hi]`` (all a z-slice there cuts).
+
+        The vertices they use keep their ascending order; None if no face reaches there.
+        """
+        runs = np.flatnonzero((self._run_zmax >= z_lo) & (self._run_zmin <= z_hi))
+        if not len(runs):
             return None
-        faces = self.faces[keep]
-        used, renumbered = np.unique(faces, return_inverse=True)
-        return trimesh.Trimesh(self.vertices[used], renumbered.reshape(faces.shape), process=False)
+        # the faces that reach the slab, in their order, from each stretch of consecutive runs that does
+        breaks = np.flatnonzero(np.diff(runs) > 1) + 1
+        parts = []
+        for first_run, last_run in zip(runs[np.r_[0, breaks]], runs[np.r_[breaks - 1, len(runs) - 1]]):
+            a, b = first_run * self.RUN, (last_run + 1) * self.RUN
+            keep = (self.zmax[a:b] >= z_lo) & (self.zmin[a:b] <= z_hi)
+            parts.append(self.faces[a:b][keep])
+        faces = np.concatenate(parts)
+        if not len(faces):
+            return None
+        # renumbered through a map over their vertex range rather than np.unique: no sort
+        first, last = int(faces.min()), int(faces.max())
+        used = np.zeros(last - first + 1, dtype=bool)
+        used[faces.ravel() - first] = True
+        index = np.flatnonzero(used)
+        new_index = np.zeros(len(used), dtype=np.int32)
+        new_index[index] = np.arange(len(index), dtype=np.int32)
+        return self.vertices[index + first], new_index[faces - first]
+
+    def piece(self, z_lo: float, z_hi: float) -> trimesh.Trimesh | None:
+        """:meth:`piece_arrays` as a trimesh (None if no face reaches into ``[z_lo, z_hi]``)."""
+        found = self.piece_arrays(z_lo, z_hi)
+        if found is None:
+            return None
+        return trimesh.Trimesh(found[0], found[1], process=False)
 
 
 def slab_volume_mm3(slabs: ZSlabs, z_lo_mm: float, z_hi_mm: float, block: int = 1 << 20) -> float:

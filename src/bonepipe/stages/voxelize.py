@@ -12,7 +12,6 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..mesh.memory import free_dropped_meshes
 from ..mesh.rasterize import ZSlabs, piece_mask
 from ..mesh.topology import Surface
 
@@ -95,7 +94,6 @@ def voxelize_bone(
                 sub = part[i0 : i0 + mask.shape[0], j0 : j0 + mask.shape[1]]
                 np.copyto(sub, value, where=mask)
                 del mask, sub
-            free_dropped_meshes()  # a trimesh is freed by the cycle collector only
         if progress is not None:
             progress(n, len(bounds))
     volumes = _label_volumes_mm3(labels, voxel_size_mm)
