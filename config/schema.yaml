@@ -277,6 +277,13 @@ properties:
         description: >-
           If > 0, the first cube's centre is measured again in a cube of check_cube_mm at
           subvolume_voxel_mm and at this voxel size, and the differences reported (0 = no check).
+      check_bones:
+        type: string
+        enum: [first_of_type, all]
+        default: first_of_type
+        description: >-
+          Bones that carry the resolution check: the first bone of each type in the bone sheet
+          (one 0.01 mm cube per type: about 20-30 s of each full-size bone's validate spared), or all.
       check_cube_mm:
         type: number
         exclusiveMinimum: 0

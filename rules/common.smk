@@ -122,6 +122,15 @@ def bv_tv_target_text(bone):
     return "none" if v is None else f"{v:g}"
 
 
+def check_voxel_mm(wildcards):
+    """The resolution check's voxel size for a bone: the first bone of each type in the sheet, or every bone."""
+    check = config["validate"]["check_voxel_mm"]
+    if config["validate"]["check_bones"] == "all":
+        return check
+    bone_type = BONES.loc[wildcards.bone, "type"]
+    return check if BONES.index[BONES["type"] == bone_type][0] == wildcards.bone else 0
+
+
 def optional_flag(flag, key):
     """``flag value`` of a bone's setting (:func:`bone_setting`), nothing where it is unset."""
 

@@ -31,7 +31,7 @@ rule validate:
         sub_voxel=config["validate"]["subvolume_voxel_mm"],
         sample=config["validate"]["sample_mm"],
         margin=config["tune"]["margin_mm"],
-        check=config["validate"]["check_voxel_mm"],
+        check=check_voxel_mm,
         check_mm=config["validate"]["check_cube_mm"],
         n_fabric=config["validate"]["n_fabric_cubes"],
         fabric_mm=config["validate"]["fabric_cube_mm"],

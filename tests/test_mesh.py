@@ -9,6 +9,7 @@ from bonepipe.errors import BoneError
 from bonepipe.mesh.convert import from_manifold, from_meshset, to_manifold, to_meshset, to_polydata
 from bonepipe.mesh.intersect import self_intersecting_faces
 from bonepipe.mesh.measure import (
+    _longest_edge_sq_py,
     component_volumes_areas,
     face_volumes_areas,
     is_float32_exact,
@@ -44,12 +45,13 @@ def test_unique_edges_volume_area_match_trimesh():
 
 
 def test_measures_in_blocks_equal_one_block():
+
     m = sphere(1.5, 40)
     vol, area = face_volumes_areas(m)
     vol7, area7 = face_volumes_areas(m, chunk=7)
     assert np.allclose(vol, vol7, rtol=0, atol=1e-15) and np.allclose(area, area7, rtol=0, atol=1e-15)
-    assert longest_edge(m) == pytest.approx(longest_edge(m, chunk=5), rel=0)
     assert longest_edge(m) == pytest.approx(np.max(m.edges_unique_length), rel=1e-12)
+    assert longest_edge(m) == np.sqrt(_longest_edge_sq_py(m.vertices, m.faces))  # the compiled kernel
     assert is_float32_exact(m.vertices)  # manifold3d computes in float32
     assert not is_float32_exact(m.vertices + 1e-9, block=10)
 

@@ -162,14 +162,13 @@ def _component_sums_py(v, f, labels, centre, vol, area):
 _component_sums = lazy_njit(_component_sums_py)
 
 
-def longest_edge(mesh: trimesh.Trimesh, chunk: int = 1_000_000) -> float:
-    """Length (mm) of the longest edge of a surface (in blocks of faces).
+def longest_edge(mesh: trimesh.Trimesh) -> float:
+    """Length (mm) of the longest edge of a surface.
 
     Parameters
     ----------
-    mesh, chunk : trimesh.Trimesh, int
-        The triangle surface (mm) and the faces per block, as in
-        :func:`face_volumes_areas`.
+    mesh : trimesh.Trimesh
+        The triangle surface (mm).
 
     Returns
     -------
@@ -177,12 +176,25 @@ def longest_edge(mesh: trimesh.Trimesh, chunk: int = 1_000_000) -> float:
         The longest edge (mm); 0.0 for a surface without faces.
     """
     v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
-    longest = 0.0
-    for s in range(0, len(f), chunk):
-        t = v[f[s : s + chunk]]
-        for i, j in ((0, 1), (1, 2), (2, 0)):
-            longest = max(longest, float(np.sqrt(((t[:, i] - t[:, j]) ** 2).sum(axis=1).max())))
-    return longest
+    if not len(f):
+        return 0.0
+    # one compiled pass: no (faces, 3, 3) temporaries (a 30 M-face surface: 8 s -> under 1 s)
+    return float(np.sqrt(_longest_edge_sq(np.asarray(v, np.float64), f)))
+
+
+def _longest_edge_sq_py(v, f):
+    """The largest squared edge length over the faces ``f`` of the vertices ``v``."""
+    best = 0.0
+    for k in range(f.shape[0]):
+        for e in range(3):
+            i, j = f[k, e], f[k, (e + 1) % 3]
+            d = (v[i, 0] - v[j, 0]) ** 2 + (v[i, 1] - v[j, 1]) ** 2 + (v[i, 2] - v[j, 2]) ** 2
+            if d > best:
+                best = d
+    return best
+
+
+_longest_edge_sq = lazy_njit(_longest_edge_sq_py)
 
 
 def mesh_volume(mesh: trimesh.Trimesh) -> float:

@@ -17,6 +17,7 @@ import trimesh
 from ..frame import CentrelineFrame
 from ..mesh.measure import longest_edge
 from ..mesh.memory import free_dropped_meshes
+from ..mesh.rasterize import faces_over_columns
 from ..mesh.topology import surface_stats
 from ..morphometry.mesh import (
     METRIC_UNITS,
@@ -35,6 +36,9 @@ from ..morphometry.mesh import (
 )
 
 log = logging.getLogger("bonepipe")
+
+# the surface around each sample cube that the shape diameter's rays may hit (mm)
+_SDF_MARGIN_MM = 1.5
 
 
 # the steps of measure_bone and their shares of its time (full-size T6: 100 s)
@@ -158,12 +162,32 @@ def measure_bone(
     # metrics are measured there (cost independent of the bone's size); none -> whole bone
     centres = subvolume_centres(inner, subvolume_mm, n_subvolumes, seed=seed) if n_subvolumes > 0 else np.zeros((0, 3))
     cubes = cube_boxes(centres, sample_mm) if len(centres) else None
+    where_fabric = (
+        subvolume_centres(inner, fabric_cube_mm, n_fabric_cubes, seed=seed + 1) if n_fabric_cubes > 0 else None
+    )
     # the longest edge bounds the faces each cube's columns take: measured once for every cube
-    margin = longest_edge(trabecular) if len(centres) or n_fabric_cubes > 0 else 0.0
+    margin = longest_edge(trabecular) if len(centres) or where_fabric is not None else 0.0
+    if len(centres) or where_fabric is not None:
+        # one pass over the whole surface for every cube and box below: each takes from this the
+        # same faces, in the same order, as from the whole surface
+        boxes = [(centres, subvolume_mm / 2 + subvolume_voxel_mm)]
+        if check_voxel_mm > 0 and len(centres):
+            boxes.append((centres[:1], check_cube_mm / 2 + max(subvolume_voxel_mm, check_voxel_mm)))
+        if where_fabric is not None:
+            boxes.append((where_fabric, fabric_cube_mm / 2 + fabric_voxel_mm))
+        if cubes and sdf_rays > 0:
+            boxes.append((centres, sample_mm / 2 + _SDF_MARGIN_MM + 1e-6))
+        trabecular = faces_over_columns(
+            trabecular,
+            np.concatenate([c - h for c, h in boxes]),
+            np.concatenate([c + h for c, h in boxes]),
+            (0, 1, 2),
+            margin,
+        )
     where = f"{len(centres)} cube(s) of {sample_mm:g} mm" if cubes else "the whole bone"
     step("Tb.Th")
     t = time.time()
-    th = sdf_length_stats(trabecular, sdf_rays, cubes=cubes) if sdf_rays > 0 else None
+    th = sdf_length_stats(trabecular, sdf_rays, cubes=cubes, margin_mm=_SDF_MARGIN_MM) if sdf_rays > 0 else None
     t_sdf = time.time() - t
     step("voxel morphometry")
     t = time.time()
@@ -197,9 +221,8 @@ def measure_bone(
         log.info("validate: resolution check at %.3g mm in %.1f s", check_voxel_mm, time.time() - t)
     fabric = None
     step("fabric")
-    if n_fabric_cubes > 0:
+    if where_fabric is not None:
         t = time.time()
-        where_fabric = subvolume_centres(inner, fabric_cube_mm, n_fabric_cubes, seed=seed + 1)
         axes = frame.tangent_at(where_fabric) if frame is not None else np.tile([0.0, 0.0, 1.0], (len(where_fabric), 1))
         cubes_fabric = fabric_of_cubes(
             trabecular, where_fabric, fabric_cube_mm, fabric_voxel_mm, axes, seed=seed, margin_mm=margin
@@ -233,7 +256,7 @@ def measure_bone(
     log.info("validate: exact mesh metrics done")
     if th is not None:
         t = time.time()
-        sp = sdf_length_stats(marrow, sdf_rays, cubes=cubes)
+        sp = sdf_length_stats(marrow, sdf_rays, cubes=cubes, margin_mm=_SDF_MARGIN_MM)
         m.update({"Tb.Th.SDF": th["mean"], "Tb.Th.SDF.SD": th["sd"], "Tb.Sp.SDF": sp["mean"], "Tb.Sp.SDF.SD": sp["sd"]})
         m["Tb.Th.SDF_hist"] = {"area_mm2": th["hist_area_mm2"], "edges_mm": th["hist_edges_mm"]}
         m["Tb.Sp.SDF_hist"] = {"area_mm2": sp["hist_area_mm2"], "edges_mm": sp["hist_edges_mm"]}
