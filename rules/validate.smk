@@ -26,6 +26,7 @@ rule validate:
         cli=BONEPIPE,
         bone_type=lambda wildcards: BONES.loc[wildcards.bone, "type"],
         rays=config["validate"]["sdf_rays"],
+        sdf_sample=config["validate"]["sdf_sample_mm"],
         n_sub=config["validate"]["n_subvolumes"],
         sub_mm=config["validate"]["subvolume_mm"],
         sub_voxel=config["validate"]["subvolume_voxel_mm"],
@@ -41,7 +42,7 @@ rule validate:
         "{params.cli} validate --bone {wildcards.bone} --bone-type {params.bone_type}"
         " --inner {input.inner} --trabecular {input.trabecular} --marrow {input.marrow}"
         " --voxel-info {input.voxel_info} --assemble-info {input.assemble_info} --labels {input.labels} --waves {input.waves}"
-        " --sdf-rays {params.rays}"
+        " --sdf-rays {params.rays} --sdf-sample-mm {params.sdf_sample}"
         " --n-subvolumes {params.n_sub} --subvolume-mm {params.sub_mm} --subvolume-voxel-mm {params.sub_voxel}"
         " --sample-mm {params.sample} --margin-mm {params.margin}"
         " --check-voxel-mm {params.check} --check-cube-mm {params.check_mm}"

@@ -7,6 +7,7 @@ import trimesh
 from conftest import egg_field
 
 from bonepipe.mesh.sdf import cone_directions, shape_diameter
+from bonepipe.morphometry.mesh import sdf_length_stats
 from bonepipe.stages.iso import extract_isosurface
 
 R = trimesh.transformations.rotation_matrix(1.1, [0.3, -0.5, 0.8])
@@ -85,6 +86,17 @@ def test_sampling_keeps_the_mean_on_a_trabecular_surface(egg_bone):
     mean = lambda s: (s * area).sum() / area.sum()  # noqa: E731
     assert (full > 0).mean() > 0.99
     assert mean(sampled) == pytest.approx(mean(full), rel=0.01)
+
+
+def test_the_sample_cubes_mean_is_kept_when_sampled():
+    # validate's Tb.Th.SDF in sample cubes, cast from one face per 0.25 mm cube (validate.sdf_sample_mm)
+    m, _ = rod(1.0)
+    cubes = [(np.array([-1.0, -1.0, -3.0]), np.array([1.0, 1.0, 1.0]))]
+    every = sdf_length_stats(m, 30, cubes=cubes)
+    sampled = sdf_length_stats(m, 30, cubes=cubes, sample_mm=0.25)
+    assert every["n_vertices"] == sampled["n_vertices"] > 0
+    assert every["mean"] == pytest.approx(1.0, rel=0.03)
+    assert sampled["mean"] == pytest.approx(every["mean"], rel=0.01)
 
 
 def test_only_the_vertices_asked_for_are_measured():

@@ -196,6 +196,7 @@ def sdf_length_stats(
     cone_deg: float = 120.0,
     cubes: list[tuple[np.ndarray, np.ndarray]] | None = None,
     margin_mm: float = 1.5,
+    sample_mm: float = 0.0,
 ) -> dict:
     """Area-weighted mean and SD of the shape diameter function over a surface (mm).
 
@@ -218,6 +219,9 @@ def sdf_length_stats(
         with the bone. ``None`` measures the whole surface.
     margin_mm : float
         Margin around each box of the cropped surface (mm).
+    sample_mm : float
+        Cast from one face per cube of this edge (mm), the others taking the
+        nearest cast face's value (:func:`bonepipe.mesh.sdf.shape_diameter`); 0: from every face.
 
     Returns
     -------
@@ -239,7 +243,7 @@ def sdf_length_stats(
     (2008) 249-259.
     """
     if cubes is None:
-        sdf, area = shape_diameter(mesh, rays, cone_deg), _vertex_areas(mesh)
+        sdf, area = shape_diameter(mesh, rays, cone_deg, sample_mm=sample_mm), _vertex_areas(mesh)
     else:
         parts_sdf, parts_area = [], []
         boxes = [(np.asarray(lo, float), np.asarray(hi, float)) for lo, hi in cubes]
@@ -251,7 +255,9 @@ def sdf_length_stats(
                 continue
             core = np.all((sub.vertices >= lo) & (sub.vertices <= hi), axis=1)
             # cast from the faces of the box's own vertices only; the margin is there for the rays
-            parts_sdf.append(shape_diameter(sub, rays, cone_deg, vertices=np.flatnonzero(core))[core])
+            parts_sdf.append(
+                shape_diameter(sub, rays, cone_deg, sample_mm=sample_mm, vertices=np.flatnonzero(core))[core]
+            )
             parts_area.append(_vertex_areas(sub)[core])
         sdf = np.concatenate(parts_sdf) if parts_sdf else np.zeros(0)
         area = np.concatenate(parts_area) if parts_area else np.zeros(0)

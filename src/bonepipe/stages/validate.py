@@ -68,6 +68,7 @@ def measure_bone(
     sample_mm: float,
     margin_mm: float,
     seed: int,
+    sdf_sample_mm: float = 0.0,
     check_voxel_mm: float = 0.0,
     check_cube_mm: float = 1.0,
     known_stats: dict | None = None,
@@ -111,6 +112,9 @@ def measure_bone(
         measured (mm; :func:`bonepipe.morphometry.mesh.interior_connectivity_density`).
     seed : int
         Seed of the cube positions.
+    sdf_sample_mm : float
+        The shape diameter's faces cast from one per cube of this edge (mm),
+        the others taking the nearest cast face's value; 0: every face.
     check_voxel_mm, check_cube_mm : float
         If ``check_voxel_mm`` > 0: the first sample cube's centre is measured
         again in a cube of ``check_cube_mm`` at ``subvolume_voxel_mm`` and at
@@ -187,7 +191,8 @@ def measure_bone(
     where = f"{len(centres)} cube(s) of {sample_mm:g} mm" if cubes else "the whole bone"
     step("Tb.Th")
     t = time.time()
-    th = sdf_length_stats(trabecular, sdf_rays, cubes=cubes, margin_mm=_SDF_MARGIN_MM) if sdf_rays > 0 else None
+    sdf_options = {"cubes": cubes, "margin_mm": _SDF_MARGIN_MM, "sample_mm": sdf_sample_mm}
+    th = sdf_length_stats(trabecular, sdf_rays, **sdf_options) if sdf_rays > 0 else None
     t_sdf = time.time() - t
     step("voxel morphometry")
     t = time.time()
@@ -256,7 +261,7 @@ def measure_bone(
     log.info("validate: exact mesh metrics done")
     if th is not None:
         t = time.time()
-        sp = sdf_length_stats(marrow, sdf_rays, cubes=cubes, margin_mm=_SDF_MARGIN_MM)
+        sp = sdf_length_stats(marrow, sdf_rays, **sdf_options)
         m.update({"Tb.Th.SDF": th["mean"], "Tb.Th.SDF.SD": th["sd"], "Tb.Sp.SDF": sp["mean"], "Tb.Sp.SDF.SD": sp["sd"]})
         m["Tb.Th.SDF_hist"] = {"area_mm2": th["hist_area_mm2"], "edges_mm": th["hist_edges_mm"]}
         m["Tb.Sp.SDF_hist"] = {"area_mm2": sp["hist_area_mm2"], "edges_mm": sp["hist_edges_mm"]}
@@ -288,8 +293,9 @@ def measure_bone(
         "Conn.D_interior": f"handle density of the trabecular surface deeper than {margin_mm:g} mm inside the "
         "inner surface: -(sum of angle defects) / (4 pi) per volume (Gauss-Bonnet; exact, mesh); the validated Conn.D",
         "Conn.D_genus_per_BV": "reference paper Table 1: genus / BV",
-        "Tb.Th.SDF/Tb.Sp.SDF": f"area-weighted mean shape diameter function ({sdf_rays} rays, 120 deg) on the "
-        f"trabecular / marrow surface, over {where}",
+        "Tb.Th.SDF/Tb.Sp.SDF": f"area-weighted mean shape diameter function ({sdf_rays} rays, 120 deg"
+        + (f", cast from one face per {sdf_sample_mm:g} mm cube" if sdf_sample_mm > 0 else "")
+        + f") on the trabecular / marrow surface, over {where}",
         "voxel": f"BoneJ-equivalent voxel morphometry (bonepipe.morphometry.voxel): the label volume at its "
         f"voxel size over {label_where} (TV = labels 2 and 3 there); cubic sub-volumes of "
         f"{subvolume_mm:g} mm voxelized from the mesh at {subvolume_voxel_mm:g} mm",
