@@ -265,8 +265,8 @@ def main() -> None:
             stages["validate"] += ["--sample-mm", "4"]
         if accepts(src, "validate", "--margin-mm"):
             stages["validate"] += ["--margin-mm", "0.5", "--check-voxel-mm", "0", "--check-cube-mm", "1"]
-        if accepts(src, "validate", "--sdf-sample-mm"):  # the SDF cast from every face, as before it
-            stages["validate"] += ["--sdf-sample-mm", "0"]
+        if accepts(src, "validate", "--sdf-sample-mm"):  # before it, every face cast
+            stages["validate"] += ["--sdf-sample-mm", str(config["validate"]["sdf_sample_mm"])]
         if accepts(src, "thin", "--inner"):  # the BV/TV target's TV (read only with a target)
             stages["thin"] += ["--inner", str(d / "inner.ply")]
         if accepts(src, "validate", "--waves"):  # the frame, and the fabric in 12 cubes
