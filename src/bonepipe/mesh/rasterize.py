@@ -216,7 +216,7 @@ def faces_over_columns(
         The surface (mm).
     los, his : array-like (k, 3)
         Lowest and highest corners of the boxes (mm).
-    axes : sequence of int
+    axes : sequence of int, or one such sequence per box
         Axes (0 = x, 1 = y, 2 = z) of the columns that will be asked for.
     margin_mm : float, optional
         The margin that will be given to :func:`column_faces` (at least the
@@ -230,11 +230,13 @@ def faces_over_columns(
     """
     if margin_mm is None:
         margin_mm = longest_edge(mesh)
+    los, his = np.asarray(los, float).reshape(-1, 3), np.asarray(his, float).reshape(-1, 3)
+    per_box = [axes] * len(los) if all(np.ndim(a) == 0 for a in axes) else list(axes)
     v = np.asarray(mesh.vertices)
     coords = [np.ascontiguousarray(v[:, d]) for d in range(3)]  # contiguous: each test streams one array
     keep = np.zeros(len(v), bool)
-    for lo, hi in zip(np.asarray(los, float).reshape(-1, 3), np.asarray(his, float).reshape(-1, 3)):
-        for axis in axes:
+    for lo, hi, box_axes in zip(los, his, per_box):
+        for axis in box_axes:
             keep |= _near_column(coords, lo, hi, axis, margin_mm)
     del coords
     return keep_faces(mesh, keep[np.asarray(mesh.faces)].any(axis=1))[0]

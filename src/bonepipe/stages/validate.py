@@ -171,29 +171,28 @@ def measure_bone(
     )
     # the longest edge bounds the faces each cube's columns take: measured once for every cube
     margin = longest_edge(trabecular) if len(centres) or where_fabric is not None else 0.0
-    if len(centres) or where_fabric is not None:
-        # one pass over the whole surface for every cube and box below: each takes from this the
-        # same faces, in the same order, as from the whole surface
-        boxes = [(centres, subvolume_mm / 2 + subvolume_voxel_mm)]
-        if check_voxel_mm > 0 and len(centres):
-            boxes.append((centres[:1], check_cube_mm / 2 + max(subvolume_voxel_mm, check_voxel_mm)))
-        if where_fabric is not None:
-            boxes.append((where_fabric, fabric_cube_mm / 2 + fabric_voxel_mm))
-        if cubes and sdf_rays > 0:
-            boxes.append((centres, sample_mm / 2 + _SDF_MARGIN_MM + 1e-6))
-        trabecular = faces_over_columns(
-            trabecular,
-            np.concatenate([c - h for c, h in boxes]),
-            np.concatenate([c + h for c, h in boxes]),
-            (0, 1, 2),
-            margin,
-        )
     where = f"{len(centres)} cube(s) of {sample_mm:g} mm" if cubes else "the whole bone"
     step("Tb.Th")
     t = time.time()
     sdf_options = {"cubes": cubes, "margin_mm": _SDF_MARGIN_MM, "sample_mm": sdf_sample_mm}
     th = sdf_length_stats(trabecular, sdf_rays, **sdf_options) if sdf_rays > 0 else None
     t_sdf = time.time() - t
+    if len(centres) or where_fabric is not None:
+        # one pass over the whole surface for the columns of every cube below (each takes from it
+        # the same faces, in the same order, as from the whole surface), which is then let go
+        boxes = [(centres, subvolume_mm / 2 + subvolume_voxel_mm, (0, 1, 2))]
+        if check_voxel_mm > 0 and len(centres):
+            boxes.append((centres[:1], check_cube_mm / 2 + max(subvolume_voxel_mm, check_voxel_mm), (0, 1, 2)))
+        if where_fabric is not None:  # the fabric's cubes are voxelized along z only
+            boxes.append((where_fabric, fabric_cube_mm / 2 + fabric_voxel_mm, (2,)))
+        trabecular = faces_over_columns(
+            trabecular,
+            np.concatenate([c - h for c, h, _ in boxes]),
+            np.concatenate([c + h for c, h, _ in boxes]),
+            [axes for c, _, axes in boxes for _ in range(len(c))],
+            margin,
+        )
+        free_dropped_meshes()
     step("voxel morphometry")
     t = time.time()
     key = f"{voxel_mm:g}mm"
