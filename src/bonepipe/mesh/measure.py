@@ -178,7 +178,7 @@ def longest_edge(mesh: trimesh.Trimesh) -> float:
     v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
     if not len(f):
         return 0.0
-    # one compiled pass: no (faces, 3, 3) temporaries (a 30 M-face surface: 8 s -> under 1 s)
+    # one compiled pass: no (faces, 3, 3) temporaries
     return float(np.sqrt(_longest_edge_sq(np.asarray(v, np.float64), f)))
 
 

@@ -498,8 +498,8 @@ class ZSlabs:
             # a float32 bound never inside the face's range: no face is missed by a slab
             self.zmin[a : a + block] = np.where(lo32 > lo, np.nextafter(lo32, np.float32(-np.inf)), lo32)
             self.zmax[a : a + block] = np.where(hi32 < hi, np.nextafter(hi32, np.float32(np.inf)), hi32)
-        # z range and vertex index range of each run of faces: a slab tests only the runs that reach
-        # it, and renumbers over their vertex range (surfaces contoured along z are ordered along z)
+        # z range of each run of faces: a slab tests only the runs that reach it (surfaces contoured
+        # along z are ordered along z, so a slab's faces lie in few runs)
         starts = np.arange(0, n, self.RUN)
         self._run_zmin = np.minimum.reduceat(self.zmin, starts) if n else np.zeros(0, np.float32)
         self._run_zmax = np.maximum.reduceat(self.zmax, starts) if n else np.zeros(0, np.float32)

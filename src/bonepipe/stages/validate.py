@@ -37,9 +37,6 @@ from ..morphometry.mesh import (
 
 log = logging.getLogger("bonepipe")
 
-# the surface around each sample cube that the shape diameter's rays may hit (mm)
-_SDF_MARGIN_MM = 1.5
-
 
 # the steps of measure_bone and their shares of its time (full-size T6: 100 s)
 VALIDATE_STEPS = {
@@ -174,7 +171,7 @@ def measure_bone(
     where = f"{len(centres)} cube(s) of {sample_mm:g} mm" if cubes else "the whole bone"
     step("Tb.Th")
     t = time.time()
-    sdf_options = {"cubes": cubes, "margin_mm": _SDF_MARGIN_MM, "sample_mm": sdf_sample_mm}
+    sdf_options = {"cubes": cubes, "sample_mm": sdf_sample_mm}
     th = sdf_length_stats(trabecular, sdf_rays, **sdf_options) if sdf_rays > 0 else None
     t_sdf = time.time() - t
     if len(centres) or where_fabric is not None:
