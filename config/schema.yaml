@@ -508,6 +508,11 @@ properties:
         exclusiveMinimum: 0
         default: 3.0
         description: Edge of the thickness-coloured close-up cube.
+      preview_faces:
+        type: integer
+        minimum: 1000
+        default: 200000
+        description: About how many faces each bone's display copy (trabecular_preview.ply) keeps; the torso figure draws these.
   bone_types:
     type: object
     additionalProperties: false

@@ -8,7 +8,7 @@ import pandas as pd
 from bonepipe.config import bone_type_settings, bone_types, check_bone_sheet
 from bonepipe.io.ply import ply_face_count  # NumPy only: cheap to import here
 from bonepipe.phantom.names import BONE_NAMES
-from bonepipe.resources.model import JOB_OVERHEAD_MB, estimate_mem_mb
+from bonepipe.resources.model import JOB_OVERHEAD_MB, estimate_mem_mb, figures_mem_mb
 from bonepipe.resources.runtime import estimate_runtime_min
 
 BONEPIPE = f"PYTHONPATH={SRC}${{PYTHONPATH:+:$PYTHONPATH}} python -m bonepipe.cli"
@@ -233,16 +233,6 @@ def job_mem_mb(mb):
 
     def estimate(wildcards, attempt):
         return (mb + JOB_OVERHEAD_MB) * attempt
-
-    return estimate
-
-
-def largest_mem_mb(stage):
-    """mem_mb for a job over every bone in turn: the largest bone's estimate for ``stage``."""
-
-    def estimate(wildcards, attempt):
-        estimates = [mem_mb(stage)(SimpleNamespace(bone=b), attempt) for b in BONES.index]
-        return max(estimates + [(2000 + JOB_OVERHEAD_MB) * attempt])
 
     return estimate
 

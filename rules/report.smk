@@ -19,6 +19,7 @@ rule render:
             subcategory="{bone}",
             labels={"bone": "{bone}", "figure": "thickness close-up"},
         ),
+        preview="results/{bone}/trabecular_preview.ply",
     log:
         "logs/{bone}/render.log",
     benchmark:
@@ -34,17 +35,18 @@ rule render:
     params:
         cli=BONEPIPE,
         closeup=config["report"]["closeup_mm"],
+        preview_faces=config["report"]["preview_faces"],
     shell:
         "{params.cli} render --bone {wildcards.bone} --cortical {input.cortical} --trabecular {input.trabecular}"
         " --marrow {input.marrow} --cutaway {output.cutaway} --thickness {output.thickness}"
-        " --closeup-mm {params.closeup} --log {log}"
+        " --preview {output.preview} --closeup-mm {params.closeup} --preview-faces {params.preview_faces} --log {log}"
 
 
 rule figures:
     """Whole torso (like Fig. 5), Tb.Th / Tb.Sp histograms, benchmark plot."""
     input:
         metrics=expand("results/{bone}/metrics.json", bone=BONES.index),
-        trabecular=expand("results/{bone}/trabecular.ply", bone=BONES.index),
+        previews=expand("results/{bone}/trabecular_preview.ply", bone=BONES.index),
         benchmarks="results/benchmarks.csv",
         targets=target_files(),
     output:
@@ -59,15 +61,15 @@ rule figures:
         "../envs/bonepipe.yaml"
     threads: 1
     resources:
-        # one bone's trabecular surface at a time, and its clustering (T6: 2,210 MB, 75 MB per M faces)
-        mem_mb=largest_mem_mb("render"),
+        # every bone's display copy in VTK at once
+        mem_mb=job_mem_mb(figures_mem_mb(len(BONES), config["report"]["preview_faces"])),
     params:
         cli=BONEPIPE,
         axes=" ".join(bone_axes(bone) for bone in BONES.index),
     shell:
         "{params.cli} figures --bone all --targets {input.targets} --benchmarks {input.benchmarks}"
         " --histograms {output.histograms} --torso {output.torso} --benchmark-plot {output.benchmark_plot}"
-        " --metrics {input.metrics} --trabecular {input.trabecular} --axes {params.axes} --log {log}"
+        " --metrics {input.metrics} --previews {input.previews} --axes {params.axes} --log {log}"
 
 
 rule density_scan:

@@ -46,3 +46,55 @@ def test_the_torso_figure_draws_a_bone_from_its_own_frame(tmp_path):
     render_torso({"lps": str(tmp_path / "lps.ply")}, tmp_path / "wrong.png", size=(200, 240))
     wrong = np.asarray(Image.open(tmp_path / "wrong.png"))
     assert not np.array_equal(images[0], wrong)
+
+
+def test_cluster_vertices_takes_arrays_and_a_sparse_grid_alike():
+    import trimesh
+
+    m = from_manifold(Manifold.sphere(3.0, 96))
+    v, f = np.asarray(m.vertices), np.asarray(m.faces, dtype=np.int32)
+    as_mesh, as_arrays = cluster_vertices(m, 0.5), cluster_vertices((v, f), 0.5)
+    assert np.array_equal(as_mesh.faces, as_arrays.faces) and np.allclose(as_mesh.vertices, as_arrays.vertices)
+    # a second sphere 1 km away: the cells' grid is too large for a lookup table, and each sphere
+    # is reduced as alone
+    far = trimesh.Trimesh(np.vstack([v, v + 1e6]), np.vstack([f, f + len(v)]), process=False)
+    apart = cluster_vertices(far, 0.5)
+    assert len(apart.faces) == 2 * len(as_mesh.faces)
+
+
+def test_a_display_copy_keeps_about_its_faces_on_the_surface():
+    from bonepipe.plotting import display_copy
+
+    m = from_manifold(Manifold.sphere(3.0, 400))  # about 320,000 faces
+    copy = display_copy(m, 20_000)
+    assert 10_000 < len(copy.faces) < 30_000
+    assert np.array_equal(copy.vertices, copy.vertices.astype(np.float32))  # stored as float32
+    r = np.linalg.norm(copy.vertices, axis=1)
+    assert np.all(np.abs(r - 3.0) < 0.1)
+    # a small surface is copied as it is
+    small = from_manifold(Manifold.sphere(3.0, 24))
+    assert len(display_copy(small, 20_000).faces) == len(small.faces)
+    with pytest.raises(ValueError, match="max_faces"):
+        display_copy(m, 0)
+
+
+def test_render_writes_the_bones_display_copy(tmp_path):
+    from bonepipe.io.mesh import load_mesh
+    from bonepipe.stages.render import render_bone
+
+    cortical = from_manifold(Manifold.cube((12, 12, 12), True) - Manifold.cube((10, 10, 10), True))
+    trabecular = from_manifold(Manifold.sphere(4.0, 256))
+    marrow = from_manifold(Manifold.cube((10, 10, 10), True) - Manifold.sphere(4.0, 256))
+    render_bone(
+        cortical,
+        lambda: trabecular,
+        lambda: marrow,
+        cutaway_path=tmp_path / "cutaway.png",
+        thickness_path=tmp_path / "thickness.png",
+        preview_path=tmp_path / "preview.ply",
+        closeup_mm=3.0,
+        preview_faces=5_000,
+    )
+    preview = load_mesh(tmp_path / "preview.ply")
+    assert 2_500 < len(preview.faces) < 7_500 < len(trabecular.faces)
+    assert preview.bounds == pytest.approx(trabecular.bounds, abs=0.5)

@@ -198,3 +198,12 @@ def test_the_mesh_stages_follow_their_faces_and_label_voxels_once_the_surface_ex
     assert (estimate(stage, big, input_faces=20_000_000) > estimate(stage, small, input_faces=20_000_000)) == (
         per_mvoxel > 0
     )
+
+
+@pytest.mark.parametrize("n_bones, peak_mb", [(10, 998), (50, 2491)])
+def test_the_figures_estimate_is_within_its_band_of_measured_peaks(n_bones, peak_mb):
+    from bonepipe.resources.model import figures_mem_mb
+
+    # the figures job over the ten-bone validation build's display copies (159-230 k faces each),
+    # and over five copies of each (8bf8558+)
+    assert 1.1 <= figures_mem_mb(n_bones, 200_000) / peak_mb <= 1.5

@@ -436,14 +436,20 @@ def cmd_render(a: argparse.Namespace) -> None:
     """The ``render`` rule: the bone's cut-away and thickness close-up figures."""
     from .stages.render import render_bone
 
-    with atomic_write(a.cutaway) as cutaway, atomic_write(a.thickness) as thickness:
+    with (
+        atomic_write(a.cutaway) as cutaway,
+        atomic_write(a.thickness) as thickness,
+        atomic_write(a.preview) as preview,
+    ):
         render_bone(
             load_mesh(a.cortical),
             lambda: load_mesh_arrays(a.trabecular),
             lambda: load_mesh_arrays(a.marrow),
             cutaway_path=cutaway,
             thickness_path=thickness,
+            preview_path=preview,
             closeup_mm=a.closeup_mm,
+            preview_faces=a.preview_faces,
             step=stage_steps("render", {"thickness close-up": 0.3, "cut-away": 0.7}),  # full-size T6: 28 s
         )
 
@@ -455,8 +461,8 @@ def cmd_figures(a: argparse.Namespace) -> None:
     from .morphometry.targets import load_targets
     from .stages.figures import make_figures
 
-    if len(a.axes) != len(a.trabecular):
-        raise ValueError(f"figures: {len(a.axes)} --axes codes for {len(a.trabecular)} --trabecular surfaces")
+    if len(a.axes) != len(a.previews):
+        raise ValueError(f"figures: {len(a.axes)} --axes codes for {len(a.previews)} --previews surfaces")
     with (
         atomic_write(a.histograms) as histograms,
         atomic_write(a.torso) as torso,
@@ -465,9 +471,9 @@ def cmd_figures(a: argparse.Namespace) -> None:
         make_figures(
             [read_json(p) for p in a.metrics],
             load_targets(a.targets),
-            {Path(p).parent.name: p for p in a.trabecular},
+            {Path(p).parent.name: p for p in a.previews},
             pd.read_csv(a.benchmarks),
-            axes=dict(zip((Path(p).parent.name for p in a.trabecular), a.axes)),
+            axes=dict(zip((Path(p).parent.name for p in a.previews), a.axes)),
             histograms_path=histograms,
             torso_path=torso,
             benchmark_plot_path=benchmark_plot,
@@ -788,7 +794,18 @@ def build_parser() -> argparse.ArgumentParser:
     f["calibrate"].add_argument("--out", nargs="+", required=True, help="one YAML per bone type, in --settings' order")
     add("aggregate", cmd_aggregate, "--out")
     f["aggregate"].add_argument("metrics", nargs="+")
-    add("render", cmd_render, "--cortical", "--trabecular", "--marrow", "--cutaway", "--thickness", num("--closeup-mm"))
+    add(
+        "render",
+        cmd_render,
+        "--cortical",
+        "--trabecular",
+        "--marrow",
+        "--cutaway",
+        "--thickness",
+        "--preview",
+        num("--closeup-mm"),
+        num("--preview-faces", int),
+    )
     add(
         "figures",
         cmd_figures,
@@ -798,7 +815,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--torso",
         "--benchmark-plot",
         ("--metrics", {"nargs": "+"}),
-        ("--trabecular", {"nargs": "+"}),
+        ("--previews", {"nargs": "+"}),
         ("--axes", {"nargs": "+", "type": _axes_code}),
     )
     add("validation", cmd_validation, "--morphometry", ("--targets", {"nargs": "+"}), "--csv", "--md")

@@ -16,8 +16,9 @@ import numpy as np
 import trimesh
 
 from .io.mesh import load_mesh
+from .jit import lazy_njit
 from .mesh.convert import to_polydata
-from .mesh.measure import is_float32_exact, mesh_area
+from .mesh.measure import is_float32_exact, kernel_faces, mesh_area
 from .mesh.memory import free_dropped_meshes
 from .mesh.sdf import shape_diameter
 from .mesh.topology import Surface, keep_face_arrays, keep_faces, surface_arrays
@@ -216,18 +217,19 @@ def render_thickness_closeup(
     return {"sdf_median_mm": float(np.median(sdf[sdf > 0])) if (sdf > 0).any() else 0.0}
 
 
-def cluster_vertices(mesh: trimesh.Trimesh, cell_mm: float) -> trimesh.Trimesh:
+def cluster_vertices(mesh: Surface, cell_mm: float) -> trimesh.Trimesh:
     """Coarse copy of a surface for display: vertices merged per cubic cell (vertex clustering).
 
     Every vertex moves to the mean of the vertices in its ``cell_mm`` cell;
     faces that collapse, and repeated faces, are dropped. Linear in the faces
-    and light on memory (a few copies of the face array), unlike quadric
-    decimation, so a 40 M-face trabecular surface is reduced within the
-    figure rule's memory. The result is for rendering only (not closed in general).
+    and light on memory (one integer per vertex, the faces mapped in blocks),
+    unlike quadric decimation, so a 100 M-face trabecular surface is reduced
+    within the render rule's memory. The result is for display only (not
+    closed in general).
 
     Parameters
     ----------
-    mesh : trimesh.Trimesh
+    mesh : trimesh.Trimesh or (vertices, faces)
         The surface (mm).
     cell_mm : float
         Edge of the cubic cells (mm), > 0; cells start at the vertices' lowest
@@ -246,33 +248,134 @@ def cluster_vertices(mesh: trimesh.Trimesh, cell_mm: float) -> trimesh.Trimesh:
     """
     if not cell_mm > 0:
         raise ValueError(f"cell size must be positive, got {cell_mm}")
-    v = np.asarray(mesh.vertices, dtype=np.float64)
-    cell = np.floor((v - v.min(axis=0)) / cell_mm).astype(np.int64)
-    dims = cell.max(axis=0) + 1
-    key = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
-    del cell
-    _, cluster = np.unique(key, return_inverse=True)
+    v, f = surface_arrays(mesh)
+    v = np.ascontiguousarray(v, dtype=np.float64)
+    if not len(f):
+        return trimesh.Trimesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64), process=False)
+    lo, hi = _bounds(v)  # compiled passes throughout: numpy's reductions over (n, 3) rows are strided
+    dims = np.floor((hi - lo) / cell_mm).astype(np.int64) + 1
+    key = _cell_keys(v, lo, float(cell_mm), dims)
+    if int(np.prod(dims)) <= 2**27:  # the cells' grid as a lookup table (at most 1 GB): no sort
+        occupied = np.zeros(int(np.prod(dims)), bool)
+        occupied[key] = True
+        ids = np.cumsum(occupied, dtype=np.int64) - 1
+        cluster = ids[key]
+        del occupied, ids
+    else:
+        _, cluster = np.unique(key, return_inverse=True)
     del key
     n = int(cluster.max()) + 1
-    counts = np.bincount(cluster, minlength=n)
-    centre = np.column_stack([np.bincount(cluster, weights=v[:, k], minlength=n) for k in range(3)]) / counts[:, None]
-    f = cluster[np.asarray(mesh.faces)]
-    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
-    _, first = np.unique(np.sort(f, axis=1), axis=0, return_index=True)
-    return trimesh.Trimesh(centre, f[np.sort(first)], process=False)
+    centre = _cluster_means(v, cluster, n)
+    g = _collapse_faces(kernel_faces(f), cluster)
+    # each face once, whatever its vertex order: one int64 per sorted triple where n^3 fits
+    s = np.sort(g, axis=1)
+    triple = (s[:, 0] * n + s[:, 1]) * n + s[:, 2] if n < 2**21 else s
+    _, first = np.unique(triple, axis=0 if n >= 2**21 else None, return_index=True)
+    return trimesh.Trimesh(centre, g[np.sort(first)], process=False)
+
+
+def _bounds_py(v):
+    """The lowest and highest corner of the points ``v`` (n >= 1)."""
+    lo, hi = v[0].copy(), v[0].copy()
+    for i in range(1, len(v)):
+        for k in range(3):
+            lo[k] = min(lo[k], v[i, k])
+            hi[k] = max(hi[k], v[i, k])
+    return lo, hi
+
+
+def _cell_keys_py(v, lo, cell_mm, dims):
+    """Each vertex's cubic cell of edge ``cell_mm`` from ``lo``, as one index into the ``dims`` grid."""
+    key = np.empty(len(v), np.int64)
+    for i in range(len(v)):
+        cx = min(int((v[i, 0] - lo[0]) / cell_mm), dims[0] - 1)
+        cy = min(int((v[i, 1] - lo[1]) / cell_mm), dims[1] - 1)
+        cz = min(int((v[i, 2] - lo[2]) / cell_mm), dims[2] - 1)
+        key[i] = (cx * dims[1] + cy) * dims[2] + cz
+    return key
+
+
+def _cluster_means_py(v, cluster, n):
+    """The mean of the points ``v`` in each of the ``n`` clusters."""
+    sums = np.zeros((n, 3))
+    counts = np.zeros(n)
+    for i in range(len(v)):
+        c = cluster[i]
+        counts[c] += 1.0
+        for k in range(3):
+            sums[c, k] += v[i, k]
+    for c in range(n):
+        for k in range(3):
+            sums[c, k] /= counts[c]
+    return sums
+
+
+def _collapse_faces_py(f, cluster):
+    """The faces ``f`` with their vertices' clusters, those with three distinct clusters."""
+    m = 0
+    for i in range(len(f)):
+        a, b, c = cluster[f[i, 0]], cluster[f[i, 1]], cluster[f[i, 2]]
+        if a != b and b != c and a != c:
+            m += 1
+    out = np.empty((m, 3), np.int64)
+    m = 0
+    for i in range(len(f)):
+        a, b, c = cluster[f[i, 0]], cluster[f[i, 1]], cluster[f[i, 2]]
+        if a != b and b != c and a != c:
+            out[m, 0], out[m, 1], out[m, 2] = a, b, c
+            m += 1
+    return out
+
+
+_bounds = lazy_njit(_bounds_py)
+_cell_keys = lazy_njit(_cell_keys_py)
+_cluster_means = lazy_njit(_cluster_means_py)
+_collapse_faces = lazy_njit(_collapse_faces_py)
+
+
+def display_copy(mesh: Surface, max_faces: int = 200_000) -> trimesh.Trimesh:
+    """A surface reduced to about ``max_faces`` faces for drawing (:func:`cluster_vertices`).
+
+    The cell edge is chosen from the area so that about two faces fall in each
+    occupied cell; vertices are rounded to float32 (display only).
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh or (vertices, faces)
+        The surface (mm).
+    max_faces : int
+        Surfaces with more faces than this, > 0, are reduced; others are copied.
+
+    Returns
+    -------
+    trimesh.Trimesh
+        The copy (not processed, not closed in general).
+
+    Raises
+    ------
+    ValueError
+        If ``max_faces`` is not positive.
+    """
+    if max_faces < 1:
+        raise ValueError(f"max_faces must be positive, got {max_faces}")
+    v, f = surface_arrays(mesh)
+    if len(f) > max_faces:
+        small = cluster_vertices((v, f), float(np.sqrt(2.0 * mesh_area((v, f)) / max_faces)))
+        v, f = small.vertices, small.faces
+    return trimesh.Trimesh(np.asarray(v, np.float32).astype(np.float64), np.asarray(f), process=False)
 
 
 def render_torso(
     mesh_paths: dict[str, str],
     path: str | os.PathLike,
-    max_faces_per_bone: int = 200_000,
+    max_faces_per_bone: int | None = 200_000,
     size: tuple[int, int] = (900, 1100),
     axes: dict[str, str] | None = None,
 ) -> None:
     """All trabecular models in one body frame, seen from the front.
 
-    Each bone is loaded in turn and reduced by :func:`cluster_vertices` to
-    about ``max_faces_per_bone`` faces (the cell from its area), so memory
+    Each bone is loaded in turn and, if it has more than
+    ``max_faces_per_bone`` faces, reduced by :func:`display_copy`, so memory
     follows the largest bone, not the torso; it is drawn in LAS+ (taken there
     from its own frame), with the camera anterior. Like the reference paper's
     Fig. 5.
@@ -280,11 +383,13 @@ def render_torso(
     Parameters
     ----------
     mesh_paths : dict of str to str
-        Bone name -> its trabecular surface file (:func:`bonepipe.io.mesh.load_mesh`).
+        Bone name -> its trabecular surface file (:func:`bonepipe.io.mesh.load_mesh`),
+        e.g. the render stage's display copy.
     path : str or os.PathLike
         PNG to write.
-    max_faces_per_bone : int
-        Surfaces with more faces are reduced to about this many.
+    max_faces_per_bone : int or None
+        Surfaces with more faces are reduced to about this many; None draws
+        them as they are (files that are display copies already).
     size : tuple of 2 int
         Image width and height (pixels).
     axes : dict of str to str, optional
@@ -302,9 +407,8 @@ def render_torso(
             matrix = to_las @ ras_matrix(code)
             faces = mesh.faces if np.linalg.det(matrix) > 0 else mesh.faces[:, ::-1]  # keep normals outward
             mesh = trimesh.Trimesh(mesh.vertices @ matrix.T, faces, process=False)
-        if len(mesh.faces) > max_faces_per_bone:
-            # about two faces per occupied cell of the surface
-            mesh = cluster_vertices(mesh, float(np.sqrt(2.0 * mesh_area(mesh) / max_faces_per_bone)))
+        if max_faces_per_bone is not None:
+            mesh = display_copy(mesh, max_faces_per_bone)
         p.add_mesh(to_polydata(mesh), color=BONE_COLOUR, smooth_shading=True)
         del mesh
     p.view_vector((0.0, 1.0, 0.0), viewup=(0, 0, 1))  # camera in front of the patient (anterior = +y)

@@ -217,12 +217,12 @@ def mesh_volume(mesh: trimesh.Trimesh) -> float:
     return float(face_volumes_areas(mesh)[0].sum())
 
 
-def mesh_area(mesh: trimesh.Trimesh) -> float:
-    """Surface area (mm^2), in blocks of faces.
+def mesh_area(mesh: trimesh.Trimesh | tuple[np.ndarray, np.ndarray]) -> float:
+    """Surface area (mm^2), in one compiled pass over the faces.
 
     Parameters
     ----------
-    mesh : trimesh.Trimesh
+    mesh : trimesh.Trimesh or (vertices, faces)
         Triangle surface (mm), open or closed.
 
     Returns
@@ -230,7 +230,25 @@ def mesh_area(mesh: trimesh.Trimesh) -> float:
     float
         Total area of the faces (mm^2).
     """
-    return float(face_volumes_areas(mesh)[1].sum())
+    # not topology.surface_arrays: topology imports this module
+    v, f = (mesh.vertices, mesh.faces) if hasattr(mesh, "faces") else mesh
+    f = np.asarray(f)
+    return float(_area_sum(np.ascontiguousarray(v, dtype=np.float64), kernel_faces(f))) if len(f) else 0.0
+
+
+def _area_sum_py(v, f):
+    """The summed area of the faces ``f`` of the vertices ``v``."""
+    total = 0.0
+    for i in range(len(f)):
+        a, b, c = f[i, 0], f[i, 1], f[i, 2]
+        ux, uy, uz = v[b, 0] - v[a, 0], v[b, 1] - v[a, 1], v[b, 2] - v[a, 2]
+        wx, wy, wz = v[c, 0] - v[a, 0], v[c, 1] - v[a, 1], v[c, 2] - v[a, 2]
+        nx, ny, nz = uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
+        total += 0.5 * math.sqrt(nx * nx + ny * ny + nz * nz)
+    return total
+
+
+_area_sum = lazy_njit(_area_sum_py)
 
 
 def vertex_normals(mesh: trimesh.Trimesh) -> np.ndarray:

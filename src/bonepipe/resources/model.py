@@ -416,6 +416,31 @@ def tune_mem_mb(shape: dict, *, thin_spacing_mm: float, attempt: int = 1, input_
     return int(np.ceil((thin + _ASSEMBLE_WHOLE_BASE_MB + _ASSEMBLE_WHOLE_MB_PER_MFACE * faces / 1e6) * attempt))
 
 
+# the figures job: the process with VTK's offscreen window (measured 625 MB with one bone drawn), and
+# every bone's display copy held by VTK at once (37 MB per bone of 210 k faces: 998 MB for ten bones,
+# 2,491 MB for fifty, at 8bf8558+), with room
+FIGURES_BASE_MB = 800.0
+FIGURES_MB_PER_MFACE = 210.0
+
+
+def figures_mem_mb(n_bones: int, preview_faces: int) -> int:
+    """Estimated peak memory (MB) of the figures job, which draws every bone's display copy at once.
+
+    Parameters
+    ----------
+    n_bones : int
+        Bones in the build.
+    preview_faces : int
+        About how many faces each display copy keeps (config ``report.preview_faces``).
+
+    Returns
+    -------
+    int
+        Megabytes, rounded up.
+    """
+    return int(np.ceil(FIGURES_BASE_MB + FIGURES_MB_PER_MFACE * n_bones * preview_faces / 1e6))
+
+
 def _two_regimes_mb(
     predicted_faces: float,
     threshold: int,

@@ -13,7 +13,7 @@ from ..plotting import plot_benchmarks, plot_length_histograms, render_torso
 def make_figures(
     metrics: list[dict],
     targets: dict,
-    trabecular_paths: dict[str, str],
+    preview_paths: dict[str, str],
     benchmarks: pd.DataFrame,
     *,
     histograms_path: str | os.PathLike,
@@ -29,8 +29,9 @@ def make_figures(
         Every bone's ``metrics.json``.
     targets : dict
         ``config/targets.yaml`` (the ranges shaded in the histograms).
-    trabecular_paths : dict
-        Bone name -> its ``trabecular.ply`` (loaded one at a time).
+    preview_paths : dict
+        Bone name -> its ``trabecular_preview.ply``, the display copy of its
+        trabecular surface that the render stage writes (drawn as it is).
     benchmarks : DataFrame
         ``results/benchmarks.csv``.
     histograms_path, torso_path, benchmark_plot_path : path-like
@@ -40,5 +41,5 @@ def make_figures(
         (:func:`bonepipe.io.nifti.ras_matrix`); a bone left out is LAS+.
     """
     plot_length_histograms(metrics, targets, histograms_path)
-    render_torso(trabecular_paths, torso_path, axes=axes)
+    render_torso(preview_paths, torso_path, max_faces_per_bone=None, axes=axes)
     plot_benchmarks(benchmarks, benchmark_plot_path)

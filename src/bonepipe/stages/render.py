@@ -8,8 +8,9 @@ from collections.abc import Callable
 
 import trimesh
 
+from ..io.ply import write_ply_arrays
 from ..mesh.topology import Surface
-from ..plotting import render_cutaway, render_thickness_closeup
+from ..plotting import display_copy, render_cutaway, render_thickness_closeup
 
 
 def render_bone(
@@ -19,7 +20,9 @@ def render_bone(
     *,
     cutaway_path: str | os.PathLike,
     thickness_path: str | os.PathLike,
+    preview_path: str | os.PathLike,
     closeup_mm: float,
+    preview_faces: int = 200_000,
     step: Callable[[str], None] | None = None,
 ) -> None:
     """Render one bone's two report figures, offscreen.
@@ -34,8 +37,14 @@ def render_bone(
         loaded when drawn, so one whole surface is held at a time.
     cutaway_path, thickness_path : path-like
         The PNG files to write.
+    preview_path : path-like
+        The PLY to write the display copy of the trabecular surface to
+        (:func:`bonepipe.plotting.display_copy`): the figures stage draws the
+        torso from these, not from the whole surfaces.
     closeup_mm : float
         Edge of the thickness-coloured close-up cube (mm).
+    preview_faces : int
+        About how many faces the display copy keeps.
     step : callable, optional
         ``step(name)`` before each figure, ``"thickness close-up"`` then
         ``"cut-away"`` (:func:`bonepipe.logs.stage_steps`); None: no progress lines.
@@ -44,6 +53,10 @@ def render_bone(
     # the job of largest peak, and one whole surface at a time keeps it down
     step = step or (lambda name: None)
     step("thickness close-up")
-    render_thickness_closeup(load_trabecular(), thickness_path, box_mm=closeup_mm)
+    trabecular = load_trabecular()
+    preview = display_copy(trabecular, preview_faces)
+    write_ply_arrays(preview_path, preview.vertices, preview.faces)
+    render_thickness_closeup(trabecular, thickness_path, box_mm=closeup_mm)
+    del trabecular
     step("cut-away")
     render_cutaway(cortical, load_trabecular, load_marrow, cutaway_path)
