@@ -153,6 +153,29 @@ def test_ray_scene_agrees_with_embreex_on_a_trabecular_surface(egg_bone):
     assert np.allclose(distance[both], hit["tfar"][both], rtol=1e-5, atol=1e-5)
 
 
+def test_cone_wall_lengths_are_the_first_hits_on_far_walls():
+    from bonepipe.mesh.raycast import RayScene
+    from bonepipe.mesh.sdf import cone_directions
+
+    box = trimesh.creation.box(extents=(2.0, 4.0, 6.0))
+    directions, theta = cone_directions(7, 40.0)
+    x, y, z = np.eye(3)
+    origins = np.zeros((2, 3))
+    frames = (np.array([y, x]), np.array([z, y]), np.array([x, -z]))  # cones about +x and -z
+    with RayScene(box.vertices, box.faces) as scene:
+        length = scene.cone_wall_lengths(origins, frames, directions, -box.face_normals, start=0.5)
+        # from 0.5 along the axis to the walls x = 1 and z = -3, along each ray, and the start added
+        assert np.allclose(length, 0.5 + np.array([[0.5], [2.5]]) / np.cos(theta)[None, :], atol=1e-5)
+        # the same rays against outward normals: no far wall
+        assert np.isnan(scene.cone_wall_lengths(origins, frames, directions, box.face_normals)).all()
+        # the rays are those first_hits casts one by one
+        d = np.vstack([directions @ np.vstack([t, b, n]) for t, b, n in zip(*frames)])
+        distance, face = scene.first_hits(np.repeat(origins + 0.5 * frames[2], 7, axis=0), d)
+        assert np.array_equal(length.ravel(), distance.astype(np.float64) + 0.5)
+        with pytest.raises(ValueError, match="alike"):
+            scene.cone_wall_lengths(origins, frames[:2] + (np.zeros((3, 3)),), directions, box.face_normals)
+
+
 def test_ray_scene_rejects_bad_arrays():
     from bonepipe.mesh.raycast import RayScene
 

@@ -54,7 +54,47 @@ def _cast_first_hits(scene, origins, directions, distance, face):
             face[i] = -1
 
 
-try:
-    cast_first_hits = numba.njit(cache=True, nogil=True)(_cast_first_hits)
-except RuntimeError:  # no writable cache beside the source or in the home: compile each run
-    cast_first_hits = numba.njit(nogil=True)(_cast_first_hits)
+def _cast_cone_lengths(scene, origins, tangent, bitangent, axis, directions, wall_normals, start, length):
+    raw = np.zeros(_WORDS + 4, np.float32)
+    begin = ((16 - raw.ctypes.data % 16) % 16) // 4
+    ray = raw[begin : begin + _WORDS]
+    word = ray.view(np.uint32)
+    address = ray.ctypes.data
+    for i in range(origins.shape[0]):
+        for j in range(directions.shape[0]):
+            a, b, c = directions[j, 0], directions[j, 1], directions[j, 2]
+            # the same operations, in the same order, as the arrays' expression they replace
+            dx = a * tangent[i, 0] + b * bitangent[i, 0] + c * axis[i, 0]
+            dy = a * tangent[i, 1] + b * bitangent[i, 1] + c * axis[i, 1]
+            dz = a * tangent[i, 2] + b * bitangent[i, 2] + c * axis[i, 2]
+            ray[0] = origins[i, 0] + start * axis[i, 0]
+            ray[1] = origins[i, 1] + start * axis[i, 1]
+            ray[2] = origins[i, 2] + start * axis[i, 2]
+            ray[3] = 0.0
+            ray[4] = dx
+            ray[5] = dy
+            ray[6] = dz
+            ray[7] = 0.0
+            ray[_TFAR] = np.inf
+            word[_MASK] = _INVALID
+            word[_ID] = 0
+            word[_FLAGS] = 0
+            word[_GEOM_ID] = _INVALID
+            word[_INST_ID] = _INVALID
+            _rtc_intersect1(scene, address, 0)
+            length[i, j] = np.nan
+            if word[_GEOM_ID] != _INVALID:
+                f = word[_PRIM_ID]
+                if wall_normals[f, 0] * dx + wall_normals[f, 1] * dy + wall_normals[f, 2] * dz < 0:
+                    length[i, j] = np.float64(ray[_TFAR]) + start
+
+
+def _compiled(func):
+    try:
+        return numba.njit(cache=True, nogil=True)(func)
+    except RuntimeError:  # no writable cache beside the source or in the home: compile each run
+        return numba.njit(nogil=True)(func)
+
+
+cast_first_hits = _compiled(_cast_first_hits)
+cast_cone_lengths = _compiled(_cast_cone_lengths)

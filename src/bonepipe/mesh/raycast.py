@@ -99,9 +99,9 @@ def _kernel():
     import llvmlite.binding as llvm
 
     llvm.load_library_permanently(embree_library_path())
-    from ._embree_kernel import cast_first_hits
+    from . import _embree_kernel
 
-    return cast_first_hits
+    return _embree_kernel
 
 
 class RayScene:
@@ -186,8 +186,64 @@ class RayScene:
             raise ValueError(f"need origins and directions (k, 3) alike, got {o.shape} and {d.shape}")
         distance = np.empty(len(o), np.float32)
         face = np.empty(len(o), np.int64)
-        _kernel()(self._scene, o, d, distance, face)
+        _kernel().cast_first_hits(self._scene, o, d, distance, face)
         return distance, face
+
+    def cone_wall_lengths(
+        self,
+        origins: np.ndarray,
+        frames: tuple[np.ndarray, np.ndarray, np.ndarray],
+        directions: np.ndarray,
+        wall_normals: np.ndarray,
+        start: float = 0.0,
+    ) -> np.ndarray:
+        """Length of each ray of a cone about each origin to its first hit, where that hit is a far wall.
+
+        Ray ``j`` of origin ``i`` leaves ``origins[i] + start * axis[i]`` along
+        ``directions[j]`` taken in the origin's frame (tangent, bitangent,
+        axis). One compiled loop builds, casts and judges the rays, so no
+        (origins x rays) arrays of rays are made.
+
+        Parameters
+        ----------
+        origins : ndarray (k, 3)
+            Cone apexes.
+        frames : (tangent, bitangent, axis), each ndarray (k, 3)
+            Each origin's orthonormal frame; the cone is about its axis.
+        directions : ndarray (r, 3)
+            The cone's unit directions in a frame (axis = +z).
+        wall_normals : ndarray (m, 3)
+            Per face of the scene: a hit counts if this normal points against
+            the ray (normal . direction < 0), e.g. the inward normals for far walls.
+        start : float
+            How far along its axis each ray starts; added to the lengths.
+
+        Returns
+        -------
+        ndarray (k, r) float64
+            ``start`` + the distance to the first hit, NaN where the first hit
+            is not a far wall or there is none.
+
+        Raises
+        ------
+        ValueError
+            If the scene is closed or the arrays' shapes do not match.
+        """
+        if self._scene is None:
+            raise ValueError("the scene is closed")
+        o = np.ascontiguousarray(origins, dtype=np.float64)
+        t, b, n = (np.ascontiguousarray(x, dtype=np.float64) for x in frames)
+        d = np.ascontiguousarray(directions, dtype=np.float64)
+        normals = np.ascontiguousarray(wall_normals, dtype=np.float64)
+        if o.ndim != 2 or o.shape[1] != 3 or not (t.shape == b.shape == n.shape == o.shape):
+            raise ValueError(
+                f"need origins and their frames (k, 3) alike, got {o.shape}, {t.shape}, {b.shape}, {n.shape}"
+            )
+        if d.ndim != 2 or d.shape[1] != 3 or normals.ndim != 2 or normals.shape[1] != 3:
+            raise ValueError(f"need directions (r, 3) and wall normals (m, 3), got {d.shape} and {normals.shape}")
+        length = np.empty((len(o), len(d)))
+        _kernel().cast_cone_lengths(self._scene, o, t, b, n, d, normals, float(start), length)
+        return length
 
     def close(self) -> None:
         """Release the scene and its device (idempotent)."""

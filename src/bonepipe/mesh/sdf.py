@@ -176,18 +176,11 @@ def shape_diameter(
     def cast(batch: np.ndarray) -> np.ndarray:
         idx = candidates[batch]
         tangent, bitangent = _tangents(local, faces[idx], inward[idx])
-        d = (
-            directions[None, :, 0:1] * tangent[:, None]
-            + directions[None, :, 1:2] * bitangent[:, None]
-            + directions[None, :, 2:3] * inward[idx, None]
-        ).reshape(-1, 3)
-        o = np.repeat(centroids[batch] + _RAY_START_MM * inward[idx], rays, axis=0)
-        distance, face = scene.first_hits(o, d)
-        far = face >= 0
         # a far wall: the hit face is seen from inside (its outward normal along the ray)
-        far[far] = np.einsum("ij,ij->i", inward[face[far]], d[far]) < 0
-        length = np.where(far, distance.astype(np.float64) + _RAY_START_MM, np.nan)
-        return _trimmed_weighted_mean(length.reshape(-1, rays), weight)
+        length = scene.cone_wall_lengths(
+            centroids[batch], (tangent, bitangent, inward[idx]), directions, inward, _RAY_START_MM
+        )
+        return _trimmed_weighted_mean(length, weight)
 
     batches = [cast_from[s : s + _BATCH_FACES] for s in range(0, len(cast_from), _BATCH_FACES)]
     done = []
