@@ -186,3 +186,27 @@ def test_ray_scene_rejects_bad_arrays():
     box = trimesh.creation.box()
     with RayScene(box.vertices, box.faces) as scene, pytest.raises(ValueError, match="alike"):
         scene.first_hits(np.zeros((2, 3)), np.zeros((3, 3)))
+
+
+def test_the_trimmed_mean_is_the_array_formulas_bit_for_bit():
+    from bonepipe.mesh.sdf import _trimmed_weighted_mean, cone_directions
+
+    def as_arrays(length, weight):  # the definition in numpy, as the kernel replaced it
+        out = np.zeros(len(length))
+        rows = np.isfinite(length).any(axis=1)
+        L = length[rows]
+        med = np.nanmedian(L, axis=1, keepdims=True)
+        sd = np.nanstd(L, axis=1, keepdims=True)
+        keep = np.isfinite(L) & (np.abs(L - med) <= sd * (1 + 1e-9) + 1e-12)
+        w = np.where(keep, weight[None, :], 0.0)
+        out[rows] = (np.where(keep, L, 0.0) * w).sum(axis=1) / w.sum(axis=1)
+        return out
+
+    rng = np.random.default_rng(0)
+    for rays in (5, 20, 30, 120):
+        weight = 1.0 / cone_directions(rays, 120.0)[1]
+        length = rng.gamma(3.0, 0.2, (5_000, rays))
+        length[rng.random(length.shape) < 0.3] = np.nan
+        length[:10] = np.nan  # rows without a far wall read 0
+        out = _trimmed_weighted_mean(length, weight)
+        assert np.array_equal(out, as_arrays(length, weight)) and np.all(out[:10] == 0)

@@ -25,6 +25,7 @@ from contextlib import nullcontext
 import numpy as np
 import trimesh
 
+from ..jit import lazy_njit
 from .convert import to_meshset
 from .nearest import NearestPoints
 from .raycast import RayScene
@@ -208,25 +209,70 @@ def shape_diameter(
     return out
 
 
-def _trimmed_weighted_mean(length: np.ndarray, weight: np.ndarray) -> np.ndarray:
+def _trimmed_weighted_mean_py(length, weight):
     """Per row of ray lengths (NaN = no far wall): drop those beyond one SD of the median,
-    then the weighted mean; 0 for a row without a valid ray."""
-    out = np.zeros(len(length))
-    rows = np.isfinite(length).any(axis=1)
-    if not rows.any():
-        return out
-    L = length[rows]
-    # the median of each row's valid lengths (NaN sorts last): np.nanmedian's values, 6 x faster
-    count = np.isfinite(L).sum(axis=1)
-    ordered = np.sort(L, axis=1)
-    r = np.arange(len(L))
-    low, high = ordered[r, (count - 1) // 2], ordered[r, count // 2]
-    med = np.where(count % 2 == 1, low, (low + high) / 2)[:, None]
-    sd = np.nanstd(L, axis=1, keepdims=True)
-    keep = np.isfinite(L) & (np.abs(L - med) <= sd * (1 + 1e-9) + 1e-12)
-    w = np.where(keep, weight[None, :], 0.0)
-    out[rows] = (np.where(keep, L, 0.0) * w).sum(axis=1) / w.sum(axis=1)
+    then the weighted mean; 0 for a row without a valid ray.
+
+    The SD and the sums are numpy's (``np.nanstd``; pairwise sums in blocks of
+    8), so the values are those of the array expressions, bit for bit."""
+    n, r = length.shape
+    out = np.zeros(n)
+    valid = np.empty(r)
+    centred = np.empty(r)
+    for i in range(n):
+        count = 0
+        for j in range(r):
+            if np.isfinite(length[i, j]):
+                valid[count] = length[i, j]
+                count += 1
+        if count == 0:
+            continue
+        for a in range(1, count):  # insertion sort: a row holds a few dozen values
+            x, b = valid[a], a - 1
+            while b >= 0 and valid[b] > x:
+                valid[b + 1] = valid[b]
+                b -= 1
+            valid[b + 1] = x
+        low, high = valid[(count - 1) // 2], valid[count // 2]
+        med = low if count % 2 == 1 else (low + high) / 2
+        for j in range(r):
+            centred[j] = length[i, j] if np.isfinite(length[i, j]) else 0.0
+        mean = _pairwise_sum(centred) / count
+        for j in range(r):
+            d = centred[j] - mean if np.isfinite(length[i, j]) else 0.0
+            centred[j] = d * d
+        sd = np.sqrt(_pairwise_sum(centred) / count)
+        for j in range(r):
+            keep = np.isfinite(length[i, j]) and abs(length[i, j] - med) <= sd * (1 + 1e-9) + 1e-12
+            centred[j] = length[i, j] * weight[j] if keep else 0.0
+            valid[j] = weight[j] if keep else 0.0
+        out[i] = _pairwise_sum(centred) / _pairwise_sum(valid)
     return out
+
+
+def _pairwise_sum(a):
+    """numpy's sum of a short contiguous row (its pairwise scheme, up to 128 values); a helper of
+    the kernel above (compiled there)."""
+    n = len(a)
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[i]
+        return 0.0 + res
+    r0, r1, r2, r3, r4, r5, r6, r7 = a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7]
+    i = 8
+    while i < n - n % 8:
+        r0, r1, r2, r3 = r0 + a[i], r1 + a[i + 1], r2 + a[i + 2], r3 + a[i + 3]
+        r4, r5, r6, r7 = r4 + a[i + 4], r5 + a[i + 5], r6 + a[i + 6], r7 + a[i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[i]
+        i += 1
+    return 0.0 + res
+
+
+_trimmed_weighted_mean = lazy_njit(_trimmed_weighted_mean_py, helpers=(_pairwise_sum,))
 
 
 def pymeshlab_shape_diameter(mesh: trimesh.Trimesh, rays: int = 120, cone_deg: float = 120.0) -> np.ndarray:
