@@ -140,8 +140,10 @@ properties:
       sdf_rays:
         type: integer
         minimum: 1
-        default: 30
-        description: Rays per face of the shape diameter function (Shapira et al. 2008 use about 30).
+        default: 20
+        description: >-
+          Rays per face of the shape diameter function (Shapira et al. 2008 use about 30); 20 from
+          every face is nearer 30 from every face than 30 from sampled faces, and cheaper.
       sdf_cone_deg:
         type: number
         exclusiveMinimum: 0
@@ -151,10 +153,11 @@ properties:
       sdf_sample_mm:
         type: number
         minimum: 0
-        default: 0.1
+        default: 0
         description: >-
           The shape diameter is cast from one face per cube of this edge and spread to the others
-          (0 = every face); 0.1 mm keeps the mean thickness within 1 %.
+          (0 = every face); 0.1 mm keeps the mean thickness within 1 %, but the spreading costs
+          about what it saves.
       spacing_mm:
         type: number
         exclusiveMinimum: 0
