@@ -7,7 +7,7 @@ after the other, and prints wall time and peak memory (``/usr/bin/time``) of
 each and the ratios baseline / this tree.
 
     python bench/stages.py --baseline COMMIT [--bone rib_L12] [--scale 1.0] [--max-passes 1] [--conn-d-target X]
-                           [--floor-s S] [--inputs results/T6]
+                           [--floor-s S] [--inputs results/T6] [--baseline-thin sdf_rays=30 sdf_sample_mm=0.1]
 
 With ``--inputs`` the clip inputs are those of a finished ``--notemp``
 build (``results/{bone}``), not built again.
@@ -169,6 +169,13 @@ def main() -> None:
     ap.add_argument(
         "--inputs", type=Path, default=None, help="results/{bone} of a --notemp build: its clip inputs, not built again"
     )
+    ap.add_argument(
+        "--baseline-thin",
+        nargs="+",
+        default=[],
+        metavar="KEY=VALUE",
+        help="thin settings for the baseline tree only (its defaults when they changed), e.g. sdf_rays=30",
+    )
     args = ap.parse_args()
 
     work = Path(args.work or tempfile.mkdtemp(prefix="bonepipe-stages-"))
@@ -182,7 +189,11 @@ def main() -> None:
     sheet = pd.read_csv(ROOT / "config" / "torso.tsv", sep="\t", comment="#").set_index("name")
     bone_type = sheet.loc[b, "type"]
     structure = bone_type_settings(config, bone_type)
-    thin_cfg, seed = config["thin"], int(config["seed"])
+    seed = int(config["seed"])
+    thin_cfgs = {"this": config["thin"], "baseline": dict(config["thin"])}
+    for item in args.baseline_thin:
+        key, value = item.split("=", 1)
+        thin_cfgs["baseline"][key] = yaml.safe_load(value)
     if args.inputs is not None:
         link_inputs(args.inputs, d)
     else:
@@ -191,6 +202,7 @@ def main() -> None:
     for name, src in trees.items():
         o = work / name
         o.mkdir(exist_ok=True)
+        thin_cfg = thin_cfgs[name]
         # flags an older tree's CLI may lack (it then uses its own default)
         band = accepts(src, "assemble", "--band-min-faces")
         sample = accepts(src, "thin", "--sdf-sample-mm")  # the Embree SDF (30 rays), else PyMeshLab's (120)
