@@ -209,9 +209,8 @@ def thin_trabecular(
     tv = mesh_volume(anchor)
     sdf = dict(rays=rays, cone_deg=cone_deg, sample_mm=sdf_sample_mm, threads=threads)
     # the first minutes of the stage on a large bone: say what they are spent on
-    log.info(
-        "thin: shape diameter of %d faces, %d rays each (sampled every %g mm)", len(mesh.faces), rays, sdf_sample_mm
-    )
+    cast_from = f"one face per {sdf_sample_mm:g} mm" if sdf_sample_mm > 0 else "every face"
+    log.info("thin: shape diameter of %d faces, %d rays each, cast from %s", len(mesh.faces), rays, cast_from)
     step = step or (lambda name: None)
     step("shape diameter")
     T0 = shape_diameter(mesh, **sdf, progress=progress)
