@@ -255,8 +255,9 @@ def cluster_vertices(mesh: Surface, cell_mm: float) -> trimesh.Trimesh:
     lo, hi = _bounds(v)  # compiled passes throughout: numpy's reductions over (n, 3) rows are strided
     dims = np.floor((hi - lo) / cell_mm).astype(np.int64) + 1
     key = _cell_keys(v, lo, float(cell_mm), dims)
-    if int(np.prod(dims)) <= 2**27:  # the cells' grid as a lookup table (at most 1 GB): no sort
-        occupied = np.zeros(int(np.prod(dims)), bool)
+    n_cells = int(np.prod(dims))
+    if n_cells <= 2**27:  # the cells' grid as a lookup table (at most 1 GB): no sort
+        occupied = np.zeros(n_cells, bool)
         occupied[key] = True
         ids = np.cumsum(occupied, dtype=np.int64) - 1
         cluster = ids[key]

@@ -24,6 +24,24 @@ _PRIM_ID, _GEOM_ID, _INST_ID = 17, 18, 19
 _WORDS = 32
 
 
+def _set_ray(ray, word, ox, oy, oz, dx, dy, dz):
+    """Fill one RTCRayHit for a fresh cast: origin, direction (float32), no hit yet."""
+    ray[0] = ox
+    ray[1] = oy
+    ray[2] = oz
+    ray[3] = 0.0
+    ray[4] = dx
+    ray[5] = dy
+    ray[6] = dz
+    ray[7] = 0.0
+    ray[_TFAR] = np.inf
+    word[_MASK] = _INVALID
+    word[_ID] = 0
+    word[_FLAGS] = 0
+    word[_GEOM_ID] = _INVALID
+    word[_INST_ID] = _INVALID
+
+
 def _cast_first_hits(scene, origins, directions, distance, face):
     raw = np.zeros(_WORDS + 4, np.float32)
     start = ((16 - raw.ctypes.data % 16) % 16) // 4
@@ -31,20 +49,9 @@ def _cast_first_hits(scene, origins, directions, distance, face):
     word = ray.view(np.uint32)
     address = ray.ctypes.data
     for i in range(len(origins)):
-        ray[0] = origins[i, 0]
-        ray[1] = origins[i, 1]
-        ray[2] = origins[i, 2]
-        ray[3] = 0.0
-        ray[4] = directions[i, 0]
-        ray[5] = directions[i, 1]
-        ray[6] = directions[i, 2]
-        ray[7] = 0.0
-        ray[_TFAR] = np.inf
-        word[_MASK] = _INVALID
-        word[_ID] = 0
-        word[_FLAGS] = 0
-        word[_GEOM_ID] = _INVALID
-        word[_INST_ID] = _INVALID
+        _set_ray(
+            ray, word, origins[i, 0], origins[i, 1], origins[i, 2], directions[i, 0], directions[i, 1], directions[i, 2]
+        )
         _rtc_intersect1(scene, address, 0)
         if word[_GEOM_ID] != _INVALID:
             distance[i] = ray[_TFAR]
@@ -67,20 +74,10 @@ def _cast_cone_lengths(scene, origins, tangent, bitangent, axis, directions, wal
             dx = a * tangent[i, 0] + b * bitangent[i, 0] + c * axis[i, 0]
             dy = a * tangent[i, 1] + b * bitangent[i, 1] + c * axis[i, 1]
             dz = a * tangent[i, 2] + b * bitangent[i, 2] + c * axis[i, 2]
-            ray[0] = origins[i, 0] + start * axis[i, 0]
-            ray[1] = origins[i, 1] + start * axis[i, 1]
-            ray[2] = origins[i, 2] + start * axis[i, 2]
-            ray[3] = 0.0
-            ray[4] = dx
-            ray[5] = dy
-            ray[6] = dz
-            ray[7] = 0.0
-            ray[_TFAR] = np.inf
-            word[_MASK] = _INVALID
-            word[_ID] = 0
-            word[_FLAGS] = 0
-            word[_GEOM_ID] = _INVALID
-            word[_INST_ID] = _INVALID
+            ox = origins[i, 0] + start * axis[i, 0]
+            oy = origins[i, 1] + start * axis[i, 1]
+            oz = origins[i, 2] + start * axis[i, 2]
+            _set_ray(ray, word, ox, oy, oz, dx, dy, dz)
             _rtc_intersect1(scene, address, 0)
             length[i, j] = np.nan
             if word[_GEOM_ID] != _INVALID:
@@ -96,5 +93,6 @@ def _compiled(func):
         return numba.njit(nogil=True)(func)
 
 
+_set_ray = _compiled(_set_ray)  # before the kernels that call it compile (on their first call)
 cast_first_hits = _compiled(_cast_first_hits)
 cast_cone_lengths = _compiled(_cast_cone_lengths)
