@@ -258,6 +258,16 @@ properties:
         exclusiveMinimum: 0
         default: 0.02
         description: Voxel size of those cubes.
+      n_connectivity_cubes:
+        type: integer
+        minimum: 0
+        default: 0
+        description: >-
+          Cubes (of subvolume_mm at subvolume_voxel_mm) whose voxel Conn.D is averaged, the
+          n_subvolumes cubes first and further cubes of the same draw after them, voxelized for the
+          Conn.D alone (about 2 s a 3 mm cube); at most n_subvolumes = those alone. The Conn.D varies
+          from cube to cube more than the other metrics: 8 cubes of 3 mm left a standard error of
+          8.6 % on T6, 24 cubes 4.0 %.
       sample_mm:
         type: number
         exclusiveMinimum: 0

@@ -8,5 +8,6 @@ validate:
   subvolume_mm: 3.0
   subvolume_voxel_mm: 0.02
   sample_mm: 3.0
+  n_connectivity_cubes: 24   # the voxel Conn.D's standard error under 5 % (8 cubes: 8.6 % on T6)
   check_voxel_mm: 0.01
   check_cube_mm: 1.0

@@ -34,6 +34,7 @@ rule validate:
         margin=config["tune"]["margin_mm"],
         check=check_voxel_mm,
         check_mm=config["validate"]["check_cube_mm"],
+        n_conn=config["validate"]["n_connectivity_cubes"],
         n_fabric=config["validate"]["n_fabric_cubes"],
         fabric_mm=config["validate"]["fabric_cube_mm"],
         fabric_voxel=config["validate"]["fabric_voxel_mm"],
@@ -46,6 +47,7 @@ rule validate:
         " --n-subvolumes {params.n_sub} --subvolume-mm {params.sub_mm} --subvolume-voxel-mm {params.sub_voxel}"
         " --sample-mm {params.sample} --margin-mm {params.margin}"
         " --check-voxel-mm {params.check} --check-cube-mm {params.check_mm}"
+        " --n-connectivity-cubes {params.n_conn}"
         " --n-fabric-cubes {params.n_fabric} --fabric-cube-mm {params.fabric_mm} --fabric-voxel-mm {params.fabric_voxel}"
         " --seed {params.seed} --out {output} --log {log}"
 

@@ -9,11 +9,19 @@ from manifold3d import Manifold
 
 from bonepipe.mesh.convert import from_manifold, to_manifold
 from bonepipe.mesh.measure import longest_edge
-from bonepipe.mesh.rasterize import box_mask, box_measures, column_faces, crop_mesh, crop_to_boxes, faces_over_columns
+from bonepipe.mesh.rasterize import (
+    ColumnIndex,
+    box_mask,
+    box_measures,
+    column_faces,
+    crop_mesh,
+    crop_to_boxes,
+)
 from bonepipe.morphometry.mesh import (
     label_morphometry,
     mesh_morphometry,
     subvolume_centres,
+    subvolume_connectivity,
     subvolume_morphometry,
 )
 from bonepipe.stages.validate import measure_bone
@@ -99,18 +107,27 @@ def test_box_mask_is_exact_point_in_polyhedron():
 
 
 def test_one_pass_for_many_boxes_gives_each_box_what_the_whole_surface_gives():
-    # validate's cubes take their faces from one sub-surface of the trabecular surface, cut once
+    # validate's cubes take their faces from one index cut from the trabecular surface once
     mesh = from_manifold(Manifold.sphere(1.0, 48) - Manifold.sphere(0.6, 32))
     rng = np.random.default_rng(5)
     los = rng.uniform(-1.2, 0.6, (5, 3))
     his = los + 0.5
     margin = longest_edge(mesh)
-    for axes in ((0, 1, 2), (2,)):
-        near = faces_over_columns(mesh, los, his, axes, margin)
-        assert 0 < len(near.faces) < len(mesh.faces)
-        for lo, hi in zip(los, his):
-            for got, want in zip(column_faces(near, lo, hi, axes, margin), column_faces(mesh, lo, hi, axes, margin)):
-                assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+    for axes in ((0, 1, 2), (2,), [(0, 1, 2), (2,), (1,), (0, 2), (2,)]):
+        index = ColumnIndex(mesh, los, his, axes, margin)
+        assert 0 < len(index.faces) < len(mesh.faces)
+        for k, (lo, hi) in enumerate(zip(los, his)):
+            box_axes = axes if np.ndim(axes[0]) == 0 else axes[k]
+            # the box itself, and a smaller box inside it
+            for a, b in ((lo, hi), (lo + 0.1, hi - 0.15)):
+                want = column_faces(mesh, a, b, box_axes, margin)
+                for g, w in zip(index.columns(a, b, box_axes), want, strict=True):
+                    assert np.array_equal(g[0], w[0]) and np.array_equal(g[1], w[1])
+        # a box no indexed box holds, or a column not indexed, is refused
+        with pytest.raises(ValueError, match="no indexed box holds"):
+            index.columns(los[0] - 0.1, his[0])
+    with pytest.raises(ValueError, match="along 0"):
+        ColumnIndex(mesh, los, his, (2,), margin).columns(los[0], his[0], (0,))
     near, _ = crop_to_boxes(mesh, los, his)
     for lo, hi in zip(los, his):
         got, want = crop_mesh(near, lo, hi)[0], crop_mesh(mesh, lo, hi)[0]
@@ -179,6 +196,38 @@ def test_measure_bone_reports_every_metric_with_units(egg_assembled):
     assert json.dumps(lazy) == json.dumps(got)
 
 
+def test_further_connectivity_cubes_continue_the_sub_volumes_draw(egg_assembled):
+    # the voxel Conn.D alone, in more cubes of the same draw: the same value as the full
+    # morphometry gives in a cube, and the mean and its standard error over all the cubes
+    outer, inner, m, _ = egg_assembled
+    labels, _, info = voxelize_bone(outer, inner, m["trabecular"], voxel_size_mm=0.1)
+    drawn = subvolume_centres(inner, 0.8, 4, seed=4)
+    assert len(drawn) == 4
+    full = subvolume_morphometry(m["trabecular"], drawn, 0.8, 0.02)
+    alone = subvolume_connectivity(m["trabecular"], drawn, 0.8, 0.02)
+    assert [c["centre_mm"] for c in alone] == [c["centre_mm"] for c in full]
+    for a, f in zip(alone, full, strict=True):
+        assert a["Euler"] == f["Euler"] and a["Conn"] == f["Conn"]
+        assert a["Conn.D_mm-3"] == pytest.approx(f["Conn.D_mm-3"], rel=1e-12)
+        assert a["BV/TV_%"] == pytest.approx(f["BV/TV_%"], rel=1e-12)
+    options = dict(
+        bone="egg", bone_type="vertebra", sdf_rays=0, n_subvolumes=1, subvolume_mm=0.8,
+        subvolume_voxel_mm=0.02, sample_mm=0.8, margin_mm=0.5, seed=4,
+    )  # fmt: skip
+    one = measure_bone(inner, m["trabecular"], m["marrow"], labels, 0.1, info, **options)
+    got = measure_bone(inner, m["trabecular"], m["marrow"], labels, 0.1, info, n_connectivity_cubes=4, **options)
+    fine, extra = got["voxel"]["0.02mm"], got["voxel"]["0.02mm_connectivity_cubes"]
+    assert [c["centre_mm"] for c in extra] == drawn[1:].tolist()
+    assert got["voxel"]["0.02mm_subvolumes"] == one["voxel"]["0.02mm_subvolumes"]
+    values = np.array([one["voxel"]["0.02mm"]["Conn.D_mm-3"]] + [c["Conn.D_mm-3"] for c in extra])
+    assert fine["Conn.D_n_cubes"] == 4
+    assert fine["Conn.D_mm-3"] == pytest.approx(values.mean(), rel=1e-12)
+    assert fine["Conn.D_mm-3_se"] == pytest.approx(values.std(ddof=1) / 2.0, rel=1e-12)
+    # the other metrics stay the sub-volumes'
+    assert fine["Tb.Th_mm"] == one["voxel"]["0.02mm"]["Tb.Th_mm"]
+    assert "Conn.D_n_cubes" not in one["voxel"]["0.02mm"]
+
+
 def test_validation_lists_the_papers_connectivity_beside_the_standard_one():
     import pandas as pd
 
@@ -192,6 +241,12 @@ def test_validation_lists_the_papers_connectivity_beside_the_standard_one():
     assert len(table) == 1 and bool(table["inside"].iloc[0])  # the paper's value is not a cell
     assert "1 of 1 cells inside" in md
     assert "| Conn.D as the paper's Table 1 (genus / BV) (mm^-3) | 12 | not a range |" in md
+    # the cubes' voxel Conn.D carries its standard error, as a share of the mean
+    morph["voxel0.02mm:Conn.D_mm-3"] = [4.0, 6.0]
+    morph["voxel0.02mm:Conn.D_mm-3_se"] = [0.2, 0.2]
+    md = validate_against_targets(morph, targets)[1]
+    assert "| Conn.D in the 0.02 mm cubes (mm^-3) | 5 | not a range |" in md
+    assert "cube-to-cube SE 4.0 % of the mean (per bone)" in md
 
 
 def test_the_mean_of_cubes_carries_its_standard_error():

@@ -183,32 +183,37 @@ def column_faces(
     f = np.asarray(mesh.faces)
     if margin_mm is None:
         margin_mm = longest_edge(mesh)
-    out = []
-    for axis in axes:
-        others = [d for d in range(3) if d != axis]
-        cand = np.flatnonzero(_near_column(v, lo, hi, axis, margin_mm)[f].any(axis=1))
-        tri = v[f[cand]]
-        meets = (tri.max(axis=1) > lo) & (tri.min(axis=1) < hi)
-        faces = f[cand[meets[:, others].all(axis=1)]]
-        used, inverse = np.unique(faces, return_inverse=True)
-        out.append((v[used], inverse.reshape(-1, 3)))
-    return out
+    return [
+        _column_of(v, f, np.flatnonzero(_near_column(v, lo, hi, axis, margin_mm)[f].any(axis=1)), lo, hi, axis)
+        for axis in axes
+    ]
 
 
-def faces_over_columns(
-    mesh: trimesh.Trimesh,
-    los: np.ndarray,
-    his: np.ndarray,
-    axes: Sequence[int] = (0, 1, 2),
-    margin_mm: float | None = None,
-) -> trimesh.Trimesh:
-    """The faces that :func:`column_faces` may take for any of several boxes, as one sub-surface.
+def _column_of(v: np.ndarray, f: np.ndarray, cand: np.ndarray, lo, hi, axis: int) -> tuple[np.ndarray, np.ndarray]:
+    """Of the candidate faces ``cand`` (ascending), those whose bounding box meets the column along
+    ``axis`` (strictly), as compact (vertices, faces)."""
+    others = [d for d in range(3) if d != axis]
+    tri = v[f[cand]]
+    # pairwise maxima: numpy's reduce over the middle axis of (m, 3, 3) is several times slower
+    top = np.maximum(np.maximum(tri[:, 0], tri[:, 1]), tri[:, 2])
+    bottom = np.minimum(np.minimum(tri[:, 0], tri[:, 1]), tri[:, 2])
+    meets = (top > lo) & (bottom < hi)
+    faces = f[cand[meets[:, others].all(axis=1)]]
+    used, inverse = np.unique(faces, return_inverse=True)
+    return v[used], inverse.reshape(-1, 3)
+
+
+class ColumnIndex:
+    """The faces over several boxes' columns, cut from a surface in one pass, each box's found apart.
 
     A face is kept if a vertex lies within ``margin_mm`` of one of the boxes'
     columns along one of ``axes`` (the preselection of :func:`column_faces`,
-    with the same comparisons), so :func:`column_faces` on the result gives
-    each box the same arrays as on ``mesh``: one pass over a surface of tens
-    of millions of faces for all the boxes, not one each.
+    with the same comparisons). On first use each kept face gets a bit per
+    column it is near, from the kept vertices alone (the whole surface let go
+    by then). :meth:`columns` then gives a box, or a box inside one, the same
+    arrays as :func:`column_faces` on the whole surface (the same faces, in
+    their order) from that column's faces alone: the cost of a box follows
+    its own columns, not the number of boxes.
 
     Parameters
     ----------
@@ -219,27 +224,98 @@ def faces_over_columns(
     axes : sequence of int, or one such sequence per box
         Axes (0 = x, 1 = y, 2 = z) of the columns that will be asked for.
     margin_mm : float, optional
-        The margin that will be given to :func:`column_faces` (at least the
-        longest edge of ``mesh``, mm); None measures it.
+        At least the longest edge of ``mesh`` (mm); None measures it.
 
-    Returns
-    -------
-    trimesh.Trimesh
-        The kept faces (whole, in their order) and the vertices they use (in
-        theirs).
+    Attributes
+    ----------
+    vertices, faces : ndarray
+        The kept faces (whole, in their order) and the vertices they use (in theirs).
     """
-    if margin_mm is None:
-        margin_mm = longest_edge(mesh)
-    los, his = np.asarray(los, float).reshape(-1, 3), np.asarray(his, float).reshape(-1, 3)
-    per_box = [axes] * len(los) if all(np.ndim(a) == 0 for a in axes) else list(axes)
-    v = np.asarray(mesh.vertices)
-    coords = [np.ascontiguousarray(v[:, d]) for d in range(3)]  # contiguous: each test streams one array
-    keep = np.zeros(len(v), bool)
-    for lo, hi, box_axes in zip(los, his, per_box):
-        for axis in box_axes:
-            keep |= _near_column(coords, lo, hi, axis, margin_mm)
-    del coords
-    return keep_faces(mesh, keep[np.asarray(mesh.faces)].any(axis=1))[0]
+
+    def __init__(
+        self,
+        mesh: trimesh.Trimesh,
+        los: np.ndarray,
+        his: np.ndarray,
+        axes: Sequence[int] | Sequence[Sequence[int]] = (0, 1, 2),
+        margin_mm: float | None = None,
+    ):
+        self.margin_mm = float(longest_edge(mesh) if margin_mm is None else margin_mm)
+        self.los = np.asarray(los, float).reshape(-1, 3)
+        self.his = np.asarray(his, float).reshape(-1, 3)
+        per_box = [axes] * len(self.los) if all(np.ndim(a) == 0 for a in axes) else list(axes)
+        self.axes = [tuple(int(a) for a in box_axes) for box_axes in per_box]
+        # one bit per column (box and axis), 64 to a word
+        self._bits = {(i, a): n for n, (i, a) in enumerate((i, a) for i, box in enumerate(self.axes) for a in box)}
+        v = np.asarray(mesh.vertices)
+        coords = [np.ascontiguousarray(v[:, d]) for d in range(3)]  # contiguous: each test streams one array
+        near = np.zeros(len(v), bool)
+        for i, axis in self._bits:
+            near |= _near_column(coords, self.los[i], self.his[i], axis, self.margin_mm)
+        del coords
+        sub = keep_faces(mesh, near[np.asarray(mesh.faces)].any(axis=1))[0]
+        del near
+        self.vertices, self.faces = np.asarray(sub.vertices), np.asarray(sub.faces)
+        self._words: list[np.ndarray] | None = None
+
+    def _face_words(self, block: int = 1_000_000) -> list[np.ndarray]:
+        """Per kept face, a bit per column it is near (64 to a word): made on first use, when the
+        caller has let the whole surface go, from the kept vertices alone."""
+        if self._words is None:
+            coords = [np.ascontiguousarray(self.vertices[:, d]) for d in range(3)]
+            vertex_words = [np.zeros(len(self.vertices), np.uint64) for _ in range(-(-len(self._bits) // 64))]
+            for (i, axis), n in self._bits.items():
+                near = _near_column(coords, self.los[i], self.his[i], axis, self.margin_mm)
+                np.bitwise_or(vertex_words[n // 64], np.uint64(1 << (n % 64)), out=vertex_words[n // 64], where=near)
+            del coords
+            # a face is near a column if one of its vertices is; in blocks: no (faces, 3) temporaries
+            self._words = [np.empty(len(self.faces), np.uint64) for _ in vertex_words]
+            for start in range(0, len(self.faces), block):
+                f = self.faces[start : start + block]
+                for w, out in zip(vertex_words, self._words):
+                    part = out[start : start + block]
+                    np.take(w, f[:, 0], out=part)
+                    part |= w[f[:, 1]]
+                    part |= w[f[:, 2]]
+        return self._words
+
+    def columns(
+        self, lo: np.ndarray, hi: np.ndarray, axes: Sequence[int] = (0, 1, 2)
+    ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """:func:`column_faces` of the box [lo, hi] along each of ``axes``, from the faces of an indexed box holding it.
+
+        Parameters
+        ----------
+        lo, hi : ndarray (3,)
+            Lowest and highest corners of the box (mm), inside one of the
+            indexed boxes whose columns include ``axes``.
+        axes : sequence of int
+            Axes (0 = x, 1 = y, 2 = z) of the columns wanted.
+
+        Returns
+        -------
+        list of (vertices, faces)
+            As :func:`column_faces` on the whole surface.
+
+        Raises
+        ------
+        ValueError
+            If no indexed box holds [lo, hi] with those columns.
+        """
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        holding = [i for i in range(len(self.los)) if np.all(self.los[i] <= lo) and np.all(self.his[i] >= hi)]
+        out = []
+        for axis in axes:
+            boxes = [i for i in holding if (i, axis) in self._bits]
+            if not boxes:
+                raise ValueError(
+                    f"no indexed box holds the box {lo.tolist()}-{hi.tolist()} with its column along {axis}"
+                )
+            # a face meeting the box's column meets the holding box's and so is near it
+            n = self._bits[min(boxes, key=lambda j: float(np.prod(self.his[j] - self.los[j]))), axis]
+            cand = np.flatnonzero(self._face_words()[n // 64] & np.uint64(1 << (n % 64)))
+            out.append(_column_of(self.vertices, self.faces, cand, lo, hi, axis))
+        return out
 
 
 def _near_column(coords, lo: np.ndarray, hi: np.ndarray, axis: int, margin_mm: float) -> np.ndarray:

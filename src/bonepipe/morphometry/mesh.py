@@ -26,19 +26,18 @@ from collections.abc import Sequence
 import numpy as np
 import trimesh
 
-from ..mesh.measure import face_volumes_areas, longest_edge, vertex_angle_defects
+from ..mesh.measure import face_volumes_areas, vertex_angle_defects
 from ..mesh.rasterize import (
-    column_faces,
+    ColumnIndex,
     crop_mesh,
     crop_to_boxes,
-    faces_over_columns,
     mask_from_column,
     measures_from_columns,
     mesh_to_mask,
 )
 from ..mesh.sdf import shape_diameter
 from ..mesh.topology import surface_stats
-from .voxel import voxel_morphometry
+from .voxel import connectivity, purify, voxel_morphometry
 
 METRIC_UNITS = {
     "TV": "mm^3",
@@ -451,12 +450,13 @@ def subvolume_centres(inner: trimesh.Trimesh, cube_mm: float, n_cubes: int, seed
 
 
 def _cube_columns(trabecular, centres_mm, edge_mm: float, axes, margin_mm: float | None):
-    """The cubes' centres as an (n, 3) array, the faces over their columns (one pass over the whole
-    surface, :func:`bonepipe.mesh.rasterize.faces_over_columns`) and the margin they were taken with."""
+    """The cubes' centres as an (n, 3) array and the faces over their columns: ``trabecular`` itself if it
+    is a :class:`bonepipe.mesh.rasterize.ColumnIndex` already, else one cut for these cubes."""
     centres = np.asarray(centres_mm, float).reshape(-1, 3)
-    margin = longest_edge(trabecular) if margin_mm is None else float(margin_mm)
+    if isinstance(trabecular, ColumnIndex):
+        return centres, trabecular
     lo = centres - 0.5 * edge_mm  # as each cube computes its own corners, bit for bit
-    return centres, faces_over_columns(trabecular, lo, lo + edge_mm, axes, margin), margin
+    return centres, ColumnIndex(trabecular, lo, lo + edge_mm, axes, margin_mm)
 
 
 def subvolume_morphometry(
@@ -477,8 +477,9 @@ def subvolume_morphometry(
 
     Parameters
     ----------
-    trabecular : trimesh.Trimesh
-        Closed trabecular surface (mm).
+    trabecular : trimesh.Trimesh or bonepipe.mesh.rasterize.ColumnIndex
+        Closed trabecular surface (mm), or the faces over the cubes' columns
+        cut from it already (an index holding every cube).
     centres_mm : array-like (n, 3)
         Cube centres (mm), e.g. from :func:`subvolume_centres`.
     cube_mm : float
@@ -487,7 +488,7 @@ def subvolume_morphometry(
         Voxel edge of the cubes (mm).
     margin_mm : float, optional
         At least the longest edge of ``trabecular`` (mm), if the caller knows
-        it; None measures it.
+        it; None measures it (unused with an index).
 
     Returns
     -------
@@ -501,11 +502,11 @@ def subvolume_morphometry(
     n = int(round(cube_mm / voxel_size_mm))
     edge = n * voxel_size_mm
     tv = edge**3
-    centres, near, margin = _cube_columns(trabecular, centres_mm, edge, (0, 1, 2), margin_mm)
+    centres, index = _cube_columns(trabecular, centres_mm, edge, (0, 1, 2), margin_mm)
     out = []
     for c in centres:
         lo = c - 0.5 * edge
-        columns = column_faces(near, lo, lo + edge, margin_mm=margin)
+        columns = index.columns(lo, lo + edge)
         mask = mask_from_column(columns[2], lo, n, voxel_size_mm)
         if not mask.any():
             continue
@@ -523,6 +524,72 @@ def subvolume_morphometry(
             }
         )
         out.append(m)
+    return out
+
+
+def subvolume_connectivity(
+    trabecular: trimesh.Trimesh,
+    centres_mm: np.ndarray,
+    cube_mm: float,
+    voxel_size_mm: float,
+    margin_mm: float | None = None,
+) -> list[dict]:
+    """The voxel connectivity of cubes voxelized from the mesh, as :func:`subvolume_morphometry` measures it.
+
+    Each cube is voxelized by exact ray parity and its purified bone (largest
+    26-connected particle, cavities filled) measured by Odgaard and
+    Gundersen's Euler method with BoneJ's edge correction, TV = the cube: the
+    Conn.D of :func:`subvolume_morphometry` without its thickness maps, at a
+    twentieth of the cost, so that a bone can be sampled by enough cubes for
+    a stable mean (the Conn.D differs from cube to cube more than the other
+    metrics).
+
+    Parameters
+    ----------
+    trabecular : trimesh.Trimesh or bonepipe.mesh.rasterize.ColumnIndex
+        Closed trabecular surface (mm), or the faces over the cubes' z
+        columns cut from it already (an index holding every cube).
+    centres_mm : array-like (n, 3)
+        Cube centres (mm).
+    cube_mm, voxel_size_mm : float
+        Cube edge (rounded to a whole number of voxels) and voxel edge (mm).
+    margin_mm : float, optional
+        At least the longest edge of ``trabecular`` (mm), if the caller knows
+        it; None measures it (unused with an index).
+
+    Returns
+    -------
+    list of dict
+        Per cube holding bone: ``centre_mm``, ``cube_mm``, ``BV/TV_%``,
+        ``Euler``, ``delta_Euler``, ``Conn`` and ``Conn.D_mm-3``.
+
+    References
+    ----------
+    A. Odgaard and H. J. G. Gundersen, "Quantification of connectivity in
+    cancellous bone, with special emphasis on 3-D reconstructions", Bone 14
+    (1993) 173-182.
+    """
+    n = int(round(cube_mm / voxel_size_mm))
+    edge = n * voxel_size_mm
+    centres, index = _cube_columns(trabecular, centres_mm, edge, (2,), margin_mm)
+    out = []
+    for c in centres:
+        lo = c - 0.5 * edge
+        mask = mask_from_column(index.columns(lo, lo + edge, axes=(2,))[0], lo, n, voxel_size_mm)
+        if not mask.any():
+            continue
+        conn = connectivity(purify(mask), voxel_size_mm, tv_mm3=edge**3)
+        out.append(
+            {
+                "centre_mm": c.tolist(),
+                "cube_mm": edge,
+                "BV/TV_%": 100.0 * float(np.count_nonzero(mask)) / mask.size,
+                "Euler": conn["euler"],
+                "delta_Euler": conn["delta_euler"],
+                "Conn": conn["conn"],
+                "Conn.D_mm-3": conn["conn_density_mm-3"],
+            }
+        )
     return out
 
 
@@ -600,8 +667,9 @@ def fabric_of_cubes(
 
     Parameters
     ----------
-    trabecular : trimesh.Trimesh
-        Closed trabecular surface (mm).
+    trabecular : trimesh.Trimesh or bonepipe.mesh.rasterize.ColumnIndex
+        Closed trabecular surface (mm), or the faces over the cubes' columns
+        cut from it already (an index holding every cube).
     centres_mm : array-like (n, 3)
         Cube centres (mm).
     cube_mm, voxel_size_mm : float
@@ -617,7 +685,7 @@ def fabric_of_cubes(
         those of the cube, not of the bone (a sparse bone in a small cube).
     margin_mm : float, optional
         At least the longest edge of ``trabecular`` (mm), if the caller knows
-        it; None measures it.
+        it; None measures it (unused with an index).
 
     Returns
     -------
@@ -630,11 +698,11 @@ def fabric_of_cubes(
 
     n = int(round(cube_mm / voxel_size_mm))
     edge = n * voxel_size_mm
-    centres, near, margin = _cube_columns(trabecular, centres_mm, edge, (2,), margin_mm)
+    centres, index = _cube_columns(trabecular, centres_mm, edge, (2,), margin_mm)
     out = []
     for c, axis in zip(centres, np.asarray(principal_axes, float).reshape(-1, 3)):
         lo = c - 0.5 * edge
-        mask = mask_from_column(column_faces(near, lo, lo + edge, axes=(2,), margin_mm=margin)[0], lo, n, voxel_size_mm)
+        mask = mask_from_column(index.columns(lo, lo + edge, axes=(2,))[0], lo, n, voxel_size_mm)
         if not mask.any() or mask.all():
             continue
         f = fabric_tensor(mask, voxel_size_mm, seed=seed)  # the mask is indexed [x, y, z]

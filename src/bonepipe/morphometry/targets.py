@@ -181,8 +181,12 @@ def validation_markdown(table: pd.DataFrame, morphometry: pd.DataFrame | None = 
                 continue
             for column, label, method in _CONNECTIVITY_BESIDE:
                 value = _type_mean(morphometry, bone_type, column)
-                if value is not None:
-                    lines.append(f"| {label} (mm^-3) | {value:.3g} | not a range | | | {method} | |")
+                if value is None:
+                    continue
+                se = _type_mean(morphometry, bone_type, f"{column}_se")
+                if se is not None and value:
+                    method = f"{method}; cube-to-cube SE {100.0 * se / value:.1f} % of the mean (per bone)"
+                lines.append(f"| {label} (mm^-3) | {value:.3g} | not a range | | | {method} | |")
         lines.append("")
     return "\n".join(lines)
 

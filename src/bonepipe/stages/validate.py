@@ -17,7 +17,7 @@ import trimesh
 from ..frame import CentrelineFrame
 from ..mesh.measure import longest_edge
 from ..mesh.memory import free_dropped_meshes
-from ..mesh.rasterize import faces_over_columns
+from ..mesh.rasterize import ColumnIndex
 from ..mesh.topology import surface_stats
 from ..morphometry.mesh import (
     METRIC_UNITS,
@@ -32,6 +32,7 @@ from ..morphometry.mesh import (
     morphometry_from_stats,
     sdf_length_stats,
     subvolume_centres,
+    subvolume_connectivity,
     subvolume_morphometry,
 )
 
@@ -69,6 +70,7 @@ def measure_bone(
     check_voxel_mm: float = 0.0,
     check_cube_mm: float = 1.0,
     known_stats: dict | None = None,
+    n_connectivity_cubes: int = 0,
     n_fabric_cubes: int = 0,
     fabric_cube_mm: float = 1.5,
     fabric_voxel_mm: float = 0.03,
@@ -112,6 +114,12 @@ def measure_bone(
     sdf_sample_mm : float
         The shape diameter's faces cast from one per cube of this edge (mm),
         the others taking the nearest cast face's value; 0: every face.
+    n_connectivity_cubes : int
+        Cubes of ``subvolume_mm`` at ``subvolume_voxel_mm`` in which the voxel
+        Conn.D is measured (:func:`bonepipe.morphometry.mesh.subvolume_connectivity`),
+        the ``n_subvolumes`` cubes first and further cubes of the same draw
+        after them: the Conn.D's mean and standard error in ``voxel`` are over
+        all of them (``Conn.D_n_cubes``); at most ``n_subvolumes``: over those.
     check_voxel_mm, check_cube_mm : float
         If ``check_voxel_mm`` > 0: the first sample cube's centre is measured
         again in a cube of ``check_cube_mm`` at ``subvolume_voxel_mm`` and at
@@ -161,7 +169,10 @@ def measure_bone(
     log.info("validate: interior Conn.D %.2f mm^-3", interior["conn_d_mm3"])
     # sample cubes, drawn from the seed, wholly inside the inner surface: the SDF and the label
     # metrics are measured there (cost independent of the bone's size); none -> whole bone
-    centres = subvolume_centres(inner, subvolume_mm, n_subvolumes, seed=seed) if n_subvolumes > 0 else np.zeros((0, 3))
+    # the connectivity's further cubes continue the sub-volumes' draw (its first cubes are theirs)
+    n_drawn = max(n_connectivity_cubes, n_subvolumes) if n_subvolumes > 0 else 0
+    drawn = subvolume_centres(inner, subvolume_mm, n_drawn, seed=seed) if n_drawn > 0 else np.zeros((0, 3))
+    centres, conn_centres = drawn[:n_subvolumes], drawn[n_subvolumes:]
     cubes = cube_boxes(centres, sample_mm) if len(centres) else None
     where_fabric = (
         subvolume_centres(inner, fabric_cube_mm, n_fabric_cubes, seed=seed + 1) if n_fabric_cubes > 0 else None
@@ -178,11 +189,13 @@ def measure_bone(
         # one pass over the whole surface for the columns of every cube below (each takes from it
         # the same faces, in the same order, as from the whole surface), which is then let go
         boxes = [(centres, subvolume_mm / 2 + subvolume_voxel_mm, (0, 1, 2))]
+        if len(conn_centres):  # the connectivity's further cubes are voxelized along z only
+            boxes.append((conn_centres, subvolume_mm / 2 + subvolume_voxel_mm, (2,)))
         if check_voxel_mm > 0 and len(centres):
             boxes.append((centres[:1], check_cube_mm / 2 + max(subvolume_voxel_mm, check_voxel_mm), (0, 1, 2)))
         if where_fabric is not None:  # the fabric's cubes are voxelized along z only
             boxes.append((where_fabric, fabric_cube_mm / 2 + fabric_voxel_mm, (2,)))
-        trabecular = faces_over_columns(
+        trabecular = ColumnIndex(
             trabecular,
             np.concatenate([c - h for c, h, _ in boxes]),
             np.concatenate([c + h for c, h, _ in boxes]),
@@ -214,6 +227,22 @@ def measure_bone(
             subvolume_voxel_mm,
             time.time() - t,
         )
+    if len(conn_centres) and len(centres):
+        t = time.time()
+        extra = subvolume_connectivity(trabecular, conn_centres, subvolume_mm, subvolume_voxel_mm)
+        voxel[f"{subvolume_voxel_mm:g}mm_connectivity_cubes"] = extra
+        fine = voxel.get(f"{subvolume_voxel_mm:g}mm")
+        if fine is not None:
+            fine.update(_connectivity_over(voxel[f"{subvolume_voxel_mm:g}mm_subvolumes"] + extra))
+            log.info(
+                "validate: voxel Conn.D at %.3g mm over %d cube(s): %.2f mm^-3, SE %.1f %% (%d further cube(s) in %.1f s)",
+                subvolume_voxel_mm,
+                fine["Conn.D_n_cubes"],
+                fine["Conn.D_mm-3"],
+                100.0 * fine.get("Conn.D_mm-3_se", float("nan")) / fine["Conn.D_mm-3"],
+                len(extra),
+                time.time() - t,
+            )
     if check_voxel_mm > 0 and len(centres):
         t = time.time()
         voxel["resolution_check"] = _resolution_check(
@@ -294,7 +323,12 @@ def measure_bone(
         + f") on the trabecular / marrow surface, over {where}",
         "voxel": f"BoneJ-equivalent voxel morphometry (bonepipe.morphometry.voxel): the label volume at its "
         f"voxel size over {label_where} (TV = labels 2 and 3 there); cubic sub-volumes of "
-        f"{subvolume_mm:g} mm voxelized from the mesh at {subvolume_voxel_mm:g} mm",
+        f"{subvolume_mm:g} mm voxelized from the mesh at {subvolume_voxel_mm:g} mm"
+        + (
+            f"; their Conn.D over {len(centres) + len(conn_centres)} such cubes (further cubes of the same draw)"
+            if len(conn_centres) and len(centres)
+            else ""
+        ),
         "label_BV/TV_%": "whole bone, label voxel counts",
         "DA": f"mean over {n_fabric_cubes} cube(s) of {fabric_cube_mm:g} mm at {fabric_voxel_mm:g} mm voxels: "
         "1 - smallest / largest eigenvalue of the mean-intercept-length fabric tensor (BoneJ Anisotropy); "
@@ -308,6 +342,16 @@ def measure_bone(
 
 # metrics compared between the voxel sizes of the resolution check
 _CHECKED = ("Tb.Th_mm", "Tb.Sp_mm", "Conn.D_mm-3", "BV/TV_%")
+
+
+_CONNECTIVITY_KEYS = ("Euler", "delta_Euler", "Conn", "Conn.D_mm-3")
+
+
+def _connectivity_over(cubes: list[dict]) -> dict:
+    """The connectivity's mean (and standard error) over cubes, with ``Conn.D_n_cubes``."""
+    means = mean_of_cubes([{k: c[k] for k in _CONNECTIVITY_KEYS} for c in cubes])
+    n = means.pop("n_cubes", 0)
+    return means | {"Conn.D_n_cubes": n}
 
 
 def _resolution_check(
