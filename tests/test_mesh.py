@@ -298,3 +298,21 @@ def test_copies_whose_faces_point_the_same_way_still_part():
     q = np.round(m.vertices * 1e8)
     apex = np.flatnonzero(np.isclose(m.vertices[:, 2], m.vertices[:, 2].max(), atol=1e-2))
     assert len(np.unique(q[apex], axis=0)) == len(apex)
+
+
+def test_keep_face_arrays_is_keep_faces_on_arrays_in_either_index_type():
+    from bonepipe.mesh.topology import _keep_face_arrays, keep_face_arrays, keep_faces
+
+    mesh = trimesh.creation.icosphere(subdivisions=3)
+    keep = np.random.default_rng(1).random(len(mesh.faces)) < 0.3
+    sub, vertex_index = keep_faces(mesh, keep)
+    for dtype in (np.int32, np.int64):
+        v, f = keep_face_arrays(np.asarray(mesh.vertices), np.asarray(mesh.faces, dtype), keep)
+        assert f.dtype == dtype
+        assert np.array_equal(v, sub.vertices) and np.array_equal(f, sub.faces)
+        assert np.array_equal(v, np.asarray(mesh.vertices)[vertex_index])
+        # the compiled loops are the Python ones
+        pv, pf = _keep_face_arrays.py_func(np.asarray(mesh.vertices), np.asarray(mesh.faces, dtype), keep)
+        assert np.array_equal(pv, v) and np.array_equal(pf, f)
+    v, f = keep_face_arrays(np.asarray(mesh.vertices), np.asarray(mesh.faces), np.zeros(len(mesh.faces), bool))
+    assert v.shape == (0, 3) and f.shape == (0, 3)

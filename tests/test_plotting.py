@@ -98,3 +98,38 @@ def test_render_writes_the_bones_display_copy(tmp_path):
     preview = load_mesh(tmp_path / "preview.ply")
     assert 2_500 < len(preview.faces) < 7_500 < len(trabecular.faces)
     assert preview.bounds == pytest.approx(trabecular.bounds, abs=0.5)
+
+
+def test_the_cutaway_draws_a_fine_surface_at_its_pixel_scale():
+    import trimesh
+
+    from bonepipe.plotting import cutaway_part, cutaway_pixel_mm, posterior_part
+
+    cortical = trimesh.creation.box((300.0, 300.0, 300.0))
+    # the camera fits the sphere about the back half of the box: radius |(300, 150, 300)| / 2
+    radius = 0.5 * np.linalg.norm([300.0, 150.0, 300.0])
+    assert cutaway_pixel_mm(cortical, (900, 700)) == pytest.approx(2 * radius / np.cos(np.radians(15)) / 1.4 / 700)
+    fine = from_manifold(Manifold.sphere(20.0, 768))  # edges of 0.2 mm, pixels of 0.48 mm
+    v, f = posterior_part(fine, 0.0)
+    part_v, part_f = cutaway_part(fine, cortical)
+    assert 0 < len(part_f) < len(f) / 2
+    assert part_v[:, 1].max() <= 0.0  # merged vertices stay behind the cut
+    cell = 0.75 * cutaway_pixel_mm(cortical)
+    assert np.abs(part_v.min(axis=0) - v.min(axis=0)).max() < cell
+    assert np.abs(part_v.max(axis=0) - v.max(axis=0)).max() < cell
+    assert part_f.dtype == np.int32
+    # faces already about a pixel across are drawn as they are
+    coarse = from_manifold(Manifold.sphere(20.0, 96))
+    v, f = posterior_part(coarse, 0.0)
+    part_v, part_f = cutaway_part(coarse, cortical)
+    assert np.array_equal(part_v, v) and np.array_equal(part_f, f)
+
+
+def test_first_of_rows_is_numpys_unique_over_rows_on_both_paths():
+    from bonepipe.plotting import first_of_rows
+
+    rows = np.random.default_rng(3).integers(0, 40, (5_000, 3))
+    want = np.unique(rows, axis=0, return_index=True)[1]
+    assert len(want) < len(rows)  # repeated rows
+    assert np.array_equal(first_of_rows(rows, 40), want)
+    assert np.array_equal(first_of_rows(rows, 2**22), want)  # the two-key path

@@ -94,9 +94,81 @@ def compact_polydata(vertices: np.ndarray, faces: np.ndarray) -> pv.PolyData:
     """
     import pyvista as pv
 
-    points = vertices.astype(np.float32) if is_float32_exact(vertices) else np.asarray(vertices, np.float64)
+    points = vertices.astype(np.float32, copy=False) if is_float32_exact(vertices) else np.asarray(vertices, np.float64)
     cells = faces if faces.dtype == np.int32 or len(vertices) > np.iinfo(np.int32).max else faces.astype(np.int32)
     return pv.PolyData.from_regular_faces(points, cells)
+
+
+CUTAWAY_SIZE = (900, 700)
+"""The cut-away figure's width and height (pixels)."""
+
+_CUTAWAY_ZOOM = 1.4
+
+
+def cutaway_pixel_mm(cortical: trimesh.Trimesh, size: tuple[int, int] = CUTAWAY_SIZE) -> float:
+    """About how many mm one pixel of :func:`render_cutaway`'s figure spans at the bone.
+
+    The camera is fitted to the bounding sphere of what is drawn (the back
+    half of the cortical shell's box): VTK's 30 degree view fits the sphere's
+    diameter over the image height (about 2.07 radii at the focal plane), and
+    the figure zooms by 1.4.
+
+    Parameters
+    ----------
+    cortical : trimesh.Trimesh
+        The cortical shell (mm).
+    size : tuple of 2 int
+        Image width and height (pixels).
+
+    Returns
+    -------
+    float
+        Pixel size (mm) at the bone's centre.
+    """
+    extent = np.ptp(np.asarray(cortical.bounds), axis=0) * np.array([1.0, 0.5, 1.0])  # the back half in y
+    radius = 0.5 * float(np.linalg.norm(extent))
+    return 2.0 * radius / np.cos(np.radians(15.0)) / _CUTAWAY_ZOOM / size[1]
+
+
+def cutaway_part(
+    mesh: Surface, cortical: trimesh.Trimesh, size: tuple[int, int] = CUTAWAY_SIZE
+) -> tuple[np.ndarray, np.ndarray]:
+    """What :func:`render_cutaway` draws of a surface: its back half, clustered to about a pixel.
+
+    The part behind the cut (:func:`posterior_part` at the centre of the
+    cortical shell's box) has, on a large bone, several faces to a pixel (a
+    scapula's 30 M behind the cut at 0.19 mm a pixel); its vertices are merged
+    in cells of 3/4 of a pixel (:func:`cluster_vertices`), which moves no
+    edge by more than a pixel and leaves a tenth of the faces for VTK to draw.
+    Where the faces are already that large (a cell under 1.5 mean edges, a
+    vertebra) the part is drawn as it is.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh or (vertices, faces)
+        The trabecular or marrow surface (mm).
+    cortical : trimesh.Trimesh
+        The cortical shell (mm): the cut and the scale of the figure.
+    size : tuple of 2 int
+        Image width and height (pixels).
+
+    Returns
+    -------
+    vertices, faces : ndarray
+        The part to draw (an open surface, mm), float32 vertices where
+        lossless and int32 faces.
+    """
+    v, f = posterior_part(mesh, float(cortical.bounds.mean(axis=0)[1]))
+    if len(f):
+        cell = 0.75 * cutaway_pixel_mm(cortical, size)
+        # mean edge of equilateral faces of the same mean area
+        mean_edge = np.sqrt(4.0 * mesh_area((v, f)) / (np.sqrt(3.0) * len(f)))
+        if cell > 1.5 * mean_edge:
+            small = cluster_vertices((v, f), cell)
+            v, f = small.vertices, small.faces
+    # held while the next surface loads: in the 32-bit storage VTK will take
+    v = v.astype(np.float32) if is_float32_exact(v) else v
+    return v, f.astype(np.int32) if len(v) <= np.iinfo(np.int32).max else f
 
 
 def render_cutaway(
@@ -104,14 +176,15 @@ def render_cutaway(
     trabecular: Surface | Callable[[], Surface],
     marrow: Surface | Callable[[], Surface],
     path: str | os.PathLike,
-    size: tuple[int, int] = (900, 700),
+    size: tuple[int, int] = CUTAWAY_SIZE,
 ) -> None:
     """Cortical shell with its front half removed, trabeculae, marrow half-transparent.
 
     The cut is the plane y = centre of the cortical shell's bounding box: the
     shell is clipped there by VTK, the trabecular and marrow surfaces are cut
-    along face edges (:func:`posterior_part`); the anterior (+y) half is
-    removed. Like the reference paper's Fig. 4.
+    along face edges and reduced to the figure's pixel scale
+    (:func:`cutaway_part`); the anterior (+y) half is removed. Like the
+    reference paper's Fig. 4.
 
     Parameters
     ----------
@@ -121,7 +194,34 @@ def render_cutaway(
         The other compartments (mm), or functions that load them (best as
         compact arrays, :func:`bonepipe.io.mesh.load_mesh_arrays`): each is
         then loaded and cut in turn, so only one whole surface is held at
-        once, and its back half goes to VTK in 32-bit storage.
+        once.
+    path : str or os.PathLike
+        PNG to write.
+    size : tuple of 2 int
+        Image width and height (pixels).
+    """
+    parts = []
+    for surface in (trabecular, marrow):
+        parts.append(cutaway_part(surface() if callable(surface) else surface, cortical, size))
+        free_dropped_meshes()  # the whole surface, now cut
+    draw_cutaway(cortical, parts[0], parts[1], path, size)
+
+
+def draw_cutaway(
+    cortical: trimesh.Trimesh,
+    trabecular_part: tuple[np.ndarray, np.ndarray],
+    marrow_part: tuple[np.ndarray, np.ndarray],
+    path: str | os.PathLike,
+    size: tuple[int, int] = CUTAWAY_SIZE,
+) -> None:
+    """:func:`render_cutaway` of the parts :func:`cutaway_part` made (a caller that cuts while it holds a surface).
+
+    Parameters
+    ----------
+    cortical : trimesh.Trimesh
+        The cortical shell (mm).
+    trabecular_part, marrow_part : (vertices, faces)
+        :func:`cutaway_part` of the trabecular and the marrow surface.
     path : str or os.PathLike
         PNG to write.
     size : tuple of 2 int
@@ -131,18 +231,14 @@ def render_cutaway(
     centre = cortical.bounds.mean(axis=0)
     normal = (0.0, 1.0, 0.0)  # cut away the anterior half (+y)
     shell = to_polydata(cortical).clip(normal=normal, origin=centre, invert=True)
-    trab = compact_polydata(*posterior_part(trabecular() if callable(trabecular) else trabecular, centre[1]))
-    free_dropped_meshes()
-    marrow_half = compact_polydata(*posterior_part(marrow() if callable(marrow) else marrow, centre[1]))
-    free_dropped_meshes()  # the whole surfaces and their halves, now in VTK
     p.add_mesh(shell, color=CORTEX_COLOUR, opacity=0.35, smooth_shading=True)
     # flat: its faces are about a pixel across, and VTK's smoothed normals of millions of them took
     # a third of the stage
-    p.add_mesh(trab, color=BONE_COLOUR)
-    p.add_mesh(marrow_half, color=MARROW_COLOUR, opacity=0.25)
+    p.add_mesh(compact_polydata(*trabecular_part), color=BONE_COLOUR)
+    p.add_mesh(compact_polydata(*marrow_part), color=MARROW_COLOUR, opacity=0.25)
     p.view_vector((0.35, 1.0, 0.45), viewup=(0, 0, 1))
     p.reset_camera()
-    p.camera.zoom(1.4)
+    p.camera.zoom(_CUTAWAY_ZOOM)
     p.add_text("cortical (cut away), trabecular, marrow", font_size=10, color="black")
     p.screenshot(str(path))
     p.close()
@@ -268,11 +364,39 @@ def cluster_vertices(mesh: Surface, cell_mm: float) -> trimesh.Trimesh:
     n = int(cluster.max()) + 1
     centre = _cluster_means(v, cluster, n)
     g = _collapse_faces(kernel_faces(f), cluster)
-    # each face once, whatever its vertex order: one int64 per sorted triple where n^3 fits
-    s = np.sort(g, axis=1)
-    triple = (s[:, 0] * n + s[:, 1]) * n + s[:, 2] if n < 2**21 else s
-    _, first = np.unique(triple, axis=0 if n >= 2**21 else None, return_index=True)
+    # each face once, whatever its vertex order
+    first = first_of_rows(np.sort(g, axis=1), n)
     return trimesh.Trimesh(centre, g[np.sort(first)], process=False)
+
+
+def first_of_rows(rows: np.ndarray, n: int) -> np.ndarray:
+    """The index of the first occurrence of each distinct row of a non-negative (m, 3) integer array.
+
+    As ``np.unique(rows, axis=0, return_index=True)[1]``: one int64 key per row
+    where ``n^3`` fits, else a stable sort on two keys (numpy's unique over
+    rows took 38 s for 11 M rows here, this 4 s).
+
+    Parameters
+    ----------
+    rows : ndarray of int (m, 3)
+        Values in [0, n).
+    n : int
+        One more than the largest value, < 2^31.
+
+    Returns
+    -------
+    ndarray of int
+        The first index of each distinct row, in the order of the rows' sort.
+    """
+    rows = np.asarray(rows, np.int64)
+    if n < 2**21:
+        return np.unique((rows[:, 0] * n + rows[:, 1]) * n + rows[:, 2], return_index=True)[1]
+    pair = rows[:, 0] * n + rows[:, 1]  # < 2^62
+    order = np.lexsort((rows[:, 2], pair))  # stable: the first of equal rows comes first
+    pair, third = pair[order], rows[order, 2]
+    new = np.ones(len(order), bool)
+    new[1:] = (pair[1:] != pair[:-1]) | (third[1:] != third[:-1])
+    return order[new]
 
 
 def _bounds_py(v):

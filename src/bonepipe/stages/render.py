@@ -9,8 +9,9 @@ from collections.abc import Callable
 import trimesh
 
 from ..io.ply import write_ply_arrays
+from ..mesh.memory import free_dropped_meshes
 from ..mesh.topology import Surface
-from ..plotting import display_copy, render_cutaway, render_thickness_closeup
+from ..plotting import cutaway_part, display_copy, draw_cutaway, render_thickness_closeup
 
 
 def render_bone(
@@ -49,14 +50,18 @@ def render_bone(
         ``step(name)`` before each figure, ``"thickness close-up"`` then
         ``"cut-away"`` (:func:`bonepipe.logs.stage_steps`); None: no progress lines.
     """
-    # the trabecular surface is loaded twice rather than held while the marrow loads: render is
-    # the job of largest peak, and one whole surface at a time keeps it down
+    # one whole surface at a time (render is a job of large peak): the trabecular surface gives the
+    # close-up, the display copy and its cut-away part, and is let go before the marrow loads
     step = step or (lambda name: None)
     step("thickness close-up")
     trabecular = load_trabecular()
     preview = display_copy(trabecular, preview_faces)
     write_ply_arrays(preview_path, preview.vertices, preview.faces)
     render_thickness_closeup(trabecular, thickness_path, box_mm=closeup_mm)
-    del trabecular
     step("cut-away")
-    render_cutaway(cortical, load_trabecular, load_marrow, cutaway_path)
+    trabecular_part = cutaway_part(trabecular, cortical)
+    del trabecular
+    free_dropped_meshes()
+    marrow_part = cutaway_part(load_marrow(), cortical)
+    free_dropped_meshes()
+    draw_cutaway(cortical, trabecular_part, marrow_part, cutaway_path)
