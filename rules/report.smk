@@ -29,7 +29,7 @@ rule render:
         "../envs/bonepipe.yaml"
     threads: 1
     resources:
-        # a whole trabecular surface, then VTK copies of the back halves of it and of the marrow
+        # the whole trabecular surface and its cut-away part, then the marrow's
         mem_mb=mem_mb("render"),
         runtime=runtime_min("render"),
     params:

@@ -185,8 +185,7 @@ def test_the_mesh_stages_follow_their_faces_and_label_voxels_once_the_surface_ex
     base, per_mface, per_mvoxel = MESH_MODEL[stage]
     base += KERNELS_MB if stage in KERNEL_STAGES else 0  # numba's resident memory, where a kernel runs
     small, big = shape_of(1.0), shape_of(1.0, outer_bbox_max_mm=[42.0] * 3)
-    # render holds the faces behind its cut-away plane
-    share = small["posterior_volume_fraction"] if stage == "render" else 1.0
+    share = 1.0  # render too holds the whole trabecular surface (for its close-up and cut-away part)
     for shape in (small, big):
         voxels = grid_points(shape["outer_bbox_min_mm"], shape["outer_bbox_max_mm"], GRIDS["voxel_size_mm"])
         expected = base + per_mface * 20.0 * share + per_mvoxel * voxels / 1e6

@@ -139,7 +139,8 @@ def cutaway_part(
     cortical shell's box) has, on a large bone, several faces to a pixel (a
     scapula's 30 M behind the cut at 0.19 mm a pixel); its vertices are merged
     in cells of 3/4 of a pixel (:func:`cluster_vertices`), which moves no
-    edge by more than a pixel and leaves a tenth of the faces for VTK to draw.
+    edge by more than a pixel and leaves VTK a sixth of the faces to draw
+    (the sternum's 64 M: 11 M).
     Where the faces are already that large (a cell under 1.5 mean edges, a
     vertebra) the part is drawn as it is.
 

@@ -6,7 +6,7 @@ surface's bounding box), plus MB per mm^3 of
 trabecular volume TV and per mm^2 of inner surface for the stages whose cost
 is a mesh (the field is evaluated in the bone plus a margin, so the mesh
 grows with TV and, through the margin, with the surface). Two stages see the
-bone's shape too: render scales with the part behind its cut-away plane and
+bone's shape too: render (until its trabecular surface exists) scales with the part behind its cut-away plane and
 voxelize with its fullest slab. Every measure comes from the bone's
 ``shape.json`` (:func:`bonepipe.resources.shape.bone_shape`); clip and
 assemble switch from the whole Booleans to the band at a face count of the
@@ -122,17 +122,16 @@ def thinned_faces_per_repaired_face(bv_tv_target_pct: float | None = None) -> fl
 
 
 # voxelize, validate and render once the trabecular surface exists: they hold it as compact arrays
-# (validate one large surface at a time, render the back halves in VTK) beside the label volume,
-# so their peak is base + MB per million of its faces + MB per million label voxels (the outer
-# box at the voxel size): (base MB, MB per M faces, MB per M voxels), fitted on full-size bones
-# (docs/performance.md, "Issue 17, fourth round"). render's faces are those behind its cut-away
-# plane (faces x posterior_volume_fraction): 2,527-4,568 MB for 8.8-20 M of them on ten full-size
-# bones at 948b3d0 (the validation build's and the real rib 6's), 6,196 MB for the real scapula's
-# 46 M (1.10-1.48 x with the overhead); 95 MB per M of all faces had put T7 2 % under
+# (validate one large surface at a time, render the whole trabecular surface for its close-up and
+# cut-away part, then the marrow) beside the label volume, so their peak is base + MB per million
+# of its faces + MB per million label voxels (the outer box at the voxel size): (base MB, MB per M
+# faces, MB per M voxels), fitted on full-size bones (docs/performance.md, "Issue 17, fourth
+# round"; render's on the ten bones of the validation build at b0c77bf, "twelfth round": 2,168-7,508
+# MB for 24.7-123.4 M faces, 1.10-1.51 x with the overhead)
 MESH_MODEL = {
     "voxelize": (550.0, 45.0, 1.0),
     "validate": (550.0, 60.0, 1.8),
-    "render": (2150.0, 135.0, 0.0),
+    "render": (911.0, 56.5, 0.0),
 }
 
 # tune without a Conn.D target links its input to its output: the interpreter and imports only
@@ -349,8 +348,7 @@ def estimate_mem_mb(
     if input_faces is not None and stage in MESH_MODEL:
         base, per_mface, per_mvoxel = MESH_MODEL[stage]
         voxels = grid_points(shape["outer_bbox_min_mm"], shape["outer_bbox_max_mm"], voxel_size_mm)
-        faces = input_faces * (float(shape["posterior_volume_fraction"]) if stage == "render" else 1.0)
-        mb = base + per_mface * faces / 1e6 + per_mvoxel * voxels / 1e6
+        mb = base + per_mface * input_faces / 1e6 + per_mvoxel * voxels / 1e6
     if stage == "assemble":
         if input_faces is not None:
             base, a, b = ASSEMBLE_BAND_MODEL

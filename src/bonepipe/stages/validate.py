@@ -355,7 +355,7 @@ def _connectivity_over(cubes: list[dict]) -> dict:
 
 
 def _resolution_check(
-    trabecular: trimesh.Trimesh,
+    trabecular: trimesh.Trimesh | ColumnIndex,
     centre_mm: np.ndarray,
     cube_mm: float,
     voxel_mm: float,
