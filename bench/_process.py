@@ -8,7 +8,9 @@ given as last argument.
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import subprocess
+import sys
 from pathlib import Path
 
 
@@ -36,3 +38,16 @@ def baseline_tree(root, work, commit):
 def remove_tree(root, tree) -> None:
     """Remove a worktree made by :func:`baseline_tree`."""
     subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(tree)], capture_output=True)
+
+
+def timed_cli(cmd: list[str], src: Path, log: Path | None = None) -> tuple[float, float]:
+    """Run a bonepipe CLI command with the tree at ``src`` on the path (its log to ``log`` if
+    given); return (wall s, peak RSS MB) as ``/usr/bin/time`` measures them."""
+    env = dict(os.environ, PYTHONPATH=str(src))
+    full = ["/usr/bin/time", "-f", "%e %M", sys.executable, "-m", "bonepipe.cli", *cmd]
+    full += ["--log", str(log)] if log is not None else []
+    res = subprocess.run(full, env=env, capture_output=True, text=True)
+    if res.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd[:3])} failed ({src}):\n{res.stderr[-2000:]}")
+    wall, kb = res.stderr.strip().splitlines()[-1].split()
+    return float(wall), float(kb) / 1024.0

@@ -14,8 +14,6 @@ levels in some channel.
 from __future__ import annotations
 
 import argparse
-import os
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -26,7 +24,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from _process import baseline_tree, remove_tree  # noqa: E402
+from _process import baseline_tree, remove_tree, timed_cli  # noqa: E402
 
 from bonepipe.config import with_defaults  # noqa: E402
 
@@ -34,7 +32,7 @@ from bonepipe.config import with_defaults  # noqa: E402
 def run_render(src: Path, bone_dir: Path, bone: str, out: Path, report: dict) -> tuple[float, float]:
     """The render CLI of the tree at ``src`` on one finished bone; return (wall s, peak RSS MB)."""
     out.mkdir(parents=True, exist_ok=True)
-    cmd = ["render", "--bone", bone, "--log", str(out / "render.log")]
+    cmd = ["render", "--bone", bone, "--log", str(out / "render.log")]  # its own log: timed_cli adds none
     for flag, path in (
         ("cortical", bone_dir / "cortical.ply"),
         ("trabecular", bone_dir / "trabecular.ply"),
@@ -45,13 +43,7 @@ def run_render(src: Path, bone_dir: Path, bone: str, out: Path, report: dict) ->
     ):
         cmd += [f"--{flag}", str(path)]
     cmd += ["--closeup-mm", str(report["closeup_mm"]), "--preview-faces", str(report["preview_faces"])]
-    env = dict(os.environ, PYTHONPATH=str(src))
-    full = ["/usr/bin/time", "-f", "%e %M", sys.executable, "-m", "bonepipe.cli", *cmd]
-    res = subprocess.run(full, env=env, capture_output=True, text=True)
-    if res.returncode != 0:
-        raise SystemExit(f"render of {bone} failed ({src}):\n{res.stderr[-2000:]}")
-    wall, kb = res.stderr.strip().splitlines()[-1].split()
-    return float(wall), float(kb) / 1024.0
+    return timed_cli(cmd, src)
 
 
 def image_difference(a: Path, b: Path) -> tuple[float, float]:

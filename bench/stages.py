@@ -46,20 +46,9 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from _process import baseline_tree, remove_tree  # noqa: E402
+from _process import baseline_tree, remove_tree, timed_cli  # noqa: E402
 
 from bonepipe.config import bone_type_settings, with_defaults  # noqa: E402
-
-
-def timed(cmd: list[str], src: Path, log: Path) -> tuple[float, float]:
-    """Run a bonepipe CLI command; return (wall s, peak RSS MB)."""
-    env = dict(os.environ, PYTHONPATH=str(src))
-    full = ["/usr/bin/time", "-f", "%e %M", sys.executable, "-m", "bonepipe.cli", *cmd, "--log", str(log)]
-    res = subprocess.run(full, env=env, capture_output=True, text=True)
-    if res.returncode != 0:
-        raise SystemExit(f"{' '.join(cmd[:3])} failed:\n{res.stderr[-2000:]}")
-    wall, kb = res.stderr.strip().splitlines()[-1].split()
-    return float(wall), float(kb) / 1024.0
 
 
 def flags(stage: str, bone: str, **options) -> list[str]:
@@ -99,8 +88,8 @@ def build_inputs(args, config: dict, structure: dict, d: Path, now: Path) -> Non
     """prepare, field, iso and clip of the bone with this tree's CLI, into ``d``."""
     b, seed, cone = args.bone, int(config["seed"]), structure["cone_half_angle_deg"]
     print(f"inputs for {b} at scale {args.scale} in {d}", flush=True)
-    timed(flags("torso", b, scale=args.scale, out=d / "bone.stl"), now, d / "torso.log")
-    timed(
+    timed_cli(flags("torso", b, scale=args.scale, out=d / "bone.stl"), now, d / "torso.log")
+    timed_cli(
         flags(
             "prepare",
             b,
@@ -116,7 +105,7 @@ def build_inputs(args, config: dict, structure: dict, d: Path, now: Path) -> Non
         now,
         d / "prepare.log",
     )
-    timed(
+    timed_cli(
         flags(
             "field",
             b,
@@ -138,8 +127,8 @@ def build_inputs(args, config: dict, structure: dict, d: Path, now: Path) -> Non
         now,
         d / "field.log",
     )
-    timed(flags("iso", b, field=d / "field.npz", out=d / "iso.ply"), now, d / "iso.log")
-    timed(
+    timed_cli(flags("iso", b, field=d / "field.npz", out=d / "iso.ply"), now, d / "iso.log")
+    timed_cli(
         flags(
             "clip",
             b,
@@ -305,7 +294,7 @@ def main() -> None:
                 tune_cmd += ["--conn-d-target-mm3", str(args.conn_d_target)]
             stages = dict(list(stages.items())[:2] + [("tune", tune_cmd)] + list(stages.items())[2:])
         for stage, cmd in stages.items():
-            s, mb = timed(cmd, src, o / f"{stage}.log")
+            s, mb = timed_cli(cmd, src, o / f"{stage}.log")
             rows.append((name, stage, s, mb))
             print(f"{name:<9}{stage:<10}{s:8.1f} s {mb:8.0f} MB", flush=True)
         metrics[name] = json.loads((o / "metrics.json").read_text())

@@ -21,8 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -32,7 +30,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from _process import baseline_tree, remove_tree  # noqa: E402
+from _process import baseline_tree, remove_tree, timed_cli  # noqa: E402
 
 from bonepipe.config import with_defaults  # noqa: E402
 
@@ -55,17 +53,6 @@ def validate_command(bone_dir: Path, bone: str, bone_type: str, options: dict, o
     for key, value in options.items():
         cmd += [f"--{key.replace('_', '-')}", str(value)]
     return cmd
-
-
-def run(cmd: list[str], src: Path, log: Path) -> tuple[float, float]:
-    """Run a bonepipe CLI command with ``src`` on the path; return (wall s, peak RSS MB)."""
-    env = dict(os.environ, PYTHONPATH=str(src))
-    full = ["/usr/bin/time", "-f", "%e %M", sys.executable, "-m", "bonepipe.cli", *cmd, "--log", str(log)]
-    res = subprocess.run(full, env=env, capture_output=True, text=True)
-    if res.returncode != 0:
-        raise SystemExit(f"validate failed ({src}):\n{res.stderr[-2000:]}")
-    wall, kb = res.stderr.strip().splitlines()[-1].split()
-    return float(wall), float(kb) / 1024.0
 
 
 def main() -> None:
@@ -117,7 +104,9 @@ def main() -> None:
     try:
         for i, (name, src, opts) in enumerate(runs):
             out = work / f"metrics_{i}.json"
-            wall, peak = run(validate_command(bone_dir, args.bone, args.bone_type, opts, out), src, work / f"v{i}.log")
+            wall, peak = timed_cli(
+                validate_command(bone_dir, args.bone, args.bone_type, opts, out), src, work / f"v{i}.log"
+            )
             fine = json.loads(out.read_text())["voxel"].get(f"{v['subvolume_voxel_mm']:g}mm", {})
             rows.append((name, wall, peak, fine))
             print(f"{name}: {wall:.1f} s, peak {peak:.0f} MB", flush=True)

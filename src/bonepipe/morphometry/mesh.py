@@ -449,14 +449,22 @@ def subvolume_centres(inner: trimesh.Trimesh, cube_mm: float, n_cubes: int, seed
     return np.array(centres)
 
 
-def _cube_columns(trabecular, centres_mm, edge_mm: float, axes, margin_mm: float | None):
-    """The cubes' centres as an (n, 3) array and the faces over their columns: ``trabecular`` itself if it
-    is a :class:`bonepipe.mesh.rasterize.ColumnIndex` already, else one cut for these cubes."""
+def _cube_masks(trabecular, centres_mm, cube_mm: float, voxel_size_mm: float, axes, margin_mm: float | None):
+    """Per cube: its centre (mm), lowest corner, columns along ``axes`` (z last) and voxel mask by
+    ray parity along z. ``trabecular`` is a :class:`bonepipe.mesh.rasterize.ColumnIndex` already
+    holding the cubes, or a surface to cut one from (the cube's edge is a whole number of voxels)."""
+    n = int(round(cube_mm / voxel_size_mm))
+    edge = n * voxel_size_mm
     centres = np.asarray(centres_mm, float).reshape(-1, 3)
     if isinstance(trabecular, ColumnIndex):
-        return centres, trabecular
-    lo = centres - 0.5 * edge_mm  # as each cube computes its own corners, bit for bit
-    return centres, ColumnIndex(trabecular, lo, lo + edge_mm, axes, margin_mm)
+        index = trabecular
+    else:
+        lo = centres - 0.5 * edge  # as each cube computes its own corners, bit for bit
+        index = ColumnIndex(trabecular, lo, lo + edge, axes, margin_mm)
+    for c in centres:
+        lo = c - 0.5 * edge
+        columns = index.columns(lo, lo + edge, axes)
+        yield c, lo, columns, mask_from_column(columns[-1], lo, n, voxel_size_mm)
 
 
 def subvolume_morphometry(
@@ -499,15 +507,10 @@ def subvolume_morphometry(
         ``mesh_BS+walls/TV_mm-1`` (with the bone cut by the walls, as BoneJ's
         padded stack counts it).
     """
-    n = int(round(cube_mm / voxel_size_mm))
-    edge = n * voxel_size_mm
+    edge = int(round(cube_mm / voxel_size_mm)) * voxel_size_mm
     tv = edge**3
-    centres, index = _cube_columns(trabecular, centres_mm, edge, (0, 1, 2), margin_mm)
     out = []
-    for c in centres:
-        lo = c - 0.5 * edge
-        columns = index.columns(lo, lo + edge)
-        mask = mask_from_column(columns[2], lo, n, voxel_size_mm)
+    for c, lo, columns, mask in _cube_masks(trabecular, centres_mm, cube_mm, voxel_size_mm, (0, 1, 2), margin_mm):
         if not mask.any():
             continue
         exact = measures_from_columns(columns, lo, edge)
@@ -569,13 +572,9 @@ def subvolume_connectivity(
     cancellous bone, with special emphasis on 3-D reconstructions", Bone 14
     (1993) 173-182.
     """
-    n = int(round(cube_mm / voxel_size_mm))
-    edge = n * voxel_size_mm
-    centres, index = _cube_columns(trabecular, centres_mm, edge, (2,), margin_mm)
+    edge = int(round(cube_mm / voxel_size_mm)) * voxel_size_mm
     out = []
-    for c in centres:
-        lo = c - 0.5 * edge
-        mask = mask_from_column(index.columns(lo, lo + edge, axes=(2,))[0], lo, n, voxel_size_mm)
+    for c, _, _, mask in _cube_masks(trabecular, centres_mm, cube_mm, voxel_size_mm, (2,), margin_mm):
         if not mask.any():
             continue
         conn = connectivity(purify(mask), voxel_size_mm, tv_mm3=edge**3)
@@ -696,13 +695,10 @@ def fabric_of_cubes(
     """
     from .anisotropy import axis_angle_deg, fabric_tensor
 
-    n = int(round(cube_mm / voxel_size_mm))
-    edge = n * voxel_size_mm
-    centres, index = _cube_columns(trabecular, centres_mm, edge, (2,), margin_mm)
+    edge = int(round(cube_mm / voxel_size_mm)) * voxel_size_mm
     out = []
-    for c, axis in zip(centres, np.asarray(principal_axes, float).reshape(-1, 3)):
-        lo = c - 0.5 * edge
-        mask = mask_from_column(index.columns(lo, lo + edge, axes=(2,))[0], lo, n, voxel_size_mm)
+    cubes = _cube_masks(trabecular, centres_mm, cube_mm, voxel_size_mm, (2,), margin_mm)
+    for (c, _, _, mask), axis in zip(cubes, np.asarray(principal_axes, float).reshape(-1, 3)):
         if not mask.any() or mask.all():
             continue
         f = fabric_tensor(mask, voxel_size_mm, seed=seed)  # the mask is indexed [x, y, z]

@@ -227,7 +227,7 @@ def measure_bone(
             subvolume_voxel_mm,
             time.time() - t,
         )
-    if len(conn_centres) and len(centres):
+    if len(conn_centres):  # further cubes only follow sub-volumes
         t = time.time()
         extra = subvolume_connectivity(trabecular, conn_centres, subvolume_mm, subvolume_voxel_mm)
         voxel[f"{subvolume_voxel_mm:g}mm_connectivity_cubes"] = extra
@@ -326,7 +326,7 @@ def measure_bone(
         f"{subvolume_mm:g} mm voxelized from the mesh at {subvolume_voxel_mm:g} mm"
         + (
             f"; their Conn.D over {len(centres) + len(conn_centres)} such cubes (further cubes of the same draw)"
-            if len(conn_centres) and len(centres)
+            if len(conn_centres)
             else ""
         ),
         "label_BV/TV_%": "whole bone, label voxel counts",
