@@ -44,6 +44,23 @@ def test_ply_arrays_round_trip_with_quality(tmp_path):
     assert read_ply_arrays(ascii_path) is None
 
 
+def test_ply_written_in_blocks_is_the_same_file(tmp_path):
+    """Records packed a few rows at a time give the bytes of one whole-array pass (float and double
+    coordinates, with and without quality, an empty mesh)."""
+    m = sphere(1.0, 24)
+    exact = m.vertices.astype(np.float32).astype(np.float64)
+    quality = np.linspace(0.0, 1.0, len(m.vertices))
+    cases = [(m.vertices, m.faces, None), (exact, m.faces, quality), (np.zeros((0, 3)), np.zeros((0, 3), int), None)]
+    for i, (vertices, faces, q) in enumerate(cases):
+        whole, blocks = tmp_path / f"whole{i}.ply", tmp_path / f"blocks{i}.ply"
+        write_ply_arrays(whole, vertices, faces, q, block=10**9)
+        write_ply_arrays(blocks, vertices, faces, q, block=7)
+        assert whole.read_bytes() == blocks.read_bytes()
+        if len(faces):
+            back_v, back_f, _ = read_ply_arrays(blocks)
+            assert np.array_equal(back_v, vertices) and np.array_equal(back_f, faces)
+
+
 def test_ply_face_count_reads_the_header(tmp_path):
     mesh = trimesh.creation.icosphere(subdivisions=2)
     for encoding in ("binary", "ascii"):

@@ -300,6 +300,63 @@ def test_copies_whose_faces_point_the_same_way_still_part():
     assert len(np.unique(q[apex], axis=0)) == len(apex)
 
 
+def _separated_on_whole_arrays(vertices, faces, fraction=1e-3):
+    """The pinch-point move written over whole-mesh arrays (the form before the copies were held
+    alone): the oracle of the compact one."""
+    from bonepipe.mesh.topology import MERGE_DIGITS, MIN_SEPARATION_MM
+
+    v = np.array(vertices, dtype=np.float64)
+    q = np.round(v * 10.0**MERGE_DIGITS).astype(np.int64)
+    key = q @ np.array([1, 1_000_003, 998_244_353], dtype=np.int64)
+    order = np.argsort(key, kind="stable")
+    same = np.flatnonzero(key[order[1:]] == key[order[:-1]])
+    same = same[(q[order[same]] == q[order[same + 1]]).all(axis=1)]
+    if len(same) == 0:
+        return v, 0
+    rank = np.zeros(len(v))
+    run = np.zeros(len(order), dtype=np.int64)
+    for i in same:
+        run[i + 1] = run[i] + 1
+    rank[order] = run
+    ids = np.unique(np.concatenate([order[same], order[same + 1]]))
+    marked = np.zeros(len(v), bool)
+    marked[ids] = True
+    rows, cols = np.nonzero(marked[faces])
+    vertex = faces[rows, cols]
+    target, reach, count = np.zeros((len(v), 3)), np.zeros(len(v)), np.zeros(len(v))
+    for o in (faces[rows, (cols + 1) % 3], faces[rows, (cols + 2) % 3]):
+        np.add.at(target, vertex, v[o])
+        np.add.at(reach, vertex, np.linalg.norm(v[o] - v[vertex], axis=1))
+        np.add.at(count, vertex, 1.0)
+    step = target[ids] / count[ids, None] - v[ids]
+    length = np.linalg.norm(step, axis=1, keepdims=True)
+    scale = rank[ids] * np.maximum(fraction * reach[ids] / count[ids], MIN_SEPARATION_MM)
+    moved = v.copy()
+    moved[ids] = v[ids] + scale[:, None] * step / np.where(length > 0, length, 1.0)
+    return moved, int(np.count_nonzero(rank[ids]))
+
+
+def test_separating_copies_in_blocks_matches_the_whole_array_form():
+    """Boxes on a lattice, each with its own corners: up to eight copies meet at a lattice point, some
+    3e-10 mm off (one position to a merging reader). The compact form, in blocks smaller than the mesh,
+    moves the same vertices to the same bits as the whole-array form, and counts the same."""
+    from bonepipe.mesh.topology import _separate_once
+
+    rng = np.random.default_rng(5)
+    cells = np.argwhere(rng.random((6, 6, 6)) < 0.45)
+    box = trimesh.creation.box([1.0, 1.0, 1.0])
+    vertices = np.vstack([box.vertices + c for c in cells])
+    vertices[rng.random(len(vertices)) < 0.1] += 3e-10
+    faces = np.vstack([box.faces + 8 * i for i in range(len(cells))])
+    expected, n_expected = _separated_on_whole_arrays(vertices, faces)
+    assert n_expected > len(cells)  # many copies, of several ranks
+    for block in (7, 1000, 4_000_000):
+        mesh = trimesh.Trimesh(vertices.copy(), faces.copy(), process=False)
+        assert _separate_once(mesh, 1e-3, block=block) == n_expected
+        assert np.array_equal(np.asarray(mesh.vertices), expected)
+    assert _separate_once(trimesh.Trimesh(expected, faces, process=False), 1e-3) < n_expected
+
+
 def test_keep_face_arrays_is_keep_faces_on_arrays_in_either_index_type():
     from bonepipe.mesh.topology import _keep_face_arrays, keep_face_arrays, keep_faces
 

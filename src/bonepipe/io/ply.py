@@ -198,7 +198,11 @@ def written_by_bonepipe(path: str | os.PathLike) -> bool:
 
 
 def write_ply_arrays(
-    path: str | os.PathLike, vertices: np.ndarray, faces: np.ndarray, quality: np.ndarray | None = None
+    path: str | os.PathLike,
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    quality: np.ndarray | None = None,
+    block: int = 2_000_000,
 ) -> None:
     """Write a binary little-endian PLY (x, y, z [, double quality]; int32 triangles).
 
@@ -221,6 +225,8 @@ def write_ply_arrays(
     quality : ndarray (n,), optional
         Per-vertex scalar stored as the ``double quality`` property (the clip
         stage's flags); None writes no such property.
+    block : int
+        Rows packed and written at a time (the file does not depend on it).
     """
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces)
@@ -228,17 +234,26 @@ def write_ply_arrays(
         free_dropped_meshes()
     coord = "<f4" if is_float32_exact(v) else "<f8"
     fields = [("x", coord), ("y", coord), ("z", coord)] + ([("quality", "<f8")] if quality is not None else [])
-    vdata = np.empty(len(v), dtype=fields)
-    vdata["x"], vdata["y"], vdata["z"] = v[:, 0], v[:, 1], v[:, 2]
-    if quality is not None:
-        vdata["quality"] = np.asarray(quality, dtype=np.float64)
-    fdata = np.empty(len(f), dtype=[("n", "u1"), ("i", "<i4", 3)])
-    fdata["n"] = 3
-    fdata["i"] = f
     header = ["ply", "format binary_little_endian 1.0", "comment bonepipe", f"element vertex {len(v)}"]
     header += [f"property {'float' if dtype == '<f4' else 'double'} {name}" for name, dtype in fields]
     header += [f"element face {len(f)}", "property list uchar int vertex_indices", "end_header"]
+    if quality is not None:
+        quality = np.asarray(quality, dtype=np.float64)
     with open(path, "wb") as fh:
         fh.write(("\n".join(header) + "\n").encode("ascii"))
-        vdata.tofile(fh)
-        fdata.tofile(fh)
+        # the records are packed a block of rows at a time: the same bytes as whole-array records,
+        # without a packed copy of a surface of a hundred million faces (1.7 GB) beside it
+        vdata = np.empty(min(len(v), block), dtype=fields)
+        for start in range(0, len(v), block):
+            part = vdata[: len(v[start : start + block])]
+            part["x"], part["y"], part["z"] = v[start : start + block, 0], v[start : start + block, 1], v[start : start + block, 2]
+            if quality is not None:
+                part["quality"] = quality[start : start + block]
+            part.tofile(fh)
+        del vdata
+        fdata = np.empty(min(len(f), block), dtype=[("n", "u1"), ("i", "<i4", 3)])
+        fdata["n"] = 3
+        for start in range(0, len(f), block):
+            part = fdata[: len(f[start : start + block])]
+            part["i"] = f[start : start + block]
+            part.tofile(fh)

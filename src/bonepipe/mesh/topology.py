@@ -642,45 +642,75 @@ def separate_coincident_vertices(mesh: trimesh.Trimesh, fraction: float = 1e-3) 
     return total
 
 
-def _separate_once(mesh: trimesh.Trimesh, fraction: float) -> int:
+def _separate_once(mesh: trimesh.Trimesh, fraction: float, block: int = 4_000_000) -> int:
     v = np.asarray(mesh.vertices)
-    if len(v) < 2:
+    n_v = len(v)
+    if n_v < 2:
         return 0
-    # coincident as a merging reader sees them: trimesh rounds to MERGE_DIGITS decimals (1e-8 mm)
-    q = np.round(v * 10.0**MERGE_DIGITS).astype(np.int64)
-    key = q @ np.array([1, 1_000_003, 998_244_353], dtype=np.int64)  # equal rows give equal keys (wrapping is fine)
+    # coincident as a merging reader sees them: trimesh rounds to MERGE_DIGITS decimals (1e-8 mm).
+    # Only the hash of each rounded position is held for all vertices (a 135 M-face surface's
+    # rounded positions, sums and moved copy took several GB), the rest for the few copies.
+    scale = 10.0**MERGE_DIGITS
+    weights = np.array([1, 1_000_003, 998_244_353], dtype=np.int64)  # equal rows give equal keys (wrapping is fine)
+    key = np.empty(n_v, np.int64)
+    for start in range(0, n_v, block):
+        key[start : start + block] = np.round(v[start : start + block] * scale).astype(np.int64) @ weights
     order = np.argsort(key, kind="stable")
-    same = np.flatnonzero(key[order[1:]] == key[order[:-1]])
-    same = same[(q[order[same]] == q[order[same + 1]]).all(axis=1)]
+    same = []
+    for start in range(0, n_v - 1, block):
+        k = key[order[start : min(start + block, n_v - 1) + 1]]
+        same.append(start + np.flatnonzero(k[1:] == k[:-1]))
+    del key
+    same = np.concatenate(same)
+    if len(same):
+        first = np.round(v[order[same]] * scale).astype(np.int64)
+        second = np.round(v[order[same + 1]] * scale).astype(np.int64)
+        same = same[(first == second).all(axis=1)]
     if len(same) == 0:
         return 0
-    # each copy of a position gets its rank there: copies whose faces point the same way still part
-    rank = np.zeros(len(v))
-    run = np.zeros(len(order), dtype=np.int64)
-    for i in same:  # a few pinch points per surface
-        run[i + 1] = run[i] + 1
-    rank[order] = run
-    ids = np.unique(np.concatenate([order[same], order[same + 1]]))
+    # each copy of a position gets its rank there (the k-th copy in the sorted run: k), so that copies
+    # whose faces point the same way still part; positions same + 1 hold the ranks >= 1
+    run = np.zeros(len(same))
+    for k in range(len(same)):  # a few pinch points per surface
+        run[k] = (run[k - 1] if k and same[k - 1] == same[k] - 1 else 0.0) + 1.0
+    positions, where = np.unique(np.concatenate([same, same + 1]), return_inverse=True)
+    rank = np.zeros(len(positions))
+    np.maximum.at(rank, where.ravel()[len(same) :], run)
+    at = order[positions]
+    del order
+    by_vertex = np.argsort(at)
+    ids, rank = at[by_vertex], rank[by_vertex]
     faces = np.asarray(mesh.faces)
-    marked = np.zeros(len(v), bool)
+    marked = np.zeros(n_v, bool)
     marked[ids] = True
-    rows, cols = np.nonzero(marked[faces])  # one gather (np.isin makes a pass per id here)
+    rows, cols = [], []
+    for start in range(0, len(faces), block):  # one gather (np.isin makes a pass per id here)
+        r, c = np.nonzero(marked[faces[start : start + block]])
+        rows.append(r + start)
+        cols.append(c)
+    del marked
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
     vertex = faces[rows, cols]
+    slot = np.searchsorted(ids, vertex)
     others = (faces[rows, (cols + 1) % 3], faces[rows, (cols + 2) % 3])  # the face's other two corners
-    target = np.zeros((len(v), 3))
-    reach = np.zeros(len(v))
-    count = np.zeros(len(v))
+    target = np.zeros((len(ids), 3))
+    reach = np.zeros(len(ids))
+    count = np.zeros(len(ids))
     for o in others:
-        np.add.at(target, vertex, v[o])
-        np.add.at(reach, vertex, np.linalg.norm(v[o] - v[vertex], axis=1))
-        np.add.at(count, vertex, 1.0)
-    centroid = target[ids] / count[ids, None]
+        np.add.at(target, slot, v[o])
+        np.add.at(reach, slot, np.linalg.norm(v[o] - v[vertex], axis=1))
+        np.add.at(count, slot, 1.0)
+    centroid = target / count[:, None]
     step = centroid - v[ids]
     length = np.linalg.norm(step, axis=1, keepdims=True)
-    moved = np.array(v, dtype=np.float64)
     # the first copy stays; each other moves at least MIN_SEPARATION_MM per rank, or needle faces of
     # ~1e-6 mm edges (a Boolean's round-off) would move copies under the merge tolerance and leave them one
-    scale = rank[ids] * np.maximum(fraction * reach[ids] / count[ids], MIN_SEPARATION_MM)
-    moved[ids] = v[ids] + scale[:, None] * step / np.where(length > 0, length, 1.0)
-    mesh.vertices = moved
-    return int(np.count_nonzero(rank[ids]))
+    size = rank * np.maximum(fraction * reach / count, MIN_SEPARATION_MM)
+    moved = v[ids] + size[:, None] * step / np.where(length > 0, length, 1.0)
+    if isinstance(mesh.vertices, np.ndarray) and mesh.vertices.flags.writeable:
+        mesh.vertices[ids] = moved  # in place (trimesh's tracked array clears the mesh's caches)
+    else:
+        copy = np.array(v, dtype=np.float64)
+        copy[ids] = moved
+        mesh.vertices = copy
+    return int(np.count_nonzero(rank))
