@@ -246,7 +246,11 @@ def write_ply_arrays(
         vdata = np.empty(min(len(v), block), dtype=fields)
         for start in range(0, len(v), block):
             part = vdata[: len(v[start : start + block])]
-            part["x"], part["y"], part["z"] = v[start : start + block, 0], v[start : start + block, 1], v[start : start + block, 2]
+            part["x"], part["y"], part["z"] = (
+                v[start : start + block, 0],
+                v[start : start + block, 1],
+                v[start : start + block, 2],
+            )
             if quality is not None:
                 part["quality"] = quality[start : start + block]
             part.tofile(fh)
