@@ -8,8 +8,9 @@ than 15 s, and the larger of the two is used) and the bones'
 prepare.json and inner.ply) from one or more workflow directories. For every stage it prints measured peak, current
 estimate and their ratio per bone; with ``--fit`` it also solves, per stage, a
 linear programme for the coefficients (base MB, MB per million grid points,
-MB per mm^3 of TV, MB per mm^2 of inner surface, and for voxelize MB per mm^3 of
-TV in its fullest slab; clip's and assemble's on their band-path bones only)
+MB per mm^3 of TV, MB per mm^2 of inner surface; clip's and assemble's on their
+band-path bones only; the stages of ``MESH_MODEL``, which follow their input's faces, are
+listed but not fitted here)
 that keep every estimate at
 or above ``--headroom`` x the measured peak while minimizing the largest
 estimate / peak ratio, and prints them in the form of
@@ -42,55 +43,41 @@ from bonepipe.resources import model as resources  # noqa: E402
 BAND_MIN_FACES = {stage: schema_defaults()[stage]["band_min_faces"] for stage in ("clip", "assemble")}
 
 
-def features(stage: str, shape: dict, spacing: dict) -> tuple[float, float, float, float]:
-    """(million grid points of the stage's grid, TV in mm^3, inner area in mm^2, TV in mm^3 of
-    voxelize's fullest slab) for one bone; TV and area of the stages that hold the thinned surface
-    in units of its face density (the coefficients stay those of the fitted thinning grid)."""
-    points = resources.stage_grid_points(stage, shape, spacing["field"], spacing["thin"], spacing["voxel"])
+def features(stage: str, shape: dict, spacing: dict) -> tuple[float, float, float]:
+    """(million grid points of the stage's grid, TV in mm^3, inner area in mm^2) for one bone; TV
+    and area of the stages that hold the thinned surface in units of its face density (the
+    coefficients stay those of the fitted thinning grid). The stages of ``MESH_MODEL`` have no grid."""
+    grid = resources._MODEL.get(stage)
+    points = resources.stage_grid_points(stage, shape, spacing["field"], spacing["thin"]) if grid else 0.0
     density = resources.face_density(spacing["thin"]) if stage in resources.THINNED_MESH_STAGES else 1.0
-    return (
-        points / 1e6,
-        density * resources.stage_tv_mm3(stage, shape),
-        density * float(shape["inner_area_mm2"]),
-        resources.fullest_slab_tv_mm3(shape),
-    )
+    return points / 1e6, density * float(shape["tv_mm3"]), density * float(shape["inner_area_mm2"])
 
 
 def bone_shape_of(work: Path) -> dict | None:
     """The bone's ``shape.json``; for a run older than the shape rule, the same measures from its
-    ``prepare.json`` and, where that lacks the two shape fractions, its ``inner.ply``."""
+    ``prepare.json``."""
     if (work / "shape.json").is_file():
         return json.loads((work / "shape.json").read_text())
     if not (work / "prepare.json").is_file():
         return None
     info = json.loads((work / "prepare.json").read_text())
     shape = {"tv_mm3": info["inner"]["volume_mm3"], "inner_area_mm2": info["inner"]["area_mm2"]}
-    shape |= {k: info[k] for k in info if k.endswith("_bbox_min_mm") or k.endswith("_bbox_max_mm")}
-    fractions = ("posterior_volume_fraction", "slab_area_fraction")
-    if all(k in info for k in fractions):
-        return shape | {k: info[k] for k in fractions}
-    inner_path = work.parent / "inner.ply"
-    if not inner_path.is_file():
-        return shape | {k: info.get(k, 1.0) for k in fractions}
-    from bonepipe.io.mesh import load_mesh
-    from bonepipe.resources.shape import largest_slab_area_fraction, posterior_volume_fraction
-
-    inner = load_mesh(inner_path)
-    y_mm = 0.5 * (float(info["outer_bbox_min_mm"][1]) + float(info["outer_bbox_max_mm"][1]))
-    return shape | {
-        "posterior_volume_fraction": posterior_volume_fraction(inner, y_mm),
-        "slab_area_fraction": largest_slab_area_fraction(inner, resources.VOXELIZE_SLAB_MM),
-    }
+    return shape | {k: info[k] for k in info if k.endswith("_bbox_min_mm") or k.endswith("_bbox_max_mm")}
 
 
-def boolean_input_faces(stage: str, work: Path, log_path: Path) -> int | None:
-    """Faces of the surface clip or assemble cut, as their ``mem_mb`` reads it from the PLY
-    header before the job: from ``clip.json`` / ``thin.json`` (the surfaces themselves are
-    temporary), or for older clip.json files the band path's log line; None if unknown."""
+def mesh_input_faces(stage: str, work: Path, log_path: Path) -> int | None:
+    """Faces of the mesh input a stage's ``mem_mb`` reads from its PLY header before the job (the
+    surface clip or assemble cut, the trabecular surface of voxelize, validate and render): from
+    ``clip.json`` / ``thin.json`` / ``assemble.json`` (the first two surfaces are temporary), or
+    for older clip.json files the band path's log line; None if unknown."""
     name = {"clip": "clip.json", "assemble": "thin.json"}.get(stage)
+    if stage in resources.MESH_MODEL:
+        name = "assemble.json"
     if name is None or not (work / name).is_file():
         return None
     info = json.loads((work / name).read_text())
+    if stage in resources.MESH_MODEL:
+        return info.get("trabecular", {}).get("n_faces")
     faces = info.get("boolean", {}).get("input_faces") if stage == "clip" else info.get("n_faces")
     if faces is None and stage == "clip" and log_path.is_file():
         found = re.search(r"Booleans on a band of [0-9.]+ % of (\d+) faces", log_path.read_text())
@@ -108,7 +95,7 @@ def collect(dirs: list[Path], spacing: dict) -> pd.DataFrame:
             if shape is None:
                 continue
             bench = pd.read_csv(tsv, sep="\t")
-            mpoints, tv, area, slab_tv = features(stage, shape, spacing)
+            mpoints, tv, area = features(stage, shape, spacing)
             log_path = d / "logs" / bone / f"{stage}.log"
             est = resources.estimate_mem_mb(
                 stage,
@@ -117,7 +104,7 @@ def collect(dirs: list[Path], spacing: dict) -> pd.DataFrame:
                 thin_spacing_mm=spacing["thin"],
                 voxel_size_mm=spacing["voxel"],
                 band_min_faces=BAND_MIN_FACES.get(stage),
-                input_faces=boolean_input_faces(stage, work, log_path),
+                input_faces=mesh_input_faces(stage, work, log_path),
             )
             # the job's own high-water mark from its log where there is one: snakemake samples
             # memory every 30 s after a job's first 15 s and can miss the peak
@@ -138,7 +125,6 @@ def collect(dirs: list[Path], spacing: dict) -> pd.DataFrame:
                     "mpoints": mpoints,
                     "TV_mm3": tv,
                     "area_mm2": area,
-                    "slab_TV_mm3": slab_tv,
                 }
             )
     return pd.DataFrame(rows)
@@ -150,10 +136,8 @@ def fit_stage(
     min_base: float,
     ratio_above_mb: float = 0.0,
     use_points: bool = True,
-    use_slab: bool = False,
 ) -> tuple[tuple[float, ...], float]:
-    """Coefficients (base MB, MB per million points, MB per mm^3 TV, MB per mm^2 inner area,
-    MB per mm^3 of TV in voxelize's fullest slab: ``use_slab`` only)
+    """Coefficients (base MB, MB per million points, MB per mm^3 TV, MB per mm^2 inner area)
     minimizing the largest estimate / measured ratio, every estimate >= headroom x measured
     (a linear programme in the coefficients and that ratio). Only jobs whose peak is at least
     ``ratio_above_mb`` enter the ratio minimized (all of them where none is that large): on
@@ -161,7 +145,7 @@ def fit_stage(
     from scipy.optimize import linprog
 
     m = g["max_rss_mb"].to_numpy()
-    A = np.column_stack([np.ones(len(g)), g["mpoints"], g["TV_mm3"], g["area_mm2"], g["slab_TV_mm3"]])
+    A = np.column_stack([np.ones(len(g)), g["mpoints"], g["TV_mm3"], g["area_mm2"]])
     n = A.shape[1]
     large = m >= ratio_above_mb
     if not large.any():
@@ -176,7 +160,6 @@ def fit_stage(
         (0, None if use_points else 0),
         (0, None),
         (0, None),
-        (0, None if use_slab else 0),
         (0, None),
     ]
     res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=bounds)
@@ -221,13 +204,13 @@ def main() -> None:
                 g = g[g["band"]]  # resources.clip_mem_mb / assemble_mem_mb; the band follows the surfaces
             if g.empty:
                 continue
-            (base, per_mpoint, per_tv, per_area, per_slab), ratio = fit_stage(
-                g, args.headroom, args.min_base, args.ratio_above_mb, stage != "clip", stage == "voxelize"
+            (base, per_mpoint, per_tv, per_area), ratio = fit_stage(
+                g, args.headroom, args.min_base, args.ratio_above_mb, stage != "clip"
             )
             worst.append(ratio)
             print(
-                f'    "{stage}": ({base:.0f}, {per_mpoint:.2f}, "{entry[2]}", {per_tv:.4f}, {per_area:.4f}, '
-                f"{per_slab:.4f}),  # largest ratio {ratio:.2f} on {len(g)} bones"
+                f'    "{stage}": ({base:.0f}, {per_mpoint:.2f}, "{entry[2]}", {per_tv:.4f}, {per_area:.4f}),'
+                f"  # largest ratio {ratio:.2f} on {len(g)} bones"
             )
         print("}")
         print(f"fitted: largest estimate / measured = {max(worst):.2f}")

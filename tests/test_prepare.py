@@ -14,7 +14,6 @@ from bonepipe.io.mesh import load_mesh
 from bonepipe.mesh.convert import from_manifold
 from bonepipe.mesh.intersect import self_intersecting_faces
 from bonepipe.mesh.offset import drop_sliver_components, inner_cortical_surface, isotropic_remesh
-from bonepipe.resources.shape import bone_shape, largest_slab_area_fraction, posterior_volume_fraction
 from bonepipe.stages.prepare import prepare_bone
 
 
@@ -39,29 +38,6 @@ def test_anchor_is_the_offset_by_half_the_thickness():
     assert np.array_equal(anchor.vertices, expected.vertices)
     r = np.linalg.norm(anchor.vertices, axis=1)
     assert np.allclose(np.linalg.norm(outer.vertices, axis=1) - r, 0.125, atol=1e-3)
-
-
-def test_posterior_volume_fraction_is_the_volume_behind_the_plane():
-    # render draws what lies at y <= the outer box's centre; the shape rule records that share of TV
-    outer, inner, _, _ = prepare_bone(sphere(5.0), thickness_mm=0.25, bone="ball")
-    assert bone_shape(outer, inner)["posterior_volume_fraction"] == pytest.approx(0.5, abs=1e-3)
-    box = from_manifold(Manifold.cube([4.0, 10.0, 2.0]))  # y from 0 to 10
-    assert posterior_volume_fraction(box, 2.5) == pytest.approx(0.25)
-    assert posterior_volume_fraction(box, -1.0) == 0.0
-    assert posterior_volume_fraction(box, 11.0) == pytest.approx(1.0)
-
-
-def test_largest_slab_area_fraction_of_a_box():
-    # a 4 x 4 x 10 mm box in 2.5 mm slabs: the bottom slab holds the bottom face (16 of 192 mm^2)
-    # and its share of the sides (40 mm^2 of the 160 mm^2 by face centroids, near enough)
-    box = from_manifold(Manifold.cube([4.0, 4.0, 10.0]).refine_to_length(0.5))
-    share = largest_slab_area_fraction(box, 2.5)
-    assert share == pytest.approx((16 + 40) / 192, abs=0.02)
-    assert largest_slab_area_fraction(box, 100.0) == pytest.approx(1.0)
-    outer, inner, _, _ = prepare_bone(sphere(5.0), thickness_mm=0.25, bone="ball")
-    assert 0 < bone_shape(outer, inner)["slab_area_fraction"] <= 1
-    with pytest.raises(ValueError):
-        largest_slab_area_fraction(box, 0.0)
 
 
 def test_prepare_orients_outward_and_converts_metres(tmp_path):

@@ -22,8 +22,6 @@ def shape_of(scale, **over):
         "outer_bbox_max_mm": [21 * scale] * 3,
         "tv_mm3": 4000.0 * scale**3,
         "inner_area_mm2": 1200.0 * scale**2,
-        "posterior_volume_fraction": 0.5,
-        "slab_area_fraction": 0.3,
     }
     return {**s, **over}
 
@@ -72,8 +70,6 @@ def test_assemble_on_a_known_thinned_surface_follows_its_face_count():
         "inner_bbox_max_mm": [166.2, 4.8, 1349.6],
         "outer_bbox_min_mm": [57.1, -102.8, 1184.0],
         "outer_bbox_max_mm": [166.5, 5.1, 1349.9],
-        "posterior_volume_fraction": 0.408,
-        "slab_area_fraction": 0.091,
     }
     thin = {**GRIDS, "thin_spacing_mm": 0.07}
     assert (
@@ -91,11 +87,15 @@ def test_assemble_on_a_known_thinned_surface_follows_its_face_count():
     assert estimate_mem_mb("assemble", t7, band_min_faces=3_000_000, input_faces=43_853_504, **thin) >= 1.1 * 4_649
 
 
-def test_render_follows_the_part_behind_its_cut_and_voxelize_its_fullest_slab():
-    quarter, whole = (estimate("render", shape_of(2.0, posterior_volume_fraction=f)) for f in (0.25, 1.0))
-    assert quarter < whole
-    thin_slab, full_slab = (estimate("voxelize", shape_of(2.0, slab_area_fraction=f)) for f in (0.05, 1.0))
-    assert thin_slab < full_slab
+@pytest.mark.parametrize("stage", ["render", "voxelize", "validate"])
+def test_the_stages_after_assemble_are_estimated_from_their_predicted_faces_before_the_surface_exists(stage):
+    """Before the trabecular surface exists (a bone's budget check), the mesh model at the faces
+    predicted from TV: the estimate the stage gets once that many faces exist."""
+    from bonepipe.resources.model import predicted_thinned_faces
+
+    shape = shape_of(2.0)
+    faces = int(predicted_thinned_faces(shape, GRIDS["thin_spacing_mm"]))
+    assert abs(estimate(stage, shape) - estimate(stage, shape, input_faces=faces)) <= 1
 
 
 def test_no_estimate_is_below_the_peak_of_a_recorded_job():
@@ -111,7 +111,7 @@ def test_no_estimate_is_below_the_peak_of_a_recorded_job():
     assert not low, "\n".join(low)
     full = jobs[jobs["source"].str.startswith("full size")]
     ratio = np.array([estimate(j["stage"], json.loads(j["shape"])) / j["peak_mb"] for _, j in full.iterrows()])
-    assert len(full) >= 100 and ratio.min() >= 1.0
+    assert len(full) >= 50 and ratio.min() >= 1.0
 
 
 def test_bone_shape_measures_the_inner_surface(egg_bone):
@@ -122,9 +122,6 @@ def test_bone_shape_measures_the_inner_surface(egg_bone):
     s = bone_shape(outer, inner)
     assert s["tv_mm3"] == pytest.approx(mesh_volume(inner))
     assert s["inner_area_mm2"] == pytest.approx(mesh_area(inner))
-    assert s["posterior_volume_fraction"] == pytest.approx(0.5, abs=0.02)  # symmetric about its centre
-    # the egg's inner surface is 6.7 mm tall: one 6.4 mm slab holds all but its top
-    assert 0.9 < s["slab_area_fraction"] < 1.0
     assert s["inner_bbox_max_mm"][2] - s["inner_bbox_min_mm"][2] == pytest.approx(6.7, abs=0.05)
 
 

@@ -5,12 +5,13 @@ point of the stage's largest arrays (from the inner surface's or the outer
 surface's bounding box), plus MB per mm^3 of
 trabecular volume TV and per mm^2 of inner surface for the stages whose cost
 is a mesh (the field is evaluated in the bone plus a margin, so the mesh
-grows with TV and, through the margin, with the surface). Two stages see the
-bone's shape too: render (until its trabecular surface exists) scales with the part behind its cut-away plane and
-voxelize with its fullest slab. Every measure comes from the bone's
-``shape.json`` (:func:`bonepipe.resources.shape.bone_shape`); clip and
+grows with TV and, through the margin, with the surface). The stages after
+assemble (:data:`MESH_MODEL`) follow the faces of the trabecular surface they
+read and the voxels of the label volume. Every measure comes from the bone's
+``shape.json`` (:func:`bonepipe.resources.shape.bone_shape`) or the face count
+of a stage's mesh input (read from its PLY header); clip and
 assemble switch from the whole Booleans to the band at a face count of the
-surface they cut (read from its PLY header). The coefficients are
+surface they cut. The coefficients are
 fitted to measured peaks by ``bench/memory_model.py``
 (``results/benchmarks.csv`` lists measured peaks beside these estimates);
 Snakemake multiplies them by the attempt number on retries.
@@ -23,19 +24,16 @@ from collections.abc import Sequence
 import numpy as np
 
 # stage: (base MB, MB per million grid points, grid, MB per mm^3 of TV, MB per mm^2 of inner
-# surface, MB per mm^3 of TV in voxelize's fullest slab), fitted by bench/memory_model.py --fit to
-# logged peaks (every estimate >= 1.1 x its peak; fits and ratios: docs/performance.md)
+# surface), fitted by bench/memory_model.py --fit to logged peaks (every estimate >= 1.1 x its peak;
+# fits and ratios: docs/performance.md)
 _MODEL = {
-    "prepare": (410, 0.00, "field", 0.0000, 0.0013, 0.0),  # base +175: 355-371 MB at 948b3d0
-    "field": (332, 7.23, "field", 0.0000, 0.0000, 0.0),
-    "iso": (396, 3.99, "field", 0.0175, 0.0231, 0.0),
-    "clip": (894, 0.00, "field", 0.0050, 0.1753, 0.0),  # the band path; see clip_mem_mb
-    "repair": (249, 0.00, "field", 0.0847, 0.0518, 0.0),
-    "thin": (604, 0.00, "thin", 0.0983, 0.1011, 0.0),
-    "assemble": (530, 0.00, "thin", 0.0578, 0.2709, 0.0),  # the band path (base +163: 0.07 mm runs)
-    "render": (1062, 0.00, "thin", 0.2681, 0.0000, 0.0),  # TV behind the cut-away plane
-    "voxelize": (319, 0.71, "voxel", 0.0586, 0.0479, 0.1628),  # + TV of the fullest slab
-    "validate": (650, 1.77, "voxel", 0.0832, 0.0000, 0.0),  # base +67: 0.07 mm runs peaked 6 % over
+    "prepare": (410, 0.00, "field", 0.0000, 0.0013),  # base +175: 355-371 MB at 948b3d0
+    "field": (332, 7.23, "field", 0.0000, 0.0000),
+    "iso": (396, 3.99, "field", 0.0175, 0.0231),
+    "clip": (894, 0.00, "field", 0.0050, 0.1753),  # the band path; see clip_mem_mb
+    "repair": (249, 0.00, "field", 0.0847, 0.0518),
+    "thin": (604, 0.00, "thin", 0.0983, 0.1011),
+    "assemble": (530, 0.00, "thin", 0.0578, 0.2709),  # the band path (base +163: 0.07 mm runs)
 }
 
 # what a job needs beside its stage: the snakemake process that runs it (two on a cluster, the batch
@@ -53,13 +51,11 @@ KERNEL_STAGES = ("field", "clip", "repair", "thin", "assemble", "render", "valid
 # iso's estimate is at least field's on the same grid times this
 ISO_OVER_FIELD = 1.1
 
-# the stages the model estimates (the others get a fixed mem_mb in the rules)
-MODELLED_STAGES = tuple(_MODEL)
 
 # the thinning grid the coefficients were fitted at: the thinned surface's faces go as
 # (this / thin_spacing_mm)^2, and with them the mesh terms of the stages that hold it
 FITTED_THIN_SPACING_MM = 0.1
-THINNED_MESH_STAGES = ("thin", "assemble", "render", "voxelize", "validate")
+THINNED_MESH_STAGES = ("thin", "assemble")
 
 
 # clip's whole Boolean (below its band threshold): 305 MB + 0.67 MB per thousand predicted iso
@@ -134,12 +130,12 @@ MESH_MODEL = {
     "render": (911.0, 56.5, 0.0),
 }
 
+# the stages the model estimates (the others get a fixed mem_mb in the rules)
+MODELLED_STAGES = (*_MODEL, *MESH_MODEL)
+
 # tune without a Conn.D target links its input to its output: the interpreter and imports only
 # (157 MB logged on T6)
 TUNE_LINK_MB = 200
-
-# voxelize's slab (64 planes, bonepipe.stages.voxelize) at the default 0.1 mm voxels
-VOXELIZE_SLAB_MM = 6.4
 
 # planes of the thinning grid held at once: a slab and its halo (bonepipe.stages.thin defaults)
 THIN_SLAB_PLANES = 64 + 2 * 8
@@ -173,14 +169,12 @@ def grid_points(
     return float(np.prod(np.maximum(ext, spacing_mm) / spacing_mm + 1))
 
 
-def stage_grid_points(
-    stage: str, shape: dict, field_spacing_mm: float, thin_spacing_mm: float, voxel_size_mm: float
-) -> float:
-    """Points of the largest grid a stage holds at once.
+def stage_grid_points(stage: str, shape: dict, field_spacing_mm: float, thin_spacing_mm: float) -> float:
+    """Points of the largest grid a stage of :data:`_MODEL` holds at once.
 
-    The field's grid over the inner surface's box; the labels' over the outer
-    surface's box; for thin, one slab of its grid (the box's cross-section
-    times the slab and its halo planes, see :mod:`bonepipe.stages.thin`).
+    The field's grid over the inner surface's box; for thin, one slab of its
+    grid (the box's cross-section times the slab and its halo planes, see
+    :mod:`bonepipe.stages.thin`).
 
     Parameters
     ----------
@@ -193,8 +187,6 @@ def stage_grid_points(
         Spacing of the field's grid (mm).
     thin_spacing_mm : float
         Spacing of the thinning grid (mm).
-    voxel_size_mm : float
-        Voxel size of the label volume (mm).
 
     Returns
     -------
@@ -203,59 +195,13 @@ def stage_grid_points(
         one slab of it for thin.
     """
     grid = _MODEL[stage][2]
-    spacing = {"field": field_spacing_mm, "thin": thin_spacing_mm, "voxel": voxel_size_mm}[grid]
-    box = "outer" if grid == "voxel" else "inner"
-    lo, hi = shape[f"{box}_bbox_min_mm"], shape[f"{box}_bbox_max_mm"]
+    spacing = {"field": field_spacing_mm, "thin": thin_spacing_mm}[grid]
+    lo, hi = shape["inner_bbox_min_mm"], shape["inner_bbox_max_mm"]
     points = grid_points(lo, hi, spacing)
     if grid == "thin":
         nz = (float(hi[2]) - float(lo[2]) + 1.0) / spacing + 1
         points *= min(1.0, THIN_SLAB_PLANES / nz)
     return points
-
-
-def stage_tv_mm3(stage: str, shape: dict) -> float:
-    """The trabecular volume (mm^3) a stage's estimate scales with.
-
-    TV for every stage but render, which holds in VTK only the part of the
-    bone behind its cut-away plane: TV times the bone's
-    ``posterior_volume_fraction``.
-
-    Parameters
-    ----------
-    stage : str
-        Rule name.
-    shape : dict
-        The bone's ``shape.json``: ``tv_mm3`` and, for render,
-        ``posterior_volume_fraction``.
-
-    Returns
-    -------
-    float
-        The volume (mm^3).
-    """
-    tv = float(shape["tv_mm3"])
-    if stage == "render":
-        tv *= float(shape["posterior_volume_fraction"])
-    return tv
-
-
-def fullest_slab_tv_mm3(shape: dict) -> float:
-    """TV (mm^3) times the bone's ``slab_area_fraction``: what voxelize holds at once.
-
-    Voxelize scan-converts slab by slab, so its memory follows the fullest
-    slab (:func:`bonepipe.resources.shape.largest_slab_area_fraction`).
-
-    Parameters
-    ----------
-    shape : dict
-        The bone's ``shape.json``: ``tv_mm3`` and ``slab_area_fraction``.
-
-    Returns
-    -------
-    float
-        The volume (mm^3).
-    """
-    return float(shape["tv_mm3"]) * float(shape["slab_area_fraction"])
 
 
 def estimate_mem_mb(
@@ -298,7 +244,8 @@ def estimate_mem_mb(
         (:func:`thinned_faces_per_repaired_face`), for assemble's band (the
         thinned surface) :data:`ASSEMBLE_BAND_MODEL`'s, from their count, and
         for voxelize, validate and render (the trabecular surface)
-        :data:`MESH_MODEL`'s, from them and the label voxels.
+        :data:`MESH_MODEL`'s, from them and the label voxels (without it,
+        from :func:`predicted_thinned_faces`).
     tuning : bool
         For tune: whether the bone's type has a Conn.D target (without one the
         stage only links its input to its output).
@@ -320,17 +267,27 @@ def estimate_mem_mb(
         if not tuning:
             return TUNE_LINK_MB * attempt
         return tune_mem_mb(shape, thin_spacing_mm=thin_spacing_mm, attempt=attempt, input_faces=input_faces)
+    if stage in MESH_MODEL:
+        # before the trabecular surface exists (a bone's budget check at its field stage) its
+        # faces are predicted from TV
+        faces = input_faces if input_faces is not None else predicted_thinned_faces(shape, thin_spacing_mm)
+        base, per_mface, per_mvoxel = MESH_MODEL[stage]
+        voxels = grid_points(shape["outer_bbox_min_mm"], shape["outer_bbox_max_mm"], voxel_size_mm)
+        mb = base + per_mface * faces / 1e6 + per_mvoxel * voxels / 1e6
+        if stage in KERNEL_STAGES:
+            mb += KERNELS_MB
+        return int(np.ceil(mb * attempt))
     if stage not in _MODEL:
         raise ValueError(f"unknown stage {stage!r}")
     if stage in ("clip", "assemble") and band_min_faces is None:
         raise ValueError(f"{stage}: band_min_faces is needed")
-    base, per_point, grid, per_tv, per_area, per_slab_tv = _MODEL[stage]
+    base, per_point, grid, per_tv, per_area = _MODEL[stage]
     if stage in THINNED_MESH_STAGES:
         per_tv, per_area = (per_tv * face_density(thin_spacing_mm), per_area * face_density(thin_spacing_mm))
-    points = stage_grid_points(stage, shape, field_spacing_mm, thin_spacing_mm, voxel_size_mm)
-    tv = stage_tv_mm3(stage, shape)
+    points = stage_grid_points(stage, shape, field_spacing_mm, thin_spacing_mm)
+    tv = float(shape["tv_mm3"])
     area = float(shape["inner_area_mm2"])
-    mb = base + per_point * points / 1e6 + per_tv * tv + per_area * area + per_slab_tv * fullest_slab_tv_mm3(shape)
+    mb = base + per_point * points / 1e6 + per_tv * tv + per_area * area
     if stage == "iso":
         # iso holds the field's grid as field does, and contours it: at least field's estimate
         # times ISO_OVER_FIELD (the real rib 6's iso peaked 1.08 x its field, over the iso model)
@@ -345,16 +302,12 @@ def estimate_mem_mb(
         mb = THIN_BASE_MB + THIN_MB_PER_MFACE_MADE * made / 1e6
         if bv_tv_target_pct is not None:
             mb = max(mb, TARGETED_THIN_MB_PER_MFACE_REPAIRED * input_faces / 1e6)
-    if input_faces is not None and stage in MESH_MODEL:
-        base, per_mface, per_mvoxel = MESH_MODEL[stage]
-        voxels = grid_points(shape["outer_bbox_min_mm"], shape["outer_bbox_max_mm"], voxel_size_mm)
-        mb = base + per_mface * input_faces / 1e6 + per_mvoxel * voxels / 1e6
     if stage == "assemble":
         if input_faces is not None:
             base, a, b = ASSEMBLE_BAND_MODEL
             mb = base + (a + b * area / float(shape["tv_mm3"])) * input_faces / 1e6
         mb = _two_regimes_mb(
-            THIN_FACES_PER_MM3 * face_density(thin_spacing_mm) * tv,
+            predicted_thinned_faces(shape, thin_spacing_mm),
             band_min_faces,
             mb,
             _ASSEMBLE_WHOLE_BASE_MB,
@@ -364,6 +317,24 @@ def estimate_mem_mb(
     if stage in KERNEL_STAGES:
         mb += KERNELS_MB
     return int(np.ceil(mb * attempt))
+
+
+def predicted_thinned_faces(shape: dict, thin_spacing_mm: float) -> float:
+    """Faces the thinned surface of a bone is expected to have at most, from its TV.
+
+    Parameters
+    ----------
+    shape : dict
+        The bone's ``shape.json`` (``tv_mm3``).
+    thin_spacing_mm : float
+        Grid spacing of the thinned surface (mm).
+
+    Returns
+    -------
+    float
+        :data:`THIN_FACES_PER_MM3` x :func:`face_density` x TV.
+    """
+    return THIN_FACES_PER_MM3 * face_density(thin_spacing_mm) * float(shape["tv_mm3"])
 
 
 def face_density(thin_spacing_mm: float) -> float:
@@ -409,8 +380,7 @@ def tune_mem_mb(shape: dict, *, thin_spacing_mm: float, attempt: int = 1, input_
         Megabytes, rounded up.
     """
     thin = estimate_mem_mb("thin", shape, field_spacing_mm=0.2, thin_spacing_mm=thin_spacing_mm, voxel_size_mm=0.1)
-    predicted = THIN_FACES_PER_MM3 * face_density(thin_spacing_mm) * stage_tv_mm3("assemble", shape)
-    faces = max(predicted, input_faces or 0)
+    faces = max(predicted_thinned_faces(shape, thin_spacing_mm), input_faces or 0)
     return int(np.ceil((thin + _ASSEMBLE_WHOLE_BASE_MB + _ASSEMBLE_WHOLE_MB_PER_MFACE * faces / 1e6) * attempt))
 
 
