@@ -172,8 +172,8 @@ def bone_priority(wildcards):
 
 
 def mem_mb(stage):
-    """mem_mb from the bone's shape.json (for clip and assemble also the face count of the
-    surface they cut, once it exists), grown on each retry."""
+    """mem_mb from the bone's shape.json and its type's field (for the stages with a mesh input also
+    that mesh's face count, once it exists), grown on each retry."""
 
     def estimate(wildcards, attempt):
         shape = bone_shape_json(wildcards.bone)
@@ -192,6 +192,8 @@ def mem_mb(stage):
             input_faces=faces,
             tuning=bone_param("conn_d_target_mm3")(wildcards) is not None,
             bv_tv_target_pct=bone_setting(wildcards, "bv_tv_target_pct"),
+            wavelength_mm=bone_param("wavelength_mm")(wildcards),
+            volume_fraction=bone_param("volume_fraction")(wildcards),
         )
 
     return estimate

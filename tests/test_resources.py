@@ -203,3 +203,60 @@ def test_the_figures_estimate_is_within_its_band_of_measured_peaks(n_bones, peak
     # the figures job over the ten-bone validation build's display copies (159-230 k faces each),
     # and over five copies of each (8bf8558+)
     assert 1.1 <= figures_mem_mb(n_bones, 200_000) / peak_mb <= 1.5
+
+
+def test_the_excursion_surface_density_is_the_reference_formula():
+    """S_V = 2.309 exp(-xi^2 / 2) / L (../shared/reference/grf-excursion-sets.md), xi from Eq. (2)."""
+    from bonepipe.randomfield import iso_level
+    from bonepipe.resources.model import excursion_surface_density
+
+    for wavelength, fraction in ((0.62, 0.7), (0.65, 0.5), (1.0, 0.2)):
+        xi = iso_level(fraction)
+        assert excursion_surface_density(wavelength, fraction) == pytest.approx(
+            2.309 * np.exp(-xi * xi / 2) / wavelength, rel=1e-3
+        )
+    with pytest.raises(ValueError):
+        excursion_surface_density(0.0, 0.5)
+
+
+def test_the_predicted_thinned_faces_bound_those_of_the_full_size_validation_build():
+    """From each type's field, the faces thin made on the ten full-size bones, 1.0-1.3 x over each."""
+    from bonepipe.config import bone_type_settings, with_defaults
+    from bonepipe.resources.model import predicted_thinned_faces
+
+    config = with_defaults({"bone_sheet": "config/torso.tsv"})
+    sheet = pd.read_csv(DATA.parents[1] / "config" / "torso.tsv", sep="\t", comment="#").set_index("name")
+    jobs = pd.read_csv(DATA / "recorded_jobs.csv")
+    built = jobs[(jobs["source"] == "validation_full_2026-12-23") & (jobs["stage"] == "assemble")]
+    assert len(built) == 10
+    for _, job in built.iterrows():
+        field = bone_type_settings(config, sheet.loc[job["bone"], "type"])
+        predicted = predicted_thinned_faces(
+            json.loads(job["shape"]), 0.07, field["wavelength_mm"], field["volume_fraction"]
+        )
+        assert 1.0 <= predicted / job["input_faces"] <= 1.3, job["bone"]
+
+
+def test_the_budget_check_estimates_from_the_field_bound_the_full_size_peaks():
+    """Before any mesh exists (the bone's budget check), the estimates from its type's field bound
+    the peaks of the ten full-size bones' mesh stages, and by no more than 1.8 x."""
+    from bonepipe.config import bone_type_settings, with_defaults
+
+    config = with_defaults({"bone_sheet": "config/torso.tsv"})
+    sheet = pd.read_csv(DATA.parents[1] / "config" / "torso.tsv", sep="\t", comment="#").set_index("name")
+    jobs = pd.read_csv(DATA / "recorded_jobs.csv")
+    built = jobs[
+        jobs["source"].isin(["validation_full_2026-12-23", "render_b0c77bf_2026-12-24"])
+        & jobs["stage"].isin(["thin", "assemble", "voxelize", "validate", "render"])
+    ]
+    assert len(built) == 50
+    for _, job in built.iterrows():
+        field = bone_type_settings(config, sheet.loc[job["bone"], "type"])
+        mb = estimate(
+            job["stage"],
+            json.loads(job["shape"]),
+            thin_spacing_mm=0.07,
+            wavelength_mm=field["wavelength_mm"],
+            volume_fraction=field["volume_fraction"],
+        )
+        assert 1.0 <= mb / job["peak_mb"] <= 1.8, (job["bone"], job["stage"], mb, job["peak_mb"])

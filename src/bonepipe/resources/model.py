@@ -70,6 +70,13 @@ CLIP_SURELY_BAND = 1.25
 # the fitted 0.1 mm grid: about 780 with the 2026-12-19 types, up to 1,470 (3,003 at 0.07 mm,
 # 35 % rib) with the 0.07 mm grid's calibrated types, which keep more of the network
 THIN_FACES_PER_MM3 = 1500.0
+# with the bone type's wavelength and volume fraction the thinned faces follow the expected surface
+# of the excursion set {G > xi} inside TV: S_V = (2 / pi) sqrt(lambda) exp(-xi^2 / 2), lambda =
+# (2 pi / L)^2 / 3 (../shared/reference/grf-excursion-sets.md; a girdle or cone of wave vectors
+# lowers it), times faces per mm^2 of it at the fitted grid: 612 at 0.07 mm read 1.07-1.24 x the
+# thinned faces of the ten full-size bones of the validation build (thinning keeps 0.83-0.96 of
+# that surface, at 570-605 faces per mm^2)
+THIN_FACES_PER_MM2_OF_EXCURSION = 300.0
 _ASSEMBLE_WHOLE_BASE_MB = 300.0
 _ASSEMBLE_WHOLE_MB_PER_MFACE = 700.0
 
@@ -216,6 +223,8 @@ def estimate_mem_mb(
     input_faces: int | None = None,
     tuning: bool = True,
     bv_tv_target_pct: float | None = None,
+    wavelength_mm: float | None = None,
+    volume_fraction: float | None = None,
 ) -> int:
     """Estimated peak memory (MB) of a stage for one bone.
 
@@ -251,6 +260,11 @@ def estimate_mem_mb(
         stage only links its input to its output).
     bv_tv_target_pct : float, optional
         For thin: the bone's BV/TV target (%), which raises the faces it makes.
+    wavelength_mm, volume_fraction : float, optional
+        The bone type's field: before the thinned surface exists, thin, tune,
+        assemble and the stages after are estimated from the faces
+        :func:`predicted_thinned_faces` expects of it (without them, thin and
+        assemble by their TV terms and the others from TV alone).
 
     Returns
     -------
@@ -263,14 +277,18 @@ def estimate_mem_mb(
         For a stage the model does not know, or clip and assemble without
         ``band_min_faces``.
     """
+    field = {"wavelength_mm": wavelength_mm, "volume_fraction": volume_fraction}
     if stage == "tune":
         if not tuning:
             return TUNE_LINK_MB * attempt
-        return tune_mem_mb(shape, thin_spacing_mm=thin_spacing_mm, attempt=attempt, input_faces=input_faces)
+        return tune_mem_mb(
+            shape, thin_spacing_mm=thin_spacing_mm, attempt=attempt, input_faces=input_faces, field=field
+        )
+    predicted = predicted_thinned_faces(shape, thin_spacing_mm, wavelength_mm, volume_fraction, bv_tv_target_pct)
     if stage in MESH_MODEL:
         # before the trabecular surface exists (a bone's budget check at its field stage) its
-        # faces are predicted from TV
-        faces = input_faces if input_faces is not None else predicted_thinned_faces(shape, thin_spacing_mm)
+        # faces are predicted
+        faces = input_faces if input_faces is not None else predicted
         base, per_mface, per_mvoxel = MESH_MODEL[stage]
         voxels = grid_points(shape["outer_bbox_min_mm"], shape["outer_bbox_max_mm"], voxel_size_mm)
         mb = base + per_mface * faces / 1e6 + per_mvoxel * voxels / 1e6
@@ -297,17 +315,21 @@ def estimate_mem_mb(
         mb = _two_regimes_mb(
             ISO_FACES_PER_MM3 * tv, band_min_faces, mb, _CLIP_WHOLE_BASE_MB, _CLIP_WHOLE_MB_PER_MFACE, input_faces
         )
-    if input_faces is not None and stage == "thin":
-        made = thinned_faces_per_repaired_face(bv_tv_target_pct) * input_faces
+    known_field = wavelength_mm is not None and volume_fraction is not None
+    if stage == "thin" and (input_faces is not None or known_field):
+        # the faces it makes: from the repaired surface it reads, else as predicted
+        repaired = predicted / thinned_faces_per_repaired_face(bv_tv_target_pct) if input_faces is None else input_faces
+        made = thinned_faces_per_repaired_face(bv_tv_target_pct) * repaired
         mb = THIN_BASE_MB + THIN_MB_PER_MFACE_MADE * made / 1e6
         if bv_tv_target_pct is not None:
-            mb = max(mb, TARGETED_THIN_MB_PER_MFACE_REPAIRED * input_faces / 1e6)
+            mb = max(mb, TARGETED_THIN_MB_PER_MFACE_REPAIRED * repaired / 1e6)
     if stage == "assemble":
-        if input_faces is not None:
+        if input_faces is not None or known_field:
             base, a, b = ASSEMBLE_BAND_MODEL
-            mb = base + (a + b * area / float(shape["tv_mm3"])) * input_faces / 1e6
+            faces = predicted if input_faces is None else input_faces
+            mb = base + (a + b * area / float(shape["tv_mm3"])) * faces / 1e6
         mb = _two_regimes_mb(
-            predicted_thinned_faces(shape, thin_spacing_mm),
+            predicted,
             band_min_faces,
             mb,
             _ASSEMBLE_WHOLE_BASE_MB,
@@ -319,8 +341,48 @@ def estimate_mem_mb(
     return int(np.ceil(mb * attempt))
 
 
-def predicted_thinned_faces(shape: dict, thin_spacing_mm: float) -> float:
-    """Faces the thinned surface of a bone is expected to have at most, from its TV.
+def excursion_surface_density(wavelength_mm: float, volume_fraction: float) -> float:
+    """Expected surface per volume (mm^-1) of the solid ``G > xi`` of Eq. (1) and Eq. (2).
+
+    ``S_V = (2 / pi) sqrt(lambda) exp(-xi^2 / 2)`` with ``lambda = (2 pi / L)^2 / 3``,
+    the variance of a directional derivative of an isotropic field of unit
+    variance whose waves have length ``L``; an anisotropic draw of the same
+    wave length has less (the mean of ``sqrt(lambda)`` over directions is at
+    most its isotropic value).
+
+    Parameters
+    ----------
+    wavelength_mm : float
+        The field's wavelength L (mm), > 0.
+    volume_fraction : float
+        The solid's volume fraction D, in (0, 1) (Eq. 2 gives xi).
+
+    Returns
+    -------
+    float
+        S_V (mm^2 of surface per mm^3).
+
+    References
+    ----------
+    Adler and Taylor, Random Fields and Geometry (2007), the Gaussian kinematic
+    formula; ``../shared/reference/grf-excursion-sets.md``.
+    """
+    from ..randomfield import iso_level
+
+    if not wavelength_mm > 0:
+        raise ValueError(f"wavelength must be positive, got {wavelength_mm}")
+    xi = iso_level(volume_fraction)
+    return 2.0 / np.pi * (2.0 * np.pi / wavelength_mm) / np.sqrt(3.0) * np.exp(-0.5 * xi * xi)
+
+
+def predicted_thinned_faces(
+    shape: dict,
+    thin_spacing_mm: float,
+    wavelength_mm: float | None = None,
+    volume_fraction: float | None = None,
+    bv_tv_target_pct: float | None = None,
+) -> float:
+    """Faces the thinned surface of a bone is expected to have at most, before it exists.
 
     Parameters
     ----------
@@ -328,13 +390,26 @@ def predicted_thinned_faces(shape: dict, thin_spacing_mm: float) -> float:
         The bone's ``shape.json`` (``tv_mm3``).
     thin_spacing_mm : float
         Grid spacing of the thinned surface (mm).
+    wavelength_mm, volume_fraction : float, optional
+        The bone type's field (``bone_types``); without them, from TV alone.
+    bv_tv_target_pct : float, optional
+        The bone's BV/TV target (%), which keeps more surface.
 
     Returns
     -------
     float
-        :data:`THIN_FACES_PER_MM3` x :func:`face_density` x TV.
+        :data:`THIN_FACES_PER_MM2_OF_EXCURSION` x :func:`face_density` x
+        S_V (:func:`excursion_surface_density`) x TV, raised for a BV/TV target
+        as :func:`thinned_faces_per_repaired_face` is; without the field,
+        :data:`THIN_FACES_PER_MM3` x :func:`face_density` x TV (1.5-1.9 x the
+        thinned faces of full-size bones).
     """
-    return THIN_FACES_PER_MM3 * face_density(thin_spacing_mm) * float(shape["tv_mm3"])
+    tv = float(shape["tv_mm3"])
+    if wavelength_mm is None or volume_fraction is None:
+        return THIN_FACES_PER_MM3 * face_density(thin_spacing_mm) * tv
+    target = thinned_faces_per_repaired_face(bv_tv_target_pct) / THINNED_PER_REPAIRED_FACE
+    surface = excursion_surface_density(wavelength_mm, volume_fraction) * tv
+    return THIN_FACES_PER_MM2_OF_EXCURSION * face_density(thin_spacing_mm) * surface * target
 
 
 def face_density(thin_spacing_mm: float) -> float:
@@ -355,7 +430,14 @@ def face_density(thin_spacing_mm: float) -> float:
     return (FITTED_THIN_SPACING_MM / thin_spacing_mm) ** 2
 
 
-def tune_mem_mb(shape: dict, *, thin_spacing_mm: float, attempt: int = 1, input_faces: int | None = None) -> int:
+def tune_mem_mb(
+    shape: dict,
+    *,
+    thin_spacing_mm: float,
+    attempt: int = 1,
+    input_faces: int | None = None,
+    field: dict | None = None,
+) -> int:
     """Estimated peak memory (MB) of the tune stage: thin's shape diameter plus a whole Boolean.
 
     Not fitted on recorded jobs yet: the sum of thin's estimate (the shape
@@ -373,14 +455,20 @@ def tune_mem_mb(shape: dict, *, thin_spacing_mm: float, attempt: int = 1, input_
         Snakemake attempt number.
     input_faces : int, optional
         Faces of the thinned surface, when it exists.
+    field : dict, optional
+        ``wavelength_mm`` and ``volume_fraction`` of the bone type's field, for
+        :func:`predicted_thinned_faces`.
 
     Returns
     -------
     int
         Megabytes, rounded up.
     """
-    thin = estimate_mem_mb("thin", shape, field_spacing_mm=0.2, thin_spacing_mm=thin_spacing_mm, voxel_size_mm=0.1)
-    faces = max(predicted_thinned_faces(shape, thin_spacing_mm), input_faces or 0)
+    field = field or {}
+    thin = estimate_mem_mb(
+        "thin", shape, field_spacing_mm=0.2, thin_spacing_mm=thin_spacing_mm, voxel_size_mm=0.1, **field
+    )
+    faces = max(predicted_thinned_faces(shape, thin_spacing_mm, **field), input_faces or 0)
     return int(np.ceil((thin + _ASSEMBLE_WHOLE_BASE_MB + _ASSEMBLE_WHOLE_MB_PER_MFACE * faces / 1e6) * attempt))
 
 
