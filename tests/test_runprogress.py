@@ -45,6 +45,56 @@ def test_progress_lines_count_bones_and_steps_and_name_the_failed_bones():
     assert "".join(line for line in text.splitlines(keepends=True) if not line.startswith("[bonepipe]")) == OUTPUT
 
 
+# Snakemake 9.27's error block names no wildcards, and a job it restarts (retries: 1) fails twice
+RETRIED = """Job stats:
+job          count
+---------  -------
+field            2
+validate         2
+total            4
+
+Error in rule field:
+    message: None
+    jobid: 54
+    input: results/sternum_body/inner.ply, results/sternum_body/work/shape.json
+    output: results/sternum_body/work/field.npz, results/sternum_body/work/waves.npz
+    log: logs/sternum_body/field.log (check log file(s) for error details)
+    shell:
+        python -m bonepipe.cli field --bone sternum_body
+        (command exited with non-zero exit code)
+Logfile logs/sternum_body/field.log:
+Trying to restart job 54.
+Execute 1 jobs...
+
+localrule field:
+    input: results/sternum_body/inner.ply
+    wildcards: bone=sternum_body
+Error in rule field:
+    message: None
+    jobid: 54
+    log: logs/sternum_body/field.log (check log file(s) for error details)
+Logfile logs/sternum_body/field.log:
+Execute 1 jobs...
+
+localrule field:
+    input: results/T1/inner.ply, results/T1/work/shape.json
+    wildcards: bone=T1
+Finished jobid: 12 (Rule: field)
+1 of 4 steps (25%) done
+"""
+
+
+def test_a_failure_is_the_bone_of_its_own_error_block_and_a_retried_job_fails_once():
+    progress = follow(RETRIED.splitlines(keepends=True), lambda text: None, clock=lambda: 0.0)
+    assert progress.failed == {"sternum_body": "field"}  # not T1, whose job came next
+
+
+def test_a_job_that_succeeds_on_its_retry_has_not_failed():
+    first_try = RETRIED.split("localrule field:")[0] + "Finished jobid: 54 (Rule: field)\n"
+    progress = follow(first_try.splitlines(keepends=True), lambda text: None, clock=lambda: 0.0)
+    assert progress.failed == {}
+
+
 def test_a_cohort_counts_every_phantom_s_bones():
     lines = ["Job stats:", "job  count", "---  -----", "small_validate  3", "tall_validate  3", "total  30", ""]
     lines += ["Finished jobid: 9 (Rule: tall_validate)", "1 of 30 steps (3%) done"]

@@ -21,6 +21,10 @@ _STEPS = re.compile(r"^(\d+) of (\d+) steps \(\d+%\) done")
 _FINISHED = re.compile(r"^Finished jobid: (\d+) \(Rule: (\w+)\)")
 _ERROR = re.compile(r"^Error in rule (\w+):")
 _WILDCARD_BONE = re.compile(r"^\s+wildcards:.*\bbone=([^,\s]+)")
+# Snakemake 9 names no wildcards in an error block: the bone is in its log's (or files') path
+_LOG_BONE = re.compile(r"^\s+log: (?:\S*/)?logs/([^/\s]+)/")
+_FILE_BONE = re.compile(r"^\s+(?:input|output): (?:\S*/)?results/([^/\s]+)/")
+_RESTART = re.compile(r"^Trying to restart job \d+")
 
 
 def _is_validate(rule: str) -> bool:
@@ -51,6 +55,8 @@ class RunProgress:
         self.failed: dict[str, str] = {}
         self._in_stats = False
         self._error_rule: str | None = None
+        self._error_bone: str | None = None
+        self._retried: str | None = None  # a failure just recorded, undone if the job is restarted
 
     def feed(self, line: str) -> str | None:
         """Read one line of Snakemake's output; a progress line after a finished job, else None."""
@@ -69,13 +75,22 @@ class RunProgress:
             return None
         error = _ERROR.match(text)
         if error:
-            self._error_rule = error.group(1)
+            self._error_rule, self._error_bone, self._retried = error.group(1), None, None
             return None
-        if self._error_rule:
-            bone = _WILDCARD_BONE.match(text)
-            if bone:
-                self.failed.setdefault(bone.group(1), self._error_rule)
-                self._error_rule = None
+        if self._error_rule and text[:1].isspace():  # the error block's indented lines
+            wildcard = _WILDCARD_BONE.match(text)
+            found = wildcard or (None if self._error_bone else _LOG_BONE.match(text) or _FILE_BONE.match(text))
+            if found:
+                self._error_bone = found.group(1)
+            return None
+        if self._error_rule:  # the block has ended
+            if self._error_bone and self._error_bone not in self.failed:
+                self.failed[self._error_bone] = self._error_rule
+                self._retried = self._error_bone
+            self._error_rule = None
+        if _RESTART.match(text) and self._retried:  # snakemake runs the job again (retries): not failed yet
+            self.failed.pop(self._retried, None)
+            self._retried = None
             return None
         finished = _FINISHED.match(text)
         if finished and _is_validate(finished.group(2)):
