@@ -624,14 +624,17 @@ properties:
       # 517 s): 6/6 on the cube each. The vertebra's 50 deg girdle, not the rule's 60 (the same
       # metrics on the grid, and at 60 only 67 % of a 35 % T6's cubes had their axis within 20 deg
       # of z), at L 0.62 (at 0.6425 the 35 % T6 read Tb.Th 0.173, over 0.17); the rib's at L 0.62, not the rule's 0.5875 with a Conn.D target of 3.5 (untuned the
-      # 35 % rib read 5.24 there; L^-3 brings it to about 4.6 without tune's minutes a round)
+      # 35 % rib read 5.24 there; L^-3 brings it to about 4.6 without tune's minutes a round). The
+      # rib's and clavicle's girdle is 40 deg since 2026-12-24: at 50, 62-67 % of 48 fabric cubes of
+      # a full-size rib had their main axis within 20 deg of the tangent (issue 16 asks 80 %); at 40,
+      # 92 % on the full-size rib_L2, its six metrics inside and within 4 % of 50's (docs/structure.md)
       vertebra:
         $ref: "#/$defs/bone_type"
         default: {wavelength_mm: 0.62, spectral_width: 0.05, cone_half_angle_deg: null, girdle_half_angle_deg: 50, volume_fraction: 0.7, keep_fraction: 0.30}
         description: "Vertebrae (T1-T12, L1-L5; struts along z, superior-inferior)."
       rib:
         $ref: "#/$defs/bone_type"
-        default: {frame: centreline, wavelength_mm: 0.62, spectral_width: 0.05, cone_half_angle_deg: null, girdle_half_angle_deg: 50, volume_fraction: 0.6, keep_fraction: 0.40}
+        default: {frame: centreline, wavelength_mm: 0.62, spectral_width: 0.05, cone_half_angle_deg: null, girdle_half_angle_deg: 40, volume_fraction: 0.6, keep_fraction: 0.40}
         description: Ribs (struts along the rib, in its centreline frame).
       sternum:
         $ref: "#/$defs/bone_type"
@@ -639,7 +642,7 @@ properties:
         description: The sternum.
       clavicle:
         $ref: "#/$defs/bone_type"
-        default: {frame: centreline, wavelength_mm: 0.62, spectral_width: 0.05, cone_half_angle_deg: null, girdle_half_angle_deg: 50, volume_fraction: 0.6, keep_fraction: 0.40}
+        default: {frame: centreline, wavelength_mm: 0.62, spectral_width: 0.05, cone_half_angle_deg: null, girdle_half_angle_deg: 40, volume_fraction: 0.6, keep_fraction: 0.40}
         description: Clavicles (as ribs).
       scapula:
         $ref: "#/$defs/bone_type"
