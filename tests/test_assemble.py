@@ -41,8 +41,11 @@ def test_assembly_in_a_band_equals_whole_booleans(egg_pipeline, egg_assembled):
     assert abs(info["boolean"]["partition_error_mm3"]) < 1e-6 * inner.volume
 
 
-def test_sink_receives_every_mesh_and_nothing_is_kept(egg_pipeline, egg_assembled):
-    # the CLI writes each mesh as soon as it is final: the same meshes, none held in the result
+def test_sink_receives_every_mesh_and_nothing_is_kept(egg_pipeline, egg_assembled, tmp_path):
+    # the CLI writes each mesh as soon as it is final: the same meshes, none held in the result; the
+    # bone as its two parts, written as the same file as the joined surface
+    from bonepipe.io.mesh import MeshParts, save_mesh
+
     outer, inner, _, _, thinned, _ = egg_pipeline
     _, _, whole, whole_info = egg_assembled
     got = {}
@@ -51,6 +54,11 @@ def test_sink_receives_every_mesh_and_nothing_is_kept(egg_pipeline, egg_assemble
     )
     assert meshes == {}
     assert sorted(got) == sorted(whole)
+    assert isinstance(got["bone"], MeshParts)
+    save_mesh(got["bone"], tmp_path / "parts.ply")
+    save_mesh(whole["bone"], tmp_path / "joined.ply")
+    assert (tmp_path / "parts.ply").read_bytes() == (tmp_path / "joined.ply").read_bytes()
+    got["bone"] = got["bone"].to_trimesh()
     for name, mesh in got.items():
         assert len(mesh.faces) == len(whole[name].faces), name
         assert mesh.volume == pytest.approx(whole[name].volume, rel=1e-12), name

@@ -61,6 +61,21 @@ def test_ply_written_in_blocks_is_the_same_file(tmp_path):
             assert np.array_equal(back_v, vertices) and np.array_equal(back_f, faces)
 
 
+def test_ply_parts_are_the_file_of_their_concatenation(tmp_path):
+    """A surface written as parts (one of them with its faces reversed) is the file of the stacked
+    vertices and offset faces, byte for byte, in any block size."""
+    from bonepipe.io.ply import write_ply_parts
+
+    a, b = sphere(1.0, 16), sphere(2.0, 24)
+    faces_b = np.asarray(b.faces)[:, ::-1]
+    joined_v = np.vstack([a.vertices, b.vertices])
+    joined_f = np.vstack([a.faces, faces_b + len(a.vertices)])
+    write_ply_arrays(tmp_path / "joined.ply", joined_v, joined_f)
+    for block in (5, 10**9):
+        write_ply_parts(tmp_path / "parts.ply", [(a.vertices, a.faces), (b.vertices, faces_b)], block=block)
+        assert (tmp_path / "parts.ply").read_bytes() == (tmp_path / "joined.ply").read_bytes()
+
+
 def test_ply_face_count_reads_the_header(tmp_path):
     mesh = trimesh.creation.icosphere(subdivisions=2)
     for encoding in ("binary", "ascii"):

@@ -17,7 +17,7 @@ import trimesh
 from ..mesh.memory import LARGE_FACES, free_dropped_meshes
 from ..mesh.topology import count_edges
 from .files import atomic_write
-from .ply import read_ply_arrays, write_ply_arrays, written_by_bonepipe
+from .ply import read_ply_arrays, write_ply_arrays, write_ply_parts, written_by_bonepipe
 
 MESH_SUFFIXES = (".stl", ".ply", ".obj")
 GZIP_SUFFIX = ".gz"
@@ -195,13 +195,38 @@ def load_mesh_arrays(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(mesh.vertices), np.asarray(mesh.faces, dtype=np.int32)
 
 
-def save_mesh(mesh: trimesh.Trimesh, path: str | os.PathLike) -> None:
+class MeshParts:
+    """One surface held as parts (each ``(vertices, faces)``, faces numbering the part's own vertices).
+
+    The surface is their concatenation: the vertices in order, each part's faces
+    offset by the vertices before it. :func:`save_mesh` writes it so without
+    joining the parts in memory (assemble's bone surface: the outer surface and
+    the marrow's, 100 M faces or more).
+
+    Parameters
+    ----------
+    parts : sequence of (ndarray (n_i, 3), ndarray (m_i, 3))
+        Vertices (mm) and faces of each part (views are kept, not copied).
+    """
+
+    def __init__(self, parts):
+        self.parts = tuple((np.asarray(v), np.asarray(f)) for v, f in parts)
+
+    def to_trimesh(self) -> trimesh.Trimesh:
+        """The joined surface (a copy of every part)."""
+        offsets = np.cumsum([0] + [len(v) for v, _ in self.parts[:-1]])
+        vertices = np.vstack([v for v, _ in self.parts])
+        faces = np.vstack([f + o for (_, f), o in zip(self.parts, offsets)])
+        return trimesh.Trimesh(vertices, faces, process=False)
+
+
+def save_mesh(mesh: trimesh.Trimesh | MeshParts, path: str | os.PathLike) -> None:
     """Write a mesh atomically: binary PLY (:func:`bonepipe.io.ply.write_ply_arrays`) or STL/OBJ by trimesh.
 
     Parameters
     ----------
-    mesh : trimesh.Trimesh
-        The surface (mm).
+    mesh : trimesh.Trimesh or MeshParts
+        The surface (mm); parts are written joined (:func:`bonepipe.io.ply.write_ply_parts`).
     path : str or os.PathLike
         Target file; a ``.ply`` suffix (any case) writes bonepipe's binary PLY,
         any other suffix is written by :meth:`trimesh.Trimesh.export`, which
@@ -209,9 +234,12 @@ def save_mesh(mesh: trimesh.Trimesh, path: str | os.PathLike) -> None:
     """
     with atomic_write(path) as tmp:
         if Path(path).suffix.lower() == ".ply":
-            write_ply_arrays(tmp, mesh.vertices, mesh.faces)
+            if isinstance(mesh, MeshParts):
+                write_ply_parts(tmp, mesh.parts)
+            else:
+                write_ply_arrays(tmp, mesh.vertices, mesh.faces)
         else:
-            mesh.export(tmp)
+            (mesh.to_trimesh() if isinstance(mesh, MeshParts) else mesh).export(tmp)
 
 
 def save_mesh_with_flags(mesh: trimesh.Trimesh, flags: np.ndarray, path: str | os.PathLike) -> None:

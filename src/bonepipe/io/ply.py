@@ -9,6 +9,7 @@ flags), and int32 triangles.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from typing import BinaryIO
 
 import numpy as np
@@ -228,36 +229,64 @@ def write_ply_arrays(
     block : int
         Rows packed and written at a time (the file does not depend on it).
     """
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces)
-    if len(f) > LARGE_FACES:
+    _write_ply(path, [(vertices, faces)], quality, block)
+
+
+def write_ply_parts(
+    path: str | os.PathLike, parts: Sequence[tuple[np.ndarray, np.ndarray]], block: int = 2_000_000
+) -> None:
+    """Write one surface held as parts, as :func:`write_ply_arrays` writes their concatenation.
+
+    The file is the one of the parts' vertices stacked in order and each
+    part's faces offset by the vertices before it, byte for byte, without
+    stacking them in memory (a full-size bone surface is gigabytes).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The PLY file to write.
+    parts : sequence of (vertices (n_i, 3), faces (m_i, 3))
+        Each part's faces number its own vertices from 0.
+    block : int
+        Rows packed and written at a time.
+    """
+    _write_ply(path, parts, None, block)
+
+
+def _write_ply(path, parts, quality, block) -> None:
+    parts = [(np.asarray(v, dtype=np.float64), np.asarray(f)) for v, f in parts]
+    n_v = sum(len(v) for v, _ in parts)
+    n_f = sum(len(f) for _, f in parts)
+    if n_f > LARGE_FACES:
         free_dropped_meshes()
-    coord = "<f4" if is_float32_exact(v) else "<f8"
+    coord = "<f4" if all(is_float32_exact(v) for v, _ in parts) else "<f8"
     fields = [("x", coord), ("y", coord), ("z", coord)] + ([("quality", "<f8")] if quality is not None else [])
-    header = ["ply", "format binary_little_endian 1.0", "comment bonepipe", f"element vertex {len(v)}"]
+    header = ["ply", "format binary_little_endian 1.0", "comment bonepipe", f"element vertex {n_v}"]
     header += [f"property {'float' if dtype == '<f4' else 'double'} {name}" for name, dtype in fields]
-    header += [f"element face {len(f)}", "property list uchar int vertex_indices", "end_header"]
+    header += [f"element face {n_f}", "property list uchar int vertex_indices", "end_header"]
     if quality is not None:
         quality = np.asarray(quality, dtype=np.float64)
     with open(path, "wb") as fh:
         fh.write(("\n".join(header) + "\n").encode("ascii"))
         # the records are packed a block of rows at a time: the same bytes as whole-array records,
         # without a packed copy of a surface of a hundred million faces (1.7 GB) beside it
-        vdata = np.empty(min(len(v), block), dtype=fields)
-        for start in range(0, len(v), block):
-            part = vdata[: len(v[start : start + block])]
-            part["x"], part["y"], part["z"] = (
-                v[start : start + block, 0],
-                v[start : start + block, 1],
-                v[start : start + block, 2],
-            )
-            if quality is not None:
-                part["quality"] = quality[start : start + block]
-            part.tofile(fh)
+        vdata = np.empty(min(n_v, block), dtype=fields)
+        for v, _ in parts:
+            for start in range(0, len(v), block):
+                rows = v[start : start + block]
+                part = vdata[: len(rows)]
+                part["x"], part["y"], part["z"] = rows[:, 0], rows[:, 1], rows[:, 2]
+                if quality is not None:
+                    part["quality"] = quality[start : start + block]
+                part.tofile(fh)
         del vdata
-        fdata = np.empty(min(len(f), block), dtype=[("n", "u1"), ("i", "<i4", 3)])
+        fdata = np.empty(min(n_f, block), dtype=[("n", "u1"), ("i", "<i4", 3)])
         fdata["n"] = 3
-        for start in range(0, len(f), block):
-            part = fdata[: len(f[start : start + block])]
-            part["i"] = f[start : start + block]
-            part.tofile(fh)
+        offset = 0
+        for v, f in parts:
+            for start in range(0, len(f), block):
+                rows = f[start : start + block]
+                part = fdata[: len(rows)]
+                part["i"] = rows + offset if offset else rows
+                part.tofile(fh)
+            offset += len(v)

@@ -25,9 +25,9 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 
-import numpy as np
 import trimesh
 
+from ..io.mesh import MeshParts
 from ..mesh.boolean import banded_booleans
 from ..mesh.convert import from_manifold, to_manifold
 from ..mesh.memory import free_dropped_meshes
@@ -70,7 +70,10 @@ def assemble_bone(
         slivers) are removed from every output.
     sink : callable(name, mesh), optional
         Receives each mesh as soon as it is final, which is then not kept
-        (memory: the big meshes are not all held at once).
+        (memory: the big meshes are not all held at once); the bone as a
+        :class:`bonepipe.io.mesh.MeshParts` of the outer surface and the
+        marrow's turned inside out (:func:`bonepipe.io.mesh.save_mesh` writes it
+        joined).
     release_anchored : bool
         Empty ``anchored`` once the Booleans have their copy of it (for a
         caller that gives it up: its vertices are then not held twice).
@@ -166,18 +169,14 @@ def assemble_bone(
     # surface (inside the inner one), so that difference is the outer surface plus the
     # marrow's surface turned inside out: no Boolean, and it shares the marrow's vertices
     step("bone and cortical")
-    total = trimesh.Trimesh(
-        np.vstack([outer.vertices, marrow.vertices]),
-        np.vstack([outer.faces, marrow.faces[:, ::-1] + len(outer.vertices)]),
-        process=False,
-    )
-    del marrow
-    free_dropped_meshes()
-    # its measures follow from those of its two disjoint parts (no pass over the joined surface)
+    # its measures follow from those of its two disjoint parts (no pass over the joined surface),
+    # and a sink gets the two parts, which it writes joined without a joined copy in memory
     info["bone"] = _outer_minus_inner_stats(surface_stats(outer), info["marrow"])
     info["bone"]["slivers_dropped"] = 0
+    total = MeshParts([(outer.vertices, outer.faces), (marrow.vertices, marrow.faces[:, ::-1])])
+    del marrow
     if sink is None:
-        meshes["bone"] = total
+        meshes["bone"] = total.to_trimesh()
     else:
         sink("bone", total)
     del total
