@@ -36,10 +36,12 @@ rule render:
         cli=BONEPIPE,
         closeup=config["report"]["closeup_mm"],
         preview_faces=config["report"]["preview_faces"],
+        axes=lambda wildcards: bone_axes(wildcards.bone),
     shell:
         "{params.cli} render --bone {wildcards.bone} --cortical {input.cortical} --trabecular {input.trabecular}"
         " --marrow {input.marrow} --cutaway {output.cutaway} --thickness {output.thickness}"
-        " --preview {output.preview} --closeup-mm {params.closeup} --preview-faces {params.preview_faces} --log {log}"
+        " --preview {output.preview} --closeup-mm {params.closeup} --preview-faces {params.preview_faces}"
+        " --axes {params.axes} --log {log}"
 
 
 rule figures:

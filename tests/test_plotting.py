@@ -125,6 +125,23 @@ def test_the_cutaway_draws_a_fine_surface_at_its_pixel_scale():
     assert np.array_equal(part_v, v) and np.array_equal(part_f, f)
 
 
+def test_the_cutaway_keeps_the_posterior_half_in_either_frame():
+    """In a frame whose +y is posterior (LPS, the BodyParts3D bones) the cut-away keeps y >= the cut,
+    the mirror of what it keeps where +y is anterior (LAS, the built-in torso)."""
+    from bonepipe.plotting import anterior_y, posterior_part
+
+    assert anterior_y("LAS") == 1.0 and anterior_y("lps") == -1.0 and anterior_y("RAS") == 1.0
+    with pytest.raises(ValueError):
+        anterior_y("LSA")
+    ball = from_manifold(Manifold.sphere(10.0, 64))
+    mirrored = ball.copy()
+    mirrored.vertices[:, 1] *= -1.0
+    las_v, las_f = posterior_part(ball, 0.0, anterior_y("LAS"))
+    lps_v, lps_f = posterior_part(mirrored, 0.0, anterior_y("LPS"))
+    assert las_v[:, 1].max() <= 0.0 and lps_v[:, 1].min() >= 0.0
+    assert np.array_equal(las_f, lps_f) and np.array_equal(las_v * [1.0, -1.0, 1.0], lps_v)
+
+
 def test_first_of_rows_is_numpys_unique_over_rows_on_both_paths():
     from bonepipe.plotting import first_of_rows
 

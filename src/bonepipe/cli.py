@@ -451,6 +451,7 @@ def cmd_render(a: argparse.Namespace) -> None:
             preview_path=preview,
             closeup_mm=a.closeup_mm,
             preview_faces=a.preview_faces,
+            axes=a.axes,
             step=stage_steps("render", {"thickness close-up": 0.3, "cut-away": 0.7}),  # full-size T6: 28 s
         )
 
@@ -807,6 +808,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--preview",
         num("--closeup-mm"),
         num("--preview-faces", int),
+    )
+    f["render"].add_argument(
+        "--axes",
+        type=_axes_code,
+        default="LAS",
+        help="orientation code of the bone's frame (the cut-away removes its anterior half)",
     )
     add(
         "figures",

@@ -44,7 +44,31 @@ def _plotter(size=(900, 700)):
     return plotter
 
 
-def posterior_part(mesh: Surface, y_mm: float) -> tuple[np.ndarray, np.ndarray]:
+def anterior_y(axes: str) -> float:
+    """+1 where a frame's y axis points anterior (LAS, RAS: the built-in torso), -1 posterior (LPS).
+
+    Parameters
+    ----------
+    axes : str
+        Orientation code of the frame (three letters, NIfTI style), e.g. ``"LAS"``.
+
+    Returns
+    -------
+    float
+        +1.0 or -1.0.
+
+    Raises
+    ------
+    ValueError
+        If the code's second letter (its y axis) is not A or P.
+    """
+    code = str(axes).upper()
+    if len(code) != 3 or code[1] not in "AP":
+        raise ValueError(f"axes {axes!r}: its y axis must point anterior (A) or posterior (P)")
+    return 1.0 if code[1] == "A" else -1.0
+
+
+def posterior_part(mesh: Surface, y_mm: float, anterior: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """The faces wholly behind the plane y = ``y_mm`` (a cut along face edges, for display).
 
     Picked with numpy: no clipping of surfaces of tens of millions of faces in
@@ -53,18 +77,22 @@ def posterior_part(mesh: Surface, y_mm: float) -> tuple[np.ndarray, np.ndarray]:
     Parameters
     ----------
     mesh : trimesh.Trimesh or (vertices, faces)
-        The surface (mm, LAS+ torso frame: y anterior).
+        The surface (mm).
     y_mm : float
         Position of the plane along y (mm).
+    anterior : float
+        +1 where +y is anterior (the built-in torso's LAS), -1 where it is
+        posterior (:func:`anterior_y`).
 
     Returns
     -------
     vertices, faces : ndarray
-        The faces whose three vertices have y <= ``y_mm`` (an open surface)
-        and the vertices they use, as :func:`bonepipe.mesh.topology.keep_face_arrays`.
+        The faces whose three vertices lie behind the plane (y <= ``y_mm``
+        where +y is anterior; an open surface) and the vertices they use, as
+        :func:`bonepipe.mesh.topology.keep_face_arrays`.
     """
     vertices, faces = surface_arrays(mesh)
-    behind = vertices[:, 1] <= y_mm
+    behind = vertices[:, 1] <= y_mm if anterior > 0 else vertices[:, 1] >= y_mm
     keep = np.ones(len(faces), dtype=bool)
     for k in range(3):  # per corner: no (m, 3) temporary
         keep &= behind[faces[:, k]]
@@ -131,7 +159,7 @@ def cutaway_pixel_mm(cortical: trimesh.Trimesh, size: tuple[int, int] = CUTAWAY_
 
 
 def cutaway_part(
-    mesh: Surface, cortical: trimesh.Trimesh, size: tuple[int, int] = CUTAWAY_SIZE
+    mesh: Surface, cortical: trimesh.Trimesh, size: tuple[int, int] = CUTAWAY_SIZE, anterior: float = 1.0
 ) -> tuple[np.ndarray, np.ndarray]:
     """What :func:`render_cutaway` draws of a surface: its back half, clustered to about a pixel.
 
@@ -152,6 +180,8 @@ def cutaway_part(
         The cortical shell (mm): the cut and the scale of the figure.
     size : tuple of 2 int
         Image width and height (pixels).
+    anterior : float
+        +1 where the frame's +y is anterior, -1 where it is posterior (:func:`anterior_y`).
 
     Returns
     -------
@@ -159,7 +189,7 @@ def cutaway_part(
         The part to draw (an open surface, mm), float32 vertices where
         lossless and int32 faces.
     """
-    v, f = posterior_part(mesh, float(cortical.bounds.mean(axis=0)[1]))
+    v, f = posterior_part(mesh, float(cortical.bounds.mean(axis=0)[1]), anterior)
     if len(f):
         cell = 0.75 * cutaway_pixel_mm(cortical, size)
         # mean edge of equilateral faces of the same mean area
@@ -178,6 +208,7 @@ def render_cutaway(
     marrow: Surface | Callable[[], Surface],
     path: str | os.PathLike,
     size: tuple[int, int] = CUTAWAY_SIZE,
+    anterior: float = 1.0,
 ) -> None:
     """Cortical shell with its front half removed, trabeculae, marrow half-transparent.
 
@@ -200,12 +231,15 @@ def render_cutaway(
         PNG to write.
     size : tuple of 2 int
         Image width and height (pixels).
+    anterior : float
+        +1 where the frame's +y is anterior (LAS), -1 where it is posterior
+        (LPS, the BodyParts3D bones): the anterior half is removed either way.
     """
     parts = []
     for surface in (trabecular, marrow):
-        parts.append(cutaway_part(surface() if callable(surface) else surface, cortical, size))
+        parts.append(cutaway_part(surface() if callable(surface) else surface, cortical, size, anterior))
         free_dropped_meshes()  # the whole surface, now cut
-    draw_cutaway(cortical, parts[0], parts[1], path, size)
+    draw_cutaway(cortical, parts[0], parts[1], path, size, anterior)
 
 
 def draw_cutaway(
@@ -214,6 +248,7 @@ def draw_cutaway(
     marrow_part: tuple[np.ndarray, np.ndarray],
     path: str | os.PathLike,
     size: tuple[int, int] = CUTAWAY_SIZE,
+    anterior: float = 1.0,
 ) -> None:
     """:func:`render_cutaway` of the parts :func:`cutaway_part` made (a caller that cuts while it holds a surface).
 
@@ -227,17 +262,19 @@ def draw_cutaway(
         PNG to write.
     size : tuple of 2 int
         Image width and height (pixels).
+    anterior : float
+        +1 where the frame's +y is anterior, -1 where it is posterior.
     """
     p = _plotter(size)
     centre = cortical.bounds.mean(axis=0)
-    normal = (0.0, 1.0, 0.0)  # cut away the anterior half (+y)
+    normal = (0.0, anterior, 0.0)  # cut away the anterior half
     shell = to_polydata(cortical).clip(normal=normal, origin=centre, invert=True)
     p.add_mesh(shell, color=CORTEX_COLOUR, opacity=0.35, smooth_shading=True)
     # flat: its faces are about a pixel across, and VTK's smoothed normals of millions of them took
     # a third of the stage
     p.add_mesh(compact_polydata(*trabecular_part), color=BONE_COLOUR)
     p.add_mesh(compact_polydata(*marrow_part), color=MARROW_COLOUR, opacity=0.25)
-    p.view_vector((0.35, 1.0, 0.45), viewup=(0, 0, 1))
+    p.view_vector((0.35, anterior, 0.45), viewup=(0, 0, 1))  # from in front of the cut
     p.reset_camera()
     p.camera.zoom(_CUTAWAY_ZOOM)
     p.add_text("cortical (cut away), trabecular, marrow", font_size=10, color="black")

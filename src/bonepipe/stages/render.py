@@ -11,7 +11,7 @@ import trimesh
 from ..io.ply import write_ply_arrays
 from ..mesh.memory import free_dropped_meshes
 from ..mesh.topology import Surface
-from ..plotting import cutaway_part, display_copy, draw_cutaway, render_thickness_closeup
+from ..plotting import anterior_y, cutaway_part, display_copy, draw_cutaway, render_thickness_closeup
 
 
 def render_bone(
@@ -24,6 +24,7 @@ def render_bone(
     preview_path: str | os.PathLike,
     closeup_mm: float,
     preview_faces: int = 200_000,
+    axes: str = "LAS",
     step: Callable[[str], None] | None = None,
 ) -> None:
     """Render one bone's two report figures, offscreen.
@@ -46,6 +47,9 @@ def render_bone(
         Edge of the thickness-coloured close-up cube (mm).
     preview_faces : int
         About how many faces the display copy keeps.
+    axes : str
+        Orientation code of the bone's frame (the bone sheet's ``axes``): the
+        cut-away removes the anterior half, +y in LAS, -y in LPS.
     step : callable, optional
         ``step(name)`` before each figure, ``"thickness close-up"`` then
         ``"cut-away"`` (:func:`bonepipe.logs.stage_steps`); None: no progress lines.
@@ -59,9 +63,10 @@ def render_bone(
     write_ply_arrays(preview_path, preview.vertices, preview.faces)
     render_thickness_closeup(trabecular, thickness_path, box_mm=closeup_mm)
     step("cut-away")
-    trabecular_part = cutaway_part(trabecular, cortical)
+    anterior = anterior_y(axes)
+    trabecular_part = cutaway_part(trabecular, cortical, anterior=anterior)
     del trabecular
     free_dropped_meshes()
-    marrow_part = cutaway_part(load_marrow(), cortical)
+    marrow_part = cutaway_part(load_marrow(), cortical, anterior=anterior)
     free_dropped_meshes()
-    draw_cutaway(cortical, trabecular_part, marrow_part, cutaway_path)
+    draw_cutaway(cortical, trabecular_part, marrow_part, cutaway_path, anterior=anterior)
