@@ -14,6 +14,7 @@ levels in some channel.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 from pathlib import Path
@@ -29,7 +30,7 @@ from _process import baseline_tree, remove_tree, timed_cli  # noqa: E402
 from bonepipe.config import with_defaults  # noqa: E402
 
 
-def run_render(src: Path, bone_dir: Path, bone: str, out: Path, report: dict) -> tuple[float, float]:
+def run_render(src: Path, bone_dir: Path, bone: str, out: Path, report: dict, axes: str = "LAS") -> tuple[float, float]:
     """The render CLI of the tree at ``src`` on one finished bone; return (wall s, peak RSS MB)."""
     out.mkdir(parents=True, exist_ok=True)
     cmd = ["render", "--bone", bone, "--log", str(out / "render.log")]  # its own log: timed_cli adds none
@@ -43,7 +44,20 @@ def run_render(src: Path, bone_dir: Path, bone: str, out: Path, report: dict) ->
     ):
         cmd += [f"--{flag}", str(path)]
     cmd += ["--closeup-mm", str(report["closeup_mm"]), "--preview-faces", str(report["preview_faces"])]
+    if _takes_axes(src):  # the bone's frame (13e1c84 on); a baseline before it draws as in LAS
+        cmd += ["--axes", axes]
     return timed_cli(cmd, src)
+
+
+def _takes_axes(src: Path) -> bool:
+    """Whether the render CLI of the tree at ``src`` takes ``--axes``."""
+    import subprocess
+
+    env = {**os.environ, "PYTHONPATH": str(src)}
+    out = subprocess.run(
+        [sys.executable, "-m", "bonepipe.cli", "render", "--help"], env=env, capture_output=True, text=True
+    )
+    return "--axes" in out.stdout
 
 
 def image_difference(a: Path, b: Path) -> tuple[float, float]:
@@ -61,6 +75,7 @@ def main() -> None:
     p.add_argument("--baseline", required=True, help="git commit of the baseline code")
     p.add_argument("--from", dest="build", required=True, type=Path, help="a finished build (holds results/)")
     p.add_argument("--bones", nargs="+", default=["T6"])
+    p.add_argument("--axes", default="LAS", help="the bones' frame (the bone sheet's axes: LPS for BodyParts3D)")
     p.add_argument("--work", type=Path, default=None, help="scratch directory (default: a temporary one)")
     args = p.parse_args()
 
@@ -76,7 +91,7 @@ def main() -> None:
                 raise SystemExit(f"{bone_dir}: not a finished bone (no trabecular.ply)")
             runs = {}
             for name, src in (("baseline", tree / "src"), ("now", ROOT / "src")):
-                runs[name] = run_render(src, bone_dir, bone, work / f"out_{name}" / bone, report)
+                runs[name] = run_render(src, bone_dir, bone, work / f"out_{name}" / bone, report, args.axes)
                 print(f"{bone} {name}: {runs[name][0]:.1f} s, peak {runs[name][1]:.0f} MB", flush=True)
             diff = image_difference(*(work / f"out_{name}" / bone / "cutaway.png" for name in ("baseline", "now")))
             rows.append((bone, runs["baseline"], runs["now"], diff))

@@ -808,12 +808,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--preview",
         num("--closeup-mm"),
         num("--preview-faces", int),
-    )
-    f["render"].add_argument(
-        "--axes",
-        type=_axes_code,
-        default="LAS",
-        help="orientation code of the bone's frame (the cut-away removes its anterior half)",
+        ("--axes", {"type": _axes_code}),
     )
     add(
         "figures",
