@@ -60,12 +60,15 @@ def anterior_y(axes: str) -> float:
     Raises
     ------
     ValueError
-        If the code's second letter (its y axis) is not A or P.
+        If ``axes`` is not an orientation code (:func:`bonepipe.io.nifti.ras_matrix`) or its y
+        axis is not A or P.
     """
-    code = str(axes).upper()
-    if len(code) != 3 or code[1] not in "AP":
+    from .io.nifti import ras_matrix
+
+    sign = float(ras_matrix(axes)[1, 1])  # the A row's entry for y: +1, -1, or 0 where y is not A/P
+    if sign == 0.0:
         raise ValueError(f"axes {axes!r}: its y axis must point anterior (A) or posterior (P)")
-    return 1.0 if code[1] == "A" else -1.0
+    return sign
 
 
 def posterior_part(mesh: Surface, y_mm: float, anterior: float = 1.0) -> tuple[np.ndarray, np.ndarray]:

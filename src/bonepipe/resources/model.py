@@ -317,9 +317,10 @@ def estimate_mem_mb(
         )
     known_field = wavelength_mm is not None and volume_fraction is not None
     if stage == "thin" and (input_faces is not None or known_field):
-        # the faces it makes: from the repaired surface it reads, else as predicted
-        repaired = predicted / thinned_faces_per_repaired_face(bv_tv_target_pct) if input_faces is None else input_faces
-        made = thinned_faces_per_repaired_face(bv_tv_target_pct) * repaired
+        # the faces it makes: as many per face of the repaired surface it reads, else as predicted
+        per_repaired = thinned_faces_per_repaired_face(bv_tv_target_pct)
+        made = predicted if input_faces is None else per_repaired * input_faces
+        repaired = made / per_repaired if input_faces is None else input_faces
         mb = THIN_BASE_MB + THIN_MB_PER_MFACE_MADE * made / 1e6
         if bv_tv_target_pct is not None:
             mb = max(mb, TARGETED_THIN_MB_PER_MFACE_REPAIRED * repaired / 1e6)
