@@ -60,6 +60,15 @@ properties:
       refused at its field stage, before any large allocation, with the estimate and what to change
       (the other bones carry on). Empty: snakemake's `--resources mem_mb` where given, else this
       machine's memory; set it on a cluster (its largest node's memory) to have the check there.
+  borrow_idle_cores:
+    type: boolean
+    default: true
+    description: >-
+      thin and tune (the shape diameter and the extraction) also use the cores of their machine that
+      no other process is using, checked every half second: the last bones of a run, a bone built
+      alone and a large job that the memory budget runs by itself use both cores. The rules still
+      ask for one core, so two jobs never oversubscribe two; a cluster job confined to its cores
+      borrows nothing. The results do not depend on it.
   seed:
     type: integer
     minimum: 0

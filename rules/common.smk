@@ -12,6 +12,8 @@ from bonepipe.resources.model import JOB_OVERHEAD_MB, estimate_mem_mb, figures_m
 from bonepipe.resources.runtime import estimate_runtime_min
 
 BONEPIPE = f"PYTHONPATH={SRC}${{PYTHONPATH:+:$PYTHONPATH}} python -m bonepipe.cli"
+# thin and tune also use cores left idle (config borrow_idle_cores)
+IDLE_CORES = "borrow" if config["borrow_idle_cores"] else "off"
 
 
 def workflow_path(path):

@@ -17,13 +17,15 @@ rule thin:
     priority: bone_priority
     conda:
         "../envs/bonepipe.yaml"
-    # one thread: the SDF (most of the stage) casts on one, so on a 2-core machine a 2-thread
-    # job would idle a core another bone's job could use; the extraction uses more where a
-    # cluster profile or --set-threads thin=N gives them
+    # one thread: on a 2-core machine a 2-thread job would wait for, then idle, a core another
+    # bone's job could use; it borrows the other core while that stands idle (borrow_idle_cores),
+    # and uses more where a cluster profile or --set-threads thin=N gives them
     threads: 1
     resources:
         mem_mb=mem_mb("thin"),
         runtime=runtime_min("thin"),
+        # a resource, not a param: the results do not depend on it, so a change reruns nothing
+        idle_cores=IDLE_CORES,
     params:
         cli=BONEPIPE,
         target=bone_param("thickness_target_mm"),
@@ -40,4 +42,4 @@ rule thin:
         "{params.cli} thin --bone {wildcards.bone} --mesh {input.mesh} --anchor {input.anchor} --inner {input.inner}"
         " --waves {input.waves} --out {output.mesh} --info {output.info} --target-mm {params.target}"
         " --mode {params.mode} {params.keep} {params.bv_tv} --rays {params.rays} --cone-deg {params.cone} --sdf-sample-mm {params.sample}"
-        " --spacing-mm {params.spacing} --max-passes {params.passes} --tolerance {params.tolerance} --threads {threads} --log {log}"
+        " --spacing-mm {params.spacing} --max-passes {params.passes} --tolerance {params.tolerance} --threads {threads} --idle-cores {resources.idle_cores} --log {log}"

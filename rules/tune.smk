@@ -18,6 +18,8 @@ rule tune:
     resources:
         mem_mb=mem_mb("tune"),
         runtime=runtime_min("tune"),
+        # a resource, not a param: the results do not depend on it, so a change reruns nothing
+        idle_cores=IDLE_CORES,
     params:
         cli=BONEPIPE,
         target=optional_flag("--conn-d-target-mm3", "conn_d_target_mm3"),
@@ -33,4 +35,4 @@ rule tune:
         " --out {output.mesh} --info {output.info} {params.target} --tolerance {params.tolerance}"
         " --max-rounds {params.rounds} --cut-radius-ratio {params.ratio} --rays {params.rays}"
         " --cone-deg {params.cone} --sdf-sample-mm {params.sample} --margin-mm {params.margin}"
-        " --threads {threads} --log {log}"
+        " --threads {threads} --idle-cores {resources.idle_cores} --log {log}"

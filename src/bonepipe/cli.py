@@ -32,6 +32,19 @@ def _options(a: argparse.Namespace, *names: str, **renamed: str) -> dict:
     return {**{n: getattr(a, n) for n in names}, **{k: getattr(a, v) for k, v in renamed.items()}}
 
 
+# the stages that take a thread count: whether they also use cores their machine leaves idle
+IDLE_CORES = ("--idle-cores", {"choices": ["borrow", "off"], "help": "borrow: also use cores left idle"})
+
+
+def _cores(a: argparse.Namespace):
+    """The threads a stage may use (:class:`bonepipe.cores.CoreBudget`): ``--threads``, and idle cores
+    with ``--idle-cores borrow``."""
+    from .cores import CoreBudget
+
+    a.cores = CoreBudget(a.threads, borrow=a.idle_cores == "borrow")  # main says how it was used
+    return a.cores
+
+
 def _axes_code(text: str) -> str:
     """An orientation code from the command line (``LAS``, ``LPS``, ...), checked, in capitals."""
     from .io.nifti import ras_matrix
@@ -110,13 +123,13 @@ def cmd_field(a: argparse.Namespace) -> None:
             "samples_per_mm",
             "buffer_mm",
             "volume_fraction",
-            "threads",
             global_seed="seed",
             cone_half_angle_deg="cone_deg",
             girdle_half_angle_deg="girdle_deg",
         ),
         restrict_to_bone=not a.full_box,
         frame=frame,
+        threads=a.threads,
         progress=progress_reporter("field"),
     )
     save_npz(a.out, G=f["G"], origin_mm=f["origin_mm"], spacing_mm=f["spacing_mm"], level=f["level"])
@@ -219,7 +232,7 @@ def cmd_thin(a: argparse.Namespace) -> None:
         bone=a.bone,
         progress=step.within,
         step=step,
-        threads=a.threads,
+        threads=_cores(a),
         frame=frame,
         bv_tv_target_pct=a.bv_tv_target_pct,
         inner=load_mesh(a.inner) if a.bv_tv_target_pct is not None else None,
@@ -253,7 +266,7 @@ def cmd_tune(a: argparse.Namespace) -> None:
         margin_mm=a.margin_mm,
         bone=a.bone,
         progress=progress_reporter("tune", every_s=0.0, unit="rounds at most"),
-        threads=a.threads,
+        threads=_cores(a),
     )
     save_mesh(out, a.out)
     write_json(info, a.info)
@@ -720,6 +733,7 @@ def build_parser() -> argparse.ArgumentParser:
         num("--max-passes", int),
         num("--tolerance"),
         num("--threads", int),
+        IDLE_CORES,
     )
     f["thin"].add_argument("--keep-fraction", type=float, default=None, help="s of the proportional rule")
     f["thin"].add_argument(
@@ -740,6 +754,7 @@ def build_parser() -> argparse.ArgumentParser:
         num("--sdf-sample-mm"),
         num("--margin-mm"),
         num("--threads", int),
+        IDLE_CORES,
     )
     f["tune"].add_argument("--conn-d-target-mm3", type=float, default=None, help="Conn.D target (none: no tuning)")
     add(
@@ -934,6 +949,9 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         heartbeat.set()
         gc.unfreeze()
+    cores = getattr(args, "cores", None)
+    if cores is not None and cores.borrow:
+        log.info("%s: %.2f threads allowed on average (idle cores borrowed)", args.stage, cores.mean_threads())
     log.info("%s done in %.1f s, peak memory %.0f MB", args.stage, time.time() - t0, peak_memory_mb())
     return 0
 

@@ -19,11 +19,11 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from scipy.special import erfinv
 
+from .cores import CoreBudget, as_budget
 from .frame import CentrelineFrame
 
 OUTSIDE_VALUE = -20.0  # field value written where the field is not evaluated
@@ -403,7 +403,7 @@ def field_grid(
     active: np.ndarray | None = None,
     block: int = 96,
     eps: float = 1e-7,
-    threads: int = 1,
+    threads: int | CoreBudget = 1,
     progress: Callable[[int, int], None] | None = None,
     frame: CentrelineFrame | None = None,
 ) -> np.ndarray:
@@ -430,9 +430,9 @@ def field_grid(
     eps : float
         NUFFT relative tolerance (with a ``frame``, at least 1e-5, as in
         :func:`field_and_gradient_block`).
-    threads : int
+    threads : int or bonepipe.cores.CoreBudget
         Blocks evaluated in parallel (each NUFFT on one thread, so the result
-        is the same for any number).
+        is the same for any number; a budget may borrow idle cores).
     progress : callable(done, total), optional
         Called after each evaluated block.
     frame : bonepipe.frame.CentrelineFrame, optional
@@ -489,10 +489,9 @@ def field_grid(
             where = None if active is None else active[sl]
             out[sl] = _warped_block(o, size, spacing_mm, q, theta, eps, frame, where=where)
 
-    with ThreadPoolExecutor(max_workers=max(1, threads)) as pool:
-        for n, _ in enumerate(pool.map(run, tasks), 1):
-            if progress is not None:
-                progress(n, len(tasks))
+    for n, _ in enumerate(as_budget(threads).map(run, tasks), 1):
+        if progress is not None:
+            progress(n, len(tasks))
     return out
 
 

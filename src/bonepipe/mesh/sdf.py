@@ -19,12 +19,11 @@ value depends on where the surface sits (``docs/design.md``).
 from __future__ import annotations
 
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
-from contextlib import nullcontext
 
 import numpy as np
 import trimesh
 
+from ..cores import CoreBudget, as_budget
 from ..jit import lazy_njit
 from .convert import to_meshset
 from .nearest import NearestPoints
@@ -106,7 +105,7 @@ def shape_diameter(
     *,
     sample_mm: float = 0.0,
     vertices: np.ndarray | None = None,
-    threads: int = 1,
+    threads: int | CoreBudget = 1,
     progress: Callable[[int, int], None] | None = None,
 ) -> np.ndarray:
     """Per-vertex shape diameter (mm) of a closed, outward-oriented surface.
@@ -132,9 +131,10 @@ def shape_diameter(
     vertices : ndarray of int, optional
         Only these vertices are wanted (only their faces cast); the others
         get 0. The rays still see the whole surface.
-    threads : int
+    threads : int or bonepipe.cores.CoreBudget
         Threads building Embree's BVH and casting batches of rays at once (the
-        compiled loop releases the GIL); the result does not depend on it.
+        compiled loop releases the GIL); a budget that borrows idle cores sets
+        the number batch by batch. The result does not depend on it.
     progress : callable(done, total), optional
         Called after each batch of faces cast from, with the batches done and
         their number.
@@ -185,11 +185,9 @@ def shape_diameter(
 
     batches = [cast_from[s : s + _BATCH_FACES] for s in range(0, len(cast_from), _BATCH_FACES)]
     done = []
-    with (
-        RayScene(local, faces, threads=threads) as scene,
-        ThreadPoolExecutor(max_workers=threads) if threads > 1 else nullcontext() as pool,
-    ):
-        for value in pool.map(cast, batches) if pool is not None else map(cast, batches):  # in order
+    budget = as_budget(threads)
+    with RayScene(local, faces, threads=budget.now()) as scene:
+        for value in budget.map(cast, batches):  # in order
             done.append(value)
             if progress is not None:
                 progress(len(done), len(batches))

@@ -10,6 +10,7 @@ import numpy as np
 import trimesh
 from scipy import ndimage
 
+from ..cores import CoreBudget
 from ..frame import CentrelineFrame
 from ..mesh.rasterize import mesh_to_mask
 from ..randomfield import OUTSIDE_VALUE, bone_seed, field_grid, grid_for_bounds, iso_level, wave_vectors
@@ -32,7 +33,7 @@ def generate_field(
     restrict_to_bone: bool,
     girdle_half_angle_deg: float | None = None,
     frame: CentrelineFrame | None = None,
-    threads: int = 1,
+    threads: int | CoreBudget = 1,
     progress: Callable[[int, int], None] | None = None,
 ) -> dict:
     """The bone's field of Eq. (1) on a grid over its inner cortical surface, and its Eq. (2) level.
@@ -74,8 +75,8 @@ def generate_field(
         frame coordinates, whose third axis (the principal one) is the
         centreline's tangent, so the structure follows the bone. None: the
         world frame about the inner surface's box centre, principal axis z.
-    threads : int
-        Threads of the NUFFT blocks.
+    threads : int or bonepipe.cores.CoreBudget
+        Threads of the NUFFT blocks (a budget may borrow idle cores).
     progress : callable(done, total), optional
         Called after each block.
 

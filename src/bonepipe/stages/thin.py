@@ -37,11 +37,11 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import trimesh
 
+from ..cores import CoreBudget, as_budget
 from ..frame import CentrelineFrame
 from ..mesh.contour import contour_index
 from ..mesh.measure import component_volumes_areas, mesh_volume
@@ -90,7 +90,7 @@ def thin_trabecular(
     bone: str = "bone",
     progress: Callable[[int, int], None] | None = None,
     step: Callable[[str], None] | None = None,
-    threads: int = 1,
+    threads: int | CoreBudget = 1,
     frame: CentrelineFrame | None = None,
     bv_tv_target_pct: float | None = None,
     inner: trimesh.Trimesh | None = None,
@@ -152,9 +152,9 @@ def thin_trabecular(
     step : callable(name), optional
         ``step(name)`` at the start of ``"shape diameter"`` and ``"extraction"``
         (:func:`bonepipe.logs.stage_steps`); None: no step lines.
-    threads : int
-        Threads for the SDF and the extraction; the result is the same for
-        any number.
+    threads : int or bonepipe.cores.CoreBudget
+        Threads for the SDF and the extraction (a budget may borrow idle
+        cores); the result is the same for any number.
     frame : bonepipe.frame.CentrelineFrame, optional
         The bone's curvilinear frame, if its field was drawn in one
         (:func:`bonepipe.stages.field.generate_field`).
@@ -678,7 +678,7 @@ def _thinned_surface(
     slab: int = 64,
     halo_mm: float = 0.5,
     progress=None,
-    threads: int = 1,
+    threads: int | CoreBudget = 1,
     orient: bool = True,
     frame: CentrelineFrame | None = None,
 ) -> tuple[trimesh.Trimesh, bool]:
@@ -715,9 +715,10 @@ def _thinned_surface(
         changed the egg's thinned volume by 1e-4.
     progress : callable(done, total), optional
         Called after each slab.
-    threads : int
+    threads : int or bonepipe.cores.CoreBudget
         Boxes of a slab evaluated at once (and threads of the depth
-        transform); the result is the same for any number, bit for bit.
+        transform; a budget that borrows idle cores sets them box by box);
+        the result is the same for any number, bit for bit.
     orient : bool
         Turn the surface outward if its volume is negative; False: as
         contoured, consistently oriented either way (for a caller that
@@ -736,6 +737,7 @@ def _thinned_surface(
     for tree, d, _ in layers:
         if d.shape != (tree.n,):
             raise ValueError("one displacement per vertex is needed")
+    budget = as_budget(threads)
     origin, shape, spacing = grid_for_bounds(anchor.bounds[0], anchor.bounds[1], 1.0 / spacing_mm, 2 * spacing_mm)
     nx, ny, nz = (int(n) for n in shape)
     d_max = sum(float(d.max()) if d.size else 0.0 for _, d, _ in layers)
@@ -799,7 +801,7 @@ def _thinned_surface(
             # are few in its slab's box, a vertebra's fill it)
             crops = [_halo_crop(sl, halo, bx, by) for sl in boxes]
             per_box = sum((c[0].stop - c[0].start) * (c[1].stop - c[1].start) for c in crops) < bx * by
-            whole = None if per_box else _depth(inside, spacing, depth_cap, z0 - zlo, z1 - zlo, threads)
+            whole = None if per_box else _depth(inside, spacing, depth_cap, z0 - zlo, z1 - zlo, budget.now())
 
             def box_values(sl, c, z0=z0, act_slab=act_slab, xa=xa, ya=ya, inside=inside, whole=whole, zs=z0 - zlo):
                 if whole is None:
@@ -827,13 +829,9 @@ def _thinned_surface(
                 h[~act] = floor
                 return np.maximum(h, floor)
 
-            if threads > 1:  # the NUFFT, numpy and the tree search release the GIL
-                with ThreadPoolExecutor(max_workers=threads) as pool:
-                    for sl, values in zip(boxes, pool.map(box_values, boxes, crops)):
-                        core[sl] = values
-            else:
-                for sl, c in zip(boxes, crops):
-                    core[sl] = box_values(sl, c)
+            # the NUFFT, numpy and the tree search release the GIL
+            for sl, values in zip(boxes, budget.map(box_values, boxes, crops)):
+                core[sl] = values
             del whole, act_slab
         del inside
         zc0 = z0 - (previous is not None)

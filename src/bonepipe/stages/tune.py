@@ -32,6 +32,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from ..cores import CoreBudget
 from ..mesh.convert import from_manifold, to_manifold
 from ..mesh.measure import mesh_volume, vertex_normals
 from ..mesh.repair import repair_mesh
@@ -65,7 +66,7 @@ def tune_connectivity(
     sdf_sample_mm: float,
     margin_mm: float,
     bone: str = "bone",
-    threads: int = 1,
+    threads: int | CoreBudget = 1,
     progress: Callable[[int, int], None] | None = None,
 ) -> tuple[trimesh.Trimesh, dict]:
     """Lower the connectivity density of the trabecular surface to a target by cutting its thinnest necks.
@@ -92,8 +93,8 @@ def tune_connectivity(
         Depth inside the anchor from which Conn.D is measured (mm).
     bone : str
         Bone name for messages.
-    threads : int
-        Threads of the shape diameter.
+    threads : int or bonepipe.cores.CoreBudget
+        Threads of the shape diameter (a budget may borrow idle cores).
     progress : callable(done, total), optional
         Called after each round with the rounds done and ``max_rounds``.
 
