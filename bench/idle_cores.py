@@ -3,7 +3,7 @@
 Builds one bone's thin inputs (torso, prepare, field, iso, clip, repair with this tree), then
 runs the thin stage four times on them, each in its own process:
 
-* alone on the machine, ``--idle-cores off`` and ``--idle-cores borrow``;
+* alone on the machine, ``--most-threads 1`` (off) and ``--most-threads 2`` (borrow);
 * beside another job (a process that keeps one core busy and counts its work),
   ``off`` and ``borrow``: borrowing must then take nothing, so thin's time and the
   other job's rate stay as they are.
@@ -89,7 +89,7 @@ def main() -> None:
             max_passes=thin["max_passes"],
             tolerance=thin["tolerance"],
             threads=1,
-            idle_cores=idle,
+            most_threads=1 if idle == "off" else 2,
             **({"keep_fraction": structure["keep_fraction"]} if structure["keep_fraction"] else {}),
         )
         s, mb = timed_cli(cmd, src, work / f"{name}.log")

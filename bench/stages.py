@@ -268,8 +268,8 @@ def main() -> None:
             stages["validate"] += ["--margin-mm", "0.5", "--check-voxel-mm", "0", "--check-cube-mm", "1"]
         if accepts(src, "validate", "--sdf-sample-mm"):  # before it, every face cast
             stages["validate"] += ["--sdf-sample-mm", str(config["validate"]["sdf_sample_mm"])]
-        if accepts(src, "thin", "--idle-cores"):  # one core, as the baseline (bench/idle_cores.py measures more)
-            stages["thin"] += ["--idle-cores", "off"]
+        if accepts(src, "thin", "--most-threads"):  # one core, as the baseline (bench/idle_cores.py: more)
+            stages["thin"] += ["--most-threads", "1"]
         if accepts(src, "thin", "--inner"):  # the BV/TV target's TV (read only with a target)
             stages["thin"] += ["--inner", str(d / "inner.ply")]
         if accepts(src, "validate", "--waves"):  # the frame, and the fabric in 12 cubes
@@ -292,8 +292,8 @@ def main() -> None:
                 margin_mm=0.5,
                 threads=1,
             )
-            if accepts(src, "tune", "--idle-cores"):
-                tune_cmd += ["--idle-cores", "off"]
+            if accepts(src, "tune", "--most-threads"):
+                tune_cmd += ["--most-threads", "1"]
             if args.conn_d_target is not None:
                 tune_cmd += ["--conn-d-target-mm3", str(args.conn_d_target)]
             stages = dict(list(stages.items())[:2] + [("tune", tune_cmd)] + list(stages.items())[2:])

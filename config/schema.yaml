@@ -67,8 +67,8 @@ properties:
       thin and tune (the shape diameter and the extraction) also use the cores of their machine that
       no other process is using, checked every half second: the last bones of a run, a bone built
       alone and a large job that the memory budget runs by itself use both cores. The rules still
-      ask for one core, so two jobs never oversubscribe two; a cluster job confined to its cores
-      borrows nothing. The results do not depend on it.
+      ask for one core, so two jobs never oversubscribe two; a job uses at most the run's --cores,
+      and a cluster job confined to its cores borrows nothing. The results do not depend on it.
   seed:
     type: integer
     minimum: 0

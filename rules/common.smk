@@ -12,8 +12,6 @@ from bonepipe.resources.model import JOB_OVERHEAD_MB, estimate_mem_mb, figures_m
 from bonepipe.resources.runtime import estimate_runtime_min
 
 BONEPIPE = f"PYTHONPATH={SRC}${{PYTHONPATH:+:$PYTHONPATH}} python -m bonepipe.cli"
-# thin and tune also use cores left idle (config borrow_idle_cores)
-IDLE_CORES = "borrow" if config["borrow_idle_cores"] else "off"
 
 
 def workflow_path(path):
@@ -171,6 +169,12 @@ def bone_priority(wildcards):
     The largest bone's chain of stages is a run's longest, so starting it first shortens the run's tail."""
     shape = bone_shape_json(wildcards.bone)
     return 0 if shape is None else round(shape["tv_mm3"] / 1000.0, 3)
+
+
+def most_threads(wildcards, threads):
+    """Threads thin and tune may use while cores stand idle (config borrow_idle_cores): the run's
+    --cores, so that a run given one core keeps to it; their own threads when not borrowing."""
+    return max(threads, workflow.cores or 1) if config["borrow_idle_cores"] else threads
 
 
 def mem_mb(stage):

@@ -25,7 +25,7 @@ rule thin:
         mem_mb=mem_mb("thin"),
         runtime=runtime_min("thin"),
         # a resource, not a param: the results do not depend on it, so a change reruns nothing
-        idle_cores=IDLE_CORES,
+        most_threads=most_threads,
     params:
         cli=BONEPIPE,
         target=bone_param("thickness_target_mm"),
@@ -42,4 +42,4 @@ rule thin:
         "{params.cli} thin --bone {wildcards.bone} --mesh {input.mesh} --anchor {input.anchor} --inner {input.inner}"
         " --waves {input.waves} --out {output.mesh} --info {output.info} --target-mm {params.target}"
         " --mode {params.mode} {params.keep} {params.bv_tv} --rays {params.rays} --cone-deg {params.cone} --sdf-sample-mm {params.sample}"
-        " --spacing-mm {params.spacing} --max-passes {params.passes} --tolerance {params.tolerance} --threads {threads} --idle-cores {resources.idle_cores} --log {log}"
+        " --spacing-mm {params.spacing} --max-passes {params.passes} --tolerance {params.tolerance} --threads {threads} --most-threads {resources.most_threads} --log {log}"

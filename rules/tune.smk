@@ -19,7 +19,7 @@ rule tune:
         mem_mb=mem_mb("tune"),
         runtime=runtime_min("tune"),
         # a resource, not a param: the results do not depend on it, so a change reruns nothing
-        idle_cores=IDLE_CORES,
+        most_threads=most_threads,
     params:
         cli=BONEPIPE,
         target=optional_flag("--conn-d-target-mm3", "conn_d_target_mm3"),
@@ -35,4 +35,4 @@ rule tune:
         " --out {output.mesh} --info {output.info} {params.target} --tolerance {params.tolerance}"
         " --max-rounds {params.rounds} --cut-radius-ratio {params.ratio} --rays {params.rays}"
         " --cone-deg {params.cone} --sdf-sample-mm {params.sample} --margin-mm {params.margin}"
-        " --threads {threads} --idle-cores {resources.idle_cores} --log {log}"
+        " --threads {threads} --most-threads {resources.most_threads} --log {log}"

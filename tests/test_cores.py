@@ -64,6 +64,8 @@ def test_a_budget_stays_within_granted_and_most(counters):
     b = budget(most=2)
     _write_stat(stat, [(100, 0), (100, 0)])  # both idle (the job itself asleep)
     assert b.now() == 2
+    assert budget(most=8).most == 2  # never more than the cores it may run on
+    assert not budget(most=1).borrow  # a run given one core keeps to it
     assert CoreBudget(3).now() == 3  # a fixed budget: what it was given
     assert as_budget(2).now() == 2 and as_budget(b) is b
     with pytest.raises(ValueError, match="at least one thread"):

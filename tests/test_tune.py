@@ -102,6 +102,6 @@ def test_tune_cli_links_the_surface_without_a_target(tmp_path):
     args = ["tune", "--mesh", str(thinned), "--anchor", str(thinned), "--out", str(out), "--info", str(info)]
     for flag, value in SETTINGS.items():
         args += [f"--{flag.replace('_', '-')}", str(value)]
-    assert main([*args, "--threads", "1", "--idle-cores", "off"]) == 0
+    assert main([*args, "--threads", "1", "--most-threads", "1"]) == 0
     assert os.path.samefile(out, thinned) or out.read_bytes() == thinned.read_bytes()
     assert json.loads(info.read_text())["stopped"] == "no target"

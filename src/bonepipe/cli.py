@@ -32,16 +32,16 @@ def _options(a: argparse.Namespace, *names: str, **renamed: str) -> dict:
     return {**{n: getattr(a, n) for n in names}, **{k: getattr(a, v) for k, v in renamed.items()}}
 
 
-# the stages that take a thread count: whether they also use cores their machine leaves idle
-IDLE_CORES = ("--idle-cores", {"choices": ["borrow", "off"], "help": "borrow: also use cores left idle"})
+# thin and tune: how many threads they may use while cores of their machine stand idle
+MOST_THREADS = ("--most-threads", {"type": int, "help": "threads while cores stand idle (= --threads: none borrowed)"})
 
 
 def _cores(a: argparse.Namespace):
-    """The threads a stage may use (:class:`bonepipe.cores.CoreBudget`): ``--threads``, and idle cores
-    with ``--idle-cores borrow``."""
+    """The threads a stage may use (:class:`bonepipe.cores.CoreBudget`): ``--threads``, and up to
+    ``--most-threads`` while cores stand idle."""
     from .cores import CoreBudget
 
-    a.cores = CoreBudget(a.threads, borrow=a.idle_cores == "borrow")  # main says how it was used
+    a.cores = CoreBudget(a.threads, borrow=a.most_threads > a.threads, most=a.most_threads)  # main reports it
     return a.cores
 
 
@@ -733,7 +733,7 @@ def build_parser() -> argparse.ArgumentParser:
         num("--max-passes", int),
         num("--tolerance"),
         num("--threads", int),
-        IDLE_CORES,
+        MOST_THREADS,
     )
     f["thin"].add_argument("--keep-fraction", type=float, default=None, help="s of the proportional rule")
     f["thin"].add_argument(
@@ -754,7 +754,7 @@ def build_parser() -> argparse.ArgumentParser:
         num("--sdf-sample-mm"),
         num("--margin-mm"),
         num("--threads", int),
-        IDLE_CORES,
+        MOST_THREADS,
     )
     f["tune"].add_argument("--conn-d-target-mm3", type=float, default=None, help="Conn.D target (none: no tuning)")
     add(

@@ -70,7 +70,8 @@ class CoreBudget:
     borrow : bool
         Also use cores that no other process is using. False: always ``granted``.
     most : int, optional
-        At most this many threads (default: the cores of the process's affinity set).
+        At most this many threads (Snakemake's ``--cores``, say), and never more
+        than the cores of the process's affinity set (the default).
     interval_s : float
         The counters are read again at most this often (s); in between, the last
         answer stands.
@@ -102,7 +103,7 @@ class CoreBudget:
         except AttributeError:  # not Linux
             cpus = frozenset(range(os.cpu_count() or 1))
         self.granted = int(granted)
-        self.most = max(self.granted, int(most) if most is not None else len(cpus))
+        self.most = max(self.granted, min(len(cpus), int(most) if most is not None else len(cpus)))
         self.borrow = bool(borrow) and self.most > self.granted
         self.interval_s = float(interval_s)
         self._paths, self._cpus = (stat_path, self_stat_path), cpus
