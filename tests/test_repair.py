@@ -80,6 +80,10 @@ def test_repair_patches_a_local_defect_locally():
     assert "of the cut" in report2["before"]["self_intersection_test"]
     assert report2["before"]["self_intersecting_faces"] > 0 and report2["method"].startswith("local")
     assert repair.is_clean(repair.check_mesh(out2)) and out2.is_watertight
+    # however many faces are flagged (here over the round-off fraction): the local repair first
+    out3, _, report3 = repair.repair_mesh(folded, flags, "ball", cut_radius_mm=None)
+    assert report3["before"]["self_intersecting_faces"] > 1e-3 * len(folded.faces)
+    assert report3["method"].startswith("local") and repair.is_clean(repair.check_mesh(out3))
 
 
 def test_local_repair_refills_holes_without_new_vertices():

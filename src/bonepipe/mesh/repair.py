@@ -271,10 +271,12 @@ def repair_mesh(
     """Repair a surface into a watertight, self-intersection-free 2-manifold.
 
     A surface that is already clean and in one piece is returned as it is
-    (after manifold3d accepts it). A closed, oriented surface whose only defect
-    is at most ``max_round_off_fraction`` of its faces self-intersecting is
-    first repaired locally (module docstring); otherwise, or if that fails,
-    the full procedure runs and the largest component is kept.
+    (after manifold3d accepts it). A closed, oriented 2-manifold whose only
+    defect is self-intersecting faces, however many, is first repaired locally
+    (module docstring); otherwise, or if that fails, the full procedure runs
+    and the largest component is kept. (A real rib's clip left 14,220 flagged
+    faces, 0.15 % of 9.4 M: the full procedure ran 34 minutes and left 610
+    boundary edges; the local repair closed it.)
 
     Parameters
     ----------
@@ -294,8 +296,7 @@ def repair_mesh(
         closed 2-manifold whose only defect is at most this fraction of faces
         flagged as self-intersecting (near-degenerate slivers from Boolean
         round-off), the input is kept and the fact logged and reported
-        (``residual_self_intersecting_faces``). The same limit selects the
-        local repair.
+        (``residual_self_intersecting_faces``).
     cut_radius_mm : float or None
         For a closed, oriented surface with flagged vertices (the clip stage's
         cut along the anchor surface), only the faces within this distance of
@@ -346,7 +347,7 @@ def repair_mesh(
         report.update(surface_stats(mesh))
         return mesh, flags, report
     report["repaired"] = True
-    if _only_round_off(before, len(mesh.faces), max_round_off_fraction) and is_closed_oriented(mesh):
+    if _only_round_off(before, len(mesh.faces), 1.0) and is_closed_oriented(mesh):
         fixed = repair_locally(mesh, flags, bad)
         if fixed is not None:
             out, out_flags = fixed
