@@ -951,7 +951,12 @@ def main(argv: list[str] | None = None) -> int:
         gc.unfreeze()
     cores = getattr(args, "cores", None)
     if cores is not None and cores.borrow:
-        log.info("%s: %.2f threads allowed on average (idle cores borrowed)", args.stage, cores.mean_threads())
+        log.info(
+            "%s: %.2f threads allowed on average (%d granted, more while cores stood idle)",
+            args.stage,
+            cores.mean_threads(),
+            cores.granted,
+        )
     log.info("%s done in %.1f s, peak memory %.0f MB", args.stage, time.time() - t0, peak_memory_mb())
     return 0
 

@@ -27,7 +27,9 @@ import numpy as np
 # surface), fitted by bench/memory_model.py --fit to logged peaks (every estimate >= 1.1 x its peak;
 # fits and ratios: docs/performance.md)
 _MODEL = {
-    "prepare": (410, 0.00, "field", 0.0000, 0.0013),  # base +175: 355-371 MB at 948b3d0
+    # base +175: 355-371 MB at 948b3d0; per area: a surface remeshed at 0.3 mm edges for its offset
+    # (26 faces per mm^2: a real rib 5, 754 MB with its re-patching)
+    "prepare": (410, 0.00, "field", 0.0000, 0.0400),
     "field": (332, 7.23, "field", 0.0000, 0.0000),
     "iso": (396, 3.99, "field", 0.0175, 0.0231),
     "clip": (894, 0.00, "field", 0.0050, 0.1753),  # the band path; see clip_mem_mb

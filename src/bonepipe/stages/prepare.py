@@ -99,7 +99,7 @@ def prepare_bone(
         edge_mm = max(0.3, 1.2 * thickness_mm)
         try:
             remeshed, untangled_remeshed = _untangled(
-                isotropic_remesh(outer, edge_mm, bone=bone), bone, "remeshed outer surface"
+                isotropic_remesh(outer, edge_mm, bone=bone), "remeshed outer surface"
             )
             candidates = (remeshed, outer)
         except BoneError as exc:
@@ -156,7 +156,7 @@ def prepare_bone(
     return outer, inner, anchor, info
 
 
-def _untangled(surface: trimesh.Trimesh, bone: str, what: str, rounds: int = 8) -> tuple[trimesh.Trimesh, int]:
+def _untangled(surface: trimesh.Trimesh, what: str, rounds: int = 8) -> tuple[trimesh.Trimesh, int]:
     """``surface`` with its self-intersecting faces re-patched locally (logged), and how many there were.
 
     The isotropic remeshing can fold a thin part (a real rib 5: 492 of 303 k faces), and the
@@ -178,10 +178,9 @@ def _untangled(surface: trimesh.Trimesh, bone: str, what: str, rounds: int = 8) 
     if first == 0:
         return surface, 0
     if len(bad):
-        log.warning("%s: %d self-intersecting faces of the %s remain after a local repair", bone, len(bad), what)
+        log.warning("%d self-intersecting faces of the %s remain after a local repair", len(bad), what)
     log.info(
-        "%s: %d self-intersecting faces of the %s re-patched locally (%d -> %d faces, volume change %.3f %%)",
-        bone,
+        "%d self-intersecting faces of the %s re-patched locally (%d -> %d faces, volume change %.3f %%)",
         first - len(bad),
         what,
         len(surface.faces),
