@@ -4,6 +4,7 @@ import os
 from types import SimpleNamespace
 
 import pandas as pd
+from snakemake.exceptions import WorkflowError
 
 from bonepipe.config import bone_type_settings, bone_types, check_bone_sheet
 from bonepipe.io.ply import ply_face_count  # NumPy only: cheap to import here
@@ -173,8 +174,15 @@ def bone_priority(wildcards):
 
 def most_threads(wildcards, threads):
     """Threads thin and tune may use while cores stand idle (config borrow_idle_cores): the run's
-    --cores, so that a run given one core keeps to it; their own threads when not borrowing."""
-    return max(threads, workflow.cores or 1) if config["borrow_idle_cores"] else threads
+    --cores, so that a run given one core keeps to it; their own threads when not borrowing, and
+    on a cluster executor, which has no total of cores (its jobs keep to their own)."""
+    if not config["borrow_idle_cores"]:
+        return threads
+    try:
+        cores = workflow.cores
+    except WorkflowError:
+        return threads
+    return max(threads, cores or 1)
 
 
 def mem_mb(stage):

@@ -120,27 +120,3 @@ def test_prepare_offsets_the_given_surface_if_remeshing_fails(monkeypatch, caplo
     assert "ball: isotropic remeshing opened the surface; offsetting the given surface instead" in caplog.text
     assert info["remeshed_faces"] is None and len(outer.faces) == len(sphere(5.0).faces)
     assert len(calls) == 3  # the first try, the given surface, the anchor
-
-
-def test_faces_the_remeshing_folds_are_repatched_locally(monkeypatch, caplog):
-    def first_try_folds(outer, thickness_mm, bone, **kw):
-        if kw.get("max_repair_fraction") == 0.0:
-            raise BoneError(f"{bone}: folds")
-        return inner_cortical_surface(outer, thickness_mm, bone, **kw)
-
-    def remesh_folds(mesh, edge_mm, bone="bone"):
-        # a remeshing that pushes one vertex through the ball: its fan pierces the far side
-        m = trimesh.creation.icosphere(subdivisions=4, radius=6.0)
-        v = m.vertices.copy()
-        v[0] *= -1.1
-        return trimesh.Trimesh(v, m.faces, process=False)
-
-    monkeypatch.setattr(prepare_stage, "inner_cortical_surface", first_try_folds)
-    monkeypatch.setattr(prepare_stage, "isotropic_remesh", remesh_folds)
-    assert len(self_intersecting_faces(remesh_folds(None, 0.3))) > 0
-    with caplog.at_level(logging.INFO, logger="bonepipe"):
-        outer, _, _, info = prepare_bone(sphere(6.0), thickness_mm=0.5, bone="ball")
-    assert info["remeshed_faces"] is not None and info["outer_self_intersecting_faces_repaired"] > 0
-    assert len(self_intersecting_faces(outer)) == 0 and outer.is_watertight
-    assert outer.volume == pytest.approx(sphere(6.0).volume, rel=0.03)
-    assert "self-intersecting faces of the remeshed outer surface re-patched locally" in caplog.text

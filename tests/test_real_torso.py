@@ -146,6 +146,7 @@ def check_prepared(name, mesh, outer, inner, anchor, info):
         assert is_closed_oriented(surface), name
         assert surface.volume > 0, name
     assert len(crossing_faces(inner)) == 0, name
+    assert len(crossing_faces(outer)) == 0, name  # the phantom's outer surface: remeshed ones re-patched
     # inner inside the outer: nothing of it outside (Boolean round-off aside)
     assert (to_manifold(inner) - to_manifold(outer)).volume() < 1e-3 * inner.volume, name
     assert 0.8 < inner.volume / outer.volume < 0.97, name
@@ -154,10 +155,10 @@ def check_prepared(name, mesh, outer, inner, anchor, info):
     assert outer.volume == pytest.approx(mesh.volume, rel=0.01), name
 
 
-# the slow tier prepares all 43 (about 3-4 minutes on one core); rib_R5 (1-2 min), the manubrium (~30 s) and the
-# xiphoid (~5 s) are remeshed; sternum_body loses its 9 slivers, and as its shell crosses itself at 23 faces its
-# remeshed offset fails and the offset of the given shell is repaired (~1 min)
-REMESHED = ("rib_R5", "sternum_manubrium", "sternum_xiphoid")
+# the slow tier prepares all 43 (about 5 minutes on one core); rib_R5 (1-2 min), the manubrium (~30 s), the
+# xiphoid (~5 s) and sternum_body are remeshed; sternum_body loses its 9 slivers, and its remeshed offset, whose
+# self-intersecting faces the whole repair procedure could not remove, is repaired locally since bcbcdcc
+REMESHED = ("rib_R5", "sternum_manubrium", "sternum_xiphoid", "sternum_body")
 FAST = ("T7", "rib_L6", "clavicle_R")
 
 
@@ -172,5 +173,6 @@ def test_real_bone_prepares(name, meshes):
     assert info["sliver_components_removed"] == (7 if name == "sternum_body" else 0)
     assert info["outer"]["n_components"] == 1
     assert (info["remeshed_faces"] is not None) == (name in REMESHED)
-    # the vertebral foramen; sternum_body's crossings close all but one of its shell's 8 handles in the inner surface
-    assert info["inner"]["genus"] == (1 if mesh.euler_number == 0 or name == "sternum_body" else 0)
+    # the vertebral foramen; sternum_body's remeshed shell keeps none of the 8 handles its given shell has
+    # (7 closed by its crossings in the given shell's offset, before bcbcdcc)
+    assert info["inner"]["genus"] == (1 if mesh.euler_number == 0 and name != "sternum_body" else 0)

@@ -28,8 +28,8 @@ import numpy as np
 # fits and ratios: docs/performance.md)
 _MODEL = {
     # base +175: 355-371 MB at 948b3d0; per area: a surface remeshed at 0.3 mm edges for its offset
-    # (26 faces per mm^2: a real rib 5, 754 MB with its re-patching)
-    "prepare": (410, 0.00, "field", 0.0000, 0.0400),
+    # (26 faces per mm^2: a real rib 5, 677 MB)
+    "prepare": (410, 0.00, "field", 0.0000, 0.0300),
     "field": (332, 7.23, "field", 0.0000, 0.0000),
     "iso": (396, 3.99, "field", 0.0175, 0.0231),
     "clip": (894, 0.00, "field", 0.0050, 0.1753),  # the band path; see clip_mem_mb

@@ -9,9 +9,7 @@ import trimesh
 
 from ..errors import BoneError
 from ..mesh.convert import to_manifold
-from ..mesh.intersect import self_intersecting_faces
 from ..mesh.offset import drop_sliver_components, inner_cortical_surface, isotropic_remesh, orient_outward
-from ..mesh.repair import repair_locally
 from ..mesh.surface_check import check_outer_surface, drop_stray_fragments
 from ..mesh.topology import surface_stats
 
@@ -39,8 +37,7 @@ def prepare_bone(
     along the vertex normals (reference paper, Sec. 2.1), the anchor surface
     the offset by half of it. If the offset of the surface as given folds
     (skinny triangles flip), the outer surface is first remeshed isotropically
-    (logged; volume changes by well under 1 %; faces the remeshing made
-    self-intersecting are re-patched locally, logged) and the offset retried; if the
+    (logged; volume changes by well under 1 %) and the offset retried; if the
     remeshing fails (logged), the given surface is offset with repairs.
 
     Parameters
@@ -64,9 +61,7 @@ def prepare_bone(
         Volumes, areas and topology of both surfaces, their bounding boxes (mm),
         the shell volume check (shell volume / (area x thickness)), how many
         sliver components were removed and, if the outer surface was remeshed,
-        its face counts before and after (``remeshed_faces``, else None), and
-        the self-intersecting faces of the remeshed surface re-patched
-        (``outer_self_intersecting_faces_repaired``).
+        its face counts before and after (``remeshed_faces``, else None).
 
     Raises
     ------
@@ -87,7 +82,7 @@ def prepare_bone(
     # slivers beside the shell have zero normals and come out of the remesher open
     outer, n_slivers = drop_sliver_components(outer, thickness_mm)
     outer = drop_stray_fragments(outer, bone)
-    remeshed_faces, untangled = None, 0
+    remeshed_faces = None
     try:
         to_manifold(outer, f"{bone}: outer surface")
     except ValueError as exc:
@@ -98,9 +93,7 @@ def prepare_bone(
         # skinny triangles flip when offset: remesh to even triangles (edges ~1.2 x thickness)
         edge_mm = max(0.3, 1.2 * thickness_mm)
         try:
-            remeshed, untangled_remeshed = _untangled(
-                isotropic_remesh(outer, edge_mm, bone=bone), "remeshed outer surface"
-            )
+            remeshed = isotropic_remesh(outer, edge_mm, bone=bone)
             candidates = (remeshed, outer)
         except BoneError as exc:
             # the given surface with more smoothing and fold repair may still offset
@@ -122,7 +115,7 @@ def prepare_bone(
                     100 * (remeshed.volume / outer.volume - 1),
                 )
                 remeshed_faces = (len(outer.faces), len(remeshed.faces))
-                outer, untangled = remeshed, untangled_remeshed
+                outer = remeshed
             break
         if inner is None:
             raise first_error
@@ -142,8 +135,6 @@ def prepare_bone(
         "shell_volume_over_area_thickness": shell / (so["area_mm2"] * thickness_mm),
         "anchor_depth_mm": thickness_mm / 2.0,
         "sliver_components_removed": n_slivers,
-        # self-intersecting faces the isotropic remeshing made, patched locally
-        "outer_self_intersecting_faces_repaired": untangled,
         # faces before and after, if the outer surface had to be remeshed for the offset
         "remeshed_faces": remeshed_faces,
     }
@@ -154,37 +145,3 @@ def prepare_bone(
         info["shell_volume_over_area_thickness"],
     )
     return outer, inner, anchor, info
-
-
-def _untangled(surface: trimesh.Trimesh, what: str, rounds: int = 8) -> tuple[trimesh.Trimesh, int]:
-    """``surface`` with its self-intersecting faces re-patched locally (logged), and how many there were.
-
-    The isotropic remeshing can fold a thin part (a real rib 5: 492 of 303 k faces), and the
-    outer surface is the phantom's: its cortical shell and bone mesh must not cross themselves.
-    A patch can cross a sheet beyond the reach of its own check, so the repair is repeated on
-    what is left (that rib: 492, 75, 15, 4, 0 faces) up to ``rounds`` times; what a round cannot
-    remove is kept and logged.
-    """
-    bad = self_intersecting_faces(surface)
-    first, out = len(bad), surface
-    for _ in range(rounds):
-        if len(bad) == 0:
-            break
-        fixed = repair_locally(out, None, bad)
-        if fixed is None:
-            break
-        out = fixed[0]
-        bad = self_intersecting_faces(out)
-    if first == 0:
-        return surface, 0
-    if len(bad):
-        log.warning("%d self-intersecting faces of the %s remain after a local repair", len(bad), what)
-    log.info(
-        "%d self-intersecting faces of the %s re-patched locally (%d -> %d faces, volume change %.3f %%)",
-        first - len(bad),
-        what,
-        len(surface.faces),
-        len(out.faces),
-        100 * (out.volume / surface.volume - 1),
-    )
-    return out, int(first - len(bad))
