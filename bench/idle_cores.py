@@ -38,7 +38,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 from _process import timed_cli  # noqa: E402
 from stages import build_inputs, flags  # noqa: E402
 
-from bonepipe.config import bone_type_settings, with_defaults  # noqa: E402
+from bonepipe.config import bone_type_settings, thin_settings, with_defaults  # noqa: E402
 
 
 def _busy(counter, stop) -> None:
@@ -67,7 +67,6 @@ def main() -> None:
     if not (d / "repaired.ply").exists():
         build_inputs(args, config, structure, d, src)
         timed_cli(flags("repair", args.bone, mesh=d / "clipped.ply", out=d / "repaired.ply", info=d / "r.json"), src)
-    thin = config["thin"]
 
     def run(idle: str, name: str) -> tuple[float, str]:
         out = work / f"{name}.ply"
@@ -80,17 +79,9 @@ def main() -> None:
             waves=d / "waves.npz",
             out=out,
             info=work / f"{name}.json",
-            target_mm=structure["thickness_target_mm"],
-            mode=thin["mode"],
-            rays=thin["sdf_rays"],
-            cone_deg=thin["sdf_cone_deg"],
-            sdf_sample_mm=thin["sdf_sample_mm"],
-            spacing_mm=thin["spacing_mm"],
-            max_passes=thin["max_passes"],
-            tolerance=thin["tolerance"],
             threads=1,
             most_threads=1 if idle == "off" else 2,
-            **({"keep_fraction": structure["keep_fraction"]} if structure["keep_fraction"] else {}),
+            **{k: v for k, v in thin_settings(config["thin"], structure).items() if v is not None},
         )
         s, mb = timed_cli(cmd, src, work / f"{name}.log")
         digest = hashlib.sha256(out.read_bytes()).hexdigest()

@@ -48,7 +48,7 @@ sys.path.insert(0, str(ROOT / "src"))
 
 from _process import baseline_tree, remove_tree, timed_cli  # noqa: E402
 
-from bonepipe.config import bone_type_settings, with_defaults  # noqa: E402
+from bonepipe.config import bone_type_settings, thin_settings, with_defaults  # noqa: E402
 
 
 def flags(stage: str, bone: str, **options) -> list[str]:
@@ -191,13 +191,19 @@ def main() -> None:
     for name, src in trees.items():
         o = work / name
         o.mkdir(exist_ok=True)
-        thin_cfg = thin_cfgs[name]
         # flags an older tree's CLI may lack (it then uses its own default)
         band = accepts(src, "assemble", "--band-min-faces")
         sample = accepts(src, "thin", "--sdf-sample-mm")  # the Embree SDF (30 rays), else PyMeshLab's (120)
         passes = accepts(src, "thin", "--max-passes")
         tune = accepts(src, "tune", "--margin-mm")
         thinned = o / ("tuned.ply" if tune else "thinned.ply")
+        thin_options = thin_settings(thin_cfgs[name], structure)
+        thin_options.update(spacing_mm=args.thin_spacing_mm, max_passes=args.max_passes)
+        if not sample:
+            thin_options.update(rays=120, sdf_sample_mm=None)
+        if not passes:
+            thin_options.update(max_passes=None, tolerance=None)
+        thin_options = {k: v for k, v in thin_options.items() if v is not None}
         stages = {
             "repair": flags("repair", b, mesh=d / "clipped.ply", out=o / "repaired.ply", info=o / "repair.json"),
             "thin": flags(
@@ -208,15 +214,8 @@ def main() -> None:
                 waves=d / "waves.npz",
                 out=o / "thinned.ply",
                 info=o / "thin.json",
-                target_mm=structure["thickness_target_mm"],
-                mode=thin_cfg["mode"],
-                **({"keep_fraction": structure["keep_fraction"]} if structure["keep_fraction"] else {}),
-                rays=thin_cfg["sdf_rays"] if sample else 120,
-                cone_deg=thin_cfg["sdf_cone_deg"],
-                spacing_mm=args.thin_spacing_mm,
                 threads=1,
-                **({"sdf_sample_mm": thin_cfg["sdf_sample_mm"]} if sample else {}),
-                **({"max_passes": args.max_passes, "tolerance": thin_cfg["tolerance"]} if passes else {}),
+                **thin_options,
             ),
             "assemble": flags(
                 "assemble",

@@ -41,22 +41,17 @@ def counters(tmp_path, monkeypatch):
 def test_a_core_another_job_uses_is_not_borrowed_and_an_idle_one_is(counters):
     stat, own, budget = counters
     b = budget()
-    # 100 ticks a core: this job busy on one, another job busy on the other
-    _write_stat(stat, [(0, 100), (0, 100)])
-    _write_self(own, 100)
-    assert b.now() == 1
-    # the other job ended: one core idle beside this job's
-    _write_stat(stat, [(0, 200), (100, 100)])
-    _write_self(own, 200)
-    assert b.now() == 2
-    # this job on both cores, nobody else: it keeps them
-    _write_stat(stat, [(0, 300), (100, 200)])
-    _write_self(own, 400)
-    assert b.now() == 2
-    # another job started and takes half of the machine: one of them is given back
-    _write_stat(stat, [(0, 400), (100, 300)])
-    _write_self(own, 500)
-    assert b.now() == 1
+    # cumulative (idle, busy) ticks per core, this job's own ticks, the threads allowed
+    steps = [
+        ([(0, 100), (0, 100)], 100, 1),  # this job busy on one core, another job on the other
+        ([(0, 200), (100, 100)], 200, 2),  # the other job ended: one core idle beside this job's
+        ([(0, 300), (100, 200)], 400, 2),  # this job on both cores, nobody else: it keeps them
+        ([(0, 400), (100, 300)], 500, 1),  # another job took half of the machine: one given back
+    ]
+    for per_cpu, own_ticks, allowed in steps:
+        _write_stat(stat, per_cpu)
+        _write_self(own, own_ticks)
+        assert b.now() == allowed, (per_cpu, own_ticks)
 
 
 def test_a_budget_stays_within_granted_and_most(counters):

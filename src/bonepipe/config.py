@@ -246,6 +246,41 @@ def bone_type_settings(config: dict, bone_type: str) -> dict:
     return {**types.get("default", {}), **types.get(bone_type, {})}
 
 
+def thin_settings(thin: dict, structure: dict) -> dict:
+    """thin's settings for one bone type, named as :func:`~bonepipe.stages.thin.thin_trabecular`'s keywords.
+
+    The names are also the thin CLI's options (underscores as dashes), so the
+    cube pipeline and the benchmarks build thin as the rules do.
+
+    Parameters
+    ----------
+    thin : dict
+        Config ``thin`` (``mode``, ``sdf_rays``, ``sdf_cone_deg``,
+        ``sdf_sample_mm``, ``spacing_mm``, ``max_passes``, ``tolerance``).
+    structure : dict
+        A bone type's settings (:func:`bone_type_settings`).
+
+    Returns
+    -------
+    dict
+        ``target_mm``, ``mode``, ``keep_fraction``, ``bv_tv_target_pct`` (either
+        may be None: not set for the type), ``rays``, ``cone_deg``,
+        ``sdf_sample_mm``, ``spacing_mm``, ``max_passes`` and ``tolerance``.
+    """
+    return {
+        "target_mm": structure["thickness_target_mm"],
+        "mode": thin["mode"],
+        "keep_fraction": structure.get("keep_fraction"),
+        "bv_tv_target_pct": structure.get("bv_tv_target_pct"),
+        "rays": thin["sdf_rays"],
+        "cone_deg": thin["sdf_cone_deg"],
+        "sdf_sample_mm": thin["sdf_sample_mm"],
+        "spacing_mm": thin["spacing_mm"],
+        "max_passes": thin["max_passes"],
+        "tolerance": thin["tolerance"],
+    }
+
+
 def _rows(node: dict, schema: dict, prefix: str = "") -> list[tuple[str, str, str, str]]:
     rows = []
     for key, sub in node.get("properties", {}).items():

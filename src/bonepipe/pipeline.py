@@ -11,6 +11,7 @@ import time
 import numpy as np
 import trimesh
 
+from .config import thin_settings
 from .mesh.convert import from_manifold
 from .morphometry.mesh import interior_connectivity_density, subvolume_morphometry
 from .stages.clip import clip_to_bone
@@ -91,17 +92,8 @@ def thinned_structure(
         f["q"],
         f["theta"],
         f["level"],
-        target_mm=structure["thickness_target_mm"],
-        mode=thin["mode"],
-        keep_fraction=structure["keep_fraction"],
-        rays=thin["sdf_rays"],
-        cone_deg=thin["sdf_cone_deg"],
-        sdf_sample_mm=thin["sdf_sample_mm"],
-        spacing_mm=thin["spacing_mm"],
-        max_passes=thin["max_passes"],
-        tolerance=thin["tolerance"],
+        **thin_settings(thin, structure),
         bone=bone,
-        bv_tv_target_pct=structure.get("bv_tv_target_pct"),
         inner=inner,
     )
     return {
