@@ -81,7 +81,7 @@ def main() -> None:
             info=work / f"{name}.json",
             threads=1,
             most_threads=1 if idle == "off" else 2,
-            **{k: v for k, v in thin_settings(config["thin"], structure).items() if v is not None},
+            **thin_settings(config["thin"], structure),
         )
         s, mb = timed_cli(cmd, src, work / f"{name}.log")
         digest = hashlib.sha256(out.read_bytes()).hexdigest()

@@ -52,10 +52,12 @@ from bonepipe.config import bone_type_settings, thin_settings, with_defaults  # 
 
 
 def flags(stage: str, bone: str, **options) -> list[str]:
-    """A CLI command line: ``stage --bone BONE --key value ...`` (underscores become dashes)."""
+    """A CLI command line: ``stage --bone BONE --key value ...`` (underscores become dashes; an
+    option whose value is None is left out, so the CLI uses its default or does without)."""
     out = [stage, "--bone", bone]
     for key, value in options.items():
-        out += [f"--{key.replace('_', '-')}", str(value)]
+        if value is not None:
+            out += [f"--{key.replace('_', '-')}", str(value)]
     return out
 
 
@@ -122,7 +124,7 @@ def build_inputs(args, config: dict, structure: dict, d: Path, now: Path) -> Non
             mem_budget_mb=0,
             out=d / "field.npz",
             waves=d / "waves.npz",
-            **({"cone_deg": cone} if cone is not None else {}),
+            cone_deg=cone,
         ),
         now,
         d / "field.log",
@@ -203,7 +205,6 @@ def main() -> None:
             thin_options.update(rays=120, sdf_sample_mm=None)
         if not passes:
             thin_options.update(max_passes=None, tolerance=None)
-        thin_options = {k: v for k, v in thin_options.items() if v is not None}
         stages = {
             "repair": flags("repair", b, mesh=d / "clipped.ply", out=o / "repaired.ply", info=o / "repair.json"),
             "thin": flags(
