@@ -275,6 +275,8 @@ def main() -> None:
         if accepts(src, "validate", "--waves"):  # the frame, and the fabric in 12 cubes
             stages["validate"] += ["--waves", str(d / "waves.npz"), "--n-fabric-cubes", "12"]
             stages["validate"] += ["--fabric-cube-mm", "1.5", "--fabric-voxel-mm", "0.03"]
+        if accepts(src, "validate", "--fabric-axis"):  # T6: struts along z
+            stages["validate"] += ["--fabric-axis", "longest"]
         if tune:  # between thin and assemble
             tune_cmd = flags(
                 "tune",

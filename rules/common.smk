@@ -6,7 +6,7 @@ from types import SimpleNamespace
 import pandas as pd
 from snakemake.exceptions import WorkflowError
 
-from bonepipe.config import bone_type_settings, bone_types, check_bone_sheet
+from bonepipe.config import bone_type_settings, bone_types, check_bone_sheet, fabric_axis
 from bonepipe.io.ply import ply_face_count  # NumPy only: cheap to import here
 from bonepipe.phantom.names import BONE_NAMES
 from bonepipe.resources.model import JOB_OVERHEAD_MB, estimate_mem_mb, figures_mem_mb
@@ -96,6 +96,11 @@ def bone_axes(bone):
 def bone_param(key):
     """A per-type setting of the bone (bone_types, with the defaults under bone_types.default)."""
     return lambda wildcards: bone_type_settings(config, BONES.loc[wildcards.bone, "type"])[key]
+
+
+def bone_fabric_axis(wildcards):
+    """The fabric axis validate compares with the bone's principal one (bonepipe.config.fabric_axis)."""
+    return fabric_axis(bone_type_settings(config, BONES.loc[wildcards.bone, "type"]))
 
 
 def centreline_input(wildcards):

@@ -38,6 +38,7 @@ rule validate:
         n_fabric=config["validate"]["n_fabric_cubes"],
         fabric_mm=config["validate"]["fabric_cube_mm"],
         fabric_voxel=config["validate"]["fabric_voxel_mm"],
+        fabric_axis=bone_fabric_axis,
         seed=config["seed"],
     shell:
         "{params.cli} validate --bone {wildcards.bone} --bone-type {params.bone_type}"
@@ -49,6 +50,7 @@ rule validate:
         " --check-voxel-mm {params.check} --check-cube-mm {params.check_mm}"
         " --n-connectivity-cubes {params.n_conn}"
         " --n-fabric-cubes {params.n_fabric} --fabric-cube-mm {params.fabric_mm} --fabric-voxel-mm {params.fabric_voxel}"
+        " --fabric-axis {params.fabric_axis}"
         " --seed {params.seed} --out {output} --log {log}"
 
 

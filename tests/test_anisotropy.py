@@ -347,6 +347,25 @@ def test_fabric_of_mesh_cubes_follows_the_rods_and_measures_the_angle_to_the_axi
     assert summary["n_cubes"] == 2 and summary["aligned_pct"] == 50.0
 
 
+def test_fabric_of_plates_across_the_axis_compares_their_normal():
+    import trimesh
+
+    from bonepipe.morphometry.mesh import fabric_of_cubes
+
+    # plates across z (0.15 mm thick, 0.5 mm apart): the shortest intercepts cross them, along z,
+    # the longest lie anywhere in their plane
+    plates = trimesh.util.concatenate(
+        [trimesh.creation.box([4.0, 4.0, 0.15]).apply_translation([0.0, 0.0, z]) for z in np.arange(-1.75, 1.8, 0.5)]
+    )
+    centre, z_axis = np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]])
+    (normal,) = fabric_of_cubes(plates, centre, 1.5, 0.03, z_axis, compared_axis="shortest")
+    (main,) = fabric_of_cubes(plates, centre, 1.5, 0.03, z_axis)
+    assert normal["angle_deg"] < 5 and main["angle_deg"] > 85
+    assert np.allclose(normal["minor_axis"], main["minor_axis"]) and normal["DA"] > 0.8
+    with pytest.raises(ValueError, match="compared_axis"):
+        fabric_of_cubes(plates, centre, 1.5, 0.03, z_axis, compared_axis="main")
+
+
 def test_a_narrower_girdle_of_waves_raises_da_with_the_struts_along_its_axis():
     da, angle = [], []
     for girdle in (90, 60, 40, 25):

@@ -61,6 +61,17 @@ def test_every_key_is_described_and_every_object_is_closed():
     assert all(p.get("description") for p in sheet["properties"].values())
 
 
+def test_validate_compares_the_plates_normal_with_a_cone_and_the_struts_with_a_girdle():
+    cfg = full_config()
+    axes = {t: C.fabric_axis(C.bone_type_settings(cfg, t)) for t in C.bone_types()}
+    # the sternum's cone makes plates across z; the girdles struts along the axis; the scapula has none
+    assert axes == {t: "shortest" if t == "sternum" else "longest" for t in C.bone_types()}
+    rib = C.bone_type_settings(
+        full_config(bone_types={"rib": {"cone_half_angle_deg": 30, "girdle_half_angle_deg": None}}), "rib"
+    )
+    assert C.fabric_axis(rib) == "shortest"
+
+
 def test_a_user_type_setting_is_merged_over_the_built_in_one():
     cfg = full_config(bone_types={"sternum": {"keep_fraction": 0.25}, "default": {"thickness_target_mm": 0.2}})
     sternum = C.bone_type_settings(cfg, "sternum")

@@ -347,6 +347,7 @@ def cmd_validate(a: argparse.Namespace) -> None:
             "n_fabric_cubes",
             "fabric_cube_mm",
             "fabric_voxel_mm",
+            "fabric_axis",
         ),
         known_stats=read_json(a.assemble_info),
         frame=frame,
@@ -807,6 +808,7 @@ def build_parser() -> argparse.ArgumentParser:
         num("--n-fabric-cubes", int),
         num("--fabric-cube-mm"),
         num("--fabric-voxel-mm"),
+        ("--fabric-axis", {"choices": ["longest", "shortest"], "help": "MIL axis compared with the principal one"}),
     )
     add("calibrate", cmd_calibrate, ("--targets", {"nargs": "+"}), "--settings", "--grid")
     f["calibrate"].add_argument("--out", nargs="+", required=True, help="one YAML per bone type, in --settings' order")

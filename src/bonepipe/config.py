@@ -281,6 +281,29 @@ def thin_settings(thin: dict, structure: dict) -> dict:
     }
 
 
+def fabric_axis(structure: dict) -> str:
+    """The fabric axis that validate compares with a bone type's principal axis.
+
+    A cone of wave directions about the principal axis makes plates across it:
+    their normal, the shortest mean intercept length, lies along the axis (and
+    the longest anywhere in the plates' plane). A girdle makes struts along it,
+    as does no fabric at all by the same reading (an isotropic structure has no
+    axis to follow; its angles are reported, not claimed).
+
+    Parameters
+    ----------
+    structure : dict
+        A bone type's settings (:func:`bone_type_settings`).
+
+    Returns
+    -------
+    str
+        ``"shortest"`` with a cone, else ``"longest"``
+        (:func:`bonepipe.morphometry.mesh.fabric_of_cubes`' ``compared_axis``).
+    """
+    return "longest" if structure.get("cone_half_angle_deg") is None else "shortest"
+
+
 def _rows(node: dict, schema: dict, prefix: str = "") -> list[tuple[str, str, str, str]]:
     rows = []
     for key, sub in node.get("properties", {}).items():

@@ -622,7 +622,9 @@ def ellipsoid_from_mil(directions: np.ndarray, mil_mm: np.ndarray) -> dict:
         eigenvalue is <= 0, which noise can give for plates);
         ``degree_of_anisotropy`` ``1 - lambda_min / lambda_max``; ``main_axis``
         (3,) unit eigenvector of the smallest eigenvalue = the longest radius,
-        sign chosen so its largest component is positive; ``positive_definite``
+        sign chosen so its largest component is positive; ``minor_axis`` (3,)
+        that of the largest eigenvalue = the shortest radius (the normal of
+        plates), signed alike; ``positive_definite``
         bool; ``n_directions`` K.
 
     Raises
@@ -657,6 +659,7 @@ def ellipsoid_from_mil(directions: np.ndarray, mil_mm: np.ndarray) -> dict:
         "radii_mm": radii,
         "degree_of_anisotropy": da,
         "main_axis": _sign_normalised(evecs[:, 0].copy()),
+        "minor_axis": _sign_normalised(evecs[:, -1].copy()),
         "positive_definite": bool(evals[0] > 0),
         "n_directions": len(dirs),
     }
@@ -692,7 +695,8 @@ def fabric_tensor(
         (``DA = 1 - lambda_min / lambda_max = 1 - (a / c)^2``, BoneJ2's
         ``1 - (1/c^2) / (1/a^2)``), ``main_axis`` (unit vector of the longest
         MIL: for rods or plates elongated along e, e or a direction in the
-        plates' plane), ``positive_definite``, ``n_directions`` -- and ``mil``,
+        plates' plane), ``minor_axis`` (of the shortest MIL: the plates'
+        normal), ``positive_definite``, ``n_directions`` -- and ``mil``,
         the dict of :func:`mean_intercept_length`.
 
     Raises

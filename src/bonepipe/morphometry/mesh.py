@@ -647,6 +647,10 @@ def interior_connectivity_density(
     return {"conn_d_mm3": conn_d, "region_mm3": volume, "n_vertices": int(counted.sum())}
 
 
+# the fabric tensor's axis compared with a bone's principal axis, by the structure its waves make
+FABRIC_AXES = {"longest": "main_axis", "shortest": "minor_axis"}
+
+
 def fabric_of_cubes(
     trabecular: trimesh.Trimesh,
     centres_mm: np.ndarray,
@@ -656,6 +660,7 @@ def fabric_of_cubes(
     seed: int = 0,
     min_intercepts: int = 50,
     margin_mm: float | None = None,
+    compared_axis: str = "longest",
 ) -> list[dict]:
     """The fabric (MIL) of the trabecular mesh in cubes voxelized from it, and its angle to the bone's axis.
 
@@ -685,16 +690,28 @@ def fabric_of_cubes(
     margin_mm : float, optional
         At least the longest edge of ``trabecular`` (mm), if the caller knows
         it; None measures it (unused with an index).
+    compared_axis : {"longest", "shortest"}
+        The fabric's axis compared with the principal one: the longest MIL
+        (struts along the principal axis) or the shortest (the normal of
+        plates across it).
 
     Returns
     -------
     list of dict
         Per cube holding bone and marrow and enough intercepts: ``centre_mm``, ``cube_mm``,
-        ``DA``, ``main_axis`` (unit, the longest MIL), ``principal_axis``,
-        ``angle_deg`` (between the two lines, 0-90) and ``mil_radii_mm``.
+        ``DA``, ``main_axis`` (unit, the longest MIL), ``minor_axis`` (the
+        shortest), ``principal_axis``, ``angle_deg`` (between the compared axis
+        and the principal one, 0-90) and ``mil_radii_mm``.
+
+    Raises
+    ------
+    ValueError
+        If ``compared_axis`` is neither "longest" nor "shortest".
     """
     from .anisotropy import axis_angle_deg, fabric_tensor
 
+    if compared_axis not in FABRIC_AXES:
+        raise ValueError(f"compared_axis must be one of {sorted(FABRIC_AXES)}, got {compared_axis!r}")
     edge = int(round(cube_mm / voxel_size_mm)) * voxel_size_mm
     out = []
     cubes = _cube_masks(trabecular, centres_mm, cube_mm, voxel_size_mm, (2,), margin_mm)
@@ -710,8 +727,9 @@ def fabric_of_cubes(
                 "cube_mm": edge,
                 "DA": float(f["degree_of_anisotropy"]),
                 "main_axis": np.asarray(f["main_axis"]).tolist(),
+                "minor_axis": np.asarray(f["minor_axis"]).tolist(),
                 "principal_axis": (axis / np.linalg.norm(axis)).tolist(),
-                "angle_deg": axis_angle_deg(f["main_axis"], axis),
+                "angle_deg": axis_angle_deg(f[FABRIC_AXES[compared_axis]], axis),
                 "mil_radii_mm": np.asarray(f["radii_mm"]).tolist(),
             }
         )
@@ -719,7 +737,7 @@ def fabric_of_cubes(
 
 
 def fabric_summary(cubes: list[dict], within_deg: float = 20.0) -> dict:
-    """Mean and median DA of the cubes, and the share whose main axis lies within ``within_deg`` of the bone's.
+    """Mean and median DA of the cubes, and the share whose compared axis lies within ``within_deg`` of the bone's.
 
     Parameters
     ----------

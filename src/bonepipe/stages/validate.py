@@ -75,6 +75,7 @@ def measure_bone(
     fabric_cube_mm: float = 1.5,
     fabric_voxel_mm: float = 0.03,
     frame: CentrelineFrame | None = None,
+    fabric_axis: str = "longest",
     step: Callable[[str], None] | None = None,
 ) -> dict:
     """Every metric of one bone, with units and methods (the content of ``metrics.json``).
@@ -136,6 +137,10 @@ def measure_bone(
         The bone's curvilinear frame: the fabric's axis is compared with the
         centreline's tangent at each cube; None: with the z axis (a bone
         drawn in the world frame).
+    fabric_axis : {"longest", "shortest"}
+        The fabric's axis compared with the principal one: the longest mean
+        intercept (struts along it) or the shortest (plates across it;
+        :func:`bonepipe.config.fabric_axis`).
 
     step : callable, optional
         ``step(name)`` at the start of each of :data:`VALIDATE_STEPS`
@@ -255,20 +260,30 @@ def measure_bone(
         t = time.time()
         axes = frame.tangent_at(where_fabric) if frame is not None else np.tile([0.0, 0.0, 1.0], (len(where_fabric), 1))
         cubes_fabric = fabric_of_cubes(
-            trabecular, where_fabric, fabric_cube_mm, fabric_voxel_mm, axes, seed=seed, margin_mm=margin
+            trabecular,
+            where_fabric,
+            fabric_cube_mm,
+            fabric_voxel_mm,
+            axes,
+            seed=seed,
+            margin_mm=margin,
+            compared_axis=fabric_axis,
         )
         summary = fabric_summary(cubes_fabric)
         fabric = summary | {
             "principal_axis": "centreline tangent" if frame is not None else "z",
+            "compared_axis": f"{fabric_axis} MIL",
             "cubes": cubes_fabric,
         }
         log.info(
-            "validate: fabric in %d cube(s) of %.2f mm at %.3g mm: DA %.2f, %.0f %% within %g deg of the %s, in %.1f s",
+            "validate: fabric in %d cube(s) of %.2f mm at %.3g mm: DA %.2f, %.0f %% of %s MIL axes within %g deg "
+            "of the %s, in %.1f s",
             summary["n_cubes"],
             fabric_cube_mm,
             fabric_voxel_mm,
             summary["DA_mean"],
             summary["aligned_pct"],
+            fabric_axis,
             summary.get("within_deg", 20.0),
             fabric["principal_axis"],
             time.time() - t,
@@ -332,7 +347,8 @@ def measure_bone(
         "label_BV/TV_%": "whole bone, label voxel counts",
         "DA": f"mean over {n_fabric_cubes} cube(s) of {fabric_cube_mm:g} mm at {fabric_voxel_mm:g} mm voxels: "
         "1 - smallest / largest eigenvalue of the mean-intercept-length fabric tensor (BoneJ Anisotropy); "
-        "fabric_aligned_%: cubes whose longest-MIL axis lies within 20 deg of the bone's principal axis",
+        f"fabric_aligned_%: cubes whose {fabric_axis}-MIL axis lies within 20 deg of the bone's principal axis "
+        + ("(struts along it)" if fabric_axis == "longest" else "(the normal of plates across it)"),
     }
     log.info(
         "validate: BV/TV %.1f %%, BS/TV %.2f, BS/BV %.1f, Conn.D %.2f", m["BV/TV"], m["BS/TV"], m["BS/BV"], m["Conn.D"]
