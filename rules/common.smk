@@ -6,7 +6,7 @@ from types import SimpleNamespace
 import pandas as pd
 from snakemake.exceptions import WorkflowError
 
-from bonepipe.config import bone_type_settings, bone_types, check_bone_sheet, fabric_axis
+from bonepipe.config import bone_type_settings, bone_types, check_bone_sheet, fabric_axis, thin_settings
 from bonepipe.io.ply import ply_face_count  # NumPy only: cheap to import here
 from bonepipe.phantom.names import BONE_NAMES
 from bonepipe.resources.model import JOB_OVERHEAD_MB, estimate_mem_mb, figures_mem_mb
@@ -114,12 +114,22 @@ def centreline_flag(wildcards, input):
     return f"--centreline {input.centreline}" if "centreline" in input.keys() else ""
 
 
-def bone_setting(wildcards, key):
-    """A bone's setting: its own column in the bone sheet where given, else its type's."""
+def bone_settings(wildcards):
+    """A bone's settings: its type's, with the bone's own columns in the bone sheet over them."""
     row = BONES.loc[wildcards.bone]
-    if key in row.index and row[key] != "":
-        return float(row[key])
-    return bone_type_settings(config, row["type"]).get(key)
+    settings = bone_type_settings(config, row["type"])
+    return settings | {k: float(row[k]) for k in settings if k in row.index and row[k] != ""}
+
+
+def bone_setting(wildcards, key):
+    """One of a bone's settings (:func:`bone_settings`); None where neither sets it."""
+    return bone_settings(wildcards).get(key)
+
+
+def thin_options(wildcards):
+    """thin's settings for a bone as its CLI options (bonepipe.config.thin_settings); unset ones left out."""
+    settings = thin_settings(config["thin"], bone_settings(wildcards))
+    return " ".join(f"--{k.replace('_', '-')} {v}" for k, v in settings.items() if v is not None)
 
 
 def bv_tv_target_text(bone):

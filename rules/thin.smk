@@ -28,18 +28,8 @@ rule thin:
         most_threads=most_threads,
     params:
         cli=BONEPIPE,
-        target=bone_param("thickness_target_mm"),
-        mode=config["thin"]["mode"],
-        keep=optional_flag("--keep-fraction", "keep_fraction"),
-        bv_tv=optional_flag("--bv-tv-target-pct", "bv_tv_target_pct"),
-        rays=config["thin"]["sdf_rays"],
-        cone=config["thin"]["sdf_cone_deg"],
-        sample=config["thin"]["sdf_sample_mm"],
-        spacing=config["thin"]["spacing_mm"],
-        passes=config["thin"]["max_passes"],
-        tolerance=config["thin"]["tolerance"],
+        options=thin_options,
     shell:
         "{params.cli} thin --bone {wildcards.bone} --mesh {input.mesh} --anchor {input.anchor} --inner {input.inner}"
-        " --waves {input.waves} --out {output.mesh} --info {output.info} --target-mm {params.target}"
-        " --mode {params.mode} {params.keep} {params.bv_tv} --rays {params.rays} --cone-deg {params.cone} --sdf-sample-mm {params.sample}"
-        " --spacing-mm {params.spacing} --max-passes {params.passes} --tolerance {params.tolerance} --threads {threads} --most-threads {resources.most_threads} --log {log}"
+        " --waves {input.waves} --out {output.mesh} --info {output.info} {params.options}"
+        " --threads {threads} --most-threads {resources.most_threads} --log {log}"
