@@ -289,7 +289,8 @@ properties:
         description: >-
           Cubes per bone, drawn from the seed inside the inner surface, where the fabric (mean
           intercept length, BoneJ's DA) and its angle to the bone's principal axis are measured
-          (0 = none).
+          (the longest intercept's axis, or for a type with a cone of waves, whose plates lie
+          across the principal axis, the shortest's: their normal) (0 = none).
       fabric_cube_mm:
         type: number
         exclusiveMinimum: 0
