@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Build the default workflow (the built-in 46-bone torso) on this machine.
+# Build the default workflow (the built-in 43-bone real-anatomy torso) on this machine.
 # Extra arguments go to snakemake, e.g.  ./run.sh --configfile config/test.yaml
 # Snakemake's output passes through bonepipe.runprogress, which adds the run's progress in bones
 # and steps after each finished job and names the failed bones at the end.

@@ -1,5 +1,6 @@
 # Small test build: three bones of three types from the built-in torso at 35 % size
 # (the whole workflow in a few minutes on two cores). Use with --configfile config/test.yaml.
+bone_sheet: config/torso.tsv   # the procedural torso (the default is the real one)
 include: [T1, rib_L1, clavicle_L]
 torso_scale: 0.35
 validate:

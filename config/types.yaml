@@ -1,5 +1,6 @@
 # One bone of each type from the built-in torso at 35 % size, default resolution
 # (5 samples/mm field, 0.07 mm thinning grid, 0.1 mm labels): ./run.sh --configfile config/types.yaml
+bone_sheet: config/torso.tsv   # the procedural torso (the default is the real one)
 include: [T6, rib_L6, sternum, clavicle_L, scapula_L]
 torso_scale: 0.35
 validate:

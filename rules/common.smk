@@ -6,7 +6,14 @@ from types import SimpleNamespace
 import pandas as pd
 from snakemake.exceptions import WorkflowError
 
-from bonepipe.config import bone_type_settings, bone_types, check_bone_sheet, fabric_axis, thin_settings
+from bonepipe.config import (
+    bone_type_settings,
+    bone_types,
+    check_bone_sheet,
+    check_torso_scale,
+    fabric_axis,
+    thin_settings,
+)
 from bonepipe.io.ply import ply_face_count  # NumPy only: cheap to import here
 from bonepipe.phantom.names import BONE_NAMES
 from bonepipe.resources.model import JOB_OVERHEAD_MB, estimate_mem_mb, figures_mem_mb
@@ -38,6 +45,7 @@ def load_bone_sheet():
         if unknown:
             raise ValueError(f"config include: bones not in the sheet: {unknown}")
         sheet = sheet[sheet["name"].isin(config["include"])]
+    check_torso_scale(config["torso_scale"], list(sheet["path"]), path)
     unknown = [
         f"{n} ({p})"
         for n, p in zip(sheet["name"], sheet["path"])

@@ -255,3 +255,12 @@ def test_each_preset_aims_inside_its_own_ranges(preset):
         # the override replaces the vertebra's ranges it names, and nothing else
         assert targets["rib"] == load_targets([ROOT / "config" / "targets.yaml"])["rib"]
         assert "DA" in targets["vertebra"]
+
+
+def test_a_torso_scale_needs_a_built_in_bone_to_scale():
+    C.check_torso_scale(1.0, ["bone.stl"], "bones.tsv")
+    C.check_torso_scale([1, 1, 1], ["bone.stl"], "bones.tsv")
+    C.check_torso_scale(0.5, ["builtin", "bone.stl"], "bones.tsv")
+    C.check_torso_scale([1.0, 1.0, 1.2], ["builtin:T9"], "bones.tsv")
+    with pytest.raises(ValueError, match=r"torso_scale \[1, 1, 1.2\]: .* bone sheet bones.tsv has no built-in bones"):
+        C.check_torso_scale([1, 1, 1.2], ["bone.stl"], "bones.tsv")

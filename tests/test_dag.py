@@ -1,4 +1,4 @@
-"""The default workflow's DAG: every stage for all 46 built-in bones; lint clean."""
+"""The default workflow's DAG (the 43 real bones) and the procedural torso's (46); lint clean."""
 
 import re
 from pathlib import Path
@@ -7,23 +7,41 @@ import pytest
 from conftest import snakemake
 
 ROOT = Path(__file__).resolve().parents[1]
-STAGES = tuple("torso prepare shape field iso clip repair thin assemble voxelize validate render".split())
+STAGES = tuple("prepare shape field iso clip repair thin assemble voxelize validate render".split())
 
 
 def run(tmp_path, *args):
     return snakemake(tmp_path, *args)
 
 
-@pytest.mark.workflow
-def test_dry_run_lists_every_stage_for_46_bones(tmp_path):
-    res = run(tmp_path, "-n")
+def job_counts(res) -> dict[str, str]:
     assert res.returncode == 0, res.stderr[-3000:]
-    out = res.stdout + res.stderr
-    counts = dict(re.findall(r"^(\w+)\s+(\d+)$", out, flags=re.M))
+    return dict(re.findall(r"^(\w+)\s+(\d+)$", res.stdout + res.stderr, flags=re.M))
+
+
+@pytest.mark.workflow
+def test_the_default_dry_run_lists_every_stage_for_the_43_real_bones(tmp_path):
+    counts = job_counts(run(tmp_path, "-n"))
     for stage in STAGES:
-        assert counts.get(stage) == "46", (stage, counts.get(stage))
+        assert counts.get(stage) == "43", (stage, counts.get(stage))
+    assert counts.get("centreline") == "26"  # 24 ribs and 2 clavicles follow their centreline
+    assert "torso" not in counts  # real surfaces: no built-in bone is written
     for single in ("aggregate", "validation", "benchmarks", "figures"):
         assert counts.get(single) == "1"
+
+
+@pytest.mark.workflow
+def test_the_procedural_torso_dry_run_lists_every_stage_for_46_bones(tmp_path):
+    counts = job_counts(run(tmp_path, "-n", "--config", "bone_sheet=config/torso.tsv"))
+    for stage in ("torso", *STAGES):
+        assert counts.get(stage) == "46", (stage, counts.get(stage))
+
+
+@pytest.mark.workflow
+def test_a_torso_scale_with_no_built_in_bone_is_refused_in_one_line(tmp_path):
+    res = run(tmp_path, "-n", "--config", "torso_scale=0.5")
+    assert res.returncode != 0
+    assert "torso_scale 0.5: scales the built-in procedural torso only" in res.stdout + res.stderr
 
 
 @pytest.mark.workflow

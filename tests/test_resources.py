@@ -177,23 +177,26 @@ def test_benchmarks_table_reports_the_estimate_the_rule_reserved(tmp_path):
 
 @pytest.mark.parametrize("stage", ["voxelize", "validate", "render"])
 def test_the_mesh_stages_follow_their_faces_and_label_voxels_once_the_surface_exists(stage):
-    from bonepipe.resources.model import KERNEL_STAGES, KERNELS_MB, MESH_MODEL, grid_points
+    from bonepipe.resources.model import KERNEL_STAGES, KERNELS_MB, MESH_FLOOR_MB, MESH_MODEL, grid_points
 
     base, per_mface, per_mvoxel = MESH_MODEL[stage]
-    base += KERNELS_MB if stage in KERNEL_STAGES else 0  # numba's resident memory, where a kernel runs
+    kernels = KERNELS_MB if stage in KERNEL_STAGES else 0  # numba's resident memory, where a kernel runs
     small, big = shape_of(1.0), shape_of(1.0, outer_bbox_max_mm=[42.0] * 3)
     share = 1.0  # render too holds the whole trabecular surface (for its close-up and cut-away part)
     for shape in (small, big):
         voxels = grid_points(shape["outer_bbox_min_mm"], shape["outer_bbox_max_mm"], GRIDS["voxel_size_mm"])
-        expected = base + per_mface * 20.0 * share + per_mvoxel * voxels / 1e6
-        assert estimate(stage, shape, input_faces=20_000_000) == int(np.ceil(expected))
+        expected = base + kernels + per_mface * 40.0 * share + per_mvoxel * voxels / 1e6
+        assert estimate(stage, shape, input_faces=40_000_000) == int(np.ceil(expected))
     # twice the faces: the face term twice, whatever the TV model says
-    assert estimate(stage, small, input_faces=40_000_000) - estimate(stage, small, input_faces=20_000_000) == (
-        pytest.approx(20 * per_mface * share, abs=1)
+    assert estimate(stage, small, input_faces=80_000_000) - estimate(stage, small, input_faces=40_000_000) == (
+        pytest.approx(40 * per_mface * share, abs=1)
     )
-    assert (estimate(stage, big, input_faces=20_000_000) > estimate(stage, small, input_faces=20_000_000)) == (
+    assert (estimate(stage, big, input_faces=40_000_000) > estimate(stage, small, input_faces=40_000_000)) == (
         per_mvoxel > 0
     )
+    # a small surface: no less than the stage's floor
+    floor = MESH_FLOOR_MB.get(stage, 0.0) + kernels
+    assert estimate(stage, small, input_faces=1_000_000) >= floor
 
 
 @pytest.mark.parametrize("n_bones, peak_mb", [(10, 998), (50, 2491)])

@@ -95,6 +95,33 @@ def check_bone_sheet(rows: list[dict], path: str | Path) -> None:
         raise ValueError(f"bone sheet {path}: " + "; ".join(problems))
 
 
+def check_torso_scale(torso_scale: float | list[float], paths: list[str], sheet: str | Path) -> None:
+    """Refuse a torso scale that would scale nothing: it applies to built-in bones only.
+
+    Parameters
+    ----------
+    torso_scale : float or list of float
+        The config's ``torso_scale`` (1 = unscaled; three factors for x, y, z).
+    paths : list of str
+        The ``path`` column of the bones being built.
+    sheet : str or Path
+        The bone sheet (for the message).
+
+    Raises
+    ------
+    ValueError
+        If the scale is not 1 and no bone is built-in (path ``builtin`` or ``builtin:NAME``):
+        a file's surface is built at its own size.
+    """
+    factors = torso_scale if isinstance(torso_scale, list) else [torso_scale]
+    builtin = any(p == "builtin" or p.startswith("builtin:") for p in paths)
+    if any(f != 1 for f in factors) and not builtin:
+        raise ValueError(
+            f"config torso_scale {torso_scale}: scales the built-in procedural torso only, and bone sheet "
+            f"{sheet} has no built-in bones to scale (use bone_sheet: config/torso.tsv)"
+        )
+
+
 def _resolve(node: dict, schema: dict) -> dict:
     """``node`` with a local ``$ref`` replaced by its target (its own keys win)."""
     if "$ref" not in node:

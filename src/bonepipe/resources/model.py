@@ -139,6 +139,11 @@ MESH_MODEL = {
     "render": (911.0, 56.5, 0.0),
 }
 
+# the least a stage of MESH_MODEL holds (MB, before the kernels' share): render's cut-away and
+# close-up hold about 1.8-2.0 GB however few the faces (the real ribs 1 and 12, 10-11 M faces:
+# 1,849 and 2,075 MB; docs/performance.md, "sixteenth round")
+MESH_FLOOR_MB = {"render": 2100.0}
+
 # the stages the model estimates (the others get a fixed mem_mb in the rules)
 MODELLED_STAGES = (*_MODEL, *MESH_MODEL)
 
@@ -293,7 +298,7 @@ def estimate_mem_mb(
         faces = input_faces if input_faces is not None else predicted
         base, per_mface, per_mvoxel = MESH_MODEL[stage]
         voxels = grid_points(shape["outer_bbox_min_mm"], shape["outer_bbox_max_mm"], voxel_size_mm)
-        mb = base + per_mface * faces / 1e6 + per_mvoxel * voxels / 1e6
+        mb = max(base + per_mface * faces / 1e6 + per_mvoxel * voxels / 1e6, MESH_FLOOR_MB.get(stage, 0.0))
         if stage in KERNEL_STAGES:
             mb += KERNELS_MB
         return int(np.ceil(mb * attempt))
