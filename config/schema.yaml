@@ -9,7 +9,7 @@ properties:
     type: string
     description: >-
       TSV of the bones to build, columns name, type, path, units and optionally bv_tv_target_pct
-      (config/bone_sheet.schema.yaml); path `builtin` takes the bone from the built-in torso,
+      (config/bone_sheet.schema.yaml); path `builtin` takes the bone from the built-in procedural torso,
       `builtin:NAME` the built-in bone NAME.
   density_scan:
     type: boolean
@@ -32,7 +32,7 @@ properties:
         maxItems: 3
     default: 1.0
     description: >-
-      Scale of the built-in torso about its origin (1 = adult male, 50th percentile): one number, or
+      Scale of the built-in procedural torso (its `builtin` bones only) about its origin (1 = adult male, 50th percentile): one number, or
       three for the torso frame's x (left-right), y (anterior-posterior) and z (height) apart, so
       girth and height vary independently (min^2/max of the three at least 0.2).
   cohort:
