@@ -11,7 +11,7 @@ from bonepipe.cli import main
 from bonepipe.io.mesh import load_mesh
 
 THICKNESS_MM = 0.8
-BUDGET_MB = 1500  # over a 3 mm ball's largest job estimate, under a 25 mm ball's
+BUDGET_MB = 2500  # over a 3 mm ball's largest job estimate (render's floor), under a 25 mm ball's
 
 
 def ball(radius=10.0, centre=(0.0, 0.0, 0.0), subdivisions=4):
