@@ -48,7 +48,7 @@ sys.path.insert(0, str(ROOT / "src"))
 
 from _process import baseline_tree, remove_tree, timed_cli  # noqa: E402
 
-from bonepipe.config import bone_type_settings, thin_settings, with_defaults  # noqa: E402
+from bonepipe.config import bone_type_settings, fabric_axis, thin_settings, with_defaults  # noqa: E402
 
 
 def flags(stage: str, bone: str, **options) -> list[str]:
@@ -272,11 +272,15 @@ def main() -> None:
             stages["thin"] += ["--most-threads", "1"]
         if accepts(src, "thin", "--inner"):  # the BV/TV target's TV (read only with a target)
             stages["thin"] += ["--inner", str(d / "inner.ply")]
-        if accepts(src, "validate", "--waves"):  # the frame, and the fabric in 12 cubes
-            stages["validate"] += ["--waves", str(d / "waves.npz"), "--n-fabric-cubes", "12"]
-            stages["validate"] += ["--fabric-cube-mm", "1.5", "--fabric-voxel-mm", "0.03"]
-        if accepts(src, "validate", "--fabric-axis"):  # T6: struts along z
-            stages["validate"] += ["--fabric-axis", "longest"]
+        val = config["validate"]
+        if accepts(src, "validate", "--waves"):  # the frame, and the fabric's cubes
+            stages["validate"] += ["--waves", str(d / "waves.npz"), "--n-fabric-cubes", str(val["n_fabric_cubes"])]
+            stages["validate"] += ["--fabric-cube-mm", str(val["fabric_cube_mm"])]
+            stages["validate"] += ["--fabric-voxel-mm", str(val["fabric_voxel_mm"])]
+        if accepts(src, "validate", "--fabric-axis"):
+            stages["validate"] += ["--fabric-axis", fabric_axis(structure)]
+        if accepts(src, "validate", "--n-connectivity-cubes"):
+            stages["validate"] += ["--n-connectivity-cubes", str(val["n_connectivity_cubes"])]
         if tune:  # between thin and assemble
             tune_cmd = flags(
                 "tune",

@@ -9,6 +9,7 @@ from snakemake.exceptions import WorkflowError
 from bonepipe.config import (
     bone_type_settings,
     bone_types,
+    builtin_bone,
     check_bone_sheet,
     check_torso_scale,
     fabric_axis,
@@ -49,7 +50,7 @@ def load_bone_sheet():
     unknown = [
         f"{n} ({p})"
         for n, p in zip(sheet["name"], sheet["path"])
-        if p.startswith("builtin:") and p[8:] not in BONE_NAMES
+        if p.startswith("builtin:") and builtin_bone(n, p) not in BONE_NAMES
     ]
     if unknown:
         raise ValueError(
@@ -72,10 +73,7 @@ def target_files():
 
 def builtin_name(row):
     """The built-in bone a sheet row takes (path `builtin`: its own name; `builtin:T9`: T9), or None."""
-    path = row["path"]
-    if path == "builtin":
-        return row["name"]
-    return path.split(":", 1)[1] if path.startswith("builtin:") else None
+    return builtin_bone(row["name"], row["path"])
 
 
 def torso_scale_text():

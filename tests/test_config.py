@@ -257,6 +257,12 @@ def test_each_preset_aims_inside_its_own_ranges(preset):
         assert "DA" in targets["vertebra"]
 
 
+def test_a_sheet_row_names_its_built_in_bone():
+    assert C.builtin_bone("T9", "builtin") == "T9"
+    assert C.builtin_bone("my_T9", "builtin:T9") == "T9"
+    assert C.builtin_bone("T9", "bones/T9.stl") is None
+
+
 def test_a_torso_scale_needs_a_built_in_bone_to_scale():
     C.check_torso_scale(1.0, ["bone.stl"], "bones.tsv")
     C.check_torso_scale([1, 1, 1], ["bone.stl"], "bones.tsv")

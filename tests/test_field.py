@@ -3,6 +3,7 @@ exact fast evaluation, seeds."""
 
 import numpy as np
 import pytest
+import trimesh
 from conftest import egg_field
 from scipy.stats import norm
 
@@ -130,3 +131,19 @@ def test_generate_field_restricts_to_bone(egg_bone):
     # the bone's own seed derives from the workflow's and the bone's name; the level is Eq. (2)'s
     assert f["seed"] == randomfield.bone_seed(5, "egg")
     assert f["level"] == randomfield.iso_level(0.5)
+
+
+def test_the_mask_near_a_bone_is_the_whole_grid_dilation_cut_in_slabs():
+    from scipy import ndimage
+
+    from bonepipe.mesh.rasterize import mesh_to_mask, near_surface_mask
+
+    # a tilted torus: a curved bone whose box is mostly empty, in slabs thinner than the tube
+    torus = trimesh.creation.torus(6.0, 1.5, major_sections=96, minor_sections=48)
+    torus.apply_transform(trimesh.transformations.rotation_matrix(0.6, [1.0, 0.3, 0.0]))
+    h, margin = 0.2, 3
+    lo = torus.bounds[0] - 0.5
+    shape = tuple(int(np.ceil((torus.bounds[1][d] - lo[d]) / h)) + 4 for d in range(3))
+    whole = ndimage.binary_dilation(mesh_to_mask(torus, lo, shape, h), iterations=margin)
+    sliced = near_surface_mask(torus, lo, shape, h, margin, slab=8)
+    assert whole.any() and np.array_equal(sliced, whole)

@@ -98,13 +98,14 @@ def test_straight_centreline_frame_is_a_translation():
     origin, shape, h = np.array([-2.0, -4.0, 0.0]), (24, 24, 24), 0.2
     warped = field_grid(origin, shape, h, q, theta, frame=frame)
     plain = field_grid(origin, shape, h, q, np.mod(theta - q @ start, 2 * np.pi))
-    # within the warped field's NUFFT tolerance (1e-5 relative: 1.2e-4 measured on G of SD 1,
-    # about 1e-5 mm of surface); a wrong map would differ by the field's own size
-    assert np.abs(warped - plain).max() < 3e-4
+    # within the warped field's NUFFT tolerance (1e-4 relative at upsampling 1.25: 4.6e-4
+    # measured on G of SD 1, about 5e-5 mm of surface); a wrong map would differ by the field's
+    # own size
+    assert np.abs(warped - plain).max() < 1e-3
     gw = field_and_gradient_block(origin, shape, h, q, theta, frame=frame)
     gp = field_and_gradient_block(origin, shape, h, q, np.mod(theta - q @ start, 2 * np.pi))
-    assert np.abs(gw[0] - gp[0]).max() < 3e-4
-    assert np.abs(gw[1:] - gp[1:]).max() < 3e-3  # the gradient, about 10 x G's size
+    assert np.abs(gw[0] - gp[0]).max() < 1e-3
+    assert np.abs(gw[1:] - gp[1:]).max() < 1e-2  # the gradient, about 10 x G's size
 
 
 def test_the_map_on_a_grid_is_the_exact_map_interpolated_from_its_lattice():
@@ -171,10 +172,10 @@ def test_warped_gradient_is_the_derivative_of_the_warped_field():
     where = np.zeros((12, 12, 12), bool)
     where[3:7, 2:9, 5:] = True
     part = field_and_gradient_block(origin, (12, 12, 12), 0.1, q, theta, frame=frame, where=where)
-    # (a type-3 transform's grid depends on its points: equal to its tolerance, 1e-5 relative
+    # (a type-3 transform's grid depends on its points: equal to its tolerance, 1e-4 relative
     # in a frame, not bit for bit; G is about 1, its gradient about 10)
-    np.testing.assert_allclose(part[0, where], fg[0, where], atol=3e-4)
-    np.testing.assert_allclose(part[1:, where], fg[1:, where], atol=3e-3)
+    np.testing.assert_allclose(part[0, where], fg[0, where], atol=1e-3)
+    np.testing.assert_allclose(part[1:, where], fg[1:, where], atol=1e-2)
     assert (part[0, ~where] < -10).all()
 
 
@@ -233,4 +234,5 @@ def test_field_stage_draws_the_field_in_the_frame_and_reports_its_jacobian():
     ijk = np.argwhere(f["G"] > -10)[::997]
     x = f["origin_mm"] + f["spacing_mm"] * ijk
     expected = field_direct(frame.local(x), q, theta)
-    np.testing.assert_allclose(f["G"][tuple(ijk.T)], expected, atol=1e-4)
+    # to the NUFFT's tolerance in a frame (1e-4 relative: 2.7e-4 at most on a rib's blocks)
+    np.testing.assert_allclose(f["G"][tuple(ijk.T)], expected, atol=1e-3)

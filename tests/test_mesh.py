@@ -227,6 +227,28 @@ def test_interior_connectivity_density_counts_the_handles_inside():
         interior_connectivity_density(network, box, margin_mm=-1.0)
 
 
+def test_deep_region_slabs_is_the_whole_grid_transform_cut_in_slabs():
+    import edt
+
+    from bonepipe.mesh.rasterize import mesh_to_mask
+    from bonepipe.morphometry.mesh import deep_region_slabs
+
+    # a tilted torus (tube radius 1.5 mm): a curved bone whose box is mostly empty, cut into
+    # slabs thinner than the tube so that the halo matters
+    torus = trimesh.creation.torus(6.0, 1.5, major_sections=96, minor_sections=48)
+    torus.apply_transform(trimesh.transformations.rotation_matrix(0.6, [1.0, 0.3, 0.0]))
+    grid, depth = 0.1, 0.5
+    lo = torus.bounds[0] - 2 * grid
+    shape = tuple(int(np.ceil((torus.bounds[1][d] - lo[d]) / grid)) + 3 for d in range(3))
+    whole = edt.edt(mesh_to_mask(torus, lo, shape, grid), anisotropy=(grid,) * 3, black_border=False) > depth
+    slabbed = np.zeros(shape, bool)
+    for z0, region, i0, j0 in deep_region_slabs(torus, depth, lo, shape, grid, slab=8):
+        slabbed[i0 : i0 + region.shape[0], j0 : j0 + region.shape[1], z0 : z0 + region.shape[2]] = region
+    assert np.array_equal(slabbed, whole)
+    # the tube's core 0.5 mm in: a torus of tube radius 1.0 (Pappus), to the grid's resolution
+    assert slabbed.sum() * grid**3 == pytest.approx(2 * np.pi**2 * 6.0 * 1.0**2, rel=0.02)
+
+
 def manifold3d_add():
     from manifold3d import OpType
 

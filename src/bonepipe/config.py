@@ -95,6 +95,24 @@ def check_bone_sheet(rows: list[dict], path: str | Path) -> None:
         raise ValueError(f"bone sheet {path}: " + "; ".join(problems))
 
 
+def builtin_bone(name: str, path: str) -> str | None:
+    """The built-in bone a bone sheet row takes, or None for a surface file.
+
+    Parameters
+    ----------
+    name, path : str
+        The row's ``name`` and ``path``: path ``builtin`` takes the built-in
+        bone of its own name, ``builtin:T9`` the built-in T9.
+
+    Returns
+    -------
+    str or None
+    """
+    if path == "builtin":
+        return name
+    return path.split(":", 1)[1] if path.startswith("builtin:") else None
+
+
 def check_torso_scale(torso_scale: float | list[float], paths: list[str], sheet: str | Path) -> None:
     """Refuse a torso scale that would scale nothing: it applies to built-in bones only.
 
@@ -114,7 +132,7 @@ def check_torso_scale(torso_scale: float | list[float], paths: list[str], sheet:
         a file's surface is built at its own size.
     """
     factors = torso_scale if isinstance(torso_scale, list) else [torso_scale]
-    builtin = any(p == "builtin" or p.startswith("builtin:") for p in paths)
+    builtin = any(builtin_bone("", p) is not None for p in paths)
     if any(f != 1 for f in factors) and not builtin:
         raise ValueError(
             f"config torso_scale {torso_scale}: scales the built-in procedural torso only, and bone sheet "

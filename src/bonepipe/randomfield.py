@@ -27,11 +27,11 @@ from .cores import CoreBudget, as_budget
 from .frame import CentrelineFrame
 
 OUTSIDE_VALUE = -20.0  # field value written where the field is not evaluated
-# finufft's upsampling factor for the grid blocks (type 1; the type-3 points keep its default 2,
-# where spreading the many points costs more than the FFT)
+# finufft's upsampling factor for the grid blocks (type 1) and for the frame's points (type 3)
 _TYPE1_UPSAMPFAC = 1.25
+_WARPED_UPSAMPFAC = 1.25
 # the least NUFFT tolerance of the field in a curvilinear frame (see _warped_block)
-_WARPED_EPS = 1e-5
+_WARPED_EPS = 1e-4
 
 # a point in mm (a grid's origin, a box's corner), as an array or a sequence of three numbers
 Point = np.ndarray | Sequence[float]
@@ -211,6 +211,7 @@ def field_at_points(
     gradient: bool = False,
     eps: float = 1e-7,
     chunk: int = 1 << 20,
+    upsampfac: float = 2.0,
 ) -> np.ndarray:
     """Eq. (1) (and optionally its exact gradient) at arbitrary points, by type-3 NUFFTs.
 
@@ -229,6 +230,9 @@ def field_at_points(
         NUFFT relative tolerance.
     chunk : int
         Points transformed at a time (memory ~ 100 bytes per point).
+    upsampfac : float
+        finufft's upsampling factor (2 or 1.25; 1.25: a smaller FFT and a
+        wider kernel, faster at tolerances of 1e-4 and above).
 
     Returns
     -------
@@ -252,7 +256,7 @@ def field_at_points(
     out = np.empty((len(strengths), len(x)))
     for s in range(0, len(x), chunk):
         targets = [np.ascontiguousarray(x[s : s + chunk, d]) for d in range(3)]
-        f = finufft.nufft3d3(*sources, strengths, *targets, isign=1, eps=eps, nthreads=1)
+        f = finufft.nufft3d3(*sources, strengths, *targets, isign=1, eps=eps, nthreads=1, upsampfac=upsampfac)
         out[:, s : s + chunk] = np.atleast_2d(f).real
     out *= np.sqrt(2.0 / len(q))
     return out if gradient else out[0]
@@ -266,9 +270,9 @@ def _warped_block(origin_mm, shape, spacing_mm, q, theta, eps, frame, gradient=F
     """
     shape = tuple(int(s) for s in shape)
     origin_mm = np.asarray(origin_mm, np.float64)
-    # the frame map is interpolated on a lattice to 2e-3 mm (CentrelineFrame.local_on_grid): a
-    # tolerance under 1e-5 (about 1e-5 mm of surface at |grad G| ~ 10 / mm) buys nothing there
-    # and costs 1.55 x the type-3 transforms' time
+    # the frame map is interpolated on a lattice to 2e-3 mm (CentrelineFrame.local_on_grid): at
+    # 1e-4 and upsampling 1.25 G is within 3e-4 (3e-5 mm of surface at |grad G| ~ 10 / mm), and
+    # the transforms take half the time of 1e-5 at 2 (docs/performance.md, seventeenth round)
     eps = max(eps, _WARPED_EPS)
     flat = None if where is None else np.flatnonzero(np.asarray(where).reshape(-1))
     out = np.zeros((4 if gradient else 1, int(np.prod(shape))), np.float32)
@@ -276,11 +280,12 @@ def _warped_block(origin_mm, shape, spacing_mm, q, theta, eps, frame, gradient=F
     if flat is None or len(flat):
         if gradient:
             u, J = frame.local_on_grid(origin_mm, shape, spacing_mm, where=where, jacobian=True)
-            g = field_at_points(u, q, theta, gradient=True, eps=eps)
+            g = field_at_points(u, q, theta, gradient=True, eps=eps, upsampfac=_WARPED_UPSAMPFAC)
             # chain rule: dG/dx_j = sum_i dG/du_i du_i/dx_j
             g = np.concatenate([g[:1], np.einsum("ip,pij->jp", g[1:], J)])
         else:
-            g = field_at_points(frame.local_on_grid(origin_mm, shape, spacing_mm, where=where), q, theta, eps=eps)[None]
+            u = frame.local_on_grid(origin_mm, shape, spacing_mm, where=where)
+            g = field_at_points(u, q, theta, eps=eps, upsampfac=_WARPED_UPSAMPFAC)[None]
         if flat is None:
             out[:] = g
         else:

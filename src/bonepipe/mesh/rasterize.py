@@ -672,3 +672,60 @@ def slab_volume_mm3(slabs: ZSlabs, z_lo_mm: float, z_hi_mm: float, block: int = 
             centre_z = mid[0][mid[1]][:, :, 2].mean(axis=1)
             volume += float((_projected_areas(mid, 2) * (centre_z - z_lo_mm)).sum())
     return float(volume)
+
+
+def near_surface_mask(
+    surface: trimesh.Trimesh,
+    origin_mm: np.ndarray,
+    shape: tuple[int, int, int],
+    spacing_mm: float,
+    margin: int,
+    slab: int = 64,
+) -> np.ndarray:
+    """The grid points inside a closed surface or within ``margin`` steps of one (6-connected).
+
+    The binary dilation, ``margin`` times, of the surface's mask, computed slab
+    by slab over the surface's own columns (:func:`piece_mask`)
+    with ``margin`` planes and columns more on every side: the same mask as
+    over the whole grid, at the cost of the surface's columns, not of its
+    bounding box (a rib fills about 1 % of its box).
+
+    Parameters
+    ----------
+    surface : trimesh.Trimesh
+        Closed surface (mm).
+    origin_mm : ndarray (3,)
+        Position of grid point (0, 0, 0) (mm).
+    shape : tuple of 3 int
+        Grid points along x, y, z.
+    spacing_mm : float
+        Isotropic grid spacing (mm).
+    margin : int
+        Dilation steps, >= 1.
+    slab : int
+        Planes per slab.
+
+    Returns
+    -------
+    ndarray of bool, ``shape``
+    """
+    from scipy.ndimage import binary_dilation
+
+    nx, ny, nz = (int(n) for n in shape)
+    out = np.zeros((nx, ny, nz), bool)
+    slabs = ZSlabs(surface)
+    origin_mm = np.asarray(origin_mm, float)
+    for z0 in range(0, nz, slab):
+        z1 = min(z0 + slab, nz)
+        zlo, zhi = max(0, z0 - margin), min(nz, z1 + margin)
+        found = piece_mask(slabs, origin_mm + spacing_mm * np.array([0, 0, zlo]), (nx, ny, zhi - zlo), spacing_mm)
+        if found is None:
+            continue
+        inside, i0, j0 = found
+        xa, ya = max(0, i0 - margin), max(0, j0 - margin)
+        xb, yb = min(nx, i0 + inside.shape[0] + margin), min(ny, j0 + inside.shape[1] + margin)
+        padded = np.zeros((xb - xa, yb - ya, zhi - zlo), bool)
+        padded[i0 - xa : i0 - xa + inside.shape[0], j0 - ya : j0 - ya + inside.shape[1]] = inside
+        grown = binary_dilation(padded, iterations=margin)
+        out[xa:xb, ya:yb, z0:z1] |= grown[:, :, z0 - zlo : z1 - zlo]
+    return out

@@ -21,7 +21,7 @@ sample cubes drawn from the seed, so their cost does not grow with the bone.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 import trimesh
@@ -29,11 +29,12 @@ import trimesh
 from ..mesh.measure import face_volumes_areas, vertex_angle_defects
 from ..mesh.rasterize import (
     ColumnIndex,
+    ZSlabs,
     crop_mesh,
     crop_to_boxes,
     mask_from_column,
     measures_from_columns,
-    mesh_to_mask,
+    piece_mask,
 )
 from ..mesh.sdf import shape_diameter
 from ..mesh.topology import surface_stats
@@ -427,16 +428,19 @@ def subvolume_centres(inner: trimesh.Trimesh, cube_mm: float, n_cubes: int, seed
     ndarray (k, 3)
         Cube centres (mm), k <= ``n_cubes`` (k = 0 if the bone is too thin).
     """
-    from scipy import ndimage
-
     step = max(cube_mm / 4.0, 0.1)
     lo = inner.bounds[0] - step
     shape = tuple(int(np.ceil((inner.bounds[1][d] - lo[d]) / step)) + 2 for d in range(3))
-    inside = mesh_to_mask(inner, lo, shape, step)
-    depth = ndimage.distance_transform_edt(inside) * step
-    idx = np.argwhere(depth > 0.5 * np.sqrt(3) * cube_mm + step)
+    # the grid points deep enough for a whole cube, over the surface's own columns slab by slab
+    # (a rib's box is mostly empty), in the whole grid's C order (the draw below depends on it)
+    pieces = [
+        np.argwhere(region) + np.array([i0, j0, z0])
+        for z0, region, i0, j0 in deep_region_slabs(inner, 0.5 * np.sqrt(3) * cube_mm + step, lo, shape, step)
+    ]
+    idx = np.concatenate(pieces) if pieces else np.zeros((0, 3), np.int64)
     if len(idx) == 0:
         return np.zeros((0, 3))
+    idx = idx[np.lexsort((idx[:, 2], idx[:, 1], idx[:, 0]))]
     rng = np.random.default_rng(seed)
     order = rng.permutation(len(idx))
     centres: list[np.ndarray] = []
@@ -629,22 +633,94 @@ def interior_connectivity_density(
     cancellous bone, with special emphasis on 3-D reconstructions", Bone 14
     (1993) 173-182.
     """
-    import edt
-
     if margin_mm < 0:
         raise ValueError(f"margin must be >= 0, got {margin_mm}")
     lo = inner.bounds[0] - 2 * grid_mm
     shape = tuple(int(np.ceil((inner.bounds[1][d] - lo[d]) / grid_mm)) + 3 for d in range(3))
-    # float32 and no feature indices: a rib's bounding box at 0.2 mm is 370 M points (scipy's
-    # transform held 17 GB there)
-    region = edt.edt(mesh_to_mask(inner, lo, shape, grid_mm), anisotropy=(grid_mm,) * 3, black_border=False)
-    region = region > margin_mm
     idx = np.clip(np.rint((np.asarray(mesh.vertices) - lo) / grid_mm).astype(np.int64), 0, np.array(shape) - 1)
-    counted = region[idx[:, 0], idx[:, 1], idx[:, 2]]
-    volume = float(region.sum()) * grid_mm**3
+    counted = np.zeros(len(idx), bool)
+    # the vertices plane by plane: each slab looks up only its own
+    order = np.argsort(idx[:, 2], kind="stable")
+    planes = idx[order, 2]
+    volume = 0.0
+    for z0, region, i0, j0 in deep_region_slabs(inner, margin_mm, lo, shape, grid_mm):
+        a, b = np.searchsorted(planes, [z0, z0 + region.shape[2]])
+        at = idx[order[a:b]]
+        i, j = at[:, 0] - i0, at[:, 1] - j0
+        ok = (i >= 0) & (i < region.shape[0]) & (j >= 0) & (j < region.shape[1])
+        hit = np.zeros(len(at), bool)
+        hit[ok] = region[i[ok], j[ok], at[ok, 2] - z0]
+        counted[order[a:b]] = hit
+        volume += float(np.count_nonzero(region)) * grid_mm**3
     defects = vertex_angle_defects(mesh)[counted]
     conn_d = float(-defects.sum() / (4.0 * np.pi) / volume) if volume > 0 else float("nan")
     return {"conn_d_mm3": conn_d, "region_mm3": volume, "n_vertices": int(counted.sum())}
+
+
+def deep_region_slabs(
+    surface: trimesh.Trimesh,
+    depth_mm: float,
+    origin_mm: np.ndarray,
+    shape: tuple[int, int, int],
+    spacing_mm: float,
+    slab: int = 64,
+) -> Iterator[tuple[int, np.ndarray, int, int]]:
+    """The grid points deeper than ``depth_mm`` inside a closed surface, slab by slab along z.
+
+    Each slab of ``slab`` planes is rasterized over the surface's own columns
+    (:func:`bonepipe.mesh.rasterize.piece_mask`) with ``depth_mm`` of planes
+    more on either side, and its Euclidean distance transform taken there:
+    the nearest outside point of a point less than ``depth_mm`` deep lies
+    within those planes, so the region is that of the transform of the whole
+    grid, while memory and time follow the surface's columns, not its
+    bounding box (a rib's is mostly empty).
+
+    Parameters
+    ----------
+    surface : trimesh.Trimesh
+        Closed surface (mm).
+    depth_mm : float
+        Depth (mm), >= 0: a point counts if its distance to the nearest grid
+        point outside is more than this.
+    origin_mm : ndarray (3,)
+        Position of grid point (0, 0, 0) (mm); the grid's outer layer must be
+        outside the surface.
+    shape : tuple of 3 int
+        Grid points along x, y, z.
+    spacing_mm : float
+        Isotropic grid spacing (mm).
+    slab : int
+        Planes per slab.
+
+    Returns
+    -------
+    iterator of (z0, region, i0, j0)
+        One slab at a time: ``region`` (bool, Fortran order) is the region at grid points
+        ``[i0:i0 + region.shape[0], j0:j0 + region.shape[1], z0:z0 +
+        region.shape[2]]``; it is empty beyond those columns. Slabs with no
+        surface are skipped.
+    """
+    import edt
+
+    slabs = ZSlabs(surface)
+    nz = int(shape[2])
+    halo = int(np.ceil(depth_mm / spacing_mm)) + 1
+    origin_mm = np.asarray(origin_mm, float)
+    for z0 in range(0, nz, slab):
+        z1 = min(z0 + slab, nz)
+        zlo, zhi = max(0, z0 - halo), min(nz, z1 + halo)
+        found = piece_mask(
+            slabs, origin_mm + spacing_mm * np.array([0, 0, zlo]), (shape[0], shape[1], zhi - zlo), spacing_mm
+        )
+        if found is None:
+            continue
+        inside, i0, j0 = found
+        if not inside[:, :, z0 - zlo : z1 - zlo].any():
+            continue
+        # the mask's edge columns are outside (its slack), and its end planes are not an edge of
+        # the solid: the halo sees every outside point within the depth
+        depth = edt.edt(inside, anisotropy=(spacing_mm,) * 3, black_border=False)[:, :, z0 - zlo : z1 - zlo]
+        yield z0, depth > depth_mm, i0, j0
 
 
 # the fabric tensor's axis compared with a bone's principal axis, by the structure its waves make

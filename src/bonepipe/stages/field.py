@@ -8,11 +8,10 @@ from collections.abc import Callable
 
 import numpy as np
 import trimesh
-from scipy import ndimage
 
 from ..cores import CoreBudget
 from ..frame import CentrelineFrame
-from ..mesh.rasterize import mesh_to_mask
+from ..mesh.rasterize import near_surface_mask
 from ..randomfield import OUTSIDE_VALUE, bone_seed, field_grid, grid_for_bounds, iso_level, wave_vectors
 
 log = logging.getLogger("bonepipe")
@@ -116,9 +115,8 @@ def generate_field(
         theta = np.mod(theta - q @ frame_origin, 2.0 * np.pi)
     active = None
     if restrict_to_bone:
-        inside = mesh_to_mask(inner, origin, shape, spacing)
         margin = max(1, int(np.ceil(buffer_mm / spacing)))
-        active = ndimage.binary_dilation(inside, iterations=margin)
+        active = near_surface_mask(inner, origin, shape, spacing, margin)
     G = field_grid(origin, shape, spacing, q, theta, active=active, threads=threads, progress=progress, frame=frame)
     if active is not None:
         G[~active] = OUTSIDE_VALUE  # the iso-surface then closes just outside the bone
