@@ -8,7 +8,7 @@ volume and area (:func:`measures_from_columns`) and a voxel mask by ray parity
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 import trimesh
@@ -674,6 +674,53 @@ def slab_volume_mm3(slabs: ZSlabs, z_lo_mm: float, z_hi_mm: float, block: int = 
     return float(volume)
 
 
+def column_slabs(
+    surface: Surface,
+    origin_mm: np.ndarray,
+    shape: tuple[int, int, int],
+    spacing_mm: float,
+    halo: int,
+    slab: int = 64,
+) -> Iterator[tuple[int, int, int, np.ndarray, int, int]]:
+    """A closed surface's mask over its own columns, one z slab at a time, with ``halo`` planes more each side.
+
+    For a step that needs each slab's neighbourhood (a distance transform, a
+    dilation) and would otherwise hold the whole grid: a rib fills about 1 %
+    of its bounding box.
+
+    Parameters
+    ----------
+    surface : trimesh.Trimesh or (vertices, faces)
+        Closed surface (mm).
+    origin_mm : ndarray (3,)
+        Position of grid point (0, 0, 0) (mm).
+    shape : tuple of 3 int
+        Grid points along x, y, z.
+    spacing_mm : float
+        Isotropic grid spacing (mm).
+    halo : int
+        Planes beyond the slab on either side (within the grid).
+    slab : int
+        Planes per slab.
+
+    Returns
+    -------
+    iterator of (z0, z1, zlo, mask, i0, j0)
+        Slab planes ``z0:z1``; ``mask`` (:func:`piece_mask`) covers the grid
+        points ``[i0:i0 + mask.shape[0], j0:j0 + mask.shape[1], zlo:zlo +
+        mask.shape[2]]``. Slabs no face reaches are skipped.
+    """
+    slabs = ZSlabs(surface)
+    nx, ny, nz = (int(n) for n in shape)
+    origin_mm = np.asarray(origin_mm, float)
+    for z0 in range(0, nz, slab):
+        z1 = min(z0 + slab, nz)
+        zlo, zhi = max(0, z0 - halo), min(nz, z1 + halo)
+        found = piece_mask(slabs, origin_mm + spacing_mm * np.array([0, 0, zlo]), (nx, ny, zhi - zlo), spacing_mm)
+        if found is not None:
+            yield z0, z1, zlo, *found
+
+
 def near_surface_mask(
     surface: trimesh.Trimesh,
     origin_mm: np.ndarray,
@@ -685,9 +732,9 @@ def near_surface_mask(
     """The grid points inside a closed surface or within ``margin`` steps of one (6-connected).
 
     The binary dilation, ``margin`` times, of the surface's mask, computed slab
-    by slab over the surface's own columns (:func:`piece_mask`)
-    with ``margin`` planes and columns more on every side: the same mask as
-    over the whole grid, at the cost of the surface's columns, not of its
+    by slab over the surface's own columns (:func:`column_slabs`) with
+    ``margin`` planes and columns more on every side: the same mask as over
+    the whole grid, at the cost of the surface's columns, not of its
     bounding box (a rib fills about 1 % of its box).
 
     Parameters
@@ -713,18 +760,10 @@ def near_surface_mask(
 
     nx, ny, nz = (int(n) for n in shape)
     out = np.zeros((nx, ny, nz), bool)
-    slabs = ZSlabs(surface)
-    origin_mm = np.asarray(origin_mm, float)
-    for z0 in range(0, nz, slab):
-        z1 = min(z0 + slab, nz)
-        zlo, zhi = max(0, z0 - margin), min(nz, z1 + margin)
-        found = piece_mask(slabs, origin_mm + spacing_mm * np.array([0, 0, zlo]), (nx, ny, zhi - zlo), spacing_mm)
-        if found is None:
-            continue
-        inside, i0, j0 = found
+    for z0, z1, zlo, inside, i0, j0 in column_slabs(surface, origin_mm, shape, spacing_mm, margin, slab):
         xa, ya = max(0, i0 - margin), max(0, j0 - margin)
         xb, yb = min(nx, i0 + inside.shape[0] + margin), min(ny, j0 + inside.shape[1] + margin)
-        padded = np.zeros((xb - xa, yb - ya, zhi - zlo), bool)
+        padded = np.zeros((xb - xa, yb - ya, inside.shape[2]), bool)
         padded[i0 - xa : i0 - xa + inside.shape[0], j0 - ya : j0 - ya + inside.shape[1]] = inside
         grown = binary_dilation(padded, iterations=margin)
         out[xa:xb, ya:yb, z0:z1] |= grown[:, :, z0 - zlo : z1 - zlo]

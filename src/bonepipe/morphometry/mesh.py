@@ -29,12 +29,11 @@ import trimesh
 from ..mesh.measure import face_volumes_areas, vertex_angle_defects
 from ..mesh.rasterize import (
     ColumnIndex,
-    ZSlabs,
+    column_slabs,
     crop_mesh,
     crop_to_boxes,
     mask_from_column,
     measures_from_columns,
-    piece_mask,
 )
 from ..mesh.sdf import shape_diameter
 from ..mesh.topology import surface_stats
@@ -668,7 +667,7 @@ def deep_region_slabs(
     """The grid points deeper than ``depth_mm`` inside a closed surface, slab by slab along z.
 
     Each slab of ``slab`` planes is rasterized over the surface's own columns
-    (:func:`bonepipe.mesh.rasterize.piece_mask`) with ``depth_mm`` of planes
+    (:func:`bonepipe.mesh.rasterize.column_slabs`) with ``depth_mm`` of planes
     more on either side, and its Euclidean distance transform taken there:
     the nearest outside point of a point less than ``depth_mm`` deep lies
     within those planes, so the region is that of the transform of the whole
@@ -702,19 +701,8 @@ def deep_region_slabs(
     """
     import edt
 
-    slabs = ZSlabs(surface)
-    nz = int(shape[2])
     halo = int(np.ceil(depth_mm / spacing_mm)) + 1
-    origin_mm = np.asarray(origin_mm, float)
-    for z0 in range(0, nz, slab):
-        z1 = min(z0 + slab, nz)
-        zlo, zhi = max(0, z0 - halo), min(nz, z1 + halo)
-        found = piece_mask(
-            slabs, origin_mm + spacing_mm * np.array([0, 0, zlo]), (shape[0], shape[1], zhi - zlo), spacing_mm
-        )
-        if found is None:
-            continue
-        inside, i0, j0 = found
+    for z0, z1, zlo, inside, i0, j0 in column_slabs(surface, origin_mm, shape, spacing_mm, halo, slab):
         if not inside[:, :, z0 - zlo : z1 - zlo].any():
             continue
         # the mask's edge columns are outside (its slack), and its end planes are not an edge of
