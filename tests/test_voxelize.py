@@ -43,6 +43,22 @@ def test_labels_agree_with_meshes_and_affine(egg_assembled, tmp_path):
     assert list(tmp_path.iterdir()) == [path]  # written atomically: no partial file left
 
 
+def test_validate_reads_the_sample_cubes_from_the_file_as_from_the_volume(egg_assembled, tmp_path):
+    from bonepipe.morphometry.mesh import label_cube_morphometry
+
+    outer, inner, m, _ = egg_assembled
+    labels, origin, _ = voxelize_bone(outer, inner, m["trabecular"], voxel_size_mm=0.05)
+    path = tmp_path / "labels.nii.gz"
+    save_labels_nifti(labels, origin, 0.05, path)
+    proxy, voxel_mm = load_labels_nifti(path, in_memory=False)
+    assert not isinstance(proxy, np.ndarray) and proxy.shape == labels.shape
+    # cubes about the middle and at a corner (shifted inside the volume)
+    centres = np.array([origin + 0.05 * np.array(labels.shape) / 2, origin + 0.05 * np.array([1, 2, 3])])
+    from_file = label_cube_morphometry(proxy, origin, voxel_mm, centres, 2.0)
+    in_memory = label_cube_morphometry(labels, origin, voxel_mm, centres, 2.0)
+    assert len(in_memory) >= 1 and from_file == in_memory
+
+
 def test_the_affine_follows_the_bone_sheets_frame(tmp_path):
     import nibabel as nib
 

@@ -320,7 +320,8 @@ def cmd_validate(a: argparse.Namespace) -> None:
 
     with np.load(a.waves) as w:
         frame = CentrelineFrame.from_waves(w)
-    labels, voxel_mm = load_labels_nifti(a.labels)
+    # read where sliced: the sample cubes are a few million of a long bone's billions of voxels
+    labels, voxel_mm = load_labels_nifti(a.labels, in_memory=False)
     # the two large surfaces are loaded in turn (one held at a time)
     metrics = measure_bone(
         load_mesh(a.inner),

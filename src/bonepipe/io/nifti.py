@@ -143,17 +143,21 @@ def save_image_nifti(
         nib.save(img, tmp)
 
 
-def load_labels_nifti(path: str | os.PathLike) -> tuple[np.ndarray, float]:
+def load_labels_nifti(path: str | os.PathLike, in_memory: bool = True) -> tuple[np.ndarray, float]:
     """Read a label volume written by :func:`save_labels_nifti`: labels and voxel size (mm).
 
     Parameters
     ----------
     path : str or os.PathLike
         The ``.nii`` or ``.nii.gz`` file.
+    in_memory : bool
+        False: the labels as nibabel's array proxy, which has ``shape`` and
+        reads only what is sliced from it (for a caller that needs a few
+        cubes of a volume of billions of voxels).
 
     Returns
     -------
-    labels : ndarray, indexed [x, y, z]
+    labels : ndarray (or array proxy), indexed [x, y, z]
         The label volume (uint8 as bonepipe writes it).
     voxel_size_mm : float
         The voxel edge along the first axis (mm; the volume is taken to be
@@ -162,7 +166,7 @@ def load_labels_nifti(path: str | os.PathLike) -> tuple[np.ndarray, float]:
     import nibabel as nib
 
     img = nib.load(path)
-    return np.asarray(img.dataobj), float(img.header.get_zooms()[0])
+    return np.asarray(img.dataobj) if in_memory else img.dataobj, float(img.header.get_zooms()[0])
 
 
 def load_image_nifti(path: str | os.PathLike, axes: str = "LAS") -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -344,7 +344,9 @@ def label_cube_morphometry(
     Parameters
     ----------
     labels : ndarray uint8 [x, y, z]
-        Label volume (see :mod:`bonepipe.stages.voxelize`).
+        Label volume (see :mod:`bonepipe.stages.voxelize`), or an object with
+        ``shape`` whose slices are such arrays (a NIfTI file's array proxy:
+        only the cubes are read).
     origin_mm : array-like (3,)
         Position (mm) of the centre of voxel (0, 0, 0), in the meshes' frame.
     voxel_size_mm : float
@@ -365,7 +367,7 @@ def label_cube_morphometry(
     for c in np.asarray(centres_mm, float).reshape(-1, 3):
         i0 = np.round((c - np.asarray(origin_mm, float)) / voxel_size_mm - 0.5 * n).astype(int)
         i0 = np.clip(i0, 0, np.maximum(shape - n, 0))
-        sub = labels[i0[0] : i0[0] + n, i0[1] : i0[1] + n, i0[2] : i0[2] + n]
+        sub = np.asarray(labels[i0[0] : i0[0] + n, i0[1] : i0[1] + n, i0[2] : i0[2] + n])
         bone = sub == 2
         roi = bone | (sub == 3)
         if not bone.any() or not (roi & ~bone).any():

@@ -89,8 +89,10 @@ def measure_bone(
         each is then loaded in turn, the marrow once every measure of the
         trabecular surface is done and it is let go, so one of the two large
         surfaces is held at a time.
-    labels : ndarray of uint8 [x, y, z]
-        The voxelize stage's label volume.
+    labels : ndarray of uint8 [x, y, z], or an array proxy
+        The voxelize stage's label volume; an object with ``shape`` whose
+        slices are arrays (:func:`bonepipe.io.nifti.load_labels_nifti` with
+        ``in_memory=False``) is read only at the sample cubes.
     labels_voxel_mm : float
         Its voxel size as stored with it (mm; the NIfTI header's, float32).
     voxel_info : dict
@@ -217,7 +219,7 @@ def measure_bone(
         voxel = {key: mean_of_cubes(vois), f"{key}_cubes": vois}
     else:  # no sample cube, or none holding both bone and marrow: the whole label volume
         label_where = "the whole bone"
-        voxel = {key: label_morphometry(labels, voxel_mm)}
+        voxel = {key: label_morphometry(np.asarray(labels), voxel_mm)}
     log.info("validate: voxel morphometry at %.3g mm on %s in %.1f s", voxel_mm, label_where, time.time() - t)
     if len(centres):
         t = time.time()
