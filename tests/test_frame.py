@@ -5,10 +5,12 @@ import pytest
 
 from bonepipe.frame import CentrelineFrame
 from bonepipe.randomfield import (
+    central_difference_weights,
     field_and_gradient_block,
     field_at_points,
     field_direct,
     field_grid,
+    gradient_half_width,
     wave_vectors,
 )
 
@@ -177,6 +179,63 @@ def test_warped_gradient_is_the_derivative_of_the_warped_field():
     np.testing.assert_allclose(part[0, where], fg[0, where], atol=1e-3)
     np.testing.assert_allclose(part[1:, where], fg[1:, where], atol=1e-2)
     assert (part[0, ~where] < -10).all()
+
+
+def test_central_differences_are_exact_on_polynomials_of_their_order():
+    assert np.allclose(central_difference_weights(1), [0.5])
+    assert np.allclose(central_difference_weights(2), [2 / 3, -1 / 12])
+    x = np.arange(-4, 5, dtype=np.float64)
+    for m in range(1, 5):
+        c = central_difference_weights(m)
+        for degree in range(2 * m + 1):  # d/dx x^degree at 0: 1 for degree 1, else 0
+            f = (0.3 + x) ** degree  # about 0.3: every power's derivative at 0 is nonzero
+            d = sum(ck * (f[4 + k] - f[4 - k]) for k, ck in enumerate(c, 1))
+            assert d == pytest.approx(degree * 0.3 ** max(degree - 1, 0), abs=1e-9)
+    with pytest.raises(ValueError):
+        central_difference_weights(0)
+
+
+def test_the_half_width_bounds_the_gradients_error_at_the_fastest_wave():
+    q, _ = wave_vectors(500, 0.6, 3, 0.05)  # |q| about 10.5 rad/mm, as a rib's
+    fastest = float(np.linalg.norm(q, axis=1).max())
+    for spacing, tolerance in ((0.07, 3e-4), (0.05, 1e-4), (0.1, 1e-3)):
+        m = gradient_half_width(q, spacing, tolerance)
+        assert m is not None and 1 <= m <= 6
+        # a wave of the fastest along an axis, differenced on the grid: within the tolerance, and
+        # one point fewer either side is not
+        x = spacing * np.arange(-m, m + 1)
+        for half, within in ((m, True), (m - 1, False)):
+            if half == 0:
+                continue
+            c = central_difference_weights(half)
+            d = sum(ck * (np.sin(fastest * x[m + k]) - np.sin(fastest * x[m - k])) for k, ck in enumerate(c, 1))
+            assert (abs(d / spacing / fastest - 1.0) <= tolerance) == within
+    assert gradient_half_width(q, 0.3) is None  # too coarse: the exact transforms
+
+
+def test_the_differenced_gradient_is_as_close_to_the_exact_map_as_the_chain_rule(monkeypatch):
+    import bonepipe.randomfield as rf
+
+    frame = CentrelineFrame(arc())
+    q, theta = wave_vectors(300, 0.6, 4, 0.05)
+    h, shape = 0.07, (24, 20, 22)
+    origin = np.array([R_MM * np.cos(1.0) - 0.8, R_MM * np.sin(1.0) - 0.7, -0.8])
+    grid = np.stack(np.meshgrid(*[np.arange(n) for n in shape], indexing="ij"), -1)
+    where = np.linalg.norm(grid - np.array(shape) / 2, axis=-1) < 9  # a ball: the block partly wanted
+    assert gradient_half_width(q, h) in (4, 5)  # differenced, not transformed
+    fd = field_and_gradient_block(origin, shape, h, q, theta, frame=frame, where=where).astype(np.float64)
+    monkeypatch.setattr(rf, "gradient_half_width", lambda *a, **k: None)
+    chain = field_and_gradient_block(origin, shape, h, q, theta, frame=frame, where=where).astype(np.float64)
+    # the exact map at every point, the exact gradient by the chain rule, a tight tolerance
+    u, J = frame.local(origin + h * grid[where], jacobian=True)
+    g = field_at_points(u, q, theta, gradient=True, eps=1e-10)
+    exact = np.concatenate([g[:1], np.einsum("ip,pij->jp", g[1:], J)])
+    scale = np.abs(exact[1:]).max()  # about 15 / mm
+    for block in (fd, chain):
+        assert np.abs(block[0, where] - exact[0]).max() < 0.02  # the lattice's 2e-3 mm at |grad G| ~ 10
+        assert np.abs(block[1:, where] - exact[1:]).max() < 5e-3 * scale
+    assert np.abs(fd[1:, where] - exact[1:]).max() < 1.5 * np.abs(chain[1:, where] - exact[1:]).max()
+    assert (fd[0, ~where] < -10).all() and (fd[1:, ~where] == 0).all()
 
 
 def test_girdle_concentrates_the_wave_vectors_across_the_axis():

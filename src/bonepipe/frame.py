@@ -211,8 +211,9 @@ class CentrelineFrame:
         The map is evaluated exactly at every k-th grid point (the lattice
         covers the grid) and interpolated trilinearly between, k the largest
         with ``k spacing <= lattice_mm`` and ``kappa (k spacing)^2 <= 2e-3 mm``
-        at the lattice's foot points (a tight bend gets a finer lattice; k = 1
-        maps every point exactly). Grid cells with a lattice corner near the
+        along the part of the centreline the lattice's points project to (a
+        tight bend gets a finer lattice; k = 1 maps every point exactly). Only
+        the corners of the cells that hold wanted points are mapped. Grid cells with a lattice corner near the
         centre of curvature (``kappa p`` over 0.9, outside the bone) are
         mapped exactly instead.
 
@@ -255,20 +256,29 @@ class CentrelineFrame:
                 x = origin + spacing_mm * np.column_stack(np.unravel_index(flat, shape))
                 return self.local(x, jacobian=jacobian)
             counts = [(n - 1 + stride - 1) // stride + 1 for n in shape]
-            axes = [origin[d] + stride * spacing_mm * np.arange(counts[d]) for d in range(3)]
-            lattice = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-            u, J, rho, kappa = self._map(lattice, jacobian)
-            # the interpolation's error, up to kappa h^2, within the tolerance at the sharpest bend here
+            # only the corners of the lattice cells that hold wanted points are mapped (a rib's
+            # boxes are mostly outside it, and so are most of their lattice points)
+            corners = _cell_corners(flat, shape, counts, stride)
+            lattice = origin + stride * spacing_mm * np.column_stack(np.unravel_index(corners, counts))
+            u, J, rho, foot = self._map(lattice, jacobian, foot=True)
+            del lattice
+            # the interpolation's error, up to kappa h^2, within the tolerance at the sharpest bend
+            # of the curve that the cells' points project to (between their corners' feet, and a
+            # cell beyond: the bend can sharpen within one, as near a spline's end)
             usable = rho <= _LATTICE_MAX_BEND  # False for NaN too
-            allowed_mm = np.sqrt(_LATTICE_TOLERANCE_MM / max(float(kappa[usable].max(initial=0.0)), 1e-12))
-            if stride * spacing_mm <= allowed_mm:
+            kappa = self._sharpest_bend(foot[usable], stride * spacing_mm)
+            if stride * spacing_mm <= np.sqrt(_LATTICE_TOLERANCE_MM / max(kappa, 1e-12)):
                 break
-            stride = min(stride - 1, int(np.floor(allowed_mm / spacing_mm + 1e-9)))
-        values = np.concatenate([u] if not jacobian else [u, J.reshape(-1, 9)], axis=1)
+            stride -= 1  # a finer lattice also looks less far along the curve
+        mapped_values = np.concatenate([u] if not jacobian else [u, J.reshape(-1, 9)], axis=1)
+        del u, J
         # a lattice point far out (beyond its centre of curvature) may not map at all: never used
-        unusable = ~usable | ~np.isfinite(values).all(axis=1)
-        values[unusable] = 0.0
-        values = np.concatenate([values, unusable.astype(np.float64)[:, None]], axis=1)
+        unusable = ~usable | ~np.isfinite(mapped_values).all(axis=1)
+        mapped_values[unusable] = 0.0
+        values = np.zeros((int(np.prod(counts)), mapped_values.shape[1] + 1))
+        values[corners, :-1] = mapped_values
+        values[corners, -1] = unusable
+        del mapped_values
         # trilinear at the wanted points only (a rib's boxes are mostly outside it)
         out = np.empty((len(flat), values.shape[1]))
         _interpolate_lattice(values.reshape(*counts, -1), np.asarray(flat, np.int64), shape[1], shape[2], stride, out)
@@ -283,8 +293,17 @@ class CentrelineFrame:
             return out[:, :3]
         return out[:, :3], out[:, 3:12].reshape(-1, 3, 3)
 
-    def _map(self, x: np.ndarray, jacobian: bool):
-        """``u``, ``J`` (None without ``jacobian``), ``kappa p`` and the curvature at the foot (1/mm) of points, unchecked."""
+    def _sharpest_bend(self, foot: np.ndarray, reach_mm: float) -> float:
+        """The largest curvature (1/mm) of the curve's samples from the first to the last of ``foot``, ``reach_mm`` beyond."""
+        if len(foot) == 0:
+            return 0.0
+        a = np.searchsorted(self.s, self.s[foot.min()] - reach_mm)
+        b = np.searchsorted(self.s, self.s[foot.max()] + reach_mm, side="right")
+        return float(np.linalg.norm(self.curvature[a:b], axis=1).max())
+
+    def _map(self, x: np.ndarray, jacobian: bool, foot: bool = False):
+        """``u``, ``J`` (None without ``jacobian``), ``kappa p``, and the curvature at the foot (1/mm) of points,
+        or with ``foot`` the foot's sample index; unchecked."""
         i, delta, Td, U, V, r2, alpha, rho = self._foot(x)
         k2 = np.einsum("ij,ij->i", alpha, alpha)
         bent = k2 > _FLAT
@@ -293,8 +312,9 @@ class CentrelineFrame:
         # p -> p - kappa p^2 / 2 towards the centre of curvature: area-preserving across the bend
         u2 = r2 - (0.5 * scale * rho)[:, None] * alpha
         u = np.column_stack([u2, self.s[i] + delta])
+        last = i if foot else np.sqrt(k2)
         if not jacobian:
-            return u, None, rho, np.sqrt(k2)
+            return u, None, rho, last
         J = np.empty((len(x), 3, 3))
         ds_dx = Td / (1.0 - rho)[:, None]
         # d(r2')/d(r2) = I - (rho / kappa^2) alpha alpha^T, and d(r2)/dx = [U; V] at the foot point
@@ -314,7 +334,7 @@ class CentrelineFrame:
         )
         J[:, :2, :] += d_u2[:, :, None] * ds_dx[:, None, :]
         J[:, 2, :] = ds_dx
-        return u, J, rho, np.sqrt(k2)
+        return u, J, rho, last
 
     def bend(self, points_mm: np.ndarray) -> np.ndarray:
         """``kappa p`` per point: how far towards its centre of curvature it lies (the frame folds at 1).
@@ -369,6 +389,23 @@ class CentrelineFrame:
 
             self._tree = NearestPoints(self.points)
         return self._tree.nearest(x)
+
+
+def _cell_corners(flat: np.ndarray, shape, counts, stride: int) -> np.ndarray:
+    """C-order indices in the lattice (``counts``) of the corners of the cells that hold the grid points ``flat``.
+
+    A point's cell is the one :func:`_interpolate_lattice_py` interpolates it in (the last cell
+    for points past the last lattice plane).
+    """
+    need = np.zeros(counts, bool)
+    cell = [np.minimum(i // stride, c - 2) for i, c in zip(np.unravel_index(flat, shape), counts)]
+    need[tuple(cell)] = True
+    del cell
+    # each cell's far corners along x, y and z in turn: all eight
+    need[1:] |= need[:-1].copy()
+    need[:, 1:] |= need[:, :-1].copy()
+    need[:, :, 1:] |= need[:, :, :-1].copy()
+    return np.flatnonzero(need)
 
 
 def _interpolate_lattice_py(values, flat, ny, nz, stride, out):

@@ -32,6 +32,10 @@ _TYPE1_UPSAMPFAC = 1.25
 _WARPED_UPSAMPFAC = 1.25
 # the least NUFFT tolerance of the field in a curvilinear frame (see _warped_block)
 _WARPED_EPS = 1e-4
+# the frame's gradient by central differences of G on the grid (one transform, not four) where
+# their relative error at the fastest wave is within this; up to this many points either side
+_FD_GRADIENT_TOLERANCE = 3e-4
+_FD_MAX_HALF_WIDTH = 6
 
 # a point in mm (a grid's origin, a box's corner), as an array or a sequence of three numbers
 Point = np.ndarray | Sequence[float]
@@ -262,11 +266,73 @@ def field_at_points(
     return out if gradient else out[0]
 
 
+def central_difference_weights(half_width: int) -> np.ndarray:
+    """Weights ``c_k`` (k = 1..m) of the central first derivative of order 2m: ``f' ~ sum c_k (f_k - f_-k) / h``.
+
+    Parameters
+    ----------
+    half_width : int
+        m >= 1, the points used either side.
+
+    Returns
+    -------
+    ndarray (m,)
+        ``c_k = (-1)^(k+1) (m!)^2 / (k (m-k)! (m+k)!)``.
+
+    References
+    ----------
+    B. Fornberg, "Generation of finite difference formulas on arbitrarily
+    spaced grids", Math. Comp. 51 (1988) 699-706.
+    """
+    from math import factorial
+
+    m = int(half_width)
+    if m < 1:
+        raise ValueError(f"half_width must be >= 1, got {half_width}")
+    return np.array([(-1) ** (k + 1) * factorial(m) ** 2 / (k * factorial(m - k) * factorial(m + k)) for k in range(1, m + 1)])
+
+
+def gradient_half_width(q: np.ndarray, spacing_mm: float, tolerance: float = _FD_GRADIENT_TOLERANCE) -> int | None:
+    """The fewest points either side for which central differences of Eq. (1) on a grid are within ``tolerance``.
+
+    For a wave ``cos(q.x)`` the difference of order 2m returns the derivative
+    times ``sum 2 c_k sin(k kappa) / kappa``, ``kappa`` its phase step along the
+    axis; the bound is taken at the fastest wave along an axis, ``kappa =
+    max|q| spacing`` (the worst direction).
+
+    Parameters
+    ----------
+    q : ndarray (N, 3)
+        Wave vectors (rad/mm).
+    spacing_mm : float
+        Grid spacing (mm).
+    tolerance : float
+        Relative error of the gradient allowed.
+
+    Returns
+    -------
+    int or None
+        m (at most 6), or None where no m up to 6 is within the tolerance (a
+        coarse grid: the gradient is then transformed exactly).
+    """
+    kappa = float(np.linalg.norm(np.asarray(q, np.float64), axis=1).max(initial=0.0)) * float(spacing_mm)
+    if kappa == 0.0:
+        return 1
+    for m in range(1, _FD_MAX_HALF_WIDTH + 1):
+        c = central_difference_weights(m)
+        k = np.arange(1, m + 1)
+        if abs(1.0 - np.sum(2.0 * c * np.sin(k * kappa)) / kappa) <= tolerance:
+            return m
+    return None
+
+
 def _warped_block(origin_mm, shape, spacing_mm, q, theta, eps, frame, gradient=False, where=None):
     """Eq. (1) at the frame coordinates of one block's points (and the gradient in world coordinates).
 
     With ``where`` (bool, the block's shape) only those points are evaluated; the others hold
-    :data:`OUTSIDE_VALUE` and a zero gradient.
+    :data:`OUTSIDE_VALUE` and a zero gradient. The gradient is the central difference of
+    :func:`gradient_half_width` of G at the grid's points about them, where one is within
+    tolerance (one transform instead of four, and no Jacobian), otherwise exact by the chain rule.
     """
     shape = tuple(int(s) for s in shape)
     origin_mm = np.asarray(origin_mm, np.float64)
@@ -275,6 +341,9 @@ def _warped_block(origin_mm, shape, spacing_mm, q, theta, eps, frame, gradient=F
     # the transforms take half the time of 1e-5 at 2 (docs/performance.md, seventeenth round)
     eps = max(eps, _WARPED_EPS)
     flat = None if where is None else np.flatnonzero(np.asarray(where).reshape(-1))
+    half_width = gradient_half_width(q, spacing_mm) if gradient else None
+    if half_width is not None and (flat is None or len(flat)):
+        return _warped_block_differenced(origin_mm, shape, spacing_mm, q, theta, eps, frame, where, half_width)
     out = np.zeros((4 if gradient else 1, int(np.prod(shape))), np.float32)
     out[0] = OUTSIDE_VALUE
     if flat is None or len(flat):
@@ -291,6 +360,42 @@ def _warped_block(origin_mm, shape, spacing_mm, q, theta, eps, frame, gradient=F
         else:
             out[:, flat] = g
     return out.reshape((4, *shape)) if gradient else out.reshape(shape)
+
+
+def _warped_block_differenced(origin_mm, shape, spacing_mm, q, theta, eps, frame, where, m):
+    """:func:`_warped_block` with the gradient by central differences of half width ``m``."""
+    act = np.ones(shape, bool) if where is None else np.asarray(where, bool)
+    core = tuple(slice(m, m + n) for n in shape)
+    centre = np.zeros(tuple(n + 2 * m for n in shape), bool)
+    centre[core] = act
+    # G is needed at the wanted points and at the m points either side of each along each axis
+    stencil = centre.copy()
+    n = stencil.shape
+    for axis in range(3):
+        for k in range(1, m + 1):
+            ahead = tuple(slice(k, None) if a == axis else slice(None) for a in range(3))
+            behind = tuple(slice(None, n[a] - k) if a == axis else slice(None) for a in range(3))
+            stencil[ahead] |= centre[behind]
+            stencil[behind] |= centre[ahead]
+    u = frame.local_on_grid(origin_mm - m * spacing_mm, stencil.shape, spacing_mm, where=stencil)
+    G = np.zeros(stencil.shape)
+    G[stencil] = field_at_points(u, q, theta, eps=eps, upsampfac=_WARPED_UPSAMPFAC)
+    del u, stencil, centre
+    out = np.empty((4, *shape), np.float32)
+    out[0] = np.where(act, G[core], OUTSIDE_VALUE)
+    c = central_difference_weights(m) / spacing_mm
+    derivative, step = np.empty(shape), np.empty(shape)
+    for axis in range(3):
+        derivative[:] = 0.0
+        for k, weight in enumerate(c, 1):
+            ahead, behind = list(core), list(core)
+            ahead[axis] = slice(m + k, m + k + shape[axis])
+            behind[axis] = slice(m - k, m - k + shape[axis])
+            np.subtract(G[tuple(ahead)], G[tuple(behind)], out=step)
+            step *= weight
+            derivative += step
+        out[1 + axis] = np.where(act, derivative, 0.0)
+    return out
 
 
 def field_grid_direct(
