@@ -304,23 +304,6 @@ def _result_arrays(solid, small_id: int) -> tuple[np.ndarray, np.ndarray, np.nda
     return verts, faces, from_small
 
 
-def _solids(big, small, ops: Sequence[str]):
-    """Each op's manifold3d result, in ``ops``' order: ``small`` split by ``big`` once when both are asked.
-
-    ``Manifold.split`` finds the two surfaces' crossings once for the intersection and the
-    difference (each on its own would find them again).
-    """
-    if len(ops) == 2 and set(ops) == {"intersection", "small_minus_big"}:
-        inside, outside = small.split(big)
-        solids = {"intersection": inside, "small_minus_big": outside}
-        del inside, outside
-        for op in ops:
-            yield op, solids.pop(op)
-        return
-    for op in ops:
-        yield op, big ^ small if op == "intersection" else small - big
-
-
 def whole_booleans(
     big: trimesh.Trimesh, small: trimesh.Trimesh, ops: Sequence[str] = OPS, what: str = "bone"
 ) -> dict[str, tuple[trimesh.Trimesh, np.ndarray]]:
@@ -356,7 +339,8 @@ def whole_booleans(
     b = to_manifold(small, f"{what}: bounding surface").as_original()
     small_id = b.original_id()
     results = {}
-    for op, solid in _solids(a, b, ops):
+    for op in ops:
+        solid = a ^ b if op == "intersection" else b - a
         v, f, from_small = _result_arrays(solid, small_id)
         del solid
         results[op] = (trimesh.Trimesh(v.astype(np.float64), f, process=False), from_small)
@@ -849,7 +833,8 @@ def _band_once(store, near, small, ops, what, distance, fills=None, report=lambd
     # the join is closed if the caps that came out have the inside loops for boundary
     inside_loop_edges = loop[loop_inside[loop_label]]
     band_parts = {}
-    for op, solid in _solids(a, b, ops):
+    for op in ops:
+        solid = a ^ b if op == "intersection" else b - a
         rv, rf, from_small = _result_arrays(solid, small_id)
         del solid
         # the caps of inside loops must come out (manifold3d may re-triangulate a sliver in one),
