@@ -258,7 +258,7 @@ class CentrelineFrame:
             counts = [(n - 1 + stride - 1) // stride + 1 for n in shape]
             # only the corners of the lattice cells that hold wanted points are mapped (a rib's
             # boxes are mostly outside it, and so are most of their lattice points)
-            corners = _cell_corners(flat, shape, counts, stride)
+            corners = _cell_corners(where, counts, stride)
             lattice = origin + stride * spacing_mm * np.column_stack(np.unravel_index(corners, counts))
             u, J, rho, foot = self._map(lattice, jacobian, foot=True)
             del lattice
@@ -391,16 +391,30 @@ class CentrelineFrame:
         return self._tree.nearest(x)
 
 
-def _cell_corners(flat: np.ndarray, shape, counts, stride: int) -> np.ndarray:
-    """C-order indices in the lattice (``counts``) of the corners of the cells that hold the grid points ``flat``.
+def _cell_corners(where: np.ndarray | None, counts, stride: int) -> np.ndarray:
+    """C-order indices in the lattice (``counts``) of the corners of the cells that hold the grid's wanted points.
 
     A point's cell is the one :func:`_interpolate_lattice_py` interpolates it in (the last cell
-    for points past the last lattice plane).
+    for points past the last lattice plane); ``where`` None: every point is wanted.
     """
-    need = np.zeros(counts, bool)
-    cell = [np.minimum(i // stride, c - 2) for i, c in zip(np.unravel_index(flat, shape), counts)]
-    need[tuple(cell)] = True
-    del cell
+    if where is None:
+        return np.arange(int(np.prod(counts)))
+    need = np.asarray(where, bool)
+    for axis, c in enumerate(counts):
+        # runs of ``stride`` planes along the axis, the last plane (if one is past c - 1 runs)
+        # into the last cell
+        need = np.logical_or.reduceat(need, np.arange(0, need.shape[axis], stride), axis=axis)
+        if need.shape[axis] == c:
+            last = [slice(None)] * 3
+            last[axis] = slice(c - 2, c - 1)
+            tail = [slice(None)] * 3
+            tail[axis] = slice(c - 1, c)
+            need[tuple(last)] |= need[tuple(tail)]
+            need[tuple(tail)] = False
+        else:
+            pad = [(0, 0)] * 3
+            pad[axis] = (0, c - need.shape[axis])
+            need = np.pad(need, pad)
     # each cell's far corners along x, y and z in turn: all eight
     need[1:] |= need[:-1].copy()
     need[:, 1:] |= need[:, :-1].copy()
