@@ -215,3 +215,26 @@ def test_winding_numbers_of_many_points_at_once():
     assert boolean.winding_numbers(pts, v, f).tolist() == [1, 1, 0, 0]
     assert boolean.winding_numbers(pts, v, f[:, ::-1]).tolist() == [-1, -1, 0, 0]
     assert boolean.winding_numbers(pts[1], v, f).tolist() == [1]  # one point, as a 3-vector
+
+
+def test_longest_edge_and_needles_are_those_of_the_edge_vectors():
+    from bonepipe.mesh.measure import kernel_faces
+
+    rng = np.random.default_rng(0)
+    verts = rng.random((2000, 3)).astype(np.float32)
+    faces = rng.integers(0, 2000, (5000, 3))
+    faces[:20, 2] = faces[:20, 1]  # degenerate: two corners the same vertex
+    verts[5] = verts[6]
+    faces[30] = [5, 6, 7]  # two corners at the same place
+    verts[8] = 0.5 * (verts[9] + verts[10])
+    faces[40] = [8, 9, 10]  # a corner on the opposite edge: height 0 up to float32 round-off
+    a, b, c = (verts[faces[:, k]].astype(np.float64) for k in range(3))
+    e0, e1, e2 = b - a, c - b, a - c
+    longest_sq = np.maximum.reduce([np.sum(e * e, axis=1) for e in (e0, e1, e2)])
+    cross = np.cross(e0, e1)
+    expected = np.zeros(len(verts), bool)
+    expected[faces[np.sum(cross * cross, axis=1) <= 1e-12 * longest_sq].ravel()] = True
+    needle = np.zeros(len(verts), bool)
+    longest = boolean._longest_edge_and_needles(verts, kernel_faces(faces), needle)
+    assert longest == pytest.approx(np.sqrt(longest_sq.max()), rel=1e-12)
+    assert np.array_equal(needle, expected) and needle[[5, 6, 7, 8, 9, 10]].all()

@@ -512,34 +512,19 @@ class _CapsCut(BandError):
         self.vertices = vertices
 
 
-def _dot(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Row-wise dot products of two (n, 3) arrays."""
-    return np.einsum("ij,ij->i", u, v)
-
-
 def _banded(store, small, ops, what, resolution_mm, attempts=4, progress=None):
     """The band path of :func:`banded_booleans` on a :class:`_SurfaceStore`: the band widened
     at failed loops, up to ``attempts`` tries."""
     # float32 coordinates throughout: what manifold3d returns for the band, bit for bit
     faces, verts = store["faces"], store["vertices"]
     # longest edge, and needles (height < 1e-6 mm), which manifold3d may re-triangulate with a
-    # neighbour and which stay in the band with their neighbours, away from the caps; in blocks of
-    # faces (the edge vectors of every face at once take 72 bytes per face, twice)
-    longest, needles = 0.0, []
-    for start in range(0, len(faces), 1_000_000):
-        block = faces[start : start + 1_000_000]
-        a, b, c = (verts[block[:, k]].astype(np.float64) for k in range(3))
-        e0, e1, e2 = b - a, c - b, a - c
-        # squared lengths and heights: no square root per face
-        longest_sq = np.maximum(np.maximum(_dot(e0, e0), _dot(e1, e1)), _dot(e2, e2))
-        longest = max(longest, float(np.sqrt(longest_sq.max())))
-        cross = np.cross(e0, e1)
-        needles.append(block[_dot(cross, cross) <= 1e-12 * longest_sq].ravel())  # height <= 1e-6 mm
-        del block, a, b, c, e0, e1, e2, cross  # (a view of the store's faces: it must let them go)
+    # neighbour and which stay in the band with their neighbours, away from the caps
+    needle = np.zeros(len(verts), bool)
+    longest = float(_longest_edge_and_needles(verts, kernel_faces(faces), needle))
     distance = SurfaceDistance(small, resolution_mm)
     near = ~distance.farther_than(verts, BAND_REACH_EDGES * longest + BAND_MARGIN_MM)
-    near[np.concatenate(needles) if needles else np.zeros(0, np.int64)] = True
-    del needles, faces, verts  # the store's arrays only: it sets them aside for the Booleans
+    near |= needle
+    del needle, faces, verts  # the store's arrays only: it sets them aside for the Booleans
     n_steps = 5 + len(ops)
     report = (lambda done: progress(done, n_steps)) if progress is not None else (lambda done: None)
     report(1)
@@ -679,6 +664,30 @@ def _band_masks_py(faces, near, band, candidate, touched):
 
 
 _band_masks = lazy_njit(_band_masks_py)
+
+
+def _longest_edge_and_needles_py(verts, faces, needle):
+    """The faces' longest edge (mm); ``needle`` (all False on entry) marks the vertices of faces
+    whose height is at most 1e-6 mm (squared cross product <= 1e-12 x the longest edge squared),
+    in float64 from the float32 coordinates."""
+    longest_sq = 0.0
+    for f in range(len(faces)):
+        i, j, k = faces[f, 0], faces[f, 1], faces[f, 2]
+        ax, ay, az = np.float64(verts[i, 0]), np.float64(verts[i, 1]), np.float64(verts[i, 2])
+        bx, by, bz = np.float64(verts[j, 0]), np.float64(verts[j, 1]), np.float64(verts[j, 2])
+        cx, cy, cz = np.float64(verts[k, 0]), np.float64(verts[k, 1]), np.float64(verts[k, 2])
+        ux, uy, uz = bx - ax, by - ay, bz - az
+        vx, vy, vz = cx - bx, cy - by, cz - bz
+        wx, wy, wz = ax - cx, ay - cy, az - cz
+        face_sq = max(max(ux * ux + uy * uy + uz * uz, vx * vx + vy * vy + vz * vz), wx * wx + wy * wy + wz * wz)
+        longest_sq = max(longest_sq, face_sq)
+        px, py, pz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+        if px * px + py * py + pz * pz <= 1e-12 * face_sq:
+            needle[i] = needle[j] = needle[k] = True
+    return np.sqrt(longest_sq)
+
+
+_longest_edge_and_needles = lazy_njit(_longest_edge_and_needles_py)
 
 
 def _used_vertices(faces: np.ndarray, n_vertices: int) -> np.ndarray:
