@@ -16,6 +16,28 @@ from .measure import mesh_volume
 from .topology import is_closed_oriented
 
 
+def push_off_level(values: np.ndarray, level: float, margin: float = 1e-4) -> None:
+    """Move samples closer than ``margin`` to ``level`` to ``level +- margin`` (keeping their side), in place.
+
+    A sample at the level would put a surface point on a grid point, where
+    marching cubes makes zero-area triangles (:func:`contour_surface`).
+
+    Parameters
+    ----------
+    values : ndarray, float
+        Samples, modified in place (a 3-D grid is done plane by plane along
+        its last axis: no grid-sized temporaries).
+    level, margin : float
+        Iso-level and the least distance kept from it.
+    """
+    planes = values[..., None] if values.ndim < 3 else values
+    for sl in range(planes.shape[-1]):
+        plane = planes[..., sl]
+        near = np.abs(plane - level) < margin
+        if near.any():
+            plane[near] = np.where(plane[near] >= level, level + margin, level - margin)
+
+
 def contour_index(G: np.ndarray, level: float, margin: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
     """Marching cubes (VTK flying edges) of ``G > level`` in grid-index coordinates.
 
@@ -35,7 +57,8 @@ def contour_index(G: np.ndarray, level: float, margin: float = 1e-4) -> tuple[np
         Iso-level.
     margin : float
         Samples closer than this to ``level`` are moved to ``level +- margin``
-        (keeping their side).
+        (keeping their side; :func:`push_off_level`); 0: none (a caller that
+        pushed them already, where it computed them).
 
     Returns
     -------
@@ -46,11 +69,8 @@ def contour_index(G: np.ndarray, level: float, margin: float = 1e-4) -> tuple[np
     """
     import pyvista as pv
 
-    for sl in range(G.shape[2]):  # slice by slice: no grid-sized temporaries
-        plane = G[:, :, sl]
-        near = np.abs(plane - level) < margin
-        if near.any():
-            plane[near] = np.where(plane[near] >= level, level + margin, level - margin)
+    if margin > 0:
+        push_off_level(G, level, margin)
     img = pv.ImageData(dimensions=G.shape, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0))
     img.point_data["G"] = G.ravel(order="F")
     surf = img.contour([level], scalars="G", method="flying_edges", compute_normals=False, compute_scalars=False)

@@ -43,7 +43,7 @@ import trimesh
 
 from ..cores import CoreBudget, as_budget
 from ..frame import CentrelineFrame
-from ..mesh.contour import contour_index
+from ..mesh.contour import contour_index, push_off_level
 from ..mesh.measure import component_volumes_areas, mesh_volume
 from ..mesh.nearest import NearestPoints
 from ..mesh.rasterize import ZSlabs, mesh_to_mask, piece_mask
@@ -827,7 +827,10 @@ def _thinned_surface(
                     h[band] = phi[band] - move
                 h = np.minimum(h, box_depth)
                 h[~act] = floor
-                return np.maximum(h, floor)
+                h = np.maximum(h, floor)
+                # here, not over the slab's whole box at its contour (a rib's box is mostly floor)
+                push_off_level(h, 0.0)
+                return h
 
             # the NUFFT, numpy and the tree search release the GIL
             for sl, values in zip(boxes, budget.map(box_values, boxes, crops)):
@@ -836,7 +839,7 @@ def _thinned_surface(
         del inside
         zc0 = z0 - (previous is not None)
         if np.any(H > floor):
-            p, f = contour_index(H, 0.0)
+            p, f = contour_index(H, 0.0, margin=0.0)  # pushed off the level box by box
             if len(f):
                 seam_rows = (p[:, 2] == 0) | (p[:, 2] == H.shape[2] - 1)
                 # the shared planes' points from their own two samples, so that both slabs give
