@@ -113,7 +113,9 @@ def test_straight_centreline_frame_is_a_translation():
 def test_the_map_on_a_grid_is_the_exact_map_interpolated_from_its_lattice():
     # a rib-like bend (radius 22 mm) with a helix's twist
     frame = CentrelineFrame(arc(radius=22.0, degrees=160.0, z_pitch=2.0))
-    origin, shape, h = np.array([20.0, 1.0, -1.5]), (30, 27, 33), 0.1
+    # about the curve a radian from its start (the spline's ends bend more sharply)
+    origin = np.array([22.0 * np.cos(1.0) - 1.5, 22.0 * np.sin(1.0) - 1.3, 2.0 - 1.6])
+    shape, h = (30, 27, 33), 0.1
     grid = origin + h * np.stack(np.meshgrid(*[np.arange(n) for n in shape], indexing="ij"), -1).reshape(-1, 3)
     u, J = frame.local(grid, jacobian=True)
     ui, Ji = frame.local_on_grid(origin, shape, h, jacobian=True)

@@ -211,11 +211,11 @@ class CentrelineFrame:
         The map is evaluated exactly at every k-th grid point (the lattice
         covers the grid) and interpolated trilinearly between, k the largest
         with ``k spacing <= lattice_mm`` and ``kappa (k spacing)^2 <= 2e-3 mm``
-        along the part of the centreline the lattice's points project to (a
-        tight bend gets a finer lattice; k = 1 maps every point exactly). Only
-        the corners of the cells that hold wanted points are mapped. Grid cells with a lattice corner near the
-        centre of curvature (``kappa p`` over 0.9, outside the bone) are
-        mapped exactly instead.
+        at the sharpest bend of the centreline that any grid point may project
+        to (a tight bend gets a finer lattice; k = 1 maps every point exactly).
+        Only the corners of the cells that hold wanted points are mapped.
+        Grid cells with a lattice corner near the centre of curvature (``kappa
+        p`` over 0.9, outside the bone) are mapped exactly instead.
 
         Parameters
         ----------
@@ -250,26 +250,24 @@ class CentrelineFrame:
         shape = tuple(int(n) for n in shape)
         origin = np.asarray(origin_mm, dtype=np.float64)
         flat = np.arange(int(np.prod(shape))) if where is None else np.flatnonzero(np.asarray(where).reshape(-1))
+        # the interpolation's error, up to kappa h^2, within the tolerance at the sharpest bend of the
+        # curve any of the grid's points may project to: its samples within 2 r + d of the grid's
+        # centre (r its half diagonal, d the centre's distance to the curve) hold every foot point
         stride = int(np.floor(lattice_mm / spacing_mm + 1e-9))
-        while True:
-            if stride < 2 or min(shape) <= stride or len(flat) == 0:
-                x = origin + spacing_mm * np.column_stack(np.unravel_index(flat, shape))
-                return self.local(x, jacobian=jacobian)
-            counts = [(n - 1 + stride - 1) // stride + 1 for n in shape]
-            # only the corners of the lattice cells that hold wanted points are mapped (a rib's
-            # boxes are mostly outside it, and so are most of their lattice points)
-            corners = _cell_corners(where, counts, stride)
-            lattice = origin + stride * spacing_mm * np.column_stack(np.unravel_index(corners, counts))
-            u, J, rho, foot = self._map(lattice, jacobian, foot=True)
-            del lattice
-            # the interpolation's error, up to kappa h^2, within the tolerance at the sharpest bend
-            # of the curve that the cells' points project to (between their corners' feet, and a
-            # cell beyond: the bend can sharpen within one, as near a spline's end)
-            usable = rho <= _LATTICE_MAX_BEND  # False for NaN too
-            kappa = self._sharpest_bend(foot[usable], stride * spacing_mm)
-            if stride * spacing_mm <= np.sqrt(_LATTICE_TOLERANCE_MM / max(kappa, 1e-12)):
-                break
-            stride -= 1  # a finer lattice also looks less far along the curve
+        if stride >= 2 and len(flat):
+            allowed_mm = np.sqrt(_LATTICE_TOLERANCE_MM / max(self._sharpest_bend_near(origin, shape, spacing_mm), 1e-12))
+            stride = min(stride, int(np.floor(allowed_mm / spacing_mm + 1e-9)))
+        if stride < 2 or min(shape) <= stride or len(flat) == 0:
+            x = origin + spacing_mm * np.column_stack(np.unravel_index(flat, shape))
+            return self.local(x, jacobian=jacobian)
+        counts = [(n - 1 + stride - 1) // stride + 1 for n in shape]
+        # only the corners of the lattice cells that hold wanted points are mapped (a rib's boxes
+        # are mostly outside it, and so are most of their lattice points)
+        corners = _cell_corners(where, counts, stride)
+        lattice = origin + stride * spacing_mm * np.column_stack(np.unravel_index(corners, counts))
+        u, J, rho, _ = self._map(lattice, jacobian)
+        del lattice
+        usable = rho <= _LATTICE_MAX_BEND  # False for NaN too
         mapped_values = np.concatenate([u] if not jacobian else [u, J.reshape(-1, 9)], axis=1)
         del u, J
         # a lattice point far out (beyond its centre of curvature) may not map at all: never used
@@ -293,17 +291,17 @@ class CentrelineFrame:
             return out[:, :3]
         return out[:, :3], out[:, 3:12].reshape(-1, 3, 3)
 
-    def _sharpest_bend(self, foot: np.ndarray, reach_mm: float) -> float:
-        """The largest curvature (1/mm) of the curve's samples from the first to the last of ``foot``, ``reach_mm`` beyond."""
-        if len(foot) == 0:
-            return 0.0
-        a = np.searchsorted(self.s, self.s[foot.min()] - reach_mm)
-        b = np.searchsorted(self.s, self.s[foot.max()] + reach_mm, side="right")
-        return float(np.linalg.norm(self.curvature[a:b], axis=1).max())
+    def _sharpest_bend_near(self, origin: np.ndarray, shape, spacing_mm: float) -> float:
+        """The largest curvature (1/mm) of the curve's samples that a point of the grid may have for its foot."""
+        lo = np.asarray(origin, np.float64)
+        hi = lo + spacing_mm * (np.asarray(shape, np.float64) - 1.0)
+        centre, half_diagonal = 0.5 * (lo + hi), 0.5 * float(np.linalg.norm(hi - lo))
+        distance = np.linalg.norm(self.points - centre, axis=1)
+        near = distance <= 2.0 * half_diagonal + float(distance.min()) + 1e-9
+        return float(np.linalg.norm(self.curvature[near], axis=1).max())
 
-    def _map(self, x: np.ndarray, jacobian: bool, foot: bool = False):
-        """``u``, ``J`` (None without ``jacobian``), ``kappa p``, and the curvature at the foot (1/mm) of points,
-        or with ``foot`` the foot's sample index; unchecked."""
+    def _map(self, x: np.ndarray, jacobian: bool):
+        """``u``, ``J`` (None without ``jacobian``), ``kappa p`` and the curvature at the foot (1/mm) of points, unchecked."""
         i, delta, Td, U, V, r2, alpha, rho = self._foot(x)
         k2 = np.einsum("ij,ij->i", alpha, alpha)
         bent = k2 > _FLAT
@@ -312,9 +310,8 @@ class CentrelineFrame:
         # p -> p - kappa p^2 / 2 towards the centre of curvature: area-preserving across the bend
         u2 = r2 - (0.5 * scale * rho)[:, None] * alpha
         u = np.column_stack([u2, self.s[i] + delta])
-        last = i if foot else np.sqrt(k2)
         if not jacobian:
-            return u, None, rho, last
+            return u, None, rho, np.sqrt(k2)
         J = np.empty((len(x), 3, 3))
         ds_dx = Td / (1.0 - rho)[:, None]
         # d(r2')/d(r2) = I - (rho / kappa^2) alpha alpha^T, and d(r2)/dx = [U; V] at the foot point
@@ -334,7 +331,7 @@ class CentrelineFrame:
         )
         J[:, :2, :] += d_u2[:, :, None] * ds_dx[:, None, :]
         J[:, 2, :] = ds_dx
-        return u, J, rho, last
+        return u, J, rho, np.sqrt(k2)
 
     def bend(self, points_mm: np.ndarray) -> np.ndarray:
         """``kappa p`` per point: how far towards its centre of curvature it lies (the frame folds at 1).
