@@ -255,7 +255,9 @@ class CentrelineFrame:
         # centre (r its half diagonal, d the centre's distance to the curve) hold every foot point
         stride = int(np.floor(lattice_mm / spacing_mm + 1e-9))
         if stride >= 2 and len(flat):
-            allowed_mm = np.sqrt(_LATTICE_TOLERANCE_MM / max(self._sharpest_bend_near(origin, shape, spacing_mm), 1e-12))
+            allowed_mm = np.sqrt(
+                _LATTICE_TOLERANCE_MM / max(self._sharpest_bend_near(origin, shape, spacing_mm), 1e-12)
+            )
             stride = min(stride, int(np.floor(allowed_mm / spacing_mm + 1e-9)))
         if stride < 2 or min(shape) <= stride or len(flat) == 0:
             x = origin + spacing_mm * np.column_stack(np.unravel_index(flat, shape))

@@ -289,7 +289,9 @@ def central_difference_weights(half_width: int) -> np.ndarray:
     m = int(half_width)
     if m < 1:
         raise ValueError(f"half_width must be >= 1, got {half_width}")
-    return np.array([(-1) ** (k + 1) * factorial(m) ** 2 / (k * factorial(m - k) * factorial(m + k)) for k in range(1, m + 1)])
+    return np.array(
+        [(-1) ** (k + 1) * factorial(m) ** 2 / (k * factorial(m - k) * factorial(m + k)) for k in range(1, m + 1)]
+    )
 
 
 def gradient_half_width(q: np.ndarray, spacing_mm: float, tolerance: float = _FD_GRADIENT_TOLERANCE) -> int | None:
