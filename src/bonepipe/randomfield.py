@@ -473,8 +473,10 @@ def field_and_gradient_block(
     """G and its gradient on one grid block: arrays (4, nx, ny, nz), G first.
 
     Computed by one type-1 NUFFT with four sets of strengths, so the gradient
-    is exact (not a finite difference); in a curvilinear ``frame``, by type-3
-    NUFFTs at the points' frame coordinates, the gradient by the chain rule.
+    is exact (not a finite difference); in a curvilinear ``frame``, by a type-3
+    NUFFT at the points' frame coordinates, the gradient by central differences
+    of G on the grid where they are within 3e-4 (:func:`gradient_half_width`;
+    the frame's own map is interpolated to 2e-3 mm), else by the chain rule.
 
     Parameters
     ----------
@@ -486,7 +488,7 @@ def field_and_gradient_block(
         Grid spacing (mm), wave vectors (rad/mm) and phases (rad), as in
         :func:`field_grid_direct`.
     eps : float
-        NUFFT relative tolerance (in a ``frame``, at least 1e-5: the frame's map is itself
+        NUFFT relative tolerance (in a ``frame``, at least 1e-4: the frame's map is itself
         interpolated to 2e-3 mm).
     frame : bonepipe.frame.CentrelineFrame, optional
         Evaluate Eq. (1) at ``frame.local(x)`` (the bone's curvilinear frame);
@@ -540,7 +542,7 @@ def field_grid(
     block : int
         Block edge in grid points (memory ~ 8 x 16 bytes x block^3).
     eps : float
-        NUFFT relative tolerance (with a ``frame``, at least 1e-5, as in
+        NUFFT relative tolerance (with a ``frame``, at least 1e-4, as in
         :func:`field_and_gradient_block`).
     threads : int or bonepipe.cores.CoreBudget
         Blocks evaluated in parallel (each NUFFT on one thread, so the result

@@ -21,8 +21,9 @@ along their normals folds the mesh wherever opposite fronts meet (measured:
 over half the faces of a 0.2 mm mesh self-intersect after a 0.18 mm move) and
 cannot perforate walls. The same move is therefore applied as a level set:
 the thinned solid is ``{x : phi(x) > d(x)}``, with phi the signed distance to
-the surface (first order: ``(G - xi) / |grad G|``, with G and its gradient
-evaluated exactly from Eq. (1)) and d the displacement of the nearest surface
+the surface (first order: ``(G - xi) / |grad G|``, with G evaluated exactly
+from Eq. (1) and its gradient too, or in a bone's curvilinear frame by central
+differences within 3e-4) and d the displacement of the nearest surface
 vertex. Towards a strut's core the first-order distance exceeds the true one, so
 the move realized there is smaller than d (struts keep a core; the network
 stays connected): the rule's parameters are calibrated for this realization.
