@@ -1,3 +1,4 @@
+import logging
 import os
 import sys
 from pathlib import Path
@@ -120,3 +121,14 @@ def egg_assembled(egg_pipeline):
     outer, inner, _, _, thinned, _ = egg_pipeline
     meshes, info = assemble_bone(outer, inner, thinned, band_min_faces=3_000_000, bone="egg")
     return outer, inner, meshes, info
+
+
+@pytest.fixture(autouse=True)
+def _bonepipe_logger_released():
+    """A stage's CLI run in the test process binds the bonepipe logger to the test's captured
+    stderr (bonepipe.logs.configure_logging): that stream is closed after the test, so the handlers go too."""
+    yield
+    logger = logging.getLogger("bonepipe")
+    for handler in logger.handlers[:]:
+        logger.removeHandler(handler)
+        handler.close()

@@ -89,6 +89,29 @@ def test_body_fractions_leave_the_hole_to_the_fine_grid():
     assert (fr["soft_tissue"].sum() + 16 * 2) * 0.125 == pytest.approx(np.pi * 64 * 1.0, rel=0.01)
 
 
+def test_the_progress_log_does_not_log_again_from_a_failing_handler():
+    import contextlib
+    import io
+    import logging
+
+    from bonepipe.ct.xcist import _ProgressLog
+
+    gone = io.StringIO()
+    gone.close()  # as a test's captured stderr after the test
+    logger, handler = logging.getLogger("bonepipe"), logging.StreamHandler(gone)
+    level = logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    bar = _ProgressLog("xcist", every_s=0.0)
+    try:
+        # the handler fails; logging prints its traceback (with "%s" in it) to stderr, the bar
+        with contextlib.redirect_stderr(bar):
+            assert bar.write(" 50%|#####     | 5/10\r") == len(" 50%|#####     | 5/10\r")
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
+
+
 def test_xcist_phantom_round_trip(tmp_path):
     rng = np.random.default_rng(1)
     a = rng.random((5, 4, 3)).astype(np.float32)

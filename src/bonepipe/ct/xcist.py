@@ -102,12 +102,19 @@ class _ProgressLog(io.TextIOBase):
 
     def __init__(self, label: str, every_s: float = 30.0):
         self.label, self.every_s, self.last = label, every_s, time.time()
+        self._logging = False
 
     def write(self, text: str) -> int:
-        if time.time() - self.last >= self.every_s and "%" in text:
+        # not while logging: a handler that fails prints its traceback to stderr, which is this
+        # object while XCIST runs (the traceback's "%" would log again, and so on without end)
+        if not self._logging and time.time() - self.last >= self.every_s and "%" in text:
             state = text.strip("\r\n ").split("\r")[-1].strip()
             if state:
-                log.info("%s: %s", self.label, state)
+                self._logging = True
+                try:
+                    log.info("%s: %s", self.label, state)
+                finally:
+                    self._logging = False
                 self.last = time.time()
         return len(text)
 
