@@ -342,10 +342,10 @@ def _warped_block(origin_mm, shape, spacing_mm, q, theta, eps, frame, gradient=F
     # 1e-4 and upsampling 1.25 G is within 3e-4 (3e-5 mm of surface at |grad G| ~ 10 / mm), and
     # the transforms take half the time of 1e-5 at 2 (docs/performance.md, seventeenth round)
     eps = max(eps, _WARPED_EPS)
-    flat = None if where is None else np.flatnonzero(np.asarray(where).reshape(-1))
     half_width = gradient_half_width(q, spacing_mm) if gradient else None
-    if half_width is not None and (flat is None or len(flat)):
+    if half_width is not None and (where is None or np.any(where)):
         return _warped_block_differenced(origin_mm, shape, spacing_mm, q, theta, eps, frame, where, half_width)
+    flat = None if where is None else np.flatnonzero(np.asarray(where).reshape(-1))
     out = np.zeros((4 if gradient else 1, int(np.prod(shape))), np.float32)
     out[0] = OUTSIDE_VALUE
     if flat is None or len(flat):

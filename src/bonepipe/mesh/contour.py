@@ -24,15 +24,14 @@ def push_off_level(values: np.ndarray, level: float, margin: float = 1e-4) -> No
 
     Parameters
     ----------
-    values : ndarray, float
-        Samples, modified in place (a 3-D grid is done plane by plane along
-        its last axis: no grid-sized temporaries).
+    values : ndarray (nx, ny, nz), float
+        Samples, modified in place (plane by plane along the last axis: no
+        grid-sized temporaries).
     level, margin : float
         Iso-level and the least distance kept from it.
     """
-    planes = values[..., None] if values.ndim < 3 else values
-    for sl in range(planes.shape[-1]):
-        plane = planes[..., sl]
+    for sl in range(values.shape[-1]):
+        plane = values[..., sl]
         near = np.abs(plane - level) < margin
         if near.any():
             plane[near] = np.where(plane[near] >= level, level + margin, level - margin)
