@@ -263,3 +263,19 @@ def test_the_budget_check_estimates_from_the_field_bound_the_full_size_peaks():
             volume_fraction=field["volume_fraction"],
         )
         assert 1.0 <= mb / job["peak_mb"] <= 1.8, (job["bone"], job["stage"], mb, job["peak_mb"])
+
+
+def test_a_stage_that_keeps_freed_memory_reserves_for_the_heaps_growth(monkeypatch):
+    from bonepipe.resources import model
+
+    shape = shape_of(2.0)
+    for stage, faces in (("clip", 20_000_000), ("assemble", 50_000_000)):
+        assert model.retains_freed_memory(stage, faces)
+        kept = estimate(stage, shape, input_faces=faces)
+        monkeypatch.setattr(model, "RETAINED_HEAP_FACTOR", 1.0)
+        plain = estimate(stage, shape, input_faces=faces)
+        monkeypatch.undo()
+        assert kept - model.KERNELS_MB == pytest.approx(model.RETAINED_HEAP_FACTOR * (plain - model.KERNELS_MB), abs=2)
+    # a scapula's assemble (113 M faces, 15 GB with glibc's defaults) does not keep it
+    assert not model.retains_freed_memory("assemble", 113_000_000)
+    assert not model.retains_freed_memory("thin", 10_000_000)

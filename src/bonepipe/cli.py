@@ -19,9 +19,12 @@ import time
 import traceback
 from pathlib import Path
 
+from .heap import retain_freed_memory
 from .io.files import atomic_write, link_or_copy, load_padded_field, read_json, save_npz, write_json
 from .io.mesh import load_mesh, load_mesh_arrays, load_mesh_with_flags, save_mesh, save_mesh_with_flags
+from .io.ply import ply_face_count
 from .logs import configure_logging, peak_memory_mb, progress_reporter, stage_steps, start_heartbeat
+from .resources.model import retains_freed_memory
 
 log = logging.getLogger("bonepipe")
 
@@ -169,12 +172,20 @@ def cmd_iso(a: argparse.Namespace) -> None:
     save_mesh(mesh, a.out)
 
 
+def _keep_freed_memory(stage: str, mesh_path: str) -> None:
+    """Keep freed memory in this process's heap where the stage's estimate counts on it (a Boolean
+    frees and allocates the same large vectors: reused, they are not faulted in again)."""
+    if retains_freed_memory(stage, ply_face_count(mesh_path)):
+        retain_freed_memory()
+
+
 def cmd_clip(a: argparse.Namespace) -> None:
     """The ``clip`` rule: the iso-surface solid intersected with the anchor surface, with vertex flags."""
     from .stages.clip import clip_to_bone
 
     step = stage_steps("clip", {"read": 0.04, "Booleans": 0.92, "write": 0.04})  # full-size T6: 14 s
     step("read")
+    _keep_freed_memory("clip", a.iso)
     iso, anchor = load_mesh(a.iso), load_mesh(a.anchor)
     step("Booleans")
     mesh, flags, info = clip_to_bone(iso, anchor, band_min_faces=a.band_min_faces, bone=a.bone, progress=step.within)
@@ -281,6 +292,7 @@ def cmd_assemble(a: argparse.Namespace) -> None:
     # a crash leaves the job incomplete for snakemake
     step = stage_steps("assemble", ASSEMBLE_STEPS)
     step("read")
+    _keep_freed_memory("assemble", a.thinned)
     _, info = assemble_bone(
         load_mesh(a.outer),
         load_mesh(a.inner),

@@ -53,6 +53,13 @@ KERNEL_STAGES = ("field", "clip", "repair", "thin", "assemble", "render", "valid
 # iso's estimate is at least field's on the same grid times this
 ISO_OVER_FIELD = 1.1
 
+# the stages whose process keeps freed memory in its heap (bonepipe.heap.retain_freed_memory), up to
+# this many input faces: their Booleans then spend less time in the kernel, at a peak raised by
+# the heap's fragmentation (docs/performance.md, nineteenth round), which their estimates carry;
+# the largest assembles (a scapula's 113 M faces, 15 GB) keep glibc's default
+RETAINED_HEAP_MAX_FACES = {"clip": float("inf"), "assemble": 80e6}
+RETAINED_HEAP_FACTOR = 1.2
+
 
 # the thinning grid the coefficients were fitted at: the thinned surface's faces go as
 # (this / thin_spacing_mm)^2, and with them the mesh terms of the stages that hold it
@@ -235,6 +242,11 @@ def estimate_mem_mb(
 ) -> int:
     """Estimated peak memory (MB) of a stage for one bone.
 
+    The fitted peaks of clip and assemble were measured with glibc's default
+    thresholds: where the stage keeps freed memory
+    (:func:`retains_freed_memory`) its estimate is scaled by
+    :data:`RETAINED_HEAP_FACTOR`.
+
     Parameters
     ----------
     stage : str
@@ -344,9 +356,33 @@ def estimate_mem_mb(
             _ASSEMBLE_WHOLE_MB_PER_MFACE,
             input_faces,
         )
+    if retains_freed_memory(stage, input_faces if input_faces is not None else predicted):
+        mb *= RETAINED_HEAP_FACTOR
     if stage in KERNEL_STAGES:
         mb += KERNELS_MB
     return int(np.ceil(mb * attempt))
+
+
+def retains_freed_memory(stage: str, input_faces: float | None) -> bool:
+    """Whether a stage's job keeps freed memory in its heap (:func:`bonepipe.heap.retain_freed_memory`).
+
+    Parameters
+    ----------
+    stage : str
+        Rule name.
+    input_faces : float or None
+        Faces of the stage's mesh input (clip: the iso-surface; assemble: the
+        thinned surface), or its prediction; None: not known (taken as within
+        the limit).
+
+    Returns
+    -------
+    bool
+        True for the stages of :data:`RETAINED_HEAP_MAX_FACES` up to their
+        face limit.
+    """
+    limit = RETAINED_HEAP_MAX_FACES.get(stage)
+    return limit is not None and (input_faces is None or input_faces <= limit)
 
 
 def excursion_surface_density(wavelength_mm: float, volume_fraction: float) -> float:
