@@ -175,8 +175,9 @@ def cmd_iso(a: argparse.Namespace) -> None:
 def _keep_freed_memory(stage: str, mesh_path: str) -> None:
     """Keep freed memory in this process's heap where the stage's estimate counts on it (a Boolean
     frees and allocates the same large vectors: reused, they are not faulted in again)."""
-    if retains_freed_memory(stage, ply_face_count(mesh_path)):
-        retain_freed_memory()
+    threshold_bytes = retains_freed_memory(stage, ply_face_count(mesh_path))
+    if threshold_bytes is not None:
+        retain_freed_memory(threshold_bytes, threshold_bytes)
 
 
 def cmd_clip(a: argparse.Namespace) -> None:

@@ -12,7 +12,7 @@ vectors many times, so a band Boolean spent a quarter of its CPU in the kernel.
 :func:`retain_freed_memory` raises both thresholds, so freed blocks stay in the
 heap and are reused. The cost is fragmentation: the peak resident memory of
 the stages that use it rises (``docs/performance.md``, issue 17, nineteenth
-round), which their memory estimates carry (:data:`bonepipe.resources.model.RETAINED_HEAP_STAGES`).
+round), which their memory estimates carry (:data:`bonepipe.resources.model.RETAINED_HEAP`).
 """
 
 from __future__ import annotations

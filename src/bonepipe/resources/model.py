@@ -53,11 +53,12 @@ KERNEL_STAGES = ("field", "clip", "repair", "thin", "assemble", "render", "valid
 # iso's estimate is at least field's on the same grid times this
 ISO_OVER_FIELD = 1.1
 
-# the stages whose process keeps freed memory in its heap (bonepipe.heap.retain_freed_memory), up to
-# this many input faces: their Booleans then spend less time in the kernel, at a peak raised by
-# the heap's fragmentation (docs/performance.md, nineteenth round), which their estimates carry;
-# the largest assembles (a scapula's 113 M faces, 15 GB) keep glibc's default
-RETAINED_HEAP_MAX_FACES = {"clip": float("inf"), "assemble": 80e6}
+# the stages whose process keeps freed blocks under a size in its heap (bonepipe.heap), up to a
+# count of input faces: (faces, bytes). They then spend less time in the kernel, at a peak raised
+# by the heap's fragmentation (1.12-1.23 x measured on real bones, docs/performance.md, nineteenth round), which
+# their estimates carry. The largest assembles (a scapula's: 15 GB) keep glibc's defaults, so that
+# no bone's largest job outgrows the budget. thin gained 0-7 % of its CPU for 19-22 % more memory.
+RETAINED_HEAP = {"clip": (float("inf"), 1 << 30), "assemble": (80e6, 1 << 30)}
 RETAINED_HEAP_FACTOR = 1.2
 
 
@@ -356,15 +357,15 @@ def estimate_mem_mb(
             _ASSEMBLE_WHOLE_MB_PER_MFACE,
             input_faces,
         )
-    if retains_freed_memory(stage, input_faces if input_faces is not None else predicted):
+    if retains_freed_memory(stage, input_faces if input_faces is not None else predicted) is not None:
         mb *= RETAINED_HEAP_FACTOR
     if stage in KERNEL_STAGES:
         mb += KERNELS_MB
     return int(np.ceil(mb * attempt))
 
 
-def retains_freed_memory(stage: str, input_faces: float | None) -> bool:
-    """Whether a stage's job keeps freed memory in its heap (:func:`bonepipe.heap.retain_freed_memory`).
+def retains_freed_memory(stage: str, input_faces: float | None) -> int | None:
+    """The block size under which a stage's job keeps freed memory in its heap, if it does.
 
     Parameters
     ----------
@@ -372,17 +373,21 @@ def retains_freed_memory(stage: str, input_faces: float | None) -> bool:
         Rule name.
     input_faces : float or None
         Faces of the stage's mesh input (clip: the iso-surface; assemble: the
-        thinned surface), or its prediction; None: not known (taken as within
-        the limit).
+        thinned surface), or their prediction; None: not known (taken as
+        within the limit).
 
     Returns
     -------
-    bool
-        True for the stages of :data:`RETAINED_HEAP_MAX_FACES` up to their
-        face limit.
+    int or None
+        The mmap and trim thresholds (bytes) for
+        :func:`bonepipe.heap.retain_freed_memory`, for the stages of
+        :data:`RETAINED_HEAP` up to their face limit; None otherwise (glibc's
+        defaults).
     """
-    limit = RETAINED_HEAP_MAX_FACES.get(stage)
-    return limit is not None and (input_faces is None or input_faces <= limit)
+    if stage not in RETAINED_HEAP:
+        return None
+    most_faces, threshold_bytes = RETAINED_HEAP[stage]
+    return threshold_bytes if input_faces is None or input_faces <= most_faces else None
 
 
 def excursion_surface_density(wavelength_mm: float, volume_fraction: float) -> float:
