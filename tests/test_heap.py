@@ -49,3 +49,26 @@ def test_a_freed_block_is_reused_without_faulting_its_pages_in_again():
 def test_thresholds_outside_mallopts_range_are_refused(threshold):
     with pytest.raises(ValueError, match="threshold"):
         retain_freed_memory(mmap_threshold_bytes=threshold)
+
+
+def _ply_header(path, faces):
+    path.write_text(
+        "ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+        f"property float z\nelement face {faces}\nproperty list uchar int vertex_indices\nend_header\n"
+    )
+    return str(path)
+
+
+def test_clip_and_assemble_keep_freed_memory_up_to_their_face_limit(tmp_path, monkeypatch):
+    from bonepipe import cli
+
+    kept = []
+    monkeypatch.setattr(cli, "retain_freed_memory", lambda mmap_b, trim_b: kept.append((mmap_b, trim_b)))
+    rib = _ply_header(tmp_path / "rib.ply", 59_000_000)
+    scapula = _ply_header(tmp_path / "scapula.ply", 113_000_000)
+    cli._keep_freed_memory("clip", scapula)
+    cli._keep_freed_memory("assemble", rib)
+    assert kept == [(1 << 30, 1 << 30)] * 2
+    cli._keep_freed_memory("assemble", scapula)  # a scapula's assemble: glibc's defaults
+    cli._keep_freed_memory("thin", rib)
+    assert len(kept) == 2

@@ -265,7 +265,7 @@ def test_the_budget_check_estimates_from_the_field_bound_the_full_size_peaks():
         )
         # these peaks were recorded with glibc's defaults: a job that now keeps freed memory peaks
         # higher by up to the factor its estimate carries (1.12-1.23 x measured)
-        kept = model.retains_freed_memory(job["stage"], job["input_faces"]) is not None
+        kept = model.retained_heap_threshold_bytes(job["stage"], job["input_faces"]) is not None
         most = 1.8 * (model.RETAINED_HEAP_FACTOR if kept else 1.0)
         assert 1.0 <= mb / job["peak_mb"] <= most, (job["bone"], job["stage"], mb, job["peak_mb"])
 
@@ -275,13 +275,13 @@ def test_a_stage_that_keeps_freed_memory_reserves_for_the_heaps_growth(monkeypat
 
     shape = shape_of(2.0)
     for stage, faces in (("clip", 20_000_000), ("assemble", 50_000_000)):
-        assert model.retains_freed_memory(stage, faces) is not None
+        assert model.retained_heap_threshold_bytes(stage, faces) is not None
         kept = estimate(stage, shape, input_faces=faces)
         monkeypatch.setattr(model, "RETAINED_HEAP_FACTOR", 1.0)
         plain = estimate(stage, shape, input_faces=faces)
         monkeypatch.undo()
         assert kept - model.KERNELS_MB == pytest.approx(model.RETAINED_HEAP_FACTOR * (plain - model.KERNELS_MB), abs=2)
     # a scapula's assemble (113 M thinned faces, 15 GB) keeps glibc's defaults, as thin does
-    assert model.retains_freed_memory("assemble", 113_000_000) is None
-    assert model.retains_freed_memory("thin", 8_000_000) is None
-    assert model.retains_freed_memory("voxelize", 10_000_000) is None
+    assert model.retained_heap_threshold_bytes("assemble", 113_000_000) is None
+    assert model.retained_heap_threshold_bytes("thin", 8_000_000) is None
+    assert model.retained_heap_threshold_bytes("voxelize", 10_000_000) is None

@@ -24,7 +24,7 @@ from .io.files import atomic_write, link_or_copy, load_padded_field, read_json, 
 from .io.mesh import load_mesh, load_mesh_arrays, load_mesh_with_flags, save_mesh, save_mesh_with_flags
 from .io.ply import ply_face_count
 from .logs import configure_logging, peak_memory_mb, progress_reporter, stage_steps, start_heartbeat
-from .resources.model import retains_freed_memory
+from .resources.model import retained_heap_threshold_bytes
 
 log = logging.getLogger("bonepipe")
 
@@ -175,7 +175,7 @@ def cmd_iso(a: argparse.Namespace) -> None:
 def _keep_freed_memory(stage: str, mesh_path: str) -> None:
     """Keep freed memory in this process's heap where the stage's estimate counts on it (a Boolean
     frees and allocates the same large vectors: reused, they are not faulted in again)."""
-    threshold_bytes = retains_freed_memory(stage, ply_face_count(mesh_path))
+    threshold_bytes = retained_heap_threshold_bytes(stage, ply_face_count(mesh_path))
     if threshold_bytes is not None:
         retain_freed_memory(threshold_bytes, threshold_bytes)
 

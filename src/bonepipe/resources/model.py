@@ -55,9 +55,9 @@ ISO_OVER_FIELD = 1.1
 
 # the stages whose process keeps freed blocks under a size in its heap (bonepipe.heap), up to a
 # count of input faces: (faces, bytes). They then spend less time in the kernel, at a peak raised
-# by the heap's fragmentation (1.12-1.23 x measured on real bones, docs/performance.md, nineteenth round), which
-# their estimates carry. The largest assembles (a scapula's: 15 GB) keep glibc's defaults, so that
-# no bone's largest job outgrows the budget. thin gained 0-7 % of its CPU for 19-22 % more memory.
+# by the heap's fragmentation (1.12-1.23 x on real bones; docs/performance.md, nineteenth round),
+# which their estimates carry. The largest assembles (a scapula's: 15 GB) keep glibc's defaults,
+# so that no bone's largest job outgrows the budget. thin gained 0-7 % of its CPU for 19-22 % more.
 RETAINED_HEAP = {"clip": (float("inf"), 1 << 30), "assemble": (80e6, 1 << 30)}
 RETAINED_HEAP_FACTOR = 1.2
 
@@ -245,7 +245,7 @@ def estimate_mem_mb(
 
     The fitted peaks of clip and assemble were measured with glibc's default
     thresholds: where the stage keeps freed memory
-    (:func:`retains_freed_memory`) its estimate is scaled by
+    (:func:`retained_heap_threshold_bytes`) its estimate is scaled by
     :data:`RETAINED_HEAP_FACTOR`.
 
     Parameters
@@ -357,15 +357,15 @@ def estimate_mem_mb(
             _ASSEMBLE_WHOLE_MB_PER_MFACE,
             input_faces,
         )
-    if retains_freed_memory(stage, input_faces if input_faces is not None else predicted) is not None:
+    if retained_heap_threshold_bytes(stage, input_faces if input_faces is not None else predicted) is not None:
         mb *= RETAINED_HEAP_FACTOR
     if stage in KERNEL_STAGES:
         mb += KERNELS_MB
     return int(np.ceil(mb * attempt))
 
 
-def retains_freed_memory(stage: str, input_faces: float | None) -> int | None:
-    """The block size under which a stage's job keeps freed memory in its heap, if it does.
+def retained_heap_threshold_bytes(stage: str, input_faces: float | None) -> int | None:
+    """The block size (bytes) under which a stage's job keeps freed memory in its heap, if it does.
 
     Parameters
     ----------
