@@ -59,7 +59,7 @@ def _ply_header(path, faces):
     return str(path)
 
 
-def test_clip_and_assemble_keep_freed_memory_up_to_their_face_limit(tmp_path, monkeypatch):
+def test_clip_assemble_and_render_keep_freed_memory_up_to_their_face_limit(tmp_path, monkeypatch):
     from bonepipe import cli
 
     kept = []
@@ -68,7 +68,8 @@ def test_clip_and_assemble_keep_freed_memory_up_to_their_face_limit(tmp_path, mo
     scapula = _ply_header(tmp_path / "scapula.ply", 113_000_000)
     cli._keep_freed_memory("clip", scapula)
     cli._keep_freed_memory("assemble", rib)
-    assert kept == [(1 << 30, 1 << 30)] * 2
+    cli._keep_freed_memory("render", scapula)
+    assert kept == [(1 << 30, 1 << 30)] * 3
     cli._keep_freed_memory("assemble", scapula)  # a scapula's assemble: glibc's defaults
     cli._keep_freed_memory("thin", rib)
-    assert len(kept) == 2
+    assert len(kept) == 3

@@ -177,15 +177,24 @@ def test_benchmarks_table_reports_the_estimate_the_rule_reserved(tmp_path):
 
 @pytest.mark.parametrize("stage", ["voxelize", "validate", "render"])
 def test_the_mesh_stages_follow_their_faces_and_label_voxels_once_the_surface_exists(stage):
-    from bonepipe.resources.model import KERNEL_STAGES, KERNELS_MB, MESH_FLOOR_MB, MESH_MODEL, grid_points
+    from bonepipe.resources.model import (
+        KERNEL_STAGES,
+        KERNELS_MB,
+        MESH_FLOOR_MB,
+        MESH_MODEL,
+        grid_points,
+        retained_heap_factor,
+    )
 
     base, per_mface, per_mvoxel = MESH_MODEL[stage]
     kernels = KERNELS_MB if stage in KERNEL_STAGES else 0  # numba's resident memory, where a kernel runs
     small, big = shape_of(1.0), shape_of(1.0, outer_bbox_max_mm=[42.0] * 3)
-    share = 1.0  # render too holds the whole trabecular surface (for its close-up and cut-away part)
+    # render too holds the whole trabecular surface (for its close-up and cut-away part), and its
+    # heap keeps freed memory (bonepipe.heap)
+    share = retained_heap_factor(stage, 40_000_000)
     for shape in (small, big):
         voxels = grid_points(shape["outer_bbox_min_mm"], shape["outer_bbox_max_mm"], GRIDS["voxel_size_mm"])
-        expected = base + kernels + per_mface * 40.0 * share + per_mvoxel * voxels / 1e6
+        expected = kernels + share * (base + per_mface * 40.0 + per_mvoxel * voxels / 1e6)
         assert estimate(stage, shape, input_faces=40_000_000) == int(np.ceil(expected))
     # twice the faces: the face term twice, whatever the TV model says
     assert estimate(stage, small, input_faces=80_000_000) - estimate(stage, small, input_faces=40_000_000) == (
@@ -195,7 +204,7 @@ def test_the_mesh_stages_follow_their_faces_and_label_voxels_once_the_surface_ex
         per_mvoxel > 0
     )
     # a small surface: no less than the stage's floor
-    floor = MESH_FLOOR_MB.get(stage, 0.0) + kernels
+    floor = MESH_FLOOR_MB.get(stage, 0.0) * retained_heap_factor(stage, 1_000_000) + kernels
     assert estimate(stage, small, input_faces=1_000_000) >= floor
 
 
@@ -264,9 +273,8 @@ def test_the_budget_check_estimates_from_the_field_bound_the_full_size_peaks():
             volume_fraction=field["volume_fraction"],
         )
         # these peaks were recorded with glibc's defaults: a job that now keeps freed memory peaks
-        # higher by up to the factor its estimate carries (1.12-1.23 x measured)
-        kept = model.retained_heap_threshold_bytes(job["stage"], job["input_faces"]) is not None
-        most = 1.8 * (model.RETAINED_HEAP_FACTOR if kept else 1.0)
+        # higher, by up to the factor its estimate carries (clip and assemble 1.12-1.23 x measured)
+        most = 1.8 * model.retained_heap_factor(job["stage"], job["input_faces"])
         assert 1.0 <= mb / job["peak_mb"] <= most, (job["bone"], job["stage"], mb, job["peak_mb"])
 
 
@@ -274,14 +282,15 @@ def test_a_stage_that_keeps_freed_memory_reserves_for_the_heaps_growth(monkeypat
     from bonepipe.resources import model
 
     shape = shape_of(2.0)
-    for stage, faces in (("clip", 20_000_000), ("assemble", 50_000_000)):
-        assert model.retained_heap_threshold_bytes(stage, faces) is not None
+    for stage, faces in (("clip", 20_000_000), ("assemble", 50_000_000), ("render", 50_000_000)):
+        assert model.retained_heap_threshold_bytes(stage, faces) == 1 << 30
         kept = estimate(stage, shape, input_faces=faces)
-        monkeypatch.setattr(model, "RETAINED_HEAP_FACTOR", 1.0)
+        factor = model.RETAINED_HEAP[stage][2]
+        monkeypatch.setitem(model.RETAINED_HEAP, stage, model.RETAINED_HEAP[stage][:2] + (1.0,))
         plain = estimate(stage, shape, input_faces=faces)
         monkeypatch.undo()
-        assert kept - model.KERNELS_MB == pytest.approx(model.RETAINED_HEAP_FACTOR * (plain - model.KERNELS_MB), abs=2)
+        assert kept - model.KERNELS_MB == pytest.approx(factor * (plain - model.KERNELS_MB), abs=2)
     # a scapula's assemble (113 M thinned faces, 15 GB) keeps glibc's defaults, as thin does
     assert model.retained_heap_threshold_bytes("assemble", 113_000_000) is None
+    assert model.retained_heap_factor("assemble", 113_000_000) == 1.0
     assert model.retained_heap_threshold_bytes("thin", 8_000_000) is None
-    assert model.retained_heap_threshold_bytes("voxelize", 10_000_000) is None

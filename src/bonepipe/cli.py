@@ -173,8 +173,8 @@ def cmd_iso(a: argparse.Namespace) -> None:
 
 
 def _keep_freed_memory(stage: str, mesh_path: str) -> None:
-    """Keep freed memory in this process's heap where the stage's estimate counts on it (a Boolean
-    frees and allocates the same large vectors: reused, they are not faulted in again)."""
+    """Keep freed memory in this process's heap where the stage's estimate counts on it (a Boolean,
+    a mesh's pieces cut and copied: the same large vectors reused, not faulted in again)."""
     threshold_bytes = retained_heap_threshold_bytes(stage, ply_face_count(mesh_path))
     if threshold_bytes is not None:
         retain_freed_memory(threshold_bytes, threshold_bytes)
@@ -465,6 +465,7 @@ def cmd_render(a: argparse.Namespace) -> None:
     """The ``render`` rule: the bone's cut-away and thickness close-up figures."""
     from .stages.render import render_bone
 
+    _keep_freed_memory("render", a.trabecular)
     with (
         atomic_write(a.cutaway) as cutaway,
         atomic_write(a.thickness) as thickness,

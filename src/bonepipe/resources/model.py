@@ -54,12 +54,16 @@ KERNEL_STAGES = ("field", "clip", "repair", "thin", "assemble", "render", "valid
 ISO_OVER_FIELD = 1.1
 
 # the stages whose process keeps freed blocks under a size in its heap (bonepipe.heap), up to a
-# count of input faces: (faces, bytes). They then spend less time in the kernel, at a peak raised
-# by the heap's fragmentation (1.12-1.23 x on real bones; docs/performance.md, nineteenth round),
-# which their estimates carry. The largest assembles (a scapula's: 15 GB) keep glibc's defaults,
-# so that no bone's largest job outgrows the budget. thin gained 0-7 % of its CPU for 19-22 % more.
-RETAINED_HEAP = {"clip": (float("inf"), 1 << 30), "assemble": (80e6, 1 << 30)}
-RETAINED_HEAP_FACTOR = 1.2
+# count of input faces: (faces, bytes, factor). They then spend less time in the kernel, at a peak
+# raised by the heap's fragmentation (clip and assemble 1.12-1.23 x on real bones, render 0.91-1.05
+# x; docs/performance.md, nineteenth round), which their estimates carry (the factor). The largest
+# assembles (a scapula's: 15 GB) keep glibc's defaults, so that no bone's largest job outgrows the
+# budget. thin gained 0-7 % of its CPU for 19-22 % more memory, validate 12 % for 12 %.
+RETAINED_HEAP = {
+    "clip": (float("inf"), 1 << 30, 1.2),
+    "assemble": (80e6, 1 << 30, 1.2),
+    "render": (float("inf"), 1 << 30, 1.1),
+}
 
 
 # the thinning grid the coefficients were fitted at: the thinned surface's faces go as
@@ -243,10 +247,10 @@ def estimate_mem_mb(
 ) -> int:
     """Estimated peak memory (MB) of a stage for one bone.
 
-    The fitted peaks of clip and assemble were measured with glibc's default
-    thresholds: where the stage keeps freed memory
-    (:func:`retained_heap_threshold_bytes`) its estimate is scaled by
-    :data:`RETAINED_HEAP_FACTOR`.
+    The fitted peaks of clip, assemble and render were measured with glibc's
+    default thresholds: where the stage keeps freed memory
+    (:func:`retained_heap_threshold_bytes`) its estimate is scaled by its
+    factor in :data:`RETAINED_HEAP`.
 
     Parameters
     ----------
@@ -312,6 +316,7 @@ def estimate_mem_mb(
         base, per_mface, per_mvoxel = MESH_MODEL[stage]
         voxels = grid_points(shape["outer_bbox_min_mm"], shape["outer_bbox_max_mm"], voxel_size_mm)
         mb = max(base + per_mface * faces / 1e6 + per_mvoxel * voxels / 1e6, MESH_FLOOR_MB.get(stage, 0.0))
+        mb *= retained_heap_factor(stage, faces)
         if stage in KERNEL_STAGES:
             mb += KERNELS_MB
         return int(np.ceil(mb * attempt))
@@ -357,8 +362,7 @@ def estimate_mem_mb(
             _ASSEMBLE_WHOLE_MB_PER_MFACE,
             input_faces,
         )
-    if retained_heap_threshold_bytes(stage, input_faces if input_faces is not None else predicted) is not None:
-        mb *= RETAINED_HEAP_FACTOR
+    mb *= retained_heap_factor(stage, input_faces if input_faces is not None else predicted)
     if stage in KERNEL_STAGES:
         mb += KERNELS_MB
     return int(np.ceil(mb * attempt))
@@ -373,8 +377,8 @@ def retained_heap_threshold_bytes(stage: str, input_faces: float | None) -> int 
         Rule name.
     input_faces : float or None
         Faces of the stage's mesh input (clip: the iso-surface; assemble: the
-        thinned surface), or their prediction; None: not known (taken as
-        within the limit).
+        thinned surface; render: the trabecular surface), or their prediction;
+        None: not known (taken as within the limit).
 
     Returns
     -------
@@ -386,8 +390,24 @@ def retained_heap_threshold_bytes(stage: str, input_faces: float | None) -> int 
     """
     if stage not in RETAINED_HEAP:
         return None
-    most_faces, threshold_bytes = RETAINED_HEAP[stage]
+    most_faces, threshold_bytes, _ = RETAINED_HEAP[stage]
     return threshold_bytes if input_faces is None or input_faces <= most_faces else None
+
+
+def retained_heap_factor(stage: str, input_faces: float | None) -> float:
+    """What a stage's memory estimate is multiplied by for the heap it keeps (1 where it keeps none).
+
+    Parameters
+    ----------
+    stage, input_faces :
+        As for :func:`retained_heap_threshold_bytes`.
+
+    Returns
+    -------
+    float
+        The stage's factor in :data:`RETAINED_HEAP` where it keeps freed memory, else 1.
+    """
+    return RETAINED_HEAP[stage][2] if retained_heap_threshold_bytes(stage, input_faces) is not None else 1.0
 
 
 def excursion_surface_density(wavelength_mm: float, volume_fraction: float) -> float:
