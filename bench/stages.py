@@ -8,6 +8,13 @@ each and the ratios baseline / this tree.
 
     python bench/stages.py --baseline COMMIT [--bone rib_L12] [--scale 1.0] [--max-passes 1] [--conn-d-target X]
                            [--floor-s S] [--inputs results/T6] [--baseline-thin sdf_rays=30 sdf_sample_mm=0.1]
+                           [--together]
+
+With ``--together`` each stage of the two trees runs at the same time, one
+core each, stage by stage. On a machine whose speed drifts (a VM that
+reports freed memory to its host re-faults it slowly, and more so the longer
+it sat free: docs/performance.md, nineteenth round) one tree after the other
+measures the drift as well; side by side, both see the same machine.
 
 With ``--inputs`` the clip inputs are those of a finished ``--notemp``
 build (``results/{bone}``), not built again.
@@ -38,6 +45,7 @@ import os
 import subprocess
 import sys
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pandas as pd
@@ -49,6 +57,8 @@ sys.path.insert(0, str(ROOT / "src"))
 from _process import baseline_tree, remove_tree, timed_cli  # noqa: E402
 
 from bonepipe.config import bone_type_settings, fabric_axis, thin_settings, with_defaults  # noqa: E402
+
+STAGE_ORDER = ("repair", "thin", "tune", "assemble", "voxelize", "validate")
 
 
 def flags(stage: str, bone: str, **options) -> list[str]:
@@ -167,6 +177,11 @@ def main() -> None:
         metavar="KEY=VALUE",
         help="thin settings for the baseline tree only (its defaults when they changed), e.g. sdf_rays=30",
     )
+    ap.add_argument(
+        "--together",
+        action="store_true",
+        help="run each stage of the two trees at once, one core each, instead of one tree after the other",
+    )
     args = ap.parse_args()
 
     work = Path(args.work or tempfile.mkdtemp(prefix="bonepipe-stages-"))
@@ -189,7 +204,7 @@ def main() -> None:
         link_inputs(args.inputs, d)
     else:
         build_inputs(args, config, structure, d, now)
-    rows, metrics = [], {}
+    rows, metrics, plans = [], {}, {}
     for name, src in trees.items():
         o = work / name
         o.mkdir(exist_ok=True)
@@ -303,10 +318,27 @@ def main() -> None:
             if args.conn_d_target is not None:
                 tune_cmd += ["--conn-d-target-mm3", str(args.conn_d_target)]
             stages = dict(list(stages.items())[:2] + [("tune", tune_cmd)] + list(stages.items())[2:])
-        for stage, cmd in stages.items():
-            s, mb = timed_cli(cmd, src, o / f"{stage}.log")
-            rows.append((name, stage, s, mb))
-            print(f"{name:<9}{stage:<10}{s:8.1f} s {mb:8.0f} MB", flush=True)
+        plans[name] = (src, o, stages)
+    if args.together:
+        # stage by stage, the two trees' jobs at once (one core each): both see the same machine
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            for stage in STAGE_ORDER:
+                jobs = {
+                    name: pool.submit(timed_cli, stages[stage], src, o / f"{stage}.log")
+                    for name, (src, o, stages) in plans.items()
+                    if stage in stages
+                }
+                for name, job in jobs.items():
+                    s, mb = job.result()
+                    rows.append((name, stage, s, mb))
+                    print(f"{name:<9}{stage:<10}{s:8.1f} s {mb:8.0f} MB", flush=True)
+    else:
+        for name, (src, o, stages) in plans.items():
+            for stage, cmd in stages.items():
+                s, mb = timed_cli(cmd, src, o / f"{stage}.log")
+                rows.append((name, stage, s, mb))
+                print(f"{name:<9}{stage:<10}{s:8.1f} s {mb:8.0f} MB", flush=True)
+    for name, (_, o, _) in plans.items():
         metrics[name] = json.loads((o / "metrics.json").read_text())
 
     head = f"{'x floor':>9}{'x floor':>9}" if args.floor_s else ""
@@ -314,7 +346,7 @@ def main() -> None:
         f"\n{'stage':<10}{'baseline s':>11}{'this s':>8}{'ratio':>7}{'baseline MB':>13}{'this MB':>9}{'ratio':>7}{head}"
     )
     tot = {"baseline": 0.0, "this": 0.0}
-    for stage in ("repair", "thin", "tune", "assemble", "voxelize", "validate"):
+    for stage in STAGE_ORDER:
         # a stage one tree lacks (tune in an older baseline) counts as 0 s there
         (s0, m0), (s1, m1) = [
             next(((s, mb) for (nn, st, s, mb) in rows if nn == n and st == stage), (0.0, 0.0))
