@@ -11,7 +11,8 @@ from bonepipe.cli import main
 from bonepipe.io.mesh import load_mesh
 
 THICKNESS_MM = 0.8
-BUDGET_MB = 2500  # over a 3 mm ball's largest job estimate (render's floor), under a 25 mm ball's
+# over a 3 mm ball's largest job estimate (render's floor: 2,710 MB with its job), under a 25 mm ball's
+BUDGET_MB = 3000
 
 
 def ball(radius=10.0, centre=(0.0, 0.0, 0.0), subdivisions=4):
