@@ -319,23 +319,23 @@ def main() -> None:
                 tune_cmd += ["--conn-d-target-mm3", str(args.conn_d_target)]
             stages = dict(list(stages.items())[:2] + [("tune", tune_cmd)] + list(stages.items())[2:])
         plans[name] = (src, o, stages)
-    if args.together:
-        # stage by stage, the two trees' jobs at once (one core each): both see the same machine
-        with ThreadPoolExecutor(max_workers=2) as pool:
-            for stage in STAGE_ORDER:
-                jobs = {
-                    name: pool.submit(timed_cli, stages[stage], src, o / f"{stage}.log")
-                    for name, (src, o, stages) in plans.items()
-                    if stage in stages
-                }
-                for name, job in jobs.items():
-                    s, mb = job.result()
-                    rows.append((name, stage, s, mb))
-                    print(f"{name:<9}{stage:<10}{s:8.1f} s {mb:8.0f} MB", flush=True)
-    else:
-        for name, (src, o, stages) in plans.items():
-            for stage, cmd in stages.items():
-                s, mb = timed_cli(cmd, src, o / f"{stage}.log")
+
+    def run(name: str, stage: str) -> tuple[float, float]:
+        src, o, stages = plans[name]
+        return timed_cli(stages[stage], src, o / f"{stage}.log")
+
+    # stage by stage, the two trees' jobs at once (one core each: both see the same machine), or
+    # one tree after the other
+    rounds = (
+        [[(name, stage) for name, (_, _, stages) in plans.items() if stage in stages] for stage in STAGE_ORDER]
+        if args.together
+        else [[(name, stage)] for name, (_, _, stages) in plans.items() for stage in stages]
+    )
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        for jobs in rounds:
+            running = [(name, stage, pool.submit(run, name, stage)) for name, stage in jobs]
+            for name, stage, job in running:
+                s, mb = job.result()
                 rows.append((name, stage, s, mb))
                 print(f"{name:<9}{stage:<10}{s:8.1f} s {mb:8.0f} MB", flush=True)
     for name, (_, o, _) in plans.items():

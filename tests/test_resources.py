@@ -274,7 +274,8 @@ def test_the_budget_check_estimates_from_the_field_bound_the_full_size_peaks():
         )
         # these peaks were recorded with glibc's defaults: a job that now keeps freed memory peaks
         # higher, by up to the factor its estimate carries (clip and assemble 1.12-1.23 x measured)
-        most = 1.8 * model.retained_heap_factor(job["stage"], job["input_faces"])
+        faces = None if pd.isna(job["input_faces"]) else job["input_faces"]
+        most = 1.8 * model.retained_heap_factor(job["stage"], faces)
         assert 1.0 <= mb / job["peak_mb"] <= most, (job["bone"], job["stage"], mb, job["peak_mb"])
 
 
