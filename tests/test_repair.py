@@ -97,6 +97,30 @@ def test_local_repair_refills_holes_without_new_vertices():
     assert len(np.unique(np.vstack([m.vertices, out.vertices]), axis=0)) == len(m.vertices)
 
 
+def test_local_repair_fills_its_holes_together_as_one_at_a_time(monkeypatch):
+    # several defects apart: a spike through the ball and vertices jittered by 1.5 edge lengths
+    m = trimesh.creation.icosphere(subdivisions=4, radius=3.0)
+    rng = np.random.default_rng(2)
+    v = m.vertices.copy()
+    pick = rng.choice(len(v), 12, replace=False)
+    v[pick] += 1.5 * m.edges_unique_length.mean() * rng.normal(size=(12, 3))
+    v[0] *= -1.1
+    folded = trimesh.Trimesh(v, m.faces, process=False)
+    bad = repair.self_intersecting_faces(folded)
+    calls = []
+
+    def one_at_a_time(polygons):
+        calls.append(len(polygons))
+        return [fill_loop(points, chords) for points, chords in polygons]
+
+    out, _ = repair.repair_locally(folded, None, bad)
+    monkeypatch.setattr(repair, "fill_loops", one_at_a_time)
+    ref, _ = repair.repair_locally(folded, None, bad)
+    assert calls[0] > 2  # the holes went to one call
+    assert np.array_equal(out.faces, ref.faces) and np.array_equal(out.vertices, ref.vertices)
+    assert is_closed_oriented(out) and repair.is_clean(repair.check_mesh(out))
+
+
 # ---------------------------------------------------------------- holes
 def test_fill_loop_least_area_triangulation_of_a_regular_polygon():
     n, r = 12, 2.0

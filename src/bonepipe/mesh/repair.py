@@ -32,7 +32,7 @@ import pymeshlab
 import trimesh
 
 from .convert import to_manifold, to_meshset
-from .holes import fill_loop, loops_from_half_edges
+from .holes import fill_loops, loops_from_half_edges
 from .intersect import self_intersecting_faces
 from .measure import mesh_volume
 from .topology import is_closed_oriented, keep_faces, largest_component, surface_stats
@@ -170,7 +170,7 @@ def repair_locally(
 
     The flagged faces and the faces sharing a vertex with them are removed
     (more where a vertex would be left with two holes through it), and each
-    hole is filled with its least-area triangulation (:func:`fill_loop`, no
+    hole is filled with its least-area triangulation (:func:`bonepipe.mesh.holes.fill_loop`, no
     new vertices). The fills and the surface within ``radius_mm`` of them are
     tested for self-intersection; a fill that intersects is opened one ring
     wider and filled again, for up to ``max_rounds`` rounds (a real rib's 180
@@ -216,6 +216,7 @@ def repair_locally(
     removed[faces_at(faces[bad].ravel())] = True
     pos = np.full(n_v, -1, dtype=np.int64)  # a loop vertex's place along its loop (reset after each)
     tree = None
+    filled: dict[tuple[bytes, bytes], np.ndarray | None] = {}
     for _ in range(max_rounds):
         for _pinch in range(50):
             loops, pinched = _hole_loops(faces, removed, n_v)
@@ -224,7 +225,8 @@ def repair_locally(
             removed[faces_at(pinched)] = True
         else:
             return None
-        fills = []
+        # a hole the last round did not widen has the same loop and chords: its fill is the same
+        keys, wanted = [], {}
         for loop in loops:
             if len(loop) > 400:
                 return None
@@ -233,10 +235,15 @@ def repair_locally(
             pos[loop] = np.arange(len(loop))
             pe = pos[faces[near][:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)]
             pos[loop] = -1
-            tri = fill_loop(verts[loop], pe[(pe >= 0).all(axis=1)])
-            if tri is None:
-                return None
-            fills.append(loop[tri])
+            pe = pe[(pe >= 0).all(axis=1)]
+            key = (loop.tobytes(), pe.tobytes())
+            keys.append(key)
+            if key not in filled and key not in wanted:
+                wanted[key] = (verts[loop], pe)
+        filled.update(zip(wanted, fill_loops(list(wanted.values()))))
+        if any(filled[key] is None for key in keys):
+            return None
+        fills = [loop[filled[key]] for loop, key in zip(loops, keys)]
         fill = np.concatenate(fills) if fills else np.zeros((0, 3), np.int64)
         if tree is None:
             tree = cKDTree(verts)
