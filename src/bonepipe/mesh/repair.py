@@ -159,6 +159,15 @@ def _hole_loops(faces: np.ndarray, removed: np.ndarray, n_vertices: int) -> tupl
     return loops_from_half_edges(border), pinched
 
 
+def _sorted_unique(values: np.ndarray) -> np.ndarray:
+    """``np.unique`` of a small integer array by sorting (NumPy's hashing unique costs about a
+    millisecond a call, and the local patch calls it per hole per round: 163 s on a sternum)."""
+    values = np.sort(np.asarray(values).ravel())
+    if len(values) < 2:
+        return values
+    return values[np.concatenate(([True], values[1:] != values[:-1]))]
+
+
 def repair_locally(
     mesh: trimesh.Trimesh,
     flags: np.ndarray | None,
@@ -207,10 +216,11 @@ def repair_locally(
     first = np.searchsorted(faces.ravel()[order], np.arange(n_v + 1))
 
     def faces_at(vertex_ids: np.ndarray) -> np.ndarray:
-        vertex_ids = np.unique(vertex_ids)
-        lo, hi = first[vertex_ids], first[vertex_ids + 1]
-        ids = np.concatenate([order[a:b] for a, b in zip(lo, hi)]) if len(vertex_ids) else order[:0]
-        return np.unique(ids // 3)
+        vertex_ids = _sorted_unique(vertex_ids)
+        lo, counts = first[vertex_ids], first[vertex_ids + 1] - first[vertex_ids]
+        # the runs order[lo:lo + count] joined, without a Python loop over the vertices
+        starts = np.repeat(lo - (np.cumsum(counts) - counts), counts)
+        return _sorted_unique(order[starts + np.arange(len(starts))] // 3)
 
     removed = np.zeros(len(faces), dtype=bool)
     removed[faces_at(faces[bad].ravel())] = True
