@@ -160,8 +160,8 @@ def _hole_loops(faces: np.ndarray, removed: np.ndarray, n_vertices: int) -> tupl
 
 
 def _sorted_unique(values: np.ndarray) -> np.ndarray:
-    """``np.unique`` of a small integer array by sorting (NumPy's hashing unique costs about a
-    millisecond a call, and the local patch calls it per hole per round: 163 s on a sternum)."""
+    """``np.unique`` of a small integer array by sorting (NumPy's hashing unique has a large fixed
+    cost per call, and the local patch calls it per hole per round)."""
     values = np.sort(np.asarray(values).ravel())
     if len(values) < 2:
         return values
