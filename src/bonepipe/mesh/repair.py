@@ -217,7 +217,8 @@ def repair_locally(
 
     def faces_at(vertex_ids: np.ndarray) -> np.ndarray:
         vertex_ids = _sorted_unique(vertex_ids)
-        lo, counts = first[vertex_ids], first[vertex_ids + 1] - first[vertex_ids]
+        lo = first[vertex_ids]
+        counts = first[vertex_ids + 1] - lo
         # the runs order[lo:lo + count] joined, without a Python loop over the vertices
         starts = np.repeat(lo - (np.cumsum(counts) - counts), counts)
         return _sorted_unique(order[starts + np.arange(len(starts))] // 3)
