@@ -1,6 +1,9 @@
 """The shape diameter function as defined (bonepipe.mesh.sdf.shape_diameter): analytic shapes,
 invariance to where and how a surface sits, the cone, sampling, threads."""
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 import trimesh
@@ -210,3 +213,20 @@ def test_the_trimmed_mean_is_the_array_formulas_bit_for_bit():
         length[:10] = np.nan  # rows without a far wall read 0
         out = _trimmed_weighted_mean(length, weight)
         assert np.array_equal(out, as_arrays(length, weight)) and np.all(out[:10] == 0)
+
+
+def test_a_later_ray_scene_leaves_no_thread_spinning():
+    # Embree with TBB: a one-thread device after a process's first kept a worker spinning on a
+    # core for as long as its scene lived; in a fresh process, the second scene's idle half
+    # second must cost no CPU
+    code = (
+        "import time, trimesh\n"
+        "from bonepipe.mesh.raycast import RayScene\n"
+        "m = trimesh.creation.icosphere(4)\n"
+        "for k in range(2):\n"
+        "    with RayScene(m.vertices, m.faces, threads=1):\n"
+        "        c = time.process_time(); time.sleep(0.5); idle = time.process_time() - c\n"
+        "print(idle)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert float(out.stdout.split()[-1]) < 0.1

@@ -116,7 +116,8 @@ class RayScene:
     faces : ndarray (m, 3) of int
         Triangles as vertex indices.
     threads : int
-        Threads Embree may use to build its BVH.
+        Threads Embree may use to build its BVH (at least 2 are given: see
+        the note in ``__init__``).
 
     Raises
     ------
@@ -137,7 +138,10 @@ class RayScene:
         self._vertices = np.zeros((len(vertices) + 1, 3), np.float32)
         self._vertices[:-1] = vertices
         self._faces = np.ascontiguousarray(faces, dtype=np.uint32)
-        self._device = lib.rtcNewDevice(f"threads={max(1, int(threads))}".encode())
+        # at least 2: with TBB, a one-thread device after a process's first leaves a worker
+        # spinning on a core while the scene lives (measured: a full core through a 4 s shape
+        # diameter); two build threads spend no more CPU than one (3.2 s for 5.2 M faces)
+        self._device = lib.rtcNewDevice(f"threads={max(2, int(threads))}".encode())
         if not self._device:
             raise ValueError("Embree could not create a device")
         self._scene = lib.rtcNewScene(self._device)
