@@ -238,3 +238,18 @@ def test_longest_edge_and_needles_are_those_of_the_edge_vectors():
     longest = boolean._longest_edge_and_needles(verts, kernel_faces(faces), needle)
     assert longest == pytest.approx(np.sqrt(longest_sq.max()), rel=1e-12)
     assert np.array_equal(needle, expected) and needle[[5, 6, 7, 8, 9, 10]].all()
+
+
+def test_surface_lattice_points_come_within_the_spacing_of_every_point_of_the_surface():
+    from scipy.spatial import cKDTree
+
+    # long, thin and large triangles beside small ones, as a real bone surface has
+    mesh = trimesh.creation.cylinder(radius=3.0, height=40.0, sections=24)
+    mesh = trimesh.util.concatenate([mesh, trimesh.creation.icosphere(3, radius=0.5)])
+    spacing = 0.15
+    points = boolean.surface_lattice_points(mesh.vertices, mesh.faces, spacing)
+    samples, _ = trimesh.sample.sample_surface(mesh, 50_000, seed=7)
+    assert cKDTree(points).query(samples)[0].max() <= spacing
+    assert cKDTree(points).query(mesh.vertices)[0].max() == 0.0  # the corners are among them
+    with pytest.raises(ValueError, match="positive"):
+        boolean.surface_lattice_points(mesh.vertices, mesh.faces, 0.0)

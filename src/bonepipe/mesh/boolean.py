@@ -77,19 +77,70 @@ class BandError(RuntimeError):
     """The band decomposition did not reproduce the whole Boolean (caller falls back)."""
 
 
+def surface_lattice_points(vertices: np.ndarray, faces: np.ndarray, spacing_mm: float) -> np.ndarray:
+    """Points on a triangle surface such that every point of it lies within ``spacing_mm`` of one.
+
+    Each triangle with longest edge ``L`` gets the points of its barycentric
+    lattice of ``n = ceil(L / spacing_mm)`` steps per edge: they are the
+    corners of ``n^2`` copies of the triangle scaled by ``1 / n``, and a point
+    of a triangle lies within its longest edge of a corner. Points on shared
+    edges repeat. (As a lower bound on distances, what a subdivision of the
+    surface to edges of ``spacing_mm`` gives, at a fraction of the time:
+    trimesh's ``subdivide_to_size`` took 17 s for a rib's 10,032 faces.)
+
+    Parameters
+    ----------
+    vertices : ndarray (n, 3)
+        Vertex positions (mm).
+    faces : ndarray (m, 3) of int
+        Triangles.
+    spacing_mm : float
+        Largest distance from a point of the surface to the nearest point returned (mm), > 0.
+
+    Returns
+    -------
+    ndarray (k, 3) float64
+        The points (the corners among them).
+
+    Raises
+    ------
+    ValueError
+        If ``spacing_mm`` is not positive.
+    """
+    if not spacing_mm > 0:
+        raise ValueError(f"the lattice spacing must be positive, got {spacing_mm} mm")
+    v = np.asarray(vertices, np.float64)
+    corners = v[np.asarray(faces, np.int64)]
+    a = corners[:, 0]
+    ab, ac = corners[:, 1] - a, corners[:, 2] - a
+    longest = np.sqrt(np.max([np.einsum("ij,ij->i", e, e) for e in (ab, ac, ab - ac)], axis=0, initial=0.0))
+    steps = np.maximum(1, np.ceil(longest / spacing_mm)).astype(np.int64)
+    out = [v]
+    for n in np.unique(steps):
+        rows = np.flatnonzero(steps == n)
+        i, j = np.divmod(np.arange((n + 1) ** 2), n + 1)
+        keep = i + j <= n
+        u, w = i[keep] / n, j[keep] / n  # barycentric weights of b and c
+        # in blocks of about 4 M points: the largest triangles have thousands each
+        block = max(1, (1 << 22) // len(u))
+        for start in range(0, len(rows), block):
+            r = rows[start : start + block]
+            out.append((a[r, None] + u[None, :, None] * ab[r, None] + w[None, :, None] * ac[r, None]).reshape(-1, 3))
+    return np.concatenate(out)
+
+
 class SurfaceDistance:
     """Which points lie farther than a given distance (mm) from a surface, exactly.
 
-    A KD-tree over the surface subdivided to edges of at most ``resolution_mm``
-    gives a lower bound on each point's distance (every point of the surface is
-    within ``resolution_mm`` of a subdivision vertex), which settles the points
-    well beyond the reach cheaply; the rest get their exact distance to the
-    triangles (libigl's AABB point-triangle distance).
+    A KD-tree over points on the surface no farther than ``resolution_mm``
+    from any of its points (:func:`surface_lattice_points`) gives a lower bound
+    on each point's distance, which settles the points well beyond the reach
+    cheaply; the rest get their exact distance to the triangles (libigl's AABB
+    point-triangle distance).
     """
 
     def __init__(self, surface: trimesh.Trimesh, resolution_mm: float = 0.15):
-        v, _ = trimesh.remesh.subdivide_to_size(surface.vertices, surface.faces, max_edge=resolution_mm, max_iter=20)
-        self.tree = NearestPoints(v)
+        self.tree = NearestPoints(surface_lattice_points(surface.vertices, surface.faces, resolution_mm))
         self.resolution_mm = float(resolution_mm)
         self.vertices = np.ascontiguousarray(surface.vertices, dtype=np.float64)
         self.faces = np.ascontiguousarray(surface.faces, dtype=np.int64)
