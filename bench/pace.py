@@ -95,7 +95,9 @@ def _kernels(block_points: int, touch_bytes: int, boolean: bool = True) -> dict:
     clock.stop("field")
     # a ball of the structure: closed where the ball cuts it
     r = SPACING_MM * (np.arange(block_points) - block_points / 2)
-    ball = (r[:, None, None] ** 2 + r[None, :, None] ** 2 + r[None, None, :] ** 2) > (0.45 * block_points * SPACING_MM) ** 2
+    ball = (r[:, None, None] ** 2 + r[None, :, None] ** 2 + r[None, None, :] ** 2) > (
+        0.45 * block_points * SPACING_MM
+    ) ** 2
     G[ball] = -10.0
     level = iso_level(0.7)  # marrow-like fraction above the level: a connected solid
     clock.start()
@@ -163,6 +165,7 @@ def main() -> None:
         f"pace={pace:.2f} (reference {REFERENCE_DATE}) throughput={a.copies * total / max(totals):.2f} "
         f"alone_s={total:.1f} together_s={','.join(f'{t:.1f}' for t in totals)}"
     )
+
 
 if __name__ == "__main__":
     main()

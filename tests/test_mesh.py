@@ -395,3 +395,13 @@ def test_keep_face_arrays_is_keep_faces_on_arrays_in_either_index_type():
         assert np.array_equal(pv, v) and np.array_equal(pf, f)
     v, f = keep_face_arrays(np.asarray(mesh.vertices), np.asarray(mesh.faces), np.zeros(len(mesh.faces), bool))
     assert v.shape == (0, 3) and f.shape == (0, 3)
+
+
+def test_any_corner_and_all_corners_are_the_row_reductions():
+    from bonepipe.mesh.topology import all_corners, any_corner
+
+    rng = np.random.default_rng(5)
+    flags = rng.random(1000) < 0.3
+    faces = rng.integers(0, 1000, (5000, 3))
+    assert np.array_equal(any_corner(flags, faces), flags[faces].any(axis=1))
+    assert np.array_equal(all_corners(flags, faces), flags[faces].all(axis=1))

@@ -141,3 +141,14 @@ def test_a_curved_bone_is_rasterized_over_its_pieces_columns_only():
         want[mesh_to_mask(mesh, origin, labels.shape, 0.25)] = value
     assert np.array_equal(labels, want)
     assert info["label_volumes_mm3"]["trabecular"] == pytest.approx(4 / 3 * np.pi, rel=0.1)
+
+
+def test_label_volumes_are_the_voxel_counts_times_the_voxel_volume():
+    from bonepipe.stages.voxelize import LABELS, _label_volumes_mm3
+
+    labels = np.random.default_rng(3).integers(0, 4, (23, 19, 37), dtype=np.uint8)  # 37 planes: 16 + 16 + 5
+    volumes = _label_volumes_mm3(np.asfortranarray(labels), 0.1)
+    for name, value in LABELS.items():
+        if value:
+            assert volumes[name] == np.count_nonzero(labels == value) * 0.1**3
+    assert "outside" not in volumes

@@ -21,7 +21,7 @@ from .mesh.convert import to_polydata
 from .mesh.measure import is_float32_exact, kernel_faces, mesh_area
 from .mesh.memory import free_dropped_meshes
 from .mesh.sdf import shape_diameter
-from .mesh.topology import Surface, keep_face_arrays, keep_faces, surface_arrays
+from .mesh.topology import Surface, all_corners, keep_face_arrays, keep_faces, surface_arrays
 
 if TYPE_CHECKING:
     import os
@@ -328,7 +328,7 @@ def render_thickness_closeup(
 
     def faces_within(vertices, faces, half_mm):
         inside = np.all(np.abs(np.asarray(vertices) - centre) <= half_mm, axis=1)
-        return inside[np.asarray(faces)].all(axis=1)
+        return all_corners(inside, faces)
 
     around = trimesh.Trimesh(*keep_face_arrays(v, f, faces_within(v, f, box_mm / 2 + 1.0)), process=False)
     del v, f

@@ -15,7 +15,7 @@ import trimesh
 
 from .convert import to_polydata
 from .measure import longest_edge
-from .topology import Surface, keep_faces, surface_arrays
+from .topology import Surface, any_corner, keep_faces, surface_arrays
 
 
 def mesh_to_mask(
@@ -143,7 +143,7 @@ def crop_to_boxes(mesh: trimesh.Trimesh, los: np.ndarray, his: np.ndarray) -> tu
     inside = np.zeros(len(v), bool)
     for lo, hi in zip(np.asarray(los, float).reshape(-1, 3), np.asarray(his, float).reshape(-1, 3)):
         inside |= np.all((v >= lo) & (v <= hi), axis=1)
-    return keep_faces(mesh, inside[mesh.faces].any(axis=1))
+    return keep_faces(mesh, any_corner(inside, mesh.faces))
 
 
 def column_faces(
@@ -184,7 +184,7 @@ def column_faces(
     if margin_mm is None:
         margin_mm = longest_edge(mesh)
     return [
-        _column_of(v, f, np.flatnonzero(_near_column(v, lo, hi, axis, margin_mm)[f].any(axis=1)), lo, hi, axis)
+        _column_of(v, f, np.flatnonzero(any_corner(_near_column(v, lo, hi, axis, margin_mm), f)), lo, hi, axis)
         for axis in axes
     ]
 
@@ -253,7 +253,7 @@ class ColumnIndex:
         for i, axis in self._bits:
             near |= _near_column(coords, self.los[i], self.his[i], axis, self.margin_mm)
         del coords
-        sub = keep_faces(mesh, near[np.asarray(mesh.faces)].any(axis=1))[0]
+        sub = keep_faces(mesh, any_corner(near, mesh.faces))[0]
         del near
         self.vertices, self.faces = np.asarray(sub.vertices), np.asarray(sub.faces)
         self._words: list[np.ndarray] | None = None
@@ -569,7 +569,9 @@ class ZSlabs:
         z = self.vertices[:, 2]
         for a in range(0, n, block):
             zf = z[self.faces[a : a + block]]
-            lo, hi = zf.min(axis=1), zf.max(axis=1)
+            # pairwise: numpy's reduce along the rows of an (m, 3) array is several times slower
+            lo = np.minimum(np.minimum(zf[:, 0], zf[:, 1]), zf[:, 2])
+            hi = np.maximum(np.maximum(zf[:, 0], zf[:, 1]), zf[:, 2])
             lo32, hi32 = lo.astype(np.float32), hi.astype(np.float32)
             # a float32 bound never inside the face's range: no face is missed by a slab
             self.zmin[a : a + block] = np.where(lo32 > lo, np.nextafter(lo32, np.float32(-np.inf)), lo32)

@@ -35,7 +35,7 @@ from .convert import to_manifold, to_meshset
 from .holes import fill_loops, loops_from_half_edges
 from .intersect import self_intersecting_faces
 from .measure import mesh_volume
-from .topology import is_closed_oriented, keep_faces, largest_component, surface_stats
+from .topology import any_corner, is_closed_oriented, keep_faces, largest_component, surface_stats
 
 log = logging.getLogger("bonepipe")
 
@@ -138,7 +138,7 @@ def _faces_near(mesh: trimesh.Trimesh, points_mm: np.ndarray, radius_mm: float) 
 
     dist, _ = cKDTree(points_mm).query(mesh.vertices, distance_upper_bound=radius_mm, workers=1)
     near = np.isfinite(dist)
-    return np.flatnonzero(near[mesh.faces].any(axis=1))
+    return np.flatnonzero(any_corner(near, mesh.faces))
 
 
 def _hole_loops(faces: np.ndarray, removed: np.ndarray, n_vertices: int) -> tuple[list[np.ndarray], np.ndarray]:

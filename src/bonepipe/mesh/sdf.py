@@ -28,6 +28,7 @@ from ..jit import lazy_njit
 from .convert import to_meshset
 from .nearest import NearestPoints
 from .raycast import RayScene
+from .topology import any_corner
 
 # the rays start this far inside the surface (mm), so none hits its own face
 _RAY_START_MM = 1e-4
@@ -168,7 +169,7 @@ def shape_diameter(
     # Embree computes in float32: about the mesh's own centre, so the precision (and the value)
     # does not depend on where the mesh sits
     local = p - 0.5 * (p.min(axis=0) + p.max(axis=0))
-    candidates = np.flatnonzero(wanted[faces].any(axis=1))
+    candidates = np.flatnonzero(any_corner(wanted, faces))
     centroids = local[faces[candidates]].mean(axis=1)
     cast_from = _sample_indices(centroids, sample_mm) if sample_mm > 0 else np.arange(len(candidates))
     inward, doubled_area = _inward_normals(local, faces)

@@ -14,6 +14,31 @@ from .measure import component_volumes_areas, kernel_faces
 from .memory import LARGE_FACES, free_dropped_meshes
 
 
+def any_corner(flags: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Per face: whether any of its three vertices is flagged (``flags[faces].any(axis=1)``).
+
+    Column by column: numpy's reduction along the rows of an (m, 3) array is
+    about 4 x slower (59 M faces: 2.0 against 0.5 s).
+
+    Parameters
+    ----------
+    flags : ndarray of bool (n_vertices,)
+    faces : ndarray of int (m, 3)
+
+    Returns
+    -------
+    ndarray of bool (m,)
+    """
+    faces = np.asarray(faces)
+    return flags[faces[:, 0]] | flags[faces[:, 1]] | flags[faces[:, 2]]
+
+
+def all_corners(flags: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Per face: whether all three of its vertices are flagged (``flags[faces].all(axis=1)``, column by column)."""
+    faces = np.asarray(faces)
+    return flags[faces[:, 0]] & flags[faces[:, 1]] & flags[faces[:, 2]]
+
+
 def edge_keys(edges: np.ndarray, n: int) -> np.ndarray:
     """One int64 key per directed edge: ``a * n + b`` for the edge ``(a, b)``.
 

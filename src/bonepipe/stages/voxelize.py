@@ -134,8 +134,11 @@ def _slab_bounds(surfaces, z0_mm: float, voxel_size_mm: float, nz: int, slab: in
 
 def _label_volumes_mm3(labels: np.ndarray, voxel_size_mm: float) -> dict:
     """Volume of each label (mm^3): voxel count x voxel volume."""
-    # slab by slab: a bincount of the whole volume would hold it as int64 (8 bytes per voxel)
-    counts = np.zeros(4, np.int64)
+    # slab by slab, one comparison per label: a bincount casts every voxel to int64 first (6.6 x
+    # slower on a rib's 1.2 G voxels)
+    counts = dict.fromkeys((v for v in LABELS.values() if v), 0)
     for k in range(0, labels.shape[-1], 16):
-        counts += np.bincount(labels[..., k : k + 16].ravel(order="K"), minlength=4)[:4]
-    return {name: float(counts[v]) * voxel_size_mm**3 for name, v in LABELS.items() if v}
+        slab = labels[..., k : k + 16]
+        for v in counts:
+            counts[v] += int(np.count_nonzero(slab == v))
+    return {name: counts[v] * voxel_size_mm**3 for name, v in LABELS.items() if v}
