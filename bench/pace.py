@@ -14,8 +14,8 @@ against :data:`REFERENCE_S` (the same job on the machine of its date).
 
     python bench/pace.py [--copies 2]
 
-Last line: ``pace=<reference s / alone s> throughput=<copies x alone / slowest copy>
-alone_s=<s> together_s=<s,...>`` (pace above 1: faster than the reference).
+Last line: ``pace=<reference s / alone s, all kernels but touch> throughput=<copies x alone /
+slowest copy> alone_s=<s> together_s=<s,...>`` (pace above 1: faster than the reference).
 """
 
 from __future__ import annotations
@@ -34,9 +34,21 @@ sys.path.insert(0, str(ROOT / "src"))
 from _process import in_fresh_process  # noqa: E402
 
 KERNELS = ("touch", "rewrite", "field", "contour", "sdf", "boolean", "ply")
-# seconds per kernel of one copy alone, the machine otherwise idle (2026-12-25, at the commit
-# that added this script; 2 cores of an AMD EPYC, 24 GB)
-REFERENCE_S: dict[str, float] = {}
+# seconds per kernel of one copy alone, the machine otherwise idle: the medians of three runs on
+# 2026-12-25 at 52b2596 (2 cores of an AMD EPYC, 24 GB; the same machine's shape diameter took
+# 17.2-27.4 s that morning: docs/performance.md, issue 17, twenty-first round)
+REFERENCE_S = {
+    "touch": 3.66,
+    "rewrite": 0.33,
+    "field": 0.40,
+    "contour": 0.80,
+    "sdf": 24.28,
+    "boolean": 7.55,
+    "ply": 0.30,
+}
+# first touch of fresh memory is the host's reclaim of it (0.4-3.7 s for 2 GB on one machine within an
+# hour): printed, not counted in the pace
+PACE_KERNELS = ("rewrite", "field", "contour", "sdf", "boolean", "ply")
 REFERENCE_DATE = "2026-12-25"
 
 SPACING_MM = 0.07  # the thinning grid's
@@ -154,13 +166,13 @@ def main() -> None:
     print(f"{'kernel':<8} {'reference':>9} {'alone':>7} {'(CPU)':>7} {'together':>17} {'together/alone':>14}")
     wall = alone["wall"]
     for k in KERNELS:
-        ref = f"{REFERENCE_S[k]:.2f}" if k in REFERENCE_S else "-"
+        ref = f"{REFERENCE_S[k]:.2f}"
         tog = ", ".join(f"{t['wall'][k]:.2f}" for t in together)
         slowest = max(t["wall"][k] for t in together)
         print(f"{k:<8} {ref:>9} {wall[k]:>7.2f} {alone['cpu'][k]:>7.2f} {tog:>17} {slowest / wall[k]:>14.2f}")
     total = sum(wall[k] for k in KERNELS)
     totals = [sum(t["wall"][k] for k in KERNELS) for t in together]
-    pace = sum(REFERENCE_S.values()) / total if REFERENCE_S else float("nan")
+    pace = sum(REFERENCE_S[k] for k in PACE_KERNELS) / sum(wall[k] for k in PACE_KERNELS)
     print(
         f"pace={pace:.2f} (reference {REFERENCE_DATE}) throughput={a.copies * total / max(totals):.2f} "
         f"alone_s={total:.1f} together_s={','.join(f'{t:.1f}' for t in totals)}"
