@@ -135,7 +135,7 @@ def _slab_bounds(surfaces, z0_mm: float, voxel_size_mm: float, nz: int, slab: in
 def _label_volumes_mm3(labels: np.ndarray, voxel_size_mm: float) -> dict:
     """Volume of each label (mm^3): voxel count x voxel volume."""
     # slab by slab, one comparison per label: a bincount casts every voxel to int64 first (6.6 x
-    # slower on a rib's 1.2 G voxels)
+    # slower on a volume of 1.15 G voxels, a rib's box at 0.1 mm)
     counts = dict.fromkeys((v for v in LABELS.values() if v), 0)
     for k in range(0, labels.shape[-1], 16):
         slab = labels[..., k : k + 16]
