@@ -34,7 +34,17 @@ def any_corner(flags: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 
 def all_corners(flags: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Per face: whether all three of its vertices are flagged (``flags[faces].all(axis=1)``, column by column)."""
+    """Per face: whether all three of its vertices are flagged (``flags[faces].all(axis=1)``, column by column).
+
+    Parameters
+    ----------
+    flags : ndarray of bool (n_vertices,)
+    faces : ndarray of int (m, 3)
+
+    Returns
+    -------
+    ndarray of bool (m,)
+    """
     faces = np.asarray(faces)
     return flags[faces[:, 0]] & flags[faces[:, 1]] & flags[faces[:, 2]]
 
