@@ -40,14 +40,17 @@ def remove_tree(root, tree) -> None:
     subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(tree)], capture_output=True)
 
 
-def timed_cli(cmd: list[str], src: Path, log: Path | None = None) -> tuple[float, float]:
+def timed_cli(cmd: list[str], src: Path, log: Path | None = None, cpu: bool = False) -> tuple[float, ...]:
     """Run a bonepipe CLI command with the tree at ``src`` on the path (its log to ``log`` if
-    given); return (wall s, peak RSS MB) as ``/usr/bin/time`` measures them."""
+    given); return (wall s, peak RSS MB), and with ``cpu`` also user + system CPU s, as
+    ``/usr/bin/time`` measures them (two jobs that both use idle cores when they can end
+    together when run at once: their CPU time, not their wall time, tells them apart)."""
     env = dict(os.environ, PYTHONPATH=str(src))
-    full = ["/usr/bin/time", "-f", "%e %M", sys.executable, "-m", "bonepipe.cli", *cmd]
+    full = ["/usr/bin/time", "-f", "%e %M %U %S", sys.executable, "-m", "bonepipe.cli", *cmd]
     full += ["--log", str(log)] if log is not None else []
     res = subprocess.run(full, env=env, capture_output=True, text=True)
     if res.returncode != 0:
         raise SystemExit(f"{' '.join(cmd[:3])} failed ({src}):\n{res.stderr[-2000:]}")
-    wall, kb = res.stderr.strip().splitlines()[-1].split()
-    return float(wall), float(kb) / 1024.0
+    wall, kb, user, system = res.stderr.strip().splitlines()[-1].split()
+    out = (float(wall), float(kb) / 1024.0)
+    return (*out, float(user) + float(system)) if cpu else out

@@ -320,9 +320,9 @@ def main() -> None:
             stages = dict(list(stages.items())[:2] + [("tune", tune_cmd)] + list(stages.items())[2:])
         plans[name] = (src, o, stages)
 
-    def run(name: str, stage: str) -> tuple[float, float]:
+    def run(name: str, stage: str) -> tuple[float, float, float]:
         src, o, stages = plans[name]
-        return timed_cli(stages[stage], src, o / f"{stage}.log")
+        return timed_cli(stages[stage], src, o / f"{stage}.log", cpu=True)
 
     # stage by stage, the two trees' jobs at once (one core each: both see the same machine), or
     # one tree after the other
@@ -335,39 +335,47 @@ def main() -> None:
         for jobs in rounds:
             running = [(name, stage, pool.submit(run, name, stage)) for name, stage in jobs]
             for name, stage, job in running:
-                s, mb = job.result()
-                rows.append((name, stage, s, mb))
-                print(f"{name:<9}{stage:<10}{s:8.1f} s {mb:8.0f} MB", flush=True)
+                s, mb, cpu = job.result()
+                rows.append((name, stage, s, mb, cpu))
+                print(f"{name:<9}{stage:<10}{s:8.1f} s {mb:8.0f} MB {cpu:8.1f} CPU-s", flush=True)
     for name, (_, o, _) in plans.items():
         metrics[name] = json.loads((o / "metrics.json").read_text())
 
     head = f"{'x floor':>9}{'x floor':>9}" if args.floor_s else ""
     print(
-        f"\n{'stage':<10}{'baseline s':>11}{'this s':>8}{'ratio':>7}{'baseline MB':>13}{'this MB':>9}{'ratio':>7}{head}"
+        f"\n{'stage':<10}{'baseline s':>11}{'this s':>8}{'ratio':>7}{'baseline MB':>13}{'this MB':>9}{'ratio':>7}"
+        f"{'baseline CPU-s':>15}{'this CPU-s':>11}{'ratio':>7}{head}"
     )
     tot = {"baseline": 0.0, "this": 0.0}
+    tot_cpu = {"baseline": 0.0, "this": 0.0}
     for stage in STAGE_ORDER:
         # a stage one tree lacks (tune in an older baseline) counts as 0 s there
-        (s0, m0), (s1, m1) = [
-            next(((s, mb) for (nn, st, s, mb) in rows if nn == n and st == stage), (0.0, 0.0))
+        (s0, m0, c0), (s1, m1, c1) = [
+            next(((s, mb, cpu) for (nn, st, s, mb, cpu) in rows if nn == n and st == stage), (0.0, 0.0, 0.0))
             for n in ("baseline", "this")
         ]
         if s0 == s1 == 0:
             continue
         tot["baseline"] += s0
         tot["this"] += s1
+        tot_cpu["baseline"] += c0
+        tot_cpu["this"] += c1
         ratio = f"{s0 / s1:7.2f}" if s1 else "      -"
         mratio = f"{m0 / m1:7.2f}" if m1 else "      -"
+        cratio = f"{c0 / c1:7.2f}" if c1 else "      -"
         floor = f"{s0 / args.floor_s:9.2f}{s1 / args.floor_s:9.2f}" if args.floor_s else ""
-        print(f"{stage:<10}{s0:11.1f}{s1:8.1f}{ratio}{m0:13.0f}{m1:9.0f}{mratio}{floor}")
-    floor = f"{'':29}{tot['baseline'] / args.floor_s:9.2f}{tot['this'] / args.floor_s:9.2f}" if args.floor_s else ""
-    print(f"{'total':<10}{tot['baseline']:11.1f}{tot['this']:8.1f}{tot['baseline'] / tot['this']:7.2f}{floor}")
+        print(f"{stage:<10}{s0:11.1f}{s1:8.1f}{ratio}{m0:13.0f}{m1:9.0f}{mratio}{c0:15.1f}{c1:11.1f}{cratio}{floor}")
+    floor = f"{tot['baseline'] / args.floor_s:9.2f}{tot['this'] / args.floor_s:9.2f}" if args.floor_s else ""
+    print(
+        f"{'total':<10}{tot['baseline']:11.1f}{tot['this']:8.1f}{tot['baseline'] / tot['this']:7.2f}{'':29}"
+        f"{tot_cpu['baseline']:15.1f}{tot_cpu['this']:11.1f}{tot_cpu['baseline'] / tot_cpu['this']:7.2f}{floor}"
+    )
     print("\nmetric       baseline       this")
     for k in ("BV/TV", "BS/TV", "BS/BV", "Conn.D", "Conn.D_interior", "Tb.Th.SDF", "Tb.Sp.SDF"):
         print(f"{k:<10}{metrics['baseline'].get(k, float('nan')):11.4f}{metrics['this'].get(k, float('nan')):11.4f}")
     th = [metrics[n]["voxel"].get("0.02mm", {}).get("Tb.Th_mm", float("nan")) for n in ("baseline", "this")]
     print(f"{'Tb.Th 0.02':<10}{th[0]:11.4f}{th[1]:11.4f}")
-    print(f"time_ratio={tot['baseline'] / tot['this']:.2f}")
+    print(f"time_ratio={tot['baseline'] / tot['this']:.2f} cpu_ratio={tot_cpu['baseline'] / tot_cpu['this']:.2f}")
     if not args.work:
         remove_tree(ROOT, base_tree)
 
