@@ -253,3 +253,17 @@ def test_surface_lattice_points_come_within_the_spacing_of_every_point_of_the_su
     assert cKDTree(points).query(mesh.vertices)[0].max() == 0.0  # the corners are among them
     with pytest.raises(ValueError, match="positive"):
         boolean.surface_lattice_points(mesh.vertices, mesh.faces, 0.0)
+
+
+def test_far_edges_of_the_band_are_the_band_edges_between_far_vertices(ball):
+    from bonepipe.mesh.topology import directed_edges
+
+    faces = np.asarray(ball.faces, np.int64)
+    rng = np.random.default_rng(11)
+    near = rng.random(len(ball.vertices)) < 0.2
+    band = near[faces].any(axis=1)
+    edges = directed_edges(faces[band])
+    expected = edges[~near[edges].any(axis=1)]
+    got = boolean._far_edges_of_band(faces, band, near)
+    assert got.dtype == np.int64 and len(got) > 0
+    assert sorted(map(tuple, got)) == sorted(map(tuple, expected))

@@ -208,8 +208,7 @@ def split_band(faces: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndar
         band, candidate, touched = np.empty(len(faces), bool), np.empty(len(faces), bool), np.zeros(n_v, bool)
         _band_masks(kernel_faces(faces), near, band, candidate, touched)
         # a loop edge joins two far vertices of a band face, and is an edge of a far face
-        band_edges = directed_edges(faces[band])
-        band_edges = band_edges[~near[band_edges].any(axis=1)]
+        band_edges = _far_edges_of_band(kernel_faces(faces), band, near)
         far_faces = faces[candidate]
         del candidate
         far_edges = directed_edges(far_faces)
@@ -715,6 +714,32 @@ def _band_masks_py(faces, near, band, candidate, touched):
 
 
 _band_masks = lazy_njit(_band_masks_py)
+
+
+def _far_edges_of_band_py(faces, band, near):
+    """The directed edges (a, b) of the band faces whose two vertices are both not ``near``, (k, 2)
+    int64: one compiled pass (all of the band's edges, then a selection, took 3.4 s a try on a
+    rib's 11 M band faces)."""
+    count = 0
+    for f in range(len(faces)):
+        if band[f]:
+            for k in range(3):
+                if not near[faces[f, k]] and not near[faces[f, (k + 1) % 3]]:
+                    count += 1
+    out = np.empty((count, 2), np.int64)
+    i = 0
+    for f in range(len(faces)):
+        if band[f]:
+            for k in range(3):
+                a, b = faces[f, k], faces[f, (k + 1) % 3]
+                if not near[a] and not near[b]:
+                    out[i, 0] = a
+                    out[i, 1] = b
+                    i += 1
+    return out
+
+
+_far_edges_of_band = lazy_njit(_far_edges_of_band_py)
 
 
 def _longest_edge_and_needles_py(verts, faces, needle):
