@@ -270,3 +270,11 @@ def test_a_torso_scale_needs_a_built_in_bone_to_scale():
     C.check_torso_scale([1.0, 1.0, 1.2], ["builtin:T9"], "bones.tsv")
     with pytest.raises(ValueError, match=r"torso_scale \[1, 1, 1.2\]: .* bone sheet bones.tsv has no built-in bones"):
         C.check_torso_scale([1, 1, 1.2], ["bone.stl"], "bones.tsv")
+
+
+def test_a_bone_name_with_a_line_break_is_quoted_in_a_one_line_error():
+    # found by tests/test_fuzz.py: the name was written as it is, breaking the message's line
+    row = {"name": "T6\nT7", "type": "vertebra", "path": "t6.stl", "units": "mm"}
+    with pytest.raises(ValueError) as error:
+        C.check_bone_sheet([row], "bones.tsv")
+    assert "\n" not in str(error.value) and "'T6\\nT7'" in str(error.value)

@@ -85,6 +85,8 @@ def check_bone_sheet(rows: list[dict], path: str | Path) -> None:
     for i, row in enumerate(rows):
         # the header is line 1 of the file
         who = row.get("name") or f"line {i + 2}"
+        if not who.isprintable():  # a line break or tab in a name: quoted, so the message stays one line
+            who = repr(who)
         for error in sorted(validator.iter_errors(row), key=lambda e: list(e.path)):
             column = ".".join(str(p) for p in error.path)
             problems.append(f"{who}: {column + ' ' if column else ''}{error.message}")
