@@ -202,13 +202,14 @@ def split_band(faces: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndar
     """
     n_v = int(faces.max()) + 1 if len(faces) else 0
     near = near.copy()
+    kernel = kernel_faces(faces)  # the same faces every try
     while True:
         # band faces, the vertices they touch, and the far faces with two touched vertices or
         # three (a loop edge needs two): one compiled pass each, no copy of every far face
         band, candidate, touched = np.empty(len(faces), bool), np.empty(len(faces), bool), np.zeros(n_v, bool)
-        _band_masks(kernel_faces(faces), near, band, candidate, touched)
+        _band_masks(kernel, near, band, candidate, touched)
         # a loop edge joins two far vertices of a band face, and is an edge of a far face
-        band_edges = _far_edges_of_band(kernel_faces(faces), band, near)
+        band_edges = _far_edges_of_band(kernel, band, near)
         far_faces = faces[candidate]
         del candidate
         far_edges = directed_edges(far_faces)
