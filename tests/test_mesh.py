@@ -322,6 +322,23 @@ def test_copies_whose_faces_point_the_same_way_still_part():
     assert len(np.unique(q[apex], axis=0)) == len(apex)
 
 
+def test_copies_whose_corners_centre_on_them_still_part():
+    """A copy whose faces are needles along one line through it (a real rib's marrow: its corners'
+    centroid is its own position) moves toward its farthest corner, so the copies part."""
+    from bonepipe.mesh.topology import separate_coincident_vertices
+
+    vertices = np.array(
+        [[-1e-6, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [1e-6, 0.0, 0.0], [0.0, 1e-3, 0.0], [0.0, 0.0, 1e-3]]
+    )
+    p, a, b, q, r, t = range(6)
+    faces = np.array([[p, r, a], [p, a, b], [a, q, b], [r, q, a], [p, b, q], [t, p, q]])
+    m = trimesh.Trimesh(vertices.copy(), faces, process=False)
+    assert separate_coincident_vertices(m) == 1
+    assert len(np.unique(np.round(m.vertices * 1e8), axis=0)) == len(vertices)
+    moved = m.vertices[b] - vertices[b]
+    assert np.linalg.norm(moved) > 0 and moved[1] == moved[2] == 0  # along the needles' line
+
+
 def _separated_on_whole_arrays(vertices, faces, fraction=1e-3):
     """The pinch-point move written over whole-mesh arrays (the form before the copies were held
     alone): the oracle of the compact one."""
@@ -374,9 +391,42 @@ def test_separating_copies_in_blocks_matches_the_whole_array_form():
     assert n_expected > len(cells)  # many copies, of several ranks
     for block in (7, 1000, 4_000_000):
         mesh = trimesh.Trimesh(vertices.copy(), faces.copy(), process=False)
-        assert _separate_once(mesh, 1e-3, block=block) == n_expected
+        assert _separate_once(mesh, 1e-3, block=block)[0] == n_expected
         assert np.array_equal(np.asarray(mesh.vertices), expected)
-    assert _separate_once(trimesh.Trimesh(expected, faces, process=False), 1e-3) < n_expected
+    assert _separate_once(trimesh.Trimesh(expected, faces, process=False), 1e-3)[0] < n_expected
+
+
+def _touching_boxes(extra_at=None):
+    """Two unit boxes touching at a corner through two vertices; with ``extra_at``, a third box whose
+    first corner lies there."""
+    boxes = [trimesh.creation.box([1.0, 1.0, 1.0]) for _ in range(2 if extra_at is None else 3)]
+    boxes[1].apply_translation([1.0, 1.0, 1.0])
+    if extra_at is not None:
+        boxes[2].apply_translation(np.asarray(extra_at) - boxes[2].vertices[0])
+    vertices = np.vstack([b.vertices for b in boxes])
+    faces = np.vstack([b.faces + 8 * i for i, b in enumerate(boxes)])
+    return trimesh.Trimesh(vertices, faces, process=False)
+
+
+@pytest.mark.parametrize("meets", [False, True])
+def test_a_moved_copy_meeting_another_is_found_as_a_whole_pass_finds_it(meets):
+    """After a pass, asking only the moved vertices whether they meet another gives the answer a
+    second whole pass over every vertex gives: no, and yes where a box has a corner just where the
+    moved copy lands."""
+    from bonepipe.mesh.topology import _meets_another, _separate_once, separate_coincident_vertices
+
+    probe = _touching_boxes()
+    _, moved, _, _ = _separate_once(probe, 1e-3)
+    mesh = _touching_boxes(probe.vertices[moved[0]] if meets else None)
+    n, moved, sorted_key, order = _separate_once(mesh, 1e-3)
+    assert n == len(moved) == 1
+    again = _separate_once(trimesh.Trimesh(mesh.vertices.copy(), mesh.faces, process=False), 1e-3)[0]
+    assert (again > 0) == meets
+    assert _meets_another(np.asarray(mesh.vertices), moved, sorted_key, order) == meets
+    # and the whole move parts them all, as pass after pass over every vertex would
+    mesh = _touching_boxes(probe.vertices[moved[0]] if meets else None)
+    assert separate_coincident_vertices(mesh) == 1 + again
+    assert len(np.unique(np.round(mesh.vertices * 1e8), axis=0)) == len(mesh.vertices)
 
 
 def test_keep_face_arrays_is_keep_faces_on_arrays_in_either_index_type():

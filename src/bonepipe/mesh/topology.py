@@ -670,39 +670,70 @@ def separate_coincident_vertices(mesh: trimesh.Trimesh, fraction: float = 1e-3) 
         raise ValueError(f"fraction must lie in (0, 0.5), got {fraction}")
     total = 0
     for _ in range(5):  # three or more copies may meet again by chance (steps along one line): again
-        n = _separate_once(mesh, fraction)
+        n, moved, sorted_key, order = _separate_once(mesh, fraction)
         total += n
-        if n == 0:
+        # a next pass finds a copy only where a moved vertex meets another: asked of the moved
+        # ones alone (the common answer, no) instead of a second sort of every vertex
+        if n == 0 or not _meets_another(np.asarray(mesh.vertices), moved, sorted_key, order):
             break
     return total
 
 
-def _separate_once(mesh: trimesh.Trimesh, fraction: float, block: int = 4_000_000) -> int:
+# coincident as a merging reader sees them: trimesh rounds to MERGE_DIGITS decimals (1e-8 mm);
+# each rounded position hashed (equal rows give equal keys; wrapping is fine)
+_POSITION_SCALE = 10.0**MERGE_DIGITS
+_POSITION_WEIGHTS = np.array([1, 1_000_003, 998_244_353], dtype=np.int64)
+
+
+def _rounded_positions(v: np.ndarray) -> np.ndarray:
+    return np.round(v * _POSITION_SCALE).astype(np.int64)
+
+
+def _meets_another(v: np.ndarray, moved: np.ndarray, sorted_key: np.ndarray, order: np.ndarray) -> bool:
+    """Whether a ``moved`` vertex now shares its rounded position with another vertex.
+
+    ``sorted_key``/``order`` are the position hashes before the move, sorted, and their vertices:
+    the unmoved vertices' hashes are current, and each group of copies kept one unmoved, so a new
+    coincidence has a moved vertex in it."""
+    q = _rounded_positions(v[moved])
+    if len(np.unique(q, axis=0)) < len(q):
+        return True
+    key = q @ _POSITION_WEIGHTS
+    lo, hi = np.searchsorted(sorted_key, key, "left"), np.searchsorted(sorted_key, key, "right")
+    for i in np.flatnonzero(hi > lo):  # a hash met: compare the positions themselves
+        others = order[lo[i] : hi[i]]
+        others = others[others != moved[i]]
+        if np.any((_rounded_positions(v[others]) == q[i]).all(axis=1)):
+            return True
+    return False
+
+
+def _separate_once(mesh: trimesh.Trimesh, fraction: float, block: int = 4_000_000):
+    """One pass of :func:`separate_coincident_vertices`: (vertices moved, their indices, the sorted
+    position hashes before the move, the vertex of each)."""
     v = np.asarray(mesh.vertices)
     n_v = len(v)
+    none = (0, np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64))
     if n_v < 2:
-        return 0
-    # coincident as a merging reader sees them: trimesh rounds to MERGE_DIGITS decimals (1e-8 mm).
-    # Only the hash of each rounded position is held for all vertices (a 135 M-face surface's
-    # rounded positions, sums and moved copy took several GB), the rest for the few copies.
-    scale = 10.0**MERGE_DIGITS
-    weights = np.array([1, 1_000_003, 998_244_353], dtype=np.int64)  # equal rows give equal keys (wrapping is fine)
+        return none
+    # only the hash of each rounded position is held for all vertices (a 135 M-face surface's
+    # rounded positions, sums and moved copy took several GB), the rest for the few copies
     key = np.empty(n_v, np.int64)
     for start in range(0, n_v, block):
-        key[start : start + block] = np.round(v[start : start + block] * scale).astype(np.int64) @ weights
+        key[start : start + block] = _rounded_positions(v[start : start + block]) @ _POSITION_WEIGHTS
     order = np.argsort(key, kind="stable")
+    key = key[order]
     same = []
     for start in range(0, n_v - 1, block):
-        k = key[order[start : min(start + block, n_v - 1) + 1]]
+        k = key[start : min(start + block, n_v - 1) + 1]
         same.append(start + np.flatnonzero(k[1:] == k[:-1]))
-    del key
     same = np.concatenate(same)
     if len(same):
-        first = np.round(v[order[same]] * scale).astype(np.int64)
-        second = np.round(v[order[same + 1]] * scale).astype(np.int64)
+        first = _rounded_positions(v[order[same]])
+        second = _rounded_positions(v[order[same + 1]])
         same = same[(first == second).all(axis=1)]
     if len(same) == 0:
-        return 0
+        return none
     # each copy of a position gets its rank there (the k-th copy in the sorted run: k), so that copies
     # whose faces point the same way still part; positions same + 1 hold the ranks >= 1
     run = np.zeros(len(same))
@@ -712,7 +743,6 @@ def _separate_once(mesh: trimesh.Trimesh, fraction: float, block: int = 4_000_00
     rank = np.zeros(len(positions))
     np.maximum.at(rank, where.ravel()[len(same) :], run)
     at = order[positions]
-    del order
     by_vertex = np.argsort(at)
     ids, rank = at[by_vertex], rank[by_vertex]
     faces = np.asarray(mesh.faces)
@@ -738,6 +768,13 @@ def _separate_once(mesh: trimesh.Trimesh, fraction: float, block: int = 4_000_00
     centroid = target / count[:, None]
     step = centroid - v[ids]
     length = np.linalg.norm(step, axis=1, keepdims=True)
+    # a copy whose corners' centroid is its own position (a Boolean's needle faces along one line
+    # through it, a real rib's marrow) would not move: it moves toward its farthest corner instead
+    for k in np.flatnonzero((length[:, 0] == 0) & (rank > 0)):
+        corners = np.concatenate([o[slot == k] for o in others])
+        distance = np.linalg.norm(v[corners] - v[ids[k]], axis=1)
+        step[k] = v[corners[np.argmax(distance)]] - v[ids[k]] if distance.max() > 0 else (1.0, 0.0, 0.0)
+        length[k] = np.linalg.norm(step[k])
     # the first copy stays; each other moves at least MIN_SEPARATION_MM per rank, or needle faces of
     # ~1e-6 mm edges (a Boolean's round-off) would move copies under the merge tolerance and leave them one
     size = rank * np.maximum(fraction * reach / count, MIN_SEPARATION_MM)
@@ -748,4 +785,4 @@ def _separate_once(mesh: trimesh.Trimesh, fraction: float, block: int = 4_000_00
         copy = np.array(v, dtype=np.float64)
         copy[ids] = moved
         mesh.vertices = copy
-    return int(np.count_nonzero(rank))
+    return int(np.count_nonzero(rank)), ids[rank > 0], key, order
