@@ -182,6 +182,23 @@ def test_surface_distance_is_exact(ball):
     assert np.all(far[true > reach + 0.01])
 
 
+def test_surface_distance_decides_as_the_exact_distance_everywhere(ball):
+    """Settled by the lattice's bounds (well within or beyond the reach) or by the exact distance,
+    every point is decided as libigl's exact point-triangle distance decides it."""
+    import igl
+
+    d = boolean.SurfaceDistance(ball, resolution_mm=0.2)
+    rng = np.random.default_rng(3)
+    direction = rng.normal(size=(20000, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    pts = direction * rng.uniform(3.0, 5.0, (len(direction), 1))  # 0-1 mm from the sphere
+    sq, _, _ = igl.point_mesh_squared_distance(pts, np.asarray(ball.vertices, np.float64), np.asarray(ball.faces))
+    for reach in (0.3, rng.uniform(0.05, 0.9, len(pts))):
+        far = d.farther_than(pts, reach)
+        assert np.array_equal(far, sq > np.broadcast_to(reach, len(pts)) ** 2)
+        assert 0 < far.mean() < 1
+
+
 def test_unknown_boolean_is_a_clear_error(ball):
     with pytest.raises(ValueError, match="unknown Boolean"):
         boolean.banded_booleans(ball, ball, ("union",))

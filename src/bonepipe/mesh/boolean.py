@@ -133,11 +133,17 @@ class SurfaceDistance:
     """Which points lie farther than a given distance (mm) from a surface, exactly.
 
     A KD-tree over points on the surface no farther than ``resolution_mm``
-    from any of its points (:func:`surface_lattice_points`) gives a lower bound
-    on each point's distance, which settles the points well beyond the reach
-    cheaply; the rest get their exact distance to the triangles (libigl's AABB
-    point-triangle distance).
+    from any of its points (:func:`surface_lattice_points`) bounds each
+    point's distance from both sides: the distance to the nearest lattice
+    point is at least the distance to the surface (they lie on it) and at
+    most ``resolution_mm`` more. That settles the points well beyond the
+    reach and those well within it; the rest get their exact distance to the
+    triangles (libigl's AABB point-triangle distance).
     """
+
+    # a point this much (mm) within the reach of a lattice point is within it (round-off of the
+    # lattice points and of the exact distance is ~1e-14 mm)
+    SURE_MM = 1e-9
 
     def __init__(self, surface: trimesh.Trimesh, resolution_mm: float = 0.15):
         self.tree = NearestPoints(surface_lattice_points(surface.vertices, surface.faces, resolution_mm))
@@ -167,8 +173,12 @@ class SurfaceDistance:
         block = 2_000_000  # igl copies its query points and returns their closest points too
         for start in range(0, len(points), block):
             rows = slice(start, start + block)
-            lower = self.tree.distances(points[rows], float(reach[rows].max()) + self.resolution_mm)
-            unsure = np.flatnonzero(lower - self.resolution_mm <= reach[rows]) + start
+            # the nearest lattice point's distance (inf beyond the bound): at least the surface's
+            upper = self.tree.distances(points[rows], float(reach[rows].max()) + self.resolution_mm)
+            r = reach[rows]
+            within = np.flatnonzero(upper <= r - self.SURE_MM)
+            far[within + start] = False
+            unsure = np.flatnonzero((upper > r - self.SURE_MM) & (upper - self.resolution_mm <= r)) + start
             if len(unsure):
                 sq, _, _ = igl.point_mesh_squared_distance(
                     np.ascontiguousarray(points[unsure], dtype=np.float64), self.vertices, self.faces
