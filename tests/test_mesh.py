@@ -455,3 +455,17 @@ def test_any_corner_and_all_corners_are_the_row_reductions():
     faces = rng.integers(0, 1000, (5000, 3))
     assert np.array_equal(any_corner(flags, faces), flags[faces].any(axis=1))
     assert np.array_equal(all_corners(flags, faces), flags[faces].all(axis=1))
+
+
+def test_point_bounds_are_numpys_minima_and_maxima():
+    from bonepipe.mesh.measure import point_bounds
+
+    rng = np.random.default_rng(8)
+    for n in (1, 2, 7, 10_000):
+        v = rng.normal(size=(n, 3)) * [1.0, 100.0, 1e-3] + [0.0, -50.0, 1107.2]
+        lo, hi = point_bounds(v)
+        assert np.array_equal(lo, v.min(axis=0)) and np.array_equal(hi, v.max(axis=0))
+    lo, hi = point_bounds(np.asarray([[0, 5, -3], [2, -1, 4]], np.float32))  # as stored, float32
+    assert lo.tolist() == [0, -1, -3] and hi.tolist() == [2, 5, 4]
+    with pytest.raises(ValueError, match="non-empty"):
+        point_bounds(np.zeros((0, 3)))

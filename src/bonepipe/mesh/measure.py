@@ -140,9 +140,56 @@ def kernel_faces(faces: np.ndarray) -> np.ndarray:
     return faces if faces.dtype in (np.int32, np.int64) else faces.astype(np.int64)
 
 
+def point_bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lowest and highest coordinate of finite points along each axis, in one compiled pass.
+
+    ``points.min(axis=0)`` and ``max(axis=0)`` give the same values, but numpy reduces an
+    (n, 3) array along its long axis slowly: 2.6 s for the two on a rib's 27 M vertices.
+
+    Parameters
+    ----------
+    points : ndarray (n, 3), n >= 1
+        Finite coordinates (mm).
+
+    Returns
+    -------
+    lo, hi : ndarray (3,) float64
+
+    Raises
+    ------
+    ValueError
+        If there is no point or the array is not (n, 3).
+    """
+    v = np.asarray(points)
+    if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
+        raise ValueError(f"need a non-empty (n, 3) array of points, got shape {v.shape}")
+    lo, hi = np.empty(3), np.empty(3)
+    _point_bounds(v, lo, hi)
+    return lo, hi
+
+
+def _point_bounds_py(v, lo, hi):
+    for d in range(3):
+        lo[d] = v[0, d]
+        hi[d] = v[0, d]
+    for i in range(1, v.shape[0]):
+        for d in range(3):
+            x = v[i, d]
+            if x < lo[d]:
+                lo[d] = x
+            elif x > hi[d]:
+                hi[d] = x
+
+
+_point_bounds = lazy_njit(_point_bounds_py)
+
+
 def _centre(v: np.ndarray) -> np.ndarray:
     """The centre of the bounding box of ``v`` (less round-off about it than about the origin)."""
-    return 0.5 * (v.min(axis=0) + v.max(axis=0)) if len(v) else np.zeros(3)
+    if not len(v):
+        return np.zeros(3)
+    lo, hi = point_bounds(v)
+    return 0.5 * (lo + hi)
 
 
 def _component_sums_py(v, f, labels, centre, vol, area):

@@ -26,6 +26,7 @@ import trimesh
 from ..cores import CoreBudget, as_budget
 from ..jit import lazy_njit
 from .convert import to_meshset
+from .measure import point_bounds
 from .nearest import NearestPoints
 from .raycast import RayScene
 from .topology import any_corner
@@ -168,7 +169,8 @@ def shape_diameter(
     p = np.asarray(mesh.vertices, dtype=np.float64)
     # Embree computes in float32: about the mesh's own centre, so the precision (and the value)
     # does not depend on where the mesh sits
-    local = p - 0.5 * (p.min(axis=0) + p.max(axis=0))
+    lo, hi = point_bounds(p)
+    local = p - 0.5 * (lo + hi)
     candidates = np.flatnonzero(any_corner(wanted, faces))
     centroids = local[faces[candidates]].mean(axis=1)
     cast_from = _sample_indices(centroids, sample_mm) if sample_mm > 0 else np.arange(len(candidates))
