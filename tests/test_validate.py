@@ -259,3 +259,23 @@ def test_the_mean_of_cubes_carries_its_standard_error():
     assert "flag" not in m and "flag_se" not in m
     assert "Tb.Th_mm_se" not in mean_of_cubes(cubes[:1])  # one cube: no spread to tell
     assert mean_of_cubes([]) == {}
+
+
+def test_cropping_to_boxes_keeps_the_faces_with_a_vertex_in_a_box_walls_included():
+    """The compiled box test against numpy's comparisons, with vertices on the boxes' walls."""
+    import trimesh
+
+    from bonepipe.mesh.topology import any_corner, keep_faces
+
+    mesh = trimesh.creation.icosphere(subdivisions=4, radius=3.0)
+    v = np.asarray(mesh.vertices)
+    los = np.array([[-1.0, -1.0, -3.0], v[7] - 0.5, [v[11, 0], -3.0, -3.0]])  # walls through vertices
+    his = np.array([[1.0, 1.0, 3.0], v[7] + 0.5, [3.0, v[11, 1], v[11, 2]]])
+    for k in range(1, len(los) + 1):
+        inside = np.zeros(len(v), bool)
+        for lo, hi in zip(los[:k], his[:k]):
+            inside |= np.all((v >= lo) & (v <= hi), axis=1)
+        want, want_index = keep_faces(mesh, any_corner(inside, mesh.faces))
+        got, got_index = crop_to_boxes(mesh, los[:k], his[:k])
+        assert np.array_equal(got.faces, want.faces) and np.array_equal(got.vertices, want.vertices)
+        assert np.array_equal(got_index, want_index) and 0 < len(got.faces) < len(mesh.faces)

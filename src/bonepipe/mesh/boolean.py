@@ -56,7 +56,7 @@ from .intersect import self_intersecting_faces
 from .measure import is_float32_exact, kernel_faces
 from .memory import free_dropped_meshes
 from .nearest import NearestPoints
-from .topology import directed_edges, edge_keys, face_components, is_closed_oriented
+from .topology import all_corners, directed_edges, edge_keys, face_components, is_closed_oriented
 
 log = logging.getLogger("bonepipe")
 
@@ -349,7 +349,7 @@ def _loop_vertices_and_caps(vertices: np.ndarray, faces: np.ndarray, loop_keys: 
     """Each vertex's index among the loop vertices (by float32 position, -1 if none), and which
     faces are caps (all three vertices on loops: a band face always has one off the loops)."""
     index = _lookup(_positions_key(vertices), loop_keys)
-    return index, (index[faces] >= 0).all(axis=1)
+    return index, all_corners(index >= 0, faces)
 
 
 def _result_arrays(solid, small_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -13,6 +13,7 @@ from collections.abc import Iterator, Sequence
 import numpy as np
 import trimesh
 
+from ..jit import lazy_njit
 from .convert import to_polydata
 from .measure import longest_edge
 from .topology import Surface, any_corner, keep_faces, surface_arrays
@@ -141,9 +142,29 @@ def crop_to_boxes(mesh: trimesh.Trimesh, los: np.ndarray, his: np.ndarray) -> tu
     """
     v = np.asarray(mesh.vertices)
     inside = np.zeros(len(v), bool)
-    for lo, hi in zip(np.asarray(los, float).reshape(-1, 3), np.asarray(his, float).reshape(-1, 3)):
-        inside |= np.all((v >= lo) & (v <= hi), axis=1)
+    if len(v):
+        # one compiled pass for all the boxes (numpy's comparisons and row test: 1.6 s a box for a
+        # rib's 27 M vertices)
+        _mark_in_boxes(
+            v,
+            np.ascontiguousarray(np.asarray(los, float).reshape(-1, 3)),
+            np.ascontiguousarray(np.asarray(his, float).reshape(-1, 3)),
+            inside,
+        )
     return keep_faces(mesh, any_corner(inside, mesh.faces))
+
+
+def _mark_in_boxes_py(v, los, his, inside):
+    """``inside[i]``: vertex i lies in one of the boxes [los[k], his[k]] (inclusive)."""
+    for i in range(v.shape[0]):
+        x, y, z = v[i, 0], v[i, 1], v[i, 2]
+        for k in range(los.shape[0]):
+            if los[k, 0] <= x <= his[k, 0] and los[k, 1] <= y <= his[k, 1] and los[k, 2] <= z <= his[k, 2]:
+                inside[i] = True
+                break
+
+
+_mark_in_boxes = lazy_njit(_mark_in_boxes_py)
 
 
 def column_faces(
