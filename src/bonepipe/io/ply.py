@@ -37,6 +37,10 @@ _PLY_DTYPES = {
 }
 
 
+# elements read at a time (a block's structured copy: ~50 MB)
+_READ_BLOCK = 2_000_000
+
+
 def read_ply_header(
     fh: BinaryIO, max_lines: int | None = None
 ) -> tuple[str | None, list[tuple[str, int, list[list[str]]]]] | None:
@@ -156,20 +160,28 @@ def read_ply_arrays(
         vdtype = np.dtype([(p[1], "<" + _PLY_DTYPES[p[0]]) for p in vprops])
         if not {"x", "y", "z"} <= set(vdtype.names):
             return None
-        vdata = np.fromfile(fh, dtype=vdtype, count=n_vertices)
+        if n_vertices and n_vertices - 1 > np.iinfo(face_dtype).max:
+            raise ValueError(f"{path}: {n_vertices} vertices do not fit {np.dtype(face_dtype)} face indices")
         fdtype = np.dtype([("n", "<" + _PLY_DTYPES[fprops[0][1]]), ("i", "<" + _PLY_DTYPES[fprops[0][2]], 3)])
-        fdata = np.fromfile(fh, dtype=fdtype, count=n_faces)
-    if len(vdata) != n_vertices or len(fdata) != n_faces or not np.all(fdata["n"] == 3):
-        return None
-    vertices = np.empty((n_vertices, 3), np.float64)
-    for k, name in enumerate("xyz"):
-        vertices[:, k] = vdata[name]
-    extra = {name: vdata[name].copy() for name in vdtype.names if name not in ("x", "y", "z")}
-    del vdata
-    if n_vertices - 1 > np.iinfo(face_dtype).max:
-        raise ValueError(f"{path}: {n_vertices} vertices do not fit {np.dtype(face_dtype)} face indices")
-    faces = fdata["i"].astype(face_dtype)
-    del fdata
+        # read block by block into the returned arrays: only they are fresh memory (a whole
+        # structured copy of each element doubled a large surface's read, here where first
+        # touching memory is slow)
+        vertices = np.empty((n_vertices, 3), np.float64)
+        extra = {name: np.empty(n_vertices, vdtype[name]) for name in vdtype.names if name not in ("x", "y", "z")}
+        for start in range(0, n_vertices, _READ_BLOCK):
+            part = np.fromfile(fh, dtype=vdtype, count=min(_READ_BLOCK, n_vertices - start))
+            if len(part) != min(_READ_BLOCK, n_vertices - start):
+                return None
+            for k, name in enumerate("xyz"):
+                vertices[start : start + len(part), k] = part[name]
+            for name, values in extra.items():
+                values[start : start + len(part)] = part[name]
+        faces = np.empty((n_faces, 3), face_dtype)
+        for start in range(0, n_faces, _READ_BLOCK):
+            part = np.fromfile(fh, dtype=fdtype, count=min(_READ_BLOCK, n_faces - start))
+            if len(part) != min(_READ_BLOCK, n_faces - start) or not np.all(part["n"] == 3):
+                return None
+            faces[start : start + len(part)] = part["i"]
     return vertices, faces, extra
 
 
