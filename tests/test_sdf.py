@@ -230,3 +230,33 @@ def test_a_later_ray_scene_leaves_no_thread_spinning():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert float(out.stdout.split()[-1]) < 0.1
+
+
+def test_inward_normals_are_numpys_cross_and_norm_bit_for_bit():
+    """The compiled pass gives the bits of ``-cross(b - a, c - a) / norm`` (1 where the norm is 0)."""
+    from bonepipe.mesh.sdf import _inward_normals
+
+    rng = np.random.default_rng(12)
+    v = rng.normal(size=(500, 3)) * [1.0, 30.0, 1e-3] + [0.0, 0.0, 1107.2]
+    faces = rng.integers(0, len(v), size=(2000, 3))
+    faces[0] = [3, 3, 4]  # a degenerate face: zero normal, zero length
+    a, b, c = (v[faces[:, k]] for k in range(3))
+    normal = np.cross(b - a, c - a)
+    length = np.linalg.norm(normal, axis=1)
+    inward, got_length = _inward_normals(v, faces)
+    assert np.array_equal(got_length, length) and got_length[0] == 0
+    assert np.array_equal(inward, -normal / np.where(length > 0, length, 1.0)[:, None])
+
+
+def test_face_tangents_are_numpys_norm_and_cross_bit_for_bit():
+    from bonepipe.mesh.sdf import _inward_normals, _tangents
+
+    rng = np.random.default_rng(13)
+    v = rng.normal(size=(500, 3)) * [1.0, 30.0, 1e-3] + [0.0, 0.0, 1107.2]
+    faces = rng.integers(0, len(v), size=(2000, 3))
+    faces[0] = [3, 3, 4]  # a zero first edge
+    inward, _ = _inward_normals(v, faces)
+    tangent = v[faces[:, 1]] - v[faces[:, 0]]
+    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-300)
+    got_tangent, got_bitangent = _tangents(v, faces, inward)
+    assert np.array_equal(got_tangent, tangent) and np.array_equal(got_bitangent, np.cross(inward, tangent))

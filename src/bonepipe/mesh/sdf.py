@@ -76,17 +76,56 @@ def cone_directions(rays: int, cone_deg: float) -> tuple[np.ndarray, np.ndarray]
 
 def _inward_normals(local: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per face: the inward unit normal, and twice the area (the cross product's length)."""
-    a, b, c = (local[faces[:, k]] for k in range(3))
-    normal = np.cross(b - a, c - a)
-    length = np.linalg.norm(normal, axis=1)
-    return -normal / np.where(length > 0, length, 1.0)[:, None], length
+    inward, length = np.empty((len(faces), 3)), np.empty(len(faces))
+    # one compiled pass, with numpy's cross and norm's operations in their order (the same bits:
+    # 4.5 s of array passes for a rib's 9.4 M faces)
+    _inward_normals_kernel(np.ascontiguousarray(local, dtype=np.float64), faces, inward, length)
+    return inward, length
+
+
+def _inward_normals_py(v, faces, inward, length):
+    for i in range(faces.shape[0]):
+        a, b, c = faces[i, 0], faces[i, 1], faces[i, 2]
+        ux, uy, uz = v[b, 0] - v[a, 0], v[b, 1] - v[a, 1], v[b, 2] - v[a, 2]
+        wx, wy, wz = v[c, 0] - v[a, 0], v[c, 1] - v[a, 1], v[c, 2] - v[a, 2]
+        nx = uy * wz - uz * wy
+        ny = uz * wx - ux * wz
+        nz = ux * wy - uy * wx
+        n = np.sqrt(nx * nx + ny * ny + nz * nz)
+        length[i] = n
+        d = n if n > 0 else 1.0
+        inward[i, 0] = -nx / d
+        inward[i, 1] = -ny / d
+        inward[i, 2] = -nz / d
+
+
+_inward_normals_kernel = lazy_njit(_inward_normals_py)
 
 
 def _tangents(local: np.ndarray, faces: np.ndarray, inward: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two tangents per face, along its first edge and across it (they move with the face)."""
-    tangent = local[faces[:, 1]] - local[faces[:, 0]]
-    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-300)
-    return tangent, np.cross(inward, tangent)
+    tangent, bitangent = np.empty((len(faces), 3)), np.empty((len(faces), 3))
+    # compiled, with numpy's norm and cross operations in their order (the same bits)
+    _tangents_kernel(
+        np.ascontiguousarray(local, dtype=np.float64), faces, np.ascontiguousarray(inward), tangent, bitangent
+    )
+    return tangent, bitangent
+
+
+def _tangents_py(v, faces, inward, tangent, bitangent):
+    for i in range(faces.shape[0]):
+        a, b = faces[i, 0], faces[i, 1]
+        tx, ty, tz = v[b, 0] - v[a, 0], v[b, 1] - v[a, 1], v[b, 2] - v[a, 2]
+        n = max(np.sqrt(tx * tx + ty * ty + tz * tz), 1e-300)
+        tx, ty, tz = tx / n, ty / n, tz / n
+        tangent[i, 0], tangent[i, 1], tangent[i, 2] = tx, ty, tz
+        ix, iy, iz = inward[i, 0], inward[i, 1], inward[i, 2]
+        bitangent[i, 0] = iy * tz - iz * ty
+        bitangent[i, 1] = iz * tx - ix * tz
+        bitangent[i, 2] = ix * ty - iy * tx
+
+
+_tangents_kernel = lazy_njit(_tangents_py)
 
 
 def _sample_indices(points: np.ndarray, sample_mm: float) -> np.ndarray:
@@ -172,7 +211,11 @@ def shape_diameter(
     lo, hi = point_bounds(p)
     local = p - 0.5 * (lo + hi)
     candidates = np.flatnonzero(any_corner(wanted, faces))
-    centroids = local[faces[candidates]].mean(axis=1)
+    # (a + b + c) / 3, as mean(axis=1) sums them, without the (faces, 3, 3) gather (5.1 -> 1.2 s
+    # for a rib's 9.4 M faces)
+    corner = faces[candidates]
+    centroids = (local[corner[:, 0]] + local[corner[:, 1]] + local[corner[:, 2]]) / 3.0
+    del corner
     cast_from = _sample_indices(centroids, sample_mm) if sample_mm > 0 else np.arange(len(candidates))
     inward, doubled_area = _inward_normals(local, faces)
     weight = 1.0 / theta

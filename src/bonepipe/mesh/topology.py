@@ -709,8 +709,8 @@ def _meets_another(v: np.ndarray, moved: np.ndarray, sorted_key: np.ndarray, ord
 
 
 def _separate_once(mesh: trimesh.Trimesh, fraction: float, block: int = 4_000_000):
-    """One pass of :func:`separate_coincident_vertices`: (vertices moved, their indices, the sorted
-    position hashes before the move, the vertex of each)."""
+    """One pass of :func:`separate_coincident_vertices`: (the number of vertices moved, their
+    indices, the position hashes before the move sorted, and the vertex of each)."""
     v = np.asarray(mesh.vertices)
     n_v = len(v)
     none = (0, np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64))
