@@ -211,18 +211,17 @@ def shape_diameter(
     lo, hi = point_bounds(p)
     local = p - 0.5 * (lo + hi)
     candidates = np.flatnonzero(any_corner(wanted, faces))
+    f = faces[candidates]  # the faces cast from or valued, for their centroids and the vertex means
     # (a + b + c) / 3, as mean(axis=1) sums them, without the (faces, 3, 3) gather (5.1 -> 1.2 s
     # for a rib's 9.4 M faces)
-    corner = faces[candidates]
-    centroids = (local[corner[:, 0]] + local[corner[:, 1]] + local[corner[:, 2]]) / 3.0
-    del corner
+    centroids = (local[f[:, 0]] + local[f[:, 1]] + local[f[:, 2]]) / 3.0
     cast_from = _sample_indices(centroids, sample_mm) if sample_mm > 0 else np.arange(len(candidates))
     inward, doubled_area = _inward_normals(local, faces)
     weight = 1.0 / theta
 
     def cast(batch: np.ndarray) -> np.ndarray:
         idx = candidates[batch]
-        tangent, bitangent = _tangents(local, faces[idx], inward[idx])
+        tangent, bitangent = _tangents(local, f[batch], inward[idx])
         # a far wall: the hit face is seen from inside (its outward normal along the ray)
         length = scene.cone_wall_lengths(
             centroids[batch], (tangent, bitangent, inward[idx]), directions, inward, _RAY_START_MM
@@ -244,7 +243,6 @@ def shape_diameter(
         nearest = NearestPoints(centroids[cast_from[found]]).nearest(centroids)
         values = values[found][nearest]
     # per vertex: the area-weighted mean of its faces that found a far wall
-    f = faces[candidates]
     area = np.where(values > 0, doubled_area[candidates], 0.0)  # the factor 2 cancels in the mean
     total = sum(np.bincount(f[:, k], weights=area * values, minlength=n_v) for k in range(3))
     weights = sum(np.bincount(f[:, k], weights=area, minlength=n_v) for k in range(3))
